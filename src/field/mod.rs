@@ -1,0 +1,1 @@
+//! Voxel containers: dense and tiled sparse fields, and interpolation.

@@ -43,3 +43,10 @@ impl Mapping {
         }
     }
 }
+
+impl Mapping {
+    /// STUB: world to continuous voxel space.
+    pub fn world_to_voxel(&self, ws_p: DVec3) -> DVec3 {
+        ws_p
+    }
+}

@@ -7,5 +7,8 @@
 pub mod error;
 pub mod field;
 pub mod geom;
+pub mod grid;
 pub mod mapping;
+pub mod output;
+pub mod progress;
 pub mod value;

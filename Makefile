@@ -1,0 +1,43 @@
+# nimbus — set-up and everyday targets. `make demo` and `make test` work on a fresh Debian 12 machine
+# (as root, or a user with sudo): both install the Debian packages that are missing first.
+
+DEB_PACKAGES := libopenvdb-dev libopenvdb-tools libboost-dev libtbb-dev libimath-dev \
+                libclang-dev clang pkg-config g++
+CARGO ?= cargo
+OUT ?= out
+
+.PHONY: deps build demo test bench clean
+
+## deps: install the Debian packages nimbus builds and tests against (only those missing)
+deps:
+	@missing=""; for p in $(DEB_PACKAGES); do \
+	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || missing="$$missing $$p"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:$$missing"; \
+	  if [ "$$(id -u)" -eq 0 ]; then SUDO=""; else SUDO="sudo"; fi; \
+	  $$SUDO apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends $$missing; \
+	fi
+	@command -v $(CARGO) >/dev/null || { echo "cargo not found: install Rust with rustup first"; exit 1; }
+
+## build: release build of the library and the `nimbus` binary
+build: deps
+	$(CARGO) build --release
+
+## demo: build, then run the main job on the bundled default scene
+demo: build
+	@mkdir -p $(OUT)
+	./target/release/nimbus demo --out $(OUT)
+
+## test: the whole test suite (unit, integration, OpenVDB cross-checks)
+test: deps
+	$(CARGO) test --release
+
+## bench: measured figures for docs/BENCHMARKS.md (nimbus against OpenVDB in the same run)
+bench: build
+	$(CARGO) bench
+
+clean:
+	$(CARGO) clean
+	rm -rf $(OUT)

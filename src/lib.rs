@@ -4,6 +4,7 @@
 //! `geom`, `value` → `field` (voxel containers) + `mapping` (spaces) → `vdb` (the only OpenVDB bridge)
 //! → modeling / level sets → `render`. See `docs/ARCHITECTURE.md`.
 
+pub mod camera;
 pub mod error;
 pub mod field;
 pub mod geom;

@@ -204,7 +204,7 @@ pub(crate) fn is_singular(m: &DMat4) -> bool {
     let a = glam::DMat3::from_mat4(*m);
     let scale = a.x_axis.length() * a.y_axis.length() * a.z_axis.length();
     let det = a.determinant();
-    !(scale > 0.0) || !det.is_finite() || det.abs() <= 1e-12 * scale
+    scale.is_nan() || scale <= 0.0 || !det.is_finite() || det.abs() <= 1e-12 * scale
 }
 
 #[cfg(test)]

@@ -2,16 +2,18 @@
 
 use crate::field::SparseField;
 use crate::mapping::Mapping;
-use glam::{DVec3, Vec3};
+use glam::{DVec3, IVec3, Vec3};
 
 /// How a grid's values are meant, as OpenVDB's `class` metadata says.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
 pub enum GridClass {
     /// Density-like values; active tiles inside, background 0 outside.
     FogVolume,
     /// Signed distance in world units, negative inside, in a narrow band of active voxels.
     LevelSet,
-    /// No class, or one nimbus does not interpret (e.g. staggered).
+    /// Staggered (MAC) vector grid; kept for round trips, not interpreted.
+    Staggered,
+    /// No class given.
     Unknown,
 }
 
@@ -21,6 +23,7 @@ impl GridClass {
         match self {
             GridClass::FogVolume => "fog volume",
             GridClass::LevelSet => "level set",
+            GridClass::Staggered => "staggered",
             GridClass::Unknown => "unknown",
         }
     }
@@ -42,12 +45,12 @@ pub enum MetaValue {
     Float(f32),
     /// Double-precision float.
     Double(f64),
-    /// Single-precision 3-vector.
-    Vec3s([f32; 3]),
-    /// Double-precision 3-vector.
-    Vec3d([f64; 3]),
     /// 32-bit integer 3-vector.
-    Vec3i([i32; 3]),
+    Vec3i(IVec3),
+    /// Single-precision 3-vector.
+    Vec3s(Vec3),
+    /// Double-precision 3-vector.
+    Vec3d(DVec3),
 }
 
 /// The voxel data of a grid.

@@ -9,3 +9,5 @@ pub mod field;
 pub mod geom;
 pub mod mapping;
 pub mod value;
+pub mod levelset;
+pub mod mesh;

@@ -1,0 +1,274 @@
+//! Triangle BVH in voxel space: exact nearest-triangle queries and the fast (hierarchical)
+//! generalized winding number of Barill et al. 2018 (first-order dipole far field).
+
+use glam::DVec3;
+
+/// Leaf size of the BVH (triangles per leaf at most).
+const LEAF: usize = 4;
+/// Far-field acceptance: a cluster is approximated when the query is farther than `BETA × radius`.
+const BETA: f64 = 2.0;
+
+/// Closest point to `p` on triangle `abc` (Ericson, Real-Time Collision Detection §5.1.5).
+#[inline]
+pub fn closest_point_on_triangle(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> DVec3 {
+    let ab = b - a;
+    let ac = c - a;
+    let ap = p - a;
+    let d1 = ab.dot(ap);
+    let d2 = ac.dot(ap);
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return a;
+    }
+    let bp = p - b;
+    let d3 = ab.dot(bp);
+    let d4 = ac.dot(bp);
+    if d3 >= 0.0 && d4 <= d3 {
+        return b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return a + ab * (d1 / (d1 - d3));
+    }
+    let cp = p - c;
+    let d5 = ab.dot(cp);
+    let d6 = ac.dot(cp);
+    if d6 >= 0.0 && d5 <= d6 {
+        return c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return a + ac * (d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    }
+    let denom = 1.0 / (va + vb + vc);
+    if !denom.is_finite() {
+        // Degenerate (zero-area) triangle: closest of its three edges.
+        let e = [seg(p, a, b), seg(p, b, c), seg(p, c, a)];
+        return *e.iter().min_by(|x, y| (p - **x).length_squared().total_cmp(&(p - **y).length_squared())).unwrap();
+    }
+    a + ab * (vb * denom) + ac * (vc * denom)
+}
+
+/// Closest point to `p` on segment `ab`.
+#[inline]
+fn seg(p: DVec3, a: DVec3, b: DVec3) -> DVec3 {
+    let d = b - a;
+    let l2 = d.length_squared();
+    if l2 == 0.0 {
+        return a;
+    }
+    a + d * ((p - a).dot(d) / l2).clamp(0.0, 1.0)
+}
+
+/// Signed solid angle (steradians) of triangle `abc` seen from `p`; positive when `p` is on the
+/// side opposite to the right-hand normal (van Oosterom & Strackee 1983).
+#[inline]
+pub fn solid_angle(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> f64 {
+    let (a, b, c) = (a - p, b - p, c - p);
+    let (la, lb, lc) = (a.length(), b.length(), c.length());
+    let num = a.dot(b.cross(c));
+    let den = la * lb * lc + a.dot(b) * lc + a.dot(c) * lb + b.dot(c) * la;
+    2.0 * num.atan2(den)
+}
+
+#[derive(Clone, Debug)]
+struct Node {
+    lo: DVec3,
+    hi: DVec3,
+    /// Leaf: first triangle; interior: left child (right child is `right`).
+    start: u32,
+    /// Leaf: number of triangles; 0 for interior nodes.
+    count: u32,
+    right: u32,
+    /// Sum of area vectors (½ (b−a)×(c−a)) of the node's triangles.
+    area: DVec3,
+    /// Area-weighted centroid of the node's triangles.
+    centre: DVec3,
+    /// Radius of a ball around `centre` holding all of the node's triangles.
+    radius: f64,
+}
+
+/// Bounding volume hierarchy over triangles (coordinates in any consistent space).
+#[derive(Clone, Debug)]
+pub struct Bvh {
+    nodes: Vec<Node>,
+    tris: Vec<[DVec3; 3]>,
+    ids: Vec<u32>,
+}
+
+#[inline]
+fn box_dist2(p: DVec3, lo: DVec3, hi: DVec3) -> f64 {
+    let d = (lo - p).max(p - hi).max(DVec3::ZERO);
+    d.length_squared()
+}
+
+impl Bvh {
+    /// Build over `tris` (median split on the longest axis of the centroid bounds).
+    pub fn new(tris: Vec<[DVec3; 3]>) -> Self {
+        let mut ids: Vec<u32> = (0..tris.len() as u32).collect();
+        let cents: Vec<DVec3> = tris.iter().map(|t| (t[0] + t[1] + t[2]) / 3.0).collect();
+        let mut nodes = Vec::with_capacity(2 * tris.len() / LEAF + 1);
+        if !tris.is_empty() {
+            build(&tris, &cents, &mut ids, 0, &mut nodes);
+        }
+        let tris_sorted = ids.iter().map(|&i| tris[i as usize]).collect();
+        Bvh { nodes, tris: tris_sorted, ids }
+    }
+
+    /// Number of triangles.
+    pub fn len(&self) -> usize {
+        self.tris.len()
+    }
+
+    /// True without triangles.
+    pub fn is_empty(&self) -> bool {
+        self.tris.is_empty()
+    }
+
+    /// Nearest triangle to `p` strictly closer than `sqrt(max_d2)`: (squared distance, triangle id).
+    /// `hint` (a triangle id likely to be close) only speeds the search up.
+    pub fn nearest(&self, p: DVec3, max_d2: f64, hint: Option<u32>) -> Option<(f64, u32)> {
+        if self.nodes.is_empty() {
+            return None;
+        }
+        let mut best = max_d2;
+        let mut best_id: Option<u32> = None;
+        if let Some(h) = hint {
+            let t = &self.tris[h as usize];
+            let d2 = (p - closest_point_on_triangle(p, t[0], t[1], t[2])).length_squared();
+            if d2 < best {
+                best = d2;
+                best_id = Some(h);
+            }
+        }
+        let mut stack: [u32; 64] = [0; 64];
+        let mut sp = 0usize;
+        if box_dist2(p, self.nodes[0].lo, self.nodes[0].hi) < best {
+            stack[0] = 0;
+            sp = 1;
+        }
+        while sp > 0 {
+            sp -= 1;
+            let n = &self.nodes[stack[sp] as usize];
+            if box_dist2(p, n.lo, n.hi) >= best {
+                continue;
+            }
+            if n.count > 0 {
+                for k in n.start..n.start + n.count {
+                    let t = &self.tris[k as usize];
+                    let d2 = (p - closest_point_on_triangle(p, t[0], t[1], t[2])).length_squared();
+                    if d2 < best {
+                        best = d2;
+                        best_id = Some(k);
+                    }
+                }
+                continue;
+            }
+            let (l, r) = (n.start as usize, n.right as usize);
+            let dl = box_dist2(p, self.nodes[l].lo, self.nodes[l].hi);
+            let dr = box_dist2(p, self.nodes[r].lo, self.nodes[r].hi);
+            // Push the farther child first so that the nearer one is visited first.
+            let (first, df, second, ds) = if dl <= dr { (l, dl, r, dr) } else { (r, dr, l, dl) };
+            if ds < best {
+                stack[sp] = second as u32;
+                sp += 1;
+            }
+            if df < best {
+                stack[sp] = first as u32;
+                sp += 1;
+            }
+        }
+        best_id.map(|k| (best, k))
+    }
+
+    /// Original index (in the list given to `new`) of BVH triangle `k` returned by `nearest`.
+    pub fn original_id(&self, k: u32) -> u32 {
+        self.ids[k as usize]
+    }
+
+    /// Generalized winding number at `p`: 1 inside a closed outward-oriented surface, 0 outside,
+    /// fractional near holes; exact near `p`, dipole-approximated for far clusters.
+    pub fn winding_number(&self, p: DVec3) -> f64 {
+        if self.nodes.is_empty() {
+            return 0.0;
+        }
+        let mut sum = 0.0;
+        let mut stack: [u32; 64] = [0; 64];
+        let mut sp = 1usize;
+        while sp > 0 {
+            sp -= 1;
+            let n = &self.nodes[stack[sp] as usize];
+            let d = n.centre - p;
+            let dist2 = d.length_squared();
+            if dist2 > (BETA * n.radius) * (BETA * n.radius) {
+                sum += d.dot(n.area) / (dist2 * dist2.sqrt());
+                continue;
+            }
+            if n.count > 0 {
+                for k in n.start..n.start + n.count {
+                    let t = &self.tris[k as usize];
+                    sum += solid_angle(p, t[0], t[1], t[2]);
+                }
+                continue;
+            }
+            stack[sp] = n.start;
+            stack[sp + 1] = n.right;
+            sp += 2;
+        }
+        sum / (4.0 * std::f64::consts::PI)
+    }
+}
+
+/// Build the subtree over `ids` (whose first element is triangle slot `offset`); returns its node index.
+fn build(tris: &[[DVec3; 3]], cents: &[DVec3], ids: &mut [u32], offset: usize, nodes: &mut Vec<Node>) -> u32 {
+    let mut lo = DVec3::splat(f64::INFINITY);
+    let mut hi = DVec3::splat(f64::NEG_INFINITY);
+    let mut clo = lo;
+    let mut chi = hi;
+    let mut area = DVec3::ZERO;
+    let mut wsum = 0.0;
+    let mut csum = DVec3::ZERO;
+    for &i in ids.iter() {
+        let t = &tris[i as usize];
+        for v in t {
+            lo = lo.min(*v);
+            hi = hi.max(*v);
+        }
+        let c = cents[i as usize];
+        clo = clo.min(c);
+        chi = chi.max(c);
+        let av = 0.5 * (t[1] - t[0]).cross(t[2] - t[0]);
+        let a = av.length();
+        area += av;
+        wsum += a;
+        csum += c * a;
+    }
+    let centre = if wsum > 0.0 { csum / wsum } else { (lo + hi) * 0.5 };
+    // Farthest bounding-box corner from the centre bounds the distance to any triangle point.
+    let radius = (centre - lo).abs().max((hi - centre).abs()).length();
+    let me = nodes.len();
+    nodes.push(Node { lo, hi, start: offset as u32, count: ids.len() as u32, right: 0, area, centre, radius });
+    if ids.len() <= LEAF {
+        return me as u32;
+    }
+    let ext = chi - clo;
+    let axis = if ext.x >= ext.y && ext.x >= ext.z {
+        0
+    } else if ext.y >= ext.z {
+        1
+    } else {
+        2
+    };
+    let mid = ids.len() / 2;
+    ids.select_nth_unstable_by(mid, |&a, &b| cents[a as usize][axis].total_cmp(&cents[b as usize][axis]));
+    let (l, r) = ids.split_at_mut(mid);
+    let li = build(tris, cents, l, offset, nodes);
+    let ri = build(tris, cents, r, offset + mid, nodes);
+    nodes[me].start = li;
+    nodes[me].count = 0;
+    nodes[me].right = ri;
+    me as u32
+}

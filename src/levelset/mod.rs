@@ -1,0 +1,447 @@
+//! Native narrow-band level sets with OpenVDB conventions: mesh → SDF, CSG, resampling, fog.
+//!
+//! Conventions (as OpenVDB's `tools::meshToVolume`):
+//! * values are signed **world-space** distances, negative inside;
+//! * `background = ext_band × voxel_size` (exterior, inactive);
+//! * band voxels (`-int_band·h < d < ext_band·h`) are active and hold the exact distance from the
+//!   voxel **centre** to the surface;
+//! * interior voxels beyond the band are inactive with value `-int_band × voxel_size`, stored as
+//!   uniform blocks (or chunk tiles), never densely;
+//! * voxel `i` of nimbus is centred at voxel-space `i + 0.5`; the grid has
+//!   `ws_origin = -0.5·voxel_size` so that world = `i·voxel_size`, i.e. nimbus voxel `i` is OpenVDB
+//!   voxel `i` under a plain uniform-scale OpenVDB transform.
+//!
+//! Sign: the generalized winding number `w` (Jacobson et al. 2013) evaluated hierarchically over a
+//! BVH (Barill et al. 2018); a point is inside where `w > 1/2`. This is exact for closed meshes in
+//! any arrangement (nested shells: an inner shell of opposite orientation cancels the outer one,
+//! giving a hollow shell; touching or close parts stay separate). **Open meshes**: a point is inside
+//! where the surface wraps more than half of the sphere of directions around it, i.e. holes are
+//! closed by the `w = 1/2` surface spanning them (the centre of a box with one face removed has
+//! `w = 5/6`: inside). Distances are always to the actual triangles, so across such a spanning
+//! surface (away from the rim) the sign flips without a zero crossing.
+//!
+//! Blocks beyond the band are classified by the winding number at their centre (equivalent to an
+//! interior flood fill for closed meshes, and consistent with the band's signs on open meshes).
+
+mod bvh;
+mod csg;
+mod fog;
+
+pub use bvh::{Bvh, closest_point_on_triangle, solid_angle};
+pub use csg::{CsgOp, csg, difference, intersection, resample, union};
+pub use fog::sdf_to_fog;
+
+use crate::field::sparse::{Block, DenseBlock};
+use crate::field::{Interpolation, Outside, SparseField};
+use crate::geom::Box3i;
+use crate::mapping::{Mapping, MatrixMapping};
+use crate::mesh::TriMesh;
+use glam::{DVec3, IVec3};
+use rayon::prelude::*;
+use rustc_hash::FxHashSet;
+
+/// log2 of the block edge used by level sets (8³ blocks = OpenVDB leaves).
+const BLOG2: u32 = 3;
+/// Voxels per block.
+const BVOX: usize = 512;
+/// Largest distance (voxels) from a block's centre to one of its voxel centres: 3.5·√3, rounded up.
+const BLOCK_RADIUS: f64 = 6.0622;
+/// Largest number of blocks a level set may span (guards against absurd resolutions).
+const MAX_BLOCKS: u64 = 1 << 27;
+
+/// Errors of level-set construction.
+#[derive(Debug, thiserror::Error)]
+pub enum LevelSetError {
+    /// The mesh has no triangles.
+    #[error("mesh has no triangles")]
+    EmptyMesh,
+    /// The mesh has a NaN or infinite coordinate.
+    #[error("mesh has a non-finite vertex coordinate")]
+    NonFinite,
+    /// A parameter is out of range.
+    #[error("invalid level-set parameter: {0}")]
+    InvalidParams(String),
+    /// The grid would need too many blocks.
+    #[error("level set would span {0} blocks (limit {MAX_BLOCKS}); use a larger voxel size")]
+    TooLarge(u64),
+}
+
+/// How the voxel size of a mesh level set is chosen.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum VoxelSizing {
+    /// Voxel edge length in world units.
+    Size(f64),
+    /// Number of voxels along the longest axis of the mesh's bounding box.
+    LongestAxis(u32),
+}
+
+/// Parameters of `mesh_to_level_set`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LevelSetParams {
+    /// Voxel size (world units) or resolution along the mesh's longest axis.
+    pub voxel: VoxelSizing,
+    /// Exterior narrow-band half width (voxels); background = `ext_band × voxel_size`.
+    pub ext_band: f64,
+    /// Interior narrow-band half width (voxels); interior value = `-int_band × voxel_size`.
+    pub int_band: f64,
+}
+
+impl LevelSetParams {
+    /// Parameters with a voxel size (world units) and OpenVDB's default 3-voxel half bands.
+    pub fn with_voxel_size(voxel_size: f64) -> Self {
+        LevelSetParams { voxel: VoxelSizing::Size(voxel_size), ext_band: 3.0, int_band: 3.0 }
+    }
+    /// Parameters with `n` voxels along the longest axis and 3-voxel half bands.
+    pub fn with_resolution(n: u32) -> Self {
+        LevelSetParams { voxel: VoxelSizing::LongestAxis(n), ext_band: 3.0, int_band: 3.0 }
+    }
+    /// The same parameters with other half bands (voxels).
+    pub fn bands(mut self, ext_band: f64, int_band: f64) -> Self {
+        self.ext_band = ext_band;
+        self.int_band = int_band;
+        self
+    }
+}
+
+/// A uniform world ↔ voxel transform: `ws_p = ws_origin + vs_p × voxel_size`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LevelSetGrid {
+    /// Voxel edge length (world units).
+    pub voxel_size: f64,
+    /// World position of voxel-space origin (the corner of voxel 0).
+    pub ws_origin: DVec3,
+}
+
+impl LevelSetGrid {
+    /// Grid with `ws_origin = -0.5·voxel_size`: nimbus voxel `i` is centred at world `i·voxel_size`,
+    /// exactly where OpenVDB voxel `i` is under a uniform-scale transform.
+    pub fn openvdb(voxel_size: f64) -> Self {
+        LevelSetGrid { voxel_size, ws_origin: DVec3::splat(-0.5 * voxel_size) }
+    }
+    /// Continuous voxel-space point of world point `ws_p`.
+    #[inline]
+    pub fn world_to_voxel(&self, ws_p: DVec3) -> DVec3 {
+        (ws_p - self.ws_origin) / self.voxel_size
+    }
+    /// World point of continuous voxel-space point `vs_p`.
+    #[inline]
+    pub fn voxel_to_world(&self, vs_p: DVec3) -> DVec3 {
+        self.ws_origin + vs_p * self.voxel_size
+    }
+    /// World position of the centre of voxel `ijk`.
+    #[inline]
+    pub fn voxel_centre(&self, ijk: IVec3) -> DVec3 {
+        self.voxel_to_world(ijk.as_dvec3() + DVec3::splat(0.5))
+    }
+    /// The voxel whose cell contains world point `ws_p`.
+    pub fn voxel_at(&self, ws_p: DVec3) -> IVec3 {
+        self.world_to_voxel(ws_p).floor().as_ivec3()
+    }
+    /// The same grid as a nimbus `Mapping` whose local space spans `extents`.
+    pub fn mapping(&self, extents: Box3i) -> Mapping {
+        Mapping::Matrix(MatrixMapping::uniform(self.voxel_size, self.ws_origin, extents))
+    }
+    /// True when both grids have the same voxel size and origin (to 1e-9 of a voxel).
+    pub fn same_as(&self, other: &LevelSetGrid) -> bool {
+        let tol = 1e-9 * self.voxel_size.max(other.voxel_size);
+        (self.voxel_size - other.voxel_size).abs() <= 1e-12 * self.voxel_size
+            && (self.ws_origin - other.ws_origin).abs().max_element() <= tol
+    }
+}
+
+/// A narrow-band level set: the field (which also carries the mapping) and its uniform grid.
+#[derive(Clone, Debug)]
+pub struct LevelSet {
+    /// Signed world-space distances; background = exterior value (positive).
+    pub field: SparseField<f32>,
+    /// The world ↔ voxel transform of `field`.
+    pub grid: LevelSetGrid,
+    /// Value of inactive interior voxels (world units, negative).
+    pub interior: f32,
+}
+
+impl LevelSet {
+    /// Exterior value of inactive voxels (world units, positive): the field's background.
+    pub fn background(&self) -> f32 {
+        self.field.background()
+    }
+    /// Voxel edge length (world units).
+    pub fn voxel_size(&self) -> f64 {
+        self.grid.voxel_size
+    }
+    /// Stored signed distance of voxel `ijk` (world units).
+    pub fn value(&self, ijk: IVec3) -> f32 {
+        self.field.value(ijk)
+    }
+    /// Trilinearly interpolated signed distance at world point `ws_p` (world units).
+    pub fn sample_world(&self, ws_p: DVec3) -> f32 {
+        self.field.sample(self.grid.world_to_voxel(ws_p), Interpolation::Trilinear, Outside::Background)
+    }
+    /// Take the field out.
+    pub fn into_field(self) -> SparseField<f32> {
+        self.field
+    }
+    /// Check the narrow-band invariants: active values lie strictly between `interior` and the
+    /// background, inactive values are exactly one of the two; returns the first violation.
+    pub fn validate(&self) -> Result<(), String> {
+        let (bg, int) = (self.background(), self.interior);
+        let check = |ijk: IVec3, v: f32, a: bool| -> Result<(), String> {
+            if a && !(v > int && v < bg) {
+                return Err(format!("active voxel {ijk} has value {v} outside ({int}, {bg})"));
+            }
+            if !a && v != bg && v != int {
+                return Err(format!("inactive voxel {ijk} has value {v}, neither {bg} nor {int}"));
+            }
+            Ok(())
+        };
+        for (bc, b) in self.field.blocks() {
+            match b {
+                Block::Uniform { value, active } => check(bc << BLOG2 as i32, *value, *active)?,
+                Block::Dense(d) => {
+                    for n in 0..d.values.len() {
+                        check(self.field.block_voxel(bc, n), d.values[n], d.is_active(n))?;
+                    }
+                }
+            }
+        }
+        for (bx, v, a) in self.field.chunk_tiles() {
+            check(bx.min, v, a)?;
+        }
+        Ok(())
+    }
+}
+
+/// What a block-evaluation callback returns: signed world-space distances of a block.
+pub(crate) enum BlockSdf {
+    /// The whole block is beyond the band, inside or outside.
+    Far {
+        /// True for interior.
+        inside: bool,
+    },
+    /// One signed distance for every voxel of the block (world units, x fastest).
+    Values(Vec<f64>),
+}
+
+/// Build a level set on `grid` from per-block signed distances (world units) for `coords`
+/// (8³ block coordinates, all inside `window`): values are clamped into the band
+/// `(interior, background)`, band voxels are active, the rest inactive at `background`/`interior`.
+pub(crate) fn assemble<F>(grid: LevelSetGrid, background: f32, interior: f32, window: Box3i, coords: &[IVec3], f: F) -> LevelSet
+where
+    F: Fn(IVec3) -> BlockSdf + Sync,
+{
+    let mut results: Vec<(IVec3, Block<f32>)> = coords
+        .par_iter()
+        .filter_map(|&bc| {
+            let block = match f(bc) {
+                BlockSdf::Far { inside: true } => Block::Uniform { value: interior, active: false },
+                BlockSdf::Far { inside: false } => return None,
+                BlockSdf::Values(vals) => {
+                    let mut d = DenseBlock { values: vec![0.0f32; BVOX].into(), active: vec![0u64; BVOX / 64].into() };
+                    for (n, &v) in vals.iter().enumerate() {
+                        let v32 = v as f32;
+                        if v32 < background && v32 > interior {
+                            d.values[n] = v32;
+                            d.set_active(n, true);
+                        } else {
+                            d.values[n] = if v < 0.0 { interior } else { background };
+                        }
+                    }
+                    match d.as_uniform() {
+                        Some((v, false)) if v == background => return None,
+                        Some((value, active)) => Block::Uniform { value, active },
+                        None => Block::Dense(d),
+                    }
+                }
+            };
+            Some((bc, block))
+        })
+        .collect();
+    results.sort_by_key(|(bc, _)| (bc.z, bc.y, bc.x));
+    let mut field = SparseField::new(window, window, background);
+    field.set_mapping(grid.mapping(window));
+    // Chunks (16³ blocks) that are wholly interior become one chunk tile.
+    let mut per_chunk: rustc_hash::FxHashMap<IVec3, u32> = Default::default();
+    for (bc, b) in &results {
+        if matches!(b, Block::Uniform { active: false, value } if *value == interior) {
+            *per_chunk.entry(*bc >> 4).or_insert(0) += 1;
+        }
+    }
+    let full: FxHashSet<IVec3> = per_chunk.into_iter().filter(|&(_, n)| n == 4096).map(|(c, _)| c).collect();
+    for cc in &full {
+        let cv = 8 << 4;
+        field.fill_box(Box3i::new(*cc * cv, *cc * cv + IVec3::splat(cv - 1)), interior, false);
+    }
+    for (bc, b) in results {
+        if !full.contains(&(bc >> 4)) {
+            field.set_block(bc, b);
+        }
+    }
+    LevelSet { field, grid, interior }
+}
+
+/// Voxel coordinate of offset `n` inside 8³ block `bc`.
+#[inline]
+pub(crate) fn block_voxel(bc: IVec3, n: usize) -> IVec3 {
+    (bc << BLOG2 as i32) + IVec3::new((n & 7) as i32, ((n >> 3) & 7) as i32, (n >> 6) as i32)
+}
+
+/// Unsigned distance (world units) from `p` to triangle `abc`.
+pub fn point_triangle_distance(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> f64 {
+    (p - closest_point_on_triangle(p, a, b, c)).length()
+}
+
+/// Exact unsigned distance (world units) from `p` to the mesh by brute force (for tests/checks).
+pub fn mesh_distance_brute_force(mesh: &TriMesh, p: DVec3) -> f64 {
+    (0..mesh.face_count())
+        .map(|t| {
+            let [a, b, c] = mesh.triangle(t);
+            point_triangle_distance(p, a, b, c)
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Generalized winding number of the mesh at world point `p` (exact sum over all triangles).
+pub fn winding_number_brute_force(mesh: &TriMesh, p: DVec3) -> f64 {
+    (0..mesh.face_count())
+        .map(|t| {
+            let [a, b, c] = mesh.triangle(t);
+            solid_angle(p, a, b, c)
+        })
+        .sum::<f64>()
+        / (4.0 * std::f64::consts::PI)
+}
+
+/// Voxel box (inclusive) of the voxels whose centres lie in the voxel-space box `[lo, hi]`.
+fn centre_box(lo: DVec3, hi: DVec3) -> Box3i {
+    Box3i::new((lo - DVec3::splat(0.5)).ceil().as_ivec3(), (hi - DVec3::splat(0.5)).floor().as_ivec3())
+}
+
+fn check_bands(ext: f64, int: f64) -> Result<(), LevelSetError> {
+    if !(ext.is_finite() && ext > 0.0 && int.is_finite() && int > 0.0) {
+        return Err(LevelSetError::InvalidParams(format!("bands must be positive and finite (ext {ext}, int {int})")));
+    }
+    Ok(())
+}
+
+fn check_block_count(b: &Box3i) -> Result<(), LevelSetError> {
+    let n = b.volume();
+    if n > MAX_BLOCKS { Err(LevelSetError::TooLarge(n)) } else { Ok(()) }
+}
+
+/// Convert a triangle mesh (world units) to a narrow-band signed distance level set.
+///
+/// Distances are exact Euclidean distances from voxel centres to the nearest triangle (BVH, in
+/// parallel); signs come from the generalized winding number (`w > 1/2` = inside, see the module
+/// docs for open meshes). Only blocks within the band of some triangle are allocated densely.
+pub fn mesh_to_level_set(mesh: &TriMesh, params: &LevelSetParams) -> Result<LevelSet, LevelSetError> {
+    check_bands(params.ext_band, params.int_band)?;
+    let (lo, hi) = mesh.bounds().ok_or(LevelSetError::EmptyMesh)?;
+    if !(lo.is_finite() && hi.is_finite()) {
+        return Err(LevelSetError::NonFinite);
+    }
+    let h = match params.voxel {
+        VoxelSizing::Size(h) => h,
+        VoxelSizing::LongestAxis(n) => {
+            if n == 0 {
+                return Err(LevelSetError::InvalidParams("resolution must be at least 1".into()));
+            }
+            (hi - lo).max_element() / n as f64
+        }
+    };
+    if !(h.is_finite() && h > 0.0) {
+        return Err(LevelSetError::InvalidParams(format!("voxel size {h} must be positive (flat mesh?)")));
+    }
+    let grid = LevelSetGrid::openvdb(h);
+    let band = params.ext_band.max(params.int_band);
+    let vlo = grid.world_to_voxel(lo);
+    let vhi = grid.world_to_voxel(hi);
+    let all = centre_box(vlo - DVec3::splat(band), vhi + DVec3::splat(band));
+    let all_blocks = Box3i::new(all.min >> BLOG2 as i32, all.max >> BLOG2 as i32);
+    check_block_count(&all_blocks)?;
+
+    let tris: Vec<[DVec3; 3]> = (0..mesh.face_count()).map(|t| mesh.triangle(t).map(|p| grid.world_to_voxel(p))).collect();
+    // Candidate blocks: those touched by some triangle's bounding box dilated by the band.
+    let cand: FxHashSet<IVec3> = tris
+        .par_iter()
+        .fold(FxHashSet::default, |mut set: FxHashSet<IVec3>, t| {
+            let tlo = t[0].min(t[1]).min(t[2]) - DVec3::splat(band);
+            let thi = t[0].max(t[1]).max(t[2]) + DVec3::splat(band);
+            let vb = centre_box(tlo, thi);
+            if !vb.is_empty() {
+                for bc in Box3i::new(vb.min >> BLOG2 as i32, vb.max >> BLOG2 as i32).iter() {
+                    set.insert(bc);
+                }
+            }
+            set
+        })
+        .reduce(FxHashSet::default, |mut a, b| {
+            if a.len() < b.len() {
+                return b.into_iter().chain(a).collect();
+            }
+            a.extend(b);
+            a
+        });
+    let bvh = Bvh::new(tris);
+    let coords: Vec<IVec3> = all_blocks.iter().collect();
+    let window = Box3i::new(all_blocks.min << BLOG2 as i32, (all_blocks.max << BLOG2 as i32) + IVec3::splat(7));
+    let (ext_w, int_w) = (params.ext_band * h, params.int_band * h);
+    let band2 = band * band;
+    let far2 = (band + BLOCK_RADIUS) * (band + BLOCK_RADIUS);
+    Ok(assemble(grid, ext_w as f32, -(int_w as f32), window, &coords, |bc| {
+        let centre = (bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0);
+        if !cand.contains(&bc) || bvh.nearest(centre, far2, None).is_none() {
+            return BlockSdf::Far { inside: bvh.winding_number(centre) > 0.5 };
+        }
+        let mut vals = vec![0.0f64; BVOX];
+        let mut hint = None;
+        for (n, v) in vals.iter_mut().enumerate() {
+            let p = block_voxel(bc, n).as_dvec3() + DVec3::splat(0.5);
+            let d = match bvh.nearest(p, band2, hint) {
+                Some((d2, k)) => {
+                    hint = Some(k);
+                    d2.sqrt() * h
+                }
+                None => f64::INFINITY,
+            };
+            *v = if bvh.winding_number(p) > 0.5 { -d } else { d };
+        }
+        BlockSdf::Values(vals)
+    }))
+}
+
+/// Narrow-band level set of an analytic signed distance function `sdf` (world → world units,
+/// negative inside, exact or at least 1-Lipschitz) whose surface lies in the world box `[lo, hi]`.
+pub fn level_set_from_sdf<F>(
+    grid: LevelSetGrid,
+    lo: DVec3,
+    hi: DVec3,
+    ext_band: f64,
+    int_band: f64,
+    sdf: F,
+) -> Result<LevelSet, LevelSetError>
+where
+    F: Fn(DVec3) -> f64 + Sync,
+{
+    check_bands(ext_band, int_band)?;
+    let h = grid.voxel_size;
+    let band = ext_band.max(int_band);
+    let all = centre_box(grid.world_to_voxel(lo) - DVec3::splat(band), grid.world_to_voxel(hi) + DVec3::splat(band));
+    let all_blocks = Box3i::new(all.min >> BLOG2 as i32, all.max >> BLOG2 as i32);
+    check_block_count(&all_blocks)?;
+    let coords: Vec<IVec3> = all_blocks.iter().collect();
+    let window = Box3i::new(all_blocks.min << BLOG2 as i32, (all_blocks.max << BLOG2 as i32) + IVec3::splat(7));
+    Ok(assemble(grid, (ext_band * h) as f32, -((int_band * h) as f32), window, &coords, |bc| {
+        let centre = grid.voxel_to_world((bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0));
+        let s = sdf(centre);
+        if s.abs() >= (band + BLOCK_RADIUS) * h {
+            return BlockSdf::Far { inside: s < 0.0 };
+        }
+        BlockSdf::Values((0..BVOX).map(|n| sdf(grid.voxel_centre(block_voxel(bc, n)))).collect())
+    }))
+}
+
+/// Narrow-band level set of a sphere (world centre and radius) on `grid`.
+pub fn sphere_level_set(grid: LevelSetGrid, centre: DVec3, radius: f64, ext_band: f64, int_band: f64) -> Result<LevelSet, LevelSetError> {
+    let r = DVec3::splat(radius);
+    level_set_from_sdf(grid, centre - r, centre + r, ext_band, int_band, |p| (p - centre).length() - radius)
+}

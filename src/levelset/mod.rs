@@ -386,28 +386,73 @@ pub fn mesh_to_level_set(mesh: &TriMesh, params: &LevelSetParams) -> Result<Leve
     let window = Box3i::new(all_blocks.min << BLOG2 as i32, (all_blocks.max << BLOG2 as i32) + IVec3::splat(7));
     let (ext_w, int_w) = (params.ext_band * h, params.int_band * h);
     let band2 = band * band;
+    // Sign propagation between neighbouring voxels is exact only for closed meshes (and needs the
+    // band to reach beyond one voxel, so that voxels without a distance are more than 1 away).
+    let closed = band > 1.0 && mesh.boundary_edge_count() == 0;
     let far2 = (band + BLOCK_RADIUS) * (band + BLOCK_RADIUS);
     Ok(assemble(grid, ext_w as f32, -(int_w as f32), window, &coords, |bc| {
         let centre = (bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0);
         if !cand.contains(&bc) || bvh.nearest(centre, far2, None).is_none() {
             return BlockSdf::Far { inside: bvh.winding_number(centre) > 0.5 };
         }
-        let mut vals = vec![0.0f64; BVOX];
+        // Unsigned distances (voxel units; infinite beyond the band).
+        let mut dist = [f64::INFINITY; BVOX];
         let mut hint = None;
-        for (n, v) in vals.iter_mut().enumerate() {
+        for (n, d) in dist.iter_mut().enumerate() {
             let p = block_voxel(bc, n).as_dvec3() + DVec3::splat(0.5);
-            let d = match bvh.nearest(p, band2, hint) {
-                Some((d2, k)) => {
-                    hint = Some(k);
-                    d2.sqrt() * h
-                }
-                None => f64::INFINITY,
-            };
-            *v = if bvh.winding_number(p) > 0.5 { -d } else { d };
+            if let Some((d2, k)) = bvh.nearest(p, band2, hint) {
+                hint = Some(k);
+                *d = d2.sqrt();
+            }
         }
-        BlockSdf::Values(vals)
+        let inside = block_signs(bc, &dist, closed, |p| bvh.winding_number(p) > 0.5);
+        BlockSdf::Values((0..BVOX).map(|n| if inside[n] { -dist[n] * h } else { dist[n] * h }).collect())
     }))
 }
+
+/// Inside/outside of the voxels of block `bc` given their unsigned distances `dist` (voxel units).
+///
+/// For a closed mesh the winding number is constant between crossings of the surface, so two
+/// neighbouring voxels share their sign when either is more than one voxel from the surface; the
+/// sign is then evaluated once per connected group. Otherwise every voxel is evaluated.
+fn block_signs(bc: IVec3, dist: &[f64; BVOX], closed: bool, inside_at: impl Fn(DVec3) -> bool) -> [bool; BVOX] {
+    let centre = |n: usize| block_voxel(bc, n).as_dvec3() + DVec3::splat(0.5);
+    let mut inside = [false; BVOX];
+    if !closed {
+        for (n, s) in inside.iter_mut().enumerate() {
+            *s = inside_at(centre(n));
+        }
+        return inside;
+    }
+    let mut known = [false; BVOX];
+    let mut queue: Vec<usize> = Vec::with_capacity(BVOX);
+    for seed in 0..BVOX {
+        if known[seed] {
+            continue;
+        }
+        let s = inside_at(centre(seed));
+        known[seed] = true;
+        inside[seed] = s;
+        queue.push(seed);
+        while let Some(p) = queue.pop() {
+            let (x, y, z) = (p & 7, (p >> 3) & 7, p >> 6);
+            let mut visit = |q: usize| {
+                if !known[q] && (dist[p] > 1.0 + 1e-9 || dist[q] > 1.0 + 1e-9) {
+                    known[q] = true;
+                    inside[q] = s;
+                    queue.push(q);
+                }
+            };
+            if x > 0 { visit(p - 1); }
+            if x < 7 { visit(p + 1); }
+            if y > 0 { visit(p - 8); }
+            if y < 7 { visit(p + 8); }
+            if z > 0 { visit(p - 64); }
+            if z < 7 { visit(p + 64); }
+        }
+    }
+    inside
+    }
 
 /// Narrow-band level set of an analytic signed distance function `sdf` (world → world units,
 /// negative inside, exact or at least 1-Lipschitz) whose surface lies in the world box `[lo, hi]`.

@@ -428,6 +428,9 @@ fn fog_is_zero_outside_one_inside_and_monotonic_along_a_radius() {
     let centre = g.voxel_at(CA);
     assert_eq!(fog.value(centre), 1.0);
     assert!(fog.is_active(centre));
+    // The interior beyond the band stays sparse: uniform active blocks of 1.
+    assert!(matches!(ls.field.block(centre >> 3), Some(Block::Uniform { .. })));
+    assert!(matches!(fog.block(centre >> 3), Some(Block::Uniform { value, active: true }) if value == 1.0));
     let mut prev = f32::INFINITY;
     let mut ramp = 0;
     for x in 0..30 {
@@ -462,4 +465,25 @@ fn fog_is_zero_outside_one_inside_and_monotonic_along_a_radius() {
     assert_eq!(wide.value(band_voxel), fog.value(band_voxel));
     assert!((narrow.value(band_voxel) - ls.value(band_voxel) / -0.5).abs() < 1e-6);
     assert_eq!(narrow.value(centre), 1.0);
+}
+
+#[test]
+fn conversion_does_not_depend_on_the_thread_count() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/data/bunny.obj");
+    let mut mesh = load_obj(path, &ObjOptions::default()).unwrap().mesh;
+    // Open it (drop a few triangles) so that the per-voxel winding path runs too.
+    mesh.triangles.truncate(mesh.triangles.len() - 40);
+    let params = LevelSetParams::with_resolution(24);
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let a = one.install(|| mesh_to_level_set(&mesh, &params).unwrap());
+    let b = mesh_to_level_set(&mesh, &params).unwrap();
+    assert_eq!(a.field.data_window(), b.field.data_window());
+    let mut negative = 0;
+    for ijk in a.field.data_window().iter() {
+        assert_eq!(a.value(ijk).to_bits(), b.value(ijk).to_bits(), "{ijk}");
+        assert_eq!(a.field.is_active(ijk), b.field.is_active(ijk), "{ijk}");
+        negative += (a.value(ijk) < 0.0) as usize;
+    }
+    assert!(negative > 100, "{negative}");
+    a.validate().unwrap();
 }

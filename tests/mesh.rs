@@ -171,6 +171,8 @@ fn bunny_loads_with_its_counts() {
     let size = hi - lo;
     assert!(size.min_element() > 5.0 && size.max_element() < 30.0, "{size}");
     assert!(m.mesh.signed_volume() > 0.0, "bunny should be outward oriented");
+    // This version of the bunny is closed (its base holes were filled).
+    assert_eq!(m.mesh.boundary_edge_count(), 0);
 }
 
 #[test]

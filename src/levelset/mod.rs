@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! Native narrow-band level sets with OpenVDB conventions: mesh → SDF, CSG, resampling, fog.
 //!
 //! Conventions (as OpenVDB's `tools::meshToVolume`):

@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! Triangle meshes: OBJ loading (via `tobj`) with typed, line-numbered errors, and test shapes.
 //!
 //! Positions are kept in f64 in the mesh's own (world) units. Triangles are counter-clockwise seen

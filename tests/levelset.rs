@@ -323,7 +323,10 @@ fn check_csg(res: &LevelSet, expected: impl Fn(DVec3) -> f64, tol: f64) -> usize
 const CA: DVec3 = DVec3::new(0.0, 0.0, 0.0);
 const CB: DVec3 = DVec3::new(3.7, 0.4, -0.3);
 
-fn ops() -> [(CsgOp, fn(f64, f64) -> f64); 3] {
+/// The reference combination of two signed distances.
+type Combine = fn(f64, f64) -> f64;
+
+fn ops() -> [(CsgOp, Combine); 3] {
     [(CsgOp::Union, |a, b| a.min(b)), (CsgOp::Intersection, |a, b| a.max(b)), (CsgOp::Difference, |a, b| a.max(-b))]
 }
 

@@ -23,6 +23,9 @@
 //!
 //! Blocks beyond the band are classified by the winding number at their centre (equivalent to an
 //! interior flood fill for closed meshes, and consistent with the band's signs on open meshes).
+//! On closed meshes (no boundary edges) the sign inside a band block is evaluated once per group of
+//! voxels connected through voxels more than one voxel from the surface (the winding number cannot
+//! change between them); on open meshes every voxel is evaluated.
 
 mod bvh;
 mod csg;

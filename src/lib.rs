@@ -13,3 +13,5 @@ pub mod mapping;
 pub mod output;
 pub mod progress;
 pub mod value;
+pub mod levelset;
+pub mod mesh;

@@ -9,3 +9,4 @@ pub mod field;
 pub mod geom;
 pub mod mapping;
 pub mod value;
+pub mod vdb;

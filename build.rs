@@ -1,0 +1,129 @@
+//! Builds the OpenVDB shim (`ffi/nimbus_vdb.cpp`) and generates its Rust bindings.
+//!
+//! Needs OpenVDB's headers and library, Boost headers, TBB, Imath, pkg-config and libclang.
+
+use std::env;
+use std::path::{Path, PathBuf};
+
+const DEBIAN_PACKAGES: &str = "libopenvdb-dev libboost-dev libtbb-dev libimath-dev libclang-dev pkg-config";
+const HEADER: &str = "ffi/nimbus_vdb.h";
+const SOURCE: &str = "ffi/nimbus_vdb.cpp";
+
+fn missing(what: &str) -> ! {
+    panic!(
+        "\n\nnimbus cannot build its OpenVDB bridge: {what}.\n\
+         On Debian/Ubuntu install the build dependencies with:\n\n    \
+         apt-get install {DEBIAN_PACKAGES}\n\n"
+    );
+}
+
+/// Include directories of a pkg-config package (links it too); stops with install advice.
+fn probe(name: &str) -> pkg_config::Library {
+    pkg_config::Config::new()
+        .cargo_metadata(true)
+        .probe(name)
+        .unwrap_or_else(|e| missing(&format!("pkg-config cannot find `{name}` ({e})")))
+}
+
+/// Whether `rel` exists under one of the include directories or /usr/include.
+fn header_exists(rel: &str, include_dirs: &[PathBuf]) -> bool {
+    include_dirs
+        .iter()
+        .map(PathBuf::as_path)
+        .chain([Path::new("/usr/include"), Path::new("/usr/local/include")])
+        .any(|d| d.join(rel).is_file())
+}
+
+fn main() {
+    println!("cargo:rerun-if-changed={HEADER}");
+    println!("cargo:rerun-if-changed={SOURCE}");
+    println!("cargo:rerun-if-changed=build.rs");
+
+    let tbb = probe("tbb");
+    let imath = probe("Imath");
+    let mut include_dirs: Vec<PathBuf> = Vec::new();
+    include_dirs.extend(tbb.include_paths.iter().cloned());
+    include_dirs.extend(imath.include_paths.iter().cloned());
+
+    if !header_exists("openvdb/openvdb.h", &include_dirs) {
+        missing("the OpenVDB headers (openvdb/openvdb.h) are not installed");
+    }
+    if !header_exists("boost/version.hpp", &include_dirs) {
+        missing("the Boost headers (boost/version.hpp) are not installed");
+    }
+    if let Err(e) = clang_sys_available() {
+        missing(&format!("libclang cannot be loaded ({e})"));
+    }
+
+    let mut build = cc::Build::new();
+    build
+        .cpp(true)
+        .std("c++17")
+        .file(SOURCE)
+        .include("ffi")
+        .pic(true)
+        .warnings(true)
+        .extra_warnings(true)
+        // OpenVDB's templates are far too slow unoptimized, also in debug builds.
+        .opt_level(2)
+        .debug(false);
+    for dir in &include_dirs {
+        build.include(dir);
+    }
+    build.compile("nimbus_vdb");
+
+    // OpenVDB has no pkg-config file on Debian; tbb and Imath were linked by `probe`.
+    println!("cargo:rustc-link-lib=openvdb");
+    println!("cargo:rustc-link-lib=stdc++");
+
+    let out = PathBuf::from(env::var("OUT_DIR").expect("OUT_DIR is set by cargo"));
+    bindgen::Builder::default()
+        .header(HEADER)
+        .rust_edition(bindgen::RustEdition::Edition2024)
+        .allowlist_function("nvdb_.*")
+        .allowlist_type("nvdb_.*")
+        .allowlist_var("NVDB_.*")
+        .default_enum_style(bindgen::EnumVariation::Consts)
+        .prepend_enum_name(false)
+        .derive_default(true)
+        .layout_tests(false)
+        .generate()
+        .unwrap_or_else(|e| missing(&format!("bindgen failed on {HEADER} ({e})")))
+        .write_to_file(out.join("nimbus_vdb_sys.rs"))
+        .expect("cannot write the generated bindings to OUT_DIR");
+}
+
+/// Look for libclang where bindgen (via clang-sys) looks, so a missing libclang gets the
+/// install advice instead of a bare panic from deep inside bindgen.
+fn clang_sys_available() -> Result<(), String> {
+    if env::var_os("LIBCLANG_PATH").is_some() {
+        return Ok(());
+    }
+    let has_libclang = |dir: &Path| {
+        std::fs::read_dir(dir).map_or(false, |entries| {
+            entries.flatten().any(|e| {
+                let name = e.file_name();
+                let name = name.to_string_lossy();
+                name.starts_with("libclang") && name.contains(".so")
+            })
+        })
+    };
+    let mut dirs: Vec<PathBuf> = ["/usr/lib/x86_64-linux-gnu", "/usr/lib/aarch64-linux-gnu", "/usr/lib", "/usr/local/lib"]
+        .iter()
+        .map(PathBuf::from)
+        .collect();
+    // Debian keeps libclang under /usr/lib/llvm-N/lib.
+    if let Ok(entries) = std::fs::read_dir("/usr/lib") {
+        dirs.extend(
+            entries
+                .flatten()
+                .filter(|e| e.file_name().to_string_lossy().starts_with("llvm-"))
+                .map(|e| e.path().join("lib")),
+        );
+    }
+    if dirs.iter().any(|d| has_libclang(d)) {
+        Ok(())
+    } else {
+        Err("no libclang shared library found (set LIBCLANG_PATH to its directory)".into())
+    }
+}

@@ -1,0 +1,1103 @@
+// nimbus_vdb.cpp: implementation of the C interface declared in nimbus_vdb.h.
+//
+// Layout: the exported entry points come first; every one of them is noexcept and runs its
+// body through guard(), which turns every C++ exception into an nvdb_status. The internals
+// (handle types, error plumbing, type dispatch, leaf transposition, transform conversion) are
+// in the anonymous namespace below the entry points, announced by forward declarations.
+
+#include "nimbus_vdb.h"
+
+#include <openvdb/openvdb.h>
+#include <openvdb/io/File.h>
+#include <openvdb/io/Stream.h>
+#include <openvdb/math/Maps.h>
+#include <openvdb/math/Transform.h>
+#include <openvdb/tools/Interpolation.h>
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <sys/stat.h>
+
+#include <cerrno>
+#include <cstdarg>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <ios>
+#include <memory>
+#include <new>
+#include <string>
+#include <vector>
+
+// ---------------------------------------------------------------------------------------------
+// Handle types (complete definitions of the opaque structs)
+// ---------------------------------------------------------------------------------------------
+
+namespace {
+struct MetaEntry {
+    std::string name;
+    int32_t kind = 0;
+    std::string str;
+    int64_t ints[3] = {0, 0, 0};
+    double reals[3] = {0.0, 0.0, 0.0};
+};
+} // namespace
+
+struct nvdb_grid {
+    openvdb::GridBase::Ptr grid;
+    std::string name;
+    std::string value_type;
+    std::string vector_type;
+    std::vector<MetaEntry> meta;
+};
+
+struct nvdb_grid_set {
+    std::vector<nvdb_grid*> grids;
+    ~nvdb_grid_set()
+    {
+        for (nvdb_grid* g : grids) delete g;
+    }
+};
+
+// ---------------------------------------------------------------------------------------------
+// Internals used by the entry points (defined further down)
+// ---------------------------------------------------------------------------------------------
+
+namespace {
+
+/// An error raised deliberately by the shim, carrying its status code.
+struct Failure {
+    nvdb_code code;
+    int32_t detail;
+    std::string message;
+};
+
+[[noreturn]] void raise(nvdb_code code, int32_t detail, const char* fmt, ...);
+
+/// Run `body`, turning every exception into a status. `io_code` is the code reported for
+/// openvdb::IoError and std::ios_base::failure; `what` and `path` prefix the message.
+template<typename Body>
+int guard(nvdb_status* status, nvdb_code io_code, const char* what, const char* path,
+          Body&& body) noexcept;
+
+int report(nvdb_status* status, nvdb_code code, int32_t detail, const char* fmt, ...) noexcept;
+
+void check_vdb_file(const char* path);
+openvdb::GridPtrVecPtr read_all_grids(const char* path);
+nvdb_grid* make_handle(const openvdb::GridBase::Ptr& grid);
+const char* safe(const char* s);
+
+void fill_info(const nvdb_grid& h, nvdb_grid_info* info);
+void export_transform(const openvdb::math::Transform& xf, nvdb_transform* out);
+openvdb::math::Transform::Ptr import_transform(const nvdb_transform& in);
+void apply_desc(openvdb::GridBase& grid, const nvdb_grid_desc& desc);
+
+template<typename Fn> void with_typed_grid(const nvdb_grid& h, Fn&& fn);
+
+template<typename GridT>
+void copy_leaves(const GridT& grid, size_t leaf_count, int32_t* origins, float* values,
+                 uint64_t* masks);
+template<typename GridT>
+void copy_tiles(const GridT& grid, size_t tile_count, int32_t* origins, int32_t* dims,
+                float* values, uint8_t* active);
+template<typename GridT>
+openvdb::GridBase::Ptr build_grid(const nvdb_grid_desc& desc, size_t leaf_count,
+                                  const int32_t* leaf_origins, const float* leaf_values,
+                                  const uint64_t* leaf_masks, size_t tile_count,
+                                  const int32_t* tile_origins, const int32_t* tile_dims,
+                                  const float* tile_values, const uint8_t* tile_active);
+
+void require(bool ok, const char* what);
+
+/// Component access for the two value types that cross the API.
+template<typename V> struct Comp;
+template<> struct Comp<float> {
+    static constexpr int N = 1;
+    static float get(const float& v, int) { return v; }
+    static void set(float& v, int, float x) { v = x; }
+};
+template<> struct Comp<openvdb::Vec3s> {
+    static constexpr int N = 3;
+    static float get(const openvdb::Vec3s& v, int c) { return v[c]; }
+    static void set(openvdb::Vec3s& v, int c, float x) { v[c] = x; }
+};
+
+} // namespace
+
+// ---------------------------------------------------------------------------------------------
+// Entry points
+// ---------------------------------------------------------------------------------------------
+
+extern "C" {
+
+int nvdb_initialize(nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "initialize", "", [] { openvdb::initialize(); });
+}
+
+int nvdb_has_blosc(void) noexcept
+{
+    try {
+        return openvdb::io::Archive::hasBloscCompression() ? 1 : 0;
+    } catch (...) {
+        return 0;
+    }
+}
+
+int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_CORRUPT, "cannot list VDB file", path, [&] {
+        require(path && out, "path and out must not be NULL");
+        *out = nullptr;
+        check_vdb_file(path);
+        openvdb::io::File file(path);
+        file.open(/*delayLoad=*/false);
+        openvdb::GridPtrVecPtr grids = file.readAllGridMetadata();
+        file.close();
+        auto set = std::make_unique<nvdb_grid_set>();
+        for (const auto& g : *grids) set->grids.push_back(make_handle(g));
+        *out = set.release();
+    });
+}
+
+int nvdb_file_read(const char* path, const char* const* names, size_t name_count,
+                   nvdb_grid_set** out, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_CORRUPT, "cannot read VDB file", path, [&] {
+        require(path && out, "path and out must not be NULL");
+        require(names || name_count == 0, "names is NULL but name_count > 0");
+        *out = nullptr;
+        check_vdb_file(path);
+        openvdb::GridPtrVecPtr grids = read_all_grids(path);
+        auto set = std::make_unique<nvdb_grid_set>();
+        if (!names) {
+            for (const auto& g : *grids) set->grids.push_back(make_handle(g));
+        } else {
+            for (size_t i = 0; i < name_count; ++i) {
+                const std::string wanted = safe(names[i]);
+                openvdb::GridBase::Ptr found;
+                for (const auto& g : *grids) {
+                    if (g && g->getName() == wanted) { found = g; break; }
+                }
+                if (!found) {
+                    raise(NVDB_ERR_NO_SUCH_GRID, int32_t(i), "no grid named '%s' in '%s'",
+                          wanted.c_str(), path);
+                }
+                set->grids.push_back(make_handle(found));
+            }
+        }
+        *out = set.release();
+    });
+}
+
+int nvdb_file_write(const char* path, const nvdb_grid* const* grids, size_t count,
+                    int32_t compression, int32_t half, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_WRITE, "cannot write VDB file", path, [&] {
+        require(path != nullptr, "path must not be NULL");
+        require(grids || count == 0, "grids is NULL but count > 0");
+        uint32_t flags = openvdb::io::COMPRESS_NONE;
+        switch (compression) {
+        case NVDB_COMPRESS_NONE: break;
+        case NVDB_COMPRESS_ZIP:
+            flags = openvdb::io::COMPRESS_ZIP | openvdb::io::COMPRESS_ACTIVE_MASK;
+            break;
+        case NVDB_COMPRESS_BLOSC:
+            if (!openvdb::io::Archive::hasBloscCompression()) {
+                raise(NVDB_ERR_NO_BLOSC, -1,
+                      "cannot write '%s': this OpenVDB build has no blosc compression", path);
+            }
+            flags = openvdb::io::COMPRESS_BLOSC | openvdb::io::COMPRESS_ACTIVE_MASK;
+            break;
+        default:
+            raise(NVDB_ERR_INVALID_ARGUMENT, -1, "unknown compression code %d", int(compression));
+        }
+        openvdb::GridCPtrVec out;
+        for (size_t i = 0; i < count; ++i) {
+            require(grids[i] && grids[i]->grid, "grid handle must not be NULL");
+            // A shallow copy shares the tree but owns its metadata, so the half-float flag
+            // does not leak into the caller's grid.
+            openvdb::GridBase::Ptr copy = grids[i]->grid->copyGrid();
+            copy->setSaveFloatAsHalf(half != 0);
+            out.push_back(copy);
+        }
+        openvdb::io::File file(path);
+        file.setCompression(flags);
+        file.write(out);
+        file.close();
+    });
+}
+
+size_t nvdb_grid_set_len(const nvdb_grid_set* set) noexcept
+{
+    return set ? set->grids.size() : 0;
+}
+
+nvdb_grid* nvdb_grid_set_take(nvdb_grid_set* set, size_t index) noexcept
+{
+    if (!set || index >= set->grids.size()) return nullptr;
+    nvdb_grid* g = set->grids[index];
+    set->grids[index] = nullptr;
+    return g;
+}
+
+void nvdb_grid_set_free(nvdb_grid_set* set) noexcept
+{
+    delete set;
+}
+
+void nvdb_grid_free(nvdb_grid* grid) noexcept
+{
+    delete grid;
+}
+
+int nvdb_grid_get_info(const nvdb_grid* grid, nvdb_grid_info* info, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "grid info", "", [&] {
+        require(grid && grid->grid && info, "grid and info must not be NULL");
+        fill_info(*grid, info);
+    });
+}
+
+int nvdb_grid_get_meta(const nvdb_grid* grid, size_t index, nvdb_meta* out,
+                       nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "grid metadata", "", [&] {
+        require(grid && out, "grid and out must not be NULL");
+        if (index >= grid->meta.size()) {
+            raise(NVDB_ERR_INVALID_ARGUMENT, -1, "metadata index %zu out of range (%zu entries)",
+                  index, grid->meta.size());
+        }
+        const MetaEntry& m = grid->meta[index];
+        out->name = m.name.c_str();
+        out->kind = m.kind;
+        out->str = m.str.c_str();
+        out->str_len = m.str.size();
+        for (int i = 0; i < 3; ++i) {
+            out->ints[i] = m.ints[i];
+            out->reals[i] = m.reals[i];
+        }
+    });
+}
+
+int nvdb_grid_get_transform(const nvdb_grid* grid, nvdb_transform* out,
+                            nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "grid transform", "", [&] {
+        require(grid && grid->grid && out, "grid and out must not be NULL");
+        export_transform(grid->grid->constTransform(), out);
+    });
+}
+
+int nvdb_grid_copy_leaves(const nvdb_grid* grid, size_t leaf_count, int32_t* origins,
+                          float* values, uint64_t* masks, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "copy leaves", "", [&] {
+        require(grid && grid->grid, "grid must not be NULL");
+        require(leaf_count == 0 || (origins && values && masks), "leaf buffers must not be NULL");
+        with_typed_grid(*grid, [&](const auto& g) {
+            copy_leaves(g, leaf_count, origins, values, masks);
+        });
+    });
+}
+
+int nvdb_grid_copy_tiles(const nvdb_grid* grid, size_t tile_count, int32_t* origins,
+                         int32_t* dims, float* values, uint8_t* active,
+                         nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "copy tiles", "", [&] {
+        require(grid && grid->grid, "grid must not be NULL");
+        require(tile_count == 0 || (origins && dims && values && active),
+                "tile buffers must not be NULL");
+        with_typed_grid(*grid, [&](const auto& g) {
+            copy_tiles(g, tile_count, origins, dims, values, active);
+        });
+    });
+}
+
+int nvdb_grid_create(const nvdb_grid_desc* desc, size_t leaf_count, const int32_t* leaf_origins,
+                     const float* leaf_values, const uint64_t* leaf_masks, size_t tile_count,
+                     const int32_t* tile_origins, const int32_t* tile_dims,
+                     const float* tile_values, const uint8_t* tile_active, nvdb_grid** out,
+                     nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "create grid", "", [&] {
+        require(desc && out, "desc and out must not be NULL");
+        *out = nullptr;
+        require(leaf_count == 0 || (leaf_origins && leaf_values && leaf_masks),
+                "leaf buffers must not be NULL");
+        require(tile_count == 0 || (tile_origins && tile_dims && tile_values && tile_active),
+                "tile buffers must not be NULL");
+        const std::string type = safe(desc->value_type);
+        openvdb::GridBase::Ptr grid;
+        if (type == "float") {
+            grid = build_grid<openvdb::FloatGrid>(*desc, leaf_count, leaf_origins, leaf_values,
+                                                  leaf_masks, tile_count, tile_origins,
+                                                  tile_dims, tile_values, tile_active);
+        } else if (type == "vec3s") {
+            grid = build_grid<openvdb::Vec3SGrid>(*desc, leaf_count, leaf_origins, leaf_values,
+                                                  leaf_masks, tile_count, tile_origins,
+                                                  tile_dims, tile_values, tile_active);
+        } else {
+            raise(NVDB_ERR_UNSUPPORTED_TYPE, -1,
+                  "cannot create grid '%s' of value type '%s' (use float or vec3s)",
+                  safe(desc->name), type.c_str());
+        }
+        *out = make_handle(grid);
+    });
+}
+
+int nvdb_grid_world_to_index(const nvdb_grid* grid, size_t count, const double* world_xyz,
+                             double* index_xyz, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "world to index", "", [&] {
+        require(grid && grid->grid, "grid must not be NULL");
+        require(count == 0 || (world_xyz && index_xyz), "point buffers must not be NULL");
+        const openvdb::math::Transform& xf = grid->grid->constTransform();
+        for (size_t i = 0; i < count; ++i) {
+            const openvdb::Vec3d p = xf.worldToIndex(
+                openvdb::Vec3d(world_xyz[3 * i], world_xyz[3 * i + 1], world_xyz[3 * i + 2]));
+            for (int c = 0; c < 3; ++c) index_xyz[3 * i + c] = p[c];
+        }
+    });
+}
+
+int nvdb_grid_index_to_world(const nvdb_grid* grid, size_t count, const double* index_xyz,
+                             double* world_xyz, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "index to world", "", [&] {
+        require(grid && grid->grid, "grid must not be NULL");
+        require(count == 0 || (world_xyz && index_xyz), "point buffers must not be NULL");
+        const openvdb::math::Transform& xf = grid->grid->constTransform();
+        for (size_t i = 0; i < count; ++i) {
+            const openvdb::Vec3d p = xf.indexToWorld(
+                openvdb::Vec3d(index_xyz[3 * i], index_xyz[3 * i + 1], index_xyz[3 * i + 2]));
+            for (int c = 0; c < 3; ++c) world_xyz[3 * i + c] = p[c];
+        }
+    });
+}
+
+int nvdb_grid_get_values(const nvdb_grid* grid, size_t count, const int32_t* ijk, float* values,
+                         uint8_t* active, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "get values", "", [&] {
+        require(grid && grid->grid, "grid must not be NULL");
+        require(count == 0 || (ijk && values), "ijk and values must not be NULL");
+        with_typed_grid(*grid, [&](const auto& g) {
+            using GridT = std::decay_t<decltype(g)>;
+            using ValueT = typename GridT::ValueType;
+            constexpr int C = Comp<ValueT>::N;
+            auto acc = g.getConstAccessor();
+            for (size_t i = 0; i < count; ++i) {
+                ValueT v;
+                const bool on = acc.probeValue(
+                    openvdb::Coord(ijk[3 * i], ijk[3 * i + 1], ijk[3 * i + 2]), v);
+                for (int c = 0; c < C; ++c) {
+                    values[C * i + c] = Comp<ValueT>::get(v, c);
+                }
+                if (active) active[i] = on ? 1 : 0;
+            }
+        });
+    });
+}
+
+int nvdb_grid_sample_box(const nvdb_grid* grid, size_t count, const double* index_xyz,
+                         float* values, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "box sample", "", [&] {
+        require(grid && grid->grid, "grid must not be NULL");
+        require(count == 0 || (index_xyz && values), "point and value buffers must not be NULL");
+        with_typed_grid(*grid, [&](const auto& g) {
+            using GridT = std::decay_t<decltype(g)>;
+            using ValueT = typename GridT::ValueType;
+            constexpr int C = Comp<ValueT>::N;
+            auto acc = g.getConstAccessor();
+            for (size_t i = 0; i < count; ++i) {
+                ValueT v;
+                openvdb::tools::BoxSampler::sample(
+                    acc,
+                    openvdb::Vec3R(index_xyz[3 * i], index_xyz[3 * i + 1], index_xyz[3 * i + 2]),
+                    v);
+                for (int c = 0; c < C; ++c) {
+                    values[C * i + c] = Comp<ValueT>::get(v, c);
+                }
+            }
+        });
+    });
+}
+
+int nvdb_test_write_int_grid(const char* path, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_WRITE, "cannot write VDB file", path, [&] {
+        require(path != nullptr, "path must not be NULL");
+        openvdb::Int32Grid::Ptr ints = openvdb::Int32Grid::create(0);
+        ints->setName("ints");
+        ints->tree().setValue(openvdb::Coord(1, 2, 3), 7);
+        ints->tree().setValue(openvdb::Coord(-20, 0, 5), -3);
+        openvdb::FloatGrid::Ptr density = openvdb::FloatGrid::create(0.0f);
+        density->setName("density");
+        density->setGridClass(openvdb::GRID_FOG_VOLUME);
+        density->tree().setValue(openvdb::Coord(0, 0, 0), 0.5f);
+        openvdb::GridCPtrVec grids{ints, density};
+        openvdb::io::File file(path);
+        file.write(grids);
+        file.close();
+    });
+}
+
+} // extern "C"
+
+// ---------------------------------------------------------------------------------------------
+// Internals
+// ---------------------------------------------------------------------------------------------
+
+namespace {
+
+using openvdb::Coord;
+using openvdb::GridBase;
+
+constexpr int kLeafDim = 8;
+constexpr int kLeafVoxels = 512;
+
+const char* safe(const char* s)
+{
+    return s ? s : "";
+}
+
+void vformat(char* buf, size_t cap, const char* fmt, va_list ap)
+{
+    const int n = std::vsnprintf(buf, cap, fmt, ap);
+    if (n < 0) std::snprintf(buf, cap, "(error message could not be formatted)");
+}
+
+[[noreturn]] void raise(nvdb_code code, int32_t detail, const char* fmt, ...)
+{
+    char buf[1024];
+    va_list ap;
+    va_start(ap, fmt);
+    vformat(buf, sizeof buf, fmt, ap);
+    va_end(ap);
+    throw Failure{code, detail, std::string(buf)};
+}
+
+void require(bool ok, const char* what)
+{
+    if (!ok) raise(NVDB_ERR_INVALID_ARGUMENT, -1, "invalid argument: %s", what);
+}
+
+int report(nvdb_status* status, nvdb_code code, int32_t detail, const char* fmt, ...) noexcept
+{
+    if (status) {
+        status->code = code;
+        status->detail = detail;
+        va_list ap;
+        va_start(ap, fmt);
+        vformat(status->message, sizeof status->message, fmt, ap);
+        va_end(ap);
+    }
+    return code;
+}
+
+template<typename Body>
+int guard(nvdb_status* status, nvdb_code io_code, const char* what, const char* path,
+          Body&& body) noexcept
+{
+    const char* p = safe(path);
+    const char* sep = p[0] ? " '" : "";
+    const char* end = p[0] ? "'" : "";
+    try {
+        body();
+        return report(status, NVDB_OK, -1, "ok");
+    } catch (const Failure& e) {
+        return report(status, e.code, e.detail, "%s", e.message.c_str());
+    } catch (const openvdb::IoError& e) {
+        return report(status, io_code, -1, "%s%s%s%s: %s", what, sep, p, end, e.what());
+    } catch (const openvdb::Exception& e) {
+        return report(status, NVDB_ERR_OPENVDB, -1, "%s%s%s%s: %s", what, sep, p, end, e.what());
+    } catch (const std::ios_base::failure& e) {
+        return report(status, io_code, -1, "%s%s%s%s: truncated or unreadable data (%s)", what,
+                      sep, p, end, e.what());
+    } catch (const std::bad_alloc&) {
+        return report(status, NVDB_ERR_STD, -1, "%s%s%s%s: out of memory", what, sep, p, end);
+    } catch (const std::exception& e) {
+        return report(status, NVDB_ERR_STD, -1, "%s%s%s%s: %s", what, sep, p, end, e.what());
+    } catch (...) {
+        return report(status, NVDB_ERR_UNKNOWN, -1, "%s%s%s%s: unknown C++ exception", what, sep,
+                      p, end);
+    }
+}
+
+// --- files -----------------------------------------------------------------------------------
+
+/// Classify missing and non-VDB files before OpenVDB sees them: the file must exist, be a
+/// regular file, and start with the 64-bit magic number.
+void check_vdb_file(const char* path)
+{
+    struct stat st;
+    if (::stat(path, &st) != 0) {
+        const int err = errno;
+        raise(NVDB_ERR_NOT_FOUND, -1, "cannot open VDB file '%s': %s", path, std::strerror(err));
+    }
+    if (!S_ISREG(st.st_mode)) {
+        raise(NVDB_ERR_NOT_VDB, -1, "'%s' is not a VDB file (not a regular file)", path);
+    }
+    std::ifstream is(path, std::ios::binary);
+    if (!is) {
+        raise(NVDB_ERR_NOT_FOUND, -1, "cannot open VDB file '%s' for reading", path);
+    }
+    int64_t magic = 0;
+    is.read(reinterpret_cast<char*>(&magic), sizeof magic);
+    if (is.gcount() != sizeof magic || magic != int64_t(openvdb::OPENVDB_MAGIC)) {
+        raise(NVDB_ERR_NOT_VDB, -1, "'%s' is not a VDB file (bad magic number)", path);
+    }
+}
+
+/// Read every grid of a file through a stream that throws on any short read, so truncated
+/// files fail loudly instead of yielding partial trees.
+openvdb::GridPtrVecPtr read_all_grids(const char* path)
+{
+    std::ifstream is;
+    is.exceptions(std::ios::failbit | std::ios::badbit);
+    is.open(path, std::ios::binary);
+    openvdb::io::Stream stream(is, /*delayLoad=*/false);
+    openvdb::GridPtrVecPtr grids = stream.getGrids();
+    if (!grids) raise(NVDB_ERR_CORRUPT, -1, "cannot read VDB file '%s': no grids", path);
+    return grids;
+}
+
+// --- metadata --------------------------------------------------------------------------------
+
+bool is_reserved_key(const std::string& key)
+{
+    return key == GridBase::META_GRID_NAME || key == GridBase::META_GRID_CLASS ||
+           key == GridBase::META_VECTOR_TYPE || key == GridBase::META_SAVE_HALF_FLOAT;
+}
+
+bool is_skipped_key(const std::string& key)
+{
+    return is_reserved_key(key) || key.rfind("file_", 0) == 0;
+}
+
+template<typename T>
+const openvdb::TypedMetadata<T>* meta_as(const openvdb::Metadata& m)
+{
+    return dynamic_cast<const openvdb::TypedMetadata<T>*>(&m);
+}
+
+/// Convert one metadata value to a cache entry; false for kinds that do not cross the API.
+bool to_entry(const openvdb::Metadata& m, MetaEntry& e)
+{
+    if (auto s = meta_as<std::string>(m)) {
+        e.kind = NVDB_META_STRING;
+        e.str = s->value();
+    } else if (auto b = meta_as<bool>(m)) {
+        e.kind = NVDB_META_BOOL;
+        e.ints[0] = b->value() ? 1 : 0;
+    } else if (auto i = meta_as<int32_t>(m)) {
+        e.kind = NVDB_META_INT32;
+        e.ints[0] = i->value();
+    } else if (auto l = meta_as<int64_t>(m)) {
+        e.kind = NVDB_META_INT64;
+        e.ints[0] = l->value();
+    } else if (auto f = meta_as<float>(m)) {
+        e.kind = NVDB_META_FLOAT;
+        e.reals[0] = f->value();
+    } else if (auto d = meta_as<double>(m)) {
+        e.kind = NVDB_META_DOUBLE;
+        e.reals[0] = d->value();
+    } else if (auto vi = meta_as<openvdb::Vec3i>(m)) {
+        e.kind = NVDB_META_VEC3I;
+        for (int c = 0; c < 3; ++c) e.ints[c] = vi->value()[c];
+    } else if (auto vs = meta_as<openvdb::Vec3s>(m)) {
+        e.kind = NVDB_META_VEC3S;
+        for (int c = 0; c < 3; ++c) e.reals[c] = vs->value()[c];
+    } else if (auto vd = meta_as<openvdb::Vec3d>(m)) {
+        e.kind = NVDB_META_VEC3D;
+        for (int c = 0; c < 3; ++c) e.reals[c] = vd->value()[c];
+    } else {
+        return false;
+    }
+    return true;
+}
+
+void insert_meta(GridBase& grid, const nvdb_meta& m)
+{
+    const std::string key = safe(m.name);
+    if (key.empty()) raise(NVDB_ERR_INVALID_ARGUMENT, -1, "metadata entry with an empty name");
+    if (is_reserved_key(key)) {
+        raise(NVDB_ERR_INVALID_ARGUMENT, -1,
+              "metadata key '%s' is reserved (set it through the grid description)", key.c_str());
+    }
+    switch (m.kind) {
+    case NVDB_META_STRING:
+        grid.insertMeta(key, openvdb::StringMetadata(
+                                 m.str ? std::string(m.str, m.str_len) : std::string()));
+        break;
+    case NVDB_META_BOOL: grid.insertMeta(key, openvdb::BoolMetadata(m.ints[0] != 0)); break;
+    case NVDB_META_INT32:
+        grid.insertMeta(key, openvdb::Int32Metadata(int32_t(m.ints[0])));
+        break;
+    case NVDB_META_INT64: grid.insertMeta(key, openvdb::Int64Metadata(m.ints[0])); break;
+    case NVDB_META_FLOAT:
+        grid.insertMeta(key, openvdb::FloatMetadata(float(m.reals[0])));
+        break;
+    case NVDB_META_DOUBLE: grid.insertMeta(key, openvdb::DoubleMetadata(m.reals[0])); break;
+    case NVDB_META_VEC3I:
+        grid.insertMeta(key, openvdb::Vec3IMetadata(openvdb::Vec3i(
+                                 int32_t(m.ints[0]), int32_t(m.ints[1]), int32_t(m.ints[2]))));
+        break;
+    case NVDB_META_VEC3S:
+        grid.insertMeta(key, openvdb::Vec3SMetadata(openvdb::Vec3s(
+                                 float(m.reals[0]), float(m.reals[1]), float(m.reals[2]))));
+        break;
+    case NVDB_META_VEC3D:
+        grid.insertMeta(key, openvdb::Vec3DMetadata(
+                                 openvdb::Vec3d(m.reals[0], m.reals[1], m.reals[2])));
+        break;
+    default:
+        raise(NVDB_ERR_INVALID_ARGUMENT, -1, "metadata '%s' has unknown kind %d", key.c_str(),
+              int(m.kind));
+    }
+}
+
+// --- handles ---------------------------------------------------------------------------------
+
+int32_t class_code(openvdb::GridClass c)
+{
+    switch (c) {
+    case openvdb::GRID_LEVEL_SET: return NVDB_CLASS_LEVEL_SET;
+    case openvdb::GRID_FOG_VOLUME: return NVDB_CLASS_FOG_VOLUME;
+    case openvdb::GRID_STAGGERED: return NVDB_CLASS_STAGGERED;
+    default: return NVDB_CLASS_UNKNOWN;
+    }
+}
+
+openvdb::GridClass class_from_code(int32_t c)
+{
+    switch (c) {
+    case NVDB_CLASS_UNKNOWN: return openvdb::GRID_UNKNOWN;
+    case NVDB_CLASS_LEVEL_SET: return openvdb::GRID_LEVEL_SET;
+    case NVDB_CLASS_FOG_VOLUME: return openvdb::GRID_FOG_VOLUME;
+    case NVDB_CLASS_STAGGERED: return openvdb::GRID_STAGGERED;
+    default: raise(NVDB_ERR_INVALID_ARGUMENT, -1, "unknown grid class code %d", int(c));
+    }
+}
+
+nvdb_grid* make_handle(const GridBase::Ptr& grid)
+{
+    if (!grid) raise(NVDB_ERR_CORRUPT, -1, "OpenVDB returned a null grid");
+    auto h = std::make_unique<nvdb_grid>();
+    h->grid = grid;
+    h->name = grid->getName();
+    h->value_type = grid->valueType();
+    if (grid->isType<openvdb::Vec3SGrid>() || grid->isType<openvdb::Vec3DGrid>() ||
+        grid->isType<openvdb::Vec3IGrid>()) {
+        h->vector_type = GridBase::vecTypeToString(grid->getVectorType());
+    }
+    for (auto it = grid->beginMeta(); it != grid->endMeta(); ++it) {
+        if (!it->second || is_skipped_key(it->first)) continue;
+        MetaEntry e;
+        e.name = it->first;
+        if (to_entry(*it->second, e)) h->meta.push_back(std::move(e));
+    }
+    return h.release();
+}
+
+/// Call `fn` with the grid cast to FloatGrid or Vec3SGrid; other types are an error.
+template<typename Fn>
+void with_typed_grid(const nvdb_grid& h, Fn&& fn)
+{
+    if (auto f = openvdb::GridBase::constGrid<openvdb::FloatGrid>(h.grid)) {
+        fn(*f);
+    } else if (auto v = openvdb::GridBase::constGrid<openvdb::Vec3SGrid>(h.grid)) {
+        fn(*v);
+    } else {
+        raise(NVDB_ERR_UNSUPPORTED_TYPE, -1,
+              "grid '%s' has value type '%s' (only float and vec3s are supported)",
+              h.name.c_str(), h.value_type.c_str());
+    }
+}
+
+template<typename V>
+bool same_bits(const V& a, const V& b)
+{
+    return std::memcmp(&a, &b, sizeof(V)) == 0;
+}
+
+template<typename V>
+void put_value(const V& v, float* out)
+{
+    for (int c = 0; c < Comp<V>::N; ++c) {
+        out[c] = Comp<V>::get(v, c);
+    }
+}
+
+template<typename V>
+V get_value(const float* in)
+{
+    V v;
+    for (int c = 0; c < Comp<V>::N; ++c) {
+        Comp<V>::set(v, c, in[c]);
+    }
+    return v;
+}
+
+/// Visit the non-leaf tiles that cross the API: active ones, and inactive ones whose value
+/// is not bit-identical to the background.
+template<typename TreeT, typename Fn>
+void for_each_tile(const TreeT& tree, Fn&& fn)
+{
+    using IterT = typename TreeT::ValueAllCIter;
+    IterT it = tree.cbeginValueAll();
+    it.setMaxDepth(IterT::getLeafDepth() - 1); // stop above the leaves: tiles only
+    const auto& bg = tree.background();
+    for (; it; ++it) {
+        const bool on = it.isValueOn();
+        if (!on && same_bits(*it, bg)) continue;
+        openvdb::CoordBBox bb;
+        it.getBoundingBox(bb);
+        fn(bb.min(), bb.dim().x(), *it, on);
+    }
+}
+
+void fill_info(const nvdb_grid& h, nvdb_grid_info* info)
+{
+    const GridBase& g = *h.grid;
+    *info = nvdb_grid_info{};
+    info->name = h.name.c_str();
+    info->value_type = h.value_type.c_str();
+    info->vector_type = h.vector_type.c_str();
+    info->grid_class = class_code(g.getGridClass());
+    info->meta_count = h.meta.size();
+    info->active_voxels = g.activeVoxelCount();
+    info->leaf_count = g.baseTree().leafCount();
+    info->active_tiles = g.baseTree().activeTileCount();
+    info->mem_bytes = g.memUsage();
+    const openvdb::CoordBBox bb = g.evalActiveVoxelBoundingBox();
+    for (int c = 0; c < 3; ++c) {
+        info->bbox_min[c] = bb.min()[c];
+        info->bbox_max[c] = bb.max()[c];
+    }
+    if (bb.empty()) {
+        for (int c = 0; c < 3; ++c) {
+            info->bbox_min[c] = INT32_MAX;
+            info->bbox_max[c] = INT32_MIN;
+        }
+    }
+    const bool typed = g.isType<openvdb::FloatGrid>() || g.isType<openvdb::Vec3SGrid>();
+    if (!typed) return;
+    with_typed_grid(h, [&](const auto& tg) {
+        using ValueT = typename std::decay_t<decltype(tg)>::ValueType;
+        info->components = Comp<ValueT>::N;
+        put_value(tg.background(), info->background);
+        uint64_t n = 0, inactive = 0;
+        for_each_tile(tg.tree(), [&](const Coord&, int, const ValueT&, bool on) {
+            ++n;
+            if (!on) ++inactive;
+        });
+        info->tile_count = n;
+        info->inactive_tiles = inactive;
+    });
+}
+
+// --- leaves and tiles ------------------------------------------------------------------------
+
+template<typename GridT>
+void copy_leaves(const GridT& grid, size_t leaf_count, int32_t* origins, float* values,
+                 uint64_t* masks)
+{
+    using LeafT = typename GridT::TreeType::LeafNodeType;
+    using ValueT = typename GridT::ValueType;
+    constexpr int C = Comp<ValueT>::N;
+    static_assert(LeafT::DIM == kLeafDim, "nimbus expects 8^3 leaves");
+
+    std::vector<const LeafT*> leaves;
+    leaves.reserve(leaf_count);
+    for (auto it = grid.tree().cbeginLeaf(); it; ++it) leaves.push_back(it.getLeaf());
+    if (leaves.size() != leaf_count) {
+        raise(NVDB_ERR_INVALID_ARGUMENT, -1, "grid has %zu leaves but buffers hold %zu",
+              leaves.size(), leaf_count);
+    }
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, leaves.size()), [&](const auto& r) {
+        for (size_t i = r.begin(); i != r.end(); ++i) {
+            const LeafT& leaf = *leaves[i];
+            const Coord o = leaf.origin();
+            for (int c = 0; c < 3; ++c) origins[3 * i + c] = o[c];
+            float* dst = values + size_t(kLeafVoxels) * C * i;
+            uint64_t* mask = masks + 8 * i;
+            for (int z = 0; z < kLeafDim; ++z) {
+                uint64_t word = 0;
+                for (int y = 0; y < kLeafDim; ++y) {
+                    for (int x = 0; x < kLeafDim; ++x) {
+                        const openvdb::Index src = LeafT::coordToOffset(Coord(x, y, z));
+                        const int bit = x + kLeafDim * y;
+                        const int n = bit + kLeafDim * kLeafDim * z;
+                        put_value(leaf.getValue(src), dst + C * n);
+                        if (leaf.isValueOn(src)) word |= uint64_t(1) << bit;
+                    }
+                }
+                mask[z] = word;
+            }
+        }
+    });
+}
+
+template<typename GridT>
+void copy_tiles(const GridT& grid, size_t tile_count, int32_t* origins, int32_t* dims,
+                float* values, uint8_t* active)
+{
+    using ValueT = typename GridT::ValueType;
+    constexpr int C = Comp<ValueT>::N;
+    size_t i = 0;
+    for_each_tile(grid.tree(), [&](const Coord& o, int dim, const ValueT& v, bool on) {
+        if (i >= tile_count) {
+            raise(NVDB_ERR_INVALID_ARGUMENT, -1, "grid has more than %zu tiles", tile_count);
+        }
+        for (int c = 0; c < 3; ++c) origins[3 * i + c] = o[c];
+        dims[i] = dim;
+        put_value(v, values + C * i);
+        active[i] = on ? 1 : 0;
+        ++i;
+    });
+    if (i != tile_count) {
+        raise(NVDB_ERR_INVALID_ARGUMENT, -1, "grid has %zu tiles but buffers hold %zu", i,
+              tile_count);
+    }
+}
+
+/// Tree level at which a tile of edge `dim` voxels is stored (1 for leaf-sized tiles).
+template<typename TreeT>
+openvdb::Index tile_level(int32_t dim)
+{
+    using RootT = typename TreeT::RootNodeType;
+    using Upper = typename RootT::ChildNodeType;
+    using Lower = typename Upper::ChildNodeType;
+    using Leaf = typename Lower::ChildNodeType;
+    if (dim == int32_t(Leaf::DIM)) return 1;
+    if (dim == int32_t(Lower::DIM)) return 2;
+    if (dim == int32_t(Upper::DIM)) return 3;
+    raise(NVDB_ERR_INVALID_ARGUMENT, -1, "tile dimension %d is not %u, %u or %u", int(dim),
+          unsigned(Leaf::DIM), unsigned(Lower::DIM), unsigned(Upper::DIM));
+}
+
+bool aligned(const int32_t* o, int32_t dim)
+{
+    for (int c = 0; c < 3; ++c) {
+        if (((o[c] % dim) + dim) % dim != 0) return false;
+    }
+    return true;
+}
+
+template<typename GridT>
+GridBase::Ptr build_grid(const nvdb_grid_desc& desc, size_t leaf_count,
+                         const int32_t* leaf_origins, const float* leaf_values,
+                         const uint64_t* leaf_masks, size_t tile_count,
+                         const int32_t* tile_origins, const int32_t* tile_dims,
+                         const float* tile_values, const uint8_t* tile_active)
+{
+    using TreeT = typename GridT::TreeType;
+    using LeafT = typename TreeT::LeafNodeType;
+    using ValueT = typename GridT::ValueType;
+    constexpr int C = Comp<ValueT>::N;
+
+    typename GridT::Ptr grid = GridT::create(get_value<ValueT>(desc.background));
+    TreeT& tree = grid->tree();
+
+    for (size_t i = 0; i < leaf_count; ++i) {
+        const int32_t* o = leaf_origins + 3 * i;
+        if (!aligned(o, kLeafDim)) {
+            raise(NVDB_ERR_INVALID_ARGUMENT, -1, "leaf %zu origin (%d, %d, %d) is not a multiple of 8",
+                  i, int(o[0]), int(o[1]), int(o[2]));
+        }
+        LeafT* leaf = tree.touchLeaf(Coord(o[0], o[1], o[2]));
+        const float* src = leaf_values + size_t(kLeafVoxels) * C * i;
+        const uint64_t* mask = leaf_masks + 8 * i;
+        typename LeafT::NodeMaskType on;
+        for (int z = 0; z < kLeafDim; ++z) {
+            for (int y = 0; y < kLeafDim; ++y) {
+                for (int x = 0; x < kLeafDim; ++x) {
+                    const openvdb::Index dst = LeafT::coordToOffset(Coord(x, y, z));
+                    const int bit = x + kLeafDim * y;
+                    const int n = bit + kLeafDim * kLeafDim * z;
+                    leaf->setValueOnly(dst, get_value<ValueT>(src + C * n));
+                    if ((mask[z] >> bit) & 1u) on.setOn(dst);
+                }
+            }
+        }
+        leaf->setValueMask(on);
+    }
+    for (size_t i = 0; i < tile_count; ++i) {
+        const int32_t* o = tile_origins + 3 * i;
+        const openvdb::Index level = tile_level<TreeT>(tile_dims[i]);
+        if (!aligned(o, tile_dims[i])) {
+            raise(NVDB_ERR_INVALID_ARGUMENT, -1,
+                  "tile %zu origin (%d, %d, %d) is not a multiple of its dimension %d", i,
+                  int(o[0]), int(o[1]), int(o[2]), int(tile_dims[i]));
+        }
+        tree.addTile(level, Coord(o[0], o[1], o[2]), get_value<ValueT>(tile_values + C * i),
+                     tile_active[i] != 0);
+    }
+    apply_desc(*grid, desc);
+    return grid;
+}
+
+void apply_desc(GridBase& grid, const nvdb_grid_desc& desc)
+{
+    grid.setName(safe(desc.name));
+    grid.setGridClass(class_from_code(desc.grid_class));
+    const std::string vt = safe(desc.vector_type);
+    if (!vt.empty()) {
+        const openvdb::VecType t = GridBase::stringToVecType(vt);
+        if (GridBase::vecTypeToString(t) != vt) {
+            raise(NVDB_ERR_INVALID_ARGUMENT, -1, "unknown vector type '%s'", vt.c_str());
+        }
+        grid.setVectorType(t);
+    }
+    for (size_t i = 0; i < desc.meta_count; ++i) insert_meta(grid, desc.meta[i]);
+    grid.setTransform(import_transform(desc.transform));
+}
+
+// --- transforms ------------------------------------------------------------------------------
+
+void put_matrix(const openvdb::Mat4d& m, double* out)
+{
+    for (int r = 0; r < 4; ++r) {
+        for (int c = 0; c < 4; ++c) out[4 * r + c] = m(r, c);
+    }
+}
+
+openvdb::Mat4d get_matrix(const double* in)
+{
+    openvdb::Mat4d m;
+    for (int r = 0; r < 4; ++r) {
+        for (int c = 0; c < 4; ++c) m(r, c) = in[4 * r + c];
+    }
+    return m;
+}
+
+void set_map_type(nvdb_transform* out, const std::string& name)
+{
+    std::snprintf(out->map_type, sizeof out->map_type, "%s", name.c_str());
+}
+
+void export_transform(const openvdb::math::Transform& xf, nvdb_transform* out)
+{
+    *out = nvdb_transform{};
+    openvdb::math::MapBase::ConstPtr map = xf.baseMap();
+    set_map_type(out, map->type());
+    if (map->isLinear()) {
+        out->kind = NVDB_MAP_LINEAR;
+        put_matrix(map->getAffineMap()->getMat4(), out->matrix);
+        return;
+    }
+    if (!map->isType<openvdb::math::NonlinearFrustumMap>()) {
+        raise(NVDB_ERR_UNSUPPORTED_TYPE, -1, "unsupported map type '%s'", map->type().c_str());
+    }
+    auto frustum = std::static_pointer_cast<const openvdb::math::NonlinearFrustumMap>(map);
+    out->kind = NVDB_MAP_FRUSTUM;
+    const openvdb::BBoxd& bb = frustum->getBBox();
+    for (int c = 0; c < 3; ++c) {
+        out->bbox_min[c] = bb.min()[c];
+        out->bbox_max[c] = bb.max()[c];
+    }
+    out->taper = frustum->getTaper();
+    out->depth = frustum->getDepth();
+    put_matrix(frustum->secondMap().getMat4(), out->matrix);
+}
+
+struct MatrixParts {
+    bool affine;        // last column is (0, 0, 0, 1)
+    bool diagonal;      // upper 3x3 has no off-diagonal entries
+    bool uniform;       // diagonal entries are identical
+    bool unit_scale;    // diagonal entries are all 1
+    bool translates;    // last row has a non-zero translation
+    openvdb::Vec3d scale;
+    openvdb::Vec3d translation;
+};
+
+MatrixParts analyse(const openvdb::Mat4d& m)
+{
+    MatrixParts p{};
+    p.affine = m(0, 3) == 0.0 && m(1, 3) == 0.0 && m(2, 3) == 0.0 && m(3, 3) == 1.0;
+    p.diagonal = true;
+    for (int r = 0; r < 3; ++r) {
+        for (int c = 0; c < 3; ++c) {
+            if (r != c && m(r, c) != 0.0) p.diagonal = false;
+        }
+    }
+    p.scale = openvdb::Vec3d(m(0, 0), m(1, 1), m(2, 2));
+    p.translation = openvdb::Vec3d(m(3, 0), m(3, 1), m(3, 2));
+    p.uniform = p.scale[0] == p.scale[1] && p.scale[0] == p.scale[2];
+    p.unit_scale = p.uniform && p.scale[0] == 1.0;
+    p.translates = p.translation != openvdb::Vec3d(0.0);
+    return p;
+}
+
+/// The linear map of type `type` (or, when empty, the simplest type) that represents `m`
+/// exactly.
+openvdb::math::MapBase::Ptr linear_map(const openvdb::Mat4d& m, const std::string& type)
+{
+    using namespace openvdb::math;
+    const MatrixParts p = analyse(m);
+    if (!p.affine) {
+        raise(NVDB_ERR_INVALID_ARGUMENT, -1,
+              "index-to-world matrix is not affine (last column must be 0, 0, 0, 1)");
+    }
+    std::string t = type;
+    if (t.empty()) {
+        if (!p.diagonal) t = AffineMap::mapType();
+        else if (p.unit_scale && p.translates) t = TranslationMap::mapType();
+        else if (p.uniform) t = p.translates ? UniformScaleTranslateMap::mapType()
+                                             : UniformScaleMap::mapType();
+        else t = p.translates ? ScaleTranslateMap::mapType() : ScaleMap::mapType();
+    }
+    auto misfit = [&]() {
+        raise(NVDB_ERR_INVALID_ARGUMENT, -1, "matrix cannot be represented exactly as a %s",
+              t.c_str());
+    };
+    if (t == AffineMap::mapType()) return std::make_shared<AffineMap>(m);
+    if (t == UnitaryMap::mapType()) return std::make_shared<UnitaryMap>(m);
+    if (!p.diagonal) misfit();
+    if (t == TranslationMap::mapType()) {
+        if (!p.unit_scale) misfit();
+        return std::make_shared<TranslationMap>(p.translation);
+    }
+    if (t == UniformScaleMap::mapType()) {
+        if (!p.uniform || p.translates) misfit();
+        return std::make_shared<UniformScaleMap>(p.scale[0]);
+    }
+    if (t == ScaleMap::mapType()) {
+        if (p.translates) misfit();
+        return std::make_shared<ScaleMap>(p.scale);
+    }
+    if (t == UniformScaleTranslateMap::mapType()) {
+        if (!p.uniform) misfit();
+        return std::make_shared<UniformScaleTranslateMap>(p.scale[0], p.translation);
+    }
+    if (t == ScaleTranslateMap::mapType()) {
+        return std::make_shared<ScaleTranslateMap>(p.scale, p.translation);
+    }
+    raise(NVDB_ERR_INVALID_ARGUMENT, -1, "unknown linear map type '%s'", t.c_str());
+}
+
+openvdb::math::Transform::Ptr import_transform(const nvdb_transform& in)
+{
+    using namespace openvdb::math;
+    const openvdb::Mat4d m = get_matrix(in.matrix);
+    if (in.kind == NVDB_MAP_LINEAR) {
+        const std::string type(in.map_type, strnlen(in.map_type, sizeof in.map_type));
+        return std::make_shared<Transform>(linear_map(m, type));
+    }
+    if (in.kind == NVDB_MAP_FRUSTUM) {
+        const openvdb::BBoxd bb(openvdb::Vec3d(in.bbox_min[0], in.bbox_min[1], in.bbox_min[2]),
+                                openvdb::Vec3d(in.bbox_max[0], in.bbox_max[1], in.bbox_max[2]));
+        MapBase::Ptr second = std::make_shared<AffineMap>(m);
+        MapBase::Ptr frustum =
+            std::make_shared<NonlinearFrustumMap>(bb, in.taper, in.depth, second);
+        return std::make_shared<Transform>(frustum);
+    }
+    raise(NVDB_ERR_INVALID_ARGUMENT, -1, "unknown transform kind %d", int(in.kind));
+}
+
+} // namespace

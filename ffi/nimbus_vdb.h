@@ -1,0 +1,301 @@
+/*
+ * nimbus_vdb.h
+ *
+ * A small C interface to OpenVDB used by nimbus (the Rust crate's `vdb` module is its only
+ * caller). The interface is bulk oriented: whole leaves, tiles and point batches cross it in
+ * single calls through caller-allocated flat buffers.
+ *
+ * Conventions
+ *  - Every function returns an nvdb_code (NVDB_OK == 0) and, when given a non-NULL status,
+ *    fills it with the code and a NUL-terminated message. No C++ exception ever leaves the
+ *    library: all of them are turned into a status.
+ *  - Handles (nvdb_grid, nvdb_grid_set) are opaque and owned by the caller, who releases them
+ *    with the matching nvdb_*_free function. A grid handle never changes after creation, so
+ *    its const functions may be called from several threads at once.
+ *  - Strings returned through info structs are owned by the handle and stay valid until it is
+ *    freed.
+ *  - All coordinates are OpenVDB index coordinates: voxel (i,j,k) has its centre at (i,j,k).
+ *  - Matrices are 16 doubles, row-major, in OpenVDB's row-vector convention: a point transforms
+ *    as p' = p * M, so the translation is in the last row (elements 12, 13, 14).
+ *  - Leaf data is delivered in x-fastest order inside each 8^3 leaf: voxel (x,y,z) relative to
+ *    the leaf origin has linear index n = x + 8*y + 64*z. Values of vec3s grids are interleaved
+ *    per voxel (3 floats). A leaf's active mask is 8 uint64 words; bit n lives in word n/64 at
+ *    bit n%64, so word z holds the z-slab with bit x + 8*y. (OpenVDB's own leaf order is
+ *    z-fastest; the library transposes.)
+ *  - Only grids of value type "float" and "vec3s" have leaf/tile/sampling functions; handles of
+ *    other types can be inspected (name, type, class, transform) so callers can refuse them.
+ *
+ * Call nvdb_initialize() once before anything else (it is idempotent and thread safe).
+ */
+
+#ifndef NIMBUS_VDB_H
+#define NIMBUS_VDB_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+#define NVDB_NOEXCEPT noexcept
+extern "C" {
+#else
+#define NVDB_NOEXCEPT
+#endif
+
+/* ---------------------------------------------------------------------------------------- */
+/* Status                                                                                   */
+/* ---------------------------------------------------------------------------------------- */
+
+/** Result codes of every entry point. */
+typedef enum nvdb_code {
+    NVDB_OK = 0,
+    NVDB_ERR_NOT_FOUND = 1,        /**< the file does not exist or cannot be opened */
+    NVDB_ERR_NOT_VDB = 2,          /**< the file is not a VDB file (bad magic number) */
+    NVDB_ERR_CORRUPT = 3,          /**< truncated or corrupted VDB data */
+    NVDB_ERR_NO_SUCH_GRID = 4,     /**< a requested grid name is not in the file */
+    NVDB_ERR_UNSUPPORTED_TYPE = 5, /**< the grid's value type is not float or vec3s */
+    NVDB_ERR_INVALID_ARGUMENT = 6, /**< bad buffer size, misaligned origin, bad matrix, ... */
+    NVDB_ERR_WRITE = 7,            /**< the output file could not be written */
+    NVDB_ERR_NO_BLOSC = 8,         /**< blosc compression requested but not compiled in */
+    NVDB_ERR_OPENVDB = 9,          /**< any other openvdb::Exception */
+    NVDB_ERR_STD = 10,             /**< any other std::exception (including bad_alloc) */
+    NVDB_ERR_UNKNOWN = 11          /**< an exception of unknown type */
+} nvdb_code;
+
+/** Caller-provided error report. `detail` is the index of the offending requested name for
+ *  NVDB_ERR_NO_SUCH_GRID and -1 otherwise. */
+typedef struct nvdb_status {
+    int32_t code;
+    int32_t detail;
+    char message[1024];
+} nvdb_status;
+
+/* ---------------------------------------------------------------------------------------- */
+/* Plain data                                                                               */
+/* ---------------------------------------------------------------------------------------- */
+
+/** Grid class (GridBase::getGridClass). */
+typedef enum nvdb_grid_class {
+    NVDB_CLASS_UNKNOWN = 0,
+    NVDB_CLASS_LEVEL_SET = 1,
+    NVDB_CLASS_FOG_VOLUME = 2,
+    NVDB_CLASS_STAGGERED = 3
+} nvdb_grid_class;
+
+/** File compression used by nvdb_file_write. */
+typedef enum nvdb_compression {
+    NVDB_COMPRESS_NONE = 0,  /**< raw values, no active-mask compression */
+    NVDB_COMPRESS_ZIP = 1,   /**< zlib + active-mask compression */
+    NVDB_COMPRESS_BLOSC = 2  /**< blosc + active-mask compression */
+} nvdb_compression;
+
+/** Kind of a transform. */
+typedef enum nvdb_map_kind {
+    NVDB_MAP_LINEAR = 0,  /**< any affine map (scale, translate, unitary, affine ...) */
+    NVDB_MAP_FRUSTUM = 1  /**< math::NonlinearFrustumMap */
+} nvdb_map_kind;
+
+/** An index-to-world transform.
+ *  Linear: `matrix` is the index-to-world matrix (row-vector convention, see top of file) and
+ *  `map_type` the OpenVDB map type name ("UniformScaleMap", "AffineMap", ...). On input an
+ *  empty `map_type` picks the simplest map that represents the matrix exactly; a given name
+ *  reproduces that map type (an error if the matrix does not fit it).
+ *  Frustum: `bbox_min`/`bbox_max` is the index-space box mapped to the frustum, `taper` the
+ *  near/far plane ratio, `depth` the depth in the secondary map's units and `matrix` the
+ *  secondary linear map. `map_type` is "NonlinearFrustumMap" on output and ignored on input. */
+typedef struct nvdb_transform {
+    int32_t kind;
+    char map_type[64];
+    double matrix[16];
+    double bbox_min[3];
+    double bbox_max[3];
+    double taper;
+    double depth;
+} nvdb_transform;
+
+/** Kinds of metadata values that cross the interface. */
+typedef enum nvdb_meta_kind {
+    NVDB_META_STRING = 0,
+    NVDB_META_BOOL = 1,
+    NVDB_META_INT32 = 2,
+    NVDB_META_INT64 = 3,
+    NVDB_META_FLOAT = 4,
+    NVDB_META_DOUBLE = 5,
+    NVDB_META_VEC3I = 6,
+    NVDB_META_VEC3S = 7,
+    NVDB_META_VEC3D = 8
+} nvdb_meta_kind;
+
+/** One metadata entry. Integers (bool as 0/1, int32, int64, vec3i) use `ints`, reals (float,
+ *  double, vec3s, vec3d) use `reals`; floats are widened exactly. Strings are `str_len` bytes
+ *  at `str` (also NUL-terminated on output). */
+typedef struct nvdb_meta {
+    const char* name;
+    int32_t kind;
+    const char* str;
+    size_t str_len;
+    int64_t ints[3];
+    double reals[3];
+} nvdb_meta;
+
+/** Summary of a grid. Strings are owned by the handle. For vec3 grids `vector_type` is the
+ *  GridBase::vecTypeToString name; it is "" for other grids. `components` is 1 for float,
+ *  3 for vec3s and 0 for any other value type. Background uses `components` floats.
+ *  `active_tiles` counts active non-leaf tiles; `inactive_tiles` counts inactive non-leaf tiles
+ *  whose value differs from the background; `tile_count` = active_tiles + inactive_tiles is
+ *  the number of tiles nvdb_grid_copy_tiles delivers. The active box is empty (min > max)
+ *  when the grid has no active value. Statistics are zero for non-float/vec3s grids. */
+typedef struct nvdb_grid_info {
+    const char* name;
+    const char* value_type;
+    const char* vector_type;
+    int32_t grid_class;
+    int32_t components;
+    float background[3];
+    uint64_t active_voxels;
+    uint64_t leaf_count;
+    uint64_t active_tiles;
+    uint64_t inactive_tiles;
+    uint64_t tile_count;
+    uint64_t mem_bytes;
+    int32_t bbox_min[3];
+    int32_t bbox_max[3];
+    size_t meta_count;
+} nvdb_grid_info;
+
+/** Everything nvdb_grid_create needs besides the voxel data. `value_type` is "float" or
+ *  "vec3s"; `vector_type` may be NULL or "" (default: invariant, only for vec3s). */
+typedef struct nvdb_grid_desc {
+    const char* name;
+    const char* value_type;
+    int32_t grid_class;
+    const char* vector_type;
+    float background[3];
+    nvdb_transform transform;
+    const nvdb_meta* meta;
+    size_t meta_count;
+} nvdb_grid_desc;
+
+/** Opaque handle to one grid. */
+typedef struct nvdb_grid nvdb_grid;
+
+/** Opaque list of grid handles returned by file functions. */
+typedef struct nvdb_grid_set nvdb_grid_set;
+
+/* ---------------------------------------------------------------------------------------- */
+/* Library                                                                                  */
+/* ---------------------------------------------------------------------------------------- */
+
+/** Register OpenVDB's types (openvdb::initialize). Idempotent. */
+int nvdb_initialize(nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Whether this OpenVDB build has blosc compression. */
+int nvdb_has_blosc(void) NVDB_NOEXCEPT;
+
+/* ---------------------------------------------------------------------------------------- */
+/* Files                                                                                    */
+/* ---------------------------------------------------------------------------------------- */
+
+/** List the grids of `path` reading only metadata: the handles have the grid's name, type,
+ *  class, metadata and transform but an empty tree (their statistics are zero). */
+int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Read grids of `path`. With `names == NULL` all grids in file order, otherwise one grid per
+ *  name in the given order (the first grid of that name); a missing name is
+ *  NVDB_ERR_NO_SUCH_GRID with `detail` its index. Grids of any value type are read. */
+int nvdb_file_read(const char* path, const char* const* names, size_t name_count,
+                   nvdb_grid_set** out, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Write `count` grids to `path` (overwriting it). `half` stores float data as 16-bit
+ *  half floats. The grids themselves are not modified. */
+int nvdb_file_write(const char* path, const nvdb_grid* const* grids, size_t count,
+                    int32_t compression, int32_t half, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Number of handles in a set. */
+size_t nvdb_grid_set_len(const nvdb_grid_set* set) NVDB_NOEXCEPT;
+
+/** Move handle `index` out of the set (NULL if out of range or already taken). */
+nvdb_grid* nvdb_grid_set_take(nvdb_grid_set* set, size_t index) NVDB_NOEXCEPT;
+
+/** Free a set and every handle still in it. NULL is ignored. */
+void nvdb_grid_set_free(nvdb_grid_set* set) NVDB_NOEXCEPT;
+
+/* ---------------------------------------------------------------------------------------- */
+/* Grids                                                                                    */
+/* ---------------------------------------------------------------------------------------- */
+
+/** Free a grid handle. NULL is ignored. */
+void nvdb_grid_free(nvdb_grid* grid) NVDB_NOEXCEPT;
+
+/** Fill `info` with the grid's summary and statistics. */
+int nvdb_grid_get_info(const nvdb_grid* grid, nvdb_grid_info* info,
+                       nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Metadata entry `index` (< info.meta_count). Grid-level keys with dedicated fields (name,
+ *  class, vector_type), the `file_*` statistics and is_saved_as_half_float are left out, and so
+ *  are entries of kinds not in nvdb_meta_kind. Pointers are owned by the handle. */
+int nvdb_grid_get_meta(const nvdb_grid* grid, size_t index, nvdb_meta* out,
+                       nvdb_status* status) NVDB_NOEXCEPT;
+
+/** The grid's transform. */
+int nvdb_grid_get_transform(const nvdb_grid* grid, nvdb_transform* out,
+                            nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Copy every leaf of a float/vec3s grid: `origins` gets 3*leaf_count int32, `values`
+ *  512*C*leaf_count floats (x-fastest, see top of file), `masks` 8*leaf_count words.
+ *  `leaf_count` must equal info.leaf_count. Leaves come in tree order. */
+int nvdb_grid_copy_leaves(const nvdb_grid* grid, size_t leaf_count, int32_t* origins,
+                          float* values, uint64_t* masks, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Copy the non-leaf tiles of a float/vec3s grid (level >= 1, inactive tiles equal to the
+ *  background skipped): `origins` 3*tile_count int32 (the tile's minimum voxel), `dims`
+ *  tile_count edge lengths in voxels (8, 128 or 4096 for the standard tree), `values`
+ *  C*tile_count floats, `active` tile_count bytes (0/1). `tile_count` must equal
+ *  info.tile_count. */
+int nvdb_grid_copy_tiles(const nvdb_grid* grid, size_t tile_count, int32_t* origins,
+                         int32_t* dims, float* values, uint8_t* active,
+                         nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Build a float or vec3s grid from flat buffers laid out as nvdb_grid_copy_leaves and
+ *  nvdb_grid_copy_tiles deliver them. Leaf origins must be multiples of 8, tile dims a node
+ *  size of the tree and tile origins multiples of it. Tiles stay tiles. */
+int nvdb_grid_create(const nvdb_grid_desc* desc, size_t leaf_count, const int32_t* leaf_origins,
+                     const float* leaf_values, const uint64_t* leaf_masks, size_t tile_count,
+                     const int32_t* tile_origins, const int32_t* tile_dims,
+                     const float* tile_values, const uint8_t* tile_active, nvdb_grid** out,
+                     nvdb_status* status) NVDB_NOEXCEPT;
+
+/* ---------------------------------------------------------------------------------------- */
+/* Batched queries (thread safe; each call uses its own accessor)                           */
+/* ---------------------------------------------------------------------------------------- */
+
+/** Map `count` world points (3 doubles each) to index space with the grid's transform. */
+int nvdb_grid_world_to_index(const nvdb_grid* grid, size_t count, const double* world_xyz,
+                             double* index_xyz, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Map `count` index points (3 doubles each) to world space with the grid's transform. */
+int nvdb_grid_index_to_world(const nvdb_grid* grid, size_t count, const double* index_xyz,
+                             double* world_xyz, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Read the values at `count` voxels `ijk` (3 int32 each) through a ValueAccessor:
+ *  `values` gets C floats per voxel; `active` (may be NULL) one 0/1 byte per voxel. */
+int nvdb_grid_get_values(const nvdb_grid* grid, size_t count, const int32_t* ijk, float* values,
+                         uint8_t* active, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Trilinear samples (tools::BoxSampler) at `count` index-space points (3 doubles each):
+ *  `values` gets C floats per point. */
+int nvdb_grid_sample_box(const nvdb_grid* grid, size_t count, const double* index_xyz,
+                         float* values, nvdb_status* status) NVDB_NOEXCEPT;
+
+/* ---------------------------------------------------------------------------------------- */
+/* Testing                                                                                  */
+/* ---------------------------------------------------------------------------------------- */
+
+/** Write a small file with an int32 grid named "ints" followed by a float grid named
+ *  "density" (for tests of unsupported value types). */
+int nvdb_test_write_int_grid(const char* path, nvdb_status* status) NVDB_NOEXCEPT;
+
+#ifdef __cplusplus
+} /* extern "C" */
+#endif
+
+#endif /* NIMBUS_VDB_H */

@@ -1,0 +1,49 @@
+//! The OpenVDB bridge: the only module of nimbus that talks to OpenVDB (through the C shim in
+//! `ffi/nimbus_vdb.{h,cpp}`).
+//!
+//! Everything here works in OpenVDB **index space**, where voxel `ijk` is centred at `ijk`;
+//! nimbus's native fields centre voxel `i` at `i + 0.5` and convert when they take data from
+//! `RawGrid`. Transforms use glam's column-vector convention (see `VdbTransform`).
+//!
+//! * `list_grids` reads a file's grid descriptions from metadata only;
+//! * `read_grids` loads grids into `VdbGrid` handles (float and vec3s only);
+//! * `VdbGrid::to_raw` / `VdbGrid::from_raw` move whole grids as flat leaf buffers and tiles;
+//! * `write_grids` writes handles atomically (temporary file, then rename).
+
+mod error;
+mod file;
+mod grid;
+mod raw;
+mod sys;
+
+use std::sync::OnceLock;
+
+pub use error::{Result, VdbError};
+pub use file::{list_grids, read_grids, write_grids};
+pub use grid::VdbGrid;
+pub use raw::{
+    Compression, GridClass, GridDesc, GridStats, LEAF_DIM, LEAF_MASK_WORDS, LEAF_VOXELS, MetaValue, RawGrid,
+    RawTile, VdbTransform, WriteOptions, leaf_offset,
+};
+
+#[doc(hidden)]
+pub use file::write_int_grid_for_tests;
+
+/// Initialise OpenVDB once per process (registers its grid, metadata and map types).
+pub(crate) fn init() -> Result<()> {
+    static INIT: OnceLock<std::result::Result<(), String>> = OnceLock::new();
+    INIT.get_or_init(|| {
+        let mut st = error::new_status();
+        // SAFETY: the status pointer is valid; nvdb_initialize is idempotent.
+        let code = unsafe { sys::nvdb_initialize(&mut st) };
+        if code == sys::NVDB_OK as i32 { Ok(()) } else { Err(error::message_of(&st)) }
+    })
+    .clone()
+    .map_err(|message| VdbError::Openvdb { message })
+}
+
+/// Whether the linked OpenVDB can write blosc-compressed files.
+pub fn has_blosc() -> bool {
+    // SAFETY: no arguments; never throws.
+    unsafe { sys::nvdb_has_blosc() != 0 }
+}

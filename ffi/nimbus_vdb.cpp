@@ -10,6 +10,7 @@
 #include <openvdb/openvdb.h>
 #include <openvdb/io/File.h>
 #include <openvdb/io/Stream.h>
+#include <openvdb/io/io.h>
 #include <openvdb/math/Maps.h>
 #include <openvdb/math/Transform.h>
 #include <openvdb/tools/Interpolation.h>
@@ -27,6 +28,7 @@
 #include <ios>
 #include <memory>
 #include <new>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -76,10 +78,19 @@ struct Failure {
 [[noreturn]] void raise(nvdb_code code, int32_t detail, const char* fmt, ...);
 
 /// Run `body`, turning every exception into a status. `io_code` is the code reported for
-/// openvdb::IoError and std::ios_base::failure; `what` and `path` prefix the message.
+/// openvdb::IoError and std::ios_base::failure, `vdb_code` the one for any other
+/// openvdb::Exception; `what` and `path` prefix the message.
+template<typename Body>
+int guard(nvdb_status* status, nvdb_code io_code, nvdb_code vdb_code, const char* what,
+          const char* path, Body&& body) noexcept;
+
+/// guard() for calls whose OpenVDB exceptions are plain library errors.
 template<typename Body>
 int guard(nvdb_status* status, nvdb_code io_code, const char* what, const char* path,
-          Body&& body) noexcept;
+          Body&& body) noexcept
+{
+    return guard(status, io_code, NVDB_ERR_OPENVDB, what, path, std::forward<Body>(body));
+}
 
 int report(nvdb_status* status, nvdb_code code, int32_t detail, const char* fmt, ...) noexcept;
 
@@ -147,7 +158,8 @@ int nvdb_has_blosc(void) noexcept
 
 int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) noexcept
 {
-    return guard(status, NVDB_ERR_CORRUPT, "cannot list VDB file", path, [&] {
+    // Anything OpenVDB throws while parsing a file means the file is damaged.
+    return guard(status, NVDB_ERR_CORRUPT, NVDB_ERR_CORRUPT, "cannot list VDB file", path, [&] {
         require(path && out, "path and out must not be NULL");
         *out = nullptr;
         check_vdb_file(path);
@@ -164,7 +176,7 @@ int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) n
 int nvdb_file_read(const char* path, const char* const* names, size_t name_count,
                    nvdb_grid_set** out, nvdb_status* status) noexcept
 {
-    return guard(status, NVDB_ERR_CORRUPT, "cannot read VDB file", path, [&] {
+    return guard(status, NVDB_ERR_CORRUPT, NVDB_ERR_CORRUPT, "cannot read VDB file", path, [&] {
         require(path && out, "path and out must not be NULL");
         require(names || name_count == 0, "names is NULL but name_count > 0");
         *out = nullptr;
@@ -217,8 +229,10 @@ int nvdb_file_write(const char* path, const nvdb_grid* const* grids, size_t coun
         for (size_t i = 0; i < count; ++i) {
             require(grids[i] && grids[i]->grid, "grid handle must not be NULL");
             // A shallow copy shares the tree but owns its metadata, so the half-float flag
-            // does not leak into the caller's grid.
+            // does not leak into the caller's grid. Copying also copies the transform, which
+            // OpenVDB "simplifies" (inexactly); share the original transform instead.
             openvdb::GridBase::Ptr copy = grids[i]->grid->copyGrid();
+            copy->setTransform(grids[i]->grid->transformPtr());
             copy->setSaveFloatAsHalf(half != 0);
             out.push_back(copy);
         }
@@ -500,8 +514,8 @@ int report(nvdb_status* status, nvdb_code code, int32_t detail, const char* fmt,
 }
 
 template<typename Body>
-int guard(nvdb_status* status, nvdb_code io_code, const char* what, const char* path,
-          Body&& body) noexcept
+int guard(nvdb_status* status, nvdb_code io_code, nvdb_code vdb_code, const char* what,
+          const char* path, Body&& body) noexcept
 {
     const char* p = safe(path);
     const char* sep = p[0] ? " '" : "";
@@ -514,7 +528,7 @@ int guard(nvdb_status* status, nvdb_code io_code, const char* what, const char* 
     } catch (const openvdb::IoError& e) {
         return report(status, io_code, -1, "%s%s%s%s: %s", what, sep, p, end, e.what());
     } catch (const openvdb::Exception& e) {
-        return report(status, NVDB_ERR_OPENVDB, -1, "%s%s%s%s: %s", what, sep, p, end, e.what());
+        return report(status, vdb_code, -1, "%s%s%s%s: %s", what, sep, p, end, e.what());
     } catch (const std::ios_base::failure& e) {
         return report(status, io_code, -1, "%s%s%s%s: truncated or unreadable data (%s)", what,
                       sep, p, end, e.what());
@@ -1081,21 +1095,37 @@ openvdb::math::MapBase::Ptr linear_map(const openvdb::Mat4d& m, const std::strin
     raise(NVDB_ERR_INVALID_ARGUMENT, -1, "unknown linear map type '%s'", t.c_str());
 }
 
+/// A Transform holding exactly `map`. Transform(MapBase::Ptr) would "simplify" every linear
+/// map except UniformScaleMap through approximate arithmetic, so the map is passed through
+/// OpenVDB's own serialization instead, which installs it unchanged.
+openvdb::math::Transform::Ptr exact_transform(const openvdb::math::MapBase& map)
+{
+    std::stringstream ss(std::ios::in | std::ios::out | std::ios::binary);
+    openvdb::writeString(ss, map.type());
+    map.write(ss);
+    openvdb::io::setCurrentVersion(ss);
+    auto xf = std::make_shared<openvdb::math::Transform>();
+    xf->read(ss);
+    if (xf->mapType() != map.type()) {
+        raise(NVDB_ERR_OPENVDB, -1, "transform of type %s came back as %s", map.type().c_str(),
+              xf->mapType().c_str());
+    }
+    return xf;
+}
+
 openvdb::math::Transform::Ptr import_transform(const nvdb_transform& in)
 {
     using namespace openvdb::math;
     const openvdb::Mat4d m = get_matrix(in.matrix);
     if (in.kind == NVDB_MAP_LINEAR) {
         const std::string type(in.map_type, strnlen(in.map_type, sizeof in.map_type));
-        return std::make_shared<Transform>(linear_map(m, type));
+        return exact_transform(*linear_map(m, type));
     }
     if (in.kind == NVDB_MAP_FRUSTUM) {
         const openvdb::BBoxd bb(openvdb::Vec3d(in.bbox_min[0], in.bbox_min[1], in.bbox_min[2]),
                                 openvdb::Vec3d(in.bbox_max[0], in.bbox_max[1], in.bbox_max[2]));
         MapBase::Ptr second = std::make_shared<AffineMap>(m);
-        MapBase::Ptr frustum =
-            std::make_shared<NonlinearFrustumMap>(bb, in.taper, in.depth, second);
-        return std::make_shared<Transform>(frustum);
+        return exact_transform(NonlinearFrustumMap(bb, in.taper, in.depth, second));
     }
     raise(NVDB_ERR_INVALID_ARGUMENT, -1, "unknown transform kind %d", int(in.kind));
 }

@@ -195,8 +195,9 @@ int nvdb_has_blosc(void) NVDB_NOEXCEPT;
 /* Files                                                                                    */
 /* ---------------------------------------------------------------------------------------- */
 
-/** List the grids of `path` reading only metadata: the handles have the grid's name, type,
- *  class, metadata and transform but an empty tree (their statistics are zero). */
+/** List the grids of `path` reading only metadata, in name order (io::File keeps its grid
+ *  descriptors sorted by name): the handles have the grid's name, type, class, metadata and
+ *  transform but an empty tree (their statistics are zero). */
 int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) NVDB_NOEXCEPT;
 
 /** Read grids of `path`. With `names == NULL` all grids in file order, otherwise one grid per

@@ -43,7 +43,7 @@ impl GridSet {
     }
 }
 
-/// Name, value type and class of every grid in a file, read from metadata only.
+/// Name, value type and class of every grid in a file (in name order), read from metadata only.
 pub fn list_grids(path: impl AsRef<Path>) -> Result<Vec<GridDesc>> {
     init()?;
     let path = path.as_ref();

@@ -9,6 +9,7 @@
 
 #include <openvdb/openvdb.h>
 #include <openvdb/io/File.h>
+#include <openvdb/io/GridDescriptor.h>
 #include <openvdb/io/Stream.h>
 #include <openvdb/io/io.h>
 #include <openvdb/math/Maps.h>
@@ -95,6 +96,7 @@ int guard(nvdb_status* status, nvdb_code io_code, const char* what, const char* 
 int report(nvdb_status* status, nvdb_code code, int32_t detail, const char* fmt, ...) noexcept;
 
 void check_vdb_file(const char* path);
+void check_structure(const char* path);
 openvdb::GridPtrVecPtr read_all_grids(const char* path);
 nvdb_grid* make_handle(const openvdb::GridBase::Ptr& grid);
 const char* safe(const char* s);
@@ -163,6 +165,7 @@ int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) n
         require(path && out, "path and out must not be NULL");
         *out = nullptr;
         check_vdb_file(path);
+        check_structure(path);
         openvdb::io::File file(path);
         file.open(/*delayLoad=*/false);
         openvdb::GridPtrVecPtr grids = file.readAllGridMetadata();
@@ -565,6 +568,49 @@ void check_vdb_file(const char* path)
     if (is.gcount() != sizeof magic || magic != int64_t(openvdb::OPENVDB_MAGIC)) {
         raise(NVDB_ERR_NOT_VDB, -1, "'%s' is not a VDB file (bad magic number)", path);
     }
+}
+
+/// Walks a file's header, file metadata and grid descriptors the way io::File does, but on a
+/// stream that throws on short reads, and checks that every grid ends inside the file.
+/// (io::File silently reports a file cut inside its header as holding no grids.)
+class StructureCheck : public openvdb::io::Archive
+{
+public:
+    void run(const char* path)
+    {
+        std::ifstream is;
+        is.exceptions(std::ios::failbit | std::ios::badbit);
+        is.open(path, std::ios::binary);
+        is.seekg(0, std::ios::end);
+        const int64_t size = int64_t(is.tellg());
+        is.seekg(0, std::ios::beg);
+
+        this->readHeader(is);
+        this->setFormatVersion(is);
+        this->setLibraryVersion(is);
+        this->setDataCompression(is);
+        openvdb::MetaMap fileMeta;
+        fileMeta.readMeta(is);
+        const int32_t count = readGridCount(is);
+        if (count < 0) raise(NVDB_ERR_CORRUPT, -1, "'%s' has a negative grid count", path);
+        if (!this->inputHasGridOffsets()) return; // nothing to seek by; io::File fails later
+        for (int32_t i = 0; i < count; ++i) {
+            openvdb::io::GridDescriptor gd;
+            gd.read(is);
+            if (gd.getEndPos() > size || gd.getEndPos() < int64_t(is.tellg())) {
+                raise(NVDB_ERR_CORRUPT, -1,
+                      "VDB file '%s' is truncated: grid '%s' ends at byte %lld of %lld", path,
+                      openvdb::io::GridDescriptor::nameAsString(gd.uniqueName()).c_str(),
+                      static_cast<long long>(gd.getEndPos()), static_cast<long long>(size));
+            }
+            is.seekg(gd.getEndPos(), std::ios::beg);
+        }
+    }
+};
+
+void check_structure(const char* path)
+{
+    StructureCheck().run(path);
 }
 
 /// Read every grid of a file through a stream that throws on any short read, so truncated

@@ -242,7 +242,11 @@ fn vec3s_grid_with_far_affine_transform_round_trips() {
 
 #[test]
 fn linear_map_types_are_chosen_exactly_and_reproduced() {
-    let scale_translate = DMat4::from_scale_rotation_translation(DVec3::new(0.5, 0.5, 0.5), DQuat::IDENTITY, DVec3::new(1e5, 0.1, -3.0));
+    // Scale and translation chosen so that OpenVDB's own simplify() (which recovers the scale
+    // as map(1,1,1) - map(0,0,0)) would not reproduce them exactly.
+    let scale_translate =
+        DMat4::from_scale_rotation_translation(DVec3::splat(0.0345), DQuat::IDENTITY, DVec3::new(1e5 + 0.3, 0.1, -3.7));
+    assert_ne!((1e5 + 0.3 + 0.0345) - (1e5 + 0.3), 0.0345, "the inexact case this test guards");
     let cases = [
         (DMat4::from_scale(DVec3::splat(0.03)), "", "UniformScaleMap"),
         (DMat4::from_scale(DVec3::new(0.1, 0.2, 0.3)), "", "ScaleMap"),
@@ -252,11 +256,17 @@ fn linear_map_types_are_chosen_exactly_and_reproduced() {
         (scale_translate, "AffineMap", "AffineMap"),
         (DMat4::from_quat(DQuat::from_rotation_z(0.5)), "UnitaryMap", "UnitaryMap"),
     ];
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("maps.vdb");
     let mut raw = synthetic_vec3(VdbTransform::uniform(1.0));
     for (m, asked, expect) in cases {
         raw.transform = VdbTransform::Linear { map_type: asked.into(), index_to_world: m };
-        let got = VdbGrid::from_raw(&raw).unwrap().transform().unwrap();
-        assert_transform_eq(&got, &VdbTransform::Linear { map_type: expect.into(), index_to_world: m });
+        let grid = VdbGrid::from_raw(&raw).unwrap();
+        let want = VdbTransform::Linear { map_type: expect.into(), index_to_world: m };
+        assert_transform_eq(&grid.transform().unwrap(), &want);
+        // Half-float writes go through a grid copy; the map must survive that bit for bit too.
+        vdb::write_grids(&path, &[&grid], WriteOptions { compression: Compression::Zip, half: true }).unwrap();
+        assert_transform_eq(&read_one(&path).transform().unwrap(), &want);
     }
     // A map type that cannot hold the matrix is refused, not silently approximated.
     raw.transform = VdbTransform::Linear { map_type: "UniformScaleMap".into(), index_to_world: far_affine() };
@@ -321,6 +331,14 @@ fn half_float_storage_rounds_values_to_half() {
     assert_eq!(back.leaf_masks, raw.leaf_masks);
     let expect: Vec<f32> = raw.leaf_values.iter().map(|&v| half_round(v)).collect();
     assert_eq!(bits(&back.leaf_values), bits(&expect), "leaf values are the half-rounded originals");
+    // OpenVDB also stores the background and internal-node tiles as half, root tiles in full.
+    assert_eq!(bits(&back.background), bits(&[half_round(raw.background[0])]));
+    assert_ne!(back.background, raw.background, "the background is rounded too");
+    assert_eq!(back.tiles.len(), raw.tiles.len());
+    for (t0, t1) in raw.tiles.iter().zip(&back.tiles) {
+        let expect = if t0.dim < 4096 { half_round(t0.value[0]) } else { t0.value[0] };
+        assert_eq!((t1.origin, t1.dim, t1.value[0].to_bits()), (t0.origin, t0.dim, expect.to_bits()));
+    }
     let changed = raw.leaf_values.iter().zip(&back.leaf_values).filter(|(a, b)| a != b).count();
     assert!(changed > raw.leaf_values.len() / 2, "half storage must actually round ({changed} changed)");
     // The flag lives on a copy: the in-memory grid still writes full floats.
@@ -377,6 +395,11 @@ fn bad_inputs_give_typed_errors_naming_the_file() {
         let err = vdb::read_grids(&cut, None).unwrap_err();
         assert!(matches!(&err, VdbError::Corrupt { file, .. } if *file == cut), "cut at {keep}: {err}");
         assert!(err.to_string().contains(&format!("cut_{keep}.vdb")), "{err}");
+        {
+            // Listing reads metadata only but still notices the cut.
+            let err = vdb::list_grids(&cut).unwrap_err();
+            assert!(matches!(err, VdbError::Corrupt { .. }), "list cut at {keep}: {err}");
+        }
     }
     // Corrupted data: garbage over the middle of the voxel data.
     let mut garbled = bytes.clone();

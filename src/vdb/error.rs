@@ -9,31 +9,72 @@ use super::sys;
 pub enum VdbError {
     /// The file does not exist or cannot be opened.
     #[error("VDB file {} not found: {message}", file.display())]
-    NotFound { file: PathBuf, message: String },
+    NotFound {
+        /// The file asked for.
+        file: PathBuf,
+        /// OpenVDB bridge's explanation (includes the OS error).
+        message: String,
+    },
     /// The file exists but is not a VDB file.
     #[error("{} is not a VDB file: {message}", file.display())]
-    NotVdb { file: PathBuf, message: String },
+    NotVdb {
+        /// The offending file.
+        file: PathBuf,
+        /// Why it was rejected.
+        message: String,
+    },
     /// The file is a VDB file but truncated or corrupted.
     #[error("VDB file {} is truncated or corrupt: {message}", file.display())]
-    Corrupt { file: PathBuf, message: String },
+    Corrupt {
+        /// The damaged file.
+        file: PathBuf,
+        /// OpenVDB's report of what failed.
+        message: String,
+    },
     /// A grid's value type is neither `float` nor `vec3s`.
     #[error("grid {grid:?} in {} has unsupported value type {value_type:?} (nimbus handles float and vec3s)", file.display())]
-    UnsupportedType { file: PathBuf, grid: String, value_type: String },
+    UnsupportedType {
+        /// File the grid came from (`<memory>` for grids built in memory).
+        file: PathBuf,
+        /// Grid name.
+        grid: String,
+        /// OpenVDB value type name, e.g. `int32`.
+        value_type: String,
+    },
     /// A requested grid name is not in the file.
     #[error("no grid named {grid:?} in {}", file.display())]
-    NoSuchGrid { file: PathBuf, grid: String },
+    NoSuchGrid {
+        /// The file searched.
+        file: PathBuf,
+        /// The missing grid name.
+        grid: String,
+    },
     /// Writing the output file failed (nothing is left at the destination).
     #[error("cannot write VDB file {}: {message}", file.display())]
-    Write { file: PathBuf, message: String },
+    Write {
+        /// The destination path.
+        file: PathBuf,
+        /// What failed.
+        message: String,
+    },
     /// Blosc compression was requested but this OpenVDB build lacks it.
     #[error("cannot write VDB file {}: OpenVDB was built without blosc compression", file.display())]
-    NoBlosc { file: PathBuf },
+    NoBlosc {
+        /// The destination path.
+        file: PathBuf,
+    },
     /// A buffer, matrix, name or other argument is malformed.
     #[error("invalid argument: {message}")]
-    InvalidArgument { message: String },
+    InvalidArgument {
+        /// What is wrong.
+        message: String,
+    },
     /// Any other OpenVDB or C++ failure.
     #[error("OpenVDB error: {message}")]
-    Openvdb { message: String },
+    Openvdb {
+        /// The exception's message.
+        message: String,
+    },
 }
 
 /// Result type of the OpenVDB bridge.

@@ -10,6 +10,8 @@
 //! * `VdbGrid::to_raw` / `VdbGrid::from_raw` move whole grids as flat leaf buffers and tiles;
 //! * `write_grids` writes handles atomically (temporary file, then rename).
 
+#![warn(missing_docs)]
+
 mod error;
 mod file;
 mod grid;

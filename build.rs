@@ -72,9 +72,9 @@ fn main() {
     }
     build.compile("nimbus_vdb");
 
-    // OpenVDB has no pkg-config file on Debian; tbb and Imath were linked by `probe`.
+    // OpenVDB has no pkg-config file on Debian; tbb and Imath were linked by `probe`, and cc
+    // adds the C++ standard library.
     println!("cargo:rustc-link-lib=openvdb");
-    println!("cargo:rustc-link-lib=stdc++");
 
     let out = PathBuf::from(env::var("OUT_DIR").expect("OUT_DIR is set by cargo"));
     bindgen::Builder::default()

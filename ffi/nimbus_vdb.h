@@ -202,7 +202,9 @@ int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) N
 
 /** Read grids of `path`. With `names == NULL` all grids in file order, otherwise one grid per
  *  name in the given order (the first grid of that name); a missing name is
- *  NVDB_ERR_NO_SUCH_GRID with `detail` its index. Grids of any value type are read. */
+ *  NVDB_ERR_NO_SUCH_GRID with `detail` its index. Grids of any value type are read. The whole
+ *  file is parsed, through a stream that throws on short reads, so that truncation is always
+ *  reported as NVDB_ERR_CORRUPT (io::File's delayed, seeking reader does not notice it). */
 int nvdb_file_read(const char* path, const char* const* names, size_t name_count,
                    nvdb_grid_set** out, nvdb_status* status) NVDB_NOEXCEPT;
 

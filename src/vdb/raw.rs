@@ -127,7 +127,8 @@ pub struct RawGrid {
     pub components: usize,
     /// Grid class.
     pub class: GridClass,
-    /// OpenVDB vector type name for vec3 grids (`"invariant"`, `"covariant"`, ...).
+    /// OpenVDB vector type name of vec3 grids (`"invariant"`, `"covariant"`, ...); always
+    /// `Some` for vec3 grids read from OpenVDB, `None` on input means invariant.
     pub vector_type: Option<String>,
     /// Background value, `components` floats.
     pub background: Vec<f32>,

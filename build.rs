@@ -5,7 +5,8 @@
 use std::env;
 use std::path::{Path, PathBuf};
 
-const DEBIAN_PACKAGES: &str = "libopenvdb-dev libboost-dev libtbb-dev libimath-dev libclang-dev pkg-config";
+const DEBIAN_PACKAGES: &str =
+    "libopenvdb-dev libboost-dev libtbb-dev libimath-dev libclang-dev pkg-config";
 const HEADER: &str = "ffi/nimbus_vdb.h";
 const SOURCE: &str = "ffi/nimbus_vdb.cpp";
 
@@ -108,10 +109,15 @@ fn clang_sys_available() -> Result<(), String> {
             })
         })
     };
-    let mut dirs: Vec<PathBuf> = ["/usr/lib/x86_64-linux-gnu", "/usr/lib/aarch64-linux-gnu", "/usr/lib", "/usr/local/lib"]
-        .iter()
-        .map(PathBuf::from)
-        .collect();
+    let mut dirs: Vec<PathBuf> = [
+        "/usr/lib/x86_64-linux-gnu",
+        "/usr/lib/aarch64-linux-gnu",
+        "/usr/lib",
+        "/usr/local/lib",
+    ]
+    .iter()
+    .map(PathBuf::from)
+    .collect();
     // Debian keeps libclang under /usr/lib/llvm-N/lib.
     if let Ok(entries) = std::fs::read_dir("/usr/lib") {
         dirs.extend(

@@ -21,5 +21,8 @@ pub enum FieldError {
 pub enum OutputError {
     /// Creating, writing or renaming the output failed.
     #[error("cannot write {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
 }

@@ -44,7 +44,10 @@ pub struct Box3i {
 
 impl Box3i {
     /// The canonical empty box (`min = i32::MAX`, `max = i32::MIN`); the identity of `union`.
-    pub const EMPTY: Box3i = Box3i { min: IVec3::splat(i32::MAX), max: IVec3::splat(i32::MIN) };
+    pub const EMPTY: Box3i = Box3i {
+        min: IVec3::splat(i32::MAX),
+        max: IVec3::splat(i32::MIN),
+    };
 
     /// Box from inclusive corners.
     #[inline]
@@ -54,7 +57,10 @@ impl Box3i {
 
     /// Box `[0, res-1]` on each axis: `res` voxels along each axis starting at the origin.
     pub fn from_res(res: IVec3) -> Self {
-        Box3i { min: IVec3::ZERO, max: res - IVec3::ONE }
+        Box3i {
+            min: IVec3::ZERO,
+            max: res - IVec3::ONE,
+        }
     }
 
     /// True when the box holds no voxel.
@@ -110,7 +116,10 @@ impl Box3i {
         if other.is_empty() {
             return *self;
         }
-        Box3i { min: self.min.min(other.min), max: self.max.max(other.max) }
+        Box3i {
+            min: self.min.min(other.min),
+            max: self.max.max(other.max),
+        }
     }
 
     /// Grow the box to hold voxel `ijk`.
@@ -121,7 +130,10 @@ impl Box3i {
 
     /// Voxels in both boxes (possibly empty).
     pub fn intersect(&self, other: &Box3i) -> Box3i {
-        Box3i { min: self.min.max(other.min), max: self.max.min(other.max) }
+        Box3i {
+            min: self.min.max(other.min),
+            max: self.max.min(other.max),
+        }
     }
 
     /// The box grown by `n` voxels on every side.
@@ -129,7 +141,10 @@ impl Box3i {
         if self.is_empty() {
             return *self;
         }
-        Box3i { min: self.min - IVec3::splat(n), max: self.max + IVec3::splat(n) }
+        Box3i {
+            min: self.min - IVec3::splat(n),
+            max: self.max + IVec3::splat(n),
+        }
     }
 
     /// Continuous voxel-space corners `[min, max+1]` of the box.
@@ -145,7 +160,14 @@ impl Box3i {
 
     /// Iterate the voxels of the box, x fastest, then y, then z.
     pub fn iter(&self) -> BoxIter {
-        BoxIter { b: *self, next: if self.is_empty() { None } else { Some(self.min) } }
+        BoxIter {
+            b: *self,
+            next: if self.is_empty() {
+                None
+            } else {
+                Some(self.min)
+            },
+        }
     }
 }
 
@@ -200,6 +222,9 @@ mod tests {
         assert_eq!(v[2], IVec3::new(-1, 1, 2));
         assert!(Box3i::EMPTY.iter().next().is_none());
         assert_eq!(Box3i::EMPTY.union(&b), b);
-        assert!(b.intersect(&Box3i::new(IVec3::splat(5), IVec3::splat(6))).is_empty());
+        assert!(
+            b.intersect(&Box3i::new(IVec3::splat(5), IVec3::splat(6)))
+                .is_empty()
+        );
     }
 }

@@ -80,12 +80,24 @@ pub struct Grid {
 impl Grid {
     /// A float grid with no metadata.
     pub fn float(name: impl Into<String>, class: GridClass, field: SparseField<f32>) -> Self {
-        Grid { name: name.into(), class, field: FieldData::Float(field), vector_type: None, metadata: Vec::new() }
+        Grid {
+            name: name.into(),
+            class,
+            field: FieldData::Float(field),
+            vector_type: None,
+            metadata: Vec::new(),
+        }
     }
 
     /// A vec3 grid with no metadata.
     pub fn vec3(name: impl Into<String>, class: GridClass, field: SparseField<Vec3>) -> Self {
-        Grid { name: name.into(), class, field: FieldData::Vec3(field), vector_type: None, metadata: Vec::new() }
+        Grid {
+            name: name.into(),
+            class,
+            field: FieldData::Vec3(field),
+            vector_type: None,
+            metadata: Vec::new(),
+        }
     }
 
     /// Value type as OpenVDB names it (`float`, `vec3s`).

@@ -5,10 +5,13 @@
 //! → modeling / level sets → `render`. See `docs/ARCHITECTURE.md`.
 
 pub mod camera;
+pub mod convert;
+pub mod demo;
 pub mod error;
 pub mod field;
 pub mod geom;
 pub mod grid;
+pub mod info;
 pub mod levelset;
 pub mod mapping;
 pub mod mesh;

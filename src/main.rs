@@ -1,3 +1,112 @@
+//! The `nimbus` command line: parses arguments and calls the library.
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use nimbus::vdb::{Compression, WriteOptions};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(
+    name = "nimbus",
+    version,
+    about = "Production volume rendering toolkit that speaks OpenVDB"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Describe every grid of a .vdb file.
+    Info {
+        /// The .vdb file.
+        file: PathBuf,
+        /// Print one JSON document instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Read grids through nimbus's native fields and write them to a new .vdb.
+    Convert {
+        /// Input .vdb file.
+        input: PathBuf,
+        /// Output .vdb file (written atomically).
+        output: PathBuf,
+        /// Grid to convert (repeatable); default: all float and vec3s grids.
+        #[arg(long = "grid", value_name = "NAME")]
+        grids: Vec<String>,
+        /// File compression.
+        #[arg(long, value_enum, default_value_t = CompressionArg::Zip)]
+        compression: CompressionArg,
+        /// Store floats as 16-bit halves.
+        #[arg(long)]
+        half: bool,
+    },
+    /// Run the bundled demo and write its outputs to a directory.
+    Demo {
+        /// Output directory.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum CompressionArg {
+    None,
+    Zip,
+    Blosc,
+}
+
 fn main() {
-    println!("nimbus");
+    if let Err(e) = run(Cli::parse()) {
+        eprintln!("nimbus: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Info { file, json } => {
+            let report = nimbus::info::describe(&file)
+                .with_context(|| format!("cannot describe {}", file.display()))?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", report.to_text());
+            }
+        }
+        Command::Convert {
+            input,
+            output,
+            grids,
+            compression,
+            half,
+        } => {
+            let compression = match compression {
+                CompressionArg::None => Compression::None,
+                CompressionArg::Zip => Compression::Zip,
+                CompressionArg::Blosc => Compression::Blosc,
+            };
+            let r = nimbus::convert::convert(
+                &input,
+                &output,
+                &grids,
+                WriteOptions { compression, half },
+            )
+            .with_context(|| {
+                format!("cannot convert {} to {}", input.display(), output.display())
+            })?;
+            for (name, ty) in &r.skipped {
+                eprintln!(
+                    "nimbus: warning: skipped grid '{name}' of type {ty} (nimbus converts float and vec3s grids)"
+                );
+            }
+            eprintln!("wrote {} grid(s) to {}", r.written.len(), output.display());
+        }
+        Command::Demo { out } => {
+            let summary = nimbus::demo::run(&out).context("demo failed")?;
+            println!("{summary}");
+        }
+    }
+    Ok(())
 }

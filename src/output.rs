@@ -16,12 +16,18 @@ where
     F: FnOnce(&Path) -> Result<(), E>,
     E: From<OutputError>,
 {
-    let io_err = |source| OutputError::Io { path: dest.to_path_buf(), source };
+    let io_err = |source| OutputError::Io {
+        path: dest.to_path_buf(),
+        source,
+    };
     let dir = match dest.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    let name = dest.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = dest
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = tempfile::Builder::new()
         .prefix(&format!(".{name}."))
         .suffix(".tmp")
@@ -44,13 +50,23 @@ mod tests {
         std::fs::write(&dest, b"old").unwrap();
         let r: Result<(), OutputError> = write_atomic(&dest, |p| {
             std::fs::write(p, b"partial").unwrap();
-            Err(OutputError::Io { path: p.to_path_buf(), source: std::io::Error::other("boom") })
+            Err(OutputError::Io {
+                path: p.to_path_buf(),
+                source: std::io::Error::other("boom"),
+            })
         });
         assert!(r.is_err());
         assert_eq!(std::fs::read(&dest).unwrap(), b"old");
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "temporary file left behind");
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            1,
+            "temporary file left behind"
+        );
         write_atomic::<OutputError, _>(&dest, |p| {
-            std::fs::write(p, b"new").map_err(|source| OutputError::Io { path: p.into(), source })
+            std::fs::write(p, b"new").map_err(|source| OutputError::Io {
+                path: p.into(),
+                source,
+            })
         })
         .unwrap();
         assert_eq!(std::fs::read(&dest).unwrap(), b"new");

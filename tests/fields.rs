@@ -12,7 +12,10 @@ fn cube(lo: i32, hi: i32) -> Box3i {
 struct Lcg(u64);
 impl Lcg {
     fn next_f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (self.0 >> 11) as f64 / (1u64 << 53) as f64
     }
     fn range(&mut self, lo: i32, hi: i32) -> i32 {
@@ -76,7 +79,12 @@ fn value_only_and_active_only_writes_are_independent() {
 fn huge_domain_with_few_blocks_stays_small() {
     let dw = Box3i::new(IVec3::splat(-8192), IVec3::splat(8191)); // 16384³ voxels
     let mut f = SparseField::new(dw, dw, 0.0f32);
-    let pts = [IVec3::splat(-8192), IVec3::splat(8191), IVec3::ZERO, IVec3::new(-8192, 8191, 17)];
+    let pts = [
+        IVec3::splat(-8192),
+        IVec3::splat(8191),
+        IVec3::ZERO,
+        IVec3::new(-8192, 8191, 17),
+    ];
     for (i, p) in pts.iter().enumerate() {
         f.set(*p, i as f32 + 1.0);
     }
@@ -102,7 +110,11 @@ fn fill_box_uses_tiles_and_uniform_blocks() {
     assert!(dense > 0 && dense < 2000, "{dense}");
     let mut rng = Lcg(3);
     for _ in 0..20000 {
-        let p = IVec3::new(rng.range(-200, 300), rng.range(-200, 300), rng.range(-200, 300));
+        let p = IVec3::new(
+            rng.range(-200, 300),
+            rng.range(-200, 300),
+            rng.range(-200, 300),
+        );
         let want = if r.contains(p) { -3.0 } else { 3.0 };
         assert_eq!(f.value(p), want, "{p}");
         assert!(!f.is_active(p));
@@ -128,7 +140,10 @@ fn par_fill_is_independent_of_thread_count() {
         if d.abs() < 3.0 { Some(d as f32) } else { None }
     };
     let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         pool.install(|| {
             let mut f = SparseField::new(dw, dw, 3.0f32);
             f.par_fill(dw, sphere);
@@ -164,7 +179,8 @@ fn par_fill_is_independent_of_thread_count() {
 fn trilinear_reproduces_linear_fields_exactly_in_dense_and_sparse() {
     let dw = Box3i::new(IVec3::new(-20, -20, -20), IVec3::new(19, 19, 19));
     let lin = |c: DVec3| (0.25 * c.x - 0.5 * c.y + 0.125 * c.z + 2.0) as f32;
-    let dense = DenseField::from_fn_par(dw, dw, 0.0f32, |p| lin(p.as_dvec3() + DVec3::splat(0.5))).unwrap();
+    let dense =
+        DenseField::from_fn_par(dw, dw, 0.0f32, |p| lin(p.as_dvec3() + DVec3::splat(0.5))).unwrap();
     let mut sparse = SparseField::new(dw, dw, 0.0f32);
     sparse.par_fill(dw, |p| Some(lin(p.as_dvec3() + DVec3::splat(0.5))));
     let mut acc = sparse.accessor();
@@ -185,8 +201,18 @@ fn trilinear_reproduces_linear_fields_exactly_in_dense_and_sparse() {
     // At voxel centres trilinear returns the voxel value exactly; nearest picks the containing voxel.
     let p = IVec3::new(3, -4, 5);
     let c = p.as_dvec3() + DVec3::splat(0.5);
-    assert_eq!(acc.sample(c, Interpolation::Trilinear, Outside::Background), sparse.value(p));
-    assert_eq!(acc.sample(c + DVec3::splat(0.49), Interpolation::Nearest, Outside::Background), sparse.value(p));
+    assert_eq!(
+        acc.sample(c, Interpolation::Trilinear, Outside::Background),
+        sparse.value(p)
+    );
+    assert_eq!(
+        acc.sample(
+            c + DVec3::splat(0.49),
+            Interpolation::Nearest,
+            Outside::Background
+        ),
+        sparse.value(p)
+    );
 }
 
 #[test]
@@ -200,15 +226,28 @@ fn outside_modes_differ_as_documented() {
     assert!((f.sample(p, Interpolation::Trilinear, Outside::Background) - 0.5).abs() < 1e-6);
     assert_eq!(f.sample(p, Interpolation::Trilinear, Outside::Clamp), 1.0);
     assert!((dense.sample(p, Interpolation::Trilinear, Outside::Background) - 0.5).abs() < 1e-6);
-    assert_eq!(dense.sample(p + DVec3::X * 10.0, Interpolation::Trilinear, Outside::Clamp), 1.0);
+    assert_eq!(
+        dense.sample(
+            p + DVec3::X * 10.0,
+            Interpolation::Trilinear,
+            Outside::Clamp
+        ),
+        1.0
+    );
 }
 
 #[test]
 fn vec3_fields_interpolate_componentwise() {
     let dw = cube(0, 15);
     let mut f = SparseField::new(dw, dw, Vec3::ZERO);
-    f.par_fill(dw, |p| Some(Vec3::new(p.x as f32, 2.0 * p.y as f32, -(p.z as f32))));
-    let v = f.sample(DVec3::new(4.0, 6.5, 9.5), Interpolation::Trilinear, Outside::Background);
+    f.par_fill(dw, |p| {
+        Some(Vec3::new(p.x as f32, 2.0 * p.y as f32, -(p.z as f32)))
+    });
+    let v = f.sample(
+        DVec3::new(4.0, 6.5, 9.5),
+        Interpolation::Trilinear,
+        Outside::Background,
+    );
     assert!((v - Vec3::new(3.5, 12.0, -9.0)).length() < 1e-5, "{v}");
     assert_eq!(f.active_voxel_count(), 16 * 16 * 16);
 }

@@ -3,15 +3,20 @@
 use glam::{DVec3, IVec3};
 use nimbus::field::Block;
 use nimbus::levelset::{
-    Bvh, CsgOp, LevelSet, LevelSetGrid, LevelSetParams, csg, difference, intersection, mesh_distance_brute_force,
-    mesh_to_level_set, resample, sdf_to_fog, sphere_level_set, union, winding_number_brute_force,
+    Bvh, CsgOp, LevelSet, LevelSetGrid, LevelSetParams, csg, difference, intersection,
+    mesh_distance_brute_force, mesh_to_level_set, resample, sdf_to_fog, sphere_level_set, union,
+    winding_number_brute_force,
 };
 use nimbus::mesh::shapes::{box_mesh_subdivided, icosphere, icosphere_sagitta};
 use nimbus::mesh::{ObjOptions, TriMesh, load_obj};
 
 /// Every voxel of the level set's data window, as (voxel, world centre).
 fn window_voxels(ls: &LevelSet) -> Vec<(IVec3, DVec3)> {
-    ls.field.data_window().iter().map(|ijk| (ijk, ls.grid.voxel_centre(ijk))).collect()
+    ls.field
+        .data_window()
+        .iter()
+        .map(|ijk| (ijk, ls.grid.voxel_centre(ijk)))
+        .collect()
 }
 
 fn sphere_sdf(c: DVec3, r: f64) -> impl Fn(DVec3) -> f64 {
@@ -61,7 +66,13 @@ fn sphere_mesh_distances_are_exact_and_within_tessellation_of_the_sphere() {
         // Sign: the mesh lies inside the sphere, between radius r - sag and r.
         let inside = analytic < -sag || (analytic < 0.0 && (p - c).length() < r - sag);
         let outside = analytic > 0.0;
-        let signed = if inside { -exact } else if outside { exact } else { continue };
+        let signed = if inside {
+            -exact
+        } else if outside {
+            exact
+        } else {
+            continue;
+        };
         checked += 1;
         if exact < 3.0 * h - 1e-6 {
             band += 1;
@@ -69,15 +80,28 @@ fn sphere_mesh_distances_are_exact_and_within_tessellation_of_the_sphere() {
             worst_mesh = worst_mesh.max((v - signed).abs());
             worst_sphere = worst_sphere.max((v - analytic).abs());
         } else if exact > 3.0 * h + 1e-6 {
-            assert!(!ls.field.is_active(ijk), "voxel {ijk} beyond the band is active");
+            assert!(
+                !ls.field.is_active(ijk),
+                "voxel {ijk} beyond the band is active"
+            );
             assert_eq!(v, if inside { -1.5 } else { 1.5 }, "voxel {ijk}");
         }
     }
-    assert!(checked > 1000 && band > 500, "checked {checked}, band {band}");
+    assert!(
+        checked > 1000 && band > 500,
+        "checked {checked}, band {band}"
+    );
     // Exact to f32 rounding: far below 0.01 voxel.
-    assert!(worst_mesh / h < 1e-5, "error vs mesh distance {} voxels", worst_mesh / h);
+    assert!(
+        worst_mesh / h < 1e-5,
+        "error vs mesh distance {} voxels",
+        worst_mesh / h
+    );
     // Within the tessellation error of the analytic sphere.
-    assert!(worst_sphere <= sag + 1e-5, "error vs sphere {worst_sphere}, sagitta {sag}");
+    assert!(
+        worst_sphere <= sag + 1e-5,
+        "error vs sphere {worst_sphere}, sagitta {sag}"
+    );
 }
 
 #[test]
@@ -89,7 +113,9 @@ fn sphere_interior_is_stored_as_uniform_inactive_blocks() {
     assert_eq!(ls.value(centre), -1.5);
     assert!(!ls.field.is_active(centre));
     let bc = centre >> 3;
-    assert!(matches!(ls.field.block(bc), Some(Block::Uniform { value, active: false }) if value == -1.5));
+    assert!(
+        matches!(ls.field.block(bc), Some(Block::Uniform { value, active: false }) if value == -1.5)
+    );
     // Blocks wholly deeper than the interior band are uniform interior blocks; every dense block
     // holds band voxels.
     let mut deep = 0;
@@ -102,27 +128,39 @@ fn sphere_interior_is_stored_as_uniform_inactive_blocks() {
             .map(|ijk| (ls.grid.voxel_centre(ijk) - c).length())
             .fold(0.0, f64::max);
         match b {
-            Block::Dense(d) => assert!(d.active_count() > 0, "dense block {bc} without band voxels"),
+            Block::Dense(d) => {
+                assert!(d.active_count() > 0, "dense block {bc} without band voxels")
+            }
             Block::Uniform { value, active } => {
-                assert!(!active && *value == -1.5, "uniform block {bc}: {value} {active}");
+                assert!(
+                    !active && *value == -1.5,
+                    "uniform block {bc}: {value} {active}"
+                );
             }
         }
         if far_corner < r - 1.5 - 0.05 {
             deep += 1;
-            assert!(matches!(b, Block::Uniform { .. }), "deep block {bc} is dense");
+            assert!(
+                matches!(b, Block::Uniform { .. }),
+                "deep block {bc} is dense"
+            );
         }
     }
     assert!(deep > 20, "deep blocks {deep}");
     // A thin shell of active voxels: about area × band width.
     let shell = 4.0 * std::f64::consts::PI * (r / 0.5).powi(2) * 6.0;
     let n = ls.field.active_voxel_count() as f64;
-    assert!((n / shell - 1.0).abs() < 0.1, "active {n}, expected ~{shell}");
+    assert!(
+        (n / shell - 1.0).abs() < 0.1,
+        "active {n}, expected ~{shell}"
+    );
 }
 
 #[test]
 fn resolution_sets_voxel_size_along_the_longest_axis() {
     let mesh = box_mesh_subdivided(DVec3::new(-1.0, -2.0, 0.0), DVec3::new(1.0, 3.0, 1.0), 1);
-    let ls = mesh_to_level_set(&mesh, &LevelSetParams::with_resolution(20).bands(2.0, 4.0)).unwrap();
+    let ls =
+        mesh_to_level_set(&mesh, &LevelSetParams::with_resolution(20).bands(2.0, 4.0)).unwrap();
     assert!((ls.voxel_size() - 0.25).abs() < 1e-12);
     assert_eq!(ls.background(), 0.5);
     assert_eq!(ls.interior, -1.0);
@@ -133,7 +171,11 @@ fn resolution_sets_voxel_size_along_the_longest_axis() {
 fn box_mesh_matches_the_analytic_box_distance() {
     let (lo, hi) = (DVec3::new(-3.2, -2.1, -1.7), DVec3::new(2.9, 3.3, 2.2));
     let h = 0.25;
-    let ls = mesh_to_level_set(&box_mesh_subdivided(lo, hi, 3), &LevelSetParams::with_voxel_size(h).bands(3.0, 5.0)).unwrap();
+    let ls = mesh_to_level_set(
+        &box_mesh_subdivided(lo, hi, 3),
+        &LevelSetParams::with_voxel_size(h).bands(3.0, 5.0),
+    )
+    .unwrap();
     ls.validate().unwrap();
     let sdf = box_sdf(lo, hi);
     let (mut worst, mut n) = (0.0f64, 0);
@@ -198,7 +240,11 @@ fn boxes_one_and_a_half_voxels_apart_stay_separate() {
     for y in -4..=4 {
         for z in -4..=4 {
             let at = |x: i32| ls.value(IVec3::new(x, y, z));
-            assert!((at(11) - 0.75).abs() < 1e-6, "gap voxel ({y},{z}): {}", at(11));
+            assert!(
+                (at(11) - 0.75).abs() < 1e-6,
+                "gap voxel ({y},{z}): {}",
+                at(11)
+            );
             assert!((at(10) + 0.25).abs() < 1e-6, "{}", at(10));
             assert!((at(12) + 0.25).abs() < 1e-6, "{}", at(12));
             assert!(at(9) < -1.0 + 1e-6 && at(13) < -1.0 + 1e-6);
@@ -209,7 +255,12 @@ fn boxes_one_and_a_half_voxels_apart_stay_separate() {
 /// Box [-4, 4]³ without its +z face.
 fn open_box() -> TriMesh {
     let full = box_mesh_subdivided(DVec3::splat(-4.0), DVec3::splat(4.0), 2);
-    let tris = full.triangles.iter().copied().filter(|t| !t.iter().all(|&i| full.positions[i as usize].z == 4.0)).collect();
+    let tris = full
+        .triangles
+        .iter()
+        .copied()
+        .filter(|t| !t.iter().all(|&i| full.positions[i as usize].z == 4.0))
+        .collect();
     TriMesh::new(full.positions, tris)
 }
 
@@ -247,7 +298,11 @@ fn hierarchical_winding_number_agrees_with_the_exact_sum() {
     let (lo, hi) = mesh.bounds().unwrap();
     let mut worst = 0.0f64;
     for i in 0..300 {
-        let t = DVec3::new((i as f64 * 0.618).fract(), (i as f64 * 0.414).fract(), (i as f64 * 0.732).fract());
+        let t = DVec3::new(
+            (i as f64 * 0.618).fract(),
+            (i as f64 * 0.414).fract(),
+            (i as f64 * 0.732).fract(),
+        );
         let p = lo - (hi - lo) * 0.1 + (hi - lo) * 1.2 * t;
         let exact = winding_number_brute_force(&mesh, p);
         worst = worst.max((bvh.winding_number(p) - exact).abs());
@@ -273,7 +328,10 @@ fn bunny_converts_to_a_plausible_level_set() {
         .sum();
     let n = ls.field.active_voxel_count() as f64;
     let expect = area / (h * h) * 6.0;
-    assert!(n > 0.7 * expect && n < 1.3 * expect, "active {n}, expected ~{expect}");
+    assert!(
+        n > 0.7 * expect && n < 1.3 * expect,
+        "active {n}, expected ~{expect}"
+    );
     // Magnitudes are the exact distances, signs agree with the exact winding number.
     let mut checked = 0;
     let mut interior = 0;
@@ -293,7 +351,10 @@ fn bunny_converts_to_a_plausible_level_set() {
         }
         checked += 1;
     }
-    assert!(checked > 200 && interior > 50, "checked {checked}, interior {interior}");
+    assert!(
+        checked > 200 && interior > 50,
+        "checked {checked}, interior {interior}"
+    );
 }
 
 /// Compare a CSG result against `op` applied to the analytic SDFs, on every voxel of its window.
@@ -327,7 +388,11 @@ const CB: DVec3 = DVec3::new(3.7, 0.4, -0.3);
 type Combine = fn(f64, f64) -> f64;
 
 fn ops() -> [(CsgOp, Combine); 3] {
-    [(CsgOp::Union, |a, b| a.min(b)), (CsgOp::Intersection, |a, b| a.max(b)), (CsgOp::Difference, |a, b| a.max(-b))]
+    [
+        (CsgOp::Union, |a, b| a.min(b)),
+        (CsgOp::Intersection, |a, b| a.max(b)),
+        (CsgOp::Difference, |a, b| a.max(-b)),
+    ]
 }
 
 #[test]
@@ -348,13 +413,19 @@ fn csg_of_analytic_spheres_on_one_grid_is_exact() {
     assert!(!u.field.is_active(g.voxel_at(CA)));
     let d = difference(&a, &b);
     assert_eq!(d.value(g.voxel_at(CB)), 1.5);
-    assert_eq!(intersection(&a, &b).value(g.voxel_at(DVec3::new(-4.0, 0.0, 0.0))), 1.5);
+    assert_eq!(
+        intersection(&a, &b).value(g.voxel_at(DVec3::new(-4.0, 0.0, 0.0))),
+        1.5
+    );
 }
 
 #[test]
 fn csg_on_unequal_grids_resamples_onto_the_finer_grid() {
     let ga = LevelSetGrid::openvdb(0.5);
-    let gb = LevelSetGrid { voxel_size: 0.35, ws_origin: DVec3::new(0.1, -0.07, 0.05) };
+    let gb = LevelSetGrid {
+        voxel_size: 0.35,
+        ws_origin: DVec3::new(0.1, -0.07, 0.05),
+    };
     let a = sphere_level_set(ga, CA, 5.0, 5.0, 5.0).unwrap();
     let b = sphere_level_set(gb, CB, 4.0, 3.0, 3.0).unwrap();
     for (op, f) in ops() {
@@ -380,7 +451,8 @@ fn csg_of_sphere_meshes_matches_the_analytic_csg() {
     let sag = icosphere_sagitta(&ma, CA, 5.0).max(icosphere_sagitta(&mb, CB, 4.0));
     let a = mesh_to_level_set(&ma, &LevelSetParams::with_voxel_size(h)).unwrap();
     let b = mesh_to_level_set(&mb, &LevelSetParams::with_voxel_size(h)).unwrap();
-    let coarse = mesh_to_level_set(&ma, &LevelSetParams::with_voxel_size(0.7).bands(4.0, 4.0)).unwrap();
+    let coarse =
+        mesh_to_level_set(&ma, &LevelSetParams::with_voxel_size(0.7).bands(4.0, 4.0)).unwrap();
     for (op, f) in ops() {
         let (sa, sb) = (sphere_sdf(CA, 5.0), sphere_sdf(CB, 4.0));
         let n = check_csg(&csg(&a, &b, op), |p| f(sa(p), sb(p)), sag + 1e-5);
@@ -401,7 +473,10 @@ fn resample_onto_the_same_grid_is_identity_and_onto_another_is_accurate() {
     for ijk in a.field.data_window().iter() {
         assert_eq!(same.value(ijk).to_bits(), a.value(ijk).to_bits());
     }
-    let g2 = LevelSetGrid { voxel_size: 0.3, ws_origin: DVec3::new(0.13, 0.05, -0.21) };
+    let g2 = LevelSetGrid {
+        voxel_size: 0.3,
+        ws_origin: DVec3::new(0.13, 0.05, -0.21),
+    };
     let r = resample(&a, &g2);
     r.validate().unwrap();
     assert_eq!(r.background(), 2.0);
@@ -412,7 +487,11 @@ fn resample_onto_the_same_grid_is_identity_and_onto_another_is_accurate() {
         let e = s(p);
         // Trilinear corners lie within √3·h of the sample: inside that margin the band is exact input.
         if e.abs() < 2.0 - 0.5 * 3f64.sqrt() {
-            assert!((r.value(ijk) as f64 - e).abs() < 0.03, "{ijk}: {} vs {e}", r.value(ijk));
+            assert!(
+                (r.value(ijk) as f64 - e).abs() < 0.03,
+                "{ijk}: {} vs {e}",
+                r.value(ijk)
+            );
             n += 1;
         } else if e < -2.0 - 0.5 * 3f64.sqrt() {
             assert_eq!(r.value(ijk), -2.0, "{ijk} {p} e={e}");
@@ -425,15 +504,24 @@ fn resample_onto_the_same_grid_is_identity_and_onto_another_is_accurate() {
 #[test]
 fn fog_is_zero_outside_one_inside_and_monotonic_along_a_radius() {
     let g = LevelSetGrid::openvdb(0.5);
-    let ls = mesh_to_level_set(&icosphere(CA, 9.0, 4), &LevelSetParams::with_voxel_size(0.5)).unwrap();
+    let ls = mesh_to_level_set(
+        &icosphere(CA, 9.0, 4),
+        &LevelSetParams::with_voxel_size(0.5),
+    )
+    .unwrap();
     let fog = sdf_to_fog(&ls.field, None);
     assert_eq!(fog.background(), 0.0);
     let centre = g.voxel_at(CA);
     assert_eq!(fog.value(centre), 1.0);
     assert!(fog.is_active(centre));
     // The interior beyond the band stays sparse: uniform active blocks of 1.
-    assert!(matches!(ls.field.block(centre >> 3), Some(Block::Uniform { .. })));
-    assert!(matches!(fog.block(centre >> 3), Some(Block::Uniform { value, active: true }) if value == 1.0));
+    assert!(matches!(
+        ls.field.block(centre >> 3),
+        Some(Block::Uniform { .. })
+    ));
+    assert!(
+        matches!(fog.block(centre >> 3), Some(Block::Uniform { value, active: true }) if value == 1.0)
+    );
     let mut prev = f32::INFINITY;
     let mut ramp = 0;
     for x in 0..30 {
@@ -446,7 +534,10 @@ fn fog_is_zero_outside_one_inside_and_monotonic_along_a_radius() {
             assert!(!fog.is_active(ijk));
         } else {
             // fog = d / cutoff with cutoff = interior value (the whole interior band).
-            assert!((f - d / ls.interior).abs() < 1e-6, "x={x}: fog {f}, sdf {d}");
+            assert!(
+                (f - d / ls.interior).abs() < 1e-6,
+                "x={x}: fog {f}, sdf {d}"
+            );
             assert!(fog.is_active(ijk));
             if f > 0.0 && f < 1.0 {
                 ramp += 1;
@@ -477,7 +568,10 @@ fn conversion_does_not_depend_on_the_thread_count() {
     // Open it (drop a few triangles) so that the per-voxel winding path runs too.
     mesh.triangles.truncate(mesh.triangles.len() - 40);
     let params = LevelSetParams::with_resolution(24);
-    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
     let a = one.install(|| mesh_to_level_set(&mesh, &params).unwrap());
     let b = mesh_to_level_set(&mesh, &params).unwrap();
     assert_eq!(a.field.data_window(), b.field.data_window());

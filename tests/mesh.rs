@@ -36,14 +36,20 @@ fn quads_are_triangulated_and_objects_kept() {
 
 #[test]
 fn objects_are_picked_by_name() {
-    let opts = ObjOptions { object: Some("second".into()) };
+    let opts = ObjOptions {
+        object: Some("second".into()),
+    };
     let m = load_obj_str(QUAD_AND_TRI, Path::new("x.obj"), &opts).unwrap();
     assert_eq!(m.face_count, 1);
     assert_eq!(m.vertex_count, 3);
     assert!(m.mesh.positions.iter().all(|p| p.z == 1.0));
-    let opts = ObjOptions { object: Some("third".into()) };
+    let opts = ObjOptions {
+        object: Some("third".into()),
+    };
     match load_obj_str(QUAD_AND_TRI, Path::new("x.obj"), &opts) {
-        Err(MeshError::NoSuchObject { name, available, .. }) => {
+        Err(MeshError::NoSuchObject {
+            name, available, ..
+        }) => {
             assert_eq!(name, "third");
             assert_eq!(available.len(), 2);
         }
@@ -65,12 +71,20 @@ fn empty_files_are_rejected() {
 fn points_and_lines_only_have_no_faces() {
     let text = "v 0 0 0\nv 1 0 0\nv 0 1 0\np 1 2\nl 1 2 3\nf 1 2\n";
     match load(text) {
-        Err(MeshError::NoFaces { vertices, points, lines, .. }) => {
+        Err(MeshError::NoFaces {
+            vertices,
+            points,
+            lines,
+            ..
+        }) => {
             assert_eq!((vertices, points, lines), (3, 2, 2));
         }
         other => panic!("expected NoFaces, got {other:?}"),
     }
-    assert!(matches!(load("v 0 0 0\nv 1 1 1\n"), Err(MeshError::NoFaces { vertices: 2, .. })));
+    assert!(matches!(
+        load("v 0 0 0\nv 1 1 1\n"),
+        Err(MeshError::NoFaces { vertices: 2, .. })
+    ));
 }
 
 #[test]
@@ -85,10 +99,18 @@ fn malformed_lines_are_reported_with_their_line() {
     for (text, line) in cases {
         match load(text) {
             Err(e @ MeshError::Malformed { .. }) => {
-                let MeshError::Malformed { line: l, ref path, .. } = e else { unreachable!() };
+                let MeshError::Malformed {
+                    line: l, ref path, ..
+                } = e
+                else {
+                    unreachable!()
+                };
                 assert_eq!(l, line, "{text:?}");
                 assert_eq!(path, Path::new("test.obj"));
-                assert!(e.to_string().starts_with(&format!("test.obj:{line}:")), "{e}");
+                assert!(
+                    e.to_string().starts_with(&format!("test.obj:{line}:")),
+                    "{e}"
+                );
             }
             other => panic!("expected Malformed at {line} for {text:?}, got {other:?}"),
         }
@@ -98,20 +120,35 @@ fn malformed_lines_are_reported_with_their_line() {
 #[test]
 fn out_of_range_indices_are_reported() {
     match load("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n") {
-        Err(MeshError::IndexOutOfRange { line, index, vertex_count, .. }) => {
+        Err(MeshError::IndexOutOfRange {
+            line,
+            index,
+            vertex_count,
+            ..
+        }) => {
             assert_eq!((line, index, vertex_count), (4, 4, 3));
         }
         other => panic!("expected IndexOutOfRange, got {other:?}"),
     }
     // Relative indices count back from the vertices read so far.
     match load("v 0 0 0\nv 1 0 0\nf -1 -2 -3\nv 0 1 0\n") {
-        Err(MeshError::IndexOutOfRange { line, index, vertex_count, .. }) => {
+        Err(MeshError::IndexOutOfRange {
+            line,
+            index,
+            vertex_count,
+            ..
+        }) => {
             assert_eq!((line, index, vertex_count), (3, -3, 2));
         }
         other => panic!("expected IndexOutOfRange, got {other:?}"),
     }
     // Valid relative indices load.
-    assert_eq!(load("v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n").unwrap().face_count, 1);
+    assert_eq!(
+        load("v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n")
+            .unwrap()
+            .face_count,
+        1
+    );
 }
 
 #[test]
@@ -150,7 +187,10 @@ f 1 4 2
     assert_eq!(m.vertices_welded, 2);
     assert_eq!(m.vertex_count, 4); // vertex 7 is used only by the dropped triangle
     // Only degenerate faces: a typed error.
-    assert!(matches!(load("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n"), Err(MeshError::AllDegenerate { dropped: 1, .. })));
+    assert!(matches!(
+        load("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n"),
+        Err(MeshError::AllDegenerate { dropped: 1, .. })
+    ));
 }
 
 #[test]
@@ -169,8 +209,14 @@ fn bunny_loads_with_its_counts() {
     assert_eq!(m.degenerate_dropped, 0);
     let (lo, hi) = m.mesh.bounds().unwrap();
     let size = hi - lo;
-    assert!(size.min_element() > 5.0 && size.max_element() < 30.0, "{size}");
-    assert!(m.mesh.signed_volume() > 0.0, "bunny should be outward oriented");
+    assert!(
+        size.min_element() > 5.0 && size.max_element() < 30.0,
+        "{size}"
+    );
+    assert!(
+        m.mesh.signed_volume() > 0.0,
+        "bunny should be outward oriented"
+    );
     // This version of the bunny is closed (its base holes were filled).
     assert_eq!(m.mesh.boundary_edge_count(), 0);
 }
@@ -189,7 +235,10 @@ fn icosphere_counts_closure_and_volume() {
         let sag = icosphere_sagitta(&m, DVec3::new(1.0, 2.0, 3.0), 2.0);
         let v = m.signed_volume();
         let ball = |r: f64| 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
-        assert!(v < ball(2.0) && v > ball(2.0 - sag), "s={s} v={v} sag={sag}");
+        assert!(
+            v < ball(2.0) && v > ball(2.0 - sag),
+            "s={s} v={v} sag={sag}"
+        );
     }
 }
 

@@ -27,7 +27,12 @@ pub struct DenseField<T: Value> {
 
 impl<T: Value> DenseField<T> {
     /// Field over `data_window` filled with `fill`; local space spans `extents`; reads outside the window give `outside`.
-    pub fn new(extents: Box3i, data_window: Box3i, fill: T, outside: T) -> Result<Self, FieldError> {
+    pub fn new(
+        extents: Box3i,
+        data_window: Box3i,
+        fill: T,
+        outside: T,
+    ) -> Result<Self, FieldError> {
         let n = data_window.volume();
         if n > MAX_DENSE_VOXELS {
             return Err(FieldError::TooLarge(n));
@@ -49,7 +54,12 @@ impl<T: Value> DenseField<T> {
     }
 
     /// Field with every voxel of the window set by `f(ijk)`, evaluated in parallel (deterministic).
-    pub fn from_fn_par<F>(extents: Box3i, data_window: Box3i, outside: T, f: F) -> Result<Self, FieldError>
+    pub fn from_fn_par<F>(
+        extents: Box3i,
+        data_window: Box3i,
+        outside: T,
+        f: F,
+    ) -> Result<Self, FieldError>
     where
         F: Fn(IVec3) -> T + Sync,
     {
@@ -59,13 +69,17 @@ impl<T: Value> DenseField<T> {
             return Ok(field);
         }
         let dw = data_window;
-        field.data.par_chunks_mut(sy).enumerate().for_each(|(z, slab)| {
-            for (y, row) in slab.chunks_mut(sx).enumerate() {
-                for (x, v) in row.iter_mut().enumerate() {
-                    *v = f(dw.min + IVec3::new(x as i32, y as i32, z as i32));
+        field
+            .data
+            .par_chunks_mut(sy)
+            .enumerate()
+            .for_each(|(z, slab)| {
+                for (y, row) in slab.chunks_mut(sx).enumerate() {
+                    for (x, v) in row.iter_mut().enumerate() {
+                        *v = f(dw.min + IVec3::new(x as i32, y as i32, z as i32));
+                    }
                 }
-            }
-        });
+            });
         Ok(field)
     }
 
@@ -163,7 +177,9 @@ impl<T: Value> VoxelRead<T> for DenseRead<'_, T> {
     fn read(&mut self, ijk: IVec3) -> T {
         match self.outside {
             Outside::Background => self.f.value(ijk),
-            Outside::Clamp if !self.f.data_window.is_empty() => self.f.value(self.f.data_window.clamp(ijk)),
+            Outside::Clamp if !self.f.data_window.is_empty() => {
+                self.f.value(self.f.data_window.clamp(ijk))
+            }
             Outside::Clamp => self.f.outside,
         }
     }
@@ -176,7 +192,8 @@ mod tests {
     #[test]
     fn dense_layout_is_x_fastest_and_window_offset() {
         let dw = Box3i::new(IVec3::new(-2, 3, 5), IVec3::new(1, 4, 6));
-        let f = DenseField::from_fn_par(dw, dw, -1.0f32, |p| (p.x * 100 + p.y * 10 + p.z) as f32).unwrap();
+        let f = DenseField::from_fn_par(dw, dw, -1.0f32, |p| (p.x * 100 + p.y * 10 + p.z) as f32)
+            .unwrap();
         assert_eq!(f.as_slice().len(), 16);
         assert_eq!(f.as_slice()[0], (-200 + 30 + 5) as f32);
         assert_eq!(f.as_slice()[1], (-100 + 30 + 5) as f32);

@@ -177,7 +177,12 @@ impl<T: Value> SparseField<T> {
     }
 
     /// Empty field with the given block size.
-    pub fn with_block_size(extents: Box3i, data_window: Box3i, background: T, bsize: BlockSize) -> Self {
+    pub fn with_block_size(
+        extents: Box3i,
+        data_window: Box3i,
+        background: T,
+        bsize: BlockSize,
+    ) -> Self {
         SparseField {
             extents,
             data_window,
@@ -192,7 +197,8 @@ impl<T: Value> SparseField<T> {
 
     /// An empty field with the same extents, window, mapping and block size and a new background.
     pub fn empty_like<U: Value>(&self, background: U) -> SparseField<U> {
-        let mut f = SparseField::with_block_size(self.extents, self.data_window, background, self.bsize);
+        let mut f =
+            SparseField::with_block_size(self.extents, self.data_window, background, self.bsize);
         f.mapping = self.mapping.clone();
         f
     }
@@ -242,7 +248,10 @@ impl<T: Value> SparseField<T> {
         let cc = bc >> CHUNK_LOG2 as i32;
         let m = (1 << CHUNK_LOG2) - 1;
         let o = bc & IVec3::splat(m);
-        (cc, o.x as usize | (o.y as usize) << CHUNK_LOG2 | (o.z as usize) << (2 * CHUNK_LOG2))
+        (
+            cc,
+            o.x as usize | (o.y as usize) << CHUNK_LOG2 | (o.z as usize) << (2 * CHUNK_LOG2),
+        )
     }
 
     /// Where block `bc` lives: a block index, a uniform chunk tile, or nothing (background).
@@ -319,7 +328,10 @@ impl<T: Value> SparseField<T> {
         };
         if table[slot] == NO_BLOCK {
             table[slot] = self.blocks.len() as u32;
-            self.blocks.push(Block::Uniform { value: bg, active: false });
+            self.blocks.push(Block::Uniform {
+                value: bg,
+                active: false,
+            });
             self.block_coords.push(bc);
         }
         table[slot] as usize
@@ -402,7 +414,8 @@ impl<T: Value> SparseField<T> {
             if cover == blk {
                 // Whole chunk covered: make it a chunk tile when this is its first block.
                 let (cc, slot) = Self::chunk_slot(bc);
-                let chunk = Box3i::new(cc * chunk_vox, cc * chunk_vox + IVec3::splat(chunk_vox - 1));
+                let chunk =
+                    Box3i::new(cc * chunk_vox, cc * chunk_vox + IVec3::splat(chunk_vox - 1));
                 if slot == 0 && r.contains_box(&chunk) {
                     self.set_chunk_tile(cc, value, active);
                     continue;
@@ -447,7 +460,12 @@ impl<T: Value> SparseField<T> {
         let mut remap = vec![NO_BLOCK; self.blocks.len()];
         let mut keep_b = Vec::with_capacity(self.blocks.len() - dead.len());
         let mut keep_c = Vec::with_capacity(self.blocks.len() - dead.len());
-        for (i, (b, c)) in self.blocks.drain(..).zip(self.block_coords.drain(..)).enumerate() {
+        for (i, (b, c)) in self
+            .blocks
+            .drain(..)
+            .zip(self.block_coords.drain(..))
+            .enumerate()
+        {
             if !is_dead[i] {
                 remap[i] = keep_b.len() as u32;
                 keep_b.push(b);
@@ -482,7 +500,9 @@ impl<T: Value> SparseField<T> {
         } else {
             let mut d = match block {
                 Block::Dense(d) => d,
-                Block::Uniform { value, active } => DenseBlock::filled(self.bsize.voxels(), value, active),
+                Block::Uniform { value, active } => {
+                    DenseBlock::filled(self.bsize.voxels(), value, active)
+                }
             };
             for ijk in blk.iter().filter(|p| !inside.contains(*p)) {
                 let off = self.voxel_offset(ijk);
@@ -530,7 +550,9 @@ impl<T: Value> SparseField<T> {
                 for ijk in blk.iter() {
                     if let Some(v) = f(ijk) {
                         let d = d.get_or_insert_with(|| match this.lookup(bc) {
-                            Lookup::Background => DenseBlock::filled(this.bsize.voxels(), this.background, false),
+                            Lookup::Background => {
+                                DenseBlock::filled(this.bsize.voxels(), this.background, false)
+                            }
                             Lookup::Tile(v, a) => DenseBlock::filled(this.bsize.voxels(), v, a),
                             Lookup::Block(Block::Uniform { value, active }) => {
                                 DenseBlock::filled(this.bsize.voxels(), *value, *active)
@@ -545,8 +567,10 @@ impl<T: Value> SparseField<T> {
                 (bc, d)
             })
             .collect();
-        let mut results: Vec<(IVec3, DenseBlock<T>)> =
-            results.into_iter().filter_map(|(bc, d)| d.map(|d| (bc, d))).collect();
+        let mut results: Vec<(IVec3, DenseBlock<T>)> = results
+            .into_iter()
+            .filter_map(|(bc, d)| d.map(|d| (bc, d)))
+            .collect();
         results.sort_by_key(|(bc, _)| (bc.z, bc.y, bc.x));
         for (bc, d) in results {
             let bi = self.block_index_mut(bc);
@@ -579,21 +603,31 @@ impl<T: Value> SparseField<T> {
 
     /// Stored blocks in parallel (rayon), with their block coordinates.
     pub fn par_blocks(&self) -> impl IndexedParallelIterator<Item = (IVec3, &Block<T>)> + '_ {
-        self.block_coords.par_iter().copied().zip(self.blocks.par_iter())
+        self.block_coords
+            .par_iter()
+            .copied()
+            .zip(self.blocks.par_iter())
     }
 
     /// Stored blocks, mutable, in parallel (rayon). Writes must respect the data window.
-    pub fn par_blocks_mut(&mut self) -> impl IndexedParallelIterator<Item = (IVec3, &mut Block<T>)> + '_ {
-        self.block_coords.par_iter().copied().zip(self.blocks.par_iter_mut())
+    pub fn par_blocks_mut(
+        &mut self,
+    ) -> impl IndexedParallelIterator<Item = (IVec3, &mut Block<T>)> + '_ {
+        self.block_coords
+            .par_iter()
+            .copied()
+            .zip(self.blocks.par_iter_mut())
     }
 
     /// Uniform chunk tiles: (voxel box, value, active).
     pub fn chunk_tiles(&self) -> impl Iterator<Item = (Box3i, T, bool)> + '_ {
         let cv = self.bsize.edge() << CHUNK_LOG2;
         self.chunks.iter().filter_map(move |(cc, ch)| match ch {
-            Chunk::Tile { value, active } => {
-                Some((Box3i::new(*cc * cv, *cc * cv + IVec3::splat(cv - 1)), *value, *active))
-            }
+            Chunk::Tile { value, active } => Some((
+                Box3i::new(*cc * cv, *cc * cv + IVec3::splat(cv - 1)),
+                *value,
+                *active,
+            )),
             Chunk::Table(_) => None,
         })
     }
@@ -616,7 +650,10 @@ impl<T: Value> SparseField<T> {
     pub fn for_each_active(&self, mut f: impl FnMut(IVec3, T)) {
         for (bc, b) in self.blocks() {
             match b {
-                Block::Uniform { value, active: true } => self.block_box(bc).iter().for_each(|p| f(p, *value)),
+                Block::Uniform {
+                    value,
+                    active: true,
+                } => self.block_box(bc).iter().for_each(|p| f(p, *value)),
                 Block::Uniform { .. } => {}
                 Block::Dense(d) => {
                     for n in 0..d.values.len() {
@@ -650,7 +687,12 @@ impl<T: Value> SparseField<T> {
                 Block::Dense(d) => d.active_count(),
             })
             .sum();
-        in_blocks + self.chunk_tiles().filter(|t| t.2).map(|t| t.0.volume()).sum::<u64>()
+        in_blocks
+            + self
+                .chunk_tiles()
+                .filter(|t| t.2)
+                .map(|t| t.0.volume())
+                .sum::<u64>()
     }
 
     /// Bounding box of the active voxels (empty when none is active).
@@ -674,18 +716,27 @@ impl<T: Value> SparseField<T> {
                 }
             })
             .reduce(|| Box3i::EMPTY, |a, b| a.union(&b));
-        self.chunk_tiles().filter(|t| t.2).fold(per_block, |acc, t| acc.union(&t.0))
+        self.chunk_tiles()
+            .filter(|t| t.2)
+            .fold(per_block, |acc, t| acc.union(&t.0))
     }
 
     /// Number of stored blocks: (dense, uniform).
     pub fn block_counts(&self) -> (usize, usize) {
-        let dense = self.blocks.iter().filter(|b| matches!(b, Block::Dense(_))).count();
+        let dense = self
+            .blocks
+            .iter()
+            .filter(|b| matches!(b, Block::Dense(_)))
+            .count();
         (dense, self.blocks.len() - dense)
     }
 
     /// Number of uniform chunk tiles.
     pub fn chunk_tile_count(&self) -> usize {
-        self.chunks.values().filter(|c| matches!(c, Chunk::Tile { .. })).count()
+        self.chunks
+            .values()
+            .filter(|c| matches!(c, Chunk::Tile { .. }))
+            .count()
     }
 
     /// Heap bytes used: dense block storage plus the block and chunk index.
@@ -693,12 +744,17 @@ impl<T: Value> SparseField<T> {
         let nv = self.bsize.voxels();
         let dense_bytes = nv * std::mem::size_of::<T>() + nv.div_ceil(64) * 8;
         let (dense, _) = self.block_counts();
-        let tables = self.chunks.values().filter(|c| matches!(c, Chunk::Table(_))).count();
+        let tables = self
+            .chunks
+            .values()
+            .filter(|c| matches!(c, Chunk::Table(_)))
+            .count();
         dense * dense_bytes
             + self.blocks.capacity() * std::mem::size_of::<Block<T>>()
             + self.block_coords.capacity() * std::mem::size_of::<IVec3>()
             + tables * CHUNK_LEN * std::mem::size_of::<u32>()
-            + self.chunks.capacity() * (std::mem::size_of::<IVec3>() + std::mem::size_of::<Chunk<T>>() + 1)
+            + self.chunks.capacity()
+                * (std::mem::size_of::<IVec3>() + std::mem::size_of::<Chunk<T>>() + 1)
     }
 
     /// Range (min, max) of the values of all active voxels, by `Value::magnitude`; `None` if none is active.
@@ -712,9 +768,14 @@ impl<T: Value> SparseField<T> {
         };
         for (_, b) in self.blocks() {
             match b {
-                Block::Uniform { value, active: true } => add(value.magnitude()),
+                Block::Uniform {
+                    value,
+                    active: true,
+                } => add(value.magnitude()),
                 Block::Uniform { .. } => {}
-                Block::Dense(d) => (0..d.values.len()).filter(|&n| d.is_active(n)).for_each(|n| add(d.values[n].magnitude())),
+                Block::Dense(d) => (0..d.values.len())
+                    .filter(|&n| d.is_active(n))
+                    .for_each(|n| add(d.values[n].magnitude())),
             }
         }
         for (_, v, a) in self.chunk_tiles() {

@@ -47,7 +47,14 @@ pub fn closest_point_on_triangle(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> DVec
     if !denom.is_finite() {
         // Degenerate (zero-area) triangle: closest of its three edges.
         let e = [seg(p, a, b), seg(p, b, c), seg(p, c, a)];
-        return *e.iter().min_by(|x, y| (p - **x).length_squared().total_cmp(&(p - **y).length_squared())).unwrap();
+        return *e
+            .iter()
+            .min_by(|x, y| {
+                (p - **x)
+                    .length_squared()
+                    .total_cmp(&(p - **y).length_squared())
+            })
+            .unwrap();
     }
     a + ab * (vb * denom) + ac * (vc * denom)
 }
@@ -115,7 +122,11 @@ impl Bvh {
             build(&tris, &cents, &mut ids, 0, &mut nodes);
         }
         let tris_sorted = ids.iter().map(|&i| tris[i as usize]).collect();
-        Bvh { nodes, tris: tris_sorted, ids }
+        Bvh {
+            nodes,
+            tris: tris_sorted,
+            ids,
+        }
     }
 
     /// Number of triangles.
@@ -171,7 +182,11 @@ impl Bvh {
             let dl = box_dist2(p, self.nodes[l].lo, self.nodes[l].hi);
             let dr = box_dist2(p, self.nodes[r].lo, self.nodes[r].hi);
             // Push the farther child first so that the nearer one is visited first.
-            let (first, df, second, ds) = if dl <= dr { (l, dl, r, dr) } else { (r, dr, l, dl) };
+            let (first, df, second, ds) = if dl <= dr {
+                (l, dl, r, dr)
+            } else {
+                (r, dr, l, dl)
+            };
             if ds < best {
                 stack[sp] = second as u32;
                 sp += 1;
@@ -223,7 +238,13 @@ impl Bvh {
 }
 
 /// Build the subtree over `ids` (whose first element is triangle slot `offset`); returns its node index.
-fn build(tris: &[[DVec3; 3]], cents: &[DVec3], ids: &mut [u32], offset: usize, nodes: &mut Vec<Node>) -> u32 {
+fn build(
+    tris: &[[DVec3; 3]],
+    cents: &[DVec3],
+    ids: &mut [u32],
+    offset: usize,
+    nodes: &mut Vec<Node>,
+) -> u32 {
     let mut lo = DVec3::splat(f64::INFINITY);
     let mut hi = DVec3::splat(f64::NEG_INFINITY);
     let mut clo = lo;
@@ -246,11 +267,24 @@ fn build(tris: &[[DVec3; 3]], cents: &[DVec3], ids: &mut [u32], offset: usize, n
         wsum += a;
         csum += c * a;
     }
-    let centre = if wsum > 0.0 { csum / wsum } else { (lo + hi) * 0.5 };
+    let centre = if wsum > 0.0 {
+        csum / wsum
+    } else {
+        (lo + hi) * 0.5
+    };
     // Farthest bounding-box corner from the centre bounds the distance to any triangle point.
     let radius = (centre - lo).abs().max((hi - centre).abs()).length();
     let me = nodes.len();
-    nodes.push(Node { lo, hi, start: offset as u32, count: ids.len() as u32, right: 0, area, centre, radius });
+    nodes.push(Node {
+        lo,
+        hi,
+        start: offset as u32,
+        count: ids.len() as u32,
+        right: 0,
+        area,
+        centre,
+        radius,
+    });
     if ids.len() <= LEAF {
         return me as u32;
     }
@@ -263,7 +297,9 @@ fn build(tris: &[[DVec3; 3]], cents: &[DVec3], ids: &mut [u32], offset: usize, n
         2
     };
     let mid = ids.len() / 2;
-    ids.select_nth_unstable_by(mid, |&a, &b| cents[a as usize][axis].total_cmp(&cents[b as usize][axis]));
+    ids.select_nth_unstable_by(mid, |&a, &b| {
+        cents[a as usize][axis].total_cmp(&cents[b as usize][axis])
+    });
     let (l, r) = ids.split_at_mut(mid);
     let li = build(tris, cents, l, offset, nodes);
     let ri = build(tris, cents, r, offset + mid, nodes);

@@ -54,22 +54,36 @@ pub fn difference(a: &LevelSet, b: &LevelSet) -> LevelSet {
 
 /// Combine two level sets; on different grids both are brought onto the finer grid first.
 pub fn csg(a: &LevelSet, b: &LevelSet, op: CsgOp) -> LevelSet {
-    let target = if a.grid.same_as(&b.grid) || a.grid.voxel_size <= b.grid.voxel_size { a.grid } else { b.grid };
+    let target = if a.grid.same_as(&b.grid) || a.grid.voxel_size <= b.grid.voxel_size {
+        a.grid
+    } else {
+        b.grid
+    };
     let (ra, rb) = (on_grid(a, &target), on_grid(b, &target));
     let bg = a.background().min(b.background());
     let window = ra.field.data_window().union(&rb.field.data_window());
     let coords = stored_blocks(&[&ra.field, &rb.field]);
     assemble(target, bg, -bg, window, &coords, |bc| {
         let (mut aa, mut ab) = (ra.field.accessor(), rb.field.accessor());
-        let vals: Vec<f64> =
-            (0..BVOX).map(|n| op.apply(aa.value(block_voxel(bc, n)) as f64, ab.value(block_voxel(bc, n)) as f64)).collect();
+        let vals: Vec<f64> = (0..BVOX)
+            .map(|n| {
+                op.apply(
+                    aa.value(block_voxel(bc, n)) as f64,
+                    ab.value(block_voxel(bc, n)) as f64,
+                )
+            })
+            .collect();
         far_if_uniform(vals, bg, -bg)
     })
 }
 
 /// The level set itself when already on `target`, else its resampling.
 fn on_grid<'a>(ls: &'a LevelSet, target: &LevelSetGrid) -> Cow<'a, LevelSet> {
-    if ls.grid.same_as(target) { Cow::Borrowed(ls) } else { Cow::Owned(resample(ls, target)) }
+    if ls.grid.same_as(target) {
+        Cow::Borrowed(ls)
+    } else {
+        Cow::Owned(resample(ls, target))
+    }
 }
 
 /// Resample a level set onto `target` by trilinear interpolation at the target voxel centres.
@@ -86,9 +100,15 @@ pub fn resample(src: &LevelSet, target: &LevelSetGrid) -> LevelSet {
     let a = target.world_to_voxel(src.grid.voxel_to_world(clo - DVec3::ONE));
     let b = target.world_to_voxel(src.grid.voxel_to_world(chi + DVec3::ONE));
     let (lo, hi) = (a.min(b), a.max(b));
-    let vb = Box3i::new((lo - DVec3::splat(0.5)).floor().as_ivec3(), (hi - DVec3::splat(0.5)).ceil().as_ivec3());
+    let vb = Box3i::new(
+        (lo - DVec3::splat(0.5)).floor().as_ivec3(),
+        (hi - DVec3::splat(0.5)).ceil().as_ivec3(),
+    );
     let blocks = Box3i::new(vb.min >> BLOG2 as i32, vb.max >> BLOG2 as i32);
-    let window = Box3i::new(blocks.min << BLOG2 as i32, (blocks.max << BLOG2 as i32) + IVec3::splat(7));
+    let window = Box3i::new(
+        blocks.min << BLOG2 as i32,
+        (blocks.max << BLOG2 as i32) + IVec3::splat(7),
+    );
     // Only target blocks that overlap a stored source block can differ from the background.
     let src_blocks = stored_blocks(&[&src.field]);
     let mut touched: FxHashSet<IVec3> = FxHashSet::default();
@@ -97,7 +117,10 @@ pub fn resample(src: &LevelSet, target: &LevelSetGrid) -> LevelSet {
         let p = target.world_to_voxel(src.grid.voxel_to_world(slo - DVec3::ONE));
         let q = target.world_to_voxel(src.grid.voxel_to_world(shi + DVec3::ONE));
         let (p, q) = (p.min(q), p.max(q));
-        let tb = Box3i::new((p - DVec3::splat(0.5)).floor().as_ivec3(), (q - DVec3::splat(0.5)).ceil().as_ivec3());
+        let tb = Box3i::new(
+            (p - DVec3::splat(0.5)).floor().as_ivec3(),
+            (q - DVec3::splat(0.5)).ceil().as_ivec3(),
+        );
         for bc in Box3i::new(tb.min >> BLOG2 as i32, tb.max >> BLOG2 as i32).iter() {
             touched.insert(bc);
         }

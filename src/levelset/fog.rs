@@ -39,9 +39,18 @@ pub fn sdf_to_fog(sdf: &SparseField<f32>, cutoff: Option<f32>) -> SparseField<f3
     let mut blocks: Vec<(IVec3, Block<f32>)> = sdf
         .par_blocks()
         .filter_map(|(bc, b)| match b {
-            Block::Uniform { value, .. } => (*value < 0.0).then_some((bc, Block::Uniform { value: 1.0, active: true })),
+            Block::Uniform { value, .. } => (*value < 0.0).then_some((
+                bc,
+                Block::Uniform {
+                    value: 1.0,
+                    active: true,
+                },
+            )),
             Block::Dense(d) => {
-                let mut o = DenseBlock { values: d.values.clone(), active: vec![0u64; d.active.len()].into() };
+                let mut o = DenseBlock {
+                    values: d.values.clone(),
+                    active: vec![0u64; d.active.len()].into(),
+                };
                 let mut any = false;
                 for (n, v) in o.values.iter_mut().enumerate() {
                     *v = if *v > 0.0 { 0.0 } else { *v * w };

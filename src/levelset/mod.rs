@@ -93,11 +93,19 @@ pub struct LevelSetParams {
 impl LevelSetParams {
     /// Parameters with a voxel size (world units) and OpenVDB's default 3-voxel half bands.
     pub fn with_voxel_size(voxel_size: f64) -> Self {
-        LevelSetParams { voxel: VoxelSizing::Size(voxel_size), ext_band: 3.0, int_band: 3.0 }
+        LevelSetParams {
+            voxel: VoxelSizing::Size(voxel_size),
+            ext_band: 3.0,
+            int_band: 3.0,
+        }
     }
     /// Parameters with `n` voxels along the longest axis and 3-voxel half bands.
     pub fn with_resolution(n: u32) -> Self {
-        LevelSetParams { voxel: VoxelSizing::LongestAxis(n), ext_band: 3.0, int_band: 3.0 }
+        LevelSetParams {
+            voxel: VoxelSizing::LongestAxis(n),
+            ext_band: 3.0,
+            int_band: 3.0,
+        }
     }
     /// The same parameters with other half bands (voxels).
     pub fn bands(mut self, ext_band: f64, int_band: f64) -> Self {
@@ -120,7 +128,10 @@ impl LevelSetGrid {
     /// Grid with `ws_origin = -0.5·voxel_size`: nimbus voxel `i` is centred at world `i·voxel_size`,
     /// exactly where OpenVDB voxel `i` is under a uniform-scale transform.
     pub fn openvdb(voxel_size: f64) -> Self {
-        LevelSetGrid { voxel_size, ws_origin: DVec3::splat(-0.5 * voxel_size) }
+        LevelSetGrid {
+            voxel_size,
+            ws_origin: DVec3::splat(-0.5 * voxel_size),
+        }
     }
     /// Continuous voxel-space point of world point `ws_p`.
     #[inline]
@@ -143,7 +154,11 @@ impl LevelSetGrid {
     }
     /// The same grid as a nimbus `Mapping` whose local space spans `extents`.
     pub fn mapping(&self, extents: Box3i) -> Mapping {
-        Mapping::Matrix(MatrixMapping::uniform(self.voxel_size, self.ws_origin, extents))
+        Mapping::Matrix(MatrixMapping::uniform(
+            self.voxel_size,
+            self.ws_origin,
+            extents,
+        ))
     }
     /// True when both grids have the same voxel size and origin (to 1e-9 of a voxel).
     pub fn same_as(&self, other: &LevelSetGrid) -> bool {
@@ -179,7 +194,11 @@ impl LevelSet {
     }
     /// Trilinearly interpolated signed distance at world point `ws_p` (world units).
     pub fn sample_world(&self, ws_p: DVec3) -> f32 {
-        self.field.sample(self.grid.world_to_voxel(ws_p), Interpolation::Trilinear, Outside::Background)
+        self.field.sample(
+            self.grid.world_to_voxel(ws_p),
+            Interpolation::Trilinear,
+            Outside::Background,
+        )
     }
     /// Take the field out.
     pub fn into_field(self) -> SparseField<f32> {
@@ -191,10 +210,14 @@ impl LevelSet {
         let (bg, int) = (self.background(), self.interior);
         let check = |ijk: IVec3, v: f32, a: bool| -> Result<(), String> {
             if a && !(v > int && v < bg) {
-                return Err(format!("active voxel {ijk} has value {v} outside ({int}, {bg})"));
+                return Err(format!(
+                    "active voxel {ijk} has value {v} outside ({int}, {bg})"
+                ));
             }
             if !a && v != bg && v != int {
-                return Err(format!("inactive voxel {ijk} has value {v}, neither {bg} nor {int}"));
+                return Err(format!(
+                    "inactive voxel {ijk} has value {v}, neither {bg} nor {int}"
+                ));
             }
             Ok(())
         };
@@ -229,7 +252,14 @@ pub(crate) enum BlockSdf {
 /// Build a level set on `grid` from per-block signed distances (world units) for `coords`
 /// (8³ block coordinates, all inside `window`): values are clamped into the band
 /// `(interior, background)`, band voxels are active, the rest inactive at `background`/`interior`.
-pub(crate) fn assemble<F>(grid: LevelSetGrid, background: f32, interior: f32, window: Box3i, coords: &[IVec3], f: F) -> LevelSet
+pub(crate) fn assemble<F>(
+    grid: LevelSetGrid,
+    background: f32,
+    interior: f32,
+    window: Box3i,
+    coords: &[IVec3],
+    f: F,
+) -> LevelSet
 where
     F: Fn(IVec3) -> BlockSdf + Sync,
 {
@@ -237,10 +267,16 @@ where
         .par_iter()
         .filter_map(|&bc| {
             let block = match f(bc) {
-                BlockSdf::Far { inside: true } => Block::Uniform { value: interior, active: false },
+                BlockSdf::Far { inside: true } => Block::Uniform {
+                    value: interior,
+                    active: false,
+                },
                 BlockSdf::Far { inside: false } => return None,
                 BlockSdf::Values(vals) => {
-                    let mut d = DenseBlock { values: vec![0.0f32; BVOX].into(), active: vec![0u64; BVOX / 64].into() };
+                    let mut d = DenseBlock {
+                        values: vec![0.0f32; BVOX].into(),
+                        active: vec![0u64; BVOX / 64].into(),
+                    };
                     for (n, &v) in vals.iter().enumerate() {
                         let v32 = v as f32;
                         if v32 < background && v32 > interior {
@@ -270,17 +306,29 @@ where
             *per_chunk.entry(*bc >> 4).or_insert(0) += 1;
         }
     }
-    let full: FxHashSet<IVec3> = per_chunk.into_iter().filter(|&(_, n)| n == 4096).map(|(c, _)| c).collect();
+    let full: FxHashSet<IVec3> = per_chunk
+        .into_iter()
+        .filter(|&(_, n)| n == 4096)
+        .map(|(c, _)| c)
+        .collect();
     for cc in &full {
         let cv = 8 << 4;
-        field.fill_box(Box3i::new(*cc * cv, *cc * cv + IVec3::splat(cv - 1)), interior, false);
+        field.fill_box(
+            Box3i::new(*cc * cv, *cc * cv + IVec3::splat(cv - 1)),
+            interior,
+            false,
+        );
     }
     for (bc, b) in results {
         if !full.contains(&(bc >> 4)) {
             field.set_block(bc, b);
         }
     }
-    LevelSet { field, grid, interior }
+    LevelSet {
+        field,
+        grid,
+        interior,
+    }
 }
 
 /// Voxel coordinate of offset `n` inside 8³ block `bc`.
@@ -317,19 +365,28 @@ pub fn winding_number_brute_force(mesh: &TriMesh, p: DVec3) -> f64 {
 
 /// Voxel box (inclusive) of the voxels whose centres lie in the voxel-space box `[lo, hi]`.
 fn centre_box(lo: DVec3, hi: DVec3) -> Box3i {
-    Box3i::new((lo - DVec3::splat(0.5)).ceil().as_ivec3(), (hi - DVec3::splat(0.5)).floor().as_ivec3())
+    Box3i::new(
+        (lo - DVec3::splat(0.5)).ceil().as_ivec3(),
+        (hi - DVec3::splat(0.5)).floor().as_ivec3(),
+    )
 }
 
 fn check_bands(ext: f64, int: f64) -> Result<(), LevelSetError> {
     if !(ext.is_finite() && ext > 0.0 && int.is_finite() && int > 0.0) {
-        return Err(LevelSetError::InvalidParams(format!("bands must be positive and finite (ext {ext}, int {int})")));
+        return Err(LevelSetError::InvalidParams(format!(
+            "bands must be positive and finite (ext {ext}, int {int})"
+        )));
     }
     Ok(())
 }
 
 fn check_block_count(b: &Box3i) -> Result<(), LevelSetError> {
     let n = b.volume();
-    if n > MAX_BLOCKS { Err(LevelSetError::TooLarge(n)) } else { Ok(()) }
+    if n > MAX_BLOCKS {
+        Err(LevelSetError::TooLarge(n))
+    } else {
+        Ok(())
+    }
 }
 
 /// Convert a triangle mesh (world units) to a narrow-band signed distance level set.
@@ -337,7 +394,10 @@ fn check_block_count(b: &Box3i) -> Result<(), LevelSetError> {
 /// Distances are exact Euclidean distances from voxel centres to the nearest triangle (BVH, in
 /// parallel); signs come from the generalized winding number (`w > 1/2` = inside, see the module
 /// docs for open meshes). Only blocks within the band of some triangle are allocated densely.
-pub fn mesh_to_level_set(mesh: &TriMesh, params: &LevelSetParams) -> Result<LevelSet, LevelSetError> {
+pub fn mesh_to_level_set(
+    mesh: &TriMesh,
+    params: &LevelSetParams,
+) -> Result<LevelSet, LevelSetError> {
     check_bands(params.ext_band, params.int_band)?;
     let (lo, hi) = mesh.bounds().ok_or(LevelSetError::EmptyMesh)?;
     if !(lo.is_finite() && hi.is_finite()) {
@@ -347,13 +407,17 @@ pub fn mesh_to_level_set(mesh: &TriMesh, params: &LevelSetParams) -> Result<Leve
         VoxelSizing::Size(h) => h,
         VoxelSizing::LongestAxis(n) => {
             if n == 0 {
-                return Err(LevelSetError::InvalidParams("resolution must be at least 1".into()));
+                return Err(LevelSetError::InvalidParams(
+                    "resolution must be at least 1".into(),
+                ));
             }
             (hi - lo).max_element() / n as f64
         }
     };
     if !(h.is_finite() && h > 0.0) {
-        return Err(LevelSetError::InvalidParams(format!("voxel size {h} must be positive (flat mesh?)")));
+        return Err(LevelSetError::InvalidParams(format!(
+            "voxel size {h} must be positive (flat mesh?)"
+        )));
     }
     let grid = LevelSetGrid::openvdb(h);
     let band = params.ext_band.max(params.int_band);
@@ -363,7 +427,9 @@ pub fn mesh_to_level_set(mesh: &TriMesh, params: &LevelSetParams) -> Result<Leve
     let all_blocks = Box3i::new(all.min >> BLOG2 as i32, all.max >> BLOG2 as i32);
     check_block_count(&all_blocks)?;
 
-    let tris: Vec<[DVec3; 3]> = (0..mesh.face_count()).map(|t| mesh.triangle(t).map(|p| grid.world_to_voxel(p))).collect();
+    let tris: Vec<[DVec3; 3]> = (0..mesh.face_count())
+        .map(|t| mesh.triangle(t).map(|p| grid.world_to_voxel(p)))
+        .collect();
     // Candidate blocks: those touched by some triangle's bounding box dilated by the band.
     let cand: FxHashSet<IVec3> = tris
         .par_iter()
@@ -387,31 +453,47 @@ pub fn mesh_to_level_set(mesh: &TriMesh, params: &LevelSetParams) -> Result<Leve
         });
     let bvh = Bvh::new(tris);
     let coords: Vec<IVec3> = all_blocks.iter().collect();
-    let window = Box3i::new(all_blocks.min << BLOG2 as i32, (all_blocks.max << BLOG2 as i32) + IVec3::splat(7));
+    let window = Box3i::new(
+        all_blocks.min << BLOG2 as i32,
+        (all_blocks.max << BLOG2 as i32) + IVec3::splat(7),
+    );
     let (ext_w, int_w) = (params.ext_band * h, params.int_band * h);
     let band2 = band * band;
     // Sign propagation between neighbouring voxels is exact only for closed meshes (and needs the
     // band to reach beyond one voxel, so that voxels without a distance are more than 1 away).
     let closed = band > 1.0 && mesh.boundary_edge_count() == 0;
     let far2 = (band + BLOCK_RADIUS) * (band + BLOCK_RADIUS);
-    Ok(assemble(grid, ext_w as f32, -(int_w as f32), window, &coords, |bc| {
-        let centre = (bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0);
-        if !cand.contains(&bc) || bvh.nearest(centre, far2, None).is_none() {
-            return BlockSdf::Far { inside: bvh.winding_number(centre) > 0.5 };
-        }
-        // Unsigned distances (voxel units; infinite beyond the band).
-        let mut dist = [f64::INFINITY; BVOX];
-        let mut hint = None;
-        for (n, d) in dist.iter_mut().enumerate() {
-            let p = block_voxel(bc, n).as_dvec3() + DVec3::splat(0.5);
-            if let Some((d2, k)) = bvh.nearest(p, band2, hint) {
-                hint = Some(k);
-                *d = d2.sqrt();
+    Ok(assemble(
+        grid,
+        ext_w as f32,
+        -(int_w as f32),
+        window,
+        &coords,
+        |bc| {
+            let centre = (bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0);
+            if !cand.contains(&bc) || bvh.nearest(centre, far2, None).is_none() {
+                return BlockSdf::Far {
+                    inside: bvh.winding_number(centre) > 0.5,
+                };
             }
-        }
-        let inside = block_signs(bc, &dist, closed, |p| bvh.winding_number(p) > 0.5);
-        BlockSdf::Values((0..BVOX).map(|n| if inside[n] { -dist[n] * h } else { dist[n] * h }).collect())
-    }))
+            // Unsigned distances (voxel units; infinite beyond the band).
+            let mut dist = [f64::INFINITY; BVOX];
+            let mut hint = None;
+            for (n, d) in dist.iter_mut().enumerate() {
+                let p = block_voxel(bc, n).as_dvec3() + DVec3::splat(0.5);
+                if let Some((d2, k)) = bvh.nearest(p, band2, hint) {
+                    hint = Some(k);
+                    *d = d2.sqrt();
+                }
+            }
+            let inside = block_signs(bc, &dist, closed, |p| bvh.winding_number(p) > 0.5);
+            BlockSdf::Values(
+                (0..BVOX)
+                    .map(|n| if inside[n] { -dist[n] * h } else { dist[n] * h })
+                    .collect(),
+            )
+        },
+    ))
 }
 
 /// Inside/outside of the voxels of block `bc` given their unsigned distances `dist` (voxel units).
@@ -419,7 +501,12 @@ pub fn mesh_to_level_set(mesh: &TriMesh, params: &LevelSetParams) -> Result<Leve
 /// For a closed mesh the winding number is constant between crossings of the surface, so two
 /// neighbouring voxels share their sign when either is more than one voxel from the surface; the
 /// sign is then evaluated once per connected group. Otherwise every voxel is evaluated.
-fn block_signs(bc: IVec3, dist: &[f64; BVOX], closed: bool, inside_at: impl Fn(DVec3) -> bool) -> [bool; BVOX] {
+fn block_signs(
+    bc: IVec3,
+    dist: &[f64; BVOX],
+    closed: bool,
+    inside_at: impl Fn(DVec3) -> bool,
+) -> [bool; BVOX] {
     let centre = |n: usize| block_voxel(bc, n).as_dvec3() + DVec3::splat(0.5);
     let mut inside = [false; BVOX];
     if !closed {
@@ -447,16 +534,28 @@ fn block_signs(bc: IVec3, dist: &[f64; BVOX], closed: bool, inside_at: impl Fn(D
                     queue.push(q);
                 }
             };
-            if x > 0 { visit(p - 1); }
-            if x < 7 { visit(p + 1); }
-            if y > 0 { visit(p - 8); }
-            if y < 7 { visit(p + 8); }
-            if z > 0 { visit(p - 64); }
-            if z < 7 { visit(p + 64); }
+            if x > 0 {
+                visit(p - 1);
+            }
+            if x < 7 {
+                visit(p + 1);
+            }
+            if y > 0 {
+                visit(p - 8);
+            }
+            if y < 7 {
+                visit(p + 8);
+            }
+            if z > 0 {
+                visit(p - 64);
+            }
+            if z < 7 {
+                visit(p + 64);
+            }
         }
     }
     inside
-    }
+}
 
 /// Narrow-band level set of an analytic signed distance function `sdf` (world → world units,
 /// negative inside, exact or at least 1-Lipschitz) whose surface lies in the world box `[lo, hi]`.
@@ -474,23 +573,48 @@ where
     check_bands(ext_band, int_band)?;
     let h = grid.voxel_size;
     let band = ext_band.max(int_band);
-    let all = centre_box(grid.world_to_voxel(lo) - DVec3::splat(band), grid.world_to_voxel(hi) + DVec3::splat(band));
+    let all = centre_box(
+        grid.world_to_voxel(lo) - DVec3::splat(band),
+        grid.world_to_voxel(hi) + DVec3::splat(band),
+    );
     let all_blocks = Box3i::new(all.min >> BLOG2 as i32, all.max >> BLOG2 as i32);
     check_block_count(&all_blocks)?;
     let coords: Vec<IVec3> = all_blocks.iter().collect();
-    let window = Box3i::new(all_blocks.min << BLOG2 as i32, (all_blocks.max << BLOG2 as i32) + IVec3::splat(7));
-    Ok(assemble(grid, (ext_band * h) as f32, -((int_band * h) as f32), window, &coords, |bc| {
-        let centre = grid.voxel_to_world((bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0));
-        let s = sdf(centre);
-        if s.abs() >= (band + BLOCK_RADIUS) * h {
-            return BlockSdf::Far { inside: s < 0.0 };
-        }
-        BlockSdf::Values((0..BVOX).map(|n| sdf(grid.voxel_centre(block_voxel(bc, n)))).collect())
-    }))
+    let window = Box3i::new(
+        all_blocks.min << BLOG2 as i32,
+        (all_blocks.max << BLOG2 as i32) + IVec3::splat(7),
+    );
+    Ok(assemble(
+        grid,
+        (ext_band * h) as f32,
+        -((int_band * h) as f32),
+        window,
+        &coords,
+        |bc| {
+            let centre = grid.voxel_to_world((bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0));
+            let s = sdf(centre);
+            if s.abs() >= (band + BLOCK_RADIUS) * h {
+                return BlockSdf::Far { inside: s < 0.0 };
+            }
+            BlockSdf::Values(
+                (0..BVOX)
+                    .map(|n| sdf(grid.voxel_centre(block_voxel(bc, n))))
+                    .collect(),
+            )
+        },
+    ))
 }
 
 /// Narrow-band level set of a sphere (world centre and radius) on `grid`.
-pub fn sphere_level_set(grid: LevelSetGrid, centre: DVec3, radius: f64, ext_band: f64, int_band: f64) -> Result<LevelSet, LevelSetError> {
+pub fn sphere_level_set(
+    grid: LevelSetGrid,
+    centre: DVec3,
+    radius: f64,
+    ext_band: f64,
+    int_band: f64,
+) -> Result<LevelSet, LevelSetError> {
     let r = DVec3::splat(radius);
-    level_set_from_sdf(grid, centre - r, centre + r, ext_band, int_band, |p| (p - centre).length() - radius)
+    level_set_from_sdf(grid, centre - r, centre + r, ext_band, int_band, |p| {
+        (p - centre).length() - radius
+    })
 }

@@ -15,6 +15,8 @@ pub struct MatrixMapping {
     world_to_local: DAffine3,
     voxel_to_world: DAffine3,
     world_to_voxel: DAffine3,
+    /// OpenVDB index-to-world matrix this mapping was built from, kept bit-exact for write-back.
+    index_to_world: Option<DMat4>,
 }
 
 /// Affine part of a 4×4 matrix that has already been checked to be affine.
@@ -68,6 +70,30 @@ impl MatrixMapping {
             world_to_local: l2w.inverse(),
             voxel_to_world: v2w,
             world_to_voxel: v2w.inverse(),
+            index_to_world: None,
+        })
+    }
+
+    /// Mapping from an OpenVDB index-to-world matrix (voxel centres at integer index coordinates).
+    ///
+    /// nimbus's voxel-to-world is `index_to_world · translate(−0.5)`; the given matrix is also kept
+    /// exactly, so [`MatrixMapping::index_to_world_matrix`] returns it bit for bit.
+    pub fn from_index_to_world(
+        index_to_world: DMat4,
+        extents: Box3i,
+    ) -> Result<Self, MappingError> {
+        check_matrix(&index_to_world, "index-to-world")?;
+        let v2w = index_to_world * DMat4::from_translation(DVec3::splat(-0.5));
+        let mut m = Self::from_voxel_to_world(v2w, extents)?;
+        m.index_to_world = Some(index_to_world);
+        Ok(m)
+    }
+
+    /// OpenVDB index-to-world matrix (`voxel_to_world · translate(+0.5)`, or the exact matrix this
+    /// mapping was built from).
+    pub fn index_to_world_matrix(&self) -> DMat4 {
+        self.index_to_world.unwrap_or_else(|| {
+            self.voxel_to_world_matrix() * DMat4::from_translation(DVec3::splat(0.5))
         })
     }
 
@@ -108,6 +134,7 @@ impl MatrixMapping {
             world_to_local: l2w.inverse(),
             voxel_to_world: v2w,
             world_to_voxel: v2w.inverse(),
+            index_to_world: None,
         }
     }
 
@@ -118,6 +145,9 @@ impl MatrixMapping {
 
     /// Re-fit to new extents keeping local-to-world fixed (the voxel transform changes).
     pub fn set_extents(&mut self, extents: Box3i) {
+        if extents == self.extents {
+            return; // nothing changes; keeps the voxel transform bit-exact
+        }
         *self = Self::from_local(self.local_to_world, extents);
     }
 

@@ -109,7 +109,10 @@ pub struct TriMesh {
 impl TriMesh {
     /// Mesh from positions (world units) and triangles (indices into `positions`).
     pub fn new(positions: Vec<DVec3>, triangles: Vec<[u32; 3]>) -> Self {
-        TriMesh { positions, triangles }
+        TriMesh {
+            positions,
+            triangles,
+        }
     }
     /// Number of vertices.
     pub fn vertex_count(&self) -> usize {
@@ -123,11 +126,19 @@ impl TriMesh {
     #[inline]
     pub fn triangle(&self, t: usize) -> [DVec3; 3] {
         let [a, b, c] = self.triangles[t];
-        [self.positions[a as usize], self.positions[b as usize], self.positions[c as usize]]
+        [
+            self.positions[a as usize],
+            self.positions[b as usize],
+            self.positions[c as usize],
+        ]
     }
     /// World-space bounding box (min, max) of the vertices used by triangles; `None` without triangles.
     pub fn bounds(&self) -> Option<(DVec3, DVec3)> {
-        let mut it = self.triangles.iter().flatten().map(|&i| self.positions[i as usize]);
+        let mut it = self
+            .triangles
+            .iter()
+            .flatten()
+            .map(|&i| self.positions[i as usize]);
         let first = it.next()?;
         Some(it.fold((first, first), |(lo, hi), p| (lo.min(p), hi.max(p))))
     }
@@ -135,7 +146,12 @@ impl TriMesh {
     pub fn append(&mut self, other: &TriMesh) {
         let off = self.positions.len() as u32;
         self.positions.extend_from_slice(&other.positions);
-        self.triangles.extend(other.triangles.iter().map(|t| [t[0] + off, t[1] + off, t[2] + off]));
+        self.triangles.extend(
+            other
+                .triangles
+                .iter()
+                .map(|t| [t[0] + off, t[1] + off, t[2] + off]),
+        );
     }
     /// The same surface with reversed orientation (normals pointing the other way).
     pub fn flipped(&self) -> TriMesh {
@@ -146,7 +162,10 @@ impl TriMesh {
     }
     /// The mesh moved by `offset` (world units).
     pub fn translated(&self, offset: DVec3) -> TriMesh {
-        TriMesh { positions: self.positions.iter().map(|p| *p + offset).collect(), triangles: self.triangles.clone() }
+        TriMesh {
+            positions: self.positions.iter().map(|p| *p + offset).collect(),
+            triangles: self.triangles.clone(),
+        }
     }
     /// Merge vertices with bit-identical positions; returns how many vertices were removed.
     pub fn weld(&mut self) -> usize {
@@ -155,7 +174,11 @@ impl TriMesh {
         let mut kept = Vec::new();
         for p in &self.positions {
             // +0.0 so that -0.0 and 0.0 weld together.
-            let key = [(p.x + 0.0).to_bits(), (p.y + 0.0).to_bits(), (p.z + 0.0).to_bits()];
+            let key = [
+                (p.x + 0.0).to_bits(),
+                (p.y + 0.0).to_bits(),
+                (p.z + 0.0).to_bits(),
+            ];
             let id = *map.entry(key).or_insert_with(|| {
                 kept.push(*p);
                 kept.len() as u32 - 1
@@ -165,7 +188,11 @@ impl TriMesh {
         let removed = self.positions.len() - kept.len();
         self.positions = kept;
         for t in &mut self.triangles {
-            *t = [remap[t[0] as usize], remap[t[1] as usize], remap[t[2] as usize]];
+            *t = [
+                remap[t[0] as usize],
+                remap[t[1] as usize],
+                remap[t[2] as usize],
+            ];
         }
         removed
     }
@@ -233,17 +260,30 @@ pub struct ObjMesh {
 /// Load an OBJ file: polygons are triangulated (fans), all objects/groups are merged or one is picked.
 pub fn load_obj(path: impl AsRef<Path>, opts: &ObjOptions) -> Result<ObjMesh, MeshError> {
     let path = path.as_ref();
-    let text = std::fs::read_to_string(path).map_err(|source| MeshError::Io { path: path.to_path_buf(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| MeshError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     load_obj_str(&text, path, opts)
 }
 
 /// Load OBJ text; `path` is only used to name the source in errors.
 pub fn load_obj_str(text: &str, path: &Path, opts: &ObjOptions) -> Result<ObjMesh, MeshError> {
     scan_obj(text, path)?;
-    let load = tobj::LoadOptions { triangulate: true, single_index: true, ignore_points: true, ignore_lines: true };
+    let load = tobj::LoadOptions {
+        triangulate: true,
+        single_index: true,
+        ignore_points: true,
+        ignore_lines: true,
+    };
     let mut reader = std::io::BufReader::new(text.as_bytes());
-    let (models, _materials) = tobj::load_obj_buf(&mut reader, &load, |_| Ok((Vec::new(), Default::default())))
-        .map_err(|e| MeshError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
+    let (models, _materials) =
+        tobj::load_obj_buf(&mut reader, &load, |_| Ok((Vec::new(), Default::default()))).map_err(
+            |e| MeshError::Parse {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            },
+        )?;
     let mut objects: Vec<String> = Vec::new();
     for m in &models {
         if !objects.contains(&m.name) {
@@ -255,7 +295,11 @@ pub fn load_obj_str(text: &str, path: &Path, opts: &ObjOptions) -> Result<ObjMes
         Some(name) => {
             let s: Vec<&tobj::Model> = models.iter().filter(|m| &m.name == name).collect();
             if s.is_empty() {
-                return Err(MeshError::NoSuchObject { path: path.to_path_buf(), name: name.clone(), available: objects });
+                return Err(MeshError::NoSuchObject {
+                    path: path.to_path_buf(),
+                    name: name.clone(),
+                    available: objects,
+                });
             }
             s
         }
@@ -264,15 +308,26 @@ pub fn load_obj_str(text: &str, path: &Path, opts: &ObjOptions) -> Result<ObjMes
     for m in selected {
         let p = &m.mesh.positions;
         let part = TriMesh {
-            positions: p.chunks_exact(3).map(|c| DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64)).collect(),
-            triangles: m.mesh.indices.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+            positions: p
+                .chunks_exact(3)
+                .map(|c| DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64))
+                .collect(),
+            triangles: m
+                .mesh
+                .indices
+                .chunks_exact(3)
+                .map(|c| [c[0], c[1], c[2]])
+                .collect(),
         };
         mesh.append(&part);
     }
     let vertices_welded = mesh.weld();
     let degenerate_dropped = mesh.remove_degenerate();
     if mesh.triangles.is_empty() {
-        return Err(MeshError::AllDegenerate { path: path.to_path_buf(), dropped: degenerate_dropped });
+        return Err(MeshError::AllDegenerate {
+            path: path.to_path_buf(),
+            dropped: degenerate_dropped,
+        });
     }
     // Drop vertices no triangle uses (e.g. from other objects' shared vertex list).
     compact_vertices(&mut mesh);
@@ -304,9 +359,17 @@ fn compact_vertices(mesh: &mut TriMesh) {
 
 /// Line-by-line check of the OBJ text for the errors the parser reports without a line number.
 fn scan_obj(text: &str, path: &Path) -> Result<(), MeshError> {
-    let malformed = |line: usize, message: String| MeshError::Malformed { path: path.to_path_buf(), line, message };
-    let total_vertices = text.lines().filter(|l| l.split_whitespace().next() == Some("v")).count();
-    let (mut nv, mut faces, mut points, mut lines, mut any) = (0usize, 0usize, 0usize, 0usize, false);
+    let malformed = |line: usize, message: String| MeshError::Malformed {
+        path: path.to_path_buf(),
+        line,
+        message,
+    };
+    let total_vertices = text
+        .lines()
+        .filter(|l| l.split_whitespace().next() == Some("v"))
+        .count();
+    let (mut nv, mut faces, mut points, mut lines, mut any) =
+        (0usize, 0usize, 0usize, 0usize, false);
     for (ln, raw) in text.lines().enumerate() {
         let ln = ln + 1;
         let l = raw.split('#').next().unwrap_or("");
@@ -318,7 +381,10 @@ fn scan_obj(text: &str, path: &Path) -> Result<(), MeshError> {
             "v" | "vn" | "vt" => {
                 let need = if kw == "vt" { 1 } else { 3 };
                 if args.len() < need {
-                    return Err(malformed(ln, format!("`{kw}` needs {need} numbers, found {}", args.len())));
+                    return Err(malformed(
+                        ln,
+                        format!("`{kw}` needs {need} numbers, found {}", args.len()),
+                    ));
                 }
                 let mut vals = Vec::with_capacity(args.len());
                 for a in &args {
@@ -330,7 +396,10 @@ fn scan_obj(text: &str, path: &Path) -> Result<(), MeshError> {
                 if kw == "v" {
                     // Only x, y, z (and an optional w) are coordinates; further values are colours.
                     if vals.iter().take(4).any(|x| !x.is_finite()) {
-                        return Err(MeshError::NonFinite { path: path.to_path_buf(), line: ln });
+                        return Err(MeshError::NonFinite {
+                            path: path.to_path_buf(),
+                            line: ln,
+                        });
                     }
                     nv += 1;
                 }
@@ -341,7 +410,9 @@ fn scan_obj(text: &str, path: &Path) -> Result<(), MeshError> {
                 }
                 for a in &args {
                     let first = a.split('/').next().unwrap_or("");
-                    let idx: i64 = first.parse().map_err(|_| malformed(ln, format!("bad vertex reference `{a}`")))?;
+                    let idx: i64 = first
+                        .parse()
+                        .map_err(|_| malformed(ln, format!("bad vertex reference `{a}`")))?;
                     // Positive indices may refer to any vertex of the file, negative ones count back
                     // from the vertices read so far.
                     let (ok, range) = if idx > 0 {
@@ -349,7 +420,10 @@ fn scan_obj(text: &str, path: &Path) -> Result<(), MeshError> {
                     } else if idx < 0 {
                         (idx.unsigned_abs() as usize <= nv, nv)
                     } else {
-                        return Err(malformed(ln, "vertex index 0 (OBJ indices start at 1)".into()));
+                        return Err(malformed(
+                            ln,
+                            "vertex index 0 (OBJ indices start at 1)".into(),
+                        ));
                     };
                     if !ok {
                         return Err(MeshError::IndexOutOfRange {
@@ -371,10 +445,17 @@ fn scan_obj(text: &str, path: &Path) -> Result<(), MeshError> {
         }
     }
     if !any {
-        return Err(MeshError::Empty { path: path.to_path_buf() });
+        return Err(MeshError::Empty {
+            path: path.to_path_buf(),
+        });
     }
     if faces == 0 {
-        return Err(MeshError::NoFaces { path: path.to_path_buf(), vertices: nv, points, lines });
+        return Err(MeshError::NoFaces {
+            path: path.to_path_buf(),
+            vertices: nv,
+            points,
+            lines,
+        });
     }
     Ok(())
 }

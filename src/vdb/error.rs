@@ -69,6 +69,14 @@ pub enum VdbError {
         /// What is wrong.
         message: String,
     },
+    /// A grid's transform has no nimbus mapping, or a mapping has no OpenVDB transform.
+    #[error("grid {grid:?}: {message}")]
+    Transform {
+        /// Grid name.
+        grid: String,
+        /// Why the transform could not be converted.
+        message: String,
+    },
     /// Any other OpenVDB or C++ failure.
     #[error("OpenVDB error: {message}")]
     Openvdb {
@@ -95,12 +103,21 @@ pub(crate) struct Context<'a> {
 
 /// A zeroed status record for one call.
 pub(crate) fn new_status() -> sys::nvdb_status {
-    sys::nvdb_status { code: 0, detail: -1, message: [0; 1024] }
+    sys::nvdb_status {
+        code: 0,
+        detail: -1,
+        message: [0; 1024],
+    }
 }
 
 /// Message text of a status record.
 pub(crate) fn message_of(status: &sys::nvdb_status) -> String {
-    let bytes: Vec<u8> = status.message.iter().take_while(|&&c| c != 0).map(|&c| c as u8).collect();
+    let bytes: Vec<u8> = status
+        .message
+        .iter()
+        .take_while(|&&c| c != 0)
+        .map(|&c| c as u8)
+        .collect();
     String::from_utf8_lossy(&bytes).into_owned()
 }
 
@@ -116,19 +133,40 @@ pub(crate) fn check(code: i32, status: &sys::nvdb_status, ctx: Context<'_>) -> R
             .ok()
             .and_then(|i| ctx.names.and_then(|n| n.get(i)))
             .cloned();
-        from_names.or_else(|| ctx.grid.map(str::to_owned)).unwrap_or_default()
+        from_names
+            .or_else(|| ctx.grid.map(str::to_owned))
+            .unwrap_or_default()
     };
     Err(match code as u32 {
-        sys::NVDB_ERR_NOT_FOUND => VdbError::NotFound { file: file(), message },
-        sys::NVDB_ERR_NOT_VDB => VdbError::NotVdb { file: file(), message },
-        sys::NVDB_ERR_CORRUPT => VdbError::Corrupt { file: file(), message },
-        sys::NVDB_ERR_NO_SUCH_GRID => VdbError::NoSuchGrid { file: file(), grid: grid() },
+        sys::NVDB_ERR_NOT_FOUND => VdbError::NotFound {
+            file: file(),
+            message,
+        },
+        sys::NVDB_ERR_NOT_VDB => VdbError::NotVdb {
+            file: file(),
+            message,
+        },
+        sys::NVDB_ERR_CORRUPT => VdbError::Corrupt {
+            file: file(),
+            message,
+        },
+        sys::NVDB_ERR_NO_SUCH_GRID => VdbError::NoSuchGrid {
+            file: file(),
+            grid: grid(),
+        },
         sys::NVDB_ERR_UNSUPPORTED_TYPE => {
             let value_type = ctx.value_type.map(str::to_owned).unwrap_or(message);
-            VdbError::UnsupportedType { file: file(), grid: grid(), value_type }
+            VdbError::UnsupportedType {
+                file: file(),
+                grid: grid(),
+                value_type,
+            }
         }
         sys::NVDB_ERR_INVALID_ARGUMENT => VdbError::InvalidArgument { message },
-        sys::NVDB_ERR_WRITE => VdbError::Write { file: file(), message },
+        sys::NVDB_ERR_WRITE => VdbError::Write {
+            file: file(),
+            message,
+        },
         sys::NVDB_ERR_NO_BLOSC => VdbError::NoBlosc { file: file() },
         _ => VdbError::Openvdb { message },
     })

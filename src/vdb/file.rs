@@ -35,8 +35,9 @@ impl GridSet {
         for i in 0..len {
             // SAFETY: index in range; each handle is taken once.
             let ptr = unsafe { sys::nvdb_grid_set_take(self.0, i) };
-            let ptr = NonNull::new(ptr)
-                .ok_or_else(|| VdbError::Openvdb { message: format!("grid {i} of {} missing", source.display()) })?;
+            let ptr = NonNull::new(ptr).ok_or_else(|| VdbError::Openvdb {
+                message: format!("grid {i} of {} missing", source.display()),
+            })?;
             out.push(VdbGrid::from_handle(ptr, Some(source))?);
         }
         Ok(out)
@@ -53,11 +54,22 @@ pub fn list_grids(path: impl AsRef<Path>) -> Result<Vec<GridDesc>> {
     // SAFETY: valid C string and out-pointers.
     let code = unsafe { sys::nvdb_file_list(cpath.as_ptr(), &mut set, &mut st) };
     let set = GridSet(set);
-    check(code, &st, Context { file: Some(path), ..Default::default() })?;
+    check(
+        code,
+        &st,
+        Context {
+            file: Some(path),
+            ..Default::default()
+        },
+    )?;
     Ok(set
         .into_grids(path)?
         .iter()
-        .map(|g| GridDesc { name: g.name().to_owned(), value_type: g.value_type().to_owned(), class: g.class() })
+        .map(|g| GridDesc {
+            name: g.name().to_owned(),
+            value_type: g.value_type().to_owned(),
+            class: g.class(),
+        })
         .collect())
 }
 
@@ -81,14 +93,26 @@ pub fn read_grids(path: impl AsRef<Path>, names: Option<&[String]>) -> Result<Ve
     let code = unsafe {
         sys::nvdb_file_read(
             cpath.as_ptr(),
-            if names.is_some() { name_ptrs.as_ptr() } else { std::ptr::null() },
+            if names.is_some() {
+                name_ptrs.as_ptr()
+            } else {
+                std::ptr::null()
+            },
             name_ptrs.len(),
             &mut set,
             &mut st,
         )
     };
     let set = GridSet(set);
-    check(code, &st, Context { file: Some(path), names, ..Default::default() })?;
+    check(
+        code,
+        &st,
+        Context {
+            file: Some(path),
+            names,
+            ..Default::default()
+        },
+    )?;
     let grids = set.into_grids(path)?;
     for g in &grids {
         g.require_supported()?;
@@ -98,14 +122,25 @@ pub fn read_grids(path: impl AsRef<Path>, names: Option<&[String]>) -> Result<Ve
 
 /// Write grids to `path` atomically: into a temporary file in the same directory, then renamed
 /// over `path`. On failure nothing is left behind and an existing `path` is untouched.
-pub fn write_grids(path: impl AsRef<Path>, grids: &[&VdbGrid], options: WriteOptions) -> Result<()> {
+pub fn write_grids(
+    path: impl AsRef<Path>,
+    grids: &[&VdbGrid],
+    options: WriteOptions,
+) -> Result<()> {
     init()?;
     let path = path.as_ref();
-    let werr = |message: String| VdbError::Write { file: path.to_path_buf(), message };
+    let werr = |message: String| VdbError::Write {
+        file: path.to_path_buf(),
+        message,
+    };
     if options.compression == Compression::Blosc && !super::has_blosc() {
-        return Err(VdbError::NoBlosc { file: path.to_path_buf() });
+        return Err(VdbError::NoBlosc {
+            file: path.to_path_buf(),
+        });
     }
-    let file_name = path.file_name().ok_or_else(|| werr("the path has no file name".into()))?;
+    let file_name = path
+        .file_name()
+        .ok_or_else(|| werr("the path has no file name".into()))?;
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
@@ -114,7 +149,12 @@ pub fn write_grids(path: impl AsRef<Path>, grids: &[&VdbGrid], options: WriteOpt
         .prefix(&format!(".{}.", file_name.to_string_lossy()))
         .suffix(".tmp")
         .tempfile_in(dir)
-        .map_err(|e| werr(format!("cannot create a temporary file in {}: {e}", dir.display())))?
+        .map_err(|e| {
+            werr(format!(
+                "cannot create a temporary file in {}: {e}",
+                dir.display()
+            ))
+        })?
         .into_temp_path();
     let ctmp = path_cstring(&tmp)?;
     let handles: Vec<*const sys::nvdb_grid> = grids.iter().map(|g| g.as_ptr()).collect();
@@ -126,16 +166,35 @@ pub fn write_grids(path: impl AsRef<Path>, grids: &[&VdbGrid], options: WriteOpt
     let mut st = new_status();
     // SAFETY: `handles` holds `len` live grid handles borrowed for the call.
     let code = unsafe {
-        sys::nvdb_file_write(ctmp.as_ptr(), handles.as_ptr(), handles.len(), compression, options.half as i32, &mut st)
+        sys::nvdb_file_write(
+            ctmp.as_ptr(),
+            handles.as_ptr(),
+            handles.len(),
+            compression,
+            options.half as i32,
+            &mut st,
+        )
     };
     // Report errors against the destination, not the temporary name; `tmp` is removed on drop.
-    check(code, &st, Context { file: Some(path), ..Default::default() })?;
+    check(
+        code,
+        &st,
+        Context {
+            file: Some(path),
+            ..Default::default()
+        },
+    )?;
     {
         use std::os::unix::fs::PermissionsExt;
         std::fs::set_permissions(&tmp, std::fs::Permissions::from_mode(0o644))
             .map_err(|e| werr(format!("cannot set permissions: {e}")))?;
     }
-    tmp.persist(path).map_err(|e| werr(format!("cannot rename the temporary file into place: {}", e.error)))?;
+    tmp.persist(path).map_err(|e| {
+        werr(format!(
+            "cannot rename the temporary file into place: {}",
+            e.error
+        ))
+    })?;
     Ok(())
 }
 
@@ -147,5 +206,12 @@ pub fn write_int_grid_for_tests(path: impl AsRef<Path>) -> Result<()> {
     let mut st = new_status();
     // SAFETY: valid C string and status.
     let code = unsafe { sys::nvdb_test_write_int_grid(cpath.as_ptr(), &mut st) };
-    check(code, &st, Context { file: Some(path), ..Default::default() })
+    check(
+        code,
+        &st,
+        Context {
+            file: Some(path),
+            ..Default::default()
+        },
+    )
 }

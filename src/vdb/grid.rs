@@ -65,7 +65,9 @@ fn c_str(p: *const c_char) -> String {
 
 /// A `CString` from a Rust string, refusing interior NULs.
 pub(crate) fn cstring(s: &str, what: &str) -> Result<CString> {
-    CString::new(s).map_err(|_| VdbError::InvalidArgument { message: format!("{what} {s:?} contains a NUL byte") })
+    CString::new(s).map_err(|_| VdbError::InvalidArgument {
+        message: format!("{what} {s:?} contains a NUL byte"),
+    })
 }
 
 fn class_from_code(code: i32) -> GridClass {
@@ -116,25 +118,39 @@ fn transform_from_sys(t: &sys::nvdb_transform) -> VdbTransform {
             second_map: mat_from_vdb(&t.matrix),
         }
     } else {
-        VdbTransform::Linear { map_type, index_to_world: mat_from_vdb(&t.matrix) }
+        VdbTransform::Linear {
+            map_type,
+            index_to_world: mat_from_vdb(&t.matrix),
+        }
     }
 }
 
 fn transform_to_sys(t: &VdbTransform) -> Result<sys::nvdb_transform> {
     let mut out = sys::nvdb_transform::default();
     match t {
-        VdbTransform::Linear { map_type, index_to_world } => {
+        VdbTransform::Linear {
+            map_type,
+            index_to_world,
+        } => {
             out.kind = sys::NVDB_MAP_LINEAR as i32;
             let bytes = map_type.as_bytes();
             if bytes.len() >= out.map_type.len() || bytes.contains(&0) {
-                return Err(VdbError::InvalidArgument { message: format!("bad map type name {map_type:?}") });
+                return Err(VdbError::InvalidArgument {
+                    message: format!("bad map type name {map_type:?}"),
+                });
             }
             for (d, &b) in out.map_type.iter_mut().zip(bytes) {
                 *d = b as c_char;
             }
             out.matrix = mat_to_vdb(index_to_world);
         }
-        VdbTransform::Frustum { bbox_min, bbox_max, taper, depth, second_map } => {
+        VdbTransform::Frustum {
+            bbox_min,
+            bbox_max,
+            taper,
+            depth,
+            second_map,
+        } => {
             out.kind = sys::NVDB_MAP_FRUSTUM as i32;
             out.bbox_min = bbox_min.to_array();
             out.bbox_max = bbox_max.to_array();
@@ -173,7 +189,10 @@ fn meta_from_sys(m: &sys::nvdb_meta) -> Option<MetaValue> {
 
 /// Fill a shim metadata record (strings must outlive the call; `name` is NUL-terminated).
 fn meta_to_sys(name: &CStr, v: &MetaValue) -> sys::nvdb_meta {
-    let mut m = sys::nvdb_meta { name: name.as_ptr(), ..Default::default() };
+    let mut m = sys::nvdb_meta {
+        name: name.as_ptr(),
+        ..Default::default()
+    };
     let (kind, ints, reals) = match v {
         MetaValue::String(s) => {
             m.str_ = s.as_ptr() as *const c_char;
@@ -247,7 +266,10 @@ impl VdbGrid {
             Ok(())
         } else {
             Err(VdbError::UnsupportedType {
-                file: self.source.clone().unwrap_or_else(|| PathBuf::from("<memory>")),
+                file: self
+                    .source
+                    .clone()
+                    .unwrap_or_else(|| PathBuf::from("<memory>")),
                 grid: self.name.clone(),
                 value_type: self.value_type.clone(),
             })
@@ -377,7 +399,12 @@ impl VdbGrid {
             .map(|i| {
                 let mut value = [0.0f32; 3];
                 value[..c].copy_from_slice(&t_values[i * c..(i + 1) * c]);
-                RawTile { origin: t_origins[i], dim: t_dims[i], value, active: t_active[i] != 0 }
+                RawTile {
+                    origin: t_origins[i],
+                    dim: t_dims[i],
+                    value,
+                    active: t_active[i] != 0,
+                }
             })
             .collect();
 
@@ -410,16 +437,28 @@ impl VdbGrid {
         };
         let n = raw.leaf_origins.len();
         if raw.components != c {
-            return bad(format!("value type {} has {c} components, not {}", raw.value_type, raw.components));
+            return bad(format!(
+                "value type {} has {c} components, not {}",
+                raw.value_type, raw.components
+            ));
         }
         if raw.background.len() != c {
-            return bad(format!("background has {} components, expected {c}", raw.background.len()));
+            return bad(format!(
+                "background has {} components, expected {c}",
+                raw.background.len()
+            ));
         }
         if raw.leaf_values.len() != n * LEAF_VOXELS * c {
-            return bad(format!("{} leaf values for {n} leaves of {c} components", raw.leaf_values.len()));
+            return bad(format!(
+                "{} leaf values for {n} leaves of {c} components",
+                raw.leaf_values.len()
+            ));
         }
         if raw.leaf_masks.len() != n * LEAF_MASK_WORDS {
-            return bad(format!("{} mask words for {n} leaves", raw.leaf_masks.len()));
+            return bad(format!(
+                "{} mask words for {n} leaves",
+                raw.leaf_masks.len()
+            ));
         }
 
         let name = cstring(&raw.name, "grid name")?;
@@ -433,15 +472,21 @@ impl VdbGrid {
             .iter()
             .map(|(k, _)| cstring(k, "metadata name"))
             .collect::<Result<Vec<_>>>()?;
-        let meta: Vec<sys::nvdb_meta> =
-            raw.metadata.iter().zip(&meta_names).map(|((_, v), k)| meta_to_sys(k, v)).collect();
+        let meta: Vec<sys::nvdb_meta> = raw
+            .metadata
+            .iter()
+            .zip(&meta_names)
+            .map(|((_, v), k)| meta_to_sys(k, v))
+            .collect();
         let mut background = [0.0f32; 3];
         background[..c].copy_from_slice(&raw.background);
         let desc = sys::nvdb_grid_desc {
             name: name.as_ptr(),
             value_type: value_type.as_ptr(),
             grid_class: class_code(raw.class),
-            vector_type: vector_type.as_ref().map_or(std::ptr::null(), |v| v.as_ptr()),
+            vector_type: vector_type
+                .as_ref()
+                .map_or(std::ptr::null(), |v| v.as_ptr()),
             background,
             transform: transform_to_sys(&raw.transform)?,
             meta: meta.as_ptr(),
@@ -451,7 +496,11 @@ impl VdbGrid {
         let t = raw.tiles.len();
         let t_origins: Vec<IVec3> = raw.tiles.iter().map(|t| t.origin).collect();
         let t_dims: Vec<i32> = raw.tiles.iter().map(|t| t.dim).collect();
-        let t_values: Vec<f32> = raw.tiles.iter().flat_map(|t| t.value[..c].iter().copied()).collect();
+        let t_values: Vec<f32> = raw
+            .tiles
+            .iter()
+            .flat_map(|t| t.value[..c].iter().copied())
+            .collect();
         let t_active: Vec<u8> = raw.tiles.iter().map(|t| t.active as u8).collect();
 
         let mut out: *mut sys::nvdb_grid = std::ptr::null_mut();
@@ -474,9 +523,15 @@ impl VdbGrid {
                 &mut st,
             )
         };
-        let ctx = Context { grid: Some(&raw.name), value_type: Some(&raw.value_type), ..Default::default() };
+        let ctx = Context {
+            grid: Some(&raw.name),
+            value_type: Some(&raw.value_type),
+            ..Default::default()
+        };
         check(code, &st, ctx)?;
-        let ptr = NonNull::new(out).ok_or_else(|| VdbError::Openvdb { message: "shim returned no grid".into() })?;
+        let ptr = NonNull::new(out).ok_or_else(|| VdbError::Openvdb {
+            message: "shim returned no grid".into(),
+        })?;
         VdbGrid::from_handle(ptr, None)
     }
 
@@ -519,10 +574,19 @@ impl VdbGrid {
     /// Values (`components` floats each) and active states at index voxels `ijk`, read with
     /// one OpenVDB `ValueAccessor` (`probeValue`). `values.len()` must be
     /// `ijk.len() * components`, `active` (if given) `ijk.len()`.
-    pub fn get_values_into(&self, ijk: &[IVec3], values: &mut [f32], active: Option<&mut [u8]>) -> Result<()> {
+    pub fn get_values_into(
+        &self,
+        ijk: &[IVec3],
+        values: &mut [f32],
+        active: Option<&mut [u8]>,
+    ) -> Result<()> {
         self.require_supported()?;
-        if values.len() != ijk.len() * self.components || active.as_ref().is_some_and(|a| a.len() != ijk.len()) {
-            return Err(VdbError::InvalidArgument { message: "get_values buffers do not match the voxel count".into() });
+        if values.len() != ijk.len() * self.components
+            || active.as_ref().is_some_and(|a| a.len() != ijk.len())
+        {
+            return Err(VdbError::InvalidArgument {
+                message: "get_values buffers do not match the voxel count".into(),
+            });
         }
         let mut st = new_status();
         let active_ptr = active.map_or(std::ptr::null_mut(), |a| a.as_mut_ptr());
@@ -553,7 +617,9 @@ impl VdbGrid {
     pub fn sample_box_into(&self, index: &[DVec3], out: &mut [f32]) -> Result<()> {
         self.require_supported()?;
         if out.len() != index.len() * self.components {
-            return Err(VdbError::InvalidArgument { message: "sample buffer does not match the point count".into() });
+            return Err(VdbError::InvalidArgument {
+                message: "sample buffer does not match the point count".into(),
+            });
         }
         let mut st = new_status();
         // SAFETY: `index` holds `len` points, `out` `len * components` floats.

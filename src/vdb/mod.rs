@@ -24,8 +24,8 @@ pub use error::{Result, VdbError};
 pub use file::{list_grids, read_grids, write_grids};
 pub use grid::VdbGrid;
 pub use raw::{
-    Compression, GridClass, GridDesc, GridStats, LEAF_DIM, LEAF_MASK_WORDS, LEAF_VOXELS, MetaValue, RawGrid,
-    RawTile, VdbTransform, WriteOptions, leaf_offset,
+    Compression, GridClass, GridDesc, GridStats, LEAF_DIM, LEAF_MASK_WORDS, LEAF_VOXELS, MetaValue,
+    RawGrid, RawTile, VdbTransform, WriteOptions, leaf_offset,
 };
 
 #[doc(hidden)]
@@ -38,7 +38,11 @@ pub(crate) fn init() -> Result<()> {
         let mut st = error::new_status();
         // SAFETY: the status pointer is valid; nvdb_initialize is idempotent.
         let code = unsafe { sys::nvdb_initialize(&mut st) };
-        if code == sys::NVDB_OK as i32 { Ok(()) } else { Err(error::message_of(&st)) }
+        if code == sys::NVDB_OK as i32 {
+            Ok(())
+        } else {
+            Err(error::message_of(&st))
+        }
     })
     .clone()
     .map_err(|message| VdbError::Openvdb { message })
@@ -49,3 +53,9 @@ pub fn has_blosc() -> bool {
     // SAFETY: no arguments; never throws.
     unsafe { sys::nvdb_has_blosc() != 0 }
 }
+
+mod native;
+pub use native::{
+    VdbFile, grid_from_raw, grid_to_raw, index_to_world_matrix, mapping_from_vdb, mapping_to_vdb,
+    read_file, write_file,
+};

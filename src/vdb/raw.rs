@@ -4,7 +4,7 @@
 //! All coordinates here are OpenVDB **index** coordinates: the centre of voxel `ijk` is at index
 //! point `ijk` (nimbus puts it at `ijk + 0.5`; the native side converts).
 
-use glam::{DMat4, DVec3, IVec3, Vec3};
+use glam::{DMat4, DVec3, IVec3};
 
 use crate::geom::Box3i;
 
@@ -22,18 +22,7 @@ pub const fn leaf_offset(x: usize, y: usize, z: usize) -> usize {
     x + LEAF_DIM * (y + LEAF_DIM * z)
 }
 
-/// Semantic class of a grid (OpenVDB's `GridClass`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum GridClass {
-    /// Density-like volume, background usually 0.
-    FogVolume,
-    /// Narrow-band signed distance field, background = half band width in world units.
-    LevelSet,
-    /// Staggered (MAC) vector grid.
-    Staggered,
-    /// No class given.
-    Unknown,
-}
+pub use crate::grid::{GridClass, MetaValue};
 
 /// The index-to-world transform of a grid.
 ///
@@ -73,29 +62,6 @@ impl VdbTransform {
             index_to_world: DMat4::from_scale(DVec3::splat(voxel_size)),
         }
     }
-}
-
-/// One metadata value of a grid.
-#[derive(Clone, Debug, PartialEq)]
-pub enum MetaValue {
-    /// `string` metadata.
-    String(String),
-    /// `bool` metadata.
-    Bool(bool),
-    /// `int32` metadata.
-    Int32(i32),
-    /// `int64` metadata.
-    Int64(i64),
-    /// `float` metadata.
-    Float(f32),
-    /// `double` metadata.
-    Double(f64),
-    /// `vec3i` metadata.
-    Vec3i(IVec3),
-    /// `vec3s` metadata.
-    Vec3s(Vec3),
-    /// `vec3d` metadata.
-    Vec3d(DVec3),
 }
 
 /// A constant non-leaf tile.
@@ -165,7 +131,10 @@ impl RawGrid {
 
     /// Number of active voxels in leaves (tiles not counted).
     pub fn active_leaf_voxels(&self) -> u64 {
-        self.leaf_masks.iter().map(|w| u64::from(w.count_ones())).sum()
+        self.leaf_masks
+            .iter()
+            .map(|w| u64::from(w.count_ones()))
+            .sum()
     }
 }
 

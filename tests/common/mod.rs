@@ -25,19 +25,38 @@ pub fn vdb_tool(dir: &Path, args: &[&str]) {
 
 /// A narrow-band level set sphere of radius 1 on a 64³ index box, file `name` in `dir`.
 pub fn sphere_file(dir: &Path, name: &str) -> PathBuf {
-    vdb_tool(dir, &["-quiet", "-sphere", "r=1.0", "d=64", "name=sphere", "-o", name]);
+    vdb_tool(
+        dir,
+        &[
+            "-quiet",
+            "-sphere",
+            "r=1.0",
+            "d=64",
+            "name=sphere",
+            "-o",
+            name,
+        ],
+    );
     dir.join(name)
 }
 
 /// The same sphere converted to a fog volume (has active tiles), file `name` in `dir`.
 pub fn fog_file(dir: &Path, name: &str) -> PathBuf {
-    vdb_tool(dir, &["-quiet", "-sphere", "r=1.0", "d=64", "-ls2fog", "name=fog", "-o", name]);
+    vdb_tool(
+        dir,
+        &[
+            "-quiet", "-sphere", "r=1.0", "d=64", "-ls2fog", "name=fog", "-o", name,
+        ],
+    );
     dir.join(name)
 }
 
 /// The gradient of a sphere level set: a vec3s grid with covariant vector type.
 pub fn gradient_file(dir: &Path, name: &str) -> PathBuf {
-    vdb_tool(dir, &["-quiet", "-sphere", "r=1.0", "d=32", "-grad", "-o", name]);
+    vdb_tool(
+        dir,
+        &["-quiet", "-sphere", "r=1.0", "d=32", "-grad", "-o", name],
+    );
     dir.join(name)
 }
 
@@ -65,24 +84,50 @@ pub fn assert_raw_identical(a: &RawGrid, b: &RawGrid) {
     assert_transform_eq(&a.transform, &b.transform);
     assert_eq!(a.leaf_origins, b.leaf_origins, "leaf origins");
     assert_eq!(a.leaf_masks, b.leaf_masks, "active masks");
-    assert!(bits(&a.leaf_values) == bits(&b.leaf_values), "leaf values differ in bits");
+    assert!(
+        bits(&a.leaf_values) == bits(&b.leaf_values),
+        "leaf values differ in bits"
+    );
     assert_eq!(a.tiles.len(), b.tiles.len(), "tile count");
     for (ta, tb) in a.tiles.iter().zip(&b.tiles) {
-        assert_eq!((ta.origin, ta.dim, ta.active), (tb.origin, tb.dim, tb.active), "tile");
-        assert_eq!(bits(&ta.value), bits(&tb.value), "tile value at {:?}", ta.origin);
+        assert_eq!(
+            (ta.origin, ta.dim, ta.active),
+            (tb.origin, tb.dim, tb.active),
+            "tile"
+        );
+        assert_eq!(
+            bits(&ta.value),
+            bits(&tb.value),
+            "tile value at {:?}",
+            ta.origin
+        );
     }
-    assert_eq!(sorted_meta(&a.metadata), sorted_meta(&b.metadata), "metadata");
+    assert_eq!(
+        sorted_meta(&a.metadata),
+        sorted_meta(&b.metadata),
+        "metadata"
+    );
 }
 
 /// Exact equality of transforms, including the OpenVDB map type name of linear maps.
 pub fn assert_transform_eq(a: &VdbTransform, b: &VdbTransform) {
     match (a, b) {
         (
-            VdbTransform::Linear { map_type: ta, index_to_world: ma },
-            VdbTransform::Linear { map_type: tb, index_to_world: mb },
+            VdbTransform::Linear {
+                map_type: ta,
+                index_to_world: ma,
+            },
+            VdbTransform::Linear {
+                map_type: tb,
+                index_to_world: mb,
+            },
         ) => {
             assert_eq!(ta, tb, "map type");
-            assert_eq!(ma.to_cols_array(), mb.to_cols_array(), "index-to-world matrix");
+            assert_eq!(
+                ma.to_cols_array(),
+                mb.to_cols_array(),
+                "index-to-world matrix"
+            );
         }
         _ => assert_eq!(a, b, "transform"),
     }
@@ -99,7 +144,11 @@ pub fn half_round(f: f32) -> f32 {
     }
     let exp = ((a.to_bits() >> 23) & 0xff) as i32 - 127;
     // Spacing of half floats around `a`: 2^(e-10) for normals, 2^-24 for subnormals.
-    let quantum = if exp >= -14 { 2f32.powi(exp - 10) } else { 2f32.powi(-24) };
+    let quantum = if exp >= -14 {
+        2f32.powi(exp - 10)
+    } else {
+        2f32.powi(-24)
+    };
     ((a / quantum).round_ties_even() * quantum).copysign(f)
 }
 
@@ -111,10 +160,20 @@ pub fn canonical(raw: &RawGrid) -> RawGrid {
     order.sort_by_key(|&n| raw.leaf_origins[n].to_array());
     let mut out = raw.clone();
     out.leaf_origins = order.iter().map(|&n| raw.leaf_origins[n]).collect();
-    out.leaf_values = order.iter().flat_map(|&n| raw.leaf_values(n).to_vec()).collect();
-    out.leaf_masks = order.iter().flat_map(|&n| raw.leaf_mask(n).to_vec()).collect();
+    out.leaf_values = order
+        .iter()
+        .flat_map(|&n| raw.leaf_values(n).to_vec())
+        .collect();
+    out.leaf_masks = order
+        .iter()
+        .flat_map(|&n| raw.leaf_mask(n).to_vec())
+        .collect();
     out.tiles.sort_by_key(|t| (t.origin.to_array(), t.dim));
-    assert_eq!(out.leaf_values.len(), raw.leaf_values.len(), "{c} components");
+    assert_eq!(
+        out.leaf_values.len(),
+        raw.leaf_values.len(),
+        "{c} components"
+    );
     out
 }
 

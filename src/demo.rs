@@ -1,0 +1,81 @@
+//! `nimbus demo` / `make demo`: the main job on the bundled default (the Stanford bunny).
+//!
+//! Loads `data/bunny.obj`, builds a narrow-band level set natively, converts it to a fog volume,
+//! writes both grids to a `.vdb` through OpenVDB, reads that file back and describes it.
+
+use crate::grid::{Grid, GridClass};
+use crate::levelset::{LevelSetParams, mesh_to_level_set, sdf_to_fog};
+use crate::mesh::{ObjOptions, load_obj};
+use crate::vdb::{self, WriteOptions};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Errors of the demo, each from the stage that failed.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    /// Loading the bundled mesh failed.
+    #[error(transparent)]
+    Mesh(#[from] crate::mesh::MeshError),
+    /// Building the level set failed.
+    #[error(transparent)]
+    LevelSet(#[from] crate::levelset::LevelSetError),
+    /// Writing or reading the `.vdb` failed.
+    #[error(transparent)]
+    Vdb(#[from] VdbError),
+    /// The output directory could not be created.
+    #[error("cannot create output directory {path}: {source}")]
+    OutDir {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+use crate::vdb::VdbError;
+
+/// The bundled bunny mesh: next to the sources, or `data/bunny.obj` under the working directory.
+pub fn bundled_bunny() -> PathBuf {
+    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/bunny.obj");
+    if built.exists() {
+        built
+    } else {
+        PathBuf::from("data/bunny.obj")
+    }
+}
+
+/// Run the demo into directory `out`; returns a summary of what was written.
+pub fn run(out: &Path) -> Result<String, DemoError> {
+    std::fs::create_dir_all(out).map_err(|source| DemoError::OutDir {
+        path: out.to_path_buf(),
+        source,
+    })?;
+    let mesh_path = bundled_bunny();
+    let obj = load_obj(&mesh_path, &ObjOptions::default())?;
+    let ls = mesh_to_level_set(
+        &obj.mesh,
+        &LevelSetParams::with_resolution(128).bands(3.0, 3.0),
+    )?;
+    let sdf = ls.into_field();
+    let fog = sdf_to_fog(&sdf, None);
+    let grids = [
+        Grid::float("surface", GridClass::LevelSet, sdf),
+        Grid::float("density", GridClass::FogVolume, fog),
+    ];
+    let vdb_path = out.join("bunny.vdb");
+    vdb::write_file(&vdb_path, &grids, WriteOptions::default())?;
+    let report = crate::info::describe(&vdb_path)?;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "mesh {}: {} vertices, {} triangles",
+        mesh_path.display(),
+        obj.vertex_count,
+        obj.face_count
+    );
+    let _ = writeln!(
+        s,
+        "wrote {} (level set 'surface' and fog volume 'density'), read back through OpenVDB:",
+        vdb_path.display()
+    );
+    s.push_str(&report.to_text());
+    Ok(s)
+}

@@ -1,0 +1,348 @@
+//! Conversion between OpenVDB's plain grid data (`RawGrid`) and native nimbus grids.
+//!
+//! Index conventions: OpenVDB puts the centre of voxel `ijk` at index coordinate `ijk`; nimbus puts it
+//! at continuous coordinate `ijk + 0.5`. The discrete indices are kept identical (so 8³ blocks are
+//! OpenVDB leaves), and the mappings absorb the half-voxel shift:
+//! `nimbus voxel_to_world = OpenVDB index_to_world · translate(−0.5)`; for frustum maps the
+//! continuous voxel box of the frustum is OpenVDB's index bbox shifted by +0.5.
+
+use super::{GridDesc, GridStats, RawGrid, RawTile, VdbError, VdbGrid, VdbTransform, WriteOptions};
+use crate::field::{Block, BlockSize, DenseBlock, SparseField};
+use crate::geom::Box3i;
+use crate::grid::{FieldData, Grid};
+use crate::mapping::{FrustumMapping, Mapping, MatrixMapping, VdbFrustum};
+use crate::value::Value;
+use glam::{DMat4, IVec3, Vec3};
+use std::path::{Path, PathBuf};
+
+/// Voxels per OpenVDB leaf.
+const LEAF_VOXELS: usize = 512;
+
+/// Native mapping for an OpenVDB transform, with local space over `extents`.
+pub fn mapping_from_vdb(
+    t: &VdbTransform,
+    extents: Box3i,
+) -> Result<Mapping, crate::mapping::MappingError> {
+    Ok(match t {
+        VdbTransform::Linear { index_to_world, .. } => Mapping::Matrix(
+            MatrixMapping::from_index_to_world(*index_to_world, extents)?,
+        ),
+        VdbTransform::Frustum {
+            bbox_min,
+            bbox_max,
+            taper,
+            depth,
+            second_map,
+        } => {
+            let f = VdbFrustum {
+                bbox_min: *bbox_min,
+                bbox_max: *bbox_max,
+                taper: *taper,
+                depth: *depth,
+                second_map: *second_map,
+            };
+            Mapping::Frustum(FrustumMapping::from_openvdb(&f, extents)?)
+        }
+    })
+}
+
+/// OpenVDB transform for a native mapping.
+pub fn mapping_to_vdb(m: &Mapping) -> Result<VdbTransform, crate::mapping::MappingError> {
+    Ok(match m {
+        Mapping::Matrix(mm) => VdbTransform::Linear {
+            map_type: String::new(),
+            index_to_world: mm.index_to_world_matrix(),
+        },
+        Mapping::Frustum(f) => {
+            let v = f.to_openvdb()?;
+            VdbTransform::Frustum {
+                bbox_min: v.bbox_min,
+                bbox_max: v.bbox_max,
+                taper: v.taper,
+                depth: v.depth,
+                second_map: v.second_map,
+            }
+        }
+    })
+}
+
+/// Voxel box of an OpenVDB tile.
+fn tile_box(t: &RawTile) -> Box3i {
+    Box3i::new(t.origin, t.origin + IVec3::splat(t.dim - 1))
+}
+
+/// Data window holding every leaf and tile of the raw grid.
+fn raw_window(raw: &RawGrid) -> Box3i {
+    let mut b = Box3i::EMPTY;
+    for o in &raw.leaf_origins {
+        b = b.union(&Box3i::new(*o, *o + IVec3::splat(7)));
+    }
+    for t in &raw.tiles {
+        b = b.union(&tile_box(t));
+    }
+    b
+}
+
+fn field_from_raw<T: Value>(raw: &RawGrid, bsize: BlockSize) -> Result<SparseField<T>, VdbError> {
+    let c = T::COMPONENTS;
+    let bg = T::from_components(&raw.background[..c]);
+    let dw = raw_window(raw);
+    let mut f = SparseField::with_block_size(dw, dw, bg, bsize);
+    for t in &raw.tiles {
+        f.fill_box(tile_box(t), T::from_components(&t.value[..c]), t.active);
+    }
+    for (li, &origin) in raw.leaf_origins.iter().enumerate() {
+        let vals = &raw.leaf_values[li * LEAF_VOXELS * c..(li + 1) * LEAF_VOXELS * c];
+        let mask = &raw.leaf_masks[li * 8..(li + 1) * 8];
+        if bsize == BlockSize::B8 {
+            let values: Box<[T]> = vals.chunks_exact(c).map(T::from_components).collect();
+            let block = DenseBlock {
+                values,
+                active: mask.to_vec().into_boxed_slice(),
+            };
+            f.set_block(origin >> 3, Block::Dense(block));
+        } else {
+            for n in 0..LEAF_VOXELS {
+                let ijk =
+                    origin + IVec3::new((n & 7) as i32, ((n >> 3) & 7) as i32, (n >> 6) as i32);
+                let v = T::from_components(&vals[n * c..(n + 1) * c]);
+                let on = (mask[n >> 6] >> (n & 63)) & 1 != 0;
+                f.set_value_only(ijk, v);
+                f.set_active(ijk, on);
+            }
+        }
+    }
+    let mapping = mapping_from_vdb(&raw.transform, dw).map_err(|e| VdbError::Transform {
+        grid: raw.name.clone(),
+        message: e.to_string(),
+    })?;
+    f.set_mapping_exact(mapping);
+    Ok(f)
+}
+
+/// Native grid from OpenVDB's plain data, with blocks of `bsize` (8³ keeps leaves as they are).
+pub fn grid_from_raw(raw: &RawGrid, bsize: BlockSize) -> Result<Grid, VdbError> {
+    let field = match raw.value_type.as_str() {
+        "float" => FieldData::Float(field_from_raw::<f32>(raw, bsize)?),
+        "vec3s" => FieldData::Vec3(field_from_raw::<Vec3>(raw, bsize)?),
+        other => {
+            return Err(VdbError::UnsupportedType {
+                file: PathBuf::from("<memory>"),
+                grid: raw.name.clone(),
+                value_type: other.to_string(),
+            });
+        }
+    };
+    Ok(Grid {
+        name: raw.name.clone(),
+        class: raw.class,
+        field,
+        vector_type: raw.vector_type.clone(),
+        metadata: raw.metadata.clone(),
+    })
+}
+
+/// Push one 8³ leaf from block `bc`'s storage; skips leaves that hold only inactive background.
+fn push_leaf<T: Value>(
+    raw: &mut RawGrid,
+    f: &SparseField<T>,
+    origin: IVec3,
+    read: impl Fn(IVec3) -> (T, bool),
+) {
+    let c = T::COMPONENTS;
+    let bg = f.background();
+    let mut mask = [0u64; 8];
+    let start = raw.leaf_values.len();
+    let mut any = false;
+    for n in 0..LEAF_VOXELS {
+        let ijk = origin + IVec3::new((n & 7) as i32, ((n >> 3) & 7) as i32, (n >> 6) as i32);
+        let (v, on) = read(ijk);
+        if on {
+            mask[n >> 6] |= 1 << (n & 63);
+        }
+        any |= on || !v.bits_eq(bg);
+        for k in 0..c {
+            raw.leaf_values.push(v.component(k));
+        }
+    }
+    if any {
+        raw.leaf_origins.push(origin);
+        raw.leaf_masks.extend_from_slice(&mask);
+    } else {
+        raw.leaf_values.truncate(start);
+    }
+}
+
+/// Emit OpenVDB tiles covering `bx` (a multiple of `dim` on each axis, `dim` = 8 or 128).
+fn push_tiles<T: Value>(raw: &mut RawGrid, bx: Box3i, dim: i32, value: T, active: bool) {
+    let mut v = [0f32; 3];
+    for (k, x) in v.iter_mut().enumerate().take(T::COMPONENTS) {
+        *x = value.component(k);
+    }
+    let n = bx.dims() / dim;
+    for o in Box3i::from_res(n).iter() {
+        raw.tiles.push(RawTile {
+            origin: bx.min + o * dim,
+            dim,
+            value: v,
+            active,
+        });
+    }
+}
+
+fn field_to_raw<T: Value>(f: &SparseField<T>, raw: &mut RawGrid) {
+    let bg = f.background();
+    let edge = f.block_size().edge();
+    for (bc, b) in f.blocks() {
+        let bx = f.block_box(bc);
+        match b {
+            Block::Uniform { value, active } => {
+                if *active || !value.bits_eq(bg) {
+                    push_tiles(raw, bx, 8, *value, *active);
+                }
+            }
+            Block::Dense(d) => {
+                for lo in Box3i::from_res(IVec3::splat(edge / 8)).iter() {
+                    let origin = bx.min + lo * 8;
+                    push_leaf(raw, f, origin, |ijk| {
+                        let n = crate::field::sparse::offset_in_block(f.block_size().log2(), ijk);
+                        (d.values[n], d.is_active(n))
+                    });
+                }
+            }
+        }
+    }
+    for (bx, value, active) in f.chunk_tiles() {
+        if active || !value.bits_eq(bg) {
+            push_tiles(raw, bx, 128, value, active);
+        }
+    }
+}
+
+/// OpenVDB plain data for a native grid.
+pub fn grid_to_raw(g: &Grid) -> Result<RawGrid, VdbError> {
+    let transform = mapping_to_vdb(g.mapping()).map_err(|e| VdbError::Transform {
+        grid: g.name.clone(),
+        message: e.to_string(),
+    })?;
+    let bg = g.background3();
+    let mut raw = RawGrid {
+        name: g.name.clone(),
+        value_type: g.value_type().to_string(),
+        components: 1,
+        class: g.class,
+        vector_type: g.vector_type.clone(),
+        background: vec![bg.x as f32, bg.y as f32, bg.z as f32],
+        transform,
+        leaf_origins: Vec::new(),
+        leaf_values: Vec::new(),
+        leaf_masks: Vec::new(),
+        tiles: Vec::new(),
+        metadata: g.metadata.clone(),
+    };
+    match &g.field {
+        FieldData::Float(f) => {
+            raw.background.truncate(1);
+            field_to_raw(f, &mut raw)
+        }
+        FieldData::Vec3(f) => {
+            raw.components = 3;
+            field_to_raw(f, &mut raw)
+        }
+    }
+    Ok(raw)
+}
+
+/// A `.vdb` file read into native grids.
+#[derive(Debug)]
+pub struct VdbFile {
+    /// Float and vec3s grids in file order, each with OpenVDB's statistics of it.
+    pub grids: Vec<(Grid, GridStats)>,
+    /// Grids of other value types, not read (only listed).
+    pub skipped: Vec<GridDesc>,
+}
+
+/// Value types that nimbus converts into native fields.
+fn supported(value_type: &str) -> bool {
+    matches!(value_type, "float" | "vec3s")
+}
+
+/// Read a `.vdb` into native grids (8³ blocks, leaves copied whole, tiles kept as tiles).
+///
+/// With `names`, exactly those grids are read: a missing name is `NoSuchGrid`, an unsupported type
+/// `UnsupportedType`, both naming the file. Without, every float and vec3s grid is read and the
+/// others are listed in `skipped`.
+pub fn read_file(path: &Path, names: Option<&[String]>) -> Result<VdbFile, VdbError> {
+    let listed = super::list_grids(path)?;
+    let (wanted, skipped): (Vec<String>, Vec<GridDesc>) = match names {
+        Some(names) => {
+            for n in names {
+                match listed.iter().find(|d| &d.name == n) {
+                    None => {
+                        return Err(VdbError::NoSuchGrid {
+                            file: path.to_path_buf(),
+                            grid: n.clone(),
+                        });
+                    }
+                    Some(d) if !supported(&d.value_type) => {
+                        return Err(VdbError::UnsupportedType {
+                            file: path.to_path_buf(),
+                            grid: n.clone(),
+                            value_type: d.value_type.clone(),
+                        });
+                    }
+                    Some(_) => {}
+                }
+            }
+            (names.to_vec(), Vec::new())
+        }
+        None => {
+            let (ok, other): (Vec<GridDesc>, Vec<GridDesc>) =
+                listed.into_iter().partition(|d| supported(&d.value_type));
+            (ok.into_iter().map(|d| d.name).collect(), other)
+        }
+    };
+    if wanted.is_empty() {
+        return Ok(VdbFile {
+            grids: Vec::new(),
+            skipped,
+        });
+    }
+    let handles = super::read_grids(path, Some(&wanted))?;
+    let mut grids = Vec::with_capacity(handles.len());
+    for h in handles {
+        let stats = h.stats()?;
+        let raw = h.to_raw()?;
+        drop(h);
+        let grid = grid_from_raw(&raw, BlockSize::B8).map_err(|e| match e {
+            VdbError::UnsupportedType {
+                grid, value_type, ..
+            } => VdbError::UnsupportedType {
+                file: path.to_path_buf(),
+                grid,
+                value_type,
+            },
+            e => e,
+        })?;
+        grids.push((grid, stats));
+    }
+    Ok(VdbFile { grids, skipped })
+}
+
+/// Write native grids to a `.vdb` through OpenVDB, atomically.
+pub fn write_file(path: &Path, grids: &[Grid], opts: WriteOptions) -> Result<(), VdbError> {
+    let handles = grids
+        .iter()
+        .map(|g| grid_to_raw(g).and_then(|raw| VdbGrid::from_raw(&raw)))
+        .collect::<Result<Vec<_>, _>>()?;
+    let refs: Vec<&VdbGrid> = handles.iter().collect();
+    super::write_grids(path, &refs, opts)
+}
+
+/// OpenVDB index-to-world matrix (column-vector convention) of a linear mapping; `None` for frustums.
+pub fn index_to_world_matrix(m: &Mapping) -> Option<DMat4> {
+    match m {
+        Mapping::Matrix(mm) => Some(mm.index_to_world_matrix()),
+        Mapping::Frustum(_) => None,
+    }
+}

@@ -8,4 +8,5 @@ pub mod error;
 pub mod field;
 pub mod geom;
 pub mod mapping;
+pub mod render;
 pub mod value;

@@ -1,0 +1,95 @@
+//! Rendered images and their atomic output as linear EXR and sRGB PNG preview.
+
+use super::error::RenderError;
+use crate::error::OutputError;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+/// Linear premultiplied RGBA image, row 0 at the top, pixels row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// `width × height` pixels, each linear premultiplied `[r, g, b, a]`.
+    pub pixels: Vec<[f32; 4]>,
+}
+
+/// Linear value in [0,1] to the sRGB transfer curve.
+fn srgb_encode(x: f32) -> f32 {
+    let x = x.clamp(0.0, 1.0);
+    if x <= 0.003_130_8 { 12.92 * x } else { 1.055 * x.powf(1.0 / 2.4) - 0.055 }
+}
+
+/// Write `path` atomically: `write` fills a temporary file in the destination directory, which is
+/// then renamed over `path`.
+fn write_atomic(
+    path: &Path,
+    write: impl FnOnce(&mut BufWriter<&mut std::fs::File>) -> Result<(), RenderError>,
+) -> Result<(), RenderError> {
+    let io = |source| RenderError::Output(OutputError::Io { path: path.to_path_buf(), source });
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let mut tmp = tempfile::Builder::new().prefix(".nimbus-").suffix(".tmp").tempfile_in(dir).map_err(io)?;
+    {
+        let mut w = BufWriter::new(tmp.as_file_mut());
+        write(&mut w)?;
+        w.flush().map_err(io)?;
+    }
+    tmp.as_file().sync_all().map_err(io)?;
+    tmp.persist(path).map_err(|e| io(e.error))?;
+    Ok(())
+}
+
+impl Image {
+    /// Black transparent image.
+    pub fn new(width: u32, height: u32) -> Self {
+        Image { width, height, pixels: vec![[0.0; 4]; width as usize * height as usize] }
+    }
+
+    /// Pixel `(x, y)`, row 0 at the top.
+    pub fn pixel(&self, x: u32, y: u32) -> [f32; 4] {
+        self.pixels[y as usize * self.width as usize + x as usize]
+    }
+
+    /// Write a linear premultiplied RGBA EXR (32-bit float channels), atomically.
+    pub fn write_exr(&self, path: impl AsRef<Path>) -> Result<(), RenderError> {
+        use exr::prelude::*;
+        let path = path.as_ref();
+        let w = self.width as usize;
+        write_atomic(path, |out| {
+            let channels = SpecificChannels::rgba(|Vec2(x, y): Vec2<usize>| {
+                let p = self.pixels[y * w + x];
+                (p[0], p[1], p[2], p[3])
+            });
+            exr::image::Image::from_channels((w, self.height as usize), channels)
+                .write()
+                .to_buffered(out)
+                .map_err(|e| RenderError::Encode { path: path.to_path_buf(), message: e.to_string() })
+        })
+    }
+
+    /// Write an 8-bit sRGB PNG preview (colour clamped to [0,1], composited over black, opaque),
+    /// atomically.
+    pub fn write_png(&self, path: impl AsRef<Path>) -> Result<(), RenderError> {
+        let path = path.as_ref();
+        let enc_err = |e: png::EncodingError| RenderError::Encode { path: path.to_path_buf(), message: e.to_string() };
+        let data: Vec<u8> = self
+            .pixels
+            .iter()
+            .flat_map(|p| [p[0], p[1], p[2]].map(|c| (srgb_encode(c) * 255.0 + 0.5) as u8))
+            .collect();
+        write_atomic(path, |out| {
+            let mut enc = png::Encoder::new(out, self.width, self.height);
+            enc.set_color(png::ColorType::Rgb);
+            enc.set_depth(png::BitDepth::Eight);
+            enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
+            let mut wr = enc.write_header().map_err(enc_err)?;
+            wr.write_image_data(&data).map_err(enc_err)?;
+            wr.finish().map_err(enc_err)
+        })
+    }
+}

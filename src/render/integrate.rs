@@ -1,0 +1,475 @@
+//! Ray integration: uniform raymarching with exact homogeneous segments and single scattering.
+//!
+//! # Scheme
+//! Along a ray (world units, unit direction) the lattice of cell boundaries is
+//! `c_k = (k + ξ)·Δ` for integers k, with `ξ ∈ [0,1)` the ray's jitter and `Δ` the step. The cells
+//! are split further at every medium's entry and exit parameter, giving *pieces* `[u, v]`. Each piece
+//! is treated as homogeneous with the coefficients sampled at its midpoint `m` (summed over all media
+//! containing `m`), and integrated exactly:
+//!
+//! * `T_seg = exp(−σt·δ)` with `δ = v − u` (per RGB channel);
+//! * `L += T · S · (1 − T_seg)/σt`, where `S = ε + Σ_lights σs·p(cosθ)·E·T_shadow` is the source term
+//!   and `(1 − T_seg)/σt` is evaluated as `δ·(−expm1(−τ)/τ)`, `τ = σt·δ`, which tends to `δ` as
+//!   `σt → 0` and to `1/σt` (with `T_seg = 0`) for huge τ, never 0/0;
+//! * visible opacity `A += T · σt_visible · (1 − T_seg)/σt` (equal to `1 − T` without holdouts);
+//! * `T *= T_seg`.
+//!
+//! This is a midpoint rule for the optical depth and the source: the error of one piece is O(δ³),
+//! so the scheme is second order in Δ for smooth media; homogeneous media are integrated exactly
+//! whatever Δ (pieces never straddle a medium boundary). Shadow rays toward each light use the same
+//! scheme with their own step and jitter, accumulating only transmittance.
+//!
+//! Because piece boundaries depend only on the lattice and the media bounds, skipping pieces whose
+//! midpoint lies where every medium is provably empty (see `Medium::occupied_intervals`) leaves
+//! every other piece — and every random decision, which is a hash of the piece's lattice index —
+//! unchanged: the image is the same with and without skipping.
+//!
+//! # Termination
+//! After a piece that changed T, if `max(T) < min_transmittance` the ray stops (bias: the remaining
+//! contribution, < `min_transmittance` of the incoming light, is dropped), or with Russian roulette
+//! it survives with probability `q` and `T /= q` (unbiased). Shadow rays likewise, a stopped shadow
+//! ray returning `T_shadow = 0`.
+//!
+//! # Output
+//! RGB radiance is premultiplied (the medium over black). Transmittance is RGB; alpha is the mean
+//! of the three channels of the visible opacity A, i.e. `1 − mean(T)` without holdouts, clamped to
+//! [0, 1].
+
+use super::error::{RenderError, invalid};
+use super::light::Light;
+use super::medium::{Medium, MediumSampler};
+use super::rays::Ray;
+use super::rng;
+use glam::DVec3;
+
+/// A set of media and lights, all in world space.
+#[derive(Default)]
+pub struct Scene {
+    /// Media, overlapping freely (coefficients add where they overlap).
+    pub media: Vec<Box<dyn Medium>>,
+    /// Light sources.
+    pub lights: Vec<Light>,
+}
+
+impl Scene {
+    /// Empty scene.
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// Add a medium (builder style).
+    pub fn with_medium(mut self, m: impl Medium + 'static) -> Self {
+        self.media.push(Box::new(m));
+        self
+    }
+    /// Add a light (builder style).
+    pub fn with_light(mut self, l: Light) -> Self {
+        self.lights.push(l);
+        self
+    }
+}
+
+/// Integration and image settings.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RenderSettings {
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Pixel samples per axis: N×N stratified jittered samples per pixel.
+    pub samples_per_axis: u32,
+    /// Camera-ray step length Δ (world units).
+    pub step: f64,
+    /// Shadow-ray step length (world units).
+    pub shadow_step: f64,
+    /// Rays stop (or play Russian roulette) once every channel of T is below this.
+    pub min_transmittance: f64,
+    /// Russian-roulette survival probability q ∈ (0, 1]; `None` stops rays deterministically.
+    pub roulette: Option<f64>,
+    /// Skip provably empty space using the media's occupancy (does not change the image).
+    pub empty_space_skipping: bool,
+    /// Seed of every random decision (pixel jitter, lattice jitter, roulette).
+    pub seed: u64,
+    /// Edge of the square tiles rendered in parallel (pixels).
+    pub tile_size: u32,
+}
+
+impl Default for RenderSettings {
+    /// 256², one sample per pixel, steps 0.05 world units, cutoff 1e-4 without roulette, skipping on.
+    fn default() -> Self {
+        RenderSettings {
+            width: 256,
+            height: 256,
+            samples_per_axis: 1,
+            step: 0.05,
+            shadow_step: 0.05,
+            min_transmittance: 1e-4,
+            roulette: None,
+            empty_space_skipping: true,
+            seed: 0,
+            tile_size: 16,
+        }
+    }
+}
+
+impl RenderSettings {
+    /// Check every field's range.
+    pub fn validate(&self) -> Result<(), RenderError> {
+        if self.width == 0 || self.height == 0 {
+            return Err(invalid("width/height", "must be positive"));
+        }
+        if self.samples_per_axis == 0 {
+            return Err(invalid("samples_per_axis", "must be positive"));
+        }
+        if self.tile_size == 0 {
+            return Err(invalid("tile_size", "must be positive"));
+        }
+        for (name, s) in [("step", self.step), ("shadow_step", self.shadow_step)] {
+            if !(s > 0.0 && s.is_finite()) {
+                return Err(invalid(name, format!("{s} must be positive and finite")));
+            }
+        }
+        if !(0.0..1.0).contains(&self.min_transmittance) {
+            return Err(invalid("min_transmittance", format!("{} is not in [0, 1)", self.min_transmittance)));
+        }
+        if let Some(q) = self.roulette {
+            if !(q > 0.0 && q <= 1.0) {
+                return Err(invalid("roulette", format!("survival probability {q} is not in (0, 1]")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Result of integrating one ray.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RaySample {
+    /// Radiance reaching the ray origin (RGB, premultiplied: over black).
+    pub radiance: DVec3,
+    /// Transmittance along the ray (RGB; 0 after a roulette kill).
+    pub transmittance: DVec3,
+    /// Mean over channels of the visible opacity, clamped to [0, 1].
+    pub alpha: f64,
+    /// Number of camera-ray pieces visited (a work count, for skipping diagnostics).
+    pub pieces: u64,
+    /// Number of shadow-ray pieces visited.
+    pub shadow_pieces: u64,
+}
+
+/// `(T_seg, (1 − T_seg)/σ)` for a homogeneous segment of length `delta` with coefficient `sigma`.
+///
+/// Stable for every `σ ≥ 0`: `σ = 0` gives `(1, δ)`, tiny τ uses `expm1`, huge τ gives `(0, 1/σ)`.
+#[inline]
+pub fn segment_weights(sigma: f64, delta: f64) -> (f64, f64) {
+    let tau = sigma * delta;
+    if !(tau > 0.0) {
+        return (1.0, delta);
+    }
+    if tau == f64::INFINITY {
+        return (0.0, if sigma.is_finite() { 1.0 / sigma } else { 0.0 });
+    }
+    let one_minus_t = -(-tau).exp_m1();
+    ((-tau).exp(), delta * (one_minus_t / tau))
+}
+
+/// One piece of the lattice: `[t0, t1]` with midpoint `mid`, in lattice cell `cell`, `sub`-th piece
+/// of that cell.
+#[derive(Clone, Copy, Debug)]
+struct Piece {
+    t0: f64,
+    t1: f64,
+    mid: f64,
+    cell: i64,
+    sub: u64,
+}
+
+/// Visit, in order, the pieces whose midpoint lies in one of the sorted disjoint `live` intervals;
+/// pieces are lattice cells `(k+jitter)·step` split at the sorted `ends`. `f` returns false to stop.
+fn for_each_piece(live: &[(f64, f64)], ends: &[f64], step: f64, jitter: f64, mut f: impl FnMut(&Piece) -> bool) {
+    for &(p, q) in live {
+        let k0 = (p / step - jitter).floor() as i64 - 1;
+        let k1 = (q / step - jitter).floor() as i64 + 1;
+        for k in k0..=k1 {
+            let c0 = (k as f64 + jitter) * step;
+            let c1 = ((k + 1) as f64 + jitter) * step;
+            let mut idx = ends.partition_point(|&e| e <= c0);
+            let mut u = c0;
+            let mut sub = 0u64;
+            loop {
+                let v = if idx < ends.len() && ends[idx] < c1 { ends[idx] } else { c1 };
+                if v > u {
+                    let mid = 0.5 * (u + v);
+                    if mid >= p && mid <= q && !f(&Piece { t0: u, t1: v, mid, cell: k, sub }) {
+                        return;
+                    }
+                }
+                sub += 1;
+                if v >= c1 {
+                    break;
+                }
+                u = v;
+                idx += 1;
+            }
+        }
+    }
+}
+
+/// Sort intervals by start and merge overlapping or touching ones.
+fn merge(v: &mut Vec<(f64, f64)>) {
+    v.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut w = 0;
+    for i in 0..v.len() {
+        if w > 0 && v[i].0 <= v[w - 1].1 {
+            v[w - 1].1 = v[w - 1].1.max(v[i].1);
+        } else {
+            v[w] = v[i];
+            w += 1;
+        }
+    }
+    v.truncate(w);
+}
+
+const TAG_SHADOW_JITTER: u64 = 0x5348_4144;
+const TAG_ROULETTE: u64 = 0x5252_0001;
+const TAG_SHADOW_ROULETTE: u64 = 0x5252_0002;
+
+/// Checked scene plus settings; hands out per-thread tracers.
+pub struct Integrator<'s> {
+    scene: &'s Scene,
+    settings: RenderSettings,
+}
+
+impl<'s> Integrator<'s> {
+    /// Validate `settings` and the scene's lights and materials.
+    pub fn new(scene: &'s Scene, settings: &RenderSettings) -> Result<Self, RenderError> {
+        settings.validate()?;
+        for l in &scene.lights {
+            l.validate()?;
+        }
+        for m in &scene.media {
+            m.material().validate()?;
+        }
+        Ok(Integrator { scene, settings: settings.clone() })
+    }
+    /// The settings in use.
+    pub fn settings(&self) -> &RenderSettings {
+        &self.settings
+    }
+    /// A tracer (owns per-thread samplers and scratch buffers).
+    pub fn tracer(&self) -> Tracer<'_> {
+        Tracer {
+            scene: self.scene,
+            settings: &self.settings,
+            samplers: self.scene.media.iter().map(|m| m.sampler()).collect(),
+            clips: Vec::new(),
+            ends: Vec::new(),
+            live: Vec::new(),
+            s_clips: Vec::new(),
+            s_ends: Vec::new(),
+            s_live: Vec::new(),
+            scat: Vec::new(),
+        }
+    }
+}
+
+/// Per-thread ray integrator.
+pub struct Tracer<'a> {
+    scene: &'a Scene,
+    settings: &'a RenderSettings,
+    samplers: Vec<Box<dyn MediumSampler + 'a>>,
+    clips: Vec<Option<(f64, f64)>>,
+    ends: Vec<f64>,
+    live: Vec<(f64, f64)>,
+    s_clips: Vec<Option<(f64, f64)>>,
+    s_ends: Vec<f64>,
+    s_live: Vec<(f64, f64)>,
+    scat: Vec<(DVec3, usize)>,
+}
+
+/// Bounds, breakpoints and live intervals of a ray against every medium.
+fn prepare(
+    scene: &Scene,
+    ray: &Ray,
+    skipping: bool,
+    clips: &mut Vec<Option<(f64, f64)>>,
+    ends: &mut Vec<f64>,
+    live: &mut Vec<(f64, f64)>,
+) {
+    clips.clear();
+    ends.clear();
+    live.clear();
+    for m in &scene.media {
+        let c = m.clip(ray);
+        if let Some((a, b)) = c {
+            ends.push(a);
+            ends.push(b);
+            if skipping {
+                m.occupied_intervals(ray, a, b, live);
+            } else {
+                live.push((a, b));
+            }
+        }
+        clips.push(c);
+    }
+    ends.sort_by(f64::total_cmp);
+    merge(live);
+}
+
+impl Tracer<'_> {
+    /// Integrate `ray` with lattice jitter `jitter` ∈ [0,1) and `seed` for the shadow jitter and
+    /// roulette decisions.
+    pub fn trace(&mut self, ray: &Ray, jitter: f64, seed: u64) -> RaySample {
+        let st = self.settings;
+        let mut clips = std::mem::take(&mut self.clips);
+        let mut ends = std::mem::take(&mut self.ends);
+        let mut live = std::mem::take(&mut self.live);
+        let mut scat = std::mem::take(&mut self.scat);
+        prepare(self.scene, ray, st.empty_space_skipping, &mut clips, &mut ends, &mut live);
+
+        let mut t = DVec3::ONE;
+        let mut l = DVec3::ZERO;
+        let mut a = DVec3::ZERO;
+        let mut pieces = 0u64;
+        let mut shadow_pieces = 0u64;
+        for_each_piece(&live, &ends, st.step, jitter, |pc| {
+            pieces += 1;
+            let p = ray.at(pc.mid);
+            let mut sig_vis = DVec3::ZERO;
+            let mut sig_hold = DVec3::ZERO;
+            let mut emis = DVec3::ZERO;
+            scat.clear();
+            for (i, m) in self.scene.media.iter().enumerate() {
+                match clips[i] {
+                    Some((ta, tb)) if ta <= pc.mid && pc.mid <= tb => {}
+                    _ => continue,
+                }
+                let s = self.samplers[i].sample(p);
+                if s.density <= 0.0 && s.emission <= 0.0 {
+                    continue;
+                }
+                let mat = m.material();
+                let ext = mat.extinction() * s.density;
+                if mat.holdout {
+                    sig_hold += ext;
+                } else {
+                    sig_vis += ext;
+                    emis += mat.emission * s.emission;
+                    let ss = mat.scattering * s.density;
+                    if ss.cmpgt(DVec3::ZERO).any() {
+                        scat.push((ss, i));
+                    }
+                }
+            }
+            let sig = sig_vis + sig_hold;
+            if sig == DVec3::ZERO && emis == DVec3::ZERO {
+                return true;
+            }
+            let mut src = emis;
+            if !scat.is_empty() {
+                for (li, light) in self.scene.lights.iter().enumerate() {
+                    let Some(ls) = light.sample(p) else { continue };
+                    let key = [seed, pc.cell as u64, pc.sub, li as u64];
+                    let (tl, n) = self.shadow(p, ls.to_light, ls.distance, key);
+                    shadow_pieces += n;
+                    if tl == DVec3::ZERO {
+                        continue;
+                    }
+                    let cos = ls.to_light.dot(ray.dir);
+                    let e = ls.irradiance * tl;
+                    for &(ss, i) in &scat {
+                        src += ss * self.scene.media[i].material().phase.eval(cos) * e;
+                    }
+                }
+            }
+            let delta = pc.t1 - pc.t0;
+            let (tx, fx) = segment_weights(sig.x, delta);
+            let (ty, fy) = segment_weights(sig.y, delta);
+            let (tz, fz) = segment_weights(sig.z, delta);
+            let tseg = DVec3::new(tx, ty, tz);
+            let f = DVec3::new(fx, fy, fz);
+            l += t * src * f;
+            a += t * sig_vis * f;
+            if sig == DVec3::ZERO {
+                return true;
+            }
+            t *= tseg;
+            if t.max_element() < st.min_transmittance {
+                match st.roulette {
+                    Some(q) if rng::unit(rng::hash(&[seed, pc.cell as u64, pc.sub, TAG_ROULETTE])) < q => {
+                        t /= q;
+                    }
+                    Some(_) => {
+                        t = DVec3::ZERO;
+                        return false;
+                    }
+                    None => return false,
+                }
+            }
+            true
+        });
+
+        self.clips = clips;
+        self.ends = ends;
+        self.live = live;
+        self.scat = scat;
+        let l = l.max(DVec3::ZERO);
+        RaySample {
+            radiance: l,
+            transmittance: t,
+            alpha: ((a.x + a.y + a.z) / 3.0).clamp(0.0, 1.0),
+            pieces,
+            shadow_pieces,
+        }
+    }
+
+    /// Transmittance (RGB) from `p` toward a light `dist` away along unit `dir`, and pieces visited.
+    fn shadow(&mut self, p: DVec3, dir: DVec3, dist: f64, key: [u64; 4]) -> (DVec3, u64) {
+        let st = self.settings;
+        let ray = Ray { origin: p, dir, t_min: 0.0, t_max: dist };
+        let mut clips = std::mem::take(&mut self.s_clips);
+        let mut ends = std::mem::take(&mut self.s_ends);
+        let mut live = std::mem::take(&mut self.s_live);
+        prepare(self.scene, &ray, st.empty_space_skipping, &mut clips, &mut ends, &mut live);
+        let jitter = rng::unit(rng::hash(&[key[0], key[1], key[2], key[3], TAG_SHADOW_JITTER]));
+        let mut t = DVec3::ONE;
+        let mut n = 0u64;
+        for_each_piece(&live, &ends, st.shadow_step, jitter, |pc| {
+            n += 1;
+            let x = ray.at(pc.mid);
+            let mut sig = DVec3::ZERO;
+            for (i, m) in self.scene.media.iter().enumerate() {
+                match clips[i] {
+                    Some((ta, tb)) if ta <= pc.mid && pc.mid <= tb => {}
+                    _ => continue,
+                }
+                let s = self.samplers[i].sample(x);
+                if s.density > 0.0 {
+                    sig += m.material().extinction() * s.density;
+                }
+            }
+            if sig == DVec3::ZERO {
+                return true;
+            }
+            let delta = pc.t1 - pc.t0;
+            t *= DVec3::new(
+                segment_weights(sig.x, delta).0,
+                segment_weights(sig.y, delta).0,
+                segment_weights(sig.z, delta).0,
+            );
+            if t.max_element() < st.min_transmittance {
+                let h = rng::hash(&[key[0], key[1], key[2], key[3], pc.cell as u64, pc.sub, TAG_SHADOW_ROULETTE]);
+                match st.roulette {
+                    Some(q) if rng::unit(h) < q => t /= q,
+                    _ => {
+                        t = DVec3::ZERO;
+                        return false;
+                    }
+                }
+            }
+            true
+        });
+        self.s_clips = clips;
+        self.s_ends = ends;
+        self.s_live = live;
+        (t, n)
+    }
+}

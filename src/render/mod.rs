@@ -1,0 +1,37 @@
+//! Physically based volume renderer: uniform raymarching with single scattering.
+//!
+//! Spaces and units: everything the renderer exposes is in world space and world units. Absorption,
+//! scattering and extinction coefficients are per world unit, step lengths are world units, ray
+//! parameters are world distances along unit directions. Volumes live in their own continuous voxel
+//! space (voxel `i` centred at `i + 0.5`, see `crate::geom`) and are placed by an affine
+//! voxel-to-world matrix; the renderer converts rays, never coefficients.
+//!
+//! * [`Medium`] is what the integrator marches; [`VoxelVolume`] implements it for a
+//!   `SparseField<f32>` and gives empty-space skipping from its block structure.
+//! * [`Light`]: distant, point and spot lights; [`PhaseFunction`]: isotropic, Henyey–Greenstein,
+//!   double HG, Schlick.
+//! * [`Integrator`]/[`Tracer`] integrate single rays; [`render`] renders an [`Image`] through any
+//!   [`RayGenerator`] (a camera) in parallel tiles.
+//!
+//! The integration scheme, its order of convergence and the alpha convention are described in
+//! [`integrate`].
+
+mod error;
+mod image;
+pub mod integrate;
+mod light;
+mod medium;
+mod occupancy;
+mod phase;
+mod rays;
+mod renderer;
+mod rng;
+
+pub use error::RenderError;
+pub use image::Image;
+pub use integrate::{Integrator, RaySample, RenderSettings, Scene, Tracer, segment_weights};
+pub use light::{Light, LightSample};
+pub use medium::{Material, Medium, MediumSample, MediumSampler, VoxelVolume};
+pub use phase::PhaseFunction;
+pub use rays::{FnRays, OrthographicRays, PerspectiveRays, Ray, RayGenerator};
+pub use renderer::render;

@@ -318,3 +318,302 @@ fn voxel_grid_converges_at_second_order_overall() {
         assert!(errs[6] < errs[0] / 1000.0, "errors {errs:?}");
     }
 }
+
+/// A sparse scene: two blobs, a uniform block, an allocated all-zero block, negative voxels, an
+/// overlapping rotated second volume, and three kinds of light.
+fn sparse_scene() -> Scene {
+    let dw = Box3i::new(IVec3::splat(-8), IVec3::splat(55));
+    let mut f = SparseField::new(dw, dw, 0.0);
+    for (c, r) in [(IVec3::splat(5), 6.0), (IVec3::new(40, 30, 45), 5.0)] {
+        let region = Box3i::new(c - IVec3::splat(8), c + IVec3::splat(8));
+        f.par_fill(region, |ijk| {
+            let d = (ijk - c).as_dvec3().length();
+            // Zeros inside the region allocate blocks that hold nothing.
+            Some((1.0 - d / r).max(0.0) as f32)
+        });
+    }
+    f.fill_box(Box3i::new(IVec3::new(16, 40, 8), IVec3::new(23, 47, 15)), 0.7, true);
+    f.fill_box(Box3i::new(IVec3::new(40, 0, 0), IVec3::new(47, 7, 7)), 0.0, true);
+    f.fill_box(Box3i::new(IVec3::new(24, 24, 24), IVec3::new(27, 27, 27)), -1.0, true);
+    // A lone voxel at a block corner: its influence reaches half a voxel into three empty blocks.
+    f.set(IVec3::new(31, 31, 31), 5.0);
+    let mat = Material {
+        absorption: DVec3::new(0.5, 0.8, 1.0),
+        scattering: DVec3::new(2.0, 2.0, 1.5),
+        emission: DVec3::new(0.3, 0.1, 0.0),
+        phase: PhaseFunction::double_henyey_greenstein(0.6, -0.3, 0.7).unwrap(),
+        ..Material::default()
+    };
+    let a = VoxelVolume::with_voxel_size(f, 0.05, DVec3::splat(-1.0), mat).unwrap();
+    assert!(a.has_occupancy());
+    let mut g = SparseField::new(Box3i::from_res(IVec3::splat(16)), Box3i::from_res(IVec3::splat(16)), 0.0);
+    g.fill_box(Box3i::new(IVec3::new(2, 3, 1), IVec3::new(9, 12, 6)), 1.5, true);
+    let m = DMat4::from_translation(DVec3::new(0.6, 0.4, 0.9))
+        * DMat4::from_quat(DQuat::from_euler(glam::EulerRot::XYZ, 0.3, -0.5, 0.8))
+        * DMat4::from_scale(DVec3::new(0.06, 0.05, 0.08));
+    let b = VoxelVolume::new(g, m, Material { phase: PhaseFunction::schlick(-0.4).unwrap(), ..mat }).unwrap();
+    Scene::new()
+        .with_medium(a)
+        .with_medium(b)
+        .with_light(Light::distant(DVec3::new(-0.3, 1.0, 0.2), DVec3::new(1.0, 0.9, 0.8)).unwrap())
+        .with_light(Light::point(DVec3::new(2.5, 2.0, 0.5), DVec3::splat(4.0)).unwrap())
+        .with_light(Light::spot(DVec3::new(0.5, 3.5, 2.0), DVec3::new(0.0, -1.0, -0.3), DVec3::splat(8.0), 0.5, 0.2).unwrap())
+}
+
+fn sparse_view() -> PerspectiveRays {
+    PerspectiveRays::look_at(DVec3::new(4.5, 3.0, 5.0), DVec3::new(0.6, 0.5, 0.6), DVec3::Y, 0.9, 1.0).unwrap()
+}
+
+fn sparse_settings(skip: bool) -> RenderSettings {
+    RenderSettings {
+        width: 12,
+        height: 12,
+        samples_per_axis: 2,
+        step: 0.04,
+        shadow_step: 0.06,
+        min_transmittance: 1e-4,
+        empty_space_skipping: skip,
+        seed: 42,
+        tile_size: 5,
+        ..RenderSettings::default()
+    }
+}
+
+#[test]
+fn empty_space_skipping_does_not_change_the_image() {
+    let scene = sparse_scene();
+    let with = render(&scene, &sparse_view(), &sparse_settings(true)).unwrap();
+    let without = render(&scene, &sparse_view(), &sparse_settings(false)).unwrap();
+    let mut max_diff = 0.0f32;
+    for (a, b) in with.pixels.iter().zip(&without.pixels) {
+        for c in 0..4 {
+            max_diff = max_diff.max((a[c] - b[c]).abs());
+        }
+    }
+    eprintln!("max |skip − no skip| = {max_diff}");
+    assert!(max_diff <= 1e-6, "max diff {max_diff}");
+    assert!(with.pixels.iter().any(|p| p[3] > 0.05), "scene should be visible");
+}
+
+#[test]
+fn skipping_is_exact_near_an_isolated_voxel_and_does_less_work() {
+    let scene = sparse_scene();
+    let on = Integrator::new(&scene, &sparse_settings(true)).unwrap();
+    let off = Integrator::new(&scene, &sparse_settings(false)).unwrap();
+    let (mut ton, mut toff) = (on.tracer(), off.tracer());
+    // World position of the corner between voxel 31 and 32 (block boundary) of the first volume.
+    let corner = DVec3::splat(-1.0 + 32.0 * 0.05);
+    let mut work = (0u64, 0u64);
+    for i in 0..40 {
+        // Rays grazing the isolated voxel's half-voxel reach into the neighbouring blocks.
+        let off_axis = DVec3::new(0.0, (i as f64 - 20.0) * 0.002, 0.011 * (i % 3) as f64);
+        let ray = Ray::new(corner + off_axis - DVec3::new(3.0, 0.2, 0.1), DVec3::new(3.0, 0.2, 0.1));
+        let (a, b) = (ton.trace(&ray, 0.37, i), toff.trace(&ray, 0.37, i));
+        assert!((a.radiance - b.radiance).abs().max_element() <= 1e-9, "{a:?} vs {b:?}");
+        assert!((a.transmittance - b.transmittance).abs().max_element() <= 1e-12);
+        work.0 += a.pieces + a.shadow_pieces;
+        work.1 += b.pieces + b.shadow_pieces;
+    }
+    eprintln!("pieces with skipping {} / without {}", work.0, work.1);
+    assert!(work.0 * 3 < work.1, "skipping should visit far fewer pieces: {work:?}");
+}
+
+#[test]
+fn one_and_four_threads_give_identical_images() {
+    let scene = sparse_scene();
+    let run = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| render(&scene, &sparse_view(), &sparse_settings(true)).unwrap())
+    };
+    let (a, b) = (run(1), run(4));
+    assert!(a.pixels.iter().zip(&b.pixels).all(|(p, q)| p.map(f32::to_bits) == q.map(f32::to_bits)));
+}
+
+fn x_box(res: IVec3, voxel: f64, origin: DVec3, mat: Material) -> VoxelVolume {
+    VoxelVolume::with_voxel_size(const_field(res, 1.0), voxel, origin, mat).unwrap()
+}
+
+#[test]
+fn overlapping_volumes_add_their_coefficients() {
+    // A: x ∈ [0, 2]; B: x ∈ [1, 3] (different voxel size). Ray along +x at y = z = 0.5.
+    let (sa, ea) = (DVec3::new(0.3, 0.6, 0.9), DVec3::new(1.0, 0.5, 0.2));
+    let (sb, eb) = (DVec3::new(0.7, 0.2, 0.4), DVec3::new(0.1, 0.8, 0.3));
+    let a = x_box(IVec3::new(20, 10, 10), 0.1, DVec3::ZERO, Material { emission: ea, ..absorber(sa) });
+    let b = x_box(IVec3::new(10, 10, 10), 0.2, DVec3::new(1.0, -0.5, -0.5), Material { emission: eb, ..absorber(sb) });
+    let scene = Scene::new().with_medium(a).with_medium(b);
+    // Three homogeneous segments of length 1: A, A+B, B.
+    let mut t = DVec3::ONE;
+    let mut l = DVec3::ZERO;
+    for (s, e) in [(sa, ea), (sa + sb, ea + eb), (sb, eb)] {
+        l += t * e / s * (DVec3::ONE - (-s).exp());
+        t *= (-s).exp();
+    }
+    for step in [0.1, 0.07, 0.33, 1.3] {
+        let integ = Integrator::new(&scene, &settings(step)).unwrap();
+        let r = integ.tracer().trace(&Ray::new(DVec3::new(-1.0, 0.5, 0.5), DVec3::X), 0.77, 0);
+        assert!((r.transmittance - t).abs().max_element() < 1e-12, "step {step}");
+        assert!((r.radiance - l).abs().max_element() < 1e-12, "step {step}: {} vs {l}", r.radiance);
+        assert!((r.alpha - (1.0 - mean(t))).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn holdout_attenuates_without_adding_radiance_or_alpha() {
+    let (sh, sv, e) = (DVec3::new(0.5, 1.0, 1.5), DVec3::new(1.0, 2.0, 0.5), DVec3::new(2.0, 1.0, 1.0));
+    let hold = x_box(IVec3::splat(10), 0.1, DVec3::ZERO, Material { holdout: true, emission: DVec3::ONE, ..absorber(sh) });
+    let vis = x_box(IVec3::splat(10), 0.1, DVec3::new(2.0, 0.0, 0.0), Material { emission: e, ..absorber(sv) });
+    let scene = Scene::new().with_medium(hold).with_medium(vis);
+    let integ = Integrator::new(&scene, &settings(0.07)).unwrap();
+    let r = integ.tracer().trace(&Ray::new(DVec3::new(-1.0, 0.5, 0.5), DVec3::X), 0.2, 0);
+    let th = (-sh).exp();
+    let want_l = th * e / sv * (DVec3::ONE - (-sv).exp());
+    assert!((r.radiance - want_l).abs().max_element() < 1e-12);
+    assert!((r.alpha - mean(th * (DVec3::ONE - (-sv).exp()))).abs() < 1e-12);
+    assert!((r.transmittance - th * (-sv).exp()).abs().max_element() < 1e-12);
+}
+
+#[test]
+fn russian_roulette_is_unbiased_and_cutoff_is_not() {
+    // Emissive absorber, σ = 3 over L = 1.6: L = (e/σ)(1 − e^{−4.8}).
+    let sigma = DVec3::splat(3.0);
+    let vol = x_box(IVec3::splat(16), 0.1, DVec3::ZERO, Material { emission: DVec3::ONE, ..absorber(sigma) });
+    let scene = Scene::new().with_medium(vol);
+    let want = (1.0 - (-4.8f64).exp()) / 3.0;
+    let ray = Ray::new(DVec3::new(0.8, 0.8, -1.0), DVec3::Z);
+    let rr = RenderSettings { min_transmittance: 0.5, roulette: Some(0.5), ..settings(0.05) };
+    let integ = Integrator::new(&scene, &rr).unwrap();
+    let mut tr = integ.tracer();
+    let n = 4000;
+    let vals: Vec<f64> = (0..n).map(|s| tr.trace(&ray, 0.5, s).radiance.x).collect();
+    let m = vals.iter().sum::<f64>() / n as f64;
+    let var = vals.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (n as f64 - 1.0);
+    let se = (var / n as f64).sqrt();
+    eprintln!("roulette mean {m} ± {se}, exact {want}");
+    assert!((m - want).abs() < 4.0 * se, "mean {m} ± {se} vs {want}");
+    assert!(var > 0.0);
+    let cut = RenderSettings { roulette: None, ..rr };
+    let biased = Integrator::new(&scene, &cut).unwrap().tracer().trace(&ray, 0.5, 0).radiance.x;
+    assert!(biased < 0.7 * want, "a hard cutoff at T = 0.5 drops about half: {biased} vs {want}");
+}
+
+/// ∫ f(μ) dμ over [−1, 1] by composite Simpson with `n` (even) intervals.
+fn simpson(f: impl Fn(f64) -> f64, n: usize) -> f64 {
+    let h = 2.0 / n as f64;
+    let mut s = f(-1.0) + f(1.0);
+    for i in 1..n {
+        s += f(-1.0 + i as f64 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
+    }
+    s * h / 3.0
+}
+
+#[test]
+fn phase_functions_are_normalised() {
+    // Rotational symmetry: ∫ p dω = 2π ∫ p(μ) dμ; mean cosine 2π ∫ μ p(μ) dμ.
+    let n = 400_000;
+    let mut all = vec![(PhaseFunction::Isotropic, Some(0.0))];
+    for g in [-0.9, -0.5, 0.0, 0.3, 0.7, 0.9] {
+        all.push((PhaseFunction::henyey_greenstein(g).unwrap(), Some(g)));
+        all.push((PhaseFunction::schlick(g).unwrap(), None));
+    }
+    all.push((PhaseFunction::double_henyey_greenstein(0.8, -0.4, 0.7).unwrap(), Some(0.7 * 0.8 - 0.3 * 0.4)));
+    all.push((PhaseFunction::double_henyey_greenstein(0.2, 0.9, 0.0).unwrap(), Some(0.9)));
+    for (p, mean_cos) in all {
+        let norm = 2.0 * PI * simpson(|m| p.eval(m), n);
+        assert!((norm - 1.0).abs() < 1e-3, "{p:?}: ∫p dω = {norm}");
+        if let Some(g) = mean_cos {
+            let mc = 2.0 * PI * simpson(|m| m * p.eval(m), n);
+            assert!((mc - g).abs() < 1e-3, "{p:?}: mean cosine {mc}, want {g}");
+        }
+        assert!(p.eval(0.3) > 0.0);
+    }
+    // Forward peak for g > 0 (cosθ = 1 is forward scattering).
+    let hg = PhaseFunction::henyey_greenstein(0.6).unwrap();
+    assert!(hg.eval(1.0) > hg.eval(-1.0));
+    assert!(PhaseFunction::henyey_greenstein(1.0).is_err());
+    assert!(PhaseFunction::schlick(f64::NAN).is_err());
+    assert!(PhaseFunction::double_henyey_greenstein(0.1, 0.2, 1.5).is_err());
+}
+
+#[test]
+fn lights_follow_their_falloff() {
+    let p = Light::point(DVec3::new(0.0, 2.0, 0.0), DVec3::new(4.0, 8.0, 12.0)).unwrap();
+    let s = p.sample(DVec3::ZERO).unwrap();
+    assert_eq!(s.irradiance, DVec3::new(1.0, 2.0, 3.0));
+    assert_eq!(s.distance, 2.0);
+    assert_eq!(s.to_light, DVec3::Y);
+    let d = Light::distant(DVec3::new(0.0, 0.0, 2.0), DVec3::ONE).unwrap();
+    let s = d.sample(DVec3::splat(100.0)).unwrap();
+    assert_eq!((s.to_light, s.distance, s.irradiance), (DVec3::Z, f64::INFINITY, DVec3::ONE));
+    // Spot along −y from (0, 1, 0): cone 0.5 rad, soft edge 0.2 rad.
+    let spot = Light::spot(DVec3::Y, DVec3::NEG_Y, DVec3::ONE, 0.5, 0.2).unwrap();
+    let at = |angle: f64| spot.sample(DVec3::new(angle.tan(), 0.0, 0.0)).map(|s| s.irradiance.x * (1.0 + angle.tan().powi(2)));
+    assert!((at(0.1).unwrap() - 1.0).abs() < 1e-12, "inside the inner cone: full intensity");
+    assert!((at(0.4).unwrap() - 0.5).abs() < 1e-9, "middle of the soft edge: one half");
+    assert!(at(0.6).is_none(), "outside the cone");
+    assert!(at(0.35).unwrap() > at(0.45).unwrap());
+    assert!(Light::spot(DVec3::ZERO, DVec3::Y, DVec3::ONE, 0.5, 0.6).is_err());
+    assert!(Light::distant(DVec3::ZERO, DVec3::ONE).is_err());
+    assert!(Light::point(DVec3::ZERO, DVec3::splat(-1.0)).is_err());
+}
+
+#[test]
+fn pixel_convention_row_zero_is_top() {
+    // Only screen points with sx < 0.5 and sy > 0.5 (top-left) see the box.
+    let vol = x_box(IVec3::splat(10), 0.1, DVec3::ZERO, absorber(DVec3::ONE));
+    let scene = Scene::new().with_medium(vol);
+    let rays = FnRays(|sx: f64, sy: f64| {
+        let y = if sx < 0.5 && sy > 0.5 { 0.5 } else { 5.0 };
+        (DVec3::new(0.5, y, -1.0), DVec3::Z)
+    });
+    let img = render(&scene, &rays, &RenderSettings { width: 2, height: 2, ..settings(0.1) }).unwrap();
+    assert!(img.pixel(0, 0)[3] > 0.5);
+    assert_eq!([img.pixel(1, 0)[3], img.pixel(0, 1)[3], img.pixel(1, 1)[3]], [0.0; 3]);
+}
+
+#[test]
+fn writes_exr_and_png_atomically() {
+    let scene = sparse_scene();
+    let img = render(&scene, &sparse_view(), &RenderSettings { width: 9, height: 7, ..sparse_settings(true) }).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let exr_path = dir.path().join("beauty.exr");
+    let png_path = dir.path().join("beauty.png");
+    std::fs::write(&exr_path, b"old contents").unwrap();
+    img.write_exr(&exr_path).unwrap();
+    img.write_png(&png_path).unwrap();
+    let mut names: Vec<String> =
+        std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    names.sort();
+    assert_eq!(names, ["beauty.exr", "beauty.png"], "no temporary files left behind");
+    let back = exr::prelude::read_first_rgba_layer_from_file(
+        &exr_path,
+        |res, _| vec![[0f32; 4]; res.width() * res.height()],
+        |px: &mut Vec<[f32; 4]>, pos, (r, g, b, a): (f32, f32, f32, f32)| px[pos.y() * 9 + pos.x()] = [r, g, b, a],
+    )
+    .unwrap();
+    assert_eq!(back.layer_data.size.width(), 9);
+    assert_eq!(back.layer_data.channel_data.pixels, img.pixels);
+    let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png_path).unwrap()));
+    let reader = dec.read_info().unwrap();
+    assert_eq!((reader.info().width, reader.info().height), (9, 7));
+    assert!(img.write_exr(dir.path().join("missing/x.exr")).is_err());
+}
+
+#[test]
+fn invalid_input_is_a_typed_error() {
+    let vol = || x_box(IVec3::splat(4), 0.1, DVec3::ZERO, absorber(DVec3::ONE));
+    let scene = Scene::new().with_medium(vol());
+    let bad_step = RenderSettings { step: 0.0, ..settings(0.1) };
+    assert!(matches!(render(&scene, &ortho_z(1.0), &bad_step), Err(RenderError::InvalidParameter { name: "step", .. })));
+    let bad_q = RenderSettings { roulette: Some(0.0), ..settings(0.1) };
+    assert!(matches!(Integrator::new(&scene, &bad_q), Err(RenderError::InvalidParameter { .. })));
+    let singular = DMat4::from_scale(DVec3::new(1.0, 0.0, 1.0));
+    assert!(matches!(VoxelVolume::new(const_field(IVec3::ONE, 1.0), singular, Material::default()), Err(RenderError::BadTransform)));
+    let neg = Material { absorption: DVec3::new(-1.0, 0.0, 0.0), ..Material::default() };
+    assert!(matches!(
+        VoxelVolume::with_voxel_size(const_field(IVec3::ONE, 1.0), 0.1, DVec3::ZERO, neg),
+        Err(RenderError::InvalidParameter { name: "absorption", .. })
+    ));
+}

@@ -76,6 +76,9 @@ impl Occupancy {
         if !(t0 < t1) {
             return;
         }
+        // Merge only with intervals appended by this call (`out` may hold other media's).
+        let base = out.len();
+        let out = &mut Merger { out, base };
         let edge = (1i64 << self.shift) as f64;
         // A point just past the entry picks the first cell; a wrong pick by rounding only costs an
         // empty step of the DDA (or a sliver assigned to a neighbour, handled geometrically).
@@ -116,7 +119,7 @@ impl Occupancy {
             if l < 0 || l >= self.dims[a] {
                 // Left the grid: the rest of the interval lies outside the domain (only rounding
                 // can leave a sliver); keep it live to stay conservative.
-                push(out, t_exit, t1);
+                out.push(t_exit, t1);
                 break;
             }
             t = t_exit;
@@ -126,9 +129,9 @@ impl Occupancy {
 
     /// Live part of the ray inside cell `c` over `[ta, tb]`.
     #[allow(clippy::too_many_arguments)]
-    fn cell_live(&self, c: IVec3, o: DVec3, d: DVec3, ta: f64, tb: f64, edge: f64, out: &mut Vec<(f64, f64)>) {
+    fn cell_live(&self, c: IVec3, o: DVec3, d: DVec3, ta: f64, tb: f64, edge: f64, out: &mut Merger<'_>) {
         if self.occupied(c) {
-            push(out, ta, tb);
+            out.push(ta, tb);
             return;
         }
         // Dead core: the cell box shrunk by half a voxel (+EPS) on every side that touches an
@@ -162,28 +165,37 @@ impl Occupancy {
         match super::medium::slab(o, d, lo, hi) {
             Some((da, db)) if da < tb && db > ta => {
                 if da > ta {
-                    push(out, ta, da);
+                    out.push(ta, da);
                 }
                 if db < tb {
-                    push(out, db, tb);
+                    out.push(db, tb);
                 }
             }
-            _ => push(out, ta, tb),
+            _ => out.push(ta, tb),
         }
     }
 }
 
-/// Append `[a, b]`, merging with the last interval when they touch.
-#[inline]
-fn push(out: &mut Vec<(f64, f64)>, a: f64, b: f64) {
-    if !(b > a) {
-        return;
-    }
-    if let Some(last) = out.last_mut() {
-        if a <= last.1 {
-            last.1 = last.1.max(b);
+/// Appends intervals in increasing order, merging touching ones among those it appended.
+struct Merger<'a> {
+    out: &'a mut Vec<(f64, f64)>,
+    base: usize,
+}
+
+impl Merger<'_> {
+    /// Append `[a, b]`, merging with the last appended interval when they touch.
+    #[inline]
+    fn push(&mut self, a: f64, b: f64) {
+        if !(b > a) {
             return;
         }
+        if self.out.len() > self.base {
+            let last = self.out.last_mut().expect("non-empty");
+            if a <= last.1 {
+                last.1 = last.1.max(b);
+                return;
+            }
+        }
+        self.out.push((a, b));
     }
-    out.push((a, b));
 }

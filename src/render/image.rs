@@ -72,7 +72,7 @@ impl Image {
         })
     }
 
-    /// Write an 8-bit sRGB PNG preview (colour clamped to [0,1], composited over black, opaque),
+    /// Write an 8-bit sRGB PNG preview (colour clamped to `[0, 1]`, composited over black, opaque),
     /// atomically.
     pub fn write_png(&self, path: impl AsRef<Path>) -> Result<(), RenderError> {
         let path = path.as_ref();

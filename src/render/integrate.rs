@@ -16,7 +16,11 @@
 //!
 //! This is a midpoint rule for the optical depth and the source: the error of one piece is O(δ³),
 //! so the scheme is second order in Δ for smooth media; homogeneous media are integrated exactly
-//! whatever Δ (pieces never straddle a medium boundary). Shadow rays toward each light use the same
+//! whatever Δ (pieces never straddle a medium boundary). Observed (tests/render.rs): a lit
+//! homogeneous slab gives orders 1.94–2.00 per halving (Δ = 0.15 … 0.0047, relative error
+//! 5.8e-3 → 6.2e-6); a C∞ procedural medium 2.01–2.14; a voxel grid, whose trilinear interpolant
+//! has slope kinks at voxel-centre planes, fluctuates per halving (0.6–3.5) but its least-squares
+//! order over six halvings is 1.80–2.05. Shadow rays toward each light use the same
 //! scheme with their own step and jitter, accumulating only transmittance.
 //!
 //! Because piece boundaries depend only on the lattice and the media bounds, skipping pieces whose
@@ -131,10 +135,10 @@ impl RenderSettings {
         if !(0.0..1.0).contains(&self.min_transmittance) {
             return Err(invalid("min_transmittance", format!("{} is not in [0, 1)", self.min_transmittance)));
         }
-        if let Some(q) = self.roulette {
-            if !(q > 0.0 && q <= 1.0) {
-                return Err(invalid("roulette", format!("survival probability {q} is not in (0, 1]")));
-            }
+        if let Some(q) = self.roulette
+            && !(q > 0.0 && q <= 1.0)
+        {
+            return Err(invalid("roulette", format!("survival probability {q} is not in (0, 1]")));
         }
         Ok(())
     }
@@ -386,8 +390,11 @@ impl Tracer<'_> {
             let (tz, fz) = segment_weights(sig.z, delta);
             let tseg = DVec3::new(tx, ty, tz);
             let f = DVec3::new(fx, fy, fz);
-            l += t * src * f;
-            a += t * sig_vis * f;
+            // An infinite source over an infinitely dense piece (inf · 0) contributes nothing.
+            let dl = t * src * f;
+            l += DVec3::select(dl.is_nan_mask(), DVec3::ZERO, dl);
+            let da = t * sig_vis * f;
+            a += DVec3::select(da.is_nan_mask(), DVec3::ZERO, da);
             if sig == DVec3::ZERO {
                 return true;
             }

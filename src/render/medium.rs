@@ -86,7 +86,8 @@ pub trait Medium: Send + Sync {
     /// medium's bounds, clipped to `[ray.t_min, ray.t_max]`; `None` if it misses.
     fn clip(&self, ray: &Ray) -> Option<(f64, f64)>;
     /// Append to `out`, in increasing order, intervals within `[t0, t1]` outside which density and
-    /// emission are exactly zero along the ray (empty-space skipping). Default: all of `[t0, t1]`.
+    /// emission are exactly zero along the ray (empty-space skipping; must be conservative, or
+    /// skipping changes the image). Default: all of `[t0, t1]`.
     fn occupied_intervals(&self, ray: &Ray, t0: f64, t1: f64, out: &mut Vec<(f64, f64)>) {
         let _ = ray;
         out.push((t0, t1));
@@ -99,7 +100,8 @@ pub trait Medium: Send + Sync {
     }
 }
 
-/// A sparse density grid placed in the world by an affine voxel-to-world matrix.
+/// A sparse density grid placed in the world by an affine voxel-to-world matrix (e.g. the one a
+/// field's `Mapping` provides).
 ///
 /// The medium occupies the continuous voxel-space box of the grid's data window
 /// (`[min, max+1]`, voxel `i` centred at `i + 0.5`) and is zero outside. Inside, the grid is sampled

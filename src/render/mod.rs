@@ -16,6 +16,9 @@
 //! The integration scheme, its order of convergence and the alpha convention are described in
 //! [`integrate`].
 
+// Negated comparisons (`!(x > 0.0)`) are deliberate: they also reject NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 mod error;
 mod image;
 pub mod integrate;

@@ -617,3 +617,52 @@ fn invalid_input_is_a_typed_error() {
         Err(RenderError::InvalidParameter { name: "absorption", .. })
     ));
 }
+
+#[test]
+fn emission_grid_emits_where_density_is_empty() {
+    // No density anywhere (all blocks unallocated), emission grid constant 2 over 16³ voxels of 0.1:
+    // L = e·g·1.6, with and without skipping (the occupancy must include the emission grid).
+    let b = Box3i::from_res(IVec3::splat(16));
+    let dens = SparseField::new(b, b, 0.0);
+    let e = DVec3::new(0.5, 1.0, 0.25);
+    let vol = VoxelVolume::with_voxel_size(dens, 0.1, DVec3::ZERO, Material { emission: e, ..absorber(DVec3::ONE) })
+        .unwrap()
+        .with_emission_grid(const_field(IVec3::splat(16), 2.0));
+    let scene = Scene::new().with_medium(vol);
+    for skip in [true, false] {
+        let s = RenderSettings { empty_space_skipping: skip, ..settings(0.07) };
+        let r = Integrator::new(&scene, &s).unwrap().tracer().trace(&Ray::new(DVec3::new(0.8, 0.8, 3.0), DVec3::NEG_Z), 0.4, 0);
+        assert!((r.radiance - e * 2.0 * 1.6).abs().max_element() < 1e-12, "skip {skip}: {}", r.radiance);
+        assert_eq!(r.alpha, 0.0);
+    }
+}
+
+#[test]
+fn huge_sparse_window_skips_to_the_occupied_blocks() {
+    // A 2^17-voxel-wide data window with one occupied 8³ block. The occupancy grid coarsens to
+    // ≤ 2^24 cells (here 512-voxel cells), so a ray across the window costs what one 512-voxel
+    // cell costs instead of the whole 2^17 voxels.
+    let dw = Box3i::new(IVec3::splat(-(1 << 16)), IVec3::splat((1 << 16) - 1));
+    let mut f = SparseField::new(dw, dw, 0.0);
+    f.fill_box(Box3i::new(IVec3::splat(0), IVec3::splat(7)), 1.0, true);
+    let sigma = DVec3::new(1.0, 2.0, 3.0);
+    let vol = VoxelVolume::with_voxel_size(f, 0.01, DVec3::ZERO, absorber(sigma)).unwrap();
+    let scene = Scene::new().with_medium(vol);
+    let ray = Ray::new(DVec3::new(-660.0, 0.04, 0.03), DVec3::X);
+    let want = (-sigma * 0.08).exp();
+    let (mut pieces, mut ts) = (Vec::new(), Vec::new());
+    for skip in [true, false] {
+        let s = RenderSettings { empty_space_skipping: skip, ..settings(0.004) };
+        let r = Integrator::new(&scene, &s).unwrap().tracer().trace(&ray, 0.6, 0);
+        // Inside the window the block's edges fade over ±half a voxel (trilinear against the
+        // zero background); the ramps integrate to the same optical depth, up to the midpoint
+        // rule's error on their kinks.
+        eprintln!("skip {skip}: T {} want {want}", r.transmittance);
+        assert!((r.transmittance - want).abs().max_element() < 2e-3, "skip {skip}");
+        pieces.push(r.pieces);
+        ts.push(r.transmittance);
+    }
+    assert_eq!(ts[0], ts[1]);
+    eprintln!("pieces with / without skipping: {pieces:?}");
+    assert!(pieces[0] < 1500 && pieces[1] > 300_000, "{pieces:?}");
+}

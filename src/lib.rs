@@ -17,5 +17,6 @@ pub mod mapping;
 pub mod mesh;
 pub mod output;
 pub mod progress;
+pub mod render;
 pub mod value;
 pub mod vdb;

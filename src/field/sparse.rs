@@ -576,6 +576,14 @@ impl<T: Value> SparseField<T> {
             let bi = self.block_index_mut(bc);
             self.blocks[bi] = Block::Dense(d);
         }
+        self.shrink_to_fit();
+    }
+
+    /// Release spare capacity of the block list (call after bulk construction).
+    pub fn shrink_to_fit(&mut self) {
+        self.blocks.shrink_to_fit();
+        self.block_coords.shrink_to_fit();
+        self.chunks.shrink_to_fit();
     }
 
     /// Replace dense blocks whose voxels all agree by uniform blocks; returns how many were compacted.

@@ -117,6 +117,7 @@ fn field_from_raw<T: Value>(raw: &RawGrid, bsize: BlockSize) -> Result<SparseFie
         message: e.to_string(),
     })?;
     f.set_mapping_exact(mapping);
+    f.shrink_to_fit();
     Ok(f)
 }
 

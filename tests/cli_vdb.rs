@@ -7,7 +7,10 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 fn nimbus(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_nimbus")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_nimbus"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 fn stderr(o: &Output) -> String {
@@ -15,7 +18,11 @@ fn stderr(o: &Output) -> String {
 }
 
 fn assert_fails_naming(o: &Output, needles: &[&str]) {
-    assert!(!o.status.success(), "expected failure, got success: {}", stderr(o));
+    assert!(
+        !o.status.success(),
+        "expected failure, got success: {}",
+        stderr(o)
+    );
     let e = stderr(o);
     for n in needles {
         assert!(e.contains(n), "error does not name {n:?}: {e}");
@@ -29,9 +36,18 @@ fn p(path: &Path) -> &str {
 #[test]
 fn convert_keeps_values_and_honours_options() {
     let dir = tempfile::tempdir().unwrap();
-    vdb_tool(dir.path(), &["-quiet", "-sphere", "r=1.0", "d=48", "-ls2fog", "name=fog", "-o", "fog.vdb"]);
+    vdb_tool(
+        dir.path(),
+        &[
+            "-quiet", "-sphere", "r=1.0", "d=48", "-ls2fog", "name=fog", "-o", "fog.vdb",
+        ],
+    );
     let src = dir.path().join("fog.vdb");
-    for (extra, tag) in [(vec![], "zip"), (vec!["--compression", "none"], "none"), (vec!["--compression", "blosc", "--half"], "half")] {
+    for (extra, tag) in [
+        (vec![], "zip"),
+        (vec!["--compression", "none"], "none"),
+        (vec!["--compression", "blosc", "--half"], "half"),
+    ] {
         let out = dir.path().join(format!("out-{tag}.vdb"));
         let mut args = vec!["convert", p(&src), p(&out)];
         args.extend(extra.iter());
@@ -39,19 +55,29 @@ fn convert_keeps_values_and_honours_options() {
         assert!(o.status.success(), "{}", stderr(&o));
         let a = nimbus::vdb::read_file(&src, None).unwrap();
         let b = nimbus::vdb::read_file(&out, None).unwrap();
-        let (fa, fb) = (a.grids[0].0.as_float().unwrap(), b.grids[0].0.as_float().unwrap());
+        let (fa, fb) = (
+            a.grids[0].0.as_float().unwrap(),
+            b.grids[0].0.as_float().unwrap(),
+        );
         assert_eq!(fa.active_voxel_count(), fb.active_voxel_count());
         for q in fa.data_window().iter().step_by(7) {
             let (va, vb) = (fa.value(q), fb.value(q));
             if tag == "half" {
-                assert!((va - vb).abs() <= 1e-3 * va.abs().max(1e-3), "{q}: {va} vs {vb}");
+                assert!(
+                    (va - vb).abs() <= 1e-3 * va.abs().max(1e-3),
+                    "{q}: {va} vs {vb}"
+                );
             } else {
                 assert_eq!(va.to_bits(), vb.to_bits(), "{q}");
             }
         }
     }
     // The uncompressed file is larger than the zip one: the option reached OpenVDB.
-    let size = |t: &str| std::fs::metadata(dir.path().join(format!("out-{t}.vdb"))).unwrap().len();
+    let size = |t: &str| {
+        std::fs::metadata(dir.path().join(format!("out-{t}.vdb")))
+            .unwrap()
+            .len()
+    };
     assert!(size("none") > size("zip"));
 }
 
@@ -63,8 +89,16 @@ fn convert_skips_unsupported_grids_with_a_warning_and_picks_by_name() {
     let out = dir.path().join("out.vdb");
     let o = nimbus(&["convert", p(&src), p(&out)]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("skipped grid 'ints' of type int32"), "{}", stderr(&o));
-    let names: Vec<String> = nimbus::vdb::list_grids(&out).unwrap().into_iter().map(|d| d.name).collect();
+    assert!(
+        stderr(&o).contains("skipped grid 'ints' of type int32"),
+        "{}",
+        stderr(&o)
+    );
+    let names: Vec<String> = nimbus::vdb::list_grids(&out)
+        .unwrap()
+        .into_iter()
+        .map(|d| d.name)
+        .collect();
     assert_eq!(names, ["density"]);
     // Asking for the int grid by name is an error naming the file and grid, and writes nothing.
     let out2 = dir.path().join("out2.vdb");
@@ -81,7 +115,18 @@ fn convert_skips_unsupported_grids_with_a_warning_and_picks_by_name() {
 fn bad_inputs_give_clear_errors_and_no_output() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    vdb_tool(d, &["-quiet", "-sphere", "r=1.0", "d=48", "name=sphere", "-o", "good.vdb"]);
+    vdb_tool(
+        d,
+        &[
+            "-quiet",
+            "-sphere",
+            "r=1.0",
+            "d=48",
+            "name=sphere",
+            "-o",
+            "good.vdb",
+        ],
+    );
     let good = d.join("good.vdb");
     let bytes = std::fs::read(&good).unwrap();
     std::fs::write(d.join("truncated.vdb"), &bytes[..bytes.len() / 2]).unwrap();
@@ -113,6 +158,10 @@ fn bad_inputs_give_clear_errors_and_no_output() {
     // An unwritable destination leaves no temporary file behind.
     let o = nimbus(&["convert", p(&good), p(&d.join("no/such/dir/out.vdb"))]);
     assert!(!o.status.success());
-    let leftovers: Vec<_> = std::fs::read_dir(d).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().ends_with(".tmp")).collect();
+    let leftovers: Vec<_> = std::fs::read_dir(d)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
     assert!(leftovers.is_empty());
 }

@@ -442,13 +442,13 @@ fn frustum_transform_round_trips() {
         DQuat::from_rotation_y(0.3),
         DVec3::new(10.0, -5.0, 1e4),
     );
-    let frustum = VdbTransform::Frustum {
+    let frustum = VdbTransform::Frustum(nimbus::mapping::VdbFrustum {
         bbox_min: DVec3::new(-8.0, -8.0, 0.0),
         bbox_max: DVec3::new(63.5, 31.0, 127.0),
         taper: 0.5,
         depth: 12.25,
         second_map: second,
-    };
+    });
     let mut raw = synthetic_vec3(frustum.clone());
     raw.value_type = "float".into();
     raw.components = 1;

@@ -1,6 +1,7 @@
 //! `VdbGrid`: an owned handle to one OpenVDB grid, with conversion from/to `RawGrid` and batched
 //! queries through OpenVDB itself (for cross-checks and benchmarks).
 
+use crate::mapping::VdbFrustum;
 use std::ffi::{CStr, CString, c_char};
 use std::path::{Path, PathBuf};
 use std::ptr::NonNull;
@@ -110,13 +111,13 @@ fn mat_to_vdb(m: &DMat4) -> [f64; 16] {
 fn transform_from_sys(t: &sys::nvdb_transform) -> VdbTransform {
     let map_type = c_str(t.map_type.as_ptr());
     if t.kind as u32 == sys::NVDB_MAP_FRUSTUM {
-        VdbTransform::Frustum {
+        VdbTransform::Frustum(VdbFrustum {
             bbox_min: DVec3::from_array(t.bbox_min),
             bbox_max: DVec3::from_array(t.bbox_max),
             taper: t.taper,
             depth: t.depth,
             second_map: mat_from_vdb(&t.matrix),
-        }
+        })
     } else {
         VdbTransform::Linear {
             map_type,
@@ -144,13 +145,13 @@ fn transform_to_sys(t: &VdbTransform) -> Result<sys::nvdb_transform> {
             }
             out.matrix = mat_to_vdb(index_to_world);
         }
-        VdbTransform::Frustum {
+        VdbTransform::Frustum(VdbFrustum {
             bbox_min,
             bbox_max,
             taper,
             depth,
             second_map,
-        } => {
+        }) => {
             out.kind = sys::NVDB_MAP_FRUSTUM as i32;
             out.bbox_min = bbox_min.to_array();
             out.bbox_max = bbox_max.to_array();

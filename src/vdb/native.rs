@@ -10,7 +10,7 @@ use super::{GridDesc, GridStats, RawGrid, RawTile, VdbError, VdbGrid, VdbTransfo
 use crate::field::{Block, BlockSize, DenseBlock, SparseField};
 use crate::geom::Box3i;
 use crate::grid::{FieldData, Grid};
-use crate::mapping::{FrustumMapping, Mapping, MatrixMapping, VdbFrustum};
+use crate::mapping::{FrustumMapping, Mapping, MatrixMapping};
 use crate::value::Value;
 use glam::{DMat4, IVec3, Vec3};
 use std::path::{Path, PathBuf};
@@ -27,22 +27,7 @@ pub fn mapping_from_vdb(
         VdbTransform::Linear { index_to_world, .. } => Mapping::Matrix(
             MatrixMapping::from_index_to_world(*index_to_world, extents)?,
         ),
-        VdbTransform::Frustum {
-            bbox_min,
-            bbox_max,
-            taper,
-            depth,
-            second_map,
-        } => {
-            let f = VdbFrustum {
-                bbox_min: *bbox_min,
-                bbox_max: *bbox_max,
-                taper: *taper,
-                depth: *depth,
-                second_map: *second_map,
-            };
-            Mapping::Frustum(FrustumMapping::from_openvdb(&f, extents)?)
-        }
+        VdbTransform::Frustum(f) => Mapping::Frustum(FrustumMapping::from_openvdb(f, extents)?),
     })
 }
 
@@ -53,16 +38,7 @@ pub fn mapping_to_vdb(m: &Mapping) -> Result<VdbTransform, crate::mapping::Mappi
             map_type: String::new(),
             index_to_world: mm.index_to_world_matrix(),
         },
-        Mapping::Frustum(f) => {
-            let v = f.to_openvdb()?;
-            VdbTransform::Frustum {
-                bbox_min: v.bbox_min,
-                bbox_max: v.bbox_max,
-                taper: v.taper,
-                depth: v.depth,
-                second_map: v.second_map,
-            }
-        }
+        Mapping::Frustum(f) => VdbTransform::Frustum(f.to_openvdb()?),
     })
 }
 

@@ -40,18 +40,8 @@ pub enum VdbTransform {
         index_to_world: DMat4,
     },
     /// OpenVDB's `NonlinearFrustumMap`.
-    Frustum {
-        /// Minimum corner of the index-space box mapped onto the frustum.
-        bbox_min: DVec3,
-        /// Maximum corner of the index-space box mapped onto the frustum.
-        bbox_max: DVec3,
-        /// Ratio of near-plane to far-plane size.
-        taper: f64,
-        /// Depth of the frustum in the secondary map's units.
-        depth: f64,
-        /// Secondary linear map applied after the frustum (column-vector convention).
-        second_map: DMat4,
-    },
+    /// OpenVDB's `NonlinearFrustumMap`: index bbox, taper, depth and secondary linear map.
+    Frustum(crate::mapping::VdbFrustum),
 }
 
 impl VdbTransform {

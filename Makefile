@@ -32,7 +32,7 @@ demo: build
 
 ## test: the whole test suite (unit, integration, OpenVDB cross-checks)
 test: deps
-	$(CARGO) test --release
+	$(CARGO) test --release --lib --bins --tests
 
 ## bench: measured figures for docs/BENCHMARKS.md (nimbus against OpenVDB in the same run)
 bench: build

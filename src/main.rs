@@ -42,6 +42,8 @@ enum Command {
         #[arg(long)]
         half: bool,
     },
+    /// Render a .vdb or a scene .toml to EXR (and optionally PNG); see docs/RENDER.md.
+    Render(Box<nimbus::render::job::RenderArgs>),
     /// Run the bundled demo and write its outputs to a directory.
     Demo {
         /// Output directory.
@@ -102,6 +104,22 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
             eprintln!("wrote {} grid(s) to {}", r.written.len(), output.display());
+        }
+        Command::Render(args) => {
+            let job = nimbus::render::job::RenderJob::from_args(&args)
+                .with_context(|| format!("cannot render {}", args.input.display()))?;
+            let report = job
+                .run()
+                .with_context(|| format!("cannot render {}", args.input.display()))?;
+            let files: Vec<String> = report.written.iter().map(|p| p.display().to_string()).collect();
+            eprintln!(
+                "rendered {}x{} (step {:.4}, shadow step {:.4} world units) to {}",
+                report.size.0,
+                report.size.1,
+                report.step,
+                report.shadow_step,
+                files.join(" and ")
+            );
         }
         Command::Demo { out } => {
             let summary = nimbus::demo::run(&out).context("demo failed")?;

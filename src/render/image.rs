@@ -72,6 +72,23 @@ impl Image {
         })
     }
 
+    /// Write a linear premultiplied RGBA EXR with 16-bit half-float channels, atomically.
+    pub fn write_exr_half(&self, path: impl AsRef<Path>) -> Result<(), RenderError> {
+        use exr::prelude::*;
+        let path = path.as_ref();
+        let w = self.width as usize;
+        write_atomic(path, |out| {
+            let channels = SpecificChannels::rgba(|Vec2(x, y): Vec2<usize>| {
+                let p = self.pixels[y * w + x].map(f16::from_f32);
+                (p[0], p[1], p[2], p[3])
+            });
+            exr::image::Image::from_channels((w, self.height as usize), channels)
+                .write()
+                .to_buffered(out)
+                .map_err(|e| RenderError::Encode { path: path.to_path_buf(), message: e.to_string() })
+        })
+    }
+
     /// Write an 8-bit sRGB PNG preview (colour clamped to `[0, 1]`, composited over black, opaque),
     /// atomically.
     pub fn write_png(&self, path: impl AsRef<Path>) -> Result<(), RenderError> {

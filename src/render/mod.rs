@@ -22,6 +22,7 @@
 mod error;
 mod image;
 pub mod integrate;
+pub mod job;
 mod light;
 mod medium;
 mod occupancy;
@@ -37,4 +38,4 @@ pub use light::{Light, LightSample};
 pub use medium::{Material, Medium, MediumSample, MediumSampler, VoxelVolume};
 pub use phase::PhaseFunction;
 pub use rays::{FnRays, OrthographicRays, PerspectiveRays, Ray, RayGenerator};
-pub use renderer::render;
+pub use renderer::{render, render_with_progress, tile_count};

@@ -16,11 +16,30 @@ const TAG_JITTER: u64 = 0x4A49;
 
 /// Render `scene` through `rays` into a linear premultiplied RGBA image (row 0 at the top).
 pub fn render(scene: &Scene, rays: &dyn RayGenerator, settings: &RenderSettings) -> Result<Image, RenderError> {
+    render_with_progress(scene, rays, settings, &|_, _| {})
+}
+
+/// Number of tiles [`render`] splits a `settings.width × settings.height` image into.
+pub fn tile_count(settings: &RenderSettings) -> u64 {
+    let ts = settings.tile_size.max(1);
+    settings.width.div_ceil(ts) as u64 * settings.height.div_ceil(ts) as u64
+}
+
+/// [`render`], calling `on_tile(done, total)` (from any worker thread) after each finished tile;
+/// the image is the same as [`render`]'s.
+pub fn render_with_progress(
+    scene: &Scene,
+    rays: &dyn RayGenerator,
+    settings: &RenderSettings,
+    on_tile: &(dyn Fn(u64, u64) + Sync),
+) -> Result<Image, RenderError> {
     let integ = Integrator::new(scene, settings)?;
     let (w, h, ts) = (settings.width, settings.height, settings.tile_size);
     let (tx, ty) = (w.div_ceil(ts), h.div_ceil(ts));
     let n = settings.samples_per_axis;
     let inv_n2 = 1.0 / (n as f64 * n as f64);
+    let total = tile_count(settings);
+    let done = std::sync::atomic::AtomicU64::new(0);
     let tiles: Vec<(u32, u32, Vec<[f32; 4]>)> = (0..tx * ty)
         .into_par_iter()
         .map(|ti| {
@@ -48,6 +67,8 @@ pub fn render(scene: &Scene, rays: &dyn RayGenerator, settings: &RenderSettings)
                     out.push([c.x as f32, c.y as f32, c.z as f32, (alpha * inv_n2).clamp(0.0, 1.0) as f32]);
                 }
             }
+            let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            on_tile(d, total);
             (x0, y0, out)
         })
         .collect();

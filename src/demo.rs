@@ -1,7 +1,9 @@
 //! `nimbus demo` / `make demo`: the main job on the bundled default (the Stanford bunny).
 //!
 //! Loads `data/bunny.obj`, builds a narrow-band level set natively, converts it to a fog volume,
-//! writes both grids to a `.vdb` through OpenVDB, reads that file back and describes it.
+//! writes both grids to a `.vdb` through OpenVDB, reads that file back and describes it, then renders
+//! the fog grid of that file with the bundled scene `data/scenes/bunny.toml` (its camera, lights,
+//! material and settings) to `bunny.exr` and `bunny.png`.
 
 use crate::grid::{Grid, GridClass};
 use crate::levelset::{LevelSetParams, mesh_to_level_set, sdf_to_fog};
@@ -22,6 +24,9 @@ pub enum DemoError {
     /// Writing or reading the `.vdb` failed.
     #[error(transparent)]
     Vdb(#[from] VdbError),
+    /// Rendering the fog volume failed.
+    #[error(transparent)]
+    Render(#[from] crate::render::job::JobError),
     /// The output directory could not be created.
     #[error("cannot create output directory {path}: {source}")]
     OutDir {
@@ -40,6 +45,13 @@ pub fn bundled_bunny() -> PathBuf {
     } else {
         PathBuf::from("data/bunny.obj")
     }
+}
+
+/// The bundled scene file `data/scenes/bunny.toml` (next to the sources, or under the working
+/// directory).
+pub fn bundled_scene() -> PathBuf {
+    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/scenes/bunny.toml");
+    if built.exists() { built } else { PathBuf::from("data/scenes/bunny.toml") }
 }
 
 /// Run the demo into directory `out`; returns a summary of what was written.
@@ -77,5 +89,29 @@ pub fn run(out: &Path) -> Result<String, DemoError> {
         vdb_path.display()
     );
     s.push_str(&report.to_text());
+    let scene_path = bundled_scene();
+    let mut spec = crate::render::job::SceneSpec::load(&scene_path)?;
+    for v in &mut spec.volumes {
+        v.file = vdb_path.clone();
+        v.grid = Some("density".into());
+    }
+    let job = crate::render::job::RenderJob {
+        spec,
+        output: out.join("bunny.exr"),
+        png: Some(out.join("bunny.png")),
+        threads: None,
+        half: false,
+    };
+    let r = job.run()?;
+    let _ = writeln!(
+        s,
+        "rendered fog 'density' of {} with the scene {} ({}x{}) to {} and {}",
+        vdb_path.display(),
+        scene_path.display(),
+        r.size.0,
+        r.size.1,
+        job.output.display(),
+        job.png.as_ref().map_or(String::new(), |p| p.display().to_string())
+    );
     Ok(s)
 }

@@ -9,7 +9,10 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
 
-const RES: &str = "192x192";
+/// Image size; `NIMBUS_BENCH_RES=WxH` overrides the default.
+fn res() -> String {
+    std::env::var("NIMBUS_BENCH_RES").unwrap_or_else(|_| "192x192".to_string())
+}
 const CAMERA: [&str; 6] = ["--translate", "0,5,30", "--lookat", "0,4.8,0", "--fov", "40"];
 const VOXEL: f64 = 0.081_207_588_315_010_07;
 
@@ -40,7 +43,7 @@ fn rmse(a: &[[f32; 4]], b: &[[f32; 4]], ch: std::ops::Range<usize>) -> f64 {
 fn nimbus(vdb: &Path, out: &Path, step_vox: f64, shadow_vox: f64, samples: u32) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_nimbus"));
     let (sa, ss) = (0.1 / VOXEL, 1.5 / VOXEL);
-    c.args(["render", vdb.to_str().unwrap(), "-o", out.to_str().unwrap(), "--res", RES])
+    c.args(["render", vdb.to_str().unwrap(), "-o", out.to_str().unwrap(), "--res", &res()])
         .args(CAMERA)
         .args(["--absorb", &format!("{sa},{sa},{sa}"), "--scatter", &format!("{ss},{ss},{ss}")])
         .args(["--light", &format!("0.3,0.3,0,{0},{0},{0}", 4.0 * std::f64::consts::PI * 0.7)])
@@ -59,14 +62,14 @@ fn main() {
     let (refp, nimp, vdbp) = (dir.path().join("ref.exr"), dir.path().join("nimbus.exr"), dir.path().join("out.exr"));
     let t_ref = run(&mut nimbus(&vdb, &refp, 0.1, 0.25, 2));
     let reference = read_rgba(&refp);
-    println!("Renderer: bunny fog {RES}, step 1 voxel ({VOXEL:.4} world), shadow step 3 voxels, 2 threads");
+    println!("Renderer: bunny fog {}, step 1 voxel ({VOXEL:.4} world), shadow step 3 voxels, 2 threads", res());
     println!("reference: nimbus step 0.1 voxel, shadow 0.25 voxel, 2x2 samples: {t_ref:.2} s");
     let reps = 3;
     let (mut tn, mut tv) = (f64::INFINITY, f64::INFINITY);
     for _ in 0..reps {
         tn = tn.min(run(&mut nimbus(&vdb, &nimp, 1.0, 3.0, 1)));
         tv = tv.min(run(Command::new("vdb_render")
-            .args([vdb.to_str().unwrap(), vdbp.to_str().unwrap(), "-res", RES])
+            .args([vdb.to_str().unwrap(), vdbp.to_str().unwrap(), "-res", &res()])
             .args(["-translate", "0,5,30", "-lookat", "0,4.8,0", "-fov", "40"])
             .args(["-absorb", "0.1,0.1,0.1", "-scatter", "1.5,1.5,1.5", "-light", "0.3,0.3,0,0.7,0.7,0.7"])
             .args(["-step", "1", "-shadowstep", "3", "-gain", "0", "-cutoff", "1e-6", "-cpus", "2"])));

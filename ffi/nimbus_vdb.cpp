@@ -14,7 +14,11 @@
 #include <openvdb/io/io.h>
 #include <openvdb/math/Maps.h>
 #include <openvdb/math/Transform.h>
+#include <openvdb/tools/Composite.h>
+#include <openvdb/tools/GridTransformer.h>
 #include <openvdb/tools/Interpolation.h>
+#include <openvdb/tools/MeshToVolume.h>
+#include <openvdb/util/NullInterrupter.h>
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -22,6 +26,7 @@
 #include <sys/stat.h>
 
 #include <cerrno>
+#include <cmath>
 #include <cstdarg>
 #include <cstdio>
 #include <cstring>
@@ -122,6 +127,10 @@ openvdb::GridBase::Ptr build_grid(const nvdb_grid_desc& desc, size_t leaf_count,
                                   const float* tile_values, const uint8_t* tile_active);
 
 void require(bool ok, const char* what);
+
+openvdb::FloatGrid::ConstPtr level_set_of(const nvdb_grid& h);
+openvdb::FloatGrid::Ptr resample_onto(const openvdb::FloatGrid& in,
+                                      const openvdb::math::Transform& target);
 
 /// Component access for the two value types that cross the API.
 template<typename V> struct Comp;
@@ -441,6 +450,101 @@ int nvdb_grid_sample_box(const nvdb_grid* grid, size_t count, const double* inde
                 }
             }
         });
+    });
+}
+
+int nvdb_mesh_to_level_set(const float* xyz_f32, const double* xyz_f64, size_t vertex_count,
+                           const uint32_t* triangles, size_t triangle_count, double voxel_size,
+                           float ext_band, float int_band, const char* name, nvdb_grid** out,
+                           nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "mesh to level set", "", [&] {
+        require(out != nullptr, "out must not be NULL");
+        *out = nullptr;
+        require((xyz_f32 == nullptr) != (xyz_f64 == nullptr),
+                "exactly one of xyz_f32 and xyz_f64 must be given");
+        require(triangle_count == 0 || triangles != nullptr, "triangles must not be NULL");
+        require(std::isfinite(voxel_size) && voxel_size > 0.0,
+                "voxel size must be finite and > 0");
+        require(std::isfinite(ext_band) && ext_band > 0.0f && std::isfinite(int_band) &&
+                    int_band > 0.0f,
+                "band widths must be finite and > 0");
+        if (triangle_count == 0) {
+            raise(NVDB_ERR_INVALID_ARGUMENT, -1, "invalid argument: the mesh has no triangles");
+        }
+        const openvdb::math::Transform::Ptr xf =
+            openvdb::math::Transform::createLinearTransform(voxel_size);
+        std::vector<openvdb::Vec3s> points(vertex_count);
+        for (size_t i = 0; i < vertex_count; ++i) {
+            const openvdb::Vec3d w = xyz_f64
+                ? openvdb::Vec3d(xyz_f64[3 * i], xyz_f64[3 * i + 1], xyz_f64[3 * i + 2])
+                : openvdb::Vec3d(xyz_f32[3 * i], xyz_f32[3 * i + 1], xyz_f32[3 * i + 2]);
+            const openvdb::Vec3d p = xf->worldToIndex(w);
+            if (!(std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]))) {
+                raise(NVDB_ERR_INVALID_ARGUMENT, -1,
+                      "invalid argument: vertex %zu has a non-finite coordinate", i);
+            }
+            points[i] = openvdb::Vec3s(float(p[0]), float(p[1]), float(p[2]));
+        }
+        std::vector<openvdb::Vec3I> tris(triangle_count);
+        for (size_t t = 0; t < triangle_count; ++t) {
+            for (int c = 0; c < 3; ++c) {
+                const uint32_t v = triangles[3 * t + c];
+                if (size_t(v) >= vertex_count) {
+                    raise(NVDB_ERR_INVALID_ARGUMENT, -1,
+                          "invalid argument: triangle %zu refers to vertex %u of %zu", t,
+                          unsigned(v), vertex_count);
+                }
+                tris[t][c] = v;
+            }
+        }
+        openvdb::tools::QuadAndTriangleDataAdapter<openvdb::Vec3s, openvdb::Vec3I> mesh(points,
+                                                                                       tris);
+        openvdb::util::NullInterrupter interrupter;
+        openvdb::FloatGrid::Ptr grid = openvdb::tools::meshToVolume<openvdb::FloatGrid>(
+            interrupter, mesh, *xf, ext_band, int_band, 0, nullptr);
+        grid->setName(safe(name));
+        grid->setGridClass(openvdb::GRID_LEVEL_SET);
+        *out = make_handle(grid);
+    });
+}
+
+int nvdb_level_set_csg(const nvdb_grid* a, const nvdb_grid* b, int32_t op, nvdb_grid** out,
+                       nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "level-set CSG", "", [&] {
+        require(a && a->grid && b && b->grid && out, "grids and out must not be NULL");
+        *out = nullptr;
+        require(op == NVDB_CSG_UNION || op == NVDB_CSG_INTERSECTION || op == NVDB_CSG_DIFFERENCE,
+                "unknown CSG operation");
+        openvdb::FloatGrid::ConstPtr ga = level_set_of(*a);
+        openvdb::FloatGrid::ConstPtr gb = level_set_of(*b);
+        const openvdb::math::Transform& ta = ga->constTransform();
+        const openvdb::math::Transform& tb = gb->constTransform();
+        if (!(ta == tb)) {
+            if (!ta.isLinear() || !tb.isLinear()) {
+                raise(NVDB_ERR_INVALID_ARGUMENT, -1,
+                      "invalid argument: CSG of '%s' and '%s' needs linear transforms",
+                      a->name.c_str(), b->name.c_str());
+            }
+            // Bring both onto the finer transform, the first operand's on a tie (as nimbus's
+            // native CSG does), so that neither operand is lost to index-space mismatch.
+            if (ta.voxelSize()[0] <= tb.voxelSize()[0]) {
+                gb = resample_onto(*gb, ta);
+            } else {
+                openvdb::FloatGrid::Ptr ra = resample_onto(*ga, tb);
+                ra->setName(a->name);
+                ga = ra;
+            }
+        }
+        openvdb::FloatGrid::Ptr r;
+        switch (op) {
+        case NVDB_CSG_UNION: r = openvdb::tools::csgUnionCopy(*ga, *gb); break;
+        case NVDB_CSG_INTERSECTION: r = openvdb::tools::csgIntersectionCopy(*ga, *gb); break;
+        default: r = openvdb::tools::csgDifferenceCopy(*ga, *gb); break;
+        }
+        r->setGridClass(openvdb::GRID_LEVEL_SET);
+        *out = make_handle(r);
     });
 }
 
@@ -1174,6 +1278,37 @@ openvdb::math::Transform::Ptr import_transform(const nvdb_transform& in)
         return exact_transform(NonlinearFrustumMap(bb, in.taper, in.depth, second));
     }
     raise(NVDB_ERR_INVALID_ARGUMENT, -1, "unknown transform kind %d", int(in.kind));
+}
+
+// --- level sets ------------------------------------------------------------------------------
+
+/// The handle's grid as a float level set; other types and classes are an error.
+openvdb::FloatGrid::ConstPtr level_set_of(const nvdb_grid& h)
+{
+    openvdb::FloatGrid::ConstPtr g = GridBase::constGrid<openvdb::FloatGrid>(h.grid);
+    if (!g) {
+        raise(NVDB_ERR_UNSUPPORTED_TYPE, -1,
+              "grid '%s' has value type '%s' (level-set operations need float)", h.name.c_str(),
+              h.value_type.c_str());
+    }
+    if (g->getGridClass() != openvdb::GRID_LEVEL_SET) {
+        raise(NVDB_ERR_INVALID_ARGUMENT, -1, "invalid argument: grid '%s' is not a level set",
+              h.name.c_str());
+    }
+    return g;
+}
+
+/// A copy of level set `in` (name, metadata, world-unit background) on transform `target`,
+/// through tools::resampleToMatch (which rebuilds level sets with tools::levelSetRebuild, a
+/// half width of background / target voxel size).
+openvdb::FloatGrid::Ptr resample_onto(const openvdb::FloatGrid& in,
+                                      const openvdb::math::Transform& target)
+{
+    openvdb::FloatGrid::Ptr out = in.copyWithNewTree();
+    out->setTransform(target.copy());
+    out->setGridClass(openvdb::GRID_LEVEL_SET);
+    openvdb::tools::resampleToMatch<openvdb::tools::BoxSampler>(in, *out);
+    return out;
 }
 
 } // namespace

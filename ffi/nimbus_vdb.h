@@ -290,6 +290,40 @@ int nvdb_grid_sample_box(const nvdb_grid* grid, size_t count, const double* inde
                          float* values, nvdb_status* status) NVDB_NOEXCEPT;
 
 /* ---------------------------------------------------------------------------------------- */
+/* Level sets                                                                               */
+/* ---------------------------------------------------------------------------------------- */
+
+/** Boolean operations of nvdb_level_set_csg. */
+typedef enum nvdb_csg_op {
+    NVDB_CSG_UNION = 0,        /**< tools::csgUnionCopy: inside either */
+    NVDB_CSG_INTERSECTION = 1, /**< tools::csgIntersectionCopy: inside both */
+    NVDB_CSG_DIFFERENCE = 2    /**< tools::csgDifferenceCopy: inside a, outside b */
+} nvdb_csg_op;
+
+/** Narrow-band signed distance level set of a triangle mesh (tools::meshToVolume, flags 0,
+ *  i.e. what tools::meshToLevelSet does, with separate band widths).
+ *  Vertices are world-space xyz triples: exactly one of `xyz_f32` / `xyz_f64` is non-NULL.
+ *  `triangles` holds 3*triangle_count vertex indices (each < vertex_count). The transform is
+ *  math::Transform::createLinearTransform(voxel_size) (index (i,j,k) at world (i,j,k)*h);
+ *  vertices are mapped to index space in double precision, then handed to OpenVDB as Vec3s.
+ *  `ext_band` and `int_band` are half widths in voxels (> 0). The result is a float grid of
+ *  class level set named `name` with background ext_band*voxel_size. */
+int nvdb_mesh_to_level_set(const float* xyz_f32, const double* xyz_f64, size_t vertex_count,
+                           const uint32_t* triangles, size_t triangle_count, double voxel_size,
+                           float ext_band, float int_band, const char* name, nvdb_grid** out,
+                           nvdb_status* status) NVDB_NOEXCEPT;
+
+/** CSG of two float level-set grids (an nvdb_csg_op) into a new handle; the inputs are not
+ *  modified. OpenVDB's CSG works in index space, so when the transforms differ both operands
+ *  are first brought onto the finer transform (smaller voxel size; `a`'s on a tie) with
+ *  tools::resampleToMatch<tools::BoxSampler>, which rebuilds level sets
+ *  (tools::levelSetRebuild) keeping the resampled operand's background in world units.
+ *  The result has the target transform, the name and metadata of `a` and the background of
+ *  the operand on the target transform (`a`'s if both are). */
+int nvdb_level_set_csg(const nvdb_grid* a, const nvdb_grid* b, int32_t op, nvdb_grid** out,
+                       nvdb_status* status) NVDB_NOEXCEPT;
+
+/* ---------------------------------------------------------------------------------------- */
 /* Testing                                                                                  */
 /* ---------------------------------------------------------------------------------------- */
 

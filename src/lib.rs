@@ -5,6 +5,7 @@
 //! → modeling / level sets → `render`. See `docs/ARCHITECTURE.md`.
 
 pub mod camera;
+pub mod commands;
 pub mod convert;
 pub mod demo;
 pub mod error;

@@ -2,6 +2,8 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
+use nimbus::commands::{self, Engine, Mesh2LsOptions};
+use nimbus::levelset::{CsgOp, VoxelSizing};
 use nimbus::vdb::{Compression, WriteOptions};
 use std::path::PathBuf;
 
@@ -42,12 +44,96 @@ enum Command {
         #[arg(long)]
         half: bool,
     },
+    /// Convert a triangle mesh (.obj) to a narrow-band level set (.vdb).
+    #[command(group(clap::ArgGroup::new("res").required(true).args(["voxel_size", "dim"])))]
+    Mesh2ls {
+        /// Input .obj mesh (world units).
+        input: PathBuf,
+        /// Output .vdb file (written atomically).
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Voxel edge length (world units).
+        #[arg(long)]
+        voxel_size: Option<f64>,
+        /// Voxels along the mesh's longest bounding-box axis.
+        #[arg(long)]
+        dim: Option<u32>,
+        /// Exterior half band (voxels); background = ext band × voxel size.
+        #[arg(long, default_value_t = 3.0)]
+        ext_band: f64,
+        /// Interior half band (voxels).
+        #[arg(long, default_value_t = 3.0)]
+        int_band: f64,
+        /// Implementation to use.
+        #[arg(long, value_enum, default_value_t = EngineArg::Native)]
+        engine: EngineArg,
+        /// Name of the output grid.
+        #[arg(long, default_value = "ls")]
+        name: String,
+    },
+    /// Boolean operation on two level sets (resampled onto the finer grid if they differ).
+    Csg {
+        /// The operation.
+        #[arg(value_enum)]
+        op: CsgArg,
+        /// First operand (.vdb).
+        a: PathBuf,
+        /// Second operand (.vdb).
+        b: PathBuf,
+        /// Output .vdb file (written atomically).
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Implementation to use.
+        #[arg(long, value_enum, default_value_t = EngineArg::Native)]
+        engine: EngineArg,
+        /// Grid to use from each file (default: the first level set).
+        #[arg(long)]
+        grid: Option<String>,
+    },
+    /// Compare two float grids voxel by voxel; exits 1 when max |A-B| > tolerance.
+    Diff {
+        /// Reference .vdb.
+        a: PathBuf,
+        /// Compared .vdb (resampled onto A's transform if it differs).
+        b: PathBuf,
+        /// Grid to compare in each file (default: the first level set).
+        #[arg(long)]
+        grid: Option<String>,
+        /// Largest accepted absolute difference (world units).
+        #[arg(long, default_value_t = 0.0)]
+        tolerance: f64,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Run the bundled demo and write its outputs to a directory.
     Demo {
         /// Output directory.
         #[arg(long, default_value = "out")]
         out: PathBuf,
     },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum EngineArg {
+    Native,
+    Openvdb,
+}
+
+impl From<EngineArg> for Engine {
+    fn from(e: EngineArg) -> Engine {
+        match e {
+            EngineArg::Native => Engine::Native,
+            EngineArg::Openvdb => Engine::OpenVdb,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum CsgArg {
+    Union,
+    Intersection,
+    Difference,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -58,13 +144,17 @@ enum CompressionArg {
 }
 
 fn main() {
-    if let Err(e) = run(Cli::parse()) {
-        eprintln!("nimbus: error: {e:#}");
-        std::process::exit(1);
+    match run(Cli::parse()) {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("nimbus: error: {e:#}");
+            std::process::exit(2);
+        }
     }
 }
 
-fn run(cli: Cli) -> Result<()> {
+/// Run a command; `Ok` carries the exit code (1: `diff` found a difference above tolerance).
+fn run(cli: Cli) -> Result<i32> {
     match cli.command {
         Command::Info { file, json } => {
             let report = nimbus::info::describe(&file)
@@ -103,10 +193,90 @@ fn run(cli: Cli) -> Result<()> {
             }
             eprintln!("wrote {} grid(s) to {}", r.written.len(), output.display());
         }
+        Command::Mesh2ls {
+            input,
+            output,
+            voxel_size,
+            dim,
+            ext_band,
+            int_band,
+            engine,
+            name,
+        } => {
+            let voxel = match (voxel_size, dim) {
+                (Some(h), _) => VoxelSizing::Size(h),
+                (None, Some(n)) => VoxelSizing::LongestAxis(n),
+                (None, None) => unreachable!("clap requires --voxel-size or --dim"),
+            };
+            let opts = Mesh2LsOptions {
+                voxel,
+                ext_band,
+                int_band,
+                engine: engine.into(),
+                name,
+            };
+            let r = commands::mesh2ls(&input, &output, &opts).with_context(|| {
+                format!("mesh2ls {} -> {}", input.display(), output.display())
+            })?;
+            eprintln!(
+                "wrote level set of {} triangles (voxel size {}, {} active voxels) to {}",
+                r.triangles,
+                r.voxel_size,
+                r.active_voxels,
+                output.display()
+            );
+        }
+        Command::Csg {
+            op,
+            a,
+            b,
+            output,
+            engine,
+            grid,
+        } => {
+            let op = match op {
+                CsgArg::Union => CsgOp::Union,
+                CsgArg::Intersection => CsgOp::Intersection,
+                CsgArg::Difference => CsgOp::Difference,
+            };
+            let r = commands::csg_files(&a, &b, &output, op, engine.into(), grid.as_deref())
+                .with_context(|| {
+                    format!("csg {} {} -> {}", a.display(), b.display(), output.display())
+                })?;
+            eprintln!(
+                "wrote grid {:?} (voxel size {}, {} active voxels) to {}",
+                r.grid,
+                r.voxel_size,
+                r.active_voxels,
+                output.display()
+            );
+        }
+        Command::Diff {
+            a,
+            b,
+            grid,
+            tolerance,
+            json,
+        } => {
+            let r = commands::diff_files(&a, &b, grid.as_deref())
+                .with_context(|| format!("diff {} {}", a.display(), b.display()))?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                print!("{}", r.to_text());
+            }
+            if !r.within(tolerance) {
+                eprintln!(
+                    "nimbus: max |A-B| {:e} exceeds tolerance {:e}",
+                    r.max_abs, tolerance
+                );
+                return Ok(1);
+            }
+        }
         Command::Demo { out } => {
             let summary = nimbus::demo::run(&out).context("demo failed")?;
             println!("{summary}");
         }
     }
-    Ok(())
+    Ok(0)
 }

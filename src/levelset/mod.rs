@@ -38,6 +38,7 @@ pub use fog::sdf_to_fog;
 use crate::field::sparse::{Block, DenseBlock};
 use crate::field::{Interpolation, Outside, SparseField};
 use crate::geom::Box3i;
+use crate::grid::{Grid, GridClass};
 use crate::mapping::{Mapping, MatrixMapping};
 use crate::mesh::TriMesh;
 use glam::{DVec3, IVec3};
@@ -68,6 +69,21 @@ pub enum LevelSetError {
     /// The grid would need too many blocks.
     #[error("level set would span {0} blocks (limit {MAX_BLOCKS}); use a larger voxel size")]
     TooLarge(u64),
+    /// A grid's mapping is not a uniform scale plus translation (rotated, sheared, non-uniform
+    /// or frustum).
+    #[error("grid {grid:?} cannot be used as a level set: {reason}")]
+    UnsupportedMapping {
+        /// Grid name (`<field>` for bare fields).
+        grid: String,
+        /// What is wrong with the mapping.
+        reason: String,
+    },
+    /// A grid does not hold scalar (float) values.
+    #[error("grid {grid:?} is not a float grid and cannot be a level set")]
+    NotScalar {
+        /// Grid name.
+        grid: String,
+    },
 }
 
 /// How the voxel size of a mesh level set is chosen.
@@ -152,6 +168,40 @@ impl LevelSetGrid {
     pub fn voxel_at(&self, ws_p: DVec3) -> IVec3 {
         self.world_to_voxel(ws_p).floor().as_ivec3()
     }
+    /// The uniform grid of a mapping: uniform scale plus translation only (relative tolerance
+    /// 1e-9 on the matrix); the reason otherwise.
+    pub fn from_mapping(m: &Mapping) -> Result<LevelSetGrid, String> {
+        let Mapping::Matrix(mm) = m else {
+            return Err("frustum mappings are not supported (need a uniform scale)".into());
+        };
+        let v2w = mm.voxel_to_world_matrix();
+        let (x, y, z) = (
+            v2w.x_axis.truncate(),
+            v2w.y_axis.truncate(),
+            v2w.z_axis.truncate(),
+        );
+        let h = x.x;
+        let tol = 1e-9 * h.abs().max(f64::MIN_POSITIVE);
+        let off = [x.y, x.z, y.x, y.z, z.x, z.y];
+        if off.iter().any(|v| v.abs() > tol) {
+            return Err(format!(
+                "its voxel-to-world matrix is rotated or sheared (axes {x}, {y}, {z})"
+            ));
+        }
+        if (y.y - h).abs() > tol || (z.z - h).abs() > tol {
+            return Err(format!(
+                "its voxel size is not uniform ({}, {}, {})",
+                x.x, y.y, z.z
+            ));
+        }
+        if !(h.is_finite() && h > 0.0) {
+            return Err(format!("its voxel size {h} is not positive"));
+        }
+        Ok(LevelSetGrid {
+            voxel_size: h,
+            ws_origin: v2w.w_axis.truncate(),
+        })
+    }
     /// The same grid as a nimbus `Mapping` whose local space spans `extents`.
     pub fn mapping(&self, extents: Box3i) -> Mapping {
         Mapping::Matrix(MatrixMapping::uniform(
@@ -203,6 +253,57 @@ impl LevelSet {
     /// Take the field out.
     pub fn into_field(self) -> SparseField<f32> {
         self.field
+    }
+    /// Level set of a float grid (any class), reading voxel size and origin (world units) back
+    /// from its mapping; see [`LevelSet::from_field`].
+    pub fn from_grid(grid: &Grid) -> Result<LevelSet, LevelSetError> {
+        let f = grid.as_float().ok_or_else(|| LevelSetError::NotScalar {
+            grid: grid.name.clone(),
+        })?;
+        Self::from_field_named(f.clone(), &grid.name)
+    }
+    /// Level set of a float field whose mapping must be a uniform scale plus translation
+    /// (rotations, shears, non-uniform scales and frustums are refused). The interior value is
+    /// the most negative inactive value stored (world units), or `−background` when none is.
+    pub fn from_field(field: SparseField<f32>) -> Result<LevelSet, LevelSetError> {
+        Self::from_field_named(field, "<field>")
+    }
+    fn from_field_named(field: SparseField<f32>, name: &str) -> Result<LevelSet, LevelSetError> {
+        let grid = LevelSetGrid::from_mapping(field.mapping()).map_err(|reason| {
+            LevelSetError::UnsupportedMapping {
+                grid: name.to_string(),
+                reason,
+            }
+        })?;
+        let bg = field.background();
+        let mut interior = -bg;
+        let mut note = |v: f32, a: bool| {
+            if !a && v < 0.0 && v < interior {
+                interior = v;
+            }
+        };
+        for (_, b) in field.blocks() {
+            match b {
+                Block::Uniform { value, active } => note(*value, *active),
+                Block::Dense(d) => {
+                    for n in 0..d.values.len() {
+                        note(d.values[n], d.is_active(n));
+                    }
+                }
+            }
+        }
+        for (_, v, a) in field.chunk_tiles() {
+            note(v, a);
+        }
+        Ok(LevelSet {
+            field,
+            grid,
+            interior,
+        })
+    }
+    /// The level set as a grid named `name` of class level set (world-unit distances).
+    pub fn into_grid(self, name: impl Into<String>) -> Grid {
+        Grid::float(name, GridClass::LevelSet, self.field)
     }
     /// Check the narrow-band invariants: active values lie strictly between `interior` and the
     /// background, inactive values are exactly one of the two; returns the first violation.

@@ -54,7 +54,9 @@ pub fn has_blosc() -> bool {
     unsafe { sys::nvdb_has_blosc() != 0 }
 }
 
+mod levelset;
 mod native;
+pub use levelset::{csg, mesh_to_level_set};
 pub use native::{
     VdbFile, grid_from_raw, grid_to_raw, index_to_world_matrix, mapping_from_vdb, mapping_to_vdb,
     read_file, write_file,

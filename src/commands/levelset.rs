@@ -1,0 +1,208 @@
+//! `nimbus mesh2ls` and `nimbus csg`.
+
+use super::CommandError;
+use crate::grid::{Grid, GridClass};
+use crate::levelset::{self, CsgOp, LevelSet, LevelSetError, LevelSetParams, VoxelSizing};
+use crate::mesh::{ObjOptions, TriMesh, load_obj};
+use crate::vdb::{self, Compression, WriteOptions};
+use std::path::Path;
+
+/// Which implementation builds or combines level sets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Engine {
+    /// nimbus's own `levelset` module.
+    Native,
+    /// OpenVDB's tools through the shim.
+    OpenVdb,
+}
+
+/// Options of `mesh2ls`.
+#[derive(Clone, Debug)]
+pub struct Mesh2LsOptions {
+    /// Voxel size (world units) or voxels along the mesh's longest axis.
+    pub voxel: VoxelSizing,
+    /// Exterior half band (voxels).
+    pub ext_band: f64,
+    /// Interior half band (voxels).
+    pub int_band: f64,
+    /// Engine that builds the level set.
+    pub engine: Engine,
+    /// Name of the output grid.
+    pub name: String,
+}
+
+/// What `mesh2ls` did.
+#[derive(Clone, Debug)]
+pub struct Mesh2LsReport {
+    /// Triangles converted.
+    pub triangles: usize,
+    /// Voxel size used (world units).
+    pub voxel_size: f64,
+    /// Active voxels of the level set.
+    pub active_voxels: u64,
+}
+
+/// Voxel size (world units) that `sizing` gives for `mesh` (the native rule for `--dim`).
+fn voxel_size_for(mesh: &TriMesh, sizing: VoxelSizing) -> Result<f64, LevelSetError> {
+    let (lo, hi) = mesh.bounds().ok_or(LevelSetError::EmptyMesh)?;
+    let h = match sizing {
+        VoxelSizing::Size(h) => h,
+        VoxelSizing::LongestAxis(0) => {
+            return Err(LevelSetError::InvalidParams(
+                "resolution must be at least 1".into(),
+            ));
+        }
+        VoxelSizing::LongestAxis(n) => (hi - lo).max_element() / n as f64,
+    };
+    if !(h.is_finite() && h > 0.0) {
+        return Err(LevelSetError::InvalidParams(format!(
+            "voxel size {h} must be finite and positive (flat mesh?)"
+        )));
+    }
+    Ok(h)
+}
+
+/// Level-set grid (class level set, background `ext_band × voxel size`) of a mesh by `opts.engine`.
+pub fn mesh_to_level_set_grid(mesh: &TriMesh, opts: &Mesh2LsOptions) -> Result<Grid, CommandError> {
+    let ls_err = |source| CommandError::LevelSet {
+        what: format!("grid {:?}", opts.name),
+        source,
+    };
+    if mesh.face_count() == 0 {
+        return Err(ls_err(LevelSetError::EmptyMesh));
+    }
+    let h = voxel_size_for(mesh, opts.voxel).map_err(ls_err)?;
+    match opts.engine {
+        Engine::Native => {
+            let params = LevelSetParams::with_voxel_size(h).bands(opts.ext_band, opts.int_band);
+            let ls = levelset::mesh_to_level_set(mesh, &params).map_err(ls_err)?;
+            Ok(ls.into_grid(opts.name.clone()))
+        }
+        Engine::OpenVdb => {
+            if !(opts.ext_band > 0.0 && opts.int_band > 0.0) {
+                return Err(ls_err(LevelSetError::InvalidParams(format!(
+                    "bands must be positive (ext {}, int {})",
+                    opts.ext_band, opts.int_band
+                ))));
+            }
+            Ok(vdb::mesh_to_level_set(mesh, h, opts.ext_band, opts.int_band, &opts.name)?)
+        }
+    }
+}
+
+/// Load the OBJ `input`, convert it to a level set and write it to `output` (atomically, zip).
+pub fn mesh2ls(input: &Path, output: &Path, opts: &Mesh2LsOptions) -> Result<Mesh2LsReport, CommandError> {
+    let obj = load_obj(input, &ObjOptions::default())?;
+    let grid = mesh_to_level_set_grid(&obj.mesh, opts).map_err(|e| match e {
+        CommandError::LevelSet { source, .. } => CommandError::LevelSet {
+            what: input.display().to_string(),
+            source,
+        },
+        e => e,
+    })?;
+    let voxel_size = voxel_size_for(&obj.mesh, opts.voxel).unwrap_or(f64::NAN);
+    let active_voxels = grid.active_voxel_count();
+    vdb::write_file(output, &[grid], write_options())?;
+    Ok(Mesh2LsReport {
+        triangles: obj.mesh.face_count(),
+        voxel_size,
+        active_voxels,
+    })
+}
+
+fn write_options() -> WriteOptions {
+    WriteOptions {
+        compression: Compression::Zip,
+        half: false,
+    }
+}
+
+/// The float grid named `name` of `file`, or its first float level set (else first float grid).
+pub fn pick_grid(file: &Path, name: Option<&str>) -> Result<Grid, CommandError> {
+    let names = name.map(|n| vec![n.to_string()]);
+    let f = vdb::read_file(file, names.as_deref())?;
+    let mut floats: Vec<Grid> = f
+        .grids
+        .into_iter()
+        .map(|(g, _)| g)
+        .filter(|g| g.as_float().is_some())
+        .collect();
+    let pos = floats
+        .iter()
+        .position(|g| g.class == GridClass::LevelSet)
+        .unwrap_or(0);
+    if floats.is_empty() {
+        return Err(CommandError::NoGrid {
+            file: file.to_path_buf(),
+            name: name.map(str::to_string),
+        });
+    }
+    Ok(floats.swap_remove(pos))
+}
+
+/// Level set of a grid read from `file` (errors name the file and grid).
+fn as_level_set(g: &Grid, file: &str) -> Result<LevelSet, CommandError> {
+    LevelSet::from_grid(g).map_err(|source| CommandError::LevelSet {
+        what: file.to_string(),
+        source,
+    })
+}
+
+/// CSG of two level-set grids by `engine`; the result is named after `a`.
+pub fn csg_grids(a: &Grid, b: &Grid, op: CsgOp, engine: Engine) -> Result<Grid, CommandError> {
+    match engine {
+        Engine::Native => {
+            let la = as_level_set(a, &format!("grid {:?}", a.name))?;
+            let lb = as_level_set(b, &format!("grid {:?}", b.name))?;
+            Ok(levelset::csg(&la, &lb, op).into_grid(a.name.clone()))
+        }
+        Engine::OpenVdb => Ok(vdb::csg(a, b, op)?),
+    }
+}
+
+/// What `csg` did.
+#[derive(Clone, Debug)]
+pub struct CsgReport {
+    /// Name of the grid written.
+    pub grid: String,
+    /// Voxel size of the result (world units).
+    pub voxel_size: f64,
+    /// Active voxels of the result.
+    pub active_voxels: u64,
+}
+
+/// Read one level set from each of `a` and `b` (`grid`: by name), combine, write `output`.
+pub fn csg_files(
+    a: &Path,
+    b: &Path,
+    output: &Path,
+    op: CsgOp,
+    engine: Engine,
+    grid: Option<&str>,
+) -> Result<CsgReport, CommandError> {
+    let ga = pick_grid(a, grid)?;
+    let gb = pick_grid(b, grid)?;
+    for (g, f) in [(&ga, a), (&gb, b)] {
+        // Also checks the mapping, with the file named.
+        as_level_set(g, &format!("{} grid {:?}", f.display(), g.name))?;
+        if g.class != GridClass::LevelSet {
+            return Err(CommandError::Incompatible(format!(
+                "{}: grid {:?} is a {}, not a level set",
+                f.display(),
+                g.name,
+                g.class.as_str()
+            )));
+        }
+    }
+    let r = csg_grids(&ga, &gb, op, engine)?;
+    let voxel_size = LevelSet::from_grid(&r)
+        .map(|l| l.voxel_size())
+        .unwrap_or(f64::NAN);
+    let report = CsgReport {
+        grid: r.name.clone(),
+        voxel_size,
+        active_voxels: r.active_voxel_count(),
+    };
+    vdb::write_file(output, &[r], write_options())?;
+    Ok(report)
+}

@@ -1,0 +1,45 @@
+#![warn(missing_docs)]
+//! Library side of the level-set commands of the `nimbus` binary (`mesh2ls`, `csg`, `diff`):
+//! each takes paths and options, does the work and returns a report; `main` only parses
+//! arguments, prints and picks the exit code.
+
+mod diff;
+mod levelset;
+
+pub use diff::{DiffReport, diff_files, diff_grids};
+pub use levelset::{
+    CsgReport, Engine, Mesh2LsOptions, Mesh2LsReport, csg_files, csg_grids, mesh2ls,
+    mesh_to_level_set_grid, pick_grid,
+};
+
+use std::path::PathBuf;
+
+/// Errors of the level-set commands; each names the file or grid concerned.
+#[derive(Debug, thiserror::Error)]
+pub enum CommandError {
+    /// Loading the mesh failed (the error names the file and line).
+    #[error(transparent)]
+    Mesh(#[from] crate::mesh::MeshError),
+    /// Building or combining level sets failed.
+    #[error("{}: {source}", what)]
+    LevelSet {
+        /// The file or grid concerned.
+        what: String,
+        /// The level-set error.
+        source: crate::levelset::LevelSetError,
+    },
+    /// Reading, writing or an OpenVDB operation failed.
+    #[error(transparent)]
+    Vdb(#[from] crate::vdb::VdbError),
+    /// A file has no float grid to work on.
+    #[error("{}: no float grid{}", file.display(), name.as_ref().map(|n| format!(" named {n:?}")).unwrap_or_default())]
+    NoGrid {
+        /// The file searched.
+        file: PathBuf,
+        /// The grid name asked for, if any.
+        name: Option<String>,
+    },
+    /// Two grids cannot be compared or combined.
+    #[error("{0}")]
+    Incompatible(String),
+}

@@ -455,8 +455,8 @@ int nvdb_grid_sample_box(const nvdb_grid* grid, size_t count, const double* inde
 
 int nvdb_mesh_to_level_set(const float* xyz_f32, const double* xyz_f64, size_t vertex_count,
                            const uint32_t* triangles, size_t triangle_count, double voxel_size,
-                           float ext_band, float int_band, const char* name, nvdb_grid** out,
-                           nvdb_status* status) noexcept
+                           float ext_band, float int_band, int32_t flags, const char* name,
+                           nvdb_grid** out, nvdb_status* status) noexcept
 {
     return guard(status, NVDB_ERR_OPENVDB, "mesh to level set", "", [&] {
         require(out != nullptr, "out must not be NULL");
@@ -469,6 +469,10 @@ int nvdb_mesh_to_level_set(const float* xyz_f32, const double* xyz_f64, size_t v
         require(std::isfinite(ext_band) && ext_band > 0.0f && std::isfinite(int_band) &&
                     int_band > 0.0f,
                 "band widths must be finite and > 0");
+        require((flags & ~int32_t(NVDB_MESH_KEEP_INTERSECTING_VOXELS |
+                                  NVDB_MESH_NO_RENORMALIZATION | NVDB_MESH_NO_BAND_TRIMMING)) ==
+                    0,
+                "unknown mesh-to-level-set flags");
         if (triangle_count == 0) {
             raise(NVDB_ERR_INVALID_ARGUMENT, -1, "invalid argument: the mesh has no triangles");
         }
@@ -502,7 +506,7 @@ int nvdb_mesh_to_level_set(const float* xyz_f32, const double* xyz_f64, size_t v
                                                                                        tris);
         openvdb::util::NullInterrupter interrupter;
         openvdb::FloatGrid::Ptr grid = openvdb::tools::meshToVolume<openvdb::FloatGrid>(
-            interrupter, mesh, *xf, ext_band, int_band, 0, nullptr);
+            interrupter, mesh, *xf, ext_band, int_band, int(flags), nullptr);
         grid->setName(safe(name));
         grid->setGridClass(openvdb::GRID_LEVEL_SET);
         *out = make_handle(grid);

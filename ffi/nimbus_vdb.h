@@ -300,6 +300,14 @@ typedef enum nvdb_csg_op {
     NVDB_CSG_DIFFERENCE = 2    /**< tools::csgDifferenceCopy: inside a, outside b */
 } nvdb_csg_op;
 
+/** Flags of nvdb_mesh_to_level_set (the values of tools::MeshToVolumeFlags). */
+typedef enum nvdb_mesh_flags {
+    NVDB_MESH_KEEP_INTERSECTING_VOXELS = 0x2, /**< DISABLE_INTERSECTING_VOXEL_REMOVAL */
+    NVDB_MESH_NO_RENORMALIZATION = 0x4,       /**< DISABLE_RENORMALIZATION: keep the exact
+                                                   distances of the voxels next to the surface */
+    NVDB_MESH_NO_BAND_TRIMMING = 0x8          /**< DISABLE_NARROW_BAND_TRIMMING */
+} nvdb_mesh_flags;
+
 /** Narrow-band signed distance level set of a triangle mesh (tools::meshToVolume, flags 0,
  *  i.e. what tools::meshToLevelSet does, with separate band widths).
  *  Vertices are world-space xyz triples: exactly one of `xyz_f32` / `xyz_f64` is non-NULL.
@@ -307,11 +315,13 @@ typedef enum nvdb_csg_op {
  *  math::Transform::createLinearTransform(voxel_size) (index (i,j,k) at world (i,j,k)*h);
  *  vertices are mapped to index space in double precision, then handed to OpenVDB as Vec3s.
  *  `ext_band` and `int_band` are half widths in voxels (> 0). The result is a float grid of
- *  class level set named `name` with background ext_band*voxel_size. */
+ *  class level set named `name` with background ext_band*voxel_size.
+ *  `flags` is a combination of the nvdb_mesh_flags below (0: OpenVDB's defaults, as
+ *  tools::meshToLevelSet). */
 int nvdb_mesh_to_level_set(const float* xyz_f32, const double* xyz_f64, size_t vertex_count,
                            const uint32_t* triangles, size_t triangle_count, double voxel_size,
-                           float ext_band, float int_band, const char* name, nvdb_grid** out,
-                           nvdb_status* status) NVDB_NOEXCEPT;
+                           float ext_band, float int_band, int32_t flags, const char* name,
+                           nvdb_grid** out, nvdb_status* status) NVDB_NOEXCEPT;
 
 /** CSG of two float level-set grids (an nvdb_csg_op) into a new handle; the inputs are not
  *  modified. OpenVDB's CSG works in index space, so when the transforms differ both operands

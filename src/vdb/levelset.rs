@@ -31,10 +31,31 @@ fn from_handle(h: &VdbGrid) -> Result<Grid> {
     grid_from_raw(&h.to_raw()?, BlockSize::B8)
 }
 
-/// Narrow-band level set of `mesh` (world units) by OpenVDB's `tools::meshToVolume` on the
-/// transform `createLinearTransform(voxel_size)` (OpenVDB voxel `ijk` centred at world
-/// `ijk·voxel_size`, as the native `LevelSetGrid::openvdb`); bands are half widths in voxels.
-/// The grid is named `name`, class level set, background `ext_band × voxel_size` (world units).
+/// Options of OpenVDB's `tools::meshToVolume` (its `MeshToVolumeFlags`, negated).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MeshToVolumeOptions {
+    /// Renormalize the voxels next to the surface (smooths bumps of self-intersecting meshes, but
+    /// replaces their exact distances by a first-order estimate). OpenVDB's default: true.
+    pub renormalize: bool,
+    /// Remove voxels created by self-intersecting parts of the mesh. Default: true.
+    pub remove_intersecting_voxels: bool,
+    /// Trim active voxels beyond the band limits. Default: true.
+    pub trim_band: bool,
+}
+
+impl Default for MeshToVolumeOptions {
+    /// OpenVDB's defaults, i.e. what `tools::meshToLevelSet` does.
+    fn default() -> Self {
+        MeshToVolumeOptions {
+            renormalize: true,
+            remove_intersecting_voxels: true,
+            trim_band: true,
+        }
+    }
+}
+
+/// Narrow-band level set of `mesh` by OpenVDB with its default options (see
+/// [`mesh_to_level_set_with`]).
 pub fn mesh_to_level_set(
     mesh: &TriMesh,
     voxel_size: f64,
@@ -42,7 +63,39 @@ pub fn mesh_to_level_set(
     int_band: f64,
     name: &str,
 ) -> Result<Grid> {
+    mesh_to_level_set_with(
+        mesh,
+        voxel_size,
+        ext_band,
+        int_band,
+        name,
+        MeshToVolumeOptions::default(),
+    )
+}
+
+/// Narrow-band level set of `mesh` (world units) by OpenVDB's `tools::meshToVolume` on the
+/// transform `createLinearTransform(voxel_size)` (OpenVDB voxel `ijk` centred at world
+/// `ijk·voxel_size`, as the native `LevelSetGrid::openvdb`); bands are half widths in voxels.
+/// The grid is named `name`, class level set, background `ext_band × voxel_size` (world units).
+pub fn mesh_to_level_set_with(
+    mesh: &TriMesh,
+    voxel_size: f64,
+    ext_band: f64,
+    int_band: f64,
+    name: &str,
+    opts: MeshToVolumeOptions,
+) -> Result<Grid> {
     init()?;
+    let mut flags = 0;
+    if !opts.renormalize {
+        flags |= sys::NVDB_MESH_NO_RENORMALIZATION;
+    }
+    if !opts.remove_intersecting_voxels {
+        flags |= sys::NVDB_MESH_KEEP_INTERSECTING_VOXELS;
+    }
+    if !opts.trim_band {
+        flags |= sys::NVDB_MESH_NO_BAND_TRIMMING;
+    }
     let xyz: Vec<f64> = mesh.positions.iter().flat_map(|p| p.to_array()).collect();
     let tris: Vec<u32> = mesh.triangles.iter().flatten().copied().collect();
     let cname = cstring(name, "grid name")?;
@@ -60,6 +113,7 @@ pub fn mesh_to_level_set(
             voxel_size,
             ext_band as f32,
             int_band as f32,
+            flags as i32,
             cname.as_ptr(),
             &mut out,
             &mut st,

@@ -56,7 +56,7 @@ pub fn has_blosc() -> bool {
 
 mod levelset;
 mod native;
-pub use levelset::{csg, mesh_to_level_set};
+pub use levelset::{MeshToVolumeOptions, csg, mesh_to_level_set, mesh_to_level_set_with};
 pub use native::{
     VdbFile, grid_from_raw, grid_to_raw, index_to_world_matrix, mapping_from_vdb, mapping_to_vdb,
     read_file, write_file,

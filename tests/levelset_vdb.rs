@@ -1,0 +1,194 @@
+//! Cross-library checks of level sets: nimbus's native engine against OpenVDB's tools (through
+//! the shim) for mesh → level set and CSG, both against analytic distances; the `nimbus mesh2ls`,
+//! `csg` and `diff` commands end to end.
+//!
+//! Tolerances reached (printed by each test with `--nocapture`) are recorded in
+//! `docs/BENCHMARKS.md` ("Level sets").
+
+use glam::{DVec3, IVec3};
+use nimbus::commands::{Engine, Mesh2LsOptions, csg_grids, diff_grids, mesh_to_level_set_grid};
+use nimbus::grid::{Grid, GridClass};
+use nimbus::levelset::{CsgOp, LevelSet, LevelSetGrid, VoxelSizing, sphere_level_set};
+use nimbus::mesh::shapes::{box_mesh_subdivided, icosphere, icosphere_sagitta};
+use nimbus::mesh::{ObjOptions, TriMesh, load_obj};
+use nimbus::vdb::{self, Compression, WriteOptions};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn sphere_sdf(c: DVec3, r: f64) -> impl Fn(DVec3) -> f64 {
+    move |p| (p - c).length() - r
+}
+
+fn box_sdf(lo: DVec3, hi: DVec3) -> impl Fn(DVec3) -> f64 {
+    move |p| {
+        let c = (lo + hi) * 0.5;
+        let q = (p - c).abs() - (hi - lo) * 0.5;
+        q.max(DVec3::ZERO).length() + q.max_element().min(0.0)
+    }
+}
+
+fn opts(voxel_size: f64, engine: Engine) -> Mesh2LsOptions {
+    Mesh2LsOptions {
+        voxel: VoxelSizing::Size(voxel_size),
+        ext_band: 3.0,
+        int_band: 3.0,
+        engine,
+        name: "ls".into(),
+    }
+}
+
+/// Both engines' level sets of `mesh` at voxel size `h`.
+fn both(mesh: &TriMesh, h: f64) -> (LevelSet, LevelSet) {
+    let n = mesh_to_level_set_grid(mesh, &opts(h, Engine::Native)).unwrap();
+    let o = mesh_to_level_set_grid(mesh, &opts(h, Engine::OpenVdb)).unwrap();
+    assert_eq!(o.class, GridClass::LevelSet);
+    let (n, o) = (LevelSet::from_grid(&n).unwrap(), LevelSet::from_grid(&o).unwrap());
+    assert!(n.grid.same_as(&o.grid), "same transform");
+    assert!((n.background() - o.background()).abs() <= 1e-6 * n.background());
+    (n, o)
+}
+
+/// Agreement of two level sets on the same grid, in voxels.
+#[derive(Debug, Default)]
+struct Agreement {
+    /// Voxels active in both.
+    both: u64,
+    /// Voxels active in both with |a| < 1 voxel.
+    band1: u64,
+    /// Largest |a−b| (voxels) where both are active and |a| < 1 voxel.
+    max_band1: f64,
+    /// Largest ||a|−|b|| (voxels) where both are active and |a| < 1 voxel.
+    max_mag_band1: f64,
+    /// Fraction of the 1-voxel band voxels with |a−b| < 0.01 voxel.
+    frac_band1: f64,
+    /// Largest |a−b| (voxels) where both are active.
+    max_all: f64,
+    /// Voxels active in both whose signs differ (values of either sign within 1e-6 voxel of 0
+    /// are ties on the surface and not counted).
+    sign_disagreements: u64,
+    /// Largest min(|a|, |b|) (voxels) over the sign disagreements: how far from the surface.
+    sign_flip_depth: f64,
+    /// Voxels active in only one of them.
+    only_one: u64,
+}
+
+fn agreement(a: &LevelSet, b: &LevelSet) -> Agreement {
+    let h = a.voxel_size();
+    let mut r = Agreement::default();
+    let mut good = 0u64;
+    a.field.for_each_active(|ijk, va| {
+        if !b.field.is_active(ijk) {
+            r.only_one += 1;
+            return;
+        }
+        let (va, vb) = (va as f64 / h, b.value(ijk) as f64 / h);
+        let d = (va - vb).abs();
+        r.both += 1;
+        r.max_all = r.max_all.max(d);
+        if va.abs() < 1.0 {
+            r.band1 += 1;
+            r.max_band1 = r.max_band1.max(d);
+            r.max_mag_band1 = r.max_mag_band1.max((va.abs() - vb.abs()).abs());
+            good += (d < 0.01) as u64;
+        }
+        if (va < 0.0) != (vb < 0.0) && va.abs().min(vb.abs()) > 1e-6 {
+            r.sign_disagreements += 1;
+            r.sign_flip_depth = r.sign_flip_depth.max(va.abs().min(vb.abs()));
+        }
+    });
+    b.field.for_each_active(|ijk, _| {
+        if !a.field.is_active(ijk) {
+            r.only_one += 1;
+        }
+    });
+    r.frac_band1 = good as f64 / r.band1.max(1) as f64;
+    r
+}
+
+/// Largest |ls − sdf| (voxels) over active voxels with |sdf| < `band` voxels, and its count.
+fn vs_analytic(ls: &LevelSet, sdf: impl Fn(DVec3) -> f64, band: f64) -> (f64, u64) {
+    let h = ls.voxel_size();
+    let (mut m, mut n) = (0.0f64, 0u64);
+    ls.field.for_each_active(|ijk, v| {
+        let e = sdf(ls.grid.voxel_centre(ijk));
+        if e.abs() < band * h {
+            m = m.max((v as f64 - e).abs() / h);
+            n += 1;
+        }
+    });
+    (m, n)
+}
+
+#[test]
+fn icosphere_native_and_openvdb_agree_and_match_the_sphere() {
+    let (c, r) = (DVec3::new(0.3, -0.2, 0.1), 1.0);
+    let mesh = icosphere(c, r, 5);
+    let sag = icosphere_sagitta(&mesh, c, r);
+    for n in [32.0, 64.0, 128.0] {
+        let h = 2.0 * r / n;
+        let (nat, ovdb) = both(&mesh, h);
+        let a = agreement(&nat, &ovdb);
+        let (en, cn) = vs_analytic(&nat, sphere_sdf(c, r), 1.0);
+        let (eo, co) = vs_analytic(&ovdb, sphere_sdf(c, r), 1.0);
+        println!(
+            "icosphere {n} voxels/diameter: {a:?}; vs sphere in 1-voxel band: native {en:.4} ({cn}), \
+             openvdb {eo:.4} ({co}) voxels; sagitta {:.4} voxels",
+            sag / h
+        );
+        assert!(a.both > 1000);
+        // Magnitudes agree to float rounding near the surface; OpenVDB's sign is wrong on a few
+        // voxels within a few hundredths of a voxel of the (tessellated) surface.
+        assert!(a.max_mag_band1 < 0.01, "1-voxel band |d| agreement {}", a.max_mag_band1);
+        assert!(a.sign_flip_depth < 0.05, "sign flips only at the surface");
+        assert!(a.frac_band1 > 0.995, "{}", a.frac_band1);
+        // Native: exact distances to the triangles, so within the sagitta of the sphere; OpenVDB
+        // adds its surface sign flips (twice their depth).
+        assert!(en <= sag / h + 1e-4, "{en}");
+        assert!(eo <= sag / h + 2.0 * a.sign_flip_depth + 1e-3, "{eo}");
+    }
+}
+
+#[test]
+fn box_native_and_openvdb_agree_and_match_the_box() {
+    // Faces off the voxel centres (no distance ties at exactly 0).
+    let (lo, hi) = (DVec3::new(-0.813, -0.5071, -0.3029), DVec3::new(0.7093, 0.6117, 0.4531));
+    let mesh = box_mesh_subdivided(lo, hi, 4);
+    for h in [0.05, 0.025, 0.0125] {
+        let (nat, ovdb) = both(&mesh, h);
+        let a = agreement(&nat, &ovdb);
+        let (en, _) = vs_analytic(&nat, box_sdf(lo, hi), 3.0);
+        let (eo1, _) = vs_analytic(&ovdb, box_sdf(lo, hi), 1.0);
+        let (eo, _) = vs_analytic(&ovdb, box_sdf(lo, hi), 3.0);
+        println!(
+            "box h={h}: {a:?}; vs box: native {en:.2e} (3-voxel band), openvdb {eo1:.2e} (1-voxel), {eo:.2e} (3-voxel) voxels"
+        );
+        assert!(a.both > 1000);
+        assert_eq!(a.sign_disagreements, 0);
+        assert!(a.max_band1 < 1e-3, "{}", a.max_band1);
+        assert!(en < 1e-4, "native is exact: {en}");
+        assert!(eo1 < 0.01, "openvdb near the surface: {eo1}");
+    }
+}
+
+#[test]
+fn bunny_native_and_openvdb_agree_near_the_surface() {
+    let obj = load_obj(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("data/bunny.obj"),
+        &ObjOptions::default(),
+    )
+    .unwrap();
+    let mesh = obj.mesh;
+    let closed = mesh.boundary_edge_count() == 0;
+    let (lo, hi) = mesh.bounds().unwrap();
+    for n in [64.0, 128.0, 256.0] {
+        let h = (hi - lo).max_element() / n;
+        let (nat, ovdb) = both(&mesh, h);
+        let a = agreement(&nat, &ovdb);
+        println!("bunny {n}: closed={closed} {a:?}");
+        assert!(a.both > 10_000);
+        assert!(closed, "the bundled bunny is closed");
+        assert!(a.frac_band1 > 0.8, "{}", a.frac_band1);
+        assert!(a.sign_disagreements * 100 < a.band1, "{a:?}");
+    }
+}
+

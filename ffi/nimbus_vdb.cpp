@@ -14,10 +14,12 @@
 #include <openvdb/io/io.h>
 #include <openvdb/math/Maps.h>
 #include <openvdb/math/Transform.h>
+#include <openvdb/tools/ChangeBackground.h>
 #include <openvdb/tools/Composite.h>
 #include <openvdb/tools/GridTransformer.h>
 #include <openvdb/tools/Interpolation.h>
 #include <openvdb/tools/MeshToVolume.h>
+#include <openvdb/tools/Prune.h>
 #include <openvdb/util/NullInterrupter.h>
 
 #include <tbb/blocked_range.h>
@@ -129,6 +131,7 @@ openvdb::GridBase::Ptr build_grid(const nvdb_grid_desc& desc, size_t leaf_count,
 void require(bool ok, const char* what);
 
 openvdb::FloatGrid::ConstPtr level_set_of(const nvdb_grid& h);
+void narrow_band(openvdb::FloatGrid& grid, float background);
 openvdb::FloatGrid::Ptr resample_onto(const openvdb::FloatGrid& in,
                                       const openvdb::math::Transform& target);
 
@@ -548,6 +551,7 @@ int nvdb_level_set_csg(const nvdb_grid* a, const nvdb_grid* b, int32_t op, nvdb_
         default: r = openvdb::tools::csgDifferenceCopy(*ga, *gb); break;
         }
         r->setGridClass(openvdb::GRID_LEVEL_SET);
+        narrow_band(*r, std::min(ga->background(), gb->background()));
         *out = make_handle(r);
     });
 }
@@ -1300,6 +1304,26 @@ openvdb::FloatGrid::ConstPtr level_set_of(const nvdb_grid& h)
               h.name.c_str());
     }
     return g;
+}
+
+/// Make `grid` a narrow band of half width `background` (world units): active voxels at or
+/// beyond +-background become inactive +-background, inactive values are set to +-background
+/// by sign and the tree is pruned. Needed when CSG operands have different backgrounds: OpenVDB's
+/// CSG keeps the first operand's background and the wider operand's active values.
+void narrow_band(openvdb::FloatGrid& grid, float background)
+{
+    for (auto leaf = grid.tree().beginLeaf(); leaf; ++leaf) {
+        for (auto it = leaf->beginValueOn(); it; ++it) {
+            const float v = *it;
+            if (v >= background) {
+                leaf->setValueOff(it.pos(), background);
+            } else if (v <= -background) {
+                leaf->setValueOff(it.pos(), -background);
+            }
+        }
+    }
+    openvdb::tools::changeLevelSetBackground(grid.tree(), background);
+    openvdb::tools::pruneLevelSet(grid.tree());
 }
 
 /// A copy of level set `in` (name, metadata, world-unit background) on transform `target`,

@@ -328,8 +328,9 @@ int nvdb_mesh_to_level_set(const float* xyz_f32, const double* xyz_f64, size_t v
  *  are first brought onto the finer transform (smaller voxel size; `a`'s on a tie) with
  *  tools::resampleToMatch<tools::BoxSampler>, which rebuilds level sets
  *  (tools::levelSetRebuild) keeping the resampled operand's background in world units.
- *  The result has the target transform, the name and metadata of `a` and the background of
- *  the operand on the target transform (`a`'s if both are). */
+ *  The result has the target transform, the name and metadata of `a`, and the smaller of the
+ *  two backgrounds (world units): when they differ, values beyond it are made inactive at
+ *  +-background (as nimbus's native CSG does). */
 int nvdb_level_set_csg(const nvdb_grid* a, const nvdb_grid* b, int32_t op, nvdb_grid** out,
                        nvdb_status* status) NVDB_NOEXCEPT;
 

@@ -192,3 +192,104 @@ fn bunny_native_and_openvdb_agree_near_the_surface() {
     }
 }
 
+
+const CA: DVec3 = DVec3::new(0.0, 0.0, 0.0);
+const CB: DVec3 = DVec3::new(3.7, 0.4, -0.3);
+const OPS: [(CsgOp, fn(f64, f64) -> f64); 3] = [
+    (CsgOp::Union, |a, b| a.min(b)),
+    (CsgOp::Intersection, |a, b| a.max(b)),
+    (CsgOp::Difference, |a, b| a.max(-b)),
+];
+
+fn sphere_grid(g: LevelSetGrid, c: DVec3, r: f64, band: f64, name: &str) -> Grid {
+    sphere_level_set(g, c, r, band, band).unwrap().into_grid(name)
+}
+
+/// Largest |v − expected| (world units) over the voxels whose expected value is inside `band`
+/// (world units; the smaller operand background) by more than `margin`, which must be active, and
+/// how many there are; also checks that voxels whose expected value is beyond the result's
+/// background by `margin` are inactive with the right sign.
+fn vs_analytic_csg(g: &Grid, expected: impl Fn(DVec3) -> f64, band: f64, margin: f64) -> (f64, u64) {
+    let ls = LevelSet::from_grid(g).unwrap();
+    let bg = ls.background() as f64;
+    let (mut m, mut n) = (0.0f64, 0u64);
+    for ijk in ls.field.data_window().iter() {
+        let e = expected(ls.grid.voxel_centre(ijk));
+        let v = ls.value(ijk) as f64;
+        if e.abs() < band.min(bg) - margin {
+            assert!(ls.field.is_active(ijk), "{ijk}: expected {e}, inactive {v}");
+            m = m.max((v - e).abs());
+            n += 1;
+        } else if e.abs() > bg + margin {
+            assert!(!ls.field.is_active(ijk), "{ijk}: expected {e}, active {v}");
+            assert_eq!(v < 0.0, e < 0.0, "{ijk}: expected {e}, got {v}");
+        }
+    }
+    (m, n)
+}
+
+#[test]
+fn csg_native_and_openvdb_are_identical_on_one_transform() {
+    let g = LevelSetGrid::openvdb(0.5);
+    let a = sphere_grid(g, CA, 5.0, 3.0, "a");
+    let b = sphere_grid(g, CB, 4.0, 3.0, "b");
+    for (op, f) in OPS {
+        let n = LevelSet::from_grid(&csg_grids(&a, &b, op, Engine::Native).unwrap()).unwrap();
+        let og = csg_grids(&a, &b, op, Engine::OpenVdb).unwrap();
+        assert_eq!(og.name, "a");
+        let o = LevelSet::from_grid(&og).unwrap();
+        assert!(n.grid.same_as(&o.grid));
+        let ag = agreement(&n, &o);
+        println!("CSG {op:?} equal transforms: {ag:?}");
+        assert!(ag.both > 3000);
+        assert!(ag.max_all * 0.5 <= 1e-6, "identical within float rounding: {}", ag.max_all);
+        assert_eq!(ag.sign_disagreements, 0);
+        let (sa, sb) = (sphere_sdf(CA, 5.0), sphere_sdf(CB, 4.0));
+        let (en, _) = vs_analytic_csg(&n.clone().into_grid("n"), |p| f(sa(p), sb(p)), 1.5, 1e-4);
+        let (eo, cnt) = vs_analytic_csg(&og, |p| f(sa(p), sb(p)), 1.5, 1e-4);
+        println!("  vs analytic: native {en:.2e}, openvdb {eo:.2e} world ({cnt} voxels)");
+        assert!(en < 1e-5 && eo < 1e-5);
+    }
+}
+
+#[test]
+fn csg_on_unequal_voxel_sizes_matches_the_analytic_csg_in_both_orders() {
+    let coarse = LevelSetGrid::openvdb(0.5);
+    let fine = LevelSetGrid {
+        voxel_size: 0.35,
+        ws_origin: DVec3::new(0.1, -0.07, 0.05),
+    };
+    // The coarse operand gets a wider band (in voxels) so that it covers the fine band in world units.
+    let a = sphere_grid(coarse, CA, 5.0, 5.0, "a");
+    let b = sphere_grid(fine, CB, 4.0, 3.0, "b");
+    let (sa, sb) = (sphere_sdf(CA, 5.0), sphere_sdf(CB, 4.0));
+    for (op, f) in OPS {
+        for engine in [Engine::Native, Engine::OpenVdb] {
+            // Coarser first, then finer first: the result is on the fine grid either way.
+            for (x, y, swapped) in [(&a, &b, false), (&b, &a, true)] {
+                let r = csg_grids(x, y, op, engine).unwrap();
+                let ls = LevelSet::from_grid(&r).unwrap();
+                assert!(ls.grid.same_as(&fine), "{op:?} {engine:?}: target is the finer grid");
+                let exp = |p: DVec3| {
+                    if swapped { f(sb(p), sa(p)) } else { f(sa(p), sb(p)) }
+                };
+                let (e, n) = vs_analytic_csg(&r, exp, 1.05, 0.06);
+                let (e1, _) = vs_analytic_csg(&r, exp, fine.voxel_size + 0.06, 0.06);
+                println!(
+                    "CSG {op:?} {engine:?} {}: max |v − analytic| {e1:.4} world ({:.3} fine voxels) \
+                     within 1 voxel of the surface, {e:.4} ({:.3}) in the band, {n} voxels",
+                    if swapped { "finer first" } else { "coarser first" },
+                    e1 / fine.voxel_size,
+                    e / fine.voxel_size
+                );
+                assert!(n > 5000, "both operands present: {n}");
+                match engine {
+                    // Trilinear resampling of the coarse sphere: ≈ h²/8 · 3/r.
+                    Engine::Native => assert!(e < 0.03, "{e}"),
+                    // levelSetRebuild (mesh extraction + meshToVolume) of the coarse sphere.
+                    Engine::OpenVdb => assert!(e1 < 0.08 && e < 0.15, "{e1} {e}"),
+                }
+            }
+        }
+    }
+}

@@ -293,3 +293,189 @@ fn csg_on_unequal_voxel_sizes_matches_the_analytic_csg_in_both_orders() {
         }
     }
 }
+
+fn nimbus(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_nimbus"))
+        .args(args)
+        .output()
+        .expect("run nimbus")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn write(path: &Path, grids: &[Grid]) {
+    vdb::write_file(
+        path,
+        grids,
+        WriteOptions {
+            compression: Compression::Zip,
+            half: false,
+        },
+    )
+    .unwrap();
+}
+
+fn bunny_path() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("data/bunny.obj")
+}
+
+#[test]
+fn mesh2ls_writes_a_standard_level_set_with_both_engines() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut files = Vec::new();
+    for engine in ["native", "openvdb"] {
+        let out = dir.path().join(format!("{engine}.vdb"));
+        let o = nimbus(&[
+            "mesh2ls", s(&bunny_path()), "-o", s(&out), "--dim", "64", "--ext-band", "4",
+            "--int-band", "2", "--engine", engine, "--name", "bunny",
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let p = Command::new("vdb_print").arg(&out).output().expect("vdb_print");
+        assert!(p.status.success());
+        let text = String::from_utf8_lossy(&p.stdout);
+        assert!(text.contains("bunny") && text.contains("float"), "{text}");
+        let f = vdb::read_file(&out, None).unwrap();
+        let (g, _) = &f.grids[0];
+        assert_eq!(g.name, "bunny");
+        assert_eq!(g.class, GridClass::LevelSet);
+        let ls = LevelSet::from_grid(g).unwrap();
+        assert!((ls.background() as f64 - 4.0 * ls.voxel_size()).abs() < 1e-6);
+        files.push(out);
+    }
+    // The two engines agree near the surface (the whole band differs by OpenVDB's far values).
+    let o = nimbus(&["diff", s(&files[0]), s(&files[1]), "--json", "--tolerance", "1"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(r["compared"].as_u64().unwrap() > 10_000);
+    assert!(r["max_abs_voxels"].as_f64().unwrap() < 1.0, "{r}");
+}
+
+#[test]
+fn csg_command_combines_two_files_with_both_engines() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a.vdb"), dir.path().join("b.vdb"));
+    write(&a, &[sphere_grid(LevelSetGrid::openvdb(0.5), CA, 5.0, 5.0, "ls")]);
+    write(&b, &[sphere_grid(LevelSetGrid::openvdb(0.35), CB, 4.0, 3.0, "ls")]);
+    let mut outs = Vec::new();
+    for engine in ["native", "openvdb"] {
+        let out = dir.path().join(format!("u_{engine}.vdb"));
+        let o = nimbus(&["csg", "union", s(&a), s(&b), "-o", s(&out), "--engine", engine]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let f = vdb::read_file(&out, None).unwrap();
+        let ls = LevelSet::from_grid(&f.grids[0].0).unwrap();
+        assert!((ls.voxel_size() - 0.35).abs() < 1e-12, "finer grid");
+        // Deep inside B only (outside A): must be inside the union.
+        assert!(ls.sample_world(CB + DVec3::new(3.5, 0.0, 0.0)) < 0.0);
+        assert!(ls.sample_world(CA - DVec3::new(4.5, 0.0, 0.0)) < 0.0);
+        outs.push(out);
+    }
+    let o = nimbus(&["diff", s(&outs[0]), s(&outs[1]), "--tolerance", "0.2"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+}
+
+#[test]
+fn diff_reports_and_exit_codes() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = LevelSetGrid::openvdb(0.1);
+    let (a, a2, p, coarse) = (
+        dir.path().join("a.vdb"),
+        dir.path().join("a2.vdb"),
+        dir.path().join("p.vdb"),
+        dir.path().join("c.vdb"),
+    );
+    write(&a, &[sphere_grid(g, CA, 1.0, 3.0, "ls")]);
+    write(&a2, &[sphere_grid(g, CA, 1.0, 3.0, "ls")]);
+    // Radius perturbed by 0.01 world (0.1 voxel).
+    write(&p, &[sphere_grid(g, CA, 1.01, 3.0, "ls")]);
+    // Same band in world units (0.3) on a coarser grid.
+    write(&coarse, &[sphere_grid(LevelSetGrid::openvdb(0.13), CA, 1.0, 0.3 / 0.13, "ls")]);
+
+    let o = nimbus(&["diff", s(&a), s(&a2), "--json"]);
+    assert_eq!(o.status.code(), Some(0), "identical files");
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["max_abs"].as_f64(), Some(0.0));
+    assert_eq!(r["sign_disagreements"].as_u64(), Some(0));
+    assert_eq!(r["only_in_a"].as_u64(), Some(0));
+
+    let o = nimbus(&["diff", s(&a), s(&p), "--json", "--tolerance", "0.001"]);
+    assert_eq!(o.status.code(), Some(1), "perturbed beyond tolerance");
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let max = r["max_abs"].as_f64().unwrap();
+    assert!((max - 0.01).abs() < 1e-5, "{max}");
+    assert!((r["max_abs_voxels"].as_f64().unwrap() - 0.1).abs() < 1e-4);
+    assert!(r["sign_disagreements"].as_u64().unwrap() > 0, "shell between r=1 and 1.01");
+    assert!(r["only_in_a"].as_u64().unwrap() + r["only_in_b"].as_u64().unwrap() > 0);
+    let o = nimbus(&["diff", s(&a), s(&p), "--tolerance", "0.0101"]);
+    assert_eq!(o.status.code(), Some(0), "within tolerance");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("max |A-B|"));
+
+    // Different transforms: B is resampled onto A.
+    let o = nimbus(&["diff", s(&a), s(&coarse), "--json", "--tolerance", "0.05"]);
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["resampled"].as_bool(), Some(true));
+    assert_eq!(o.status.code(), Some(0), "{r}");
+
+    // Missing grid name: an error (exit 2) naming it.
+    let o = nimbus(&["diff", s(&a), s(&a2), "--grid", "nope"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nope"));
+}
+
+#[test]
+fn mesh2ls_bad_input_is_reported_with_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out.vdb");
+    let missing = dir.path().join("missing.obj");
+    let o = nimbus(&["mesh2ls", s(&missing), "-o", s(&out), "--dim", "16"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("missing.obj"), "{err}");
+
+    let bad = dir.path().join("bad.obj");
+    std::fs::write(&bad, "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 x\nf 1 2 3\n").unwrap();
+    let o = nimbus(&["mesh2ls", s(&bad), "-o", s(&out), "--dim", "16"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("bad.obj:4"), "line named: {err}");
+
+    let empty = dir.path().join("empty.obj");
+    std::fs::write(&empty, "# nothing\n\n").unwrap();
+    let o = nimbus(&["mesh2ls", s(&empty), "-o", s(&out), "--dim", "16", "--engine", "openvdb"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("empty.obj"));
+
+    let pts = dir.path().join("points.obj");
+    std::fs::write(&pts, "v 0 0 0\nv 1 0 0\n").unwrap();
+    let o = nimbus(&["mesh2ls", s(&pts), "-o", s(&out), "--dim", "16"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no faces"));
+
+    // Neither --dim nor --voxel-size: clap refuses.
+    let o = nimbus(&["mesh2ls", s(&bunny_path()), "-o", s(&out)]);
+    assert!(!o.status.success());
+    assert!(!out.exists(), "nothing written on failure");
+}
+
+#[test]
+fn level_sets_refuse_rotated_and_non_uniform_mappings() {
+    use nimbus::mapping::{Mapping, MatrixMapping};
+    let g = sphere_grid(LevelSetGrid::openvdb(0.5), CA, 2.0, 3.0, "rot");
+    let mut f = g.as_float().unwrap().clone();
+    let ext = f.extents();
+    let rot = glam::DMat4::from_rotation_z(0.3) * glam::DMat4::from_scale(DVec3::splat(0.5));
+    f.set_mapping(Mapping::Matrix(MatrixMapping::from_voxel_to_world(rot, ext).unwrap()));
+    let e = LevelSet::from_grid(&Grid::float("rot", GridClass::LevelSet, f.clone())).unwrap_err();
+    assert!(e.to_string().contains("\"rot\"") && e.to_string().contains("rotated"), "{e}");
+    let ns = glam::DMat4::from_scale(DVec3::new(0.5, 0.5, 0.6));
+    f.set_mapping(Mapping::Matrix(MatrixMapping::from_voxel_to_world(ns, ext).unwrap()));
+    let e = LevelSet::from_field(f).unwrap_err();
+    assert!(e.to_string().contains("not uniform"), "{e}");
+    // A uniform mapping read back from a file round-trips voxel size and origin.
+    let ls = LevelSet::from_grid(&g).unwrap();
+    assert!(ls.grid.same_as(&LevelSetGrid::openvdb(0.5)));
+    assert_eq!(ls.interior, -1.5);
+    let _ = IVec3::ZERO;
+    let _ = diff_grids(&g, &g).unwrap();
+}

@@ -139,7 +139,10 @@ fn csg_row(label: &str, a: &Grid, b: &Grid) {
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if let Some(i) = args.iter().position(|a| a == "--child") {
-        child(engine_of(&args[i + 1]), args[i + 2].parse().expect("resolution"));
+        child(
+            engine_of(&args[i + 1]),
+            args[i + 2].parse().expect("resolution"),
+        );
         return;
     }
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -188,5 +191,9 @@ fn main() {
     )
     .unwrap()
     .into_grid("b");
-    csg_row("spheres r=1 (h 0.01) and r=0.8 (h 0.013, resampled)", &s1, &s2);
+    csg_row(
+        "spheres r=1 (h 0.01) and r=0.8 (h 0.013, resampled)",
+        &s1,
+        &s2,
+    );
 }

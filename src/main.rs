@@ -215,9 +215,8 @@ fn run(cli: Cli) -> Result<i32> {
                 engine: engine.into(),
                 name,
             };
-            let r = commands::mesh2ls(&input, &output, &opts).with_context(|| {
-                format!("mesh2ls {} -> {}", input.display(), output.display())
-            })?;
+            let r = commands::mesh2ls(&input, &output, &opts)
+                .with_context(|| format!("mesh2ls {} -> {}", input.display(), output.display()))?;
             eprintln!(
                 "wrote level set of {} triangles (voxel size {}, {} active voxels) to {}",
                 r.triangles,
@@ -241,7 +240,12 @@ fn run(cli: Cli) -> Result<i32> {
             };
             let r = commands::csg_files(&a, &b, &output, op, engine.into(), grid.as_deref())
                 .with_context(|| {
-                    format!("csg {} {} -> {}", a.display(), b.display(), output.display())
+                    format!(
+                        "csg {} {} -> {}",
+                        a.display(),
+                        b.display(),
+                        output.display()
+                    )
                 })?;
             eprintln!(
                 "wrote grid {:?} (voxel size {}, {} active voxels) to {}",

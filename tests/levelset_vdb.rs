@@ -42,7 +42,10 @@ fn both(mesh: &TriMesh, h: f64) -> (LevelSet, LevelSet) {
     let n = mesh_to_level_set_grid(mesh, &opts(h, Engine::Native)).unwrap();
     let o = mesh_to_level_set_grid(mesh, &opts(h, Engine::OpenVdb)).unwrap();
     assert_eq!(o.class, GridClass::LevelSet);
-    let (n, o) = (LevelSet::from_grid(&n).unwrap(), LevelSet::from_grid(&o).unwrap());
+    let (n, o) = (
+        LevelSet::from_grid(&n).unwrap(),
+        LevelSet::from_grid(&o).unwrap(),
+    );
     assert!(n.grid.same_as(&o.grid), "same transform");
     assert!((n.background() - o.background()).abs() <= 1e-6 * n.background());
     (n, o)
@@ -138,7 +141,11 @@ fn icosphere_native_and_openvdb_agree_and_match_the_sphere() {
         assert!(a.both > 1000);
         // Magnitudes agree to float rounding near the surface; OpenVDB's sign is wrong on a few
         // voxels within a few hundredths of a voxel of the (tessellated) surface.
-        assert!(a.max_mag_band1 < 0.01, "1-voxel band |d| agreement {}", a.max_mag_band1);
+        assert!(
+            a.max_mag_band1 < 0.01,
+            "1-voxel band |d| agreement {}",
+            a.max_mag_band1
+        );
         assert!(a.sign_flip_depth < 0.05, "sign flips only at the surface");
         assert!(a.frac_band1 > 0.995, "{}", a.frac_band1);
         // Native: exact distances to the triangles, so within the sagitta of the sphere; OpenVDB
@@ -151,7 +158,10 @@ fn icosphere_native_and_openvdb_agree_and_match_the_sphere() {
 #[test]
 fn box_native_and_openvdb_agree_and_match_the_box() {
     // Faces off the voxel centres (no distance ties at exactly 0).
-    let (lo, hi) = (DVec3::new(-0.813, -0.5071, -0.3029), DVec3::new(0.7093, 0.6117, 0.4531));
+    let (lo, hi) = (
+        DVec3::new(-0.813, -0.5071, -0.3029),
+        DVec3::new(0.7093, 0.6117, 0.4531),
+    );
     let mesh = box_mesh_subdivided(lo, hi, 4);
     for h in [0.05, 0.025, 0.0125] {
         let (nat, ovdb) = both(&mesh, h);
@@ -192,24 +202,33 @@ fn bunny_native_and_openvdb_agree_near_the_surface() {
     }
 }
 
-
 const CA: DVec3 = DVec3::new(0.0, 0.0, 0.0);
 const CB: DVec3 = DVec3::new(3.7, 0.4, -0.3);
-const OPS: [(CsgOp, fn(f64, f64) -> f64); 3] = [
+/// The reference combination of two signed distances.
+type Combine = fn(f64, f64) -> f64;
+
+const OPS: [(CsgOp, Combine); 3] = [
     (CsgOp::Union, |a, b| a.min(b)),
     (CsgOp::Intersection, |a, b| a.max(b)),
     (CsgOp::Difference, |a, b| a.max(-b)),
 ];
 
 fn sphere_grid(g: LevelSetGrid, c: DVec3, r: f64, band: f64, name: &str) -> Grid {
-    sphere_level_set(g, c, r, band, band).unwrap().into_grid(name)
+    sphere_level_set(g, c, r, band, band)
+        .unwrap()
+        .into_grid(name)
 }
 
 /// Largest |v − expected| (world units) over the voxels whose expected value is inside `band`
 /// (world units; the smaller operand background) by more than `margin`, which must be active, and
 /// how many there are; also checks that voxels whose expected value is beyond the result's
 /// background by `margin` are inactive with the right sign.
-fn vs_analytic_csg(g: &Grid, expected: impl Fn(DVec3) -> f64, band: f64, margin: f64) -> (f64, u64) {
+fn vs_analytic_csg(
+    g: &Grid,
+    expected: impl Fn(DVec3) -> f64,
+    band: f64,
+    margin: f64,
+) -> (f64, u64) {
     let ls = LevelSet::from_grid(g).unwrap();
     let bg = ls.background() as f64;
     let (mut m, mut n) = (0.0f64, 0u64);
@@ -242,7 +261,11 @@ fn csg_native_and_openvdb_are_identical_on_one_transform() {
         let ag = agreement(&n, &o);
         println!("CSG {op:?} equal transforms: {ag:?}");
         assert!(ag.both > 3000);
-        assert!(ag.max_all * 0.5 <= 1e-6, "identical within float rounding: {}", ag.max_all);
+        assert!(
+            ag.max_all * 0.5 <= 1e-6,
+            "identical within float rounding: {}",
+            ag.max_all
+        );
         assert_eq!(ag.sign_disagreements, 0);
         let (sa, sb) = (sphere_sdf(CA, 5.0), sphere_sdf(CB, 4.0));
         let (en, _) = vs_analytic_csg(&n.clone().into_grid("n"), |p| f(sa(p), sb(p)), 1.5, 1e-4);
@@ -269,16 +292,27 @@ fn csg_on_unequal_voxel_sizes_matches_the_analytic_csg_in_both_orders() {
             for (x, y, swapped) in [(&a, &b, false), (&b, &a, true)] {
                 let r = csg_grids(x, y, op, engine).unwrap();
                 let ls = LevelSet::from_grid(&r).unwrap();
-                assert!(ls.grid.same_as(&fine), "{op:?} {engine:?}: target is the finer grid");
+                assert!(
+                    ls.grid.same_as(&fine),
+                    "{op:?} {engine:?}: target is the finer grid"
+                );
                 let exp = |p: DVec3| {
-                    if swapped { f(sb(p), sa(p)) } else { f(sa(p), sb(p)) }
+                    if swapped {
+                        f(sb(p), sa(p))
+                    } else {
+                        f(sa(p), sb(p))
+                    }
                 };
                 let (e, n) = vs_analytic_csg(&r, exp, 1.05, 0.06);
                 let (e1, _) = vs_analytic_csg(&r, exp, fine.voxel_size + 0.06, 0.06);
                 println!(
                     "CSG {op:?} {engine:?} {}: max |v − analytic| {e1:.4} world ({:.3} fine voxels) \
                      within 1 voxel of the surface, {e:.4} ({:.3}) in the band, {n} voxels",
-                    if swapped { "finer first" } else { "coarser first" },
+                    if swapped {
+                        "finer first"
+                    } else {
+                        "coarser first"
+                    },
                     e1 / fine.voxel_size,
                     e / fine.voxel_size
                 );
@@ -328,11 +362,26 @@ fn mesh2ls_writes_a_standard_level_set_with_both_engines() {
     for engine in ["native", "openvdb"] {
         let out = dir.path().join(format!("{engine}.vdb"));
         let o = nimbus(&[
-            "mesh2ls", s(&bunny_path()), "-o", s(&out), "--dim", "64", "--ext-band", "4",
-            "--int-band", "2", "--engine", engine, "--name", "bunny",
+            "mesh2ls",
+            s(&bunny_path()),
+            "-o",
+            s(&out),
+            "--dim",
+            "64",
+            "--ext-band",
+            "4",
+            "--int-band",
+            "2",
+            "--engine",
+            engine,
+            "--name",
+            "bunny",
         ]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let p = Command::new("vdb_print").arg(&out).output().expect("vdb_print");
+        let p = Command::new("vdb_print")
+            .arg(&out)
+            .output()
+            .expect("vdb_print");
         assert!(p.status.success());
         let text = String::from_utf8_lossy(&p.stdout);
         assert!(text.contains("bunny") && text.contains("float"), "{text}");
@@ -345,7 +394,14 @@ fn mesh2ls_writes_a_standard_level_set_with_both_engines() {
         files.push(out);
     }
     // The two engines agree near the surface (the whole band differs by OpenVDB's far values).
-    let o = nimbus(&["diff", s(&files[0]), s(&files[1]), "--json", "--tolerance", "1"]);
+    let o = nimbus(&[
+        "diff",
+        s(&files[0]),
+        s(&files[1]),
+        "--json",
+        "--tolerance",
+        "1",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(r["compared"].as_u64().unwrap() > 10_000);
@@ -356,12 +412,27 @@ fn mesh2ls_writes_a_standard_level_set_with_both_engines() {
 fn csg_command_combines_two_files_with_both_engines() {
     let dir = tempfile::tempdir().unwrap();
     let (a, b) = (dir.path().join("a.vdb"), dir.path().join("b.vdb"));
-    write(&a, &[sphere_grid(LevelSetGrid::openvdb(0.5), CA, 5.0, 5.0, "ls")]);
-    write(&b, &[sphere_grid(LevelSetGrid::openvdb(0.35), CB, 4.0, 3.0, "ls")]);
+    write(
+        &a,
+        &[sphere_grid(LevelSetGrid::openvdb(0.5), CA, 5.0, 5.0, "ls")],
+    );
+    write(
+        &b,
+        &[sphere_grid(LevelSetGrid::openvdb(0.35), CB, 4.0, 3.0, "ls")],
+    );
     let mut outs = Vec::new();
     for engine in ["native", "openvdb"] {
         let out = dir.path().join(format!("u_{engine}.vdb"));
-        let o = nimbus(&["csg", "union", s(&a), s(&b), "-o", s(&out), "--engine", engine]);
+        let o = nimbus(&[
+            "csg",
+            "union",
+            s(&a),
+            s(&b),
+            "-o",
+            s(&out),
+            "--engine",
+            engine,
+        ]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let f = vdb::read_file(&out, None).unwrap();
         let ls = LevelSet::from_grid(&f.grids[0].0).unwrap();
@@ -390,7 +461,16 @@ fn diff_reports_and_exit_codes() {
     // Radius perturbed by 0.01 world (0.1 voxel).
     write(&p, &[sphere_grid(g, CA, 1.01, 3.0, "ls")]);
     // Same band in world units (0.3) on a coarser grid.
-    write(&coarse, &[sphere_grid(LevelSetGrid::openvdb(0.13), CA, 1.0, 0.3 / 0.13, "ls")]);
+    write(
+        &coarse,
+        &[sphere_grid(
+            LevelSetGrid::openvdb(0.13),
+            CA,
+            1.0,
+            0.3 / 0.13,
+            "ls",
+        )],
+    );
 
     let o = nimbus(&["diff", s(&a), s(&a2), "--json"]);
     assert_eq!(o.status.code(), Some(0), "identical files");
@@ -405,7 +485,10 @@ fn diff_reports_and_exit_codes() {
     let max = r["max_abs"].as_f64().unwrap();
     assert!((max - 0.01).abs() < 1e-5, "{max}");
     assert!((r["max_abs_voxels"].as_f64().unwrap() - 0.1).abs() < 1e-4);
-    assert!(r["sign_disagreements"].as_u64().unwrap() > 0, "shell between r=1 and 1.01");
+    assert!(
+        r["sign_disagreements"].as_u64().unwrap() > 0,
+        "shell between r=1 and 1.01"
+    );
     assert!(r["only_in_a"].as_u64().unwrap() + r["only_in_b"].as_u64().unwrap() > 0);
     let o = nimbus(&["diff", s(&a), s(&p), "--tolerance", "0.0101"]);
     assert_eq!(o.status.code(), Some(0), "within tolerance");
@@ -442,7 +525,16 @@ fn mesh2ls_bad_input_is_reported_with_file_and_line() {
 
     let empty = dir.path().join("empty.obj");
     std::fs::write(&empty, "# nothing\n\n").unwrap();
-    let o = nimbus(&["mesh2ls", s(&empty), "-o", s(&out), "--dim", "16", "--engine", "openvdb"]);
+    let o = nimbus(&[
+        "mesh2ls",
+        s(&empty),
+        "-o",
+        s(&out),
+        "--dim",
+        "16",
+        "--engine",
+        "openvdb",
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("empty.obj"));
 
@@ -465,11 +557,18 @@ fn level_sets_refuse_rotated_and_non_uniform_mappings() {
     let mut f = g.as_float().unwrap().clone();
     let ext = f.extents();
     let rot = glam::DMat4::from_rotation_z(0.3) * glam::DMat4::from_scale(DVec3::splat(0.5));
-    f.set_mapping(Mapping::Matrix(MatrixMapping::from_voxel_to_world(rot, ext).unwrap()));
+    f.set_mapping(Mapping::Matrix(
+        MatrixMapping::from_voxel_to_world(rot, ext).unwrap(),
+    ));
     let e = LevelSet::from_grid(&Grid::float("rot", GridClass::LevelSet, f.clone())).unwrap_err();
-    assert!(e.to_string().contains("\"rot\"") && e.to_string().contains("rotated"), "{e}");
+    assert!(
+        e.to_string().contains("\"rot\"") && e.to_string().contains("rotated"),
+        "{e}"
+    );
     let ns = glam::DMat4::from_scale(DVec3::new(0.5, 0.5, 0.6));
-    f.set_mapping(Mapping::Matrix(MatrixMapping::from_voxel_to_world(ns, ext).unwrap()));
+    f.set_mapping(Mapping::Matrix(
+        MatrixMapping::from_voxel_to_world(ns, ext).unwrap(),
+    ));
     let e = LevelSet::from_field(f).unwrap_err();
     assert!(e.to_string().contains("not uniform"), "{e}");
     // A uniform mapping read back from a file round-trips voxel size and origin.

@@ -1,9 +1,9 @@
 //! `nimbus diff`: voxel-by-voxel comparison of two float grids.
 
 use super::{CommandError, pick_grid};
+use crate::field::SparseField;
 use crate::grid::{Grid, GridClass};
 use crate::levelset::{self, LevelSet, LevelSetGrid};
-use crate::field::SparseField;
 use std::path::Path;
 
 /// Result of comparing grid B against grid A over the union of their active voxels.
@@ -50,18 +50,27 @@ impl DiffReport {
             "A: {:?}  B: {:?}{}\ncompared voxels: {}\nmax |A-B|: {:.6e} ({:.6e} voxels){}\nrms |A-B|: {:.6e} ({:.6e} voxels)\nactive only in A: {}\nactive only in B: {}\n",
             self.grid_a,
             self.grid_b,
-            if self.resampled { " (B resampled onto A)" } else { "" },
+            if self.resampled {
+                " (B resampled onto A)"
+            } else {
+                ""
+            },
             self.compared,
             self.max_abs,
             self.max_abs_voxels,
-            self.max_at.map(|p| format!(" at {p:?}")).unwrap_or_default(),
+            self.max_at
+                .map(|p| format!(" at {p:?}"))
+                .unwrap_or_default(),
             self.rms_abs,
             self.rms_abs_voxels,
             self.only_in_a,
             self.only_in_b,
         );
         if self.level_set {
-            s.push_str(&format!("sign disagreements: {}\n", self.sign_disagreements));
+            s.push_str(&format!(
+                "sign disagreements: {}\n",
+                self.sign_disagreements
+            ));
         }
         s
     }

@@ -85,13 +85,23 @@ pub fn mesh_to_level_set_grid(mesh: &TriMesh, opts: &Mesh2LsOptions) -> Result<G
                     opts.ext_band, opts.int_band
                 ))));
             }
-            Ok(vdb::mesh_to_level_set(mesh, h, opts.ext_band, opts.int_band, &opts.name)?)
+            Ok(vdb::mesh_to_level_set(
+                mesh,
+                h,
+                opts.ext_band,
+                opts.int_band,
+                &opts.name,
+            )?)
         }
     }
 }
 
 /// Load the OBJ `input`, convert it to a level set and write it to `output` (atomically, zip).
-pub fn mesh2ls(input: &Path, output: &Path, opts: &Mesh2LsOptions) -> Result<Mesh2LsReport, CommandError> {
+pub fn mesh2ls(
+    input: &Path,
+    output: &Path,
+    opts: &Mesh2LsOptions,
+) -> Result<Mesh2LsReport, CommandError> {
     let obj = load_obj(input, &ObjOptions::default())?;
     let grid = mesh_to_level_set_grid(&obj.mesh, opts).map_err(|e| match e {
         CommandError::LevelSet { source, .. } => CommandError::LevelSet {

@@ -8,8 +8,8 @@ mod levelset;
 
 pub use diff::{DiffReport, diff_files, diff_grids};
 pub use levelset::{
-    CsgReport, Engine, Mesh2LsOptions, Mesh2LsReport, csg_files, csg_grids, mesh2ls,
-    mesh_to_level_set_grid, pick_grid,
+    CsgReport, Engine, Mesh2LsOptions, Mesh2LsReport, csg_files, csg_grids, mesh_to_level_set_grid,
+    mesh2ls, pick_grid,
 };
 
 use std::path::PathBuf;

@@ -152,7 +152,8 @@ pub fn csg(a: &Grid, b: &Grid, op: CsgOp) -> Result<Grid> {
     let mut out: *mut sys::nvdb_grid = std::ptr::null_mut();
     let mut st = new_status();
     // SAFETY: both handles are valid for the call; the shim does not modify them.
-    let code = unsafe { sys::nvdb_level_set_csg(ha.as_ptr(), hb.as_ptr(), code_op, &mut out, &mut st) };
+    let code =
+        unsafe { sys::nvdb_level_set_csg(ha.as_ptr(), hb.as_ptr(), code_op, &mut out, &mut st) };
     check(
         code,
         &st,

@@ -11,18 +11,19 @@ pub enum FieldError {
     /// A dense field would need more voxels than memory allows.
     #[error("dense field of {0} voxels is too large")]
     TooLarge(u64),
-    /// A buffer does not match the data window.
-    #[error("buffer holds {got} values but the data window needs {want}")]
-    BufferSize { got: usize, want: usize },
 }
 
 /// Errors when writing an output file atomically.
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
-    /// Creating, writing or renaming the output failed.
-    #[error("cannot write {path}: {source}")]
+    /// Creating, writing or renaming the output failed; `action` says which step.
+    #[error("cannot write {path}: cannot {action}: {source}")]
     Io {
+        /// The destination file.
         path: PathBuf,
+        /// The step that failed (e.g. `create a temporary file`).
+        action: &'static str,
+        /// The operating system's error.
         source: std::io::Error,
     },
 }

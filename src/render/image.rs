@@ -1,8 +1,7 @@
 //! Rendered images and their atomic output as linear EXR and sRGB PNG preview.
 
 use super::error::RenderError;
-use crate::error::OutputError;
-use std::io::{BufWriter, Write};
+use crate::output::write_atomic_stream as write_atomic;
 use std::path::Path;
 
 /// Linear premultiplied RGBA image, row 0 at the top, pixels row-major.
@@ -20,28 +19,6 @@ pub struct Image {
 fn srgb_encode(x: f32) -> f32 {
     let x = x.clamp(0.0, 1.0);
     if x <= 0.003_130_8 { 12.92 * x } else { 1.055 * x.powf(1.0 / 2.4) - 0.055 }
-}
-
-/// Write `path` atomically: `write` fills a temporary file in the destination directory, which is
-/// then renamed over `path`.
-fn write_atomic(
-    path: &Path,
-    write: impl FnOnce(&mut BufWriter<&mut std::fs::File>) -> Result<(), RenderError>,
-) -> Result<(), RenderError> {
-    let io = |source| RenderError::Output(OutputError::Io { path: path.to_path_buf(), source });
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let mut tmp = tempfile::Builder::new().prefix(".nimbus-").suffix(".tmp").tempfile_in(dir).map_err(io)?;
-    {
-        let mut w = BufWriter::new(tmp.as_file_mut());
-        write(&mut w)?;
-        w.flush().map_err(io)?;
-    }
-    tmp.as_file().sync_all().map_err(io)?;
-    tmp.persist(path).map_err(|e| io(e.error))?;
-    Ok(())
 }
 
 impl Image {

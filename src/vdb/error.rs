@@ -85,6 +85,14 @@ pub enum VdbError {
     },
 }
 
+impl From<crate::error::OutputError> for VdbError {
+    /// A failed temporary-file step of an atomic write is a write error on the destination.
+    fn from(e: crate::error::OutputError) -> Self {
+        let crate::error::OutputError::Io { path, action, source } = e;
+        VdbError::Write { file: path, message: format!("cannot {action}: {source}") }
+    }
+}
+
 /// Result type of the OpenVDB bridge.
 pub type Result<T> = std::result::Result<T, VdbError>;
 

@@ -129,73 +129,47 @@ pub fn write_grids(
 ) -> Result<()> {
     init()?;
     let path = path.as_ref();
-    let werr = |message: String| VdbError::Write {
-        file: path.to_path_buf(),
-        message,
-    };
     if options.compression == Compression::Blosc && !super::has_blosc() {
         return Err(VdbError::NoBlosc {
             file: path.to_path_buf(),
         });
     }
-    let file_name = path
-        .file_name()
-        .ok_or_else(|| werr("the path has no file name".into()))?;
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let tmp = tempfile::Builder::new()
-        .prefix(&format!(".{}.", file_name.to_string_lossy()))
-        .suffix(".tmp")
-        .tempfile_in(dir)
-        .map_err(|e| {
-            werr(format!(
-                "cannot create a temporary file in {}: {e}",
-                dir.display()
-            ))
-        })?
-        .into_temp_path();
-    let ctmp = path_cstring(&tmp)?;
+    if path.file_name().is_none() {
+        return Err(VdbError::Write {
+            file: path.to_path_buf(),
+            message: "the path has no file name".into(),
+        });
+    }
     let handles: Vec<*const sys::nvdb_grid> = grids.iter().map(|g| g.as_ptr()).collect();
     let compression = match options.compression {
         Compression::None => sys::NVDB_COMPRESS_NONE,
         Compression::Zip => sys::NVDB_COMPRESS_ZIP,
         Compression::Blosc => sys::NVDB_COMPRESS_BLOSC,
     } as i32;
-    let mut st = new_status();
-    // SAFETY: `handles` holds `len` live grid handles borrowed for the call.
-    let code = unsafe {
-        sys::nvdb_file_write(
-            ctmp.as_ptr(),
-            handles.as_ptr(),
-            handles.len(),
-            compression,
-            options.half as i32,
-            &mut st,
+    crate::output::write_atomic(path, |tmp| {
+        let ctmp = path_cstring(tmp)?;
+        let mut st = new_status();
+        // SAFETY: `handles` holds `len` live grid handles borrowed for the call.
+        let code = unsafe {
+            sys::nvdb_file_write(
+                ctmp.as_ptr(),
+                handles.as_ptr(),
+                handles.len(),
+                compression,
+                options.half as i32,
+                &mut st,
+            )
+        };
+        // Report errors against the destination, not the temporary name.
+        check(
+            code,
+            &st,
+            Context {
+                file: Some(path),
+                ..Default::default()
+            },
         )
-    };
-    // Report errors against the destination, not the temporary name; `tmp` is removed on drop.
-    check(
-        code,
-        &st,
-        Context {
-            file: Some(path),
-            ..Default::default()
-        },
-    )?;
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&tmp, std::fs::Permissions::from_mode(0o644))
-            .map_err(|e| werr(format!("cannot set permissions: {e}")))?;
-    }
-    tmp.persist(path).map_err(|e| {
-        werr(format!(
-            "cannot rename the temporary file into place: {}",
-            e.error
-        ))
-    })?;
-    Ok(())
+    })
 }
 
 /// Test helper: write a file with an int32 grid `"ints"` and a float grid `"density"`.

@@ -374,12 +374,13 @@ impl<T: Value> SparseField<T> {
         }
         let bc = self.block_coord(ijk);
         let off = self.voxel_offset(ijk);
-        // Writing what is already there allocates nothing.
-        if let Lookup::Background | Lookup::Tile(..) = self.lookup(bc) {
-            let (cur_v, cur_a) = match self.lookup(bc) {
-                Lookup::Tile(cv, ca) => (cv, ca),
-                _ => (self.background, false),
-            };
+        // Writing what a uniform region already holds allocates nothing.
+        let uniform = match self.lookup(bc) {
+            Lookup::Background => Some((self.background, false)),
+            Lookup::Tile(cv, ca) | Lookup::Block(&Block::Uniform { value: cv, active: ca }) => Some((cv, ca)),
+            Lookup::Block(Block::Dense(_)) => None,
+        };
+        if let Some((cur_v, cur_a)) = uniform {
             if v.is_none_or(|v| v.bits_eq(cur_v)) && on.is_none_or(|a| a == cur_a) {
                 return true;
             }
@@ -412,18 +413,16 @@ impl<T: Value> SparseField<T> {
             let blk = Box3i::new(bc << l, (bc << l) + IVec3::splat(edge - 1));
             let cover = blk.intersect(&r);
             if cover == blk {
-                // Whole chunk covered: make it a chunk tile when this is its first block.
+                // A whole chunk covered becomes one chunk tile. Blocks are visited x fastest over
+                // a box that contains the chunk, so its first block (slot 0) comes first.
                 let (cc, slot) = Self::chunk_slot(bc);
                 let chunk =
                     Box3i::new(cc * chunk_vox, cc * chunk_vox + IVec3::splat(chunk_vox - 1));
-                if slot == 0 && r.contains_box(&chunk) {
-                    self.set_chunk_tile(cc, value, active);
-                    continue;
-                }
-                if let Some(Chunk::Tile { .. }) = self.chunks.get(&cc) {
-                    if r.contains_box(&chunk) {
-                        continue; // already replaced by the tile set at slot 0
+                if r.contains_box(&chunk) {
+                    if slot == 0 {
+                        self.set_chunk_tile(cc, value, active);
                     }
+                    continue;
                 }
                 let bi = self.block_index_mut(bc);
                 self.blocks[bi] = Block::Uniform { value, active };

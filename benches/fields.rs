@@ -5,6 +5,9 @@
 //! Both sides run single-threaded: nimbus in a Rust loop over an accessor, OpenVDB in a C++ loop
 //! inside the shim over one accessor, so neither pays a call per voxel across the FFI boundary.
 
+mod common;
+
+use common::{Lcg, time_best};
 use glam::{DVec3, IVec3};
 use nimbus::field::SparseField;
 use nimbus::grid::FieldData;
@@ -12,29 +15,8 @@ use nimbus::vdb;
 use std::hint::black_box;
 use std::path::Path;
 use std::process::Command;
-use std::time::Instant;
 
-struct Lcg(u64);
-impl Lcg {
-    fn f(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
 
-/// Best of `reps` timings of `f`, seconds.
-fn time_best(reps: usize, mut f: impl FnMut()) -> f64 {
-    (0..reps)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64()
-        })
-        .fold(f64::INFINITY, f64::min)
-}
 
 fn vdb_tool(args: &[&str]) {
     let st = Command::new("vdb_tool")
@@ -69,7 +51,7 @@ fn bench_grid(path: &Path, label: &str, rows: &mut Vec<Row>) {
     // Random voxel reads.
     let ijk: Vec<IVec3> = (0..n)
         .map(|_| {
-            let c = lo + (hi - lo) * DVec3::new(rng.f(), rng.f(), rng.f());
+            let c = lo + (hi - lo) * DVec3::new(rng.next_f64(), rng.next_f64(), rng.next_f64());
             c.floor().as_ivec3()
         })
         .collect();
@@ -100,7 +82,7 @@ fn bench_grid(path: &Path, label: &str, rows: &mut Vec<Row>) {
 
     // Random trilinear samples (nimbus continuous coords = OpenVDB index + 0.5).
     let idx: Vec<DVec3> = (0..n)
-        .map(|_| lo + (hi - lo) * DVec3::new(rng.f(), rng.f(), rng.f()) - DVec3::splat(0.5))
+        .map(|_| lo + (hi - lo) * DVec3::new(rng.next_f64(), rng.next_f64(), rng.next_f64()) - DVec3::splat(0.5))
         .collect();
     trilinear_rows(
         field,
@@ -113,8 +95,8 @@ fn bench_grid(path: &Path, label: &str, rows: &mut Vec<Row>) {
     // Coherent samples along rays through the bounding box, half-voxel steps.
     let mut ray_pts = Vec::with_capacity(n);
     while ray_pts.len() < n {
-        let a = lo + (hi - lo) * DVec3::new(rng.f(), rng.f(), 0.0);
-        let b = lo + (hi - lo) * DVec3::new(rng.f(), rng.f(), 1.0);
+        let a = lo + (hi - lo) * DVec3::new(rng.next_f64(), rng.next_f64(), 0.0);
+        let b = lo + (hi - lo) * DVec3::new(rng.next_f64(), rng.next_f64(), 1.0);
         let len = (b - a).length();
         let steps = (len / 0.5) as usize;
         for k in 0..steps {

@@ -7,6 +7,9 @@
 //! Child mode (used internally): `levelset --child native|openvdb N` prints
 //! `seconds baseline_hwm_kib peak_hwm_kib active_voxels`.
 
+mod common;
+
+use common::time_best;
 use glam::DVec3;
 use nimbus::commands::{Engine, Mesh2LsOptions, csg_grids, mesh_to_level_set_grid};
 use nimbus::grid::Grid;
@@ -104,16 +107,6 @@ fn run_child(engine: &str, n: u32) -> ChildResult {
     }
 }
 
-/// Best of `reps` timings of `f`, seconds.
-fn time_best(reps: usize, mut f: impl FnMut()) -> f64 {
-    (0..reps)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64()
-        })
-        .fold(f64::INFINITY, f64::min)
-}
 
 fn csg_row(label: &str, a: &Grid, b: &Grid) {
     for (op, name) in [

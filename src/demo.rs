@@ -8,7 +8,7 @@
 use crate::grid::{Grid, GridClass};
 use crate::levelset::{LevelSetParams, mesh_to_level_set, sdf_to_fog};
 use crate::mesh::{ObjOptions, load_obj};
-use crate::vdb::{self, WriteOptions};
+use crate::vdb::{self, VdbError, WriteOptions};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -34,8 +34,6 @@ pub enum DemoError {
         source: std::io::Error,
     },
 }
-
-use crate::vdb::VdbError;
 
 /// The bundled bunny mesh: next to the sources, or `data/bunny.obj` under the working directory.
 pub fn bundled_bunny() -> PathBuf {

@@ -1,5 +1,8 @@
 //! Properties of the native dense and sparse fields.
 
+mod common;
+
+use common::Lcg;
 use glam::{DVec3, IVec3, Vec3};
 use nimbus::field::{Block, BlockSize, DenseField, Interpolation, Outside, SparseField};
 use nimbus::geom::Box3i;
@@ -8,20 +11,6 @@ fn cube(lo: i32, hi: i32) -> Box3i {
     Box3i::new(IVec3::splat(lo), IVec3::splat(hi))
 }
 
-/// Small deterministic generator so tests need no extra crates.
-struct Lcg(u64);
-impl Lcg {
-    fn next_f64(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, lo: i32, hi: i32) -> i32 {
-        lo + (self.next_f64() * (hi - lo + 1) as f64) as i32
-    }
-}
 
 #[test]
 fn sparse_reads_back_what_was_written_for_every_block_size() {

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{assert_same_grid, vdb_tool};
+use common::{Lcg, assert_same_grid, vdb_tool};
 use glam::{DMat4, DQuat, DVec3, IVec3};
 use nimbus::camera::{Camera, Projection};
 use nimbus::field::{BlockSize, SparseField};
@@ -13,16 +13,6 @@ use nimbus::mapping::{FrustumMapping, Mapping, MatrixMapping, ZDistribution};
 use nimbus::vdb::{self, Compression, WriteOptions};
 use std::path::Path;
 
-struct Lcg(u64);
-impl Lcg {
-    fn f(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
 
 fn openvdb_raw(path: &Path) -> Vec<vdb::RawGrid> {
     vdb::read_grids(path, None)
@@ -201,7 +191,7 @@ fn voxels_land_at_the_same_world_position_in_both_libraries() {
         let ijk: Vec<IVec3> = (0..200)
             .map(|_| {
                 dw.min
-                    + (dw.dims().as_dvec3() * DVec3::new(rng.f(), rng.f(), rng.f()))
+                    + (dw.dims().as_dvec3() * DVec3::new(rng.next_f64(), rng.next_f64(), rng.next_f64()))
                         .floor()
                         .as_ivec3()
             })
@@ -295,9 +285,9 @@ fn frustum_fields_map_world_points_like_openvdb() {
         let ws: Vec<DVec3> = (0..500)
             .map(|_| {
                 m.local_to_world(DVec3::new(
-                    rng.f() * 1.2 - 0.1,
-                    rng.f() * 1.2 - 0.1,
-                    rng.f(),
+                    rng.next_f64() * 1.2 - 0.1,
+                    rng.next_f64() * 1.2 - 0.1,
+                    rng.next_f64(),
                 ))
             })
             .collect();

@@ -3,6 +3,10 @@
 
 #![allow(dead_code)]
 
+mod rng;
+#[allow(unused_imports)] // not every test binary or benchmark draws random numbers
+pub use rng::Lcg;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

@@ -2,7 +2,7 @@
 # (as root, or a user with sudo): both install the Debian packages that are missing first.
 
 DEB_PACKAGES := libopenvdb-dev libopenvdb-tools libboost-dev libtbb-dev libimath-dev \
-                libclang-dev clang pkg-config g++
+                libclang-dev clang pkg-config g++ fonts-dejavu-core
 CARGO ?= cargo
 OUT ?= out
 

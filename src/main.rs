@@ -108,6 +108,32 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Measure what each speed/accuracy setting of a scene costs and buys (docs/TRADEOFF.md).
+    Tradeoff {
+        /// Scene file (.toml, docs/SCENE.md).
+        scene: PathBuf,
+        /// Output directory: cached reference, tradeoff.csv, tradeoff.md, tradeoff.png.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Small sweep with a cheaper reference, at half the scene's resolution.
+        #[arg(long)]
+        quick: bool,
+        /// Print the fastest setting whose RGB RMSE is at most this.
+        #[arg(long, value_name = "RMSE")]
+        target_rmse: Option<f64>,
+        /// Image size for every render (default: the scene's).
+        #[arg(long, value_name = "WxH", value_parser = nimbus::render::job::parse_res)]
+        res: Option<[u32; 2]>,
+        /// Rendering threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Renders per setting; the fastest counts.
+        #[arg(long, default_value_t = 1)]
+        repeat: u32,
+        /// Render the reference again even if the cached one matches.
+        #[arg(long)]
+        fresh_reference: bool,
+    },
     /// Run the bundled demo and write its outputs to a directory.
     Demo {
         /// Output directory.
@@ -145,7 +171,12 @@ enum CompressionArg {
     Blosc,
 }
 
+/// Counting allocator: lets `nimbus tradeoff` report each render's peak heap.
+#[global_allocator]
+static ALLOC: nimbus::memory::CountingAlloc = nimbus::memory::CountingAlloc;
+
 fn main() {
+    ALLOC.enable();
     match run(Cli::parse()) {
         Ok(code) => std::process::exit(code),
         Err(e) => {
@@ -294,6 +325,30 @@ fn run(cli: Cli) -> Result<i32> {
                 );
                 return Ok(1);
             }
+        }
+        Command::Tradeoff {
+            scene,
+            output,
+            quick,
+            target_rmse,
+            res,
+            threads,
+            repeat,
+            fresh_reference,
+        } => {
+            let opts = nimbus::tradeoff::TradeoffOptions {
+                scene: scene.clone(),
+                out_dir: output,
+                quick,
+                target_rmse,
+                res,
+                threads,
+                repeat,
+                fresh_reference,
+            };
+            let rep = nimbus::tradeoff::run(&opts)
+                .with_context(|| format!("tradeoff {}", scene.display()))?;
+            print!("{}", nimbus::tradeoff::report::summary(&rep));
         }
         Command::Demo { out } => {
             let summary = nimbus::demo::run(&out).context("demo failed")?;

@@ -63,6 +63,11 @@ fn io_error(dest: &Path, action: &'static str, source: std::io::Error) -> Output
     OutputError::Io { path: dest.to_path_buf(), action, source }
 }
 
+/// Write the text file `dest` atomically.
+pub fn write_text_atomic(dest: &Path, text: &str) -> Result<(), OutputError> {
+    write_atomic_stream(dest, |w| w.write_all(text.as_bytes()).map_err(|source| io_error(dest, "write", source)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

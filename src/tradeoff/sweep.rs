@@ -1,0 +1,101 @@
+//! The settings a tradeoff sweep renders: the converged reference, the scene's own settings (the
+//! baseline) and one-knob-at-a-time variations of the baseline.
+
+use crate::render::job::SceneSpec;
+
+/// One render configuration of a sweep: a knob, its value, and the scene it gives.
+#[derive(Clone, Debug)]
+pub struct Setting {
+    /// Knob varied from the baseline (`baseline` for the scene's own settings).
+    pub knob: &'static str,
+    /// Human-readable value of the knob, e.g. `2 vox` or `dsm 512 tol 0.002`.
+    pub value: String,
+    /// The scene with this setting applied.
+    pub spec: SceneSpec,
+}
+
+/// Settings of the converged reference render.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReferenceSettings {
+    /// Camera-ray step, voxels of the finest volume.
+    pub step_voxels: f64,
+    /// Shadow-ray step, voxels of the finest volume.
+    pub shadow_step_voxels: f64,
+    /// N for N×N samples per pixel.
+    pub samples: u32,
+    /// Early-termination transmittance.
+    pub cutoff: f64,
+}
+
+impl ReferenceSettings {
+    /// The full sweep's reference: ¼-voxel steps, ½-voxel shadow steps, 6×6 samples, cutoff 1e-6.
+    pub const FULL: ReferenceSettings = ReferenceSettings { step_voxels: 0.25, shadow_step_voxels: 0.5, samples: 6, cutoff: 1e-6 };
+    /// The quick sweep's reference: ¼-voxel steps, ½-voxel shadow steps, 4×4 samples, cutoff 1e-6.
+    pub const QUICK: ReferenceSettings = ReferenceSettings { step_voxels: 0.25, shadow_step_voxels: 0.5, samples: 4, cutoff: 1e-6 };
+
+    /// `base` with the reference's steps, samples and cutoff, brute-force lighting and no roulette.
+    pub fn apply(&self, base: &SceneSpec) -> SceneSpec {
+        let mut s = base.clone();
+        let r = &mut s.render;
+        (r.step, r.step_voxels) = (None, Some(self.step_voxels));
+        (r.shadow_step, r.shadow_step_voxels) = (None, Some(self.shadow_step_voxels));
+        r.samples = Some(self.samples);
+        r.cutoff = Some(self.cutoff);
+        r.roulette = None;
+        s
+    }
+}
+
+/// Format a number compactly for labels (`0.25`, `2`, `1e-3`).
+pub fn fmt_num(x: f64) -> String {
+    if x != 0.0 && (x.abs() < 1e-2 || x.abs() >= 1e5) { format!("{x:e}") } else { format!("{x}") }
+}
+
+fn with(base: &SceneSpec, knob: &'static str, value: String, f: impl FnOnce(&mut SceneSpec)) -> Setting {
+    let mut spec = base.clone();
+    f(&mut spec);
+    Setting { knob, value, spec }
+}
+
+/// The sweep: the baseline first, then each knob's values, skipping a value that leaves the scene
+/// unchanged (the baseline's own).
+///
+/// Knobs: primary step and shadow step (voxels of the finest volume), pixel samples (N×N) and the
+/// early-termination cutoff.
+pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
+    let mut out = vec![with(base, "baseline", "scene settings".into(), |_| {})];
+    let mut push = |s: Setting| {
+        if !same_scene(&s.spec, base) {
+            out.push(s);
+        }
+    };
+    let steps: &[f64] = if quick { &[0.5, 2.0, 4.0] } else { &[0.25, 0.5, 1.0, 2.0, 4.0, 8.0] };
+    for &v in steps {
+        push(with(base, "step", format!("{} vox", fmt_num(v)), |s| {
+            (s.render.step, s.render.step_voxels) = (None, Some(v));
+        }));
+    }
+    let shadow: &[f64] = if quick { &[1.0, 4.0, 8.0] } else { &[0.5, 1.0, 2.0, 4.0, 8.0, 16.0] };
+    for &v in shadow {
+        push(with(base, "shadow_step", format!("{} vox", fmt_num(v)), |s| {
+            (s.render.shadow_step, s.render.shadow_step_voxels) = (None, Some(v));
+        }));
+    }
+    let samples: &[u32] = if quick { &[1, 3] } else { &[1, 2, 3, 4] };
+    for &n in samples {
+        push(with(base, "samples", format!("{n}x{n}"), |s| s.render.samples = Some(n)));
+    }
+    let cutoffs: &[f64] = if quick { &[1e-1, 1e-2] } else { &[2e-1, 1e-1, 3e-2, 1e-2, 1e-3] };
+    for &c in cutoffs {
+        push(with(base, "cutoff", fmt_num(c), |s| {
+            s.render.cutoff = Some(c);
+            s.render.roulette = None;
+        }));
+    }
+    out
+}
+
+/// Whether two scenes describe the same render (compared through their full debug text).
+fn same_scene(a: &SceneSpec, b: &SceneSpec) -> bool {
+    format!("{a:?}") == format!("{b:?}")
+}

@@ -277,3 +277,42 @@ fn malformed_scene_names_the_line() {
     let novol = write_scene(dir.path(), "novol.toml", "[render]\nres = [8, 8]\n");
     assert_fails(&nimbus(&["render", s(&novol), "-o", s(&exr)]), "no volume", &exr);
 }
+
+#[test]
+fn interpolation_scene_key_and_option_are_honoured() {
+    let dir = tempfile::tempdir().unwrap();
+    fog_file(dir.path(), "fog.vdb");
+    let render = |name: &str, key: Option<&str>, extra: &[&str]| {
+        let key = key.map_or(String::new(), |k| format!("interpolation = \"{k}\"\n"));
+        let scene = write_scene(dir.path(), &format!("{name}.toml"), &format!("[[volume]]\nfile = \"fog.vdb\"\n{key}[render]\nres = [24, 16]\n"));
+        let exr = dir.path().join(format!("{name}.exr"));
+        let o = nimbus(&[&["render", s(&scene), "-o", s(&exr)], extra].concat());
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        read_exr(&exr).2
+    };
+    let default = render("default", None, &[]);
+    let tri = render("tri", Some("trilinear"), &[]);
+    let near = render("near", Some("nearest"), &[]);
+    let cubic = render("cubic", Some("cubic"), &[]);
+    let cli = render("cli", Some("trilinear"), &["--interp", "nearest"]);
+    let max_diff = |a: &[[f32; 4]], b: &[[f32; 4]]| {
+        a.iter().zip(b).flat_map(|(p, q)| (0..4).map(move |c| (p[c] - q[c]).abs())).fold(0.0f32, f32::max)
+    };
+    assert_eq!(default, tri, "trilinear is the default");
+    assert_eq!(cli, near, "--interp overrides the scene key");
+    let (dn, dc) = (max_diff(&near, &tri), max_diff(&cubic, &tri));
+    let alpha = |a: &[[f32; 4]]| a.iter().map(|p| p[3] as f64).sum::<f64>();
+    eprintln!(
+        "max |nearest − trilinear| {dn}, |cubic − trilinear| {dc}; total alpha tri {:.3} near {:.3} cubic {:.3}",
+        alpha(&tri),
+        alpha(&near),
+        alpha(&cubic)
+    );
+    assert!(dn > 1e-3 && dc > 1e-4, "nearest {dn}, cubic {dc}");
+    // Unknown names are errors naming the choices; nothing is written.
+    let bad = write_scene(dir.path(), "bad.toml", "[[volume]]\nfile = \"fog.vdb\"\ninterpolation = \"quartic\"\n");
+    let exr = dir.path().join("bad.exr");
+    assert_fails(&nimbus(&["render", s(&bad), "-o", s(&exr)]), "interpolation 'quartic': expected nearest, trilinear or cubic", &exr);
+    let fog = dir.path().join("fog.vdb");
+    assert_fails(&nimbus(&["render", s(&fog), "-o", s(&exr), "--interp", "bicubic"]), "expected nearest, trilinear or cubic", &exr);
+}

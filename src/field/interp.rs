@@ -5,6 +5,34 @@
 //! * `Background`: the field's background (sparse) or outside value (dense), so a volume fades to it
 //!   over the last half voxel;
 //! * `Clamp`: the nearest voxel inside the data window, so edge values extend outward.
+//!
+//! # Monotonic cubic
+//!
+//! `Interpolation::MonotonicCubic` is the tensor product of a 1-D monotone cubic Hermite
+//! interpolant over the 4×4×4 voxels around the point, applied along x (16 rows), then y (4), then
+//! z (1). In 1-D, between samples `f1` (at `t = 0`) and `f2` (at `t = 1`) with neighbours `f0`, `f3`,
+//! the slope at each node is chosen from that node's own one-sided differences `dl`, `dr`
+//! (Hyman's limiter): `m = 0` when `dl·dr ≤ 0` (a local extremum or plateau), otherwise the central
+//! difference `(dl + dr)/2` with its magnitude capped at `3·min(|dl|, |dr|)`.
+//!
+//! * **Linear data is reproduced exactly:** then `dl = dr = δ`, so `m = δ` is not limited and the
+//!   Hermite cubic collapses to `f1 + t·δ`.
+//! * **Local range:** with `δ = f2 − f1 ≠ 0` write `α = m1/δ`, `β = m2/δ`; the limiter guarantees
+//!   `α, β ∈ [0, 3]` (same sign as `δ`, at most 3·|δ|). The cubic is `f1 + δ·q(t)` with
+//!   `q'(t) = α(1−t)² + 2(3−α−β)t(1−t) + βt²`. For fixed `t` this is linear in `(α, β)`, so its
+//!   minimum over the square `[0,3]²` is at a corner: `6t(1−t)`, `3(1−t)²`, `3t²` or `3(1−2t)²`, all
+//!   ≥ 0. Hence `q` increases from 0 to 1 and the result lies in `[min(f1,f2), max(f1,f2)]`
+//!   (with `δ = 0` both slopes are 0 and the result is `f1`). The code also clamps to that interval,
+//!   so it holds under f32 rounding too. In 3-D each x-pass value lies in the range of its row's
+//!   two middle voxels, each y-pass value in the range of its two middle x-pass values, and the
+//!   z-pass result in the range of its two middle y-pass values: **the result lies within
+//!   `[min, max]` of the 8 voxels nearest the point** (the same 8 trilinear blends), so it is never
+//!   negative for non-negative data and is exactly 0 where those 8 are 0.
+//! * **C1:** a node's slope depends only on the node and its two neighbours, so both segments
+//!   meeting at a node use the same value and slope there; the 1-D interpolant is C1 everywhere.
+//!   In 3-D the passes are smooth functions of their inputs except where the limiter switches, so
+//!   the result is C1 wherever the data is smooth enough that no limiter acts (there it is the
+//!   Catmull-Rom tricubic).
 
 use crate::value::Value;
 use glam::{DVec3, IVec3};
@@ -17,6 +45,29 @@ pub enum Interpolation {
     /// Trilinear blend of the 8 voxels around the point.
     #[default]
     Trilinear,
+    /// Monotone cubic Hermite over the 4×4×4 voxels around the point: exact on linear data,
+    /// never outside the range of the 8 nearest voxels (see the module doc).
+    MonotonicCubic,
+}
+
+impl Interpolation {
+    /// Interpolation from its scene/CLI name: `nearest`, `trilinear` or `cubic`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "nearest" => Some(Interpolation::Nearest),
+            "trilinear" => Some(Interpolation::Trilinear),
+            "cubic" => Some(Interpolation::MonotonicCubic),
+            _ => None,
+        }
+    }
+    /// The scene/CLI name (`nearest`, `trilinear`, `cubic`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Interpolation::Nearest => "nearest",
+            Interpolation::Trilinear => "trilinear",
+            Interpolation::MonotonicCubic => "cubic",
+        }
+    }
 }
 
 /// What reads outside the data window return.
@@ -53,6 +104,61 @@ pub fn blend8<T: Value>(c: &[T; 8], t: glam::Vec3) -> T {
     T::lerp(T::lerp(x00, x10, t.y), T::lerp(x01, x11, t.y), t.z)
 }
 
+/// Slope at a node from its one-sided differences `dl`, `dr` (Hyman's monotone limiter).
+#[inline(always)]
+fn node_slope(dl: f32, dr: f32) -> f32 {
+    if dl * dr > 0.0 {
+        let lim = 3.0 * dl.abs().min(dr.abs());
+        (0.5 * (dl + dr)).max(-lim).min(lim)
+    } else {
+        0.0
+    }
+}
+
+/// 1-D monotone cubic between `f[1]` (t = 0) and `f[2]` (t = 1), `f[0]` and `f[3]` the outer samples;
+/// the result lies in `[min(f1, f2), max(f1, f2)]`.
+#[inline(always)]
+pub fn monotonic_cubic_1d(f: [f32; 4], t: f32) -> f32 {
+    let (d0, d1, d2) = (f[1] - f[0], f[2] - f[1], f[3] - f[2]);
+    let m1 = node_slope(d0, d1);
+    let m2 = node_slope(d1, d2);
+    let a2 = 3.0 * d1 - 2.0 * m1 - m2;
+    let a3 = m1 + m2 - 2.0 * d1;
+    let v = f[1] + t * (m1 + t * (a2 + t * a3));
+    v.max(f[1].min(f[2])).min(f[1].max(f[2]))
+}
+
+/// `monotonic_cubic_1d` per component of a value.
+#[inline(always)]
+fn cubic4<T: Value>(a: T, b: T, c: T, d: T, t: f32) -> T {
+    if T::COMPONENTS == 1 {
+        let v = monotonic_cubic_1d([a.component(0), b.component(0), c.component(0), d.component(0)], t);
+        return T::from_components(&[v]);
+    }
+    let mut out = [0.0f32; 4];
+    for (k, o) in out.iter_mut().enumerate().take(T::COMPONENTS.min(4)) {
+        *o = monotonic_cubic_1d([a.component(k), b.component(k), c.component(k), d.component(k)], t);
+    }
+    T::from_components(&out[..T::COMPONENTS])
+}
+
+/// Monotonic cubic of the 4×4×4 values `c[x + 4y + 16z]` (voxel `(1,1,1)` of the block is the lower
+/// of the point's 8 nearest) with fractional position `t` in `[0, 1)³`: x pass, then y, then z.
+#[inline]
+pub fn blend64<T: Value>(c: &[T; 64], t: glam::Vec3) -> T {
+    let mut yz = [T::default(); 16];
+    for (r, o) in yz.iter_mut().enumerate() {
+        let n = 4 * r;
+        *o = cubic4(c[n], c[n + 1], c[n + 2], c[n + 3], t.x);
+    }
+    let mut z = [T::default(); 4];
+    for (k, o) in z.iter_mut().enumerate() {
+        let n = 4 * k;
+        *o = cubic4(yz[n], yz[n + 1], yz[n + 2], yz[n + 3], t.y);
+    }
+    cubic4(z[0], z[1], z[2], z[3], t.z)
+}
+
 /// Sample a voxel reader at `vs_p` with the given interpolation.
 #[inline]
 pub fn sample<T: Value, R: VoxelRead<T>>(r: &mut R, vs_p: DVec3, interp: Interpolation) -> T {
@@ -71,6 +177,16 @@ pub fn sample<T: Value, R: VoxelRead<T>>(r: &mut R, vs_p: DVec3, interp: Interpo
                 r.read(i + IVec3::new(1, 1, 1)),
             ];
             blend8(&c, t)
+        }
+        Interpolation::MonotonicCubic => {
+            let (i, t) = trilinear_corner(vs_p);
+            let base = i - IVec3::ONE;
+            let mut c = [T::default(); 64];
+            for (n, v) in c.iter_mut().enumerate() {
+                let o = IVec3::new((n & 3) as i32, ((n >> 2) & 3) as i32, (n >> 4) as i32);
+                *v = r.read(base + o);
+            }
+            blend64(&c, t)
         }
     }
 }

@@ -12,7 +12,7 @@
 //! outside the data window are refused (they return `false`).
 
 use crate::error::FieldError;
-use crate::field::interp::{Interpolation, Outside, VoxelRead, blend8, trilinear_corner};
+use crate::field::interp::{Interpolation, Outside, VoxelRead, blend8, blend64, trilinear_corner};
 use crate::geom::Box3i;
 use crate::mapping::Mapping;
 use crate::value::Value;
@@ -890,6 +890,7 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
     pub fn sample(&mut self, vs_p: DVec3, interp: Interpolation, outside: Outside) -> T {
         match (interp, outside) {
             (Interpolation::Trilinear, Outside::Background) => self.trilinear(vs_p),
+            (Interpolation::MonotonicCubic, Outside::Background) => self.monotonic_cubic(vs_p),
             (_, Outside::Background) => crate::field::interp::sample(self, vs_p, interp),
             (_, Outside::Clamp) => {
                 let mut c = ClampedRead { a: self };
@@ -930,6 +931,82 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
             };
         }
         crate::field::interp::sample(self, vs_p, Interpolation::Trilinear)
+    }
+
+    /// Monotonic cubic sample at `vs_p` (see `field::interp`), reading the background outside the
+    /// data window.
+    ///
+    /// The 4×4×4 support is gathered block by block: along each axis its 4 voxels fall into at most
+    /// two blocks (blocks are ≥ 8 wide), so at most 8 block lookups, and one when it lies inside a
+    /// block (125 in 512 random points with 8³ blocks, most points along a coherent ray).
+    #[inline]
+    pub fn monotonic_cubic(&mut self, vs_p: DVec3) -> T {
+        let (i, t) = trilinear_corner(vs_p);
+        let base = i - IVec3::ONE;
+        let o = base & IVec3::splat(self.mask);
+        let sy = 1usize << self.log2;
+        let sz = sy << self.log2;
+        let mut c = [T::default(); 64];
+        if o.cmple(IVec3::splat(self.mask - 3)).all() {
+            let bc = base >> self.log2;
+            if bc != self.bc {
+                self.load(bc);
+            }
+            match self.cached {
+                Cached::Const(v) => return v,
+                Cached::Dense(d) => {
+                    let n0 = self.offset(base);
+                    for z in 0..4 {
+                        for y in 0..4 {
+                            let n = n0 + z * sz + y * sy;
+                            let row = &d[n..n + 4];
+                            c[16 * z + 4 * y..16 * z + 4 * y + 4].copy_from_slice(row);
+                        }
+                    }
+                }
+            }
+        } else {
+            // Per axis: [start, end) ranges of the 4 support voxels lying in each touched block.
+            let edge = self.mask + 1;
+            let split = |a: usize| -> ([(usize, usize); 2], usize) {
+                let first = ((edge - o[a]) as usize).min(4);
+                if first == 4 { ([(0, 4), (4, 4)], 1) } else { ([(0, first), (first, 4)], 2) }
+            };
+            let (sx_r, nx) = split(0);
+            let (sy_r, ny) = split(1);
+            let (sz_r, nz) = split(2);
+            for &(z0, z1) in &sz_r[..nz] {
+                for &(y0, y1) in &sy_r[..ny] {
+                    for &(x0, x1) in &sx_r[..nx] {
+                        let start = base + IVec3::new(x0 as i32, y0 as i32, z0 as i32);
+                        let bc = start >> self.log2;
+                        if bc != self.bc {
+                            self.load(bc);
+                        }
+                        match self.cached {
+                            Cached::Const(v) => {
+                                for z in z0..z1 {
+                                    for y in y0..y1 {
+                                        c[16 * z + 4 * y + x0..16 * z + 4 * y + x1].fill(v);
+                                    }
+                                }
+                            }
+                            Cached::Dense(d) => {
+                                let n0 = self.offset(start);
+                                for z in z0..z1 {
+                                    for y in y0..y1 {
+                                        let n = n0 + (z - z0) * sz + (y - y0) * sy;
+                                        c[16 * z + 4 * y + x0..16 * z + 4 * y + x1]
+                                            .copy_from_slice(&d[n..n + (x1 - x0)]);
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        blend64(&c, t)
     }
 }
 

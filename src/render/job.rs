@@ -12,6 +12,7 @@ use super::{
     VoxelVolume, render_with_progress,
 };
 use crate::camera::{Camera, Projection};
+use crate::field::Interpolation;
 use crate::grid::GridClass;
 use crate::levelset::sdf_to_fog;
 use crate::mapping::MappingError;
@@ -120,6 +121,11 @@ pub fn parse_phase(s: &str) -> Result<PhaseFunction, String> {
     r.map_err(|e| format!("'{s}': {e}"))
 }
 
+/// Parse an interpolation name: `nearest`, `trilinear` or `cubic`.
+pub fn parse_interp(s: &str) -> Result<Interpolation, String> {
+    Interpolation::from_name(s.trim()).ok_or_else(|| format!("'{s}': expected nearest, trilinear or cubic"))
+}
+
 /// Camera section of a scene file (all optional; see `docs/SCENE.md`).
 #[derive(Clone, Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -224,6 +230,8 @@ pub struct VolumeSpec {
     /// Optical properties.
     #[serde(default)]
     pub material: MaterialSpec,
+    /// Sampling of the grid: `nearest`, `trilinear` (default) or `cubic` (monotonic).
+    pub interpolation: Option<String>,
 }
 
 /// Render settings of a scene file (all optional).
@@ -379,6 +387,9 @@ pub struct RenderArgs {
     /// Phase function: iso, hg:G, dhg:G1,G2,W or schlick:K (default iso).
     #[arg(long, value_parser = parse_phase, allow_hyphen_values = true)]
     pub phase: Option<PhaseFunction>,
+    /// Grid interpolation of every volume: nearest, trilinear (default) or cubic (monotonic).
+    #[arg(long, value_name = "nearest|trilinear|cubic", value_parser = parse_interp)]
+    pub interp: Option<Interpolation>,
     /// Distant light: direction toward it and irradiance (default 0.3,0.3,0 with 0.7,0.7,0.7).
     #[arg(long, value_name = "X,Y,Z[,R,G,B]", value_parser = parse_light, allow_hyphen_values = true)]
     pub light: Vec<(DVec3, Option<DVec3>)>,
@@ -410,6 +421,7 @@ struct Loaded {
     field: crate::field::SparseField<f32>,
     voxel_to_world: DMat4,
     material: MaterialSpec,
+    interpolation: Interpolation,
     /// World-space corners of the active voxels' box.
     ws_lo: DVec3,
     ws_hi: DVec3,
@@ -444,6 +456,10 @@ fn user_transform(v: &VolumeSpec) -> Result<DMat4, JobError> {
 fn load_volume(v: &VolumeSpec, notes: &mut Vec<String>) -> Result<Loaded, JobError> {
     let file = &v.file;
     let vol_err = |reason: String| JobError::Volume { file: file.clone(), reason };
+    let interpolation = match &v.interpolation {
+        None => Interpolation::Trilinear,
+        Some(s) => parse_interp(s).map_err(|e| vol_err(format!("interpolation {e}")))?,
+    };
     let names = v.grid.clone().map(|g| vec![g]);
     let vdb = vdb::read_file(file, names.as_deref())?;
     let grid = vdb
@@ -492,7 +508,7 @@ fn load_volume(v: &VolumeSpec, notes: &mut Vec<String>) -> Result<Loaded, JobErr
     if !(voxel_size > 0.0 && voxel_size.is_finite()) {
         return Err(vol_err("degenerate voxel-to-world transform".into()));
     }
-    Ok(Loaded { field, voxel_to_world: m, material: v.material.clone(), ws_lo, ws_hi, voxel_size })
+    Ok(Loaded { field, voxel_to_world: m, material: v.material.clone(), interpolation, ws_lo, ws_hi, voxel_size })
 }
 
 /// A camera whose rays are clipped to its `[near, far]` depths along the view axis.
@@ -561,6 +577,7 @@ impl RenderJob {
                     rotate: None,
                     scale: None,
                     material: MaterialSpec::default(),
+                    interpolation: None,
                 }],
                 ..SceneSpec::default()
             }
@@ -609,6 +626,9 @@ impl RenderJob {
             over!(m.density_mult, a.density_mult);
             if let Some(p) = a.phase {
                 m.phase = Some(phase_to_string(p));
+            }
+            if let Some(i) = a.interp {
+                v.interpolation = Some(i.name().to_string());
             }
         }
         if !a.light.is_empty() || !a.point_light.is_empty() {
@@ -687,7 +707,8 @@ impl RenderJob {
             lo = lo.min(l.ws_lo);
             hi = hi.max(l.ws_hi);
             let material = build_material(&l.material, l.voxel_size)?;
-            scene.media.push(Box::new(VoxelVolume::new(l.field, l.voxel_to_world, material)?));
+            let vol = VoxelVolume::new(l.field, l.voxel_to_world, material)?.with_interpolation(l.interpolation);
+            scene.media.push(Box::new(vol));
         }
         let settings = RenderSettings {
             width,

@@ -105,8 +105,9 @@ pub trait Medium: Send + Sync {
 ///
 /// The medium occupies the continuous voxel-space box of the grid's data window
 /// (`[min, max+1]`, voxel `i` centred at `i + 0.5`) and is zero outside. Inside, the grid is sampled
-/// trilinearly with reads clamped to the data window, so a constant grid gives a medium that is
-/// exactly constant up to the box faces. Negative values read as zero.
+/// trilinearly (or as set by `with_interpolation`) with reads clamped to the data window, so a
+/// constant grid gives a medium that is exactly constant up to the box faces. Negative values read
+/// as zero.
 pub struct VoxelVolume {
     density: SparseField<f32>,
     emission: Option<SparseField<f32>>,
@@ -117,11 +118,13 @@ pub struct VoxelVolume {
     lo: DVec3,
     hi: DVec3,
     occupancy: Option<Occupancy>,
+    interpolation: Interpolation,
 }
 
 /// Window-restricted sampler of one grid.
 struct GridRead<'a> {
     acc: SparseAccessor<'a, f32>,
+    interp: Interpolation,
     lo: DVec3,
     hi: DVec3,
     inner_lo: DVec3,
@@ -129,22 +132,30 @@ struct GridRead<'a> {
 }
 
 impl<'a> GridRead<'a> {
-    fn new(f: &'a SparseField<f32>) -> Self {
+    fn new(f: &'a SparseField<f32>, interp: Interpolation) -> Self {
         let (lo, hi) = f.data_window().cont_bounds();
         let (lo, hi) = if f.data_window().is_empty() { (DVec3::ONE, DVec3::ZERO) } else { (lo, hi) };
-        GridRead { acc: f.accessor(), lo, hi, inner_lo: lo + 0.5, inner_hi: hi - 0.5 }
+        // Inner window: the whole support (2³ trilinear, 4³ cubic) lies inside the data window.
+        // On its upper faces the outermost support voxels get weight exactly 0 (t = 0), so the
+        // unclamped read gives the clamped read's value there too.
+        let margin = match interp {
+            Interpolation::MonotonicCubic => 1.5,
+            _ => 0.5,
+        };
+        GridRead { acc: f.accessor(), interp, lo, hi, inner_lo: lo + margin, inner_hi: hi - margin }
     }
-    /// Trilinear value at voxel-space `vs`, clamped reads, zero outside the window, ≥ 0.
+    /// Interpolated value at voxel-space `vs`, clamped reads, zero outside the window, ≥ 0.
     #[inline]
     fn get(&mut self, vs: DVec3) -> f64 {
         if vs.cmplt(self.lo).any() || vs.cmpgt(self.hi).any() {
             return 0.0;
         }
-        let v = if vs.cmpge(self.inner_lo).all() && vs.cmple(self.inner_hi).all() {
-            // All eight corners lie inside the window: no clamping needed (same result, faster).
-            self.acc.trilinear(vs)
-        } else {
-            self.acc.sample(vs, Interpolation::Trilinear, Outside::Clamp)
+        let inner = vs.cmpge(self.inner_lo).all() && vs.cmple(self.inner_hi).all();
+        // Inside, the support needs no clamping (same result, faster).
+        let v = match (self.interp, inner) {
+            (Interpolation::Trilinear, true) => self.acc.trilinear(vs),
+            (Interpolation::MonotonicCubic, true) => self.acc.monotonic_cubic(vs),
+            (i, _) => self.acc.sample(vs, i, Outside::Clamp),
         };
         v.max(0.0) as f64
     }
@@ -199,6 +210,7 @@ impl VoxelVolume {
             lo: DVec3::ZERO,
             hi: DVec3::ZERO,
             occupancy: None,
+            interpolation: Interpolation::Trilinear,
         };
         v.rebuild();
         Ok(v)
@@ -223,6 +235,18 @@ impl VoxelVolume {
         self.emission = Some(grid);
         self.rebuild();
         self
+    }
+
+    /// Sample the grids with `interp` (default trilinear). Empty-space skipping stays exact for
+    /// every choice: each reads within the range of the 8 voxels nearest the point.
+    pub fn with_interpolation(mut self, interp: Interpolation) -> Self {
+        self.interpolation = interp;
+        self
+    }
+
+    /// How the grids are sampled.
+    pub fn interpolation(&self) -> Interpolation {
+        self.interpolation
     }
 
     /// The density grid.
@@ -348,8 +372,8 @@ impl Medium for VoxelVolume {
         Box::new(VoxelSampler {
             world_to_voxel: self.world_to_voxel,
             mult: self.material.density_multiplier,
-            density: GridRead::new(&self.density),
-            emission: self.emission.as_ref().map(GridRead::new),
+            density: GridRead::new(&self.density, self.interpolation),
+            emission: self.emission.as_ref().map(|e| GridRead::new(e, self.interpolation)),
         })
     }
 }

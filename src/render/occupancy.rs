@@ -4,9 +4,11 @@
 //! data window is huge, so the grid stays ≤ 2^24 cells). A cell is occupied when a block overlapping
 //! it holds a positive value. A trilinear read at `p` only uses voxels whose centres are less than one
 //! voxel from `p` on each axis, and clamping to the data window only moves reads closer, so density
-//! can be non-zero only within half a voxel of an occupied cell. Along a ray, an unoccupied cell is
-//! therefore dead except for a 0.5-voxel margin on the sides facing occupied neighbours; the live
-//! intervals are found with a 3D DDA over the cells.
+//! can be non-zero only within half a voxel of an occupied cell. The same holds for nearest and for
+//! the monotonic cubic: its 4³ support is wider, but its value lies within the range of those same
+//! 8 voxels (`field::interp`), so it is ≤ 0 (reads as 0) wherever they all are. Along a ray, an
+//! unoccupied cell is therefore dead except for a 0.5-voxel margin on the sides facing occupied
+//! neighbours; the live intervals are found with a 3D DDA over the cells.
 
 use crate::geom::Box3i;
 use glam::{DVec3, IVec3};

@@ -1,5 +1,6 @@
 //! Data-layer benchmark: nimbus `SparseField` against OpenVDB (`ValueAccessor`, `BoxSampler`) on the
-//! same grids in the same run. Prints a Markdown table for docs/BENCHMARKS.md.
+//! same grids in the same run, and nimbus's monotonic cubic against its trilinear. Prints Markdown
+//! tables for docs/BENCHMARKS.md.
 //!
 //! Run: `cargo bench --bench fields` (optionally `NIMBUS_BENCH_DIM=512`, the default).
 //! Both sides run single-threaded: nimbus in a Rust loop over an accessor, OpenVDB in a C++ loop
@@ -27,6 +28,14 @@ fn vdb_tool(args: &[&str]) {
     assert!(st.success(), "vdb_tool {args:?} failed");
 }
 
+/// Monotonic cubic against trilinear (nimbus) and OpenVDB's BoxSampler, samples/s.
+struct CubicRow {
+    what: String,
+    trilinear: f64,
+    cubic: f64,
+    openvdb_box: f64,
+}
+
 struct Row {
     what: String,
     nimbus: f64,
@@ -34,7 +43,7 @@ struct Row {
     unit: &'static str,
 }
 
-fn bench_grid(path: &Path, label: &str, rows: &mut Vec<Row>) {
+fn bench_grid(path: &Path, label: &str, rows: &mut Vec<Row>, cubic: &mut Vec<CubicRow>) {
     let file = vdb::read_file(path, None).expect("read native");
     let (grid, stats) = &file.grids[0];
     let field: &SparseField<f32> = match &grid.field {
@@ -91,6 +100,7 @@ fn bench_grid(path: &Path, label: &str, rows: &mut Vec<Row>) {
         &format!("{label}: trilinear, random points"),
         rows,
     );
+    cubic_row(field, &idx, &format!("{label}: random points"), rows, cubic);
 
     // Coherent samples along rays through the bounding box, half-voxel steps.
     let mut ray_pts = Vec::with_capacity(n);
@@ -113,6 +123,7 @@ fn bench_grid(path: &Path, label: &str, rows: &mut Vec<Row>) {
         &format!("{label}: trilinear, along rays"),
         rows,
     );
+    cubic_row(field, &ray_pts, &format!("{label}: along rays"), rows, cubic);
 
     let active = stats.active_voxels.max(1) as f64;
     rows.push(Row {
@@ -161,6 +172,39 @@ fn trilinear_rows(
     });
 }
 
+/// Time nimbus's monotonic cubic and trilinear on the same OpenVDB index points; the OpenVDB figure
+/// is the BoxSampler row just measured.
+fn cubic_row(field: &SparseField<f32>, idx: &[DVec3], what: &str, rows: &[Row], out_rows: &mut Vec<CubicRow>) {
+    let n = idx.len();
+    let mut out = vec![0f32; n];
+    let t_l = time_best(3, || {
+        let mut a = field.accessor();
+        for (o, p) in out.iter_mut().zip(idx) {
+            *o = a.trilinear(*p + DVec3::splat(0.5));
+        }
+        black_box(&out);
+    });
+    let lin = out.clone();
+    let t_c = time_best(3, || {
+        let mut a = field.accessor();
+        for (o, p) in out.iter_mut().zip(idx) {
+            *o = a.monotonic_cubic(*p + DVec3::splat(0.5));
+        }
+        black_box(&out);
+    });
+    // Sanity: same data range, and close to trilinear on these smooth grids.
+    let (lo, hi) = lin.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    assert!(out.iter().all(|&v| v >= lo && v <= hi), "{what}: cubic leaves the data range");
+    let mean_diff = lin.iter().zip(&out).map(|(a, b)| (a - b).abs() as f64).sum::<f64>() / n as f64;
+    assert!(mean_diff < 1e-2 * (hi - lo) as f64, "{what}: cubic far from trilinear ({mean_diff})");
+    out_rows.push(CubicRow {
+        what: what.to_string(),
+        trilinear: n as f64 / t_l,
+        cubic: n as f64 / t_c,
+        openvdb_box: rows.last().expect("BoxSampler row").openvdb,
+    });
+}
+
 fn main() {
     let dim: u32 = std::env::var("NIMBUS_BENCH_DIM")
         .ok()
@@ -180,8 +224,9 @@ fn main() {
         fog.to_str().unwrap(),
     ]);
     let mut rows = Vec::new();
-    bench_grid(&ls, &format!("level-set sphere d={dim}"), &mut rows);
-    bench_grid(&fog, &format!("fog sphere d={dim}"), &mut rows);
+    let mut cubic = Vec::new();
+    bench_grid(&ls, &format!("level-set sphere d={dim}"), &mut rows, &mut cubic);
+    bench_grid(&fog, &format!("fog sphere d={dim}"), &mut rows, &mut cubic);
     println!("| measurement | nimbus | OpenVDB | nimbus / OpenVDB |");
     println!("|---|---:|---:|---:|");
     for r in rows {
@@ -198,6 +243,19 @@ fn main() {
             r.what,
             f(r.nimbus),
             f(r.openvdb)
+        );
+    }
+    println!();
+    println!("| sampling (nimbus) | trilinear | monotonic cubic | cubic / trilinear | OpenVDB BoxSampler |");
+    println!("|---|---:|---:|---:|---:|");
+    for r in cubic {
+        println!(
+            "| {} | {:.1} Msamples/s | {:.1} Msamples/s | {:.2} | {:.1} Msamples/s |",
+            r.what,
+            r.trilinear / 1e6,
+            r.cubic / 1e6,
+            r.cubic / r.trilinear,
+            r.openvdb_box / 1e6
         );
     }
 }

@@ -104,15 +104,24 @@ pub fn blend8<T: Value>(c: &[T; 8], t: glam::Vec3) -> T {
     T::lerp(T::lerp(x00, x10, t.y), T::lerp(x01, x11, t.y), t.z)
 }
 
+/// `min` and `max` as plain selects (single SSE instructions; `f32::min` adds NaN handling that
+/// keeps the lane loops from vectorising). With a NaN operand they return `b`.
+#[inline(always)]
+fn fmin(a: f32, b: f32) -> f32 {
+    if a < b { a } else { b }
+}
+#[inline(always)]
+fn fmax(a: f32, b: f32) -> f32 {
+    if a > b { a } else { b }
+}
+
 /// Slope at a node from its one-sided differences `dl`, `dr` (Hyman's monotone limiter).
 #[inline(always)]
 fn node_slope(dl: f32, dr: f32) -> f32 {
-    if dl * dr > 0.0 {
-        let lim = 3.0 * dl.abs().min(dr.abs());
-        (0.5 * (dl + dr)).max(-lim).min(lim)
-    } else {
-        0.0
-    }
+    // Computed unconditionally and selected, so that lanes vectorise without branches.
+    let lim = 3.0 * fmin(dl.abs(), dr.abs());
+    let m = fmin(fmax(0.5 * (dl + dr), -lim), lim);
+    if dl * dr > 0.0 { m } else { 0.0 }
 }
 
 /// 1-D monotone cubic between `f[1]` (t = 0) and `f[2]` (t = 1), `f[0]` and `f[3]` the outer samples;
@@ -125,38 +134,51 @@ pub fn monotonic_cubic_1d(f: [f32; 4], t: f32) -> f32 {
     let a2 = 3.0 * d1 - 2.0 * m1 - m2;
     let a3 = m1 + m2 - 2.0 * d1;
     let v = f[1] + t * (m1 + t * (a2 + t * a3));
-    v.max(f[1].min(f[2])).min(f[1].max(f[2]))
+    fmin(fmax(v, fmin(f[1], f[2])), fmax(f[1], f[2]))
 }
 
-/// `monotonic_cubic_1d` per component of a value.
+/// `monotonic_cubic_1d` on `N` independent lanes (`f[k][lane]` is sample `k`); a straight loop the
+/// compiler vectorises.
 #[inline(always)]
-fn cubic4<T: Value>(a: T, b: T, c: T, d: T, t: f32) -> T {
+fn cubic_lanes<const N: usize>(f: &[[f32; N]; 4], t: f32) -> [f32; N] {
+    let mut out = [0.0f32; N];
+    for (l, o) in out.iter_mut().enumerate() {
+        *o = monotonic_cubic_1d([f[0][l], f[1][l], f[2][l], f[3][l]], t);
+    }
+    out
+}
+
+/// Monotonic cubic of one component: `c[x][y + 4z]` over the 4×4×4 support.
+#[inline(always)]
+fn blend64_f32(c: &[[f32; 16]; 4], t: glam::Vec3) -> f32 {
+    // x pass: 16 rows at once.
+    let yz = cubic_lanes(c, t.x);
+    // y pass: 4 z-levels at once (`g[y][z]`).
+    let mut g = [[0.0f32; 4]; 4];
+    for (y, gy) in g.iter_mut().enumerate() {
+        for (z, v) in gy.iter_mut().enumerate() {
+            *v = yz[y + 4 * z];
+        }
+    }
+    let z = cubic_lanes(&g, t.y);
+    monotonic_cubic_1d(z, t.z)
+}
+
+/// Monotonic cubic of the 4×4×4 support values `c[x][y + 4z]` (x-major: `c[1][5]` is the lower of
+/// the point's 8 nearest voxels) at fractional position `t` in `[0, 1]³`: x pass, then y, then z,
+/// per component.
+#[inline]
+pub fn blend64<T: Value>(c: &[[T; 16]; 4], t: glam::Vec3) -> T {
     if T::COMPONENTS == 1 {
-        let v = monotonic_cubic_1d([a.component(0), b.component(0), c.component(0), d.component(0)], t);
-        return T::from_components(&[v]);
+        let s: [[f32; 16]; 4] = std::array::from_fn(|x| std::array::from_fn(|r| c[x][r].component(0)));
+        return T::from_components(&[blend64_f32(&s, t)]);
     }
     let mut out = [0.0f32; 4];
     for (k, o) in out.iter_mut().enumerate().take(T::COMPONENTS.min(4)) {
-        *o = monotonic_cubic_1d([a.component(k), b.component(k), c.component(k), d.component(k)], t);
+        let s: [[f32; 16]; 4] = std::array::from_fn(|x| std::array::from_fn(|r| c[x][r].component(k)));
+        *o = blend64_f32(&s, t);
     }
     T::from_components(&out[..T::COMPONENTS])
-}
-
-/// Monotonic cubic of the 4×4×4 values `c[x + 4y + 16z]` (voxel `(1,1,1)` of the block is the lower
-/// of the point's 8 nearest) with fractional position `t` in `[0, 1)³`: x pass, then y, then z.
-#[inline]
-pub fn blend64<T: Value>(c: &[T; 64], t: glam::Vec3) -> T {
-    let mut yz = [T::default(); 16];
-    for (r, o) in yz.iter_mut().enumerate() {
-        let n = 4 * r;
-        *o = cubic4(c[n], c[n + 1], c[n + 2], c[n + 3], t.x);
-    }
-    let mut z = [T::default(); 4];
-    for (k, o) in z.iter_mut().enumerate() {
-        let n = 4 * k;
-        *o = cubic4(yz[n], yz[n + 1], yz[n + 2], yz[n + 3], t.y);
-    }
-    cubic4(z[0], z[1], z[2], z[3], t.z)
 }
 
 /// Sample a voxel reader at `vs_p` with the given interpolation.
@@ -181,10 +203,13 @@ pub fn sample<T: Value, R: VoxelRead<T>>(r: &mut R, vs_p: DVec3, interp: Interpo
         Interpolation::MonotonicCubic => {
             let (i, t) = trilinear_corner(vs_p);
             let base = i - IVec3::ONE;
-            let mut c = [T::default(); 64];
-            for (n, v) in c.iter_mut().enumerate() {
-                let o = IVec3::new((n & 3) as i32, ((n >> 2) & 3) as i32, (n >> 4) as i32);
-                *v = r.read(base + o);
+            let mut c = [[T::default(); 16]; 4];
+            for z in 0..4 {
+                for y in 0..4 {
+                    for (x, cx) in c.iter_mut().enumerate() {
+                        cx[y + 4 * z] = r.read(base + IVec3::new(x as i32, y as i32, z as i32));
+                    }
+                }
             }
             blend64(&c, t)
         }

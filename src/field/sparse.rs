@@ -837,6 +837,11 @@ pub struct SparseAccessor<'a, T: Value> {
     mask: i32,
     bc: IVec3,
     cached: Cached<'a, T>,
+    /// 2×2×2 blocks from `nb_origin` used by the cubic sampler (entry `dx + 2dy + 4dz`), loaded
+    /// lazily: bit `k` of `nb_loaded` says entry `k` is valid.
+    nb_origin: IVec3,
+    nb_loaded: u8,
+    nb: [Cached<'a, T>; 8],
 }
 
 impl<'a, T: Value> SparseAccessor<'a, T> {
@@ -847,6 +852,9 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
             mask: field.bsize.edge() - 1,
             bc: IVec3::splat(i32::MIN),
             cached: Cached::Const(field.background),
+            nb_origin: IVec3::splat(i32::MIN),
+            nb_loaded: 0,
+            nb: [Cached::Const(field.background); 8],
         }
     }
 
@@ -856,14 +864,30 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
     }
 
     #[inline]
-    fn load(&mut self, bc: IVec3) {
-        self.bc = bc;
-        self.cached = match self.field.lookup(bc) {
+    fn resolve(&self, bc: IVec3) -> Cached<'a, T> {
+        match self.field.lookup(bc) {
             Lookup::Background => Cached::Const(self.field.background),
             Lookup::Tile(v, _) => Cached::Const(v),
             Lookup::Block(Block::Uniform { value, .. }) => Cached::Const(*value),
             Lookup::Block(Block::Dense(d)) => Cached::Dense(&d.values),
-        };
+        }
+    }
+
+    #[inline]
+    fn load(&mut self, bc: IVec3) {
+        self.bc = bc;
+        self.cached = self.resolve(bc);
+    }
+
+    /// Block `nb_origin + d` (`d` in {0,1}³, `k = dx + 2dy + 4dz`) from the neighbourhood cache.
+    #[inline]
+    fn neighbour(&mut self, k: usize) -> Cached<'a, T> {
+        if self.nb_loaded & (1 << k) == 0 {
+            let d = IVec3::new((k & 1) as i32, ((k >> 1) & 1) as i32, (k >> 2) as i32);
+            self.nb[k] = self.resolve(self.nb_origin + d);
+            self.nb_loaded |= 1 << k;
+        }
+        self.nb[k]
     }
 
     #[inline]
@@ -937,8 +961,9 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
     /// data window.
     ///
     /// The 4×4×4 support is gathered block by block: along each axis its 4 voxels fall into at most
-    /// two blocks (blocks are ≥ 8 wide), so at most 8 block lookups, and one when it lies inside a
-    /// block (125 in 512 random points with 8³ blocks, most points along a coherent ray).
+    /// two blocks (blocks are ≥ 8 wide), so it touches at most the 2×2×2 blocks from the block of
+    /// its first voxel. The accessor keeps those 8 block lookups and reuses them while that first
+    /// block stays the same (as it does for most steps along a ray).
     #[inline]
     pub fn monotonic_cubic(&mut self, vs_p: DVec3) -> T {
         let (i, t) = trilinear_corner(vs_p);
@@ -946,21 +971,25 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
         let o = base & IVec3::splat(self.mask);
         let sy = 1usize << self.log2;
         let sz = sy << self.log2;
-        let mut c = [T::default(); 64];
+        // Support values, x-major: c[x][y + 4z].
+        let mut c = [[T::default(); 16]; 4];
+        let b0 = base >> self.log2;
+        if b0 != self.nb_origin {
+            self.nb_origin = b0;
+            self.nb_loaded = 0;
+        }
         if o.cmple(IVec3::splat(self.mask - 3)).all() {
-            let bc = base >> self.log2;
-            if bc != self.bc {
-                self.load(bc);
-            }
-            match self.cached {
+            match self.neighbour(0) {
                 Cached::Const(v) => return v,
                 Cached::Dense(d) => {
                     let n0 = self.offset(base);
                     for z in 0..4 {
                         for y in 0..4 {
                             let n = n0 + z * sz + y * sy;
-                            let row = &d[n..n + 4];
-                            c[16 * z + 4 * y..16 * z + 4 * y + 4].copy_from_slice(row);
+                            let row: &[T; 4] = d[n..n + 4].try_into().expect("4 values");
+                            for (x, cx) in c.iter_mut().enumerate() {
+                                cx[y + 4 * z] = row[x];
+                            }
                         }
                     }
                 }
@@ -975,19 +1004,17 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
             let (sx_r, nx) = split(0);
             let (sy_r, ny) = split(1);
             let (sz_r, nz) = split(2);
-            for &(z0, z1) in &sz_r[..nz] {
-                for &(y0, y1) in &sy_r[..ny] {
-                    for &(x0, x1) in &sx_r[..nx] {
+            for (bz, &(z0, z1)) in sz_r[..nz].iter().enumerate() {
+                for (by, &(y0, y1)) in sy_r[..ny].iter().enumerate() {
+                    for (bx, &(x0, x1)) in sx_r[..nx].iter().enumerate() {
                         let start = base + IVec3::new(x0 as i32, y0 as i32, z0 as i32);
-                        let bc = start >> self.log2;
-                        if bc != self.bc {
-                            self.load(bc);
-                        }
-                        match self.cached {
+                        match self.neighbour(bx + 2 * by + 4 * bz) {
                             Cached::Const(v) => {
                                 for z in z0..z1 {
                                     for y in y0..y1 {
-                                        c[16 * z + 4 * y + x0..16 * z + 4 * y + x1].fill(v);
+                                        for cx in &mut c[x0..x1] {
+                                            cx[y + 4 * z] = v;
+                                        }
                                     }
                                 }
                             }
@@ -996,8 +1023,9 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
                                 for z in z0..z1 {
                                     for y in y0..y1 {
                                         let n = n0 + (z - z0) * sz + (y - y0) * sy;
-                                        c[16 * z + 4 * y + x0..16 * z + 4 * y + x1]
-                                            .copy_from_slice(&d[n..n + (x1 - x0)]);
+                                        for (x, cx) in c[x0..x1].iter_mut().enumerate() {
+                                            cx[y + 4 * z] = d[n + x];
+                                        }
                                     }
                                 }
                             }

@@ -196,8 +196,9 @@ fn rough_volume(interp: Interpolation) -> VoxelVolume {
     for c in [IVec3::splat(4), IVec3::new(26, 20, 30)] {
         f.par_fill(Box3i::new(c - IVec3::splat(5), c + IVec3::splat(5)), |p| {
             let d = (p - c).as_dvec3().length();
-            let h = (p.x * 73856093 ^ p.y * 19349663 ^ p.z * 83492791) as u32 % 100;
-            Some(if d > 5.0 { 0.0 } else if h < 20 { 0.0 } else { (h as f32) * 0.03 })
+            let u = p.as_uvec3();
+            let h = (u.x.wrapping_mul(73856093) ^ u.y.wrapping_mul(19349663) ^ u.z.wrapping_mul(83492791)) % 100;
+            Some(if d > 5.0 || h < 20 { 0.0 } else { (h as f32) * 0.03 })
         });
     }
     f.set(IVec3::new(23, 7, 15), 9.0);

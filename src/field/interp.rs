@@ -26,7 +26,8 @@
 //!   so it holds under f32 rounding too. In 3-D each x-pass value lies in the range of its row's
 //!   two middle voxels, each y-pass value in the range of its two middle x-pass values, and the
 //!   z-pass result in the range of its two middle y-pass values: **the result lies within
-//!   `[min, max]` of the 8 voxels nearest the point** (the same 8 trilinear blends), so it is never
+//!   `[min, max]` of the 8 voxels nearest the point** (the same 8 trilinear blends, as read through
+//!   the `Outside` policy), so it is never
 //!   negative for non-negative data and is exactly 0 where those 8 are 0.
 //! * **C1:** a node's slope depends only on the node and its two neighbours, so both segments
 //!   meeting at a node use the same value and slope there; the 1-D interpolant is C1 everywhere.

@@ -12,7 +12,7 @@
 //! outside the data window are refused (they return `false`).
 
 use crate::error::FieldError;
-use crate::field::interp::{Interpolation, Outside, VoxelRead, blend8, trilinear_corner};
+use crate::field::interp::{Interpolation, Outside, VoxelRead, blend8, blend64, trilinear_corner};
 use crate::geom::Box3i;
 use crate::mapping::Mapping;
 use crate::value::Value;
@@ -837,6 +837,11 @@ pub struct SparseAccessor<'a, T: Value> {
     mask: i32,
     bc: IVec3,
     cached: Cached<'a, T>,
+    /// 2×2×2 blocks from `nb_origin` used by the cubic sampler (entry `dx + 2dy + 4dz`), loaded
+    /// lazily: bit `k` of `nb_loaded` says entry `k` is valid.
+    nb_origin: IVec3,
+    nb_loaded: u8,
+    nb: [Cached<'a, T>; 8],
 }
 
 impl<'a, T: Value> SparseAccessor<'a, T> {
@@ -847,6 +852,9 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
             mask: field.bsize.edge() - 1,
             bc: IVec3::splat(i32::MIN),
             cached: Cached::Const(field.background),
+            nb_origin: IVec3::splat(i32::MIN),
+            nb_loaded: 0,
+            nb: [Cached::Const(field.background); 8],
         }
     }
 
@@ -856,14 +864,30 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
     }
 
     #[inline]
-    fn load(&mut self, bc: IVec3) {
-        self.bc = bc;
-        self.cached = match self.field.lookup(bc) {
+    fn resolve(&self, bc: IVec3) -> Cached<'a, T> {
+        match self.field.lookup(bc) {
             Lookup::Background => Cached::Const(self.field.background),
             Lookup::Tile(v, _) => Cached::Const(v),
             Lookup::Block(Block::Uniform { value, .. }) => Cached::Const(*value),
             Lookup::Block(Block::Dense(d)) => Cached::Dense(&d.values),
-        };
+        }
+    }
+
+    #[inline]
+    fn load(&mut self, bc: IVec3) {
+        self.bc = bc;
+        self.cached = self.resolve(bc);
+    }
+
+    /// Block `nb_origin + d` (`d` in {0,1}³, `k = dx + 2dy + 4dz`) from the neighbourhood cache.
+    #[inline]
+    fn neighbour(&mut self, k: usize) -> Cached<'a, T> {
+        if self.nb_loaded & (1 << k) == 0 {
+            let d = IVec3::new((k & 1) as i32, ((k >> 1) & 1) as i32, (k >> 2) as i32);
+            self.nb[k] = self.resolve(self.nb_origin + d);
+            self.nb_loaded |= 1 << k;
+        }
+        self.nb[k]
     }
 
     #[inline]
@@ -890,6 +914,7 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
     pub fn sample(&mut self, vs_p: DVec3, interp: Interpolation, outside: Outside) -> T {
         match (interp, outside) {
             (Interpolation::Trilinear, Outside::Background) => self.trilinear(vs_p),
+            (Interpolation::MonotonicCubic, Outside::Background) => self.monotonic_cubic(vs_p),
             (_, Outside::Background) => crate::field::interp::sample(self, vs_p, interp),
             (_, Outside::Clamp) => {
                 let mut c = ClampedRead { a: self };
@@ -930,6 +955,86 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
             };
         }
         crate::field::interp::sample(self, vs_p, Interpolation::Trilinear)
+    }
+
+    /// Monotonic cubic sample at `vs_p` (see `field::interp`), reading the background outside the
+    /// data window.
+    ///
+    /// The 4×4×4 support is gathered block by block: along each axis its 4 voxels fall into at most
+    /// two blocks (blocks are ≥ 8 wide), so it touches at most the 2×2×2 blocks from the block of
+    /// its first voxel. The accessor keeps those 8 block lookups and reuses them while that first
+    /// block stays the same (as it does for most steps along a ray).
+    #[inline]
+    pub fn monotonic_cubic(&mut self, vs_p: DVec3) -> T {
+        let (i, t) = trilinear_corner(vs_p);
+        let base = i - IVec3::ONE;
+        let o = base & IVec3::splat(self.mask);
+        let sy = 1usize << self.log2;
+        let sz = sy << self.log2;
+        // Support values, x-major: c[x][y + 4z].
+        let mut c = [[T::default(); 16]; 4];
+        let b0 = base >> self.log2;
+        if b0 != self.nb_origin {
+            self.nb_origin = b0;
+            self.nb_loaded = 0;
+        }
+        if o.cmple(IVec3::splat(self.mask - 3)).all() {
+            match self.neighbour(0) {
+                Cached::Const(v) => return v,
+                Cached::Dense(d) => {
+                    let n0 = self.offset(base);
+                    for z in 0..4 {
+                        for y in 0..4 {
+                            let n = n0 + z * sz + y * sy;
+                            let row: &[T; 4] = d[n..n + 4].try_into().expect("4 values");
+                            for (x, cx) in c.iter_mut().enumerate() {
+                                cx[y + 4 * z] = row[x];
+                            }
+                        }
+                    }
+                }
+            }
+        } else {
+            // Per axis: [start, end) ranges of the 4 support voxels lying in each touched block.
+            let edge = self.mask + 1;
+            let split = |a: usize| -> ([(usize, usize); 2], usize) {
+                let first = ((edge - o[a]) as usize).min(4);
+                if first == 4 { ([(0, 4), (4, 4)], 1) } else { ([(0, first), (first, 4)], 2) }
+            };
+            let (sx_r, nx) = split(0);
+            let (sy_r, ny) = split(1);
+            let (sz_r, nz) = split(2);
+            for (bz, &(z0, z1)) in sz_r[..nz].iter().enumerate() {
+                for (by, &(y0, y1)) in sy_r[..ny].iter().enumerate() {
+                    for (bx, &(x0, x1)) in sx_r[..nx].iter().enumerate() {
+                        let start = base + IVec3::new(x0 as i32, y0 as i32, z0 as i32);
+                        match self.neighbour(bx + 2 * by + 4 * bz) {
+                            Cached::Const(v) => {
+                                for z in z0..z1 {
+                                    for y in y0..y1 {
+                                        for cx in &mut c[x0..x1] {
+                                            cx[y + 4 * z] = v;
+                                        }
+                                    }
+                                }
+                            }
+                            Cached::Dense(d) => {
+                                let n0 = self.offset(start);
+                                for z in z0..z1 {
+                                    for y in y0..y1 {
+                                        let n = n0 + (z - z0) * sz + (y - y0) * sy;
+                                        for (x, cx) in c[x0..x1].iter_mut().enumerate() {
+                                            cx[y + 4 * z] = d[n + x];
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        blend64(&c, t)
     }
 }
 

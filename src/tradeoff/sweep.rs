@@ -60,8 +60,10 @@ fn with(base: &SceneSpec, knob: &'static str, value: String, f: impl FnOnce(&mut
 /// The sweep: the baseline first, then each knob's values, skipping a value that leaves the scene
 /// unchanged (the baseline's own).
 ///
-/// Knobs: primary step and shadow step (voxels of the finest volume), pixel samples (N×N) and the
-/// early-termination cutoff.
+/// Knobs: primary step and shadow step (voxels of the finest volume), interpolation of every
+/// volume (nearest, trilinear, monotonic cubic), pixel samples (N×N) and the early-termination
+/// cutoff. Interpolation is a model choice rather than a convergence knob: its rows measure the
+/// distance from the reference's interpolation (the scene's own).
 pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
     let mut out = vec![with(base, "baseline", "scene settings".into(), |_| {})];
     let mut push = |s: Setting| {
@@ -79,6 +81,17 @@ pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
     for &v in shadow {
         push(with(base, "shadow_step", format!("{} vox", fmt_num(v)), |s| {
             (s.render.shadow_step, s.render.shadow_step_voxels) = (None, Some(v));
+        }));
+    }
+    for name in ["nearest", "trilinear", "cubic"] {
+        // Unset means trilinear: that row would repeat the baseline.
+        if base.volumes.iter().all(|v| v.interpolation.as_deref().unwrap_or("trilinear") == name) {
+            continue;
+        }
+        push(with(base, "interpolation", name.to_string(), |s| {
+            for v in &mut s.volumes {
+                v.interpolation = Some(name.to_string());
+            }
         }));
     }
     let samples: &[u32] = if quick { &[1, 3] } else { &[1, 2, 3, 4] };

@@ -41,6 +41,7 @@
 
 use super::error::{RenderError, invalid};
 use super::light::Light;
+use super::lighting::{CacheReader, LightCache, LightingStrategy, LightingStats};
 use super::medium::{Medium, MediumSampler};
 use super::rays::Ray;
 use super::rng;
@@ -53,6 +54,8 @@ pub struct Scene {
     pub media: Vec<Box<dyn Medium>>,
     /// Light sources.
     pub lights: Vec<Light>,
+    /// Lighting strategy of each light, parallel to `lights`; missing entries are brute force.
+    pub lighting: Vec<LightingStrategy>,
 }
 
 impl Scene {
@@ -69,6 +72,14 @@ impl Scene {
     pub fn with_light(mut self, l: Light) -> Self {
         self.lights.push(l);
         self
+    }
+    /// Set the lighting strategy of light `light` (index into `lights`; earlier lights without one
+    /// stay brute force).
+    pub fn set_lighting(&mut self, light: usize, strategy: LightingStrategy) {
+        if self.lighting.len() <= light {
+            self.lighting.resize(light + 1, LightingStrategy::BruteForce);
+        }
+        self.lighting[light] = strategy;
     }
 }
 
@@ -240,6 +251,7 @@ const TAG_SHADOW_ROULETTE: u64 = 0x5252_0002;
 pub struct Integrator<'s> {
     scene: &'s Scene,
     settings: RenderSettings,
+    lighting: Vec<Option<LightCache>>,
 }
 
 impl<'s> Integrator<'s> {
@@ -252,7 +264,28 @@ impl<'s> Integrator<'s> {
         for m in &scene.media {
             m.material().validate()?;
         }
-        Ok(Integrator { scene, settings: settings.clone() })
+        if scene.lighting.len() > scene.lights.len() {
+            return Err(invalid(
+                "lighting",
+                format!("{} strategies for {} lights", scene.lighting.len(), scene.lights.len()),
+            ));
+        }
+        for s in &scene.lighting {
+            s.validate()?;
+        }
+        Ok(Integrator { scene, settings: settings.clone(), lighting: Vec::new() })
+    }
+    /// The scene.
+    pub fn scene(&self) -> &'s Scene {
+        self.scene
+    }
+    /// Build the precomputed lighting of every light whose strategy is not brute force (tracers
+    /// handed out afterwards use it); returns what each cost.
+    pub fn precompute_lighting(&mut self) -> Result<Vec<LightingStats>, RenderError> {
+        self.lighting.clear();
+        let (caches, stats) = super::lighting::build_all(self)?;
+        self.lighting = caches;
+        Ok(stats)
     }
     /// The settings in use.
     pub fn settings(&self) -> &RenderSettings {
@@ -271,6 +304,9 @@ impl<'s> Integrator<'s> {
             s_ends: Vec::new(),
             s_live: Vec::new(),
             scat: Vec::new(),
+            light_reads: (0..self.scene.lights.len())
+                .map(|i| CacheReader::new(self.lighting.get(i).and_then(|c| c.as_ref())))
+                .collect(),
         }
     }
 }
@@ -287,6 +323,7 @@ pub struct Tracer<'a> {
     s_ends: Vec<f64>,
     s_live: Vec<(f64, f64)>,
     scat: Vec<(DVec3, usize)>,
+    light_reads: Vec<CacheReader<'a>>,
 }
 
 /// Bounds, breakpoints and live intervals of a ray against every medium.
@@ -372,7 +409,10 @@ impl Tracer<'_> {
                 for (li, light) in self.scene.lights.iter().enumerate() {
                     let Some(ls) = light.sample(p) else { continue };
                     let key = [seed, pc.cell as u64, pc.sub, li as u64];
-                    let (tl, n) = self.shadow(p, ls.to_light, ls.distance, key);
+                    let (tl, n) = match self.light_reads[li].transmittance(p, &scat) {
+                        Some(t) => (t, 0),
+                        None => self.shadow(p, ls.to_light, ls.distance, key),
+                    };
                     shadow_pieces += n;
                     if tl == DVec3::ZERO {
                         continue;
@@ -429,7 +469,7 @@ impl Tracer<'_> {
     }
 
     /// Transmittance (RGB) from `p` toward a light `dist` away along unit `dir`, and pieces visited.
-    fn shadow(&mut self, p: DVec3, dir: DVec3, dist: f64, key: [u64; 4]) -> (DVec3, u64) {
+    pub(crate) fn shadow(&mut self, p: DVec3, dir: DVec3, dist: f64, key: [u64; 4]) -> (DVec3, u64) {
         let st = self.settings;
         let ray = Ray { origin: p, dir, t_min: 0.0, t_max: dist };
         let mut clips = std::mem::take(&mut self.s_clips);

@@ -98,6 +98,16 @@ pub trait Medium: Send + Sync {
     fn density(&self, ws_p: DVec3) -> f64 {
         self.sampler().sample(ws_p).density
     }
+    /// World-space axis-aligned box outside which the medium is empty (`None`: unbounded or
+    /// unknown). Deep shadow maps frame it.
+    fn world_bounds(&self) -> Option<(DVec3, DVec3)> {
+        None
+    }
+    /// The density grid and its voxel-to-world matrix, for media backed by one (voxelized lighting
+    /// aligns its buffers with it). Default: none.
+    fn voxel_grid(&self) -> Option<(&SparseField<f32>, DMat4)> {
+        None
+    }
 }
 
 /// A sparse density grid placed in the world by an affine voxel-to-world matrix (e.g. the one a
@@ -342,6 +352,28 @@ impl Medium for VoxelVolume {
                 occ.live_intervals(o, d, t0, t1, out);
             }
         }
+    }
+
+    fn world_bounds(&self) -> Option<(DVec3, DVec3)> {
+        if self.lo.cmpgt(self.hi).any() {
+            return Some((DVec3::ONE, DVec3::ZERO));
+        }
+        let (mut lo, mut hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+        for i in 0..8 {
+            let c = DVec3::new(
+                if i & 1 == 0 { self.lo.x } else { self.hi.x },
+                if i & 2 == 0 { self.lo.y } else { self.hi.y },
+                if i & 4 == 0 { self.lo.z } else { self.hi.z },
+            );
+            let w = self.voxel_to_world.transform_point3(c);
+            lo = lo.min(w);
+            hi = hi.max(w);
+        }
+        Some((lo, hi))
+    }
+
+    fn voxel_grid(&self) -> Option<(&SparseField<f32>, DMat4)> {
+        Some((&self.density, self.voxel_to_world))
     }
 
     fn sampler(&self) -> Box<dyn MediumSampler + '_> {

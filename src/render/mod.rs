@@ -10,6 +10,8 @@
 //!   `SparseField<f32>` and gives empty-space skipping from its block structure.
 //! * [`Light`]: distant, point and spot lights; [`PhaseFunction`]: isotropic, Henyey–Greenstein,
 //!   double HG, Schlick.
+//! * [`LightingStrategy`]: per light, brute-force shadow rays, voxelized lighting or a deep shadow
+//!   map ([`lighting`]).
 //! * [`Integrator`]/[`Tracer`] integrate single rays; [`render`] renders an [`Image`] through any
 //!   [`RayGenerator`] (a camera) in parallel tiles.
 //!
@@ -24,6 +26,7 @@ mod image;
 pub mod integrate;
 pub mod job;
 mod light;
+pub mod lighting;
 mod medium;
 mod occupancy;
 mod phase;
@@ -38,4 +41,5 @@ pub use light::{Light, LightSample};
 pub use medium::{Material, Medium, MediumSample, MediumSampler, VoxelVolume};
 pub use phase::PhaseFunction;
 pub use rays::{FnRays, OrthographicRays, PerspectiveRays, Ray, RayGenerator};
-pub use renderer::{render, render_with_progress, tile_count};
+pub use lighting::{LightingStats, LightingStrategy, RenderStats};
+pub use renderer::{render, render_with_progress, render_with_stats, tile_count};

@@ -6,6 +6,7 @@
 use super::error::RenderError;
 use super::image::Image;
 use super::integrate::{Integrator, Scene, RenderSettings};
+use super::lighting::RenderStats;
 use super::rays::RayGenerator;
 use super::rng;
 use rayon::prelude::*;
@@ -33,7 +34,19 @@ pub fn render_with_progress(
     settings: &RenderSettings,
     on_tile: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<Image, RenderError> {
-    let integ = Integrator::new(scene, settings)?;
+    render_with_stats(scene, rays, settings, on_tile).map(|(img, _)| img)
+}
+
+/// [`render_with_progress`], also returning what the precomputed lighting (built first, inside this
+/// call, for every light whose strategy is not brute force) cost.
+pub fn render_with_stats(
+    scene: &Scene,
+    rays: &dyn RayGenerator,
+    settings: &RenderSettings,
+    on_tile: &(dyn Fn(u64, u64) + Sync),
+) -> Result<(Image, RenderStats), RenderError> {
+    let mut integ = Integrator::new(scene, settings)?;
+    let lighting = integ.precompute_lighting()?;
     let (w, h, ts) = (settings.width, settings.height, settings.tile_size);
     let (tx, ty) = (w.div_ceil(ts), h.div_ceil(ts));
     let n = settings.samples_per_axis;
@@ -80,5 +93,5 @@ pub fn render_with_progress(
             img.pixels[(y * w + x) as usize] = p;
         }
     }
-    Ok(img)
+    Ok((img, RenderStats { lighting }))
 }

@@ -210,6 +210,15 @@ fn run(cli: Cli) -> Result<i32> {
                 report.shadow_step,
                 files.join(" and ")
             );
+            for l in &report.lighting {
+                eprintln!(
+                    "lighting: light {} {}: {:.2} MiB, built in {:.3} s",
+                    l.light + 1,
+                    l.strategy,
+                    l.bytes as f64 / (1024.0 * 1024.0),
+                    l.build_seconds
+                );
+            }
         }
         Command::Mesh2ls {
             input,

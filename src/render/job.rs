@@ -7,9 +7,10 @@
 //! output file. The scene-file format is described in `docs/SCENE.md`, the options in
 //! `docs/RENDER.md`.
 
+use super::lighting::MAX_DSM_RESOLUTION;
 use super::{
-    Light, Material, PhaseFunction, Ray, RayGenerator, RenderError, RenderSettings, Scene,
-    VoxelVolume, render_with_progress,
+    Light, LightingStats, LightingStrategy, Material, PhaseFunction, Ray, RayGenerator, RenderError,
+    RenderSettings, Scene, VoxelVolume, render_with_stats,
 };
 use crate::camera::{Camera, Projection};
 use crate::grid::GridClass;
@@ -158,6 +159,12 @@ pub enum LightSpec {
         direction: DVec3,
         /// Irradiance RGB (default 1,1,1).
         color: Option<DVec3>,
+        /// Lighting strategy of this light: `brute`, `voxel` or `dsm` (default: `[render] lighting`).
+        lighting: Option<String>,
+        /// Voxel-lighting scale or deep-shadow-map resolution of this light.
+        lighting_res: Option<f64>,
+        /// Deep-shadow-map compression tolerance of this light.
+        dsm_tolerance: Option<f64>,
     },
     /// Point light: `position`, `color` = radiant intensity.
     Point {
@@ -165,6 +172,12 @@ pub enum LightSpec {
         position: DVec3,
         /// Intensity RGB (default 1,1,1).
         color: Option<DVec3>,
+        /// Lighting strategy of this light: `brute`, `voxel` or `dsm` (default: `[render] lighting`).
+        lighting: Option<String>,
+        /// Voxel-lighting scale or deep-shadow-map resolution of this light.
+        lighting_res: Option<f64>,
+        /// Deep-shadow-map compression tolerance of this light.
+        dsm_tolerance: Option<f64>,
     },
     /// Spot light shining along `axis` with a cone half-angle and soft edge in degrees.
     Spot {
@@ -178,7 +191,34 @@ pub enum LightSpec {
         cone_angle: f64,
         /// Soft edge width, degrees (default 0).
         soft_edge: Option<f64>,
+        /// Lighting strategy of this light: `brute`, `voxel` or `dsm` (default: `[render] lighting`).
+        lighting: Option<String>,
+        /// Voxel-lighting scale or deep-shadow-map resolution of this light.
+        lighting_res: Option<f64>,
+        /// Deep-shadow-map compression tolerance of this light.
+        dsm_tolerance: Option<f64>,
     },
+}
+
+impl LightSpec {
+    /// The light's own `lighting`, `lighting_res` and `dsm_tolerance` keys.
+    pub fn lighting_keys_mut(&mut self) -> (&mut Option<String>, &mut Option<f64>, &mut Option<f64>) {
+        match self {
+            LightSpec::Distant { lighting, lighting_res, dsm_tolerance, .. }
+            | LightSpec::Point { lighting, lighting_res, dsm_tolerance, .. }
+            | LightSpec::Spot { lighting, lighting_res, dsm_tolerance, .. } => (lighting, lighting_res, dsm_tolerance),
+        }
+    }
+    /// The light's own `lighting`, `lighting_res` and `dsm_tolerance` keys.
+    pub fn lighting_keys(&self) -> (Option<&str>, Option<f64>, Option<f64>) {
+        match self {
+            LightSpec::Distant { lighting, lighting_res, dsm_tolerance, .. }
+            | LightSpec::Point { lighting, lighting_res, dsm_tolerance, .. }
+            | LightSpec::Spot { lighting, lighting_res, dsm_tolerance, .. } => {
+                (lighting.as_deref(), *lighting_res, *dsm_tolerance)
+            }
+        }
+    }
 }
 
 /// Material of a volume (all optional; coefficients per world unit at density 1).
@@ -248,6 +288,13 @@ pub struct RenderSpec {
     pub cutoff: Option<f64>,
     /// Russian-roulette survival probability once below the cutoff (default: none).
     pub roulette: Option<f64>,
+    /// Lighting strategy of every light without its own: `brute` (default), `voxel` or `dsm`.
+    pub lighting: Option<String>,
+    /// Voxel-lighting scale (buffer voxel / density voxel, default 1) or deep-shadow-map
+    /// resolution in pixels (default 512).
+    pub lighting_res: Option<f64>,
+    /// Deep-shadow-map compression tolerance, absolute transmittance (default 0.002).
+    pub dsm_tolerance: Option<f64>,
 }
 
 /// A whole scene file.
@@ -403,6 +450,15 @@ pub struct RenderArgs {
     /// Write 16-bit half-float EXR channels instead of 32-bit floats.
     #[arg(long)]
     pub half: bool,
+    /// Lighting strategy of every light: brute (shadow rays), voxel (voxelized) or dsm (deep shadow maps).
+    #[arg(long, value_name = "brute|voxel|dsm", value_parser = ["brute", "voxel", "dsm"])]
+    pub lighting: Option<String>,
+    /// Voxel-lighting scale (buffer voxel in density voxels, default 1) or DSM resolution (default 512).
+    #[arg(long, value_name = "F", allow_hyphen_values = true)]
+    pub lighting_res: Option<f64>,
+    /// Deep-shadow-map compression tolerance, absolute transmittance (default 0.002).
+    #[arg(long, value_name = "F", allow_hyphen_values = true)]
+    pub dsm_tolerance: Option<f64>,
 }
 
 /// One loaded volume with its world placement, before the material is attached.
@@ -540,6 +596,8 @@ pub struct JobReport {
     pub step: f64,
     /// World shadow-ray step used.
     pub shadow_step: f64,
+    /// What each precomputed light (voxelized or deep shadow map) cost.
+    pub lighting: Vec<LightingStats>,
 }
 
 impl RenderJob {
@@ -615,9 +673,38 @@ impl RenderJob {
             spec.lights = a
                 .light
                 .iter()
-                .map(|&(d, c)| LightSpec::Distant { direction: d, color: c })
-                .chain(a.point_light.iter().map(|&(p, c)| LightSpec::Point { position: p, color: c }))
+                .map(|&(d, c)| LightSpec::Distant {
+                    direction: d,
+                    color: c,
+                    lighting: None,
+                    lighting_res: None,
+                    dsm_tolerance: None,
+                })
+                .chain(a.point_light.iter().map(|&(p, c)| LightSpec::Point {
+                    position: p,
+                    color: c,
+                    lighting: None,
+                    lighting_res: None,
+                    dsm_tolerance: None,
+                }))
                 .collect();
+        }
+        // Lighting options override [render] and every light's own keys.
+        let r = &mut spec.render;
+        over!(r.lighting, a.lighting);
+        over!(r.lighting_res, a.lighting_res);
+        over!(r.dsm_tolerance, a.dsm_tolerance);
+        for l in &mut spec.lights {
+            let (kind, res, tol) = l.lighting_keys_mut();
+            if a.lighting.is_some() {
+                *kind = None;
+            }
+            if a.lighting_res.is_some() {
+                *res = None;
+            }
+            if a.dsm_tolerance.is_some() {
+                *tol = None;
+            }
         }
         if a.threads == Some(0) {
             return Err(invalid("--threads must be at least 1"));
@@ -631,8 +718,8 @@ impl RenderJob {
     pub fn run(&self) -> Result<JobReport, JobError> {
         let (scene, rays, settings, notes) = self.prepare()?;
         let pb = crate::progress::bar(super::tile_count(&settings), "render");
-        let go = || render_with_progress(&scene, &rays, &settings, &|_, _| pb.inc(1));
-        let img = match self.threads {
+        let go = || render_with_stats(&scene, &rays, &settings, &|_, _| pb.inc(1));
+        let (img, stats) = match self.threads {
             None => go(),
             Some(n) => rayon::ThreadPoolBuilder::new()
                 .num_threads(n)
@@ -652,7 +739,14 @@ impl RenderJob {
             img.write_png(p)?;
             written.push(p.clone());
         }
-        Ok(JobReport { notes, written, size: (img.width, img.height), step: settings.step, shadow_step: settings.shadow_step })
+        Ok(JobReport {
+            notes,
+            written,
+            size: (img.width, img.height),
+            step: settings.step,
+            shadow_step: settings.shadow_step,
+            lighting: stats.lighting,
+        })
     }
 
     /// Everything before rendering: scene, clipped camera rays, settings and notes. All checks
@@ -668,6 +762,7 @@ impl RenderJob {
             return Err(invalid("the scene has no volume ([[volume]] with a file)"));
         }
         let lights = build_lights(&spec.lights)?;
+        let lighting = lighting_strategies(r, &spec.lights)?;
         let mut notes = Vec::new();
         let mut loaded = Vec::new();
         for v in &spec.volumes {
@@ -682,6 +777,7 @@ impl RenderJob {
         let shadow_step = pick_step("shadow step", r.shadow_step, r.shadow_step_voxels, 3.0, voxel)?;
         let mut scene = Scene::new();
         scene.lights = lights;
+        scene.lighting = lighting;
         let (mut lo, mut hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
         for l in loaded {
             lo = lo.min(l.ws_lo);
@@ -744,6 +840,57 @@ fn build_material(m: &MaterialSpec, voxel_size: f64) -> Result<Material, JobErro
     Ok(mat)
 }
 
+/// Lighting strategy named `kind` (`brute`, `voxel`, `dsm`) with its resolution (`voxel`: scale,
+/// default 1; `dsm`: pixels, default 512) and `dsm` tolerance (default 0.002).
+pub fn parse_lighting(kind: &str, res: Option<f64>, tolerance: Option<f64>) -> Result<LightingStrategy, String> {
+    let s = match kind {
+        "brute" => LightingStrategy::BruteForce,
+        "voxel" => {
+            let scale = res.unwrap_or(1.0);
+            if !(scale > 0.0 && scale.is_finite()) {
+                return Err(format!("lighting_res {scale}: the voxel-lighting scale must be positive and finite"));
+            }
+            LightingStrategy::Voxelized { scale }
+        }
+        "dsm" => {
+            let r = res.unwrap_or(512.0);
+            if !(r >= 1.0 && r <= MAX_DSM_RESOLUTION as f64 && r.fract() == 0.0) {
+                return Err(format!(
+                    "lighting_res {r}: the deep-shadow-map resolution must be a whole number of pixels in [1, {MAX_DSM_RESOLUTION}]"
+                ));
+            }
+            let tolerance = tolerance.unwrap_or(0.002);
+            if !(0.0..1.0).contains(&tolerance) {
+                return Err(format!("dsm_tolerance {tolerance} is not in [0, 1)"));
+            }
+            LightingStrategy::DeepShadowMap { resolution: r as u32, tolerance }
+        }
+        _ => return Err(format!("lighting '{kind}': expected brute, voxel or dsm")),
+    };
+    Ok(s)
+}
+
+/// Strategy of each light: its own keys, else `[render]`'s (`lighting_res` only carries over to a
+/// light using the same strategy as `[render]`).
+fn lighting_strategies(r: &RenderSpec, lights: &[LightSpec]) -> Result<Vec<LightingStrategy>, JobError> {
+    let default_kind = r.lighting.as_deref().unwrap_or("brute");
+    let render_level = parse_lighting(default_kind, r.lighting_res, r.dsm_tolerance)
+        .map_err(|e| invalid(format!("[render] {e}")))?;
+    if lights.is_empty() {
+        return Ok(vec![render_level]);
+    }
+    lights
+        .iter()
+        .enumerate()
+        .map(|(i, l)| {
+            let (kind, res, tol) = l.lighting_keys();
+            let k = kind.unwrap_or(default_kind);
+            let res = res.or(if k == default_kind { r.lighting_res } else { None });
+            parse_lighting(k, res, tol.or(r.dsm_tolerance)).map_err(|e| invalid(format!("light {}: {e}", i + 1)))
+        })
+        .collect()
+}
+
 /// Lights of the spec (the vdb_render default distant light when there are none).
 fn build_lights(specs: &[LightSpec]) -> Result<Vec<Light>, JobError> {
     if specs.is_empty() {
@@ -755,9 +902,9 @@ fn build_lights(specs: &[LightSpec]) -> Result<Vec<Light>, JobError> {
         .map(|(i, s)| {
             let one = DVec3::ONE;
             match *s {
-                LightSpec::Distant { direction, color } => Light::distant(direction, color.unwrap_or(one)),
-                LightSpec::Point { position, color } => Light::point(position, color.unwrap_or(one)),
-                LightSpec::Spot { position, axis, color, cone_angle, soft_edge } => Light::spot(
+                LightSpec::Distant { direction, color, .. } => Light::distant(direction, color.unwrap_or(one)),
+                LightSpec::Point { position, color, .. } => Light::point(position, color.unwrap_or(one)),
+                LightSpec::Spot { position, axis, color, cone_angle, soft_edge, .. } => Light::spot(
                     position,
                     axis,
                     color.unwrap_or(one),

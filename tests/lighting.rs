@@ -9,6 +9,7 @@ use nimbus::field::SparseField;
 use nimbus::geom::{Box3i, disc_to_cont3};
 use nimbus::render::lighting::{DeepShadowMap, VoxelLighting, dsm};
 use nimbus::render::*;
+use nimbus::render::job;
 use rng::Lcg;
 use std::sync::OnceLock;
 
@@ -357,4 +358,90 @@ fn bad_strategies_are_rejected() {
     let mut scene = test_scene();
     scene.lighting = vec![LightingStrategy::BruteForce; 3];
     assert!(render(&scene, &camera(), &st).is_err());
+}
+
+/// A scene file around the bundled bunny fog with two lights, written into `dir`.
+fn bunny_scene(dir: &std::path::Path, render: &str, light1: &str) -> std::path::PathBuf {
+    let vdb = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/bunny_fog.vdb");
+    let text = format!(
+        "[[light]]\ntype = \"distant\"\ndirection = [0.3, 0.6, 0.5]\n{light1}\n\
+         [[light]]\ntype = \"point\"\nposition = [0.0, 12.0, 8.0]\ncolor = [200.0, 200.0, 200.0]\n\
+         [[volume]]\nfile = {vdb:?}\n\
+         [render]\nres = [40, 20]\n{render}\n"
+    );
+    let p = dir.join("scene.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn job_strategies(args: &job::RenderArgs) -> Result<Vec<LightingStrategy>, String> {
+    let j = job::RenderJob::from_args(args).map_err(|e| e.to_string())?;
+    j.prepare().map(|(scene, ..)| scene.lighting).map_err(|e| e.to_string())
+}
+
+#[test]
+fn scene_and_cli_lighting_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = |p: std::path::PathBuf| job::RenderArgs { input: p, output: dir.path().join("o.exr"), ..Default::default() };
+    // [render] sets the default; a light's own keys win; lighting_res carries over only to lights
+    // using the [render] strategy.
+    let p = bunny_scene(dir.path(), "lighting = \"dsm\"\nlighting_res = 64\ndsm_tolerance = 0.01", "lighting = \"voxel\"");
+    assert_eq!(
+        job_strategies(&args(p.clone())).unwrap(),
+        vec![
+            LightingStrategy::Voxelized { scale: 1.0 },
+            LightingStrategy::DeepShadowMap { resolution: 64, tolerance: 0.01 }
+        ]
+    );
+    let p2 = bunny_scene(dir.path(), "", "lighting = \"voxel\"\nlighting_res = 2.5");
+    assert_eq!(
+        job_strategies(&args(p2.clone())).unwrap(),
+        vec![LightingStrategy::Voxelized { scale: 2.5 }, LightingStrategy::BruteForce]
+    );
+    // The command line overrides [render] and every light's keys.
+    let mut a = args(p2);
+    a.lighting = Some("dsm".into());
+    a.dsm_tolerance = Some(0.05);
+    assert_eq!(job_strategies(&a).unwrap(), vec![LightingStrategy::DeepShadowMap { resolution: 512, tolerance: 0.05 }; 2]);
+    a.lighting_res = Some(100.0);
+    assert_eq!(job_strategies(&a).unwrap(), vec![LightingStrategy::DeepShadowMap { resolution: 100, tolerance: 0.05 }; 2]);
+    // Bad values name where they come from.
+    for (render, light1, needle) in [
+        ("lighting = \"fast\"", "", "[render] lighting 'fast': expected brute, voxel or dsm"),
+        ("", "lighting = \"dsm\"\nlighting_res = 12.5", "light 1: lighting_res 12.5"),
+        ("lighting = \"voxel\"\nlighting_res = -1", "", "[render] lighting_res -1"),
+        ("lighting = \"dsm\"\ndsm_tolerance = 2", "", "dsm_tolerance 2 is not in [0, 1)"),
+    ] {
+        let e = job_strategies(&args(bunny_scene(dir.path(), render, light1))).unwrap_err();
+        assert!(e.contains(needle), "{e} lacks {needle:?}");
+    }
+}
+
+#[test]
+fn cli_reports_precomputed_lights() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = bunny_scene(dir.path(), "", "lighting = \"voxel\"\nlighting_res = 4");
+    let out = dir.path().join("b.exr");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_nimbus"))
+        .args(["render", p.to_str().unwrap(), "-o", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{e}");
+    assert!(e.contains("lighting: light 1 voxel scale 4:") && e.contains("MiB, built in"), "{e}");
+    assert!(!e.contains("lighting: light 2"), "{e}");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_nimbus"))
+        .args(["render", p.to_str().unwrap(), "-o", out.to_str().unwrap(), "--lighting", "dsm", "--lighting-res", "32"])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{e}");
+    assert!(e.contains("lighting: light 1 dsm 32² tol 0.002 ortho:"), "{e}");
+    assert!(e.contains("lighting: light 2 dsm 32² tol 0.002 persp:"), "{e}");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_nimbus"))
+        .args(["render", p.to_str().unwrap(), "-o", out.to_str().unwrap(), "--lighting", "dsm", "--lighting-res", "0"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("deep-shadow-map resolution"));
 }

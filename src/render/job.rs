@@ -689,15 +689,18 @@ impl RenderJob {
                 }))
                 .collect();
         }
-        // Lighting options override [render] and every light's own keys.
+        // Lighting options override [render] and every light's own keys (`--lighting` drops all of
+        // a light's lighting keys: its resolution and tolerance belonged to its own strategy).
         let r = &mut spec.render;
-        over!(r.lighting, a.lighting);
+        if a.lighting.is_some() {
+            (r.lighting, r.lighting_res, r.dsm_tolerance) = (a.lighting.clone(), None, None);
+        }
         over!(r.lighting_res, a.lighting_res);
         over!(r.dsm_tolerance, a.dsm_tolerance);
         for l in &mut spec.lights {
             let (kind, res, tol) = l.lighting_keys_mut();
             if a.lighting.is_some() {
-                *kind = None;
+                (*kind, *res, *tol) = (None, None, None);
             }
             if a.lighting_res.is_some() {
                 *res = None;

@@ -21,7 +21,9 @@
 //! 5.8e-3 → 6.2e-6); a C∞ procedural medium 2.01–2.14; a voxel grid, whose trilinear interpolant
 //! has slope kinks at voxel-centre planes, fluctuates per halving (0.6–3.5) but its least-squares
 //! order over six halvings is 1.80–2.05. Shadow rays toward each light use the same
-//! scheme with their own step and jitter, accumulating only transmittance.
+//! scheme with their own step and jitter, accumulating only transmittance, unless the light's
+//! [`LightingStrategy`] looks the transmittance up in a precomputed structure instead
+//! (`crate::render::lighting`).
 //!
 //! Because piece boundaries depend only on the lattice and the media bounds, skipping pieces whose
 //! midpoint lies where every medium is provably empty (see `Medium::occupied_intervals`) leaves

@@ -9,7 +9,6 @@
 //! `NIMBUS_BENCH_REPS=N` (default 3) and `NIMBUS_BENCH_SHADOW_VOXELS=N` (shadow step in voxels,
 //! default the scene's 1) change the run.
 
-#[allow(dead_code)]
 mod common;
 
 use nimbus::render::job::{RenderJob, SceneSpec};

@@ -61,6 +61,9 @@ enum Projection {
     Persp { pos: DVec3, faces: Vec<Face>, cube: bool },
 }
 
+/// One built row of a map: per-pixel vertex counts, then the row's depths and RGB values.
+type RowOut = (Vec<u32>, Vec<f32>, Vec<[f32; 3]>);
+
 /// A deep shadow map of one light.
 pub struct DeepShadowMap {
     res: u32,
@@ -370,7 +373,7 @@ impl DeepShadowMap {
         let pb = crate::progress::bar(rows as u64, "shadow map");
         let compress_tol = 0.75 * tolerance;
         let map_ref = &map;
-        let per_row: Vec<(Vec<u32>, Vec<f32>, Vec<[f32; 3]>)> = (0..rows)
+        let per_row: Vec<RowOut> = (0..rows)
             .into_par_iter()
             .map_init(
                 || (Marcher::new(scene, settings, tolerance), Vec::new()),

@@ -15,7 +15,8 @@
 //! is the transmittance field convolved with the trilinear (tent) kernel of the buffer voxel size,
 //! so shadow edges blur over about one buffer voxel and the error is O(h²) where the transmittance
 //! is smooth (h = buffer voxel edge); the shadow-step error of each voxel's march comes on top. Media
-//! without a voxel grid have no buffer: points lit through them fall back to a brute-force march.
+//! without a voxel grid have no buffer (nor do holdouts and non-scattering media, which are never
+//! shaded): points lit through them fall back to a brute-force march.
 
 use super::toward_light;
 use crate::field::{Block, DenseBlock, SparseAccessor, SparseField};
@@ -102,7 +103,9 @@ impl VoxelLighting {
         let mut total: u64 = 0;
         let mut plans = Vec::new();
         for m in &scene.media {
-            let Some((grid, v2w)) = m.voxel_grid() else {
+            // Only scattering media are ever shaded: holdouts and pure emitters get no buffer.
+            let mat = m.material();
+            let Some((grid, v2w)) = m.voxel_grid().filter(|_| !mat.holdout && mat.scattering != DVec3::ZERO) else {
                 plans.push(None);
                 continue;
             };

@@ -42,6 +42,7 @@ impl ReferenceSettings {
         r.samples = Some(self.samples);
         r.cutoff = Some(self.cutoff);
         r.roulette = None;
+        set_lighting(&mut s, "brute", None, None);
         s
     }
 }
@@ -49,6 +50,15 @@ impl ReferenceSettings {
 /// Format a number compactly for labels (`0.25`, `2`, `1e-3`).
 pub fn fmt_num(x: f64) -> String {
     if x != 0.0 && (x.abs() < 1e-2 || x.abs() >= 1e5) { format!("{x:e}") } else { format!("{x}") }
+}
+
+/// Give every light the lighting strategy `kind` with `res` and `tol` (the lights' own keys cleared).
+fn set_lighting(s: &mut SceneSpec, kind: &str, res: Option<f64>, tol: Option<f64>) {
+    (s.render.lighting, s.render.lighting_res, s.render.dsm_tolerance) = (Some(kind.to_string()), res, tol);
+    for l in &mut s.lights {
+        let (k, r, t) = l.lighting_keys_mut();
+        (*k, *r, *t) = (None, None, None);
+    }
 }
 
 fn with(base: &SceneSpec, knob: &'static str, value: String, f: impl FnOnce(&mut SceneSpec)) -> Setting {
@@ -60,7 +70,8 @@ fn with(base: &SceneSpec, knob: &'static str, value: String, f: impl FnOnce(&mut
 /// The sweep: the baseline first, then each knob's values, skipping a value that leaves the scene
 /// unchanged (the baseline's own).
 ///
-/// Knobs: primary step and shadow step (voxels of the finest volume), interpolation of every
+/// Knobs: primary step and shadow step (voxels of the finest volume), lighting strategy with its
+/// resolution (voxelized lighting scale; deep-shadow-map size and tolerance), interpolation of every
 /// volume (nearest, trilinear, monotonic cubic), pixel samples (N×N) and the early-termination
 /// cutoff. Interpolation is a model choice rather than a convergence knob: its rows measure the
 /// distance from the reference's interpolation (the scene's own).
@@ -82,6 +93,37 @@ pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
         push(with(base, "shadow_step", format!("{} vox", fmt_num(v)), |s| {
             (s.render.shadow_step, s.render.shadow_step_voxels) = (None, Some(v));
         }));
+    }
+    let lighting: &[(&str, f64, Option<f64>)] = if quick {
+        &[("brute", 0.0, None), ("voxel", 2.0, None), ("voxel", 1.0, None), ("dsm", 256.0, Some(0.002)), ("dsm", 512.0, Some(0.002))]
+    } else {
+        &[
+            ("brute", 0.0, None),
+            ("voxel", 4.0, None),
+            ("voxel", 2.0, None),
+            ("voxel", 1.0, None),
+            ("voxel", 0.5, None),
+            ("dsm", 128.0, Some(0.002)),
+            ("dsm", 256.0, Some(0.002)),
+            ("dsm", 512.0, Some(0.002)),
+            ("dsm", 1024.0, Some(0.002)),
+            ("dsm", 512.0, Some(0.02)),
+            ("dsm", 512.0, Some(0.005)),
+        ]
+    };
+    for &(kind, res, tol) in lighting {
+        let (value, res) = match kind {
+            "brute" => ("brute".to_string(), None),
+            "voxel" => (format!("voxel {}", fmt_num(res)), Some(res)),
+            _ => (format!("dsm {res} tol {}", fmt_num(tol.unwrap_or(0.0))), Some(res)),
+        };
+        // Brute force only when the scene itself uses something else.
+        let base_is_brute = base.render.lighting.as_deref().unwrap_or("brute") == "brute"
+            && base.lights.iter().all(|l| l.lighting_keys().0.is_none_or(|k| k == "brute"));
+        if kind == "brute" && base_is_brute {
+            continue;
+        }
+        push(with(base, "lighting", value, |s| set_lighting(s, kind, res, tol)));
     }
     for name in ["nearest", "trilinear", "cubic"] {
         // Unset means trilinear: that row would repeat the baseline.

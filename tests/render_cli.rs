@@ -73,14 +73,14 @@ fn fog_sphere_renders_to_exr_and_png() {
 }
 
 #[test]
-fn level_set_is_rendered_as_fog_with_a_note() {
+fn level_set_is_rendered_as_a_surface_with_a_note() {
     let dir = tempfile::tempdir().unwrap();
     let ls = sphere_file(dir.path(), "ls.vdb");
     let exr = dir.path().join("ls.exr");
     let o = nimbus(&["render", s(&ls), "-o", s(&exr), "--res", "32x32"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("level set"), "{}", stderr(&o));
-    assert!(pixel(&read_exr(&exr), 16, 16)[3] > 0.5);
+    assert_eq!(pixel(&read_exr(&exr), 16, 16)[3], 1.0, "surfaces are opaque");
 }
 
 #[test]

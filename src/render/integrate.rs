@@ -44,6 +44,7 @@ use super::light::Light;
 use super::medium::{Medium, MediumSampler};
 use super::rays::Ray;
 use super::rng;
+use super::surface::{LevelSetSurface, SurfaceHit, SurfaceSampler, SurfaceShader};
 use glam::DVec3;
 
 /// A set of media and lights, all in world space.
@@ -53,6 +54,8 @@ pub struct Scene {
     pub media: Vec<Box<dyn Medium>>,
     /// Light sources.
     pub lights: Vec<Light>,
+    /// Opaque level-set surfaces (see [`crate::render::surface`]).
+    pub surfaces: Vec<LevelSetSurface>,
 }
 
 impl Scene {
@@ -68,6 +71,11 @@ impl Scene {
     /// Add a light (builder style).
     pub fn with_light(mut self, l: Light) -> Self {
         self.lights.push(l);
+        self
+    }
+    /// Add an opaque surface (builder style).
+    pub fn with_surface(mut self, s: LevelSetSurface) -> Self {
+        self.surfaces.push(s);
         self
     }
 }
@@ -235,6 +243,7 @@ fn merge(v: &mut Vec<(f64, f64)>) {
 const TAG_SHADOW_JITTER: u64 = 0x5348_4144;
 const TAG_ROULETTE: u64 = 0x5252_0001;
 const TAG_SHADOW_ROULETTE: u64 = 0x5252_0002;
+const TAG_SURFACE_SHADOW: u64 = 0x5355_5246;
 
 /// Checked scene plus settings; hands out per-thread tracers.
 pub struct Integrator<'s> {
@@ -264,6 +273,7 @@ impl<'s> Integrator<'s> {
             scene: self.scene,
             settings: &self.settings,
             samplers: self.scene.media.iter().map(|m| m.sampler()).collect(),
+            surfaces: self.scene.surfaces.iter().map(|s| s.sampler()).collect(),
             clips: Vec::new(),
             ends: Vec::new(),
             live: Vec::new(),
@@ -280,6 +290,7 @@ pub struct Tracer<'a> {
     scene: &'a Scene,
     settings: &'a RenderSettings,
     samplers: Vec<Box<dyn MediumSampler + 'a>>,
+    surfaces: Vec<SurfaceSampler<'a>>,
     clips: Vec<Option<(f64, f64)>>,
     ends: Vec<f64>,
     live: Vec<(f64, f64)>,
@@ -323,6 +334,16 @@ impl Tracer<'_> {
     /// roulette decisions.
     pub fn trace(&mut self, ray: &Ray, jitter: f64, seed: u64) -> RaySample {
         let st = self.settings;
+        // Opaque surfaces end the ray at the nearest hit; the volumes in front are integrated.
+        let hit = self.nearest_surface(ray);
+        let clipped;
+        let ray = match &hit {
+            Some((_, h)) => {
+                clipped = Ray { t_max: h.t, ..*ray };
+                &clipped
+            }
+            None => ray,
+        };
         let mut clips = std::mem::take(&mut self.clips);
         let mut ends = std::mem::take(&mut self.ends);
         let mut live = std::mem::take(&mut self.live);
@@ -418,6 +439,14 @@ impl Tracer<'_> {
         self.ends = ends;
         self.live = live;
         self.scat = scat;
+        if let Some((i, h)) = hit
+            && t != DVec3::ZERO
+        {
+            let (c, n) = self.shade_surface(i, &h, ray.dir, seed);
+            shadow_pieces += n;
+            l += t * c;
+            a += t; // the surface is opaque: the remaining transmittance becomes opacity
+        }
         let l = l.max(DVec3::ZERO);
         RaySample {
             radiance: l,
@@ -428,10 +457,58 @@ impl Tracer<'_> {
         }
     }
 
+    /// Nearest surface hit along `ray` (index of the surface and the hit), if any.
+    fn nearest_surface(&mut self, ray: &Ray) -> Option<(usize, SurfaceHit)> {
+        if self.surfaces.is_empty() {
+            return None;
+        }
+        let mut best: Option<(usize, f64)> = None;
+        let mut r = *ray;
+        for (i, s) in self.surfaces.iter_mut().enumerate() {
+            if let Some(t) = s.intersect_t(&r) {
+                best = Some((i, t));
+                r.t_max = t;
+            }
+        }
+        let (i, t) = best?;
+        let ws_p = ray.at(t);
+        let ws_n = self.surfaces[i].normal(ws_p);
+        Some((i, SurfaceHit { t, ws_p, ws_n }))
+    }
+
+    /// Colour of hit `h` on surface `i` seen along `dir`, and the shadow pieces its lighting cost.
+    fn shade_surface(&mut self, i: usize, h: &SurfaceHit, dir: DVec3, seed: u64) -> (DVec3, u64) {
+        let surf = &self.scene.surfaces[i];
+        let SurfaceShader::Diffuse { color } = *surf.shader() else {
+            return (surf.shade_unlit(h, dir), 0);
+        };
+        // Leave the surface by a tenth of a voxel on the lit side so it does not shadow itself.
+        let lift = 0.1 * surf.min_voxel_length();
+        let mut e = DVec3::ZERO;
+        let mut n = 0u64;
+        for li in 0..self.scene.lights.len() {
+            let Some(ls) = self.scene.lights[li].sample(h.ws_p) else { continue };
+            let cos = h.ws_n.dot(ls.to_light);
+            if !(cos > 0.0) {
+                continue;
+            }
+            let p = h.ws_p + h.ws_n * lift;
+            let key = [seed, TAG_SURFACE_SHADOW, i as u64, li as u64];
+            let (tl, k) = self.shadow(p, ls.to_light, ls.distance, key);
+            n += k;
+            e += ls.irradiance * cos * tl;
+        }
+        (color * e, n)
+    }
+
     /// Transmittance (RGB) from `p` toward a light `dist` away along unit `dir`, and pieces visited.
+    /// Zero when a surface lies in between.
     fn shadow(&mut self, p: DVec3, dir: DVec3, dist: f64, key: [u64; 4]) -> (DVec3, u64) {
         let st = self.settings;
         let ray = Ray { origin: p, dir, t_min: 0.0, t_max: dist };
+        if self.surfaces.iter_mut().any(|s| s.intersect_t(&ray).is_some()) {
+            return (DVec3::ZERO, 0);
+        }
         let mut clips = std::mem::take(&mut self.s_clips);
         let mut ends = std::mem::take(&mut self.s_ends);
         let mut live = std::mem::take(&mut self.s_live);

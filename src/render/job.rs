@@ -1,15 +1,16 @@
 //! `nimbus render`: a render job built from command-line options and/or a TOML scene file.
 //!
-//! A [`RenderJob`] loads its volumes (OpenVDB float grids; level sets become fog through
-//! [`crate::levelset::sdf_to_fog`]), places the camera (by default framing the active voxels'
+//! A [`RenderJob`] loads its volumes (OpenVDB float grids; level sets become opaque
+//! [`LevelSetSurface`]s, or fog through [`crate::levelset::sdf_to_fog`] with `render_as = "fog"` /
+//! `--as-fog`), places the camera (by default framing the active voxels'
 //! world bounding box), renders with a progress bar over tiles and writes the EXR (and optional PNG
 //! preview) atomically. Every check happens before anything is written, so a failed job leaves no
 //! output file. The scene-file format is described in `docs/SCENE.md`, the options in
 //! `docs/RENDER.md`.
 
 use super::{
-    Light, Material, PhaseFunction, Ray, RayGenerator, RenderError, RenderSettings, Scene,
-    VoxelVolume, render_with_progress,
+    LevelSetSurface, Light, Material, PhaseFunction, Ray, RayGenerator, RenderError, RenderSettings,
+    Scene, SurfaceShader, VoxelVolume, render_with_progress,
 };
 use crate::camera::{Camera, Projection};
 use crate::grid::GridClass;
@@ -207,8 +208,13 @@ pub enum ScaleSpec {
     Axes(DVec3),
 }
 
+/// Check a surface shader name (`diffuse`, `headlight`, `matte`, `normal`, `position`).
+pub fn parse_shader(s: &str) -> Result<String, String> {
+    SurfaceShader::from_name(s, DVec3::ONE).map(|_| s.to_string())
+}
+
 /// A volume of a scene file.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VolumeSpec {
     /// `.vdb` file (relative paths are relative to the scene file).
@@ -221,9 +227,17 @@ pub struct VolumeSpec {
     pub rotate: Option<DVec3>,
     /// Scale applied after the grid's mapping (about the world origin).
     pub scale: Option<ScaleSpec>,
-    /// Optical properties.
+    /// Optical properties (volumes rendered as fog).
     #[serde(default)]
     pub material: MaterialSpec,
+    /// `surface` (the default for level sets) or `fog` (level sets through sdf_to_fog).
+    pub render_as: Option<String>,
+    /// Surface shader: `diffuse` (default), `headlight`, `matte`, `normal` or `position`.
+    pub shader: Option<String>,
+    /// Isovalue of the surface, in the grid's value units (world units of the stored distances).
+    pub isovalue: Option<f64>,
+    /// Surface colour, linear RGB (default 1,1,1).
+    pub color: Option<DVec3>,
 }
 
 /// Render settings of a scene file (all optional).
@@ -304,8 +318,7 @@ impl SceneSpec {
 #[derive(Clone, Debug, Default, clap::Args)]
 pub struct RenderArgs {
     /// A .vdb file (renders its first float grid, or --grid) or a scene .toml (docs/SCENE.md).
-    /// Level-set grids are rendered as fog volumes (sdf_to_fog: 0 outside, ramping to 1 over the
-    /// interior band).
+    /// Level-set grids are rendered as opaque surfaces (or as fog with --as-fog).
     pub input: PathBuf,
     /// Output EXR (linear, premultiplied RGBA; written atomically).
     #[arg(short, long, value_name = "OUT.exr")]
@@ -403,10 +416,26 @@ pub struct RenderArgs {
     /// Write 16-bit half-float EXR channels instead of 32-bit floats.
     #[arg(long)]
     pub half: bool,
+    /// Render level sets as fog volumes (sdf_to_fog: 0 outside, ramping to 1 over the interior
+    /// band) instead of surfaces.
+    #[arg(long)]
+    pub as_fog: bool,
+    /// Level-set surface shader: diffuse (Lambert under the lights, default), headlight
+    /// (vdb_render's diffuse), matte, normal or position.
+    #[arg(long, value_name = "NAME", value_parser = parse_shader)]
+    pub shader: Option<String>,
+    /// Level-set isovalue, in the grid's value units (default 0).
+    #[arg(long, value_name = "F", allow_hyphen_values = true)]
+    pub isovalue: Option<f64>,
+    /// Level-set surface colour (default 1,1,1).
+    #[arg(long, value_name = "R,G,B", value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub color: Option<DVec3>,
 }
 
 /// One loaded volume with its world placement, before the material is attached.
 struct Loaded {
+    /// `Some(native voxel size)`: a level set rendered as a surface (its values count that as a voxel).
+    surface: Option<f64>,
     field: crate::field::SparseField<f32>,
     voxel_to_world: DMat4,
     material: MaterialSpec,
@@ -440,7 +469,8 @@ fn user_transform(v: &VolumeSpec) -> Result<DMat4, JobError> {
         * DMat4::from_scale(s))
 }
 
-/// Load one volume: read the grid, convert a level set to fog, check it has active voxels.
+/// Load one volume: read the grid, decide surface or fog (converting a level set to fog if asked),
+/// check it has active voxels.
 fn load_volume(v: &VolumeSpec, notes: &mut Vec<String>) -> Result<Loaded, JobError> {
     let file = &v.file;
     let vol_err = |reason: String| JobError::Volume { file: file.clone(), reason };
@@ -460,16 +490,42 @@ fn load_volume(v: &VolumeSpec, notes: &mut Vec<String>) -> Result<Loaded, JobErr
         .voxel_to_world_matrix()
         .ok_or_else(|| vol_err(format!("grid '{}' has a non-linear (frustum) transform", grid.name)))?;
     let field = grid.as_float().cloned().expect("checked float");
-    let field = if grid.class == GridClass::LevelSet {
+    let is_ls = grid.class == GridClass::LevelSet;
+    let as_surface = match v.render_as.as_deref() {
+        None => is_ls,
+        Some("fog") => false,
+        Some("surface") if is_ls => true,
+        Some("surface") => {
+            return Err(vol_err(format!("grid '{}' is not a level set: it can only render as fog", grid.name)));
+        }
+        Some(r) => return Err(vol_err(format!("render_as '{r}': expected surface or fog"))),
+    };
+    let (field, surface) = if as_surface {
+        notes.push(format!(
+            "grid '{}' of {} is a level set: rendering its surface with the {} shader \
+             (--as-fog or render_as = \"fog\" renders it as fog)",
+            grid.name,
+            file.display(),
+            v.shader.as_deref().unwrap_or("diffuse")
+        ));
+        (field, Some(voxel_size_of(&m)))
+    } else if is_ls {
         notes.push(format!(
             "grid '{}' of {} is a level set: rendering it as a fog volume (sdf_to_fog)",
             grid.name,
             file.display()
         ));
-        sdf_to_fog(&field, None)
+        (sdf_to_fog(&field, None), None)
     } else {
-        field
+        (field, None)
     };
+    if surface.is_none() && (v.shader.is_some() || v.isovalue.is_some() || v.color.is_some()) {
+        notes.push(format!(
+            "grid '{}' of {} renders as fog: shader, isovalue and color are ignored",
+            grid.name,
+            file.display()
+        ));
+    }
     let bbox = field.active_bbox();
     if bbox.is_empty() {
         return Err(vol_err(format!("grid '{}' has no active voxels: nothing to render", grid.name)));
@@ -492,7 +548,7 @@ fn load_volume(v: &VolumeSpec, notes: &mut Vec<String>) -> Result<Loaded, JobErr
     if !(voxel_size > 0.0 && voxel_size.is_finite()) {
         return Err(vol_err("degenerate voxel-to-world transform".into()));
     }
-    Ok(Loaded { field, voxel_to_world: m, material: v.material.clone(), ws_lo, ws_hi, voxel_size })
+    Ok(Loaded { surface, field, voxel_to_world: m, material: v.material.clone(), ws_lo, ws_hi, voxel_size })
 }
 
 /// A camera whose rays are clipped to its `[near, far]` depths along the view axis.
@@ -554,14 +610,7 @@ impl RenderJob {
             SceneSpec::load(&a.input)?
         } else {
             SceneSpec {
-                volumes: vec![VolumeSpec {
-                    file: a.input.clone(),
-                    grid: a.grid.clone(),
-                    translate: None,
-                    rotate: None,
-                    scale: None,
-                    material: MaterialSpec::default(),
-                }],
+                volumes: vec![VolumeSpec { file: a.input.clone(), grid: a.grid.clone(), ..VolumeSpec::default() }],
                 ..SceneSpec::default()
             }
         };
@@ -610,6 +659,12 @@ impl RenderJob {
             if let Some(p) = a.phase {
                 m.phase = Some(phase_to_string(p));
             }
+            if a.as_fog {
+                v.render_as = Some("fog".into());
+            }
+            over!(v.shader, a.shader);
+            over!(v.isovalue, a.isovalue);
+            over!(v.color, a.color);
         }
         if !a.light.is_empty() || !a.point_light.is_empty() {
             spec.lights = a
@@ -677,15 +732,22 @@ impl RenderJob {
                 eprintln!("nimbus: note: {n}");
             }
         }
-        let voxel = loaded.iter().map(|l| l.voxel_size).fold(f64::INFINITY, f64::min);
+        // Steps follow the finest fog volume (any volume when all are surfaces).
+        let fog_voxel = loaded.iter().filter(|l| l.surface.is_none()).map(|l| l.voxel_size).fold(f64::INFINITY, f64::min);
+        let any_voxel = loaded.iter().map(|l| l.voxel_size).fold(f64::INFINITY, f64::min);
+        let voxel = if fog_voxel.is_finite() { fog_voxel } else { any_voxel };
         let step = pick_step("step", r.step, r.step_voxels, 1.0, voxel)?;
         let shadow_step = pick_step("shadow step", r.shadow_step, r.shadow_step_voxels, 3.0, voxel)?;
         let mut scene = Scene::new();
         scene.lights = lights;
         let (mut lo, mut hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
-        for l in loaded {
+        for (l, v) in loaded.into_iter().zip(&spec.volumes) {
             lo = lo.min(l.ws_lo);
             hi = hi.max(l.ws_hi);
+            if let Some(native_voxel) = l.surface {
+                scene.surfaces.push(build_surface(v, l.field, l.voxel_to_world, native_voxel)?);
+                continue;
+            }
             let material = build_material(&l.material, l.voxel_size)?;
             scene.media.push(Box::new(VoxelVolume::new(l.field, l.voxel_to_world, material)?));
         }
@@ -725,6 +787,23 @@ fn pick_step(name: &str, world: Option<f64>, voxels: Option<f64>, default_voxels
         return Err(invalid(format!("{name} {s} must be positive and finite")));
     }
     Ok(s)
+}
+
+/// The surface of level set `field` with the volume's shader, colour and isovalue.
+fn build_surface(
+    v: &VolumeSpec,
+    field: crate::field::SparseField<f32>,
+    voxel_to_world: DMat4,
+    native_voxel: f64,
+) -> Result<LevelSetSurface, JobError> {
+    let name = v.file.display();
+    let color = v.color.unwrap_or(DVec3::ONE);
+    let shader = SurfaceShader::from_name(v.shader.as_deref().unwrap_or("diffuse"), color)
+        .map_err(|e| invalid(format!("volume {name}: shader {e}")))?;
+    let surface = LevelSetSurface::new(field, voxel_to_world, v.isovalue.unwrap_or(0.0), shader)
+        .and_then(|s| s.with_value_voxel(native_voxel))
+        .map_err(|e| invalid(format!("volume {name}: {e}")))?;
+    Ok(surface)
 }
 
 fn build_material(m: &MaterialSpec, voxel_size: f64) -> Result<Material, JobError> {

@@ -10,6 +10,9 @@
 //!   `SparseField<f32>` and gives empty-space skipping from its block structure.
 //! * [`Light`]: distant, point and spot lights; [`PhaseFunction`]: isotropic, Henyey–Greenstein,
 //!   double HG, Schlick.
+//! * [`LevelSetSurface`]: a level set rendered as an opaque surface (sphere tracing, shaders
+//!   matching `vdb_render`'s plus Lambert under the scene's lights); volumes in front of it are
+//!   integrated up to the hit, see [`surface`].
 //! * [`Integrator`]/[`Tracer`] integrate single rays; [`render`] renders an [`Image`] through any
 //!   [`RayGenerator`] (a camera) in parallel tiles.
 //!
@@ -30,6 +33,7 @@ mod phase;
 mod rays;
 mod renderer;
 mod rng;
+pub mod surface;
 
 pub use error::RenderError;
 pub use image::Image;
@@ -37,5 +41,6 @@ pub use integrate::{Integrator, RaySample, RenderSettings, Scene, Tracer, segmen
 pub use light::{Light, LightSample};
 pub use medium::{Material, Medium, MediumSample, MediumSampler, VoxelVolume};
 pub use phase::PhaseFunction;
+pub use surface::{LevelSetSurface, SurfaceHit, SurfaceSampler, SurfaceShader};
 pub use rays::{FnRays, OrthographicRays, PerspectiveRays, Ray, RayGenerator};
 pub use renderer::{render, render_with_progress, tile_count};

@@ -6,7 +6,12 @@
 //! affine voxel-to-world matrix, and an isovalue. φ is sampled trilinearly (voxel `i` centred at
 //! `i + 0.5`, reads outside the data window give the background). A ray is
 //! 1. clipped to the continuous bounds of the active voxels (the surface cannot lie outside them);
-//! 2. sphere-traced with `f = φ − iso`: from `t` the next sample is at `t + Δ`,
+//! 2. marched: inside a *dead* block — one that, like its 26 neighbours, holds no per-voxel data and
+//!    no uniform value inside the band, so φ is the constant background or interior value on all of
+//!    it and the trilinear reads there (within half a voxel) see nothing else — the ray jumps to the
+//!    block's exit (and on through further dead blocks). The sign of `f` is checked after the jump, so a crossing inside a skipped block
+//!    (only possible in a malformed level set whose interior touches its exterior without a band) is
+//!    still found, at block resolution. Elsewhere it is sphere-traced with `f = φ − iso`: from `t` the next sample is at `t + Δ`,
 //!    `Δ = 0.9 · |f| / value_voxel · σ_min`, where `value_voxel` is the length φ counts as one voxel
 //!    and `σ_min` the smallest singular value of the linear part of voxel-to-world (the shortest
 //!    world length of a unit voxel-space step), so the step is safe for rotated, scaled and sheared
@@ -32,7 +37,8 @@ use super::error::{RenderError, invalid};
 use super::medium::slab;
 use super::rays::Ray;
 use crate::field::{SparseAccessor, SparseField};
-use glam::{DMat3, DMat4, DVec3, DVec4};
+use crate::geom::Box3i;
+use glam::{DMat3, DMat4, DVec3, DVec4, IVec3};
 
 /// How a surface hit is coloured (RGB, linear; `color` multiplies every shader's result).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -122,6 +128,8 @@ pub struct LevelSetSurface {
     /// World box of the active voxel centres (position shader).
     ws_lo: DVec3,
     ws_hi: DVec3,
+    /// Blocks near which φ may not be a saturated constant (empty-space skipping).
+    live: BlockMask,
 }
 
 /// Smallest singular value of `m` (power iteration on `(m⁻¹)ᵀm⁻¹`).
@@ -141,6 +149,94 @@ fn smallest_singular_value(m: DMat3) -> f64 {
     }
     // The Rayleigh quotient under-estimates λ_max; the margin keeps σ_min a lower bound.
     1.0 / (lambda * 1.000_001).sqrt()
+}
+
+/// Bit mask over blocks: a block is live when it or one of its 26 neighbours holds per-voxel values
+/// or a uniform value strictly inside the band (blocks outside the mask are dead).
+#[derive(Clone, Debug)]
+struct BlockMask {
+    log2: i32,
+    bmin: IVec3,
+    dims: IVec3,
+    bits: Vec<u64>,
+}
+
+impl BlockMask {
+    fn of_band(field: &SparseField<f32>) -> Self {
+        use crate::field::Block;
+        let log2 = field.block_size().log2() as i32;
+        let dw = field.data_window();
+        let (bmin, bmax) = ((dw.min >> log2) - IVec3::ONE, (dw.max >> log2) + IVec3::ONE);
+        let dims = bmax - bmin + IVec3::ONE;
+        let n = dims.x as usize * dims.y as usize * dims.z as usize;
+        let mut m = BlockMask { log2, bmin, dims, bits: vec![0; n.div_ceil(64)] };
+        let bg = field.background().abs();
+        let unsaturated = |v: f32| !(v.abs() >= bg);
+        let mut mark = |bc: IVec3| {
+            for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        if let Some(i) = m.index(bc + IVec3::new(dx, dy, dz)) {
+                            m.bits[i >> 6] |= 1 << (i & 63);
+                        }
+                    }
+                }
+            }
+        };
+        for (bc, b) in field.blocks() {
+            let live = match b {
+                Block::Uniform { value, .. } => unsaturated(*value),
+                Block::Dense(_) => true,
+            };
+            if live {
+                mark(bc);
+            }
+        }
+        let tiles: Vec<Box3i> = field.chunk_tiles().filter(|t| unsaturated(t.1)).map(|t| t.0).collect();
+        for bx in tiles {
+            let bx = bx.intersect(&dw);
+            if !bx.is_empty() {
+                for bc in Box3i::new(bx.min >> log2, bx.max >> log2).iter() {
+                    mark(bc);
+                }
+            }
+        }
+        m
+    }
+
+    #[inline]
+    fn index(&self, bc: IVec3) -> Option<usize> {
+        let l = bc - self.bmin;
+        if l.cmplt(IVec3::ZERO).any() || l.cmpge(self.dims).any() {
+            return None;
+        }
+        Some(l.x as usize + self.dims.x as usize * (l.y as usize + self.dims.y as usize * l.z as usize))
+    }
+
+    /// The block containing voxel-space point `vs_p` when it is dead.
+    #[inline]
+    fn dead_block(&self, vs_p: DVec3) -> Option<IVec3> {
+        let bc = vs_p.floor().as_ivec3() >> self.log2;
+        match self.index(bc) {
+            Some(i) if (self.bits[i >> 6] >> (i & 63)) & 1 != 0 => None,
+            _ => Some(bc),
+        }
+    }
+
+    /// Ray parameter where `o + t·d` leaves block `bc`.
+    #[inline]
+    fn exit(&self, bc: IVec3, o: DVec3, d: DVec3) -> f64 {
+        let edge = (1i32 << self.log2) as f64;
+        let mut t = f64::INFINITY;
+        for a in 0..3 {
+            if d[a] > 0.0 {
+                t = t.min(((bc[a] + 1) as f64 * edge - o[a]) / d[a]);
+            } else if d[a] < 0.0 {
+                t = t.min((bc[a] as f64 * edge - o[a]) / d[a]);
+            }
+        }
+        t
+    }
 }
 
 /// Per-thread reader of one surface.
@@ -207,6 +303,7 @@ impl LevelSetSurface {
             ws_hi = ws_hi.max(w);
         }
         let value_voxel = lin.x_axis.length().min(lin.y_axis.length()).min(lin.z_axis.length());
+        let live = BlockMask::of_band(&field);
         Ok(LevelSetSurface {
             field,
             voxel_to_world,
@@ -220,6 +317,7 @@ impl LevelSetSurface {
             hi,
             ws_lo,
             ws_hi,
+            live,
         })
     }
 
@@ -327,18 +425,29 @@ impl SurfaceSampler<'_> {
             return Some(ta);
         }
         let inside = fa < 0.0;
-        loop {
-            if ta >= t1 {
-                return None;
+        let crossed = |f: f64| f == 0.0 || (f < 0.0) != inside;
+        let eps = 1e-6 * vox;
+        while ta < t1 {
+            let mut tb = ta;
+            // Dead blocks: jump past their exits without sampling, up to the next live block.
+            while let Some(bc) = s.live.dead_block(o + d * tb) {
+                tb = (s.live.exit(bc, o, d) + eps).max(tb + eps);
+                if tb >= t1 {
+                    break;
+                }
             }
-            let step = (STEP_SAFETY * fa.abs() * to_world).clamp(min_step, max_step);
-            let tb = (ta + step).min(t1);
+            let tb = if tb > ta {
+                tb.min(t1)
+            } else {
+                (ta + (STEP_SAFETY * fa.abs() * to_world).clamp(min_step, max_step)).min(t1)
+            };
             let fb = self.f(o + d * tb);
-            if fb == 0.0 || (fb < 0.0) != inside {
+            if crossed(fb) {
                 return Some(self.refine(o, d, ta, fa, tb, fb, vox));
             }
             (ta, fa) = (tb, fb);
         }
+        None
     }
 
     /// Root of `f` in the bracket `[ta, tb]` (signs of `fa`, `fb` differ or `fb = 0`): Illinois.

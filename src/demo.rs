@@ -3,7 +3,8 @@
 //! Loads `data/bunny.obj`, builds a narrow-band level set natively, converts it to a fog volume,
 //! writes both grids to a `.vdb` through OpenVDB, reads that file back and describes it, then renders
 //! the fog grid of that file with the bundled scene `data/scenes/bunny.toml` (its camera, lights,
-//! material and settings) to `bunny.exr` and `bunny.png`.
+//! material and settings) to `bunny.exr` and `bunny.png`, and the level-set grid as a diffuse
+//! surface under the same camera and lights to `bunny_surface.exr` and `bunny_surface.png`.
 
 use crate::grid::{Grid, GridClass};
 use crate::levelset::{LevelSetParams, mesh_to_level_set, sdf_to_fog};
@@ -93,6 +94,13 @@ pub fn run(out: &Path) -> Result<String, DemoError> {
         v.file = vdb_path.clone();
         v.grid = Some("density".into());
     }
+    // The same scene with the level set as a grey diffuse surface (the lights are bright for fog).
+    let mut surface_spec = spec.clone();
+    for v in &mut surface_spec.volumes {
+        v.grid = Some("surface".into());
+        v.shader = Some("diffuse".into());
+        v.color = Some(glam::DVec3::splat(0.08));
+    }
     let job = crate::render::job::RenderJob {
         spec,
         output: out.join("bunny.exr"),
@@ -108,6 +116,20 @@ pub fn run(out: &Path) -> Result<String, DemoError> {
         scene_path.display(),
         r.size.0,
         r.size.1,
+        job.output.display(),
+        job.png.as_ref().map_or(String::new(), |p| p.display().to_string())
+    );
+    let job = crate::render::job::RenderJob {
+        spec: surface_spec,
+        output: out.join("bunny_surface.exr"),
+        png: Some(out.join("bunny_surface.png")),
+        threads: None,
+        half: false,
+    };
+    job.run()?;
+    let _ = writeln!(
+        s,
+        "rendered level set 'surface' as a diffuse surface to {} and {}",
         job.output.display(),
         job.png.as_ref().map_or(String::new(), |p| p.display().to_string())
     );

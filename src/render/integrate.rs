@@ -34,6 +34,14 @@
 //! it survives with probability `q` and `T /= q` (unbiased). Shadow rays likewise, a stopped shadow
 //! ray returning `T_shadow = 0`.
 //!
+//! # Surfaces
+//! With opaque surfaces in the scene ([`LevelSetSurface`]), a camera ray first finds the nearest
+//! surface hit `t_hit`; the media are integrated over `[t_min, t_hit]` as above, then the surface
+//! colour `C` is added as `L += T·C` and its opacity as `A += T` (so alpha is 1 without holdouts).
+//! Diffuse surfaces are lit through the same shadow rays as the media (starting a tenth of a voxel
+//! off the surface). Every shadow ray, from a medium or a surface, is blocked (`T_shadow = 0`) when
+//! it meets a surface before the light. Without surfaces none of this runs and images are unchanged.
+//!
 //! # Output
 //! RGB radiance is premultiplied (the medium over black). Transmittance is RGB; alpha is the mean
 //! of the three channels of the visible opacity A, i.e. `1 − mean(T)` without holdouts, clamped to

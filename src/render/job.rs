@@ -586,7 +586,7 @@ pub struct RenderJob {
 /// What a finished job did.
 #[derive(Clone, Debug)]
 pub struct JobReport {
-    /// Notes for the user (level sets converted to fog, ...).
+    /// Notes for the user (how level sets are rendered, ignored options, ...).
     pub notes: Vec<String>,
     /// Files written, EXR first.
     pub written: Vec<PathBuf>,
@@ -682,7 +682,8 @@ impl RenderJob {
 
     /// Load the volumes, build camera, lights and settings, render, and write the outputs.
     ///
-    /// Notes (level sets rendered as fog) are printed to stderr as soon as they arise and returned.
+    /// Notes (how level sets are rendered, ignored options) are printed to stderr as soon as they
+    /// arise and returned.
     pub fn run(&self) -> Result<JobReport, JobError> {
         let (scene, rays, settings, notes) = self.prepare()?;
         let pb = crate::progress::bar(super::tile_count(&settings), "render");

@@ -6,18 +6,18 @@
 //! affine voxel-to-world matrix, and an isovalue. φ is sampled trilinearly (voxel `i` centred at
 //! `i + 0.5`, reads outside the data window give the background). A ray is
 //! 1. clipped to the continuous bounds of the active voxels (the surface cannot lie outside them);
-//! 2. marched: inside a *dead* block — one that, like its 26 neighbours, holds no per-voxel data and
-//!    no uniform value inside the band, so φ is the constant background or interior value on all of
-//!    it and the trilinear reads there (within half a voxel) see nothing else — the ray jumps to the
-//!    block's exit (and on through further dead blocks). The sign of `f` is checked after the jump, so a crossing inside a skipped block
-//!    (only possible in a malformed level set whose interior touches its exterior without a band) is
-//!    still found, at block resolution. Elsewhere it is sphere-traced with `f = φ − iso`: from `t` the next sample is at `t + Δ`,
-//!    `Δ = 0.9 · |f| / value_voxel · σ_min`, where `value_voxel` is the length φ counts as one voxel
-//!    and `σ_min` the smallest singular value of the linear part of voxel-to-world (the shortest
-//!    world length of a unit voxel-space step), so the step is safe for rotated, scaled and sheared
-//!    placements. Δ is clamped to `[0.05, background/value_voxel]` voxels (in world units via
-//!    `σ_min`): never a crawl at grazing incidence, never more than the narrow band where φ
-//!    saturates;
+//! 2. marched: inside the *dead core* of a block that holds no per-voxel data and no uniform value
+//!    inside the band (the block shrunk by half a voxel on the sides touching blocks that do, so the
+//!    trilinear φ there is the constant background or interior value) the ray jumps to the core's
+//!    exit, and on through further dead cores. The sign of `f = φ − iso` is checked after the jump,
+//!    so a crossing inside a skipped region (only possible in a malformed level set whose interior
+//!    touches its exterior without a band) is still found, at block resolution. Elsewhere the ray is
+//!    sphere-traced: from `t` the next sample is at `t + Δ`, `Δ = 0.9 · |f| / value_voxel · σ_min`,
+//!    where `value_voxel` is the length φ counts as one voxel and `σ_min` the smallest singular value
+//!    of the linear part of voxel-to-world (the shortest world length of a unit voxel-space step), so
+//!    the step is safe for rotated, scaled and sheared placements. Δ is clamped to
+//!    `[0.05, background/value_voxel]` voxels (in world units via `σ_min`): never a crawl at grazing
+//!    incidence, never more than the narrow band where φ saturates;
 //! 3. stopped at the first sample whose `f` has the other sign than the ray's start (or is 0), and
 //!    the bracket refined by the Illinois variant of regula falsi until it is shorter than 1e-5
 //!    voxel (at most 60 iterations).
@@ -128,7 +128,7 @@ pub struct LevelSetSurface {
     /// World box of the active voxel centres (position shader).
     ws_lo: DVec3,
     ws_hi: DVec3,
-    /// Blocks near which φ may not be a saturated constant (empty-space skipping).
+    /// Where φ is provably a saturated constant (empty-space skipping).
     live: BlockMask,
 }
 
@@ -151,15 +151,23 @@ fn smallest_singular_value(m: DMat3) -> f64 {
     1.0 / (lambda * 1.000_001).sqrt()
 }
 
-/// Bit mask over blocks: a block is live when it or one of its 26 neighbours holds per-voxel values
-/// or a uniform value strictly inside the band (blocks outside the mask are dead).
+/// Per-block skipping flags. A block is *live* when it holds per-voxel values or a uniform value
+/// strictly inside the band; elsewhere φ is a saturated constant. A trilinear read at `p` only uses
+/// voxels whose centres are less than one voxel from `p` per axis, so in a block that is not live φ
+/// is constant on its *dead core*: the block box shrunk by half a voxel on every side that touches a
+/// live neighbour (face, edge or corner). Blocks outside the mask have no live neighbour.
 #[derive(Clone, Debug)]
 struct BlockMask {
     log2: i32,
     bmin: IVec3,
     dims: IVec3,
-    bits: Vec<u64>,
+    /// `LIVE`, or bits 0..3 (shrink the low face of axis a) and 3..6 (the high face).
+    flags: Vec<u8>,
 }
+
+const LIVE: u8 = 0x80;
+/// Margin (voxels) of a dead core: half a voxel plus a little against rounding.
+const CORE_MARGIN: f64 = 0.5 + 1e-6;
 
 impl BlockMask {
     fn of_band(field: &SparseField<f32>) -> Self {
@@ -169,35 +177,48 @@ impl BlockMask {
         let (bmin, bmax) = ((dw.min >> log2) - IVec3::ONE, (dw.max >> log2) + IVec3::ONE);
         let dims = bmax - bmin + IVec3::ONE;
         let n = dims.x as usize * dims.y as usize * dims.z as usize;
-        let mut m = BlockMask { log2, bmin, dims, bits: vec![0; n.div_ceil(64)] };
+        let mut m = BlockMask { log2, bmin, dims, flags: vec![0; n] };
         let bg = field.background().abs();
         let unsaturated = |v: f32| !(v.abs() >= bg);
-        let mut mark = |bc: IVec3| {
-            for dz in -1..=1 {
-                for dy in -1..=1 {
-                    for dx in -1..=1 {
-                        if let Some(i) = m.index(bc + IVec3::new(dx, dy, dz)) {
-                            m.bits[i >> 6] |= 1 << (i & 63);
-                        }
-                    }
-                }
-            }
-        };
+        let mut live = Vec::new();
         for (bc, b) in field.blocks() {
-            let live = match b {
+            let l = match b {
                 Block::Uniform { value, .. } => unsaturated(*value),
                 Block::Dense(_) => true,
             };
-            if live {
-                mark(bc);
+            if l {
+                live.push(bc);
             }
         }
-        let tiles: Vec<Box3i> = field.chunk_tiles().filter(|t| unsaturated(t.1)).map(|t| t.0).collect();
-        for bx in tiles {
+        for (bx, v, _) in field.chunk_tiles() {
             let bx = bx.intersect(&dw);
-            if !bx.is_empty() {
-                for bc in Box3i::new(bx.min >> log2, bx.max >> log2).iter() {
-                    mark(bc);
+            if unsaturated(v) && !bx.is_empty() {
+                live.extend(Box3i::new(bx.min >> log2, bx.max >> log2).iter());
+            }
+        }
+        for &bc in &live {
+            if let Some(i) = m.index(bc) {
+                m.flags[i] = LIVE;
+            }
+        }
+        for &bc in &live {
+            for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        let off = IVec3::new(dx, dy, dz);
+                        let Some(i) = m.index(bc + off) else { continue };
+                        if m.flags[i] == LIVE {
+                            continue;
+                        }
+                        // The live block lies at −off from this one: shrink the faces on that side.
+                        for a in 0..3 {
+                            if off[a] > 0 {
+                                m.flags[i] |= 1 << a;
+                            } else if off[a] < 0 {
+                                m.flags[i] |= 8 << a;
+                            }
+                        }
+                    }
                 }
             }
         }
@@ -213,30 +234,49 @@ impl BlockMask {
         Some(l.x as usize + self.dims.x as usize * (l.y as usize + self.dims.y as usize * l.z as usize))
     }
 
-    /// The block containing voxel-space point `vs_p` when it is dead.
+    /// The dead core `(lo, hi)` (voxel space) containing `vs_p`, if `vs_p` lies in one.
     #[inline]
-    fn dead_block(&self, vs_p: DVec3) -> Option<IVec3> {
-        let bc = vs_p.floor().as_ivec3() >> self.log2;
-        match self.index(bc) {
-            Some(i) if (self.bits[i >> 6] >> (i & 63)) & 1 != 0 => None,
-            _ => Some(bc),
-        }
-    }
-
-    /// Ray parameter where `o + t·d` leaves block `bc`.
-    #[inline]
-    fn exit(&self, bc: IVec3, o: DVec3, d: DVec3) -> f64 {
+    fn dead_core(&self, vs_p: DVec3) -> Option<(DVec3, DVec3)> {
+        let bc = floor_i(vs_p) >> self.log2;
+        let f = match self.index(bc) {
+            None => 0,
+            Some(i) if self.flags[i] == LIVE => return None,
+            Some(i) => self.flags[i],
+        };
         let edge = (1i32 << self.log2) as f64;
-        let mut t = f64::INFINITY;
+        let mut lo = bc.as_dvec3() * edge;
+        let mut hi = lo + DVec3::splat(edge);
         for a in 0..3 {
-            if d[a] > 0.0 {
-                t = t.min(((bc[a] + 1) as f64 * edge - o[a]) / d[a]);
-            } else if d[a] < 0.0 {
-                t = t.min((bc[a] as f64 * edge - o[a]) / d[a]);
+            if f & (1 << a) != 0 {
+                lo[a] += CORE_MARGIN;
+            }
+            if f & (8 << a) != 0 {
+                hi[a] -= CORE_MARGIN;
             }
         }
-        t
+        (vs_p.cmpgt(lo).all() && vs_p.cmplt(hi).all()).then_some((lo, hi))
     }
+}
+
+/// `floor` of each coordinate as integers (no libm call; coordinates must fit an `i32`).
+#[inline]
+fn floor_i(p: DVec3) -> IVec3 {
+    let t = p.as_ivec3(); // truncation toward zero
+    t - IVec3::new((p.x < t.x as f64) as i32, (p.y < t.y as f64) as i32, (p.z < t.z as f64) as i32)
+}
+
+/// Ray parameter where `o + t·d` leaves the box `[lo, hi]` it is inside of.
+#[inline]
+fn box_exit(lo: DVec3, hi: DVec3, o: DVec3, d: DVec3) -> f64 {
+    let mut t = f64::INFINITY;
+    for a in 0..3 {
+        if d[a] > 0.0 {
+            t = t.min((hi[a] - o[a]) / d[a]);
+        } else if d[a] < 0.0 {
+            t = t.min((lo[a] - o[a]) / d[a]);
+        }
+    }
+    t
 }
 
 /// Per-thread reader of one surface.
@@ -429,9 +469,9 @@ impl SurfaceSampler<'_> {
         let eps = 1e-6 * vox;
         while ta < t1 {
             let mut tb = ta;
-            // Dead blocks: jump past their exits without sampling, up to the next live block.
-            while let Some(bc) = s.live.dead_block(o + d * tb) {
-                tb = (s.live.exit(bc, o, d) + eps).max(tb + eps);
+            // Dead cores: jump past their exits without sampling, up to where φ may vary.
+            while let Some((lo, hi)) = s.live.dead_core(o + d * tb) {
+                tb = (box_exit(lo, hi, o, d) + eps).max(tb + eps);
                 if tb >= t1 {
                     break;
                 }

@@ -139,4 +139,13 @@ fn surface_case(dir: &Path, reps: usize) {
     println!(
         "headlight vs vdb_render: {covered} covered pixels, {differ} differ in coverage, RGB RMSE {rmse_rgb:.2e} where both hit"
     );
+    // With 4×4 samples per pixel, over pixels nimbus covers fully: what is left besides jitter.
+    let h4p = dir.join("ls_head4.exr");
+    run(nimbus_ls(&h4p, "headlight").args(["--samples", "4"]));
+    let h4 = read_rgba(&h4p);
+    let full: Vec<(&[f32; 4], &[f32; 4])> = v.iter().zip(&h4).filter(|(a, b)| cov_v(a) && b[3] == 1.0).collect();
+    let rmse4 = (full.iter().map(|(a, b)| (0..3).map(|k| ((a[k] - b[k]) as f64).powi(2)).sum::<f64>()).sum::<f64>()
+        / (3 * full.len()).max(1) as f64)
+        .sqrt();
+    println!("headlight 4x4 samples vs vdb_render: RGB RMSE {rmse4:.2e} over {} fully covered pixels", full.len());
 }

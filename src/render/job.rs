@@ -434,6 +434,8 @@ pub struct RenderArgs {
 
 /// One loaded volume with its world placement, before the material is attached.
 struct Loaded {
+    /// Grid name (for messages).
+    name: String,
     /// `Some(native voxel size)`: a level set rendered as a surface (its values count that as a voxel).
     surface: Option<f64>,
     field: crate::field::SparseField<f32>,
@@ -548,7 +550,7 @@ fn load_volume(v: &VolumeSpec, notes: &mut Vec<String>) -> Result<Loaded, JobErr
     if !(voxel_size > 0.0 && voxel_size.is_finite()) {
         return Err(vol_err("degenerate voxel-to-world transform".into()));
     }
-    Ok(Loaded { surface, field, voxel_to_world: m, material: v.material.clone(), ws_lo, ws_hi, voxel_size })
+    Ok(Loaded { name: grid.name.clone(), surface, field, voxel_to_world: m, material: v.material.clone(), ws_lo, ws_hi, voxel_size })
 }
 
 /// A camera whose rays are clipped to its `[near, far]` depths along the view axis.
@@ -746,7 +748,7 @@ impl RenderJob {
             lo = lo.min(l.ws_lo);
             hi = hi.max(l.ws_hi);
             if let Some(native_voxel) = l.surface {
-                scene.surfaces.push(build_surface(v, l.field, l.voxel_to_world, native_voxel)?);
+                scene.surfaces.push(build_surface(v, &l.name, l.field, l.voxel_to_world, native_voxel)?);
                 continue;
             }
             let material = build_material(&l.material, l.voxel_size)?;
@@ -793,11 +795,12 @@ fn pick_step(name: &str, world: Option<f64>, voxels: Option<f64>, default_voxels
 /// The surface of level set `field` with the volume's shader, colour and isovalue.
 fn build_surface(
     v: &VolumeSpec,
+    grid: &str,
     field: crate::field::SparseField<f32>,
     voxel_to_world: DMat4,
     native_voxel: f64,
 ) -> Result<LevelSetSurface, JobError> {
-    let name = v.file.display();
+    let name = format!("{} grid '{grid}'", v.file.display());
     let color = v.color.unwrap_or(DVec3::ONE);
     let shader = SurfaceShader::from_name(v.shader.as_deref().unwrap_or("diffuse"), color)
         .map_err(|e| invalid(format!("volume {name}: shader {e}")))?;

@@ -316,8 +316,8 @@ impl LevelSetSurface {
         if !world_to_voxel.is_finite() {
             return Err(RenderError::BadTransform);
         }
-        let bg = field.background().abs() as f64;
-        if !(isovalue.is_finite() && isovalue.abs() < bg) {
+        let bg = field.background().abs();
+        if !(isovalue.is_finite() && isovalue.abs() < bg as f64) {
             return Err(invalid("isovalue", format!("{isovalue} is not inside the narrow band (−{bg}, {bg})")));
         }
         let c = shader.color();

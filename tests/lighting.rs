@@ -445,3 +445,39 @@ fn cli_reports_precomputed_lights() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("deep-shadow-map resolution"));
 }
+
+/// An opaque sphere (level set, radius 0.25) between the distant light and the blobs: it must
+/// shadow the volume under every strategy, including a deep shadow map whose pixel rays start at
+/// the media's bounds while the sphere pokes out of them.
+#[test]
+fn surfaces_shadow_precomputed_lighting() {
+    use nimbus::levelset::{LevelSetGrid, sphere_level_set};
+    let dir = DVec3::new(0.5, 0.8, 0.4).normalize();
+    let centre = DVec3::new(0.8, 0.9, 1.0) + 1.25 * dir;
+    let ls = sphere_level_set(LevelSetGrid::openvdb(0.025), centre, 0.25, 3.0, 3.0).unwrap();
+    let m = ls.field.mapping().voxel_to_world_matrix().unwrap();
+    let occluder = || LevelSetSurface::new(ls.field.clone(), m, 0.0, SurfaceShader::Matte { color: DVec3::splat(0.5) }).unwrap();
+    let mat = Material { absorption: DVec3::new(0.5, 0.8, 1.2), scattering: DVec3::splat(5.0), ..Material::default() };
+    let scene = |surface: bool, strategy: LightingStrategy| {
+        let vol = VoxelVolume::with_voxel_size(blob_field(N), 2.0 / N as f64, DVec3::ZERO, mat.clone()).unwrap();
+        let mut s = Scene::new().with_medium(vol).with_light(Light::distant(dir, DVec3::splat(2.0)).unwrap());
+        if surface {
+            s = s.with_surface(occluder());
+        }
+        s.set_lighting(0, strategy);
+        s
+    };
+    let cam = OrthographicRays::new(DVec3::new(1.0, 1.0, 5.0), DVec3::NEG_Z, DVec3::Y, 3.0, 3.0).unwrap();
+    let st = test_settings();
+    let img = |s: &Scene| render(s, &cam, &st).unwrap();
+    let brute = img(&scene(true, LightingStrategy::BruteForce));
+    let mean = brute.pixels.iter().map(|p| (p[0] + p[1] + p[2]) as f64).sum::<f64>() / (3 * brute.pixels.len()) as f64;
+    let unshadowed = rmse(&img(&scene(false, LightingStrategy::BruteForce)), &brute) / mean;
+    let dsm = rmse(&img(&scene(true, LightingStrategy::DeepShadowMap { resolution: 128, tolerance: 5e-4 })), &brute) / mean;
+    let vox = rmse(&img(&scene(true, LightingStrategy::Voxelized { scale: 0.5 })), &brute) / mean;
+    eprintln!("occluder: without it {unshadowed:.4}, dsm 128 {dsm:.4}, voxel 0.5 {vox:.4} (RMSE / mean)");
+    assert!(unshadowed > 0.05, "the sphere must cast a visible shadow: {unshadowed}");
+    // Observed 0.027 and 0.024; a map that ignores the sphere gives 0.49.
+    assert!(dsm < 0.06, "deep shadow map misses the occluder: {dsm}");
+    assert!(vox < 0.06, "voxelized lighting misses the occluder: {vox}");
+}

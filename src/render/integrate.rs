@@ -36,6 +36,14 @@
 //! it survives with probability `q` and `T /= q` (unbiased). Shadow rays likewise, a stopped shadow
 //! ray returning `T_shadow = 0`.
 //!
+//! # Surfaces
+//! With opaque surfaces in the scene ([`LevelSetSurface`]), a camera ray first finds the nearest
+//! surface hit `t_hit`; the media are integrated over `[t_min, t_hit]` as above, then the surface
+//! colour `C` is added as `L += T·C` and its opacity as `A += T` (so alpha is 1 without holdouts).
+//! Diffuse surfaces are lit through the same shadow rays as the media (starting a tenth of a voxel
+//! off the surface). Every shadow ray, from a medium or a surface, is blocked (`T_shadow = 0`) when
+//! it meets a surface before the light. Without surfaces none of this runs and images are unchanged.
+//!
 //! # Output
 //! RGB radiance is premultiplied (the medium over black). Transmittance is RGB; alpha is the mean
 //! of the three channels of the visible opacity A, i.e. `1 − mean(T)` without holdouts, clamped to
@@ -47,6 +55,7 @@ use super::lighting::{CacheReader, LightCache, LightingStrategy, LightingStats};
 use super::medium::{Medium, MediumSampler};
 use super::rays::Ray;
 use super::rng;
+use super::surface::{LevelSetSurface, SurfaceHit, SurfaceSampler, SurfaceShader};
 use glam::DVec3;
 
 /// A set of media and lights, all in world space.
@@ -58,6 +67,8 @@ pub struct Scene {
     pub lights: Vec<Light>,
     /// Lighting strategy of each light, parallel to `lights`; missing entries are brute force.
     pub lighting: Vec<LightingStrategy>,
+    /// Opaque level-set surfaces (see [`crate::render::surface`]).
+    pub surfaces: Vec<LevelSetSurface>,
 }
 
 impl Scene {
@@ -82,6 +93,11 @@ impl Scene {
             self.lighting.resize(light + 1, LightingStrategy::BruteForce);
         }
         self.lighting[light] = strategy;
+    }
+    /// Add an opaque surface (builder style).
+    pub fn with_surface(mut self, s: LevelSetSurface) -> Self {
+        self.surfaces.push(s);
+        self
     }
 }
 
@@ -248,6 +264,7 @@ fn merge(v: &mut Vec<(f64, f64)>) {
 const TAG_SHADOW_JITTER: u64 = 0x5348_4144;
 const TAG_ROULETTE: u64 = 0x5252_0001;
 const TAG_SHADOW_ROULETTE: u64 = 0x5252_0002;
+const TAG_SURFACE_SHADOW: u64 = 0x5355_5246;
 
 /// Checked scene plus settings; hands out per-thread tracers.
 pub struct Integrator<'s> {
@@ -299,6 +316,7 @@ impl<'s> Integrator<'s> {
             scene: self.scene,
             settings: &self.settings,
             samplers: self.scene.media.iter().map(|m| m.sampler()).collect(),
+            surfaces: self.scene.surfaces.iter().map(|s| s.sampler()).collect(),
             clips: Vec::new(),
             ends: Vec::new(),
             live: Vec::new(),
@@ -318,6 +336,7 @@ pub struct Tracer<'a> {
     scene: &'a Scene,
     settings: &'a RenderSettings,
     samplers: Vec<Box<dyn MediumSampler + 'a>>,
+    surfaces: Vec<SurfaceSampler<'a>>,
     clips: Vec<Option<(f64, f64)>>,
     ends: Vec<f64>,
     live: Vec<(f64, f64)>,
@@ -362,6 +381,16 @@ impl Tracer<'_> {
     /// roulette decisions.
     pub fn trace(&mut self, ray: &Ray, jitter: f64, seed: u64) -> RaySample {
         let st = self.settings;
+        // Opaque surfaces end the ray at the nearest hit; the volumes in front are integrated.
+        let hit = self.nearest_surface(ray);
+        let clipped;
+        let ray = match &hit {
+            Some((_, h)) => {
+                clipped = Ray { t_max: h.t, ..*ray };
+                &clipped
+            }
+            None => ray,
+        };
         let mut clips = std::mem::take(&mut self.clips);
         let mut ends = std::mem::take(&mut self.ends);
         let mut live = std::mem::take(&mut self.live);
@@ -460,6 +489,14 @@ impl Tracer<'_> {
         self.ends = ends;
         self.live = live;
         self.scat = scat;
+        if let Some((i, h)) = hit
+            && t != DVec3::ZERO
+        {
+            let (c, n) = self.shade_surface(i, &h, ray.dir, seed);
+            shadow_pieces += n;
+            l += t * c;
+            a += t; // the surface is opaque: the remaining transmittance becomes opacity
+        }
         let l = l.max(DVec3::ZERO);
         RaySample {
             radiance: l,
@@ -470,10 +507,58 @@ impl Tracer<'_> {
         }
     }
 
+    /// Nearest surface hit along `ray` (index of the surface and the hit), if any.
+    fn nearest_surface(&mut self, ray: &Ray) -> Option<(usize, SurfaceHit)> {
+        if self.surfaces.is_empty() {
+            return None;
+        }
+        let mut best: Option<(usize, f64)> = None;
+        let mut r = *ray;
+        for (i, s) in self.surfaces.iter_mut().enumerate() {
+            if let Some(t) = s.intersect_t(&r) {
+                best = Some((i, t));
+                r.t_max = t;
+            }
+        }
+        let (i, t) = best?;
+        let ws_p = ray.at(t);
+        let ws_n = self.surfaces[i].normal(ws_p);
+        Some((i, SurfaceHit { t, ws_p, ws_n }))
+    }
+
+    /// Colour of hit `h` on surface `i` seen along `dir`, and the shadow pieces its lighting cost.
+    fn shade_surface(&mut self, i: usize, h: &SurfaceHit, dir: DVec3, seed: u64) -> (DVec3, u64) {
+        let surf = &self.scene.surfaces[i];
+        let SurfaceShader::Diffuse { color } = *surf.shader() else {
+            return (surf.shade_unlit(h, dir), 0);
+        };
+        // Leave the surface by a tenth of a voxel on the lit side so it does not shadow itself.
+        let lift = 0.1 * surf.min_voxel_length();
+        let mut e = DVec3::ZERO;
+        let mut n = 0u64;
+        for li in 0..self.scene.lights.len() {
+            let Some(ls) = self.scene.lights[li].sample(h.ws_p) else { continue };
+            let cos = h.ws_n.dot(ls.to_light);
+            if !(cos > 0.0) {
+                continue;
+            }
+            let p = h.ws_p + h.ws_n * lift;
+            let key = [seed, TAG_SURFACE_SHADOW, i as u64, li as u64];
+            let (tl, k) = self.shadow(p, ls.to_light, ls.distance, key);
+            n += k;
+            e += ls.irradiance * cos * tl;
+        }
+        (color * e, n)
+    }
+
     /// Transmittance (RGB) from `p` toward a light `dist` away along unit `dir`, and pieces visited.
+    /// Zero when a surface lies in between.
     pub(crate) fn shadow(&mut self, p: DVec3, dir: DVec3, dist: f64, key: [u64; 4]) -> (DVec3, u64) {
         let st = self.settings;
         let ray = Ray { origin: p, dir, t_min: 0.0, t_max: dist };
+        if self.surfaces.iter_mut().any(|s| s.intersect_t(&ray).is_some()) {
+            return (DVec3::ZERO, 0);
+        }
         let mut clips = std::mem::take(&mut self.s_clips);
         let mut ends = std::mem::take(&mut self.s_ends);
         let mut live = std::mem::take(&mut self.s_live);

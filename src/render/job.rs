@@ -1,7 +1,8 @@
 //! `nimbus render`: a render job built from command-line options and/or a TOML scene file.
 //!
-//! A [`RenderJob`] loads its volumes (OpenVDB float grids; level sets become fog through
-//! [`crate::levelset::sdf_to_fog`]), places the camera (by default framing the active voxels'
+//! A [`RenderJob`] loads its volumes (OpenVDB float grids; level sets become opaque
+//! [`LevelSetSurface`]s, or fog through [`crate::levelset::sdf_to_fog`] with `render_as = "fog"` /
+//! `--as-fog`), places the camera (by default framing the active voxels'
 //! world bounding box), renders with a progress bar over tiles and writes the EXR (and optional PNG
 //! preview) atomically. Every check happens before anything is written, so a failed job leaves no
 //! output file. The scene-file format is described in `docs/SCENE.md`, the options in
@@ -9,8 +10,8 @@
 
 use super::lighting::MAX_DSM_RESOLUTION;
 use super::{
-    Light, LightingStats, LightingStrategy, Material, PhaseFunction, Ray, RayGenerator, RenderError,
-    RenderSettings, Scene, VoxelVolume, render_with_stats,
+    LevelSetSurface, Light, LightingStats, LightingStrategy, Material, PhaseFunction, Ray, RayGenerator,
+    RenderError, RenderSettings, Scene, SurfaceShader, VoxelVolume, render_with_stats,
 };
 use crate::camera::{Camera, Projection};
 use crate::field::Interpolation;
@@ -253,8 +254,13 @@ pub enum ScaleSpec {
     Axes(DVec3),
 }
 
+/// Check a surface shader name (`diffuse`, `headlight`, `matte`, `normal`, `position`).
+pub fn parse_shader(s: &str) -> Result<String, String> {
+    SurfaceShader::from_name(s, DVec3::ONE).map(|_| s.to_string())
+}
+
 /// A volume of a scene file.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VolumeSpec {
     /// `.vdb` file (relative paths are relative to the scene file).
@@ -267,11 +273,19 @@ pub struct VolumeSpec {
     pub rotate: Option<DVec3>,
     /// Scale applied after the grid's mapping (about the world origin).
     pub scale: Option<ScaleSpec>,
-    /// Optical properties.
+    /// Optical properties (volumes rendered as fog).
     #[serde(default)]
     pub material: MaterialSpec,
     /// Sampling of the grid: `nearest`, `trilinear` (default) or `cubic` (monotonic).
     pub interpolation: Option<String>,
+    /// `surface` (the default for level sets) or `fog` (level sets through sdf_to_fog).
+    pub render_as: Option<String>,
+    /// Surface shader: `diffuse` (default), `headlight`, `matte`, `normal` or `position`.
+    pub shader: Option<String>,
+    /// Isovalue of the surface, in the grid's value units (world units of the stored distances).
+    pub isovalue: Option<f64>,
+    /// Surface colour, linear RGB (default 1,1,1).
+    pub color: Option<DVec3>,
 }
 
 /// Render settings of a scene file (all optional).
@@ -359,8 +373,7 @@ impl SceneSpec {
 #[derive(Clone, Debug, Default, clap::Args)]
 pub struct RenderArgs {
     /// A .vdb file (renders its first float grid, or --grid) or a scene .toml (docs/SCENE.md).
-    /// Level-set grids are rendered as fog volumes (sdf_to_fog: 0 outside, ramping to 1 over the
-    /// interior band).
+    /// Level-set grids are rendered as opaque surfaces (or as fog with --as-fog).
     pub input: PathBuf,
     /// Output EXR (linear, premultiplied RGBA; written atomically).
     #[arg(short, long, value_name = "OUT.exr")]
@@ -470,10 +483,28 @@ pub struct RenderArgs {
     /// Deep-shadow-map compression tolerance, absolute transmittance (default 0.002).
     #[arg(long, value_name = "F", allow_hyphen_values = true)]
     pub dsm_tolerance: Option<f64>,
+    /// Render level sets as fog volumes (sdf_to_fog: 0 outside, ramping to 1 over the interior
+    /// band) instead of surfaces.
+    #[arg(long)]
+    pub as_fog: bool,
+    /// Level-set surface shader: diffuse (Lambert under the lights, default), headlight
+    /// (vdb_render's diffuse), matte, normal or position.
+    #[arg(long, value_name = "NAME", value_parser = parse_shader)]
+    pub shader: Option<String>,
+    /// Level-set isovalue, in the grid's value units (default 0).
+    #[arg(long, value_name = "F", allow_hyphen_values = true)]
+    pub isovalue: Option<f64>,
+    /// Level-set surface colour (default 1,1,1).
+    #[arg(long, value_name = "R,G,B", value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub color: Option<DVec3>,
 }
 
 /// One loaded volume with its world placement, before the material is attached.
 struct Loaded {
+    /// Grid name (for messages).
+    name: String,
+    /// `Some(native voxel size)`: a level set rendered as a surface (its values count that as a voxel).
+    surface: Option<f64>,
     field: crate::field::SparseField<f32>,
     voxel_to_world: DMat4,
     material: MaterialSpec,
@@ -508,7 +539,8 @@ fn user_transform(v: &VolumeSpec) -> Result<DMat4, JobError> {
         * DMat4::from_scale(s))
 }
 
-/// Load one volume: read the grid, convert a level set to fog, check it has active voxels.
+/// Load one volume: read the grid, decide surface or fog (converting a level set to fog if asked),
+/// check it has active voxels.
 fn load_volume(v: &VolumeSpec, notes: &mut Vec<String>) -> Result<Loaded, JobError> {
     let file = &v.file;
     let vol_err = |reason: String| JobError::Volume { file: file.clone(), reason };
@@ -532,16 +564,42 @@ fn load_volume(v: &VolumeSpec, notes: &mut Vec<String>) -> Result<Loaded, JobErr
         .voxel_to_world_matrix()
         .ok_or_else(|| vol_err(format!("grid '{}' has a non-linear (frustum) transform", grid.name)))?;
     let field = grid.as_float().cloned().expect("checked float");
-    let field = if grid.class == GridClass::LevelSet {
+    let is_ls = grid.class == GridClass::LevelSet;
+    let as_surface = match v.render_as.as_deref() {
+        None => is_ls,
+        Some("fog") => false,
+        Some("surface") if is_ls => true,
+        Some("surface") => {
+            return Err(vol_err(format!("grid '{}' is not a level set: it can only render as fog", grid.name)));
+        }
+        Some(r) => return Err(vol_err(format!("render_as '{r}': expected surface or fog"))),
+    };
+    let (field, surface) = if as_surface {
+        notes.push(format!(
+            "grid '{}' of {} is a level set: rendering its surface with the {} shader \
+             (--as-fog or render_as = \"fog\" renders it as fog)",
+            grid.name,
+            file.display(),
+            v.shader.as_deref().unwrap_or("diffuse")
+        ));
+        (field, Some(voxel_size_of(&m)))
+    } else if is_ls {
         notes.push(format!(
             "grid '{}' of {} is a level set: rendering it as a fog volume (sdf_to_fog)",
             grid.name,
             file.display()
         ));
-        sdf_to_fog(&field, None)
+        (sdf_to_fog(&field, None), None)
     } else {
-        field
+        (field, None)
     };
+    if surface.is_none() && (v.shader.is_some() || v.isovalue.is_some() || v.color.is_some()) {
+        notes.push(format!(
+            "grid '{}' of {} renders as fog: shader, isovalue and color are ignored",
+            grid.name,
+            file.display()
+        ));
+    }
     let bbox = field.active_bbox();
     if bbox.is_empty() {
         return Err(vol_err(format!("grid '{}' has no active voxels: nothing to render", grid.name)));
@@ -564,7 +622,7 @@ fn load_volume(v: &VolumeSpec, notes: &mut Vec<String>) -> Result<Loaded, JobErr
     if !(voxel_size > 0.0 && voxel_size.is_finite()) {
         return Err(vol_err("degenerate voxel-to-world transform".into()));
     }
-    Ok(Loaded { field, voxel_to_world: m, material: v.material.clone(), interpolation, ws_lo, ws_hi, voxel_size })
+    Ok(Loaded { name: grid.name.clone(), surface, field, voxel_to_world: m, material: v.material.clone(), interpolation, ws_lo, ws_hi, voxel_size })
 }
 
 /// A camera whose rays are clipped to its `[near, far]` depths along the view axis.
@@ -602,7 +660,7 @@ pub struct RenderJob {
 /// What a finished job did.
 #[derive(Clone, Debug)]
 pub struct JobReport {
-    /// Notes for the user (level sets converted to fog, ...).
+    /// Notes for the user (how level sets are rendered, ignored options, ...).
     pub notes: Vec<String>,
     /// Files written, EXR first.
     pub written: Vec<PathBuf>,
@@ -628,15 +686,7 @@ impl RenderJob {
             SceneSpec::load(&a.input)?
         } else {
             SceneSpec {
-                volumes: vec![VolumeSpec {
-                    file: a.input.clone(),
-                    grid: a.grid.clone(),
-                    translate: None,
-                    rotate: None,
-                    scale: None,
-                    material: MaterialSpec::default(),
-                    interpolation: None,
-                }],
+                volumes: vec![VolumeSpec { file: a.input.clone(), grid: a.grid.clone(), ..VolumeSpec::default() }],
                 ..SceneSpec::default()
             }
         };
@@ -688,6 +738,12 @@ impl RenderJob {
             if let Some(i) = a.interp {
                 v.interpolation = Some(i.name().to_string());
             }
+            if a.as_fog {
+                v.render_as = Some("fog".into());
+            }
+            over!(v.shader, a.shader);
+            over!(v.isovalue, a.isovalue);
+            over!(v.color, a.color);
         }
         if !a.light.is_empty() || !a.point_light.is_empty() {
             spec.lights = a
@@ -737,7 +793,8 @@ impl RenderJob {
 
     /// Load the volumes, build camera, lights and settings, render, and write the outputs.
     ///
-    /// Notes (level sets rendered as fog) are printed to stderr as soon as they arise and returned.
+    /// Notes (how level sets are rendered, ignored options) are printed to stderr as soon as they
+    /// arise and returned.
     pub fn run(&self) -> Result<JobReport, JobError> {
         let (scene, rays, settings, notes) = self.prepare()?;
         let pb = crate::progress::bar(super::tile_count(&settings), "render");
@@ -795,16 +852,23 @@ impl RenderJob {
                 eprintln!("nimbus: note: {n}");
             }
         }
-        let voxel = loaded.iter().map(|l| l.voxel_size).fold(f64::INFINITY, f64::min);
+        // Steps follow the finest fog volume (any volume when all are surfaces).
+        let fog_voxel = loaded.iter().filter(|l| l.surface.is_none()).map(|l| l.voxel_size).fold(f64::INFINITY, f64::min);
+        let any_voxel = loaded.iter().map(|l| l.voxel_size).fold(f64::INFINITY, f64::min);
+        let voxel = if fog_voxel.is_finite() { fog_voxel } else { any_voxel };
         let step = pick_step("step", r.step, r.step_voxels, 1.0, voxel)?;
         let shadow_step = pick_step("shadow step", r.shadow_step, r.shadow_step_voxels, 3.0, voxel)?;
         let mut scene = Scene::new();
         scene.lights = lights;
         scene.lighting = lighting;
         let (mut lo, mut hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
-        for l in loaded {
+        for (l, v) in loaded.into_iter().zip(&spec.volumes) {
             lo = lo.min(l.ws_lo);
             hi = hi.max(l.ws_hi);
+            if let Some(native_voxel) = l.surface {
+                scene.surfaces.push(build_surface(v, &l.name, l.field, l.voxel_to_world, native_voxel)?);
+                continue;
+            }
             let material = build_material(&l.material, l.voxel_size)?;
             let vol = VoxelVolume::new(l.field, l.voxel_to_world, material)?.with_interpolation(l.interpolation);
             scene.media.push(Box::new(vol));
@@ -845,6 +909,24 @@ fn pick_step(name: &str, world: Option<f64>, voxels: Option<f64>, default_voxels
         return Err(invalid(format!("{name} {s} must be positive and finite")));
     }
     Ok(s)
+}
+
+/// The surface of level set `field` with the volume's shader, colour and isovalue.
+fn build_surface(
+    v: &VolumeSpec,
+    grid: &str,
+    field: crate::field::SparseField<f32>,
+    voxel_to_world: DMat4,
+    native_voxel: f64,
+) -> Result<LevelSetSurface, JobError> {
+    let name = format!("{} grid '{grid}'", v.file.display());
+    let color = v.color.unwrap_or(DVec3::ONE);
+    let shader = SurfaceShader::from_name(v.shader.as_deref().unwrap_or("diffuse"), color)
+        .map_err(|e| invalid(format!("volume {name}: shader {e}")))?;
+    let surface = LevelSetSurface::new(field, voxel_to_world, v.isovalue.unwrap_or(0.0), shader)
+        .and_then(|s| s.with_value_voxel(native_voxel))
+        .map_err(|e| invalid(format!("volume {name}: {e}")))?;
+    Ok(surface)
 }
 
 fn build_material(m: &MaterialSpec, voxel_size: f64) -> Result<Material, JobError> {

@@ -12,6 +12,9 @@
 //!   double HG, Schlick.
 //! * [`LightingStrategy`]: per light, brute-force shadow rays, voxelized lighting or a deep shadow
 //!   map ([`lighting`]).
+//! * [`LevelSetSurface`]: a level set rendered as an opaque surface (sphere tracing, shaders
+//!   matching `vdb_render`'s plus Lambert under the scene's lights); volumes in front of it are
+//!   integrated up to the hit, see [`surface`].
 //! * [`Integrator`]/[`Tracer`] integrate single rays; [`render`] renders an [`Image`] through any
 //!   [`RayGenerator`] (a camera) in parallel tiles.
 //!
@@ -33,6 +36,7 @@ mod phase;
 mod rays;
 mod renderer;
 mod rng;
+pub mod surface;
 
 pub use error::RenderError;
 pub use image::Image;
@@ -40,6 +44,7 @@ pub use integrate::{Integrator, RaySample, RenderSettings, Scene, Tracer, segmen
 pub use light::{Light, LightSample};
 pub use medium::{Material, Medium, MediumSample, MediumSampler, VoxelVolume};
 pub use phase::PhaseFunction;
+pub use surface::{LevelSetSurface, SurfaceHit, SurfaceSampler, SurfaceShader};
 pub use rays::{FnRays, OrthographicRays, PerspectiveRays, Ray, RayGenerator};
 pub use lighting::{LightingStats, LightingStrategy, RenderStats};
 pub use renderer::{render, render_with_progress, render_with_stats, tile_count};

@@ -178,6 +178,7 @@ fn merge(v: &mut Vec<(f64, f64)>) {
 struct Marcher<'a> {
     scene: &'a Scene,
     samplers: Vec<Box<dyn MediumSampler + 'a>>,
+    surfaces: Vec<crate::render::surface::SurfaceSampler<'a>>,
     clips: Vec<Option<(f64, f64)>>,
     ends: Vec<f64>,
     live: Vec<(f64, f64)>,
@@ -191,6 +192,7 @@ impl<'a> Marcher<'a> {
         Marcher {
             scene,
             samplers: scene.media.iter().map(|m| m.sampler()).collect(),
+            surfaces: scene.surfaces.iter().map(|s| s.sampler()).collect(),
             clips: Vec::new(),
             ends: Vec::new(),
             live: Vec::new(),
@@ -200,8 +202,33 @@ impl<'a> Marcher<'a> {
         }
     }
 
-    /// Uncompressed `(depth, T)` records along `ray` (depth = ray parameter).
-    fn march(&mut self, ray: &Ray, out: &mut Vec<(f64, DVec3)>) {
+    /// Uncompressed `(depth, T)` records along `ray` (depth = ray parameter), with opaque surfaces:
+    /// T drops to 0 at the first surface hit, and is 0 everywhere when `behind` (the ray starts
+    /// away from the light: an orthographic map) and a surface lies between the light and the origin.
+    fn march(&mut self, ray: &Ray, behind: bool, out: &mut Vec<(f64, DVec3)>) {
+        self.march_media(ray, out);
+        if self.surfaces.is_empty() {
+            return;
+        }
+        if behind {
+            let back = Ray { origin: ray.origin, dir: -ray.dir, t_min: 0.0, t_max: f64::INFINITY };
+            if self.surfaces.iter_mut().any(|s| s.intersect_t(&back).is_some()) {
+                out.clear();
+                out.push((0.0, DVec3::ZERO));
+                return;
+            }
+        }
+        let hit = self.surfaces.iter_mut().filter_map(|s| s.intersect_t(ray)).min_by(f64::total_cmp);
+        if let Some(ts) = hit {
+            let t_at = eval(out, ts);
+            out.retain(|r| r.0 < ts);
+            out.push((ts, t_at));
+            out.push((ts + 1e-9 * (1.0 + ts.abs()), DVec3::ZERO));
+        }
+    }
+
+    /// Uncompressed `(depth, T)` records of the media alone along `ray`.
+    fn march_media(&mut self, ray: &Ray, out: &mut Vec<(f64, DVec3)>) {
         out.clear();
         self.clips.clear();
         self.ends.clear();
@@ -383,7 +410,7 @@ impl DeepShadowMap {
                     let mut depths = Vec::new();
                     let mut values = Vec::new();
                     for px in 0..resolution {
-                        m.march(&map_ref.pixel_ray(f, px, py), buf);
+                        m.march(&map_ref.pixel_ray(f, px, py), map_ref.ortho(), buf);
                         // A pixel that never enters density stores nothing (reads 1).
                         let vs = if buf.iter().all(|s| s.1 == DVec3::ONE) { Vec::new() } else { compress(buf, compress_tol) };
                         counts.push(vs.len() as u32);
@@ -491,8 +518,13 @@ impl DeepShadowMap {
     /// must be the ones the map was built from).
     pub fn pixel_samples(&self, scene: &Scene, settings: &RenderSettings, f: usize, px: u32, py: u32) -> Vec<(f64, DVec3)> {
         let mut out = Vec::new();
-        Marcher::new(scene, settings, self.tolerance).march(&self.pixel_ray(f, px, py), &mut out);
+        Marcher::new(scene, settings, self.tolerance).march(&self.pixel_ray(f, px, py), self.ortho(), &mut out);
         out
+    }
+
+    /// Whether the map is orthographic (its pixel rays start at the media's bounds, not at the light).
+    fn ortho(&self) -> bool {
+        matches!(self.proj, Projection::Ortho { .. })
     }
 
     #[inline]

@@ -35,6 +35,7 @@ struct Row {
     rmse: f64,
     rmse_vs_baseline: f64,
     pareto: bool,
+    precompute_mib: f64,
 }
 
 fn read_csv(p: &Path) -> Vec<Row> {
@@ -42,12 +43,12 @@ fn read_csv(p: &Path) -> Vec<Row> {
     let mut lines = t.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "knob,value,seconds,speedup,peak_heap_mib,extra_heap_mib,rmse,max_abs,alpha_rel,rmse_vs_baseline,pareto"
+        "knob,value,seconds,speedup,peak_heap_mib,extra_heap_mib,rmse,max_abs,alpha_rel,rmse_vs_baseline,pareto,precompute_s,precompute_mib"
     );
     lines
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
-            assert_eq!(f.len(), 11, "{l}");
+            assert_eq!(f.len(), 13, "{l}");
             Row {
                 knob: f[0].to_string(),
                 value: f[1].trim_matches('"').to_string(),
@@ -56,6 +57,7 @@ fn read_csv(p: &Path) -> Vec<Row> {
                 rmse: f[6].parse().unwrap(),
                 rmse_vs_baseline: f[9].parse().unwrap(),
                 pareto: f[10].parse().unwrap(),
+                precompute_mib: f[12].parse().unwrap(),
             }
         })
         .collect()
@@ -81,9 +83,17 @@ fn quick_sweep_tables_pareto_cache_and_target() {
     assert_eq!(rows[0].rmse_vs_baseline, 0.0);
     // The scene's own step (0.5 voxel) and shadow step (1 voxel) are not rendered twice.
     assert!(!rows.iter().any(|r| (r.knob == "step" && r.value == "0.5 vox") || (r.knob == "shadow_step" && r.value == "1 vox")));
-    for k in ["step", "shadow_step", "samples", "cutoff"] {
+    for k in ["step", "shadow_step", "samples", "cutoff", "lighting", "interpolation"] {
         assert!(rows.iter().any(|r| r.knob == k), "knob {k} swept");
     }
+    // The scene is brute force and trilinear: those rows would repeat the baseline.
+    assert!(!rows.iter().any(|r| r.value == "brute" || r.value == "trilinear"), "{rows:?}");
+    for r in &rows {
+        let precomputed = r.value.starts_with("voxel") || r.value.starts_with("dsm");
+        assert_eq!(r.precompute_mib > 0.0, precomputed, "{r:?}");
+    }
+    row(&rows, "interpolation", "cubic");
+    row(&rows, "lighting", "dsm 256 tol 2e-3");
     // Coarser marching is further from the converged reference than the baseline.
     let base = &rows[0];
     assert!(row(&rows, "step", "4 vox").rmse > 1.5 * base.rmse, "{rows:?}");

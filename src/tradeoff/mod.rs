@@ -16,7 +16,7 @@ pub mod sweep;
 
 use crate::error::OutputError;
 use crate::render::job::{JobError, RenderJob, SceneSpec};
-use crate::render::{Image, RenderError, render};
+use crate::render::{Image, RenderError, render_with_stats};
 use metrics::ImageError;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -102,6 +102,10 @@ pub struct Row {
     pub rmse_vs_baseline: f64,
     /// On the Pareto front of (time, RMSE).
     pub pareto: bool,
+    /// Seconds of the render spent building precomputed lighting (included in `seconds`).
+    pub precompute_seconds: f64,
+    /// Heap bytes of the precomputed lighting structures.
+    pub precompute_bytes: usize,
 }
 
 /// Everything a sweep measured.
@@ -133,6 +137,8 @@ pub struct TradeoffReport {
 struct Measured {
     image: Image,
     seconds: f64,
+    precompute_seconds: f64,
+    precompute_bytes: usize,
     peak_heap: Option<usize>,
     extra_heap: Option<usize>,
 }
@@ -145,8 +151,10 @@ fn measure(spec: &SceneSpec, pool: &rayon::ThreadPool, repeat: u32) -> Result<Me
     for _ in 0..repeat.max(1) {
         let before = crate::memory::reset_peak();
         let t = Instant::now();
-        let image = pool.install(|| render(&scene, &rays, &settings))?;
+        let (image, stats) = pool.install(|| render_with_stats(&scene, &rays, &settings, &|_, _| {}))?;
         let seconds = t.elapsed().as_secs_f64();
+        let precompute_seconds = stats.lighting.iter().map(|l| l.build_seconds).sum();
+        let precompute_bytes = stats.lighting.iter().map(|l| l.bytes).sum();
         let (peak_heap, extra_heap) = if crate::memory::is_counting() {
             let peak = crate::memory::peak_bytes();
             (Some(peak), Some(peak.saturating_sub(before)))
@@ -154,7 +162,7 @@ fn measure(spec: &SceneSpec, pool: &rayon::ThreadPool, repeat: u32) -> Result<Me
             (None, None)
         };
         if best.as_ref().is_none_or(|b| seconds < b.seconds) {
-            best = Some(Measured { image, seconds, peak_heap, extra_heap });
+            best = Some(Measured { image, seconds, precompute_seconds, precompute_bytes, peak_heap, extra_heap });
         }
     }
     Ok(best.expect("at least one render"))
@@ -241,6 +249,8 @@ pub fn run(opts: &TradeoffOptions) -> Result<TradeoffReport, TradeoffError> {
             error,
             rmse_vs_baseline,
             pareto: false,
+            precompute_seconds: m.precompute_seconds,
+            precompute_bytes: m.precompute_bytes,
         });
         pb.inc(1);
     }

@@ -15,11 +15,11 @@ fn speedup(rep: &TradeoffReport, row: &Row) -> f64 {
 /// CSV with one line per setting: knob, value, seconds, speed-up over the baseline, peak and extra
 /// heap (MiB), RGB RMSE, max abs error, alpha relative error, Pareto flag.
 pub fn csv(rep: &TradeoffReport) -> String {
-    let mut s = String::from("knob,value,seconds,speedup,peak_heap_mib,extra_heap_mib,rmse,max_abs,alpha_rel,rmse_vs_baseline,pareto\n");
+    let mut s = String::from("knob,value,seconds,speedup,peak_heap_mib,extra_heap_mib,rmse,max_abs,alpha_rel,rmse_vs_baseline,pareto,precompute_s,precompute_mib\n");
     for r in &rep.rows {
         let _ = writeln!(
             s,
-            "{},\"{}\",{:.6},{:.4},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{}",
+            "{},\"{}\",{:.6},{:.4},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.6},{}",
             r.knob,
             r.value.replace('"', "'"),
             r.seconds,
@@ -30,7 +30,9 @@ pub fn csv(rep: &TradeoffReport) -> String {
             r.error.max_abs,
             r.error.alpha_rel,
             r.rmse_vs_baseline,
-            r.pareto
+            r.pareto,
+            r.precompute_seconds,
+            mib(Some(r.precompute_bytes))
         );
     }
     s
@@ -84,12 +86,12 @@ pub fn markdown(rep: &TradeoffReport) -> String {
     if let Some(t) = target_line(rep) {
         let _ = writeln!(s, "- {t}");
     }
-    let _ = writeln!(s, "\n| knob | value | time s | speed-up | peak heap MiB | extra heap MiB | RMSE | max | alpha rel | RMSE vs baseline | |");
-    let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|");
+    let _ = writeln!(s, "\n| knob | value | time s | speed-up | peak heap MiB | extra heap MiB | RMSE | max | alpha rel | RMSE vs baseline | lighting build s / MiB | |");
+    let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|");
     for r in &rep.rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {:.3} | {:.2} | {} | {} | {:.3e} | {:.3e} | {:.3e} | {:.3e} | {} |",
+            "| {} | {} | {:.3} | {:.2} | {} | {} | {:.3e} | {:.3e} | {:.3e} | {:.3e} | {} | {} |",
             r.knob,
             r.value,
             r.seconds,
@@ -100,6 +102,11 @@ pub fn markdown(rep: &TradeoffReport) -> String {
             r.error.max_abs,
             r.error.alpha_rel,
             r.rmse_vs_baseline,
+            if r.precompute_bytes > 0 {
+                format!("{:.3} / {}", r.precompute_seconds, mib(Some(r.precompute_bytes)))
+            } else {
+                String::new()
+            },
             if r.pareto { "★" } else { "" }
         );
     }

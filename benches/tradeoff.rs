@@ -6,7 +6,10 @@
 //! speed-up of precomputed lighting over brute force at equal error: brute force's time at a given
 //! RMSE is interpolated (log–log) along its shadow-step curve.
 //!
-//! `NIMBUS_BENCH_RES=WxH` sets the image size (default 320x240).
+//! The same equal-error comparison is made on the bundled `data/scenes/bunny.toml` (two lights,
+//! 2×2 samples) at 240×180, where more shading samples share each precomputed structure.
+//!
+//! `NIMBUS_BENCH_RES=WxH` sets the vdb_render scene's image size (default 320x240).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -81,38 +84,21 @@ fn brute_time_at(brute: &[(f64, f64)], e: f64) -> Option<f64> {
     })
 }
 
-fn main() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let scene = root.join("data/scenes/bunny_vdb_render.toml");
-    let vdb = root.join("data/bunny_fog.vdb");
-    let dir = root.join("target/tradeoff-bench");
+/// Run the full sweep of `scene` at `res` into `dir` (reference cached there); its CSV rows.
+fn sweep(scene: &Path, dir: &Path, res: &str) -> Vec<(String, String, f64, f64)> {
     let o = Command::new(env!("CARGO_BIN_EXE_nimbus"))
-        .args(["tradeoff", scene.to_str().unwrap(), "-o", dir.to_str().unwrap(), "--res", &res(), "--threads", "2"])
+        .args(["tradeoff", scene.to_str().unwrap(), "-o", dir.to_str().unwrap(), "--res", res, "--threads", "2"])
         .status()
         .expect("run nimbus tradeoff");
     assert!(o.success());
-    let rows = read_csv(&dir.join("tradeoff.csv"));
-    let reference = read_rgba(&dir.join("reference.exr"));
-    println!("\nScene data/scenes/bunny_vdb_render.toml at {}, 2 threads; RMSE against the nimbus reference", res());
-    println!("| renderer / setting | time s | RMSE |\n|---|---:|---:|");
-    let base = &rows[0];
-    println!("| nimbus, vdb_render's default steps (1 / 3 voxels, 1 sample) | {:.3} | {:.3e} |", base.2, base.3);
-    if Command::new("vdb_render").arg("-version").output().is_err() {
-        println!("vdb_render not found (Debian package libopenvdb-tools): skipping it");
-    } else {
-        let tmp = tempfile::tempdir().unwrap();
-        let out = tmp.path().join("vr.exr");
-        let (t, img) = vdb_render(&vdb, &out, &[]);
-        println!("| vdb_render defaults (gain 0.2, cutoff 0.005) | {t:.3} | {:.3e} |", rmse(&img, &reference));
-        let (t, img) = vdb_render(&vdb, &out, &["-gain", "0", "-cutoff", "1e-6"]);
-        println!("| vdb_render, gain 0, cutoff 1e-6 (same model as nimbus) | {t:.3} | {:.3e} |", rmse(&img, &reference));
-        let (t, img) = vdb_render(&vdb, &out, &["-gain", "0", "-cutoff", "1e-6", "-step", "0.5", "-shadowstep", "1"]);
-        println!("| vdb_render, gain 0, cutoff 1e-6, steps 0.5 / 1 voxel | {t:.3} | {:.3e} |", rmse(&img, &reference));
-    }
+    read_csv(&dir.join("tradeoff.csv"))
+}
 
+/// Print each precomputed-lighting row's speed-up over brute force at equal RMSE.
+fn equal_error(name: &str, rows: &[(String, String, f64, f64)]) {
     let brute: Vec<(f64, f64)> =
         rows.iter().filter(|r| r.0 == "baseline" || r.0 == "shadow_step").map(|r| (r.2, r.3)).collect();
-    println!("\nPrecomputed lighting at equal error: brute force's time interpolated along its shadow-step curve");
+    println!("\n{name}: precomputed lighting at equal error (brute force's time interpolated along its shadow-step curve)");
     println!("| lighting | time s | RMSE | brute force at that RMSE, s | speed-up |\n|---|---:|---:|---:|---:|");
     for r in rows.iter().filter(|r| r.0 == "lighting") {
         match brute_time_at(&brute, r.3) {
@@ -120,4 +106,39 @@ fn main() {
             None => println!("| {} | {:.3} | {:.3e} | outside the brute-force curve | |", r.1, r.2, r.3),
         }
     }
+}
+
+fn main() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let scene = root.join("data/scenes/bunny_vdb_render.toml");
+    let vdb = root.join("data/bunny_fog.vdb");
+    let dir = root.join("target/tradeoff-bench/bunny_vdb_render");
+    let rows = sweep(&scene, &dir, &res());
+    let reference = read_rgba(&dir.join("reference.exr"));
+    println!("\nScene data/scenes/bunny_vdb_render.toml at {}, 2 threads; RMSE against the nimbus reference", res());
+    println!("| renderer / setting | time s | RMSE |\n|---|---:|---:|");
+    for r in &rows {
+        if r.0 == "baseline" || r.0 == "step" {
+            let what = if r.0 == "baseline" { "vdb_render's default steps (1 / 3 voxels), 1 sample".to_string() } else { format!("step {}", r.1) };
+            println!("| nimbus, {what} | {:.3} | {:.3e} |", r.2, r.3);
+        }
+    }
+    if Command::new("vdb_render").arg("-version").output().is_err() {
+        println!("vdb_render not found (Debian package libopenvdb-tools): skipping it");
+    } else {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path().join("vr.exr");
+        for (what, extra) in [
+            ("defaults (gain 0.2, cutoff 0.005)", &[][..]),
+            ("gain 0, cutoff 1e-6 (nimbus's model)", &["-gain", "0", "-cutoff", "1e-6"][..]),
+            ("gain 0, cutoff 1e-6, steps 0.5 / 1 voxel", &["-gain", "0", "-cutoff", "1e-6", "-step", "0.5", "-shadowstep", "1"][..]),
+            ("defaults, steps 2 / 3 voxels", &["-step", "2"][..]),
+        ] {
+            let (t, img) = vdb_render(&vdb, &out, extra);
+            println!("| vdb_render {what} | {t:.3} | {:.3e} |", rmse(&img, &reference));
+        }
+    }
+    equal_error("bunny_vdb_render.toml (1 light, 1 sample)", &rows);
+    let rows = sweep(&root.join("data/scenes/bunny.toml"), &root.join("target/tradeoff-bench/bunny"), "240x180");
+    equal_error("bunny.toml at 240x180 (2 lights, 2x2 samples)", &rows);
 }

@@ -3,10 +3,11 @@
 //! A sweep renders a converged reference (brute-force shadows, small steps, many samples; cached in
 //! the output directory), the scene's own settings (the *baseline*), and variations of the baseline
 //! one knob at a time ([`sweep::settings`]). Each setting is timed (wall time of the render alone,
-//! scene loading excluded, best of `repeat`), its heap measured (peak live bytes during the render,
-//! when the binary's counting allocator is installed, see [`crate::memory`]) and its image compared
-//! with the reference ([`metrics::image_error`]). The results go to `DIR/tradeoff.csv`,
-//! `DIR/tradeoff.md` and `DIR/tradeoff.png` (error against time, log–log, Pareto front marked).
+//! precomputed lighting included, scene loading excluded; best of `repeat`, after one untimed
+//! warm-up render), its heap measured (peak live bytes during the render, when the binary's
+//! counting allocator is installed, see [`crate::memory`]) and its image compared with the
+//! reference ([`metrics::image_error`]). The results go to `DIR/tradeoff.csv`, `DIR/tradeoff.md`
+//! and `DIR/tradeoff.png` (error against time, log–log, Pareto front marked).
 
 pub mod metrics;
 pub mod plot;
@@ -232,6 +233,10 @@ pub fn run(opts: &TradeoffOptions) -> Result<TradeoffReport, TradeoffError> {
     pb.inc(1);
     let reference_peak = reference.pixels.iter().flat_map(|p| [p[0], p[1], p[2]]).fold(0f32, f32::max) as f64;
 
+    // One untimed render first, so the baseline is not charged for a cold start (thread pool,
+    // page faults, caches) that later settings would not pay.
+    pb.set_message("warm-up");
+    measure(&settings[0].spec, &pool, 1)?;
     let mut rows = Vec::with_capacity(settings.len());
     let mut baseline: Option<Image> = None;
     for s in &settings {

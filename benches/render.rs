@@ -11,6 +11,9 @@
 //! per pixel; reports times and the headlight image's agreement with vdb_render.
 //! `NIMBUS_BENCH_CASE=surface` runs only this case.
 
+mod common;
+
+use common::read_rgba;
 use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
@@ -27,17 +30,6 @@ fn run(cmd: &mut Command) -> f64 {
     let out = cmd.output().expect("run renderer");
     assert!(out.status.success(), "{:?} failed: {}", cmd, String::from_utf8_lossy(&out.stderr));
     t.elapsed().as_secs_f64()
-}
-
-fn read_rgba(p: &Path) -> Vec<[f32; 4]> {
-    use exr::prelude::*;
-    let img = read_first_rgba_layer_from_file(
-        p,
-        |res, _| (res.width(), vec![[0f32; 4]; res.width() * res.height()]),
-        |(w, px), pos, (r, g, b, a): (f32, f32, f32, f32)| px[pos.y() * *w + pos.x()] = [r, g, b, a],
-    )
-    .expect("read exr");
-    img.layer_data.channel_data.pixels.1
 }
 
 fn rmse(a: &[[f32; 4]], b: &[[f32; 4]], ch: std::ops::Range<usize>) -> f64 {

@@ -11,6 +11,9 @@
 //!
 //! `NIMBUS_BENCH_RES=WxH` sets the vdb_render scene's image size (default 320x240).
 
+mod common;
+
+use common::read_rgba;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -18,17 +21,6 @@ const CAMERA: [&str; 6] = ["-translate", "0,5,30", "-lookat", "0,4.8,0", "-fov",
 
 fn res() -> String {
     std::env::var("NIMBUS_BENCH_RES").unwrap_or_else(|_| "320x240".to_string())
-}
-
-fn read_rgba(p: &Path) -> Vec<[f32; 4]> {
-    use exr::prelude::*;
-    let img = read_first_rgba_layer_from_file(
-        p,
-        |res, _| (res.width(), vec![[0f32; 4]; res.width() * res.height()]),
-        |(w, px), pos, (r, g, b, a): (f32, f32, f32, f32)| px[pos.y() * *w + pos.x()] = [r, g, b, a],
-    )
-    .expect("read exr");
-    img.layer_data.channel_data.pixels.1
 }
 
 fn rmse(a: &[[f32; 4]], b: &[[f32; 4]]) -> f64 {

@@ -109,31 +109,7 @@ enum Command {
         json: bool,
     },
     /// Measure what each speed/accuracy setting of a scene costs and buys (docs/TRADEOFF.md).
-    Tradeoff {
-        /// Scene file (.toml, docs/SCENE.md).
-        scene: PathBuf,
-        /// Output directory: cached reference, tradeoff.csv, tradeoff.md, tradeoff.png.
-        #[arg(short, long)]
-        output: PathBuf,
-        /// Small sweep with a cheaper reference, at half the scene's resolution.
-        #[arg(long)]
-        quick: bool,
-        /// Print the fastest setting whose RGB RMSE is at most this.
-        #[arg(long, value_name = "RMSE")]
-        target_rmse: Option<f64>,
-        /// Image size for every render (default: the scene's).
-        #[arg(long, value_name = "WxH", value_parser = nimbus::render::job::parse_res)]
-        res: Option<[u32; 2]>,
-        /// Rendering threads (default: all cores).
-        #[arg(long)]
-        threads: Option<usize>,
-        /// Renders per setting; the fastest counts.
-        #[arg(long, default_value_t = 1)]
-        repeat: u32,
-        /// Render the reference again even if the cached one matches.
-        #[arg(long)]
-        fresh_reference: bool,
-    },
+    Tradeoff(nimbus::tradeoff::TradeoffOptions),
     /// Run the bundled demo and write its outputs to a directory.
     Demo {
         /// Output directory.
@@ -335,28 +311,9 @@ fn run(cli: Cli) -> Result<i32> {
                 return Ok(1);
             }
         }
-        Command::Tradeoff {
-            scene,
-            output,
-            quick,
-            target_rmse,
-            res,
-            threads,
-            repeat,
-            fresh_reference,
-        } => {
-            let opts = nimbus::tradeoff::TradeoffOptions {
-                scene: scene.clone(),
-                out_dir: output,
-                quick,
-                target_rmse,
-                res,
-                threads,
-                repeat,
-                fresh_reference,
-            };
+        Command::Tradeoff(opts) => {
             let rep = nimbus::tradeoff::run(&opts)
-                .with_context(|| format!("tradeoff {}", scene.display()))?;
+                .with_context(|| format!("tradeoff {}", opts.scene.display()))?;
             print!("{}", nimbus::tradeoff::report::summary(&rep));
         }
         Command::Demo { out } => {

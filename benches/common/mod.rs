@@ -19,3 +19,15 @@ pub fn time_best(reps: usize, mut f: impl FnMut()) -> f64 {
         })
         .fold(f64::INFINITY, f64::min)
 }
+
+/// RGBA pixels (row 0 at the top, row-major) of an EXR file.
+pub fn read_rgba(p: &std::path::Path) -> Vec<[f32; 4]> {
+    use exr::prelude::*;
+    let img = read_first_rgba_layer_from_file(
+        p,
+        |res, _| (res.width(), vec![[0f32; 4]; res.width() * res.height()]),
+        |(w, px), pos, (r, g, b, a): (f32, f32, f32, f32)| px[pos.y() * *w + pos.x()] = [r, g, b, a],
+    )
+    .expect("read exr");
+    img.layer_data.channel_data.pixels.1
+}

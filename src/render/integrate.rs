@@ -247,7 +247,7 @@ fn for_each_piece(live: &[(f64, f64)], ends: &[f64], step: f64, jitter: f64, mut
 }
 
 /// Sort intervals by start and merge overlapping or touching ones.
-fn merge(v: &mut Vec<(f64, f64)>) {
+pub(crate) fn merge(v: &mut Vec<(f64, f64)>) {
     v.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut w = 0;
     for i in 0..v.len() {

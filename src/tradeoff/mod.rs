@@ -63,24 +63,31 @@ pub enum TradeoffError {
     Invalid(String),
 }
 
-/// Options of a sweep.
-#[derive(Clone, Debug)]
+/// Options of a sweep (also the arguments of `nimbus tradeoff`).
+#[derive(Clone, Debug, clap::Args)]
 pub struct TradeoffOptions {
-    /// Scene file (TOML, see docs/SCENE.md).
+    /// Scene file (.toml, docs/SCENE.md).
     pub scene: PathBuf,
-    /// Output directory (created if missing; holds the cached reference and the results).
+    /// Output directory: cached reference, tradeoff.csv, tradeoff.md, tradeoff.png (created if missing).
+    #[arg(short = 'o', long = "output", value_name = "DIR")]
     pub out_dir: PathBuf,
-    /// Small sweep with a cheaper reference, at half the scene's resolution unless `res` is given.
+    /// Small sweep with a cheaper reference, at half the scene's resolution unless --res is given.
+    #[arg(long)]
     pub quick: bool,
     /// Report the fastest setting whose RGB RMSE is at most this.
+    #[arg(long, value_name = "RMSE")]
     pub target_rmse: Option<f64>,
-    /// Image size for every render (default: the scene's; halved with `quick`).
+    /// Image size for every render (default: the scene's; halved with --quick).
+    #[arg(long, value_name = "WxH", value_parser = crate::render::job::parse_res)]
     pub res: Option<[u32; 2]>,
-    /// Rendering threads (`None`: all cores).
+    /// Rendering threads (default: all cores).
+    #[arg(long)]
     pub threads: Option<usize>,
-    /// Renders per setting; the fastest is reported.
+    /// Renders per setting; the fastest counts.
+    #[arg(long, default_value_t = 1)]
     pub repeat: u32,
-    /// Render the reference even if a cached one matches.
+    /// Render the reference again even if the cached one matches.
+    #[arg(long)]
     pub fresh_reference: bool,
 }
 

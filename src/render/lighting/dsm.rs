@@ -36,7 +36,7 @@
 //! error.
 
 use crate::render::error::{RenderError, invalid};
-use crate::render::integrate::{RenderSettings, Scene};
+use crate::render::integrate::{RenderSettings, Scene, merge};
 use crate::render::{Light, MediumSampler, Ray};
 use glam::DVec3;
 use rayon::prelude::*;
@@ -157,21 +157,6 @@ fn corners(lo: DVec3, hi: DVec3) -> [DVec3; 8] {
 fn face(axis: DVec3, tan_half: f64) -> Face {
     let (right, up) = axis.any_orthonormal_pair();
     Face { axis, right, up, tan_half }
-}
-
-/// Sort intervals and merge overlapping or touching ones.
-fn merge(v: &mut Vec<(f64, f64)>) {
-    v.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let mut w = 0;
-    for i in 0..v.len() {
-        if w > 0 && v[i].0 <= v[w - 1].1 {
-            v[w - 1].1 = v[w - 1].1.max(v[i].1);
-        } else {
-            v[w] = v[i];
-            w += 1;
-        }
-    }
-    v.truncate(w);
 }
 
 /// Scratch and samplers of one building thread.

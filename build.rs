@@ -101,7 +101,7 @@ fn clang_sys_available() -> Result<(), String> {
         return Ok(());
     }
     let has_libclang = |dir: &Path| {
-        std::fs::read_dir(dir).map_or(false, |entries| {
+        std::fs::read_dir(dir).is_ok_and(|entries| {
             entries.flatten().any(|e| {
                 let name = e.file_name();
                 let name = name.to_string_lossy();

@@ -459,7 +459,7 @@ fn surfaces_shadow_precomputed_lighting() {
     let occluder = || LevelSetSurface::new(ls.field.clone(), m, 0.0, SurfaceShader::Matte { color: DVec3::splat(0.5) }).unwrap();
     let mat = Material { absorption: DVec3::new(0.5, 0.8, 1.2), scattering: DVec3::splat(5.0), ..Material::default() };
     let scene = |surface: bool, strategy: LightingStrategy| {
-        let vol = VoxelVolume::with_voxel_size(blob_field(N), 2.0 / N as f64, DVec3::ZERO, mat.clone()).unwrap();
+        let vol = VoxelVolume::with_voxel_size(blob_field(N), 2.0 / N as f64, DVec3::ZERO, mat).unwrap();
         let mut s = Scene::new().with_medium(vol).with_light(Light::distant(dir, DVec3::splat(2.0)).unwrap());
         if surface {
             s = s.with_surface(occluder());

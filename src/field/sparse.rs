@@ -380,11 +380,10 @@ impl<T: Value> SparseField<T> {
             Lookup::Tile(cv, ca) | Lookup::Block(&Block::Uniform { value: cv, active: ca }) => Some((cv, ca)),
             Lookup::Block(Block::Dense(_)) => None,
         };
-        if let Some((cur_v, cur_a)) = uniform {
-            if v.is_none_or(|v| v.bits_eq(cur_v)) && on.is_none_or(|a| a == cur_a) {
+        if let Some((cur_v, cur_a)) = uniform
+            && v.is_none_or(|v| v.bits_eq(cur_v)) && on.is_none_or(|a| a == cur_a) {
                 return true;
             }
-        }
         let d = self.dense_block_mut(bc);
         if let Some(v) = v {
             d.values[off] = v;
@@ -587,20 +586,19 @@ impl<T: Value> SparseField<T> {
 
     /// Replace dense blocks whose voxels all agree by uniform blocks; returns how many were compacted.
     pub fn compact(&mut self) -> usize {
-        let n = self
+        
+        self
             .blocks
             .par_iter_mut()
             .map(|b| {
-                if let Block::Dense(d) = b {
-                    if let Some((value, active)) = d.as_uniform() {
+                if let Block::Dense(d) = b
+                    && let Some((value, active)) = d.as_uniform() {
                         *b = Block::Uniform { value, active };
                         return 1;
                     }
-                }
                 0
             })
-            .sum();
-        n
+            .sum()
     }
 
     /// Stored blocks with their block coordinates, in storage order (deterministic).

@@ -30,6 +30,7 @@
 mod bvh;
 mod csg;
 mod fog;
+mod scatter;
 
 pub use bvh::{Bvh, closest_point_on_triangle, solid_angle};
 pub use csg::{CsgOp, csg, difference, intersection, resample, union};
@@ -531,27 +532,8 @@ pub fn mesh_to_level_set(
     let tris: Vec<[DVec3; 3]> = (0..mesh.face_count())
         .map(|t| mesh.triangle(t).map(|p| grid.world_to_voxel(p)))
         .collect();
-    // Candidate blocks: those touched by some triangle's bounding box dilated by the band.
-    let cand: FxHashSet<IVec3> = tris
-        .par_iter()
-        .fold(FxHashSet::default, |mut set: FxHashSet<IVec3>, t| {
-            let tlo = t[0].min(t[1]).min(t[2]) - DVec3::splat(band);
-            let thi = t[0].max(t[1]).max(t[2]) + DVec3::splat(band);
-            let vb = centre_box(tlo, thi);
-            if !vb.is_empty() {
-                for bc in Box3i::new(vb.min >> BLOG2 as i32, vb.max >> BLOG2 as i32).iter() {
-                    set.insert(bc);
-                }
-            }
-            set
-        })
-        .reduce(FxHashSet::default, |mut a, b| {
-            if a.len() < b.len() {
-                return b.into_iter().chain(a).collect();
-            }
-            a.extend(b);
-            a
-        });
+    // Triangles binned into the blocks their band-dilated bounding boxes touch (candidates).
+    let bins = scatter::Bins::new(&tris, band, all_blocks);
     let bvh = Bvh::new(tris);
     let coords: Vec<IVec3> = all_blocks.iter().collect();
     let window = Box3i::new(
@@ -559,11 +541,12 @@ pub fn mesh_to_level_set(
         (all_blocks.max << BLOG2 as i32) + IVec3::splat(7),
     );
     let (ext_w, int_w) = (params.ext_band * h, params.int_band * h);
-    let band2 = band * band;
     // Sign propagation between neighbouring voxels is exact only for closed meshes (and needs the
     // band to reach beyond one voxel, so that voxels without a distance are more than 1 away).
     let closed = band > 1.0 && mesh.boundary_edge_count() == 0;
     let far2 = (band + BLOCK_RADIUS) * (band + BLOCK_RADIUS);
+    let winding_inside = |p: DVec3| bvh.winding_number(p) > 0.5;
+    let far_inside = closed.then(|| far_block_signs(&bins, all_blocks, winding_inside));
     Ok(assemble(
         grid,
         ext_w as f32,
@@ -572,22 +555,24 @@ pub fn mesh_to_level_set(
         &coords,
         |bc| {
             let centre = (bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0);
-            if !cand.contains(&bc) || bvh.nearest(centre, far2, None).is_none() {
-                return BlockSdf::Far {
-                    inside: bvh.winding_number(centre) > 0.5,
+            if !bins.is_candidate(bc) {
+                let inside = match &far_inside {
+                    Some(v) => v[bins.index(bc)],
+                    None => winding_inside(centre),
                 };
+                return BlockSdf::Far { inside };
             }
             // Unsigned distances (voxel units; infinite beyond the band).
-            let mut dist = [f64::INFINITY; BVOX];
-            let mut hint = None;
-            for (n, d) in dist.iter_mut().enumerate() {
-                let p = block_voxel(bc, n).as_dvec3() + DVec3::splat(0.5);
-                if let Some((d2, k)) = bvh.nearest(p, band2, hint) {
-                    hint = Some(k);
-                    *d = d2.sqrt();
+            let dist = match bins.block_distances(bc) {
+                Some(d) => d,
+                None if bvh.nearest(centre, far2, None).is_none() => {
+                    return BlockSdf::Far {
+                        inside: winding_inside(centre),
+                    };
                 }
-            }
-            let inside = block_signs(bc, &dist, closed, |p| bvh.winding_number(p) > 0.5);
+                None => [f64::INFINITY; BVOX],
+            };
+            let inside = block_signs(bc, &dist, closed, winding_inside);
             BlockSdf::Values(
                 (0..BVOX)
                     .map(|n| if inside[n] { -dist[n] * h } else { dist[n] * h })
@@ -595,6 +580,64 @@ pub fn mesh_to_level_set(
             )
         },
     ))
+}
+
+/// Inside/outside of every block of `blocks` that is not a candidate of `bins` (x fastest; the
+/// entries of candidate blocks are unspecified), for a closed mesh and a band above one voxel.
+///
+/// No surface passes between the centres of two face-adjacent non-candidate blocks (a surface
+/// point there would be within one voxel, per axis, of a voxel centre of one of them), so the
+/// winding number is constant over each face-connected group of them and is evaluated once per
+/// group.
+fn far_block_signs(
+    bins: &scatter::Bins,
+    blocks: Box3i,
+    inside_at: impl Fn(DVec3) -> bool + Sync,
+) -> Vec<bool> {
+    let d = blocks.dims();
+    let (nx, ny) = (d.x as usize, d.y as usize);
+    let total = blocks.volume() as usize;
+    let mut label = vec![u32::MAX; total];
+    let mut seeds: Vec<IVec3> = Vec::new();
+    let mut queue: Vec<usize> = Vec::new();
+    for (start, bc) in blocks.iter().enumerate() {
+        if label[start] != u32::MAX || bins.is_candidate(bc) {
+            continue;
+        }
+        let g = seeds.len() as u32;
+        seeds.push(bc);
+        label[start] = g;
+        queue.push(start);
+        while let Some(k) = queue.pop() {
+            let (x, y, z) = (k % nx, (k / nx) % ny, k / (nx * ny));
+            let r = IVec3::new(x as i32, y as i32, z as i32);
+            for (axis, step) in [(0usize, 1usize), (1, nx), (2, nx * ny)] {
+                let c = r[axis];
+                if c > 0 {
+                    let q = k - step;
+                    if label[q] == u32::MAX && !bins.is_candidate(blocks.min + r - IVec3::AXES[axis]) {
+                        label[q] = g;
+                        queue.push(q);
+                    }
+                }
+                if c + 1 < d[axis] {
+                    let q = k + step;
+                    if label[q] == u32::MAX && !bins.is_candidate(blocks.min + r + IVec3::AXES[axis]) {
+                        label[q] = g;
+                        queue.push(q);
+                    }
+                }
+            }
+        }
+    }
+    let group_inside: Vec<bool> = seeds
+        .par_iter()
+        .map(|&bc| inside_at((bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0)))
+        .collect();
+    label
+        .iter()
+        .map(|&g| g != u32::MAX && group_inside[g as usize])
+        .collect()
 }
 
 /// Inside/outside of the voxels of block `bc` given their unsigned distances `dist` (voxel units).

@@ -1,0 +1,222 @@
+//! Exact narrow-band distances by scattering triangles into 8³ blocks (voxel space).
+//!
+//! Every triangle is binned into the blocks whose voxel centres its band-dilated bounding box
+//! touches; a block then takes, for each of its voxels, the minimum exact point–triangle distance
+//! over its own triangle list. A voxel closer than the band to some triangle lies in that
+//! triangle's dilated box, so the minimum equals the true nearest-triangle distance for every band
+//! voxel. Per triangle, only the voxels within the band of its plane are visited (the loop runs
+//! along the axis closest to the normal), and a voxel is skipped when its plane distance already
+//! exceeds its best distance so far.
+
+use super::bvh::closest_point_on_triangle;
+use super::{BLOG2, BVOX};
+use crate::geom::Box3i;
+use glam::{DVec3, IVec3};
+use rayon::prelude::*;
+
+/// A triangle with what the scatter loop needs precomputed (voxel space).
+struct Tri {
+    a: DVec3,
+    b: DVec3,
+    c: DVec3,
+    /// Unit normal (zero for degenerate triangles, which then get no plane culling).
+    n: DVec3,
+    /// Voxels whose centres lie in the band-dilated bounding box (inclusive).
+    vox: Box3i,
+}
+
+/// Triangles binned into 8³ blocks: for each candidate block, the triangles that can come within
+/// the band of one of its voxels.
+pub(crate) struct Bins {
+    tris: Vec<Tri>,
+    /// Box of block coordinates that the dense index spans.
+    blocks: Box3i,
+    /// Per block of `blocks` (x fastest): index into `starts`, or `u32::MAX` when it has no
+    /// triangle.
+    slot: Vec<u32>,
+    /// Triangle ids of bin `k` are `ids[starts[k]..starts[k + 1]]`.
+    starts: Vec<u32>,
+    ids: Vec<u32>,
+    band: f64,
+}
+
+/// Voxel box of the voxels whose centres lie in the voxel-space box `[lo, hi]`.
+fn centre_box(lo: DVec3, hi: DVec3) -> Box3i {
+    Box3i::new(
+        (lo - DVec3::splat(0.5)).ceil().as_ivec3(),
+        (hi - DVec3::splat(0.5)).floor().as_ivec3(),
+    )
+}
+
+impl Bins {
+    /// Bin voxel-space triangles `tris` with half band `band` (voxels) over the block box
+    /// `blocks` (which must hold every touched block).
+    pub(crate) fn new(tris: &[[DVec3; 3]], band: f64, blocks: Box3i) -> Bins {
+        let tris: Vec<Tri> = tris
+            .par_iter()
+            .map(|t| {
+                let [a, b, c] = *t;
+                let n = (b - a).cross(c - a);
+                let l = n.length();
+                let n = if l > 0.0 && (n / l).is_finite() {
+                    n / l
+                } else {
+                    DVec3::ZERO
+                };
+                let lo = a.min(b).min(c) - DVec3::splat(band);
+                let hi = a.max(b).max(c) + DVec3::splat(band);
+                Tri {
+                    a,
+                    b,
+                    c,
+                    n,
+                    vox: centre_box(lo, hi),
+                }
+            })
+            .collect();
+        let d = blocks.dims().as_i64vec3();
+        let key = |bc: IVec3| -> u64 {
+            let r = (bc - blocks.min).as_i64vec3();
+            ((r.z * d.y + r.y) * d.x + r.x) as u64
+        };
+        // (block key << 32 | triangle id), sorted: bins in block order, triangles in id order.
+        let mut pairs: Vec<u64> = tris
+            .par_iter()
+            .enumerate()
+            .flat_map_iter(|(i, t)| {
+                let bb = if t.vox.is_empty() {
+                    Box3i::EMPTY
+                } else {
+                    Box3i::new(t.vox.min >> BLOG2 as i32, t.vox.max >> BLOG2 as i32)
+                };
+                bb.iter().map(move |bc| (key(bc) << 32) | i as u64)
+            })
+            .collect();
+        pairs.par_sort_unstable();
+        let mut slot = vec![u32::MAX; blocks.volume() as usize];
+        let mut starts = Vec::new();
+        let mut ids = Vec::with_capacity(pairs.len());
+        let mut last = u64::MAX;
+        for &p in &pairs {
+            let k = p >> 32;
+            if k != last {
+                slot[k as usize] = starts.len() as u32;
+                starts.push(ids.len() as u32);
+                last = k;
+            }
+            ids.push(p as u32);
+        }
+        starts.push(ids.len() as u32);
+        Bins {
+            tris,
+            blocks,
+            slot,
+            starts,
+            ids,
+            band,
+        }
+    }
+
+    /// Dense index of block `bc` in the block box (x fastest).
+    #[inline]
+    pub(crate) fn index(&self, bc: IVec3) -> usize {
+        let d = self.blocks.dims();
+        let r = bc - self.blocks.min;
+        ((r.z as usize * d.y as usize) + r.y as usize) * d.x as usize + r.x as usize
+    }
+
+    /// True when some triangle's band-dilated box touches a voxel centre of block `bc`.
+    #[inline]
+    pub(crate) fn is_candidate(&self, bc: IVec3) -> bool {
+        self.blocks.contains(bc) && self.slot[self.index(bc)] != u32::MAX
+    }
+
+    /// Exact unsigned distances (voxel units) of the voxels of block `bc` to the nearest triangle,
+    /// infinite for voxels not strictly within the band; `None` when no voxel is in the band.
+    pub(crate) fn block_distances(&self, bc: IVec3) -> Option<[f64; BVOX]> {
+        if !self.blocks.contains(bc) {
+            return None;
+        }
+        let s = self.slot[self.index(bc)];
+        if s == u32::MAX {
+            return None;
+        }
+        let ids = &self.ids[self.starts[s as usize] as usize..self.starts[s as usize + 1] as usize];
+        let band2 = self.band * self.band;
+        let mut best = [band2; BVOX];
+        let o = bc << BLOG2 as i32;
+        let bbox = Box3i::new(o, o + IVec3::splat(7));
+        for &i in ids {
+            self.scatter(&self.tris[i as usize], o, &bbox, &mut best);
+        }
+        let mut any = false;
+        let mut dist = [f64::INFINITY; BVOX];
+        for (d, &b) in dist.iter_mut().zip(best.iter()) {
+            if b < band2 {
+                *d = b.sqrt();
+                any = true;
+            }
+        }
+        any.then_some(dist)
+    }
+
+    /// Lower the squared distances `best` of the voxels of the block at voxel origin `o` (box
+    /// `bbox`) that triangle `t` comes closer to.
+    #[inline]
+    fn scatter(&self, t: &Tri, o: IVec3, bbox: &Box3i, best: &mut [f64; BVOX]) {
+        let r = t.vox.intersect(bbox);
+        if r.is_empty() {
+            return;
+        }
+        // Innermost axis w: the one closest to the normal (the band slab is thinnest along it).
+        let an = t.n.abs();
+        let w = if an.x >= an.y && an.x >= an.z {
+            0
+        } else if an.y >= an.z {
+            1
+        } else {
+            2
+        };
+        let (u, v) = ((w + 1) % 3, (w + 2) % 3);
+        const STRIDE: [usize; 3] = [1, 8, 64];
+        let (su, sv, sw) = (STRIDE[u], STRIDE[v], STRIDE[w]);
+        let n = t.n;
+        let na = n.dot(t.a);
+        let nw = n[w];
+        // Slab |n·p − n·a| < band, with a small margin (the exact test comes after).
+        let slab = self.band + 1e-6;
+        let (rmin, rmax) = (r.min - o, r.max - o);
+        for iv in rmin[v]..=rmax[v] {
+            let pv = (o[v] + iv) as f64 + 0.5;
+            for iu in rmin[u]..=rmax[u] {
+                let pu = (o[u] + iu) as f64 + 0.5;
+                let rest = n[u] * pu + n[v] * pv - na;
+                let (mut lo, mut hi) = (rmin[w], rmax[w]);
+                if nw.abs() > 1e-3 {
+                    // Voxel centres i + 0.5 with |rest + nw·(i + 0.5)| < slab.
+                    let a = (-slab - rest) / nw - 0.5;
+                    let b = (slab - rest) / nw - 0.5;
+                    lo = lo.max(a.min(b).ceil() as i32 - o[w]);
+                    hi = hi.min(a.max(b).floor() as i32 - o[w]);
+                }
+                let base = iu as usize * su + iv as usize * sv;
+                for iw in lo..=hi {
+                    let k = base + iw as usize * sw;
+                    let pw = (o[w] + iw) as f64 + 0.5;
+                    let sd = rest + nw * pw;
+                    if sd * sd >= best[k] {
+                        continue;
+                    }
+                    let mut p = DVec3::ZERO;
+                    p[u] = pu;
+                    p[v] = pv;
+                    p[w] = pw;
+                    let d2 = (p - closest_point_on_triangle(p, t.a, t.b, t.c)).length_squared();
+                    if d2 < best[k] {
+                        best[k] = d2;
+                    }
+                }
+            }
+        }
+    }
+}

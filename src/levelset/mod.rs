@@ -572,7 +572,13 @@ pub fn mesh_to_level_set(
                 }
                 None => [f64::INFINITY; BVOX],
             };
-            let inside = block_signs(bc, &dist, closed, winding_inside);
+            let inside = block_signs(
+                bc,
+                &dist,
+                closed,
+                |p| bvh.winding_number(p),
+                |p, axis, forward| bins.crossing(bc, p, axis, forward),
+            );
             BlockSdf::Values(
                 (0..BVOX)
                     .map(|n| if inside[n] { -dist[n] * h } else { dist[n] * h })
@@ -642,61 +648,80 @@ fn far_block_signs(
 
 /// Inside/outside of the voxels of block `bc` given their unsigned distances `dist` (voxel units).
 ///
-/// For a closed mesh the winding number is constant between crossings of the surface, so two
-/// neighbouring voxels share their sign when either is more than one voxel from the surface; the
-/// sign is then evaluated once per connected group. Otherwise every voxel is evaluated.
+/// For a closed mesh the winding number is constant between crossings of the surface and changes
+/// by ±1 at each crossing of a triangle's interior. Two neighbouring voxels share it when either
+/// is more than one voxel from the surface; otherwise the change is counted from the triangles
+/// crossed by the segment between them (`crossing`). The winding number is evaluated once per
+/// group so connected, starting at the voxel farthest from the surface, and again only where a
+/// crossing cannot be decided. For open meshes every voxel is evaluated.
 fn block_signs(
     bc: IVec3,
     dist: &[f64; BVOX],
     closed: bool,
-    inside_at: impl Fn(DVec3) -> bool,
+    winding_at: impl Fn(DVec3) -> f64,
+    crossing: impl Fn(DVec3, usize, bool) -> scatter::Crossing,
 ) -> [bool; BVOX] {
     let centre = |n: usize| block_voxel(bc, n).as_dvec3() + DVec3::splat(0.5);
     let mut inside = [false; BVOX];
     if !closed {
         for (n, s) in inside.iter_mut().enumerate() {
-            *s = inside_at(centre(n));
+            *s = winding_at(centre(n)) > 0.5;
         }
         return inside;
     }
+    let mut wind = [0.0f64; BVOX];
     let mut known = [false; BVOX];
     let mut queue: Vec<usize> = Vec::with_capacity(BVOX);
-    for seed in 0..BVOX {
+    let far = (0..BVOX)
+        .max_by(|&a, &b| dist[a].total_cmp(&dist[b]))
+        .unwrap_or(0);
+    for seed in std::iter::once(far).chain(0..BVOX) {
         if known[seed] {
             continue;
         }
-        let s = inside_at(centre(seed));
         known[seed] = true;
-        inside[seed] = s;
+        wind[seed] = winding_at(centre(seed));
         queue.push(seed);
         while let Some(p) = queue.pop() {
             let (x, y, z) = (p & 7, (p >> 3) & 7, p >> 6);
-            let mut visit = |q: usize| {
-                if !known[q] && (dist[p] > 1.0 + 1e-9 || dist[q] > 1.0 + 1e-9) {
-                    known[q] = true;
-                    inside[q] = s;
-                    queue.push(q);
+            let mut visit = |q: usize, axis: usize, forward: bool| {
+                if known[q] {
+                    return;
                 }
+                let step = if dist[p] > 1.0 + 1e-9 || dist[q] > 1.0 + 1e-9 {
+                    0
+                } else {
+                    match crossing(centre(p), axis, forward) {
+                        scatter::Crossing::Step(k) => k,
+                        scatter::Crossing::Unsure => return,
+                    }
+                };
+                known[q] = true;
+                wind[q] = wind[p] + step as f64;
+                queue.push(q);
             };
             if x > 0 {
-                visit(p - 1);
+                visit(p - 1, 0, false);
             }
             if x < 7 {
-                visit(p + 1);
+                visit(p + 1, 0, true);
             }
             if y > 0 {
-                visit(p - 8);
+                visit(p - 8, 1, false);
             }
             if y < 7 {
-                visit(p + 8);
+                visit(p + 8, 1, true);
             }
             if z > 0 {
-                visit(p - 64);
+                visit(p - 64, 2, false);
             }
             if z < 7 {
-                visit(p + 64);
+                visit(p + 64, 2, true);
             }
         }
+    }
+    for (s, w) in inside.iter_mut().zip(wind.iter()) {
+        *s = *w > 0.5;
     }
     inside
 }

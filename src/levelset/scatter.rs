@@ -23,6 +23,19 @@ struct Tri {
     n: DVec3,
     /// Voxels whose centres lie in the band-dilated bounding box (inclusive).
     vox: Box3i,
+    /// Bounding box corners.
+    lo: DVec3,
+    hi: DVec3,
+}
+
+/// How a unit segment between two voxel centres meets the surface.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Crossing {
+    /// Net change of the winding number from the start to the end (sum of ±1 over the triangle
+    /// interiors crossed).
+    Step(i32),
+    /// The segment touches a triangle edge, vertex or plane too closely to decide.
+    Unsure,
 }
 
 /// Triangles binned into 8³ blocks: for each candidate block, the triangles that can come within
@@ -63,14 +76,15 @@ impl Bins {
                 } else {
                     DVec3::ZERO
                 };
-                let lo = a.min(b).min(c) - DVec3::splat(band);
-                let hi = a.max(b).max(c) + DVec3::splat(band);
+                let (lo, hi) = (a.min(b).min(c), a.max(b).max(c));
                 Tri {
                     a,
                     b,
                     c,
                     n,
-                    vox: centre_box(lo, hi),
+                    vox: centre_box(lo - DVec3::splat(band), hi + DVec3::splat(band)),
+                    lo,
+                    hi,
                 }
             })
             .collect();
@@ -158,6 +172,63 @@ impl Bins {
             }
         }
         any.then_some(dist)
+    }
+
+    /// Winding-number change along the unit segment from voxel-space point `p` (a voxel centre of
+    /// block `bc`) to `p ± e_axis` (`+` when `forward`), counted over the triangles binned to `bc`
+    /// (every triangle that meets such a segment is, when the band exceeds one voxel). Crossing a
+    /// triangle's interior along its right-hand normal lowers the winding number by one.
+    pub(crate) fn crossing(&self, bc: IVec3, p: DVec3, axis: usize, forward: bool) -> Crossing {
+        let s = self.slot[self.index(bc)];
+        if s == u32::MAX {
+            return Crossing::Step(0);
+        }
+        let ids = &self.ids[self.starts[s as usize] as usize..self.starts[s as usize + 1] as usize];
+        let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+        let (s0, s1) = if forward {
+            (p[axis], p[axis] + 1.0)
+        } else {
+            (p[axis] - 1.0, p[axis])
+        };
+        let mut step = 0;
+        for &i in ids {
+            let t = &self.tris[i as usize];
+            if t.lo[u] > p[u] || t.hi[u] < p[u] || t.lo[v] > p[v] || t.hi[v] < p[v] {
+                continue;
+            }
+            if t.lo[axis] > s1 || t.hi[axis] < s0 {
+                continue;
+            }
+            // Signed areas of the projected triangle's edges seen from the line through p.
+            let (au, av) = (t.a[u] - p[u], t.a[v] - p[v]);
+            let (bu, bv) = (t.b[u] - p[u], t.b[v] - p[v]);
+            let (cu, cv) = (t.c[u] - p[u], t.c[v] - p[v]);
+            let w0 = bu * cv - bv * cu;
+            let w1 = cu * av - cv * au;
+            let w2 = au * bv - av * bu;
+            let m = au.abs().max(av.abs()).max(bu.abs()).max(bv.abs()).max(cu.abs()).max(cv.abs());
+            let eps = 1e-9 * (1.0 + m * m);
+            let pos = (w0 > eps) as u8 + (w1 > eps) as u8 + (w2 > eps) as u8;
+            let neg = (w0 < -eps) as u8 + (w1 < -eps) as u8 + (w2 < -eps) as u8;
+            if pos > 0 && neg > 0 {
+                continue; // the line misses the triangle
+            }
+            if pos + neg < 3 {
+                return Crossing::Unsure; // through an edge or vertex, or in the plane
+            }
+            let sum = w0 + w1 + w2;
+            let x = (w0 * t.a[axis] + w1 * t.b[axis] + w2 * t.c[axis]) / sum;
+            let tol = 1e-9 * (1.0 + x.abs());
+            if (x - s0).abs() <= tol || (x - s1).abs() <= tol {
+                return Crossing::Unsure;
+            }
+            if x > s0 && x < s1 {
+                // sum has the sign of the normal's `axis` component.
+                let up = (sum > 0.0) == forward;
+                step += if up { -1 } else { 1 };
+            }
+        }
+        Crossing::Step(step)
     }
 
     /// Lower the squared distances `best` of the voxels of the block at voxel origin `o` (box

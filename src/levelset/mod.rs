@@ -649,9 +649,10 @@ fn far_block_signs(
 /// Inside/outside of the voxels of block `bc` given their unsigned distances `dist` (voxel units).
 ///
 /// For a closed mesh the winding number is constant between crossings of the surface and changes
-/// by ±1 at each crossing of a triangle's interior. Two neighbouring voxels share it when either
-/// is more than one voxel from the surface; otherwise the change is counted from the triangles
-/// crossed by the segment between them (`crossing`). The winding number is evaluated once per
+/// by ±1 at each crossing of a triangle's interior. Two neighbouring voxels share it when their
+/// distances add up to more than one voxel (the unit segment between them cannot reach the
+/// surface); otherwise the change is counted from the triangles crossed by that segment
+/// (`crossing`). The winding number is evaluated once per
 /// group so connected, starting at the voxel farthest from the surface, and again only where a
 /// crossing cannot be decided. For open meshes every voxel is evaluated.
 fn block_signs(
@@ -688,7 +689,8 @@ fn block_signs(
                 if known[q] {
                     return;
                 }
-                let step = if dist[p] > 1.0 + 1e-9 || dist[q] > 1.0 + 1e-9 {
+                // A crossing point x on the unit segment would give dist[p] + dist[q] ≤ 1.
+                let step = if dist[p] + dist[q] > 1.0 + 1e-9 {
                     0
                 } else {
                     match crossing(centre(p), axis, forward) {

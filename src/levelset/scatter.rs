@@ -19,6 +19,12 @@ struct Tri {
     a: DVec3,
     b: DVec3,
     c: DVec3,
+    /// Edge vectors `b − a`, `c − a` and their products `ab·ab`, `ab·ac`, `ac·ac`.
+    ab: DVec3,
+    ac: DVec3,
+    abab: f64,
+    abac: f64,
+    acac: f64,
     /// Unit normal (zero for degenerate triangles, which then get no plane culling).
     n: DVec3,
     /// Voxels whose centres lie in the band-dilated bounding box (inclusive).
@@ -36,6 +42,50 @@ pub(crate) enum Crossing {
     Step(i32),
     /// The segment touches a triangle edge, vertex or plane too closely to decide.
     Unsure,
+}
+
+impl Tri {
+    /// Squared distance from `p` to the triangle, given its plane distance `sd = n·(p − a)`
+    /// (Ericson's Voronoi-region walk, with the dot products of `p − b` and `p − c` derived from
+    /// those of `p − a`).
+    #[inline]
+    fn dist2(&self, p: DVec3, sd: f64) -> f64 {
+        let ap = p - self.a;
+        let d1 = self.ab.dot(ap);
+        let d2 = self.ac.dot(ap);
+        if d1 <= 0.0 && d2 <= 0.0 {
+            return ap.length_squared();
+        }
+        let d3 = d1 - self.abab;
+        let d4 = d2 - self.abac;
+        if d3 >= 0.0 && d4 <= d3 {
+            return (ap - self.ab).length_squared();
+        }
+        let vc = d1 * d4 - d3 * d2;
+        if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+            return (ap - self.ab * (d1 / (d1 - d3))).length_squared();
+        }
+        let d5 = d1 - self.abac;
+        let d6 = d2 - self.acac;
+        if d6 >= 0.0 && d5 <= d6 {
+            return (ap - self.ac).length_squared();
+        }
+        let vb = d5 * d2 - d1 * d6;
+        if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+            return (ap - self.ac * (d2 / (d2 - d6))).length_squared();
+        }
+        let va = d3 * d6 - d5 * d4;
+        if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+            let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+            return (ap - self.ab - (self.ac - self.ab) * w).length_squared();
+        }
+        if self.n == DVec3::ZERO {
+            // Degenerate triangle: the general routine handles its edges.
+            return (p - closest_point_on_triangle(p, self.a, self.b, self.c)).length_squared();
+        }
+        // Inside the face region: the distance to the plane.
+        sd * sd
+    }
 }
 
 /// Triangles binned into 8³ blocks: for each candidate block, the triangles that can come within
@@ -77,10 +127,16 @@ impl Bins {
                     DVec3::ZERO
                 };
                 let (lo, hi) = (a.min(b).min(c), a.max(b).max(c));
+                let (ab, ac) = (b - a, c - a);
                 Tri {
                     a,
                     b,
                     c,
+                    ab,
+                    ac,
+                    abab: ab.dot(ab),
+                    abac: ab.dot(ac),
+                    acac: ac.dot(ac),
                     n,
                     vox: centre_box(lo - DVec3::splat(band), hi + DVec3::splat(band)),
                     lo,
@@ -282,7 +338,7 @@ impl Bins {
                     p[u] = pu;
                     p[v] = pv;
                     p[w] = pw;
-                    let d2 = (p - closest_point_on_triangle(p, t.a, t.b, t.c)).length_squared();
+                    let d2 = t.dist2(p, sd);
                     if d2 < best[k] {
                         best[k] = d2;
                     }

@@ -649,12 +649,12 @@ fn far_block_signs(
 /// Inside/outside of the voxels of block `bc` given their unsigned distances `dist` (voxel units).
 ///
 /// For a closed mesh the winding number is constant between crossings of the surface and changes
-/// by ±1 at each crossing of a triangle's interior. Two neighbouring voxels share it when their
-/// distances add up to more than one voxel (the unit segment between them cannot reach the
-/// surface); otherwise the change is counted from the triangles crossed by that segment
-/// (`crossing`). The winding number is evaluated once per
-/// group so connected, starting at the voxel farthest from the surface, and again only where a
-/// crossing cannot be decided. For open meshes every voxel is evaluated.
+/// by ±1 at each crossing of a triangle's interior. Going along a spanning tree of the block, a
+/// voxel's winding number is its neighbour's plus the crossings of the unit segment between them
+/// (`crossing`; none when their distances add up to more than one voxel). The winding number
+/// itself is evaluated once, at the voxel farthest from the surface, plus once more per crossing
+/// that cannot be decided (through an edge or a vertex). For open meshes every voxel is
+/// evaluated.
 fn block_signs(
     bc: IVec3,
     dist: &[f64; BVOX],
@@ -670,60 +670,56 @@ fn block_signs(
         }
         return inside;
     }
-    let mut wind = [0.0f64; BVOX];
-    let mut known = [false; BVOX];
-    let mut queue: Vec<usize> = Vec::with_capacity(BVOX);
-    let far = (0..BVOX)
-        .max_by(|&a, &b| dist[a].total_cmp(&dist[b]))
-        .unwrap_or(0);
-    for seed in std::iter::once(far).chain(0..BVOX) {
-        if known[seed] {
-            continue;
-        }
-        known[seed] = true;
-        wind[seed] = winding_at(centre(seed));
-        queue.push(seed);
-        while let Some(p) = queue.pop() {
-            let (x, y, z) = (p & 7, (p >> 3) & 7, p >> 6);
-            let mut visit = |q: usize, axis: usize, forward: bool| {
-                if known[q] {
-                    return;
+    // Each voxel takes its winding number from its predecessor in x, else y, else z (a spanning
+    // tree of the block), as an integer offset from the tree's root ("anchor"); a crossing that
+    // cannot be decided starts a new anchor.
+    let mut anchor = [0u16; BVOX];
+    let mut off = [0i32; BVOX];
+    // Per anchor: the voxel of its group farthest from the surface (where it is evaluated).
+    let mut probe: Vec<usize> = Vec::with_capacity(1);
+    for n in 0..BVOX {
+        let (x, y, z) = (n & 7, (n >> 3) & 7, n >> 6);
+        let parent = if x > 0 {
+            Some((n - 1, 0))
+        } else if y > 0 {
+            Some((n - 8, 1))
+        } else if z > 0 {
+            Some((n - 64, 2))
+        } else {
+            None
+        };
+        let step = parent.and_then(|(p, axis)| {
+            // A crossing point on the unit segment would make the two distances sum to ≤ 1.
+            if dist[p] + dist[n] > 1.0 + 1e-9 {
+                return Some((p, 0));
+            }
+            match crossing(centre(p), axis, true) {
+                scatter::Crossing::Step(k) => Some((p, k)),
+                scatter::Crossing::Unsure => None,
+            }
+        });
+        match step {
+            Some((p, k)) => {
+                anchor[n] = anchor[p];
+                off[n] = off[p] + k;
+                let a = anchor[n] as usize;
+                if dist[n] > dist[probe[a]] {
+                    probe[a] = n;
                 }
-                // A crossing point x on the unit segment would give dist[p] + dist[q] ≤ 1.
-                let step = if dist[p] + dist[q] > 1.0 + 1e-9 {
-                    0
-                } else {
-                    match crossing(centre(p), axis, forward) {
-                        scatter::Crossing::Step(k) => k,
-                        scatter::Crossing::Unsure => return,
-                    }
-                };
-                known[q] = true;
-                wind[q] = wind[p] + step as f64;
-                queue.push(q);
-            };
-            if x > 0 {
-                visit(p - 1, 0, false);
             }
-            if x < 7 {
-                visit(p + 1, 0, true);
-            }
-            if y > 0 {
-                visit(p - 8, 1, false);
-            }
-            if y < 7 {
-                visit(p + 8, 1, true);
-            }
-            if z > 0 {
-                visit(p - 64, 2, false);
-            }
-            if z < 7 {
-                visit(p + 64, 2, true);
+            None => {
+                anchor[n] = probe.len() as u16;
+                off[n] = 0;
+                probe.push(n);
             }
         }
     }
-    for (s, w) in inside.iter_mut().zip(wind.iter()) {
-        *s = *w > 0.5;
+    let base: Vec<f64> = probe
+        .iter()
+        .map(|&n| winding_at(centre(n)) - off[n] as f64)
+        .collect();
+    for n in 0..BVOX {
+        inside[n] = base[anchor[n] as usize] + off[n] as f64 > 0.5;
     }
     inside
 }

@@ -113,7 +113,10 @@ fn overlapping_closed_spheres_are_inside_where_the_winding_number_is_two() {
     let ls = mesh_to_level_set(&mesh, &LevelSetParams::with_voxel_size(h)).unwrap();
     ls.validate().unwrap();
     // Overlap centre, more than the band from both surfaces: interior value.
-    assert_eq!(ls.value(ls.grid.voxel_at(DVec3::new(1.5, 0.25, 0.0))), -0.75);
+    assert_eq!(
+        ls.value(ls.grid.voxel_at(DVec3::new(1.5, 0.25, 0.0))),
+        -0.75
+    );
     let (mut overlap, mut n) = (0, 0);
     for (ijk, p) in window_voxels(&ls) {
         let (sa, sb) = ((p - ca).length() - r, (p - cb).length() - r);
@@ -160,7 +163,10 @@ fn box_with_faces_edges_and_corners_on_voxel_centres_keeps_exact_signs() {
                 assert_eq!(v, 3.0 * h * e.signum(), "h {h} {ijk}: exact {e}");
             }
         }
-        assert!(on > 300 && checked > 1000, "h {h}: on {on}, checked {checked}");
+        assert!(
+            on > 300 && checked > 1000,
+            "h {h}: on {on}, checked {checked}"
+        );
     }
 }
 

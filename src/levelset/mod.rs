@@ -21,11 +21,20 @@
 //! `w = 5/6`: inside). Distances are always to the actual triangles, so across such a spanning
 //! surface (away from the rim) the sign flips without a zero crossing.
 //!
-//! Blocks beyond the band are classified by the winding number at their centre (equivalent to an
-//! interior flood fill for closed meshes, and consistent with the band's signs on open meshes).
-//! On closed meshes (no boundary edges) the sign inside a band block is evaluated once per group of
-//! voxels connected through voxels more than one voxel from the surface (the winding number cannot
-//! change between them); on open meshes every voxel is evaluated.
+//! Distances: every triangle is binned into the 8³ blocks whose voxel centres its band-dilated
+//! bounding box touches; each such block takes the exact minimum point–triangle distance over its
+//! list, visiting per triangle only the voxels within the band of its plane (`scatter`). Every
+//! voxel within the band of some triangle is reached by it, so band distances are exact.
+//!
+//! Signs on closed meshes (no boundary edges) use the fact that the winding number is an integer
+//! that changes by ±1 across each triangle: inside a band block it is carried from voxel to
+//! neighbouring voxel, adding the triangles crossed by the unit segment between them (no test
+//! when their distances sum to more than one voxel), and is evaluated once per block, at the
+//! voxel farthest from the surface, plus once per crossing that cannot be decided (segment
+//! through an edge, a vertex or ending on a triangle). Blocks no triangle's band reaches are
+//! grouped into face-connected regions that no surface separates, and get one winding number per
+//! region. On open meshes the winding number is evaluated at every voxel of a band block and at
+//! the centre of every other block.
 
 mod bvh;
 mod csg;
@@ -493,9 +502,10 @@ fn check_block_count(b: &Box3i) -> Result<(), LevelSetError> {
 
 /// Convert a triangle mesh (world units) to a narrow-band signed distance level set.
 ///
-/// Distances are exact Euclidean distances from voxel centres to the nearest triangle (BVH, in
-/// parallel); signs come from the generalized winding number (`w > 1/2` = inside, see the module
-/// docs for open meshes). Only blocks within the band of some triangle are allocated densely.
+/// Distances are exact Euclidean distances from voxel centres to the nearest triangle (per-block
+/// triangle lists, blocks in parallel); signs come from the generalized winding number
+/// (`w > 1/2` = inside, see the module docs for how few evaluations closed meshes need and for
+/// open meshes). Only blocks within the band of some triangle are allocated densely.
 pub fn mesh_to_level_set(
     mesh: &TriMesh,
     params: &LevelSetParams,
@@ -621,14 +631,18 @@ fn far_block_signs(
                 let c = r[axis];
                 if c > 0 {
                     let q = k - step;
-                    if label[q] == u32::MAX && !bins.is_candidate(blocks.min + r - IVec3::AXES[axis]) {
+                    if label[q] == u32::MAX
+                        && !bins.is_candidate(blocks.min + r - IVec3::AXES[axis])
+                    {
                         label[q] = g;
                         queue.push(q);
                     }
                 }
                 if c + 1 < d[axis] {
                     let q = k + step;
-                    if label[q] == u32::MAX && !bins.is_candidate(blocks.min + r + IVec3::AXES[axis]) {
+                    if label[q] == u32::MAX
+                        && !bins.is_candidate(blocks.min + r + IVec3::AXES[axis])
+                    {
                         label[q] = g;
                         queue.push(q);
                     }

@@ -9,7 +9,7 @@
 //! exceeds its best distance so far.
 
 use super::bvh::closest_point_on_triangle;
-use super::{BLOG2, BVOX};
+use super::{BLOG2, BVOX, centre_box};
 use crate::geom::Box3i;
 use glam::{DVec3, IVec3};
 use rayon::prelude::*;
@@ -101,14 +101,6 @@ pub(crate) struct Bins {
     starts: Vec<u32>,
     ids: Vec<u32>,
     band: f64,
-}
-
-/// Voxel box of the voxels whose centres lie in the voxel-space box `[lo, hi]`.
-fn centre_box(lo: DVec3, hi: DVec3) -> Box3i {
-    Box3i::new(
-        (lo - DVec3::splat(0.5)).ceil().as_ivec3(),
-        (hi - DVec3::splat(0.5)).floor().as_ivec3(),
-    )
 }
 
 impl Bins {
@@ -262,7 +254,13 @@ impl Bins {
             let w0 = bu * cv - bv * cu;
             let w1 = cu * av - cv * au;
             let w2 = au * bv - av * bu;
-            let m = au.abs().max(av.abs()).max(bu.abs()).max(bv.abs()).max(cu.abs()).max(cv.abs());
+            let m = au
+                .abs()
+                .max(av.abs())
+                .max(bu.abs())
+                .max(bv.abs())
+                .max(cu.abs())
+                .max(cv.abs());
             let eps = 1e-9 * (1.0 + m * m);
             let pos = (w0 > eps) as u8 + (w1 > eps) as u8 + (w2 > eps) as u8;
             let neg = (w0 < -eps) as u8 + (w1 < -eps) as u8 + (w2 < -eps) as u8;

@@ -21,15 +21,25 @@
 //! `w = 5/6`: inside). Distances are always to the actual triangles, so across such a spanning
 //! surface (away from the rim) the sign flips without a zero crossing.
 //!
-//! Blocks beyond the band are classified by the winding number at their centre (equivalent to an
-//! interior flood fill for closed meshes, and consistent with the band's signs on open meshes).
-//! On closed meshes (no boundary edges) the sign inside a band block is evaluated once per group of
-//! voxels connected through voxels more than one voxel from the surface (the winding number cannot
-//! change between them); on open meshes every voxel is evaluated.
+//! Distances: every triangle is binned into the 8³ blocks whose voxel centres its band-dilated
+//! bounding box touches; each such block takes the exact minimum point–triangle distance over its
+//! list, visiting per triangle only the voxels within the band of its plane (`scatter`). Every
+//! voxel within the band of some triangle is reached by it, so band distances are exact.
+//!
+//! Signs on closed meshes (no boundary edges) use the fact that the winding number is an integer
+//! that changes by ±1 across each triangle: inside a band block it is carried from voxel to
+//! neighbouring voxel, adding the triangles crossed by the unit segment between them (no test
+//! when their distances sum to more than one voxel), and is evaluated once per block, at the
+//! voxel farthest from the surface, plus once per crossing that cannot be decided (segment
+//! through an edge, a vertex or ending on a triangle). Blocks no triangle's band reaches are
+//! grouped into face-connected regions that no surface separates, and get one winding number per
+//! region. On open meshes the winding number is evaluated at every voxel of a band block and at
+//! the centre of every other block.
 
 mod bvh;
 mod csg;
 mod fog;
+mod scatter;
 
 pub use bvh::{Bvh, closest_point_on_triangle, solid_angle};
 pub use csg::{CsgOp, csg, difference, intersection, resample, union};
@@ -492,9 +502,10 @@ fn check_block_count(b: &Box3i) -> Result<(), LevelSetError> {
 
 /// Convert a triangle mesh (world units) to a narrow-band signed distance level set.
 ///
-/// Distances are exact Euclidean distances from voxel centres to the nearest triangle (BVH, in
-/// parallel); signs come from the generalized winding number (`w > 1/2` = inside, see the module
-/// docs for open meshes). Only blocks within the band of some triangle are allocated densely.
+/// Distances are exact Euclidean distances from voxel centres to the nearest triangle (per-block
+/// triangle lists, blocks in parallel); signs come from the generalized winding number
+/// (`w > 1/2` = inside, see the module docs for how few evaluations closed meshes need and for
+/// open meshes). Only blocks within the band of some triangle are allocated densely.
 pub fn mesh_to_level_set(
     mesh: &TriMesh,
     params: &LevelSetParams,
@@ -531,27 +542,8 @@ pub fn mesh_to_level_set(
     let tris: Vec<[DVec3; 3]> = (0..mesh.face_count())
         .map(|t| mesh.triangle(t).map(|p| grid.world_to_voxel(p)))
         .collect();
-    // Candidate blocks: those touched by some triangle's bounding box dilated by the band.
-    let cand: FxHashSet<IVec3> = tris
-        .par_iter()
-        .fold(FxHashSet::default, |mut set: FxHashSet<IVec3>, t| {
-            let tlo = t[0].min(t[1]).min(t[2]) - DVec3::splat(band);
-            let thi = t[0].max(t[1]).max(t[2]) + DVec3::splat(band);
-            let vb = centre_box(tlo, thi);
-            if !vb.is_empty() {
-                for bc in Box3i::new(vb.min >> BLOG2 as i32, vb.max >> BLOG2 as i32).iter() {
-                    set.insert(bc);
-                }
-            }
-            set
-        })
-        .reduce(FxHashSet::default, |mut a, b| {
-            if a.len() < b.len() {
-                return b.into_iter().chain(a).collect();
-            }
-            a.extend(b);
-            a
-        });
+    // Triangles binned into the blocks their band-dilated bounding boxes touch (candidates).
+    let bins = scatter::Bins::new(&tris, band, all_blocks);
     let bvh = Bvh::new(tris);
     let coords: Vec<IVec3> = all_blocks.iter().collect();
     let window = Box3i::new(
@@ -559,11 +551,12 @@ pub fn mesh_to_level_set(
         (all_blocks.max << BLOG2 as i32) + IVec3::splat(7),
     );
     let (ext_w, int_w) = (params.ext_band * h, params.int_band * h);
-    let band2 = band * band;
     // Sign propagation between neighbouring voxels is exact only for closed meshes (and needs the
     // band to reach beyond one voxel, so that voxels without a distance are more than 1 away).
     let closed = band > 1.0 && mesh.boundary_edge_count() == 0;
     let far2 = (band + BLOCK_RADIUS) * (band + BLOCK_RADIUS);
+    let winding_inside = |p: DVec3| bvh.winding_number(p) > 0.5;
+    let far_inside = closed.then(|| far_block_signs(&bins, all_blocks, winding_inside));
     Ok(assemble(
         grid,
         ext_w as f32,
@@ -572,22 +565,30 @@ pub fn mesh_to_level_set(
         &coords,
         |bc| {
             let centre = (bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0);
-            if !cand.contains(&bc) || bvh.nearest(centre, far2, None).is_none() {
-                return BlockSdf::Far {
-                    inside: bvh.winding_number(centre) > 0.5,
+            if !bins.is_candidate(bc) {
+                let inside = match &far_inside {
+                    Some(v) => v[bins.index(bc)],
+                    None => winding_inside(centre),
                 };
+                return BlockSdf::Far { inside };
             }
             // Unsigned distances (voxel units; infinite beyond the band).
-            let mut dist = [f64::INFINITY; BVOX];
-            let mut hint = None;
-            for (n, d) in dist.iter_mut().enumerate() {
-                let p = block_voxel(bc, n).as_dvec3() + DVec3::splat(0.5);
-                if let Some((d2, k)) = bvh.nearest(p, band2, hint) {
-                    hint = Some(k);
-                    *d = d2.sqrt();
+            let dist = match bins.block_distances(bc) {
+                Some(d) => d,
+                None if bvh.nearest(centre, far2, None).is_none() => {
+                    return BlockSdf::Far {
+                        inside: winding_inside(centre),
+                    };
                 }
-            }
-            let inside = block_signs(bc, &dist, closed, |p| bvh.winding_number(p) > 0.5);
+                None => [f64::INFINITY; BVOX],
+            };
+            let inside = block_signs(
+                bc,
+                &dist,
+                closed,
+                |p| bvh.winding_number(p),
+                |p, axis, forward| bins.crossing(bc, p, axis, forward),
+            );
             BlockSdf::Values(
                 (0..BVOX)
                     .map(|n| if inside[n] { -dist[n] * h } else { dist[n] * h })
@@ -597,63 +598,142 @@ pub fn mesh_to_level_set(
     ))
 }
 
+/// Inside/outside of every block of `blocks` that is not a candidate of `bins` (x fastest; the
+/// entries of candidate blocks are unspecified), for a closed mesh and a band above one voxel.
+///
+/// No surface passes between the centres of two face-adjacent non-candidate blocks (a surface
+/// point there would be within one voxel, per axis, of a voxel centre of one of them), so the
+/// winding number is constant over each face-connected group of them and is evaluated once per
+/// group.
+fn far_block_signs(
+    bins: &scatter::Bins,
+    blocks: Box3i,
+    inside_at: impl Fn(DVec3) -> bool + Sync,
+) -> Vec<bool> {
+    let d = blocks.dims();
+    let (nx, ny) = (d.x as usize, d.y as usize);
+    let total = blocks.volume() as usize;
+    let mut label = vec![u32::MAX; total];
+    let mut seeds: Vec<IVec3> = Vec::new();
+    let mut queue: Vec<usize> = Vec::new();
+    for (start, bc) in blocks.iter().enumerate() {
+        if label[start] != u32::MAX || bins.is_candidate(bc) {
+            continue;
+        }
+        let g = seeds.len() as u32;
+        seeds.push(bc);
+        label[start] = g;
+        queue.push(start);
+        while let Some(k) = queue.pop() {
+            let (x, y, z) = (k % nx, (k / nx) % ny, k / (nx * ny));
+            let r = IVec3::new(x as i32, y as i32, z as i32);
+            for (axis, step) in [(0usize, 1usize), (1, nx), (2, nx * ny)] {
+                let c = r[axis];
+                if c > 0 {
+                    let q = k - step;
+                    if label[q] == u32::MAX
+                        && !bins.is_candidate(blocks.min + r - IVec3::AXES[axis])
+                    {
+                        label[q] = g;
+                        queue.push(q);
+                    }
+                }
+                if c + 1 < d[axis] {
+                    let q = k + step;
+                    if label[q] == u32::MAX
+                        && !bins.is_candidate(blocks.min + r + IVec3::AXES[axis])
+                    {
+                        label[q] = g;
+                        queue.push(q);
+                    }
+                }
+            }
+        }
+    }
+    let group_inside: Vec<bool> = seeds
+        .par_iter()
+        .map(|&bc| inside_at((bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0)))
+        .collect();
+    label
+        .iter()
+        .map(|&g| g != u32::MAX && group_inside[g as usize])
+        .collect()
+}
+
 /// Inside/outside of the voxels of block `bc` given their unsigned distances `dist` (voxel units).
 ///
-/// For a closed mesh the winding number is constant between crossings of the surface, so two
-/// neighbouring voxels share their sign when either is more than one voxel from the surface; the
-/// sign is then evaluated once per connected group. Otherwise every voxel is evaluated.
+/// For a closed mesh the winding number is constant between crossings of the surface and changes
+/// by ±1 at each crossing of a triangle's interior. Going along a spanning tree of the block, a
+/// voxel's winding number is its neighbour's plus the crossings of the unit segment between them
+/// (`crossing`; none when their distances add up to more than one voxel). The winding number
+/// itself is evaluated once, at the voxel farthest from the surface, plus once more per crossing
+/// that cannot be decided (through an edge or a vertex). For open meshes every voxel is
+/// evaluated.
 fn block_signs(
     bc: IVec3,
     dist: &[f64; BVOX],
     closed: bool,
-    inside_at: impl Fn(DVec3) -> bool,
+    winding_at: impl Fn(DVec3) -> f64,
+    crossing: impl Fn(DVec3, usize, bool) -> scatter::Crossing,
 ) -> [bool; BVOX] {
     let centre = |n: usize| block_voxel(bc, n).as_dvec3() + DVec3::splat(0.5);
     let mut inside = [false; BVOX];
     if !closed {
         for (n, s) in inside.iter_mut().enumerate() {
-            *s = inside_at(centre(n));
+            *s = winding_at(centre(n)) > 0.5;
         }
         return inside;
     }
-    let mut known = [false; BVOX];
-    let mut queue: Vec<usize> = Vec::with_capacity(BVOX);
-    for seed in 0..BVOX {
-        if known[seed] {
-            continue;
-        }
-        let s = inside_at(centre(seed));
-        known[seed] = true;
-        inside[seed] = s;
-        queue.push(seed);
-        while let Some(p) = queue.pop() {
-            let (x, y, z) = (p & 7, (p >> 3) & 7, p >> 6);
-            let mut visit = |q: usize| {
-                if !known[q] && (dist[p] > 1.0 + 1e-9 || dist[q] > 1.0 + 1e-9) {
-                    known[q] = true;
-                    inside[q] = s;
-                    queue.push(q);
+    // Each voxel takes its winding number from its predecessor in x, else y, else z (a spanning
+    // tree of the block), as an integer offset from the tree's root ("anchor"); a crossing that
+    // cannot be decided starts a new anchor.
+    let mut anchor = [0u16; BVOX];
+    let mut off = [0i32; BVOX];
+    // Per anchor: the voxel of its group farthest from the surface (where it is evaluated).
+    let mut probe: Vec<usize> = Vec::with_capacity(1);
+    for n in 0..BVOX {
+        let (x, y, z) = (n & 7, (n >> 3) & 7, n >> 6);
+        let parent = if x > 0 {
+            Some((n - 1, 0))
+        } else if y > 0 {
+            Some((n - 8, 1))
+        } else if z > 0 {
+            Some((n - 64, 2))
+        } else {
+            None
+        };
+        let step = parent.and_then(|(p, axis)| {
+            // A crossing point on the unit segment would make the two distances sum to ≤ 1.
+            if dist[p] + dist[n] > 1.0 + 1e-9 {
+                return Some((p, 0));
+            }
+            match crossing(centre(p), axis, true) {
+                scatter::Crossing::Step(k) => Some((p, k)),
+                scatter::Crossing::Unsure => None,
+            }
+        });
+        match step {
+            Some((p, k)) => {
+                anchor[n] = anchor[p];
+                off[n] = off[p] + k;
+                let a = anchor[n] as usize;
+                if dist[n] > dist[probe[a]] {
+                    probe[a] = n;
                 }
-            };
-            if x > 0 {
-                visit(p - 1);
             }
-            if x < 7 {
-                visit(p + 1);
-            }
-            if y > 0 {
-                visit(p - 8);
-            }
-            if y < 7 {
-                visit(p + 8);
-            }
-            if z > 0 {
-                visit(p - 64);
-            }
-            if z < 7 {
-                visit(p + 64);
+            None => {
+                anchor[n] = probe.len() as u16;
+                off[n] = 0;
+                probe.push(n);
             }
         }
+    }
+    let base: Vec<f64> = probe
+        .iter()
+        .map(|&n| winding_at(centre(n)) - off[n] as f64)
+        .collect();
+    for n in 0..BVOX {
+        inside[n] = base[anchor[n] as usize] + off[n] as f64 > 0.5;
     }
     inside
 }

@@ -161,7 +161,7 @@ fn measure(spec: &SceneSpec, pool: &rayon::ThreadPool, repeat: u32) -> Result<Me
         let t = Instant::now();
         let (image, stats) = pool.install(|| render_with_stats(&scene, &rays, &settings, &|_, _| {}))?;
         let seconds = t.elapsed().as_secs_f64();
-        let precompute_seconds = stats.lighting.iter().map(|l| l.build_seconds).sum();
+        let precompute_seconds = stats.lighting.iter().fold(0.0, |a, l| a + l.build_seconds);
         let precompute_bytes = stats.lighting.iter().map(|l| l.bytes).sum();
         let (peak_heap, extra_heap) = if crate::memory::is_counting() {
             let peak = crate::memory::peak_bytes();

@@ -3,6 +3,9 @@
 //! shells (winding number 2), a box whose faces, edges and corners pass through voxel centres,
 //! and the closed bunny against the winding number on every band voxel.
 
+#[path = "common/rng.rs"]
+mod rng;
+
 use glam::{DVec3, IVec3};
 use nimbus::levelset::{
     Bvh, LevelSet, LevelSetParams, mesh_distance_brute_force, mesh_to_level_set,
@@ -10,6 +13,7 @@ use nimbus::levelset::{
 };
 use nimbus::mesh::shapes::{box_mesh_subdivided, icosphere, icosphere_sagitta};
 use nimbus::mesh::{ObjOptions, TriMesh, load_obj};
+use rng::Lcg;
 
 /// Every voxel of the level set's data window, as (voxel, world centre).
 fn window_voxels(ls: &LevelSet) -> Vec<(IVec3, DVec3)> {
@@ -20,19 +24,9 @@ fn window_voxels(ls: &LevelSet) -> Vec<(IVec3, DVec3)> {
         .collect()
 }
 
-/// Deterministic uniform numbers in [0, 1) (64-bit LCG, top 53 bits).
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn vec(&mut self, lo: f64, hi: f64) -> DVec3 {
-        DVec3::new(self.next(), self.next(), self.next()) * (hi - lo) + DVec3::splat(lo)
-    }
+/// A random point in the cube `[lo, hi]³`.
+fn rand_vec(rng: &mut Lcg, lo: f64, hi: f64) -> DVec3 {
+    DVec3::new(rng.next_f64(), rng.next_f64(), rng.next_f64()) * (hi - lo) + DVec3::splat(lo)
 }
 
 /// Random triangles of all sizes and orientations, plus an axis-aligned one, a sliver and a
@@ -41,10 +35,10 @@ fn soup() -> TriMesh {
     let mut rng = Lcg(7);
     let mut pos = Vec::new();
     for _ in 0..30 {
-        let c = rng.vec(0.0, 6.0);
-        let s = 0.2 + 2.5 * rng.next();
+        let c = rand_vec(&mut rng, 0.0, 6.0);
+        let s = 0.2 + 2.5 * rng.next_f64();
         for _ in 0..3 {
-            pos.push(c + rng.vec(-s, s));
+            pos.push(c + rand_vec(&mut rng, -s, s));
         }
     }
     pos.extend([

@@ -2,25 +2,13 @@
 
 mod common;
 
-use common::{fog_file, gradient_file, sphere_file};
+use common::{fog_file, gradient_file, nimbus, s, sphere_file, stderr};
 use nimbus::field::SparseField;
 use nimbus::geom::Box3i;
 use nimbus::grid::{Grid, GridClass};
 use nimbus::vdb::{self, WriteOptions};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn nimbus(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_nimbus")).args(args).output().expect("run nimbus")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use std::process::Output;
 
 /// Width, height and RGBA pixels (row 0 at the top) of an EXR.
 fn read_exr(p: &Path) -> (usize, usize, Vec<[f32; 4]>) {

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::sphere_file;
+use common::{nimbus, s, sphere_file, stderr};
 use glam::{DMat3, DMat4, DQuat, DVec3, IVec3};
 use nimbus::camera::Camera;
 use nimbus::field::SparseField;
@@ -12,7 +12,7 @@ use nimbus::levelset::{LevelSetGrid, sphere_level_set};
 use nimbus::render::job::ClippedCamera;
 use nimbus::render::*;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 
 const H: f64 = 0.025;
 const CENTRE: DVec3 = DVec3::new(0.1, -0.05, 0.02);
@@ -382,18 +382,6 @@ fn bad_isovalue_and_colour_are_errors() {
 
 // ---------------------------------------------------------------------------------------------
 // Command line and vdb_render.
-
-fn nimbus(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_nimbus")).args(args).output().expect("run nimbus")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// Width, height and RGBA pixels (row 0 at the top) of an image.
 type Exr = (usize, usize, Vec<[f32; 4]>);

@@ -8,9 +8,24 @@ mod rng;
 pub use rng::Lcg;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output};
 
 use nimbus::vdb::{MetaValue, RawGrid, VdbTransform};
+
+/// Run the `nimbus` binary under test with `args`.
+pub fn nimbus(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_nimbus")).args(args).output().expect("run nimbus")
+}
+
+/// A finished command's stderr as text.
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A path as `&str` (test paths are UTF-8).
+pub fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
 
 /// Run `vdb_tool` with `args` inside `dir`; panics with its output when it fails.
 pub fn vdb_tool(dir: &Path, args: &[&str]) {

@@ -832,6 +832,11 @@ impl RenderJob {
     /// Everything before rendering: scene, clipped camera rays, settings and notes. All checks
     /// (image size, lights, materials, camera, steps) happen here.
     pub fn prepare(&self) -> Result<(Scene, ClippedCamera, RenderSettings, Vec<String>), JobError> {
+        self.prepare_with(&mut |n| eprintln!("nimbus: note: {n}"))
+    }
+
+    /// [`RenderJob::prepare`], handing each note to `on_note` as soon as it arises instead of printing it.
+    pub fn prepare_with(&self, on_note: &mut dyn FnMut(&str)) -> Result<(Scene, ClippedCamera, RenderSettings, Vec<String>), JobError> {
         let spec = &self.spec;
         let r = &spec.render;
         let [width, height] = r.res.unwrap_or([640, 360]);
@@ -849,7 +854,7 @@ impl RenderJob {
             let before = notes.len();
             loaded.push(load_volume(v, &mut notes)?);
             for n in &notes[before..] {
-                eprintln!("nimbus: note: {n}");
+                on_note(n);
             }
         }
         // Steps follow the finest fog volume (any volume when all are surfaces).

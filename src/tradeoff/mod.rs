@@ -154,7 +154,8 @@ struct Measured {
 /// Prepare `spec` (loading excluded from the timing) and render it `repeat` times.
 fn measure(spec: &SceneSpec, pool: &rayon::ThreadPool, repeat: u32) -> Result<Measured, TradeoffError> {
     let job = RenderJob { spec: spec.clone(), output: PathBuf::new(), png: None, threads: None, half: false };
-    let (scene, rays, settings, _notes) = job.prepare()?;
+    // The notes (level sets as surfaces, ...) were printed once when the baseline was checked.
+    let (scene, rays, settings, _notes) = job.prepare_with(&mut |_| {})?;
     let mut best: Option<Measured> = None;
     for _ in 0..repeat.max(1) {
         let before = crate::memory::reset_peak();

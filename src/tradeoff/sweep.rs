@@ -84,6 +84,10 @@ pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
     };
     let steps: &[f64] = if quick { &[0.5, 2.0, 4.0] } else { &[0.25, 0.5, 1.0, 2.0, 4.0, 8.0] };
     for &v in steps {
+        // Unset means a 1-voxel step.
+        if base.render.step.is_none() && base.render.step_voxels.unwrap_or(1.0) == v {
+            continue;
+        }
         push(with(base, "step", format!("{} vox", fmt_num(v)), |s| {
             (s.render.step, s.render.step_voxels) = (None, Some(v));
         }));
@@ -138,6 +142,10 @@ pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
     }
     let samples: &[u32] = if quick { &[1, 3] } else { &[1, 2, 3, 4] };
     for &n in samples {
+        // Unset means 1×1.
+        if base.render.samples.unwrap_or(1) == n {
+            continue;
+        }
         push(with(base, "samples", format!("{n}x{n}"), |s| s.render.samples = Some(n)));
     }
     let cutoffs: &[f64] = if quick { &[1e-1, 1e-2] } else { &[2e-1, 1e-1, 3e-2, 1e-2, 1e-3] };
@@ -153,4 +161,51 @@ pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
 /// Whether two scenes describe the same render (compared through their full debug text).
 fn same_scene(a: &SceneSpec, b: &SceneSpec) -> bool {
     format!("{a:?}") == format!("{b:?}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::job::VolumeSpec;
+
+    fn labels(spec: &SceneSpec) -> Vec<String> {
+        settings(spec, false).iter().map(|s| format!("{} {}", s.knob, s.value)).collect()
+    }
+
+    #[test]
+    fn no_setting_repeats_the_baseline_whether_values_are_set_or_defaulted() {
+        let mut spec = SceneSpec { volumes: vec![VolumeSpec { file: "x.vdb".into(), ..VolumeSpec::default() }], ..SceneSpec::default() };
+        // Defaults: 1-voxel step, 1×1 samples, trilinear, brute force.
+        let l = labels(&spec);
+        for gone in ["step 1 vox", "samples 1x1", "interpolation trilinear", "lighting brute"] {
+            assert!(!l.iter().any(|x| x == gone), "{gone} repeats the default baseline: {l:?}");
+        }
+        assert!(l.iter().any(|x| x == "step 0.5 vox") && l.iter().any(|x| x == "samples 2x2"));
+        // Explicit values.
+        spec.render.step_voxels = Some(0.5);
+        spec.render.samples = Some(2);
+        spec.volumes[0].interpolation = Some("cubic".into());
+        spec.render.lighting = Some("dsm".into());
+        let l = labels(&spec);
+        for gone in ["step 0.5 vox", "samples 2x2", "interpolation cubic"] {
+            assert!(!l.iter().any(|x| x == gone), "{gone} repeats the baseline: {l:?}");
+        }
+        for kept in ["step 1 vox", "samples 1x1", "interpolation trilinear", "lighting brute"] {
+            assert!(l.iter().any(|x| x == kept), "{kept} missing: {l:?}");
+        }
+        // Every swept scene differs from the baseline's.
+        let all = settings(&spec, false);
+        assert!(all[1..].iter().all(|s| !same_scene(&s.spec, &spec)));
+    }
+
+    #[test]
+    fn reference_is_brute_force_with_its_own_steps() {
+        let mut spec = SceneSpec::default();
+        spec.render.lighting = Some("voxel".into());
+        spec.render.step = Some(0.3);
+        let r = ReferenceSettings::FULL.apply(&spec);
+        assert_eq!(r.render.lighting.as_deref(), Some("brute"));
+        assert_eq!((r.render.step, r.render.step_voxels), (None, Some(0.25)));
+        assert_eq!(r.render.samples, Some(6));
+    }
 }

@@ -69,15 +69,9 @@ fn reference() -> &'static (Image, f64) {
     })
 }
 
-/// RMSE over pixels and RGB channels.
+/// RMSE over pixels and RGB channels (the metric `nimbus tradeoff` reports).
 fn rmse(a: &Image, b: &Image) -> f64 {
-    let s: f64 = a
-        .pixels
-        .iter()
-        .zip(&b.pixels)
-        .map(|(p, q)| (0..3).map(|c| ((p[c] - q[c]) as f64).powi(2)).sum::<f64>())
-        .sum();
-    (s / (3 * a.pixels.len()) as f64).sqrt()
+    nimbus::tradeoff::metrics::image_error(a, b).expect("same image size").rmse
 }
 
 /// Render the test scene with `strategy` for both lights; RMSE vs brute force and total bytes.

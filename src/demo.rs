@@ -31,7 +31,9 @@ pub enum DemoError {
     /// The output directory could not be created.
     #[error("cannot create output directory {path}: {source}")]
     OutDir {
+        /// The directory.
         path: PathBuf,
+        /// The operating system's error.
         source: std::io::Error,
     },
 }

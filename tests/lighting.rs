@@ -475,3 +475,13 @@ fn surfaces_shadow_precomputed_lighting() {
     assert!(dsm < 0.06, "deep shadow map misses the occluder: {dsm}");
     assert!(vox < 0.06, "voxelized lighting misses the occluder: {vox}");
 }
+
+/// An absurdly fine voxel-lighting buffer is refused with a clear error before anything large is
+/// allocated (without the early bound this scale would ask for ~10¹¹ buffer voxels).
+#[test]
+fn absurd_voxel_scale_is_refused_up_front() {
+    let mut scene = test_scene();
+    scene.set_lighting(0, LightingStrategy::Voxelized { scale: 1e-3 });
+    let err = render_with_stats(&scene, &camera(), &test_settings(), &|_, _| {}).unwrap_err().to_string();
+    assert!(err.contains("buffer voxels") && err.contains("larger scale"), "{err}");
+}

@@ -47,8 +47,9 @@ pub struct VoxelLighting {
 }
 
 /// Buffer blocks (block coordinates) needed around the positive density of `g` (per stored block,
-/// the box of its positive voxels), buffer voxel edge `scale` density voxels.
-fn needed_blocks(g: &SparseField<f32>, scale: f64) -> BTreeSet<(i32, i32, i32)> {
+/// the box of its positive voxels), buffer voxel edge `scale` density voxels; `None` (before
+/// anything large is allocated) when an upper bound of their number exceeds `max_blocks`.
+fn needed_blocks(g: &SparseField<f32>, scale: f64, max_blocks: u64) -> Option<BTreeSet<(i32, i32, i32)>> {
     let dw = g.data_window();
     let mut boxes: Vec<Box3i> = Vec::new();
     if g.background() > 0.0 || g.background().is_nan() {
@@ -77,18 +78,37 @@ fn needed_blocks(g: &SparseField<f32>, scale: f64) -> BTreeSet<(i32, i32, i32)> 
             }
         }
     }
+    // Buffer-block range of each box: the continuous density-space region where the density can
+    // be positive, in buffer space. The ranges' summed sizes bound the result (overlaps counted
+    // twice), so an absurd scale fails here instead of exhausting memory in the set.
+    let ranges: Vec<Box3i> = boxes
+        .into_iter()
+        .filter(|b| !b.is_empty())
+        .map(|b| {
+            let lo = (b.min.as_dvec3() - 0.5) / scale;
+            let hi = (b.max.as_dvec3() + 1.5) / scale;
+            let vlo = (lo - 0.5 - 1e-6).floor().as_ivec3();
+            let vhi = (hi - 0.5 + 1e-6).floor().as_ivec3() + IVec3::ONE;
+            Box3i::new(vlo >> LOG2, vhi >> LOG2)
+        })
+        .collect();
+    let bound: u64 = ranges
+        .iter()
+        .map(|r| {
+            let d = (r.max - r.min + IVec3::ONE).as_i64vec3();
+            (d.x * d.y * d.z) as u64
+        })
+        .sum();
+    if bound > max_blocks {
+        return None;
+    }
     let mut set = BTreeSet::new();
-    for b in boxes.into_iter().filter(|b| !b.is_empty()) {
-        // Continuous density-space region where the density can be positive, in buffer space.
-        let lo = (b.min.as_dvec3() - 0.5) / scale;
-        let hi = (b.max.as_dvec3() + 1.5) / scale;
-        let vlo = (lo - 0.5 - 1e-6).floor().as_ivec3();
-        let vhi = (hi - 0.5 + 1e-6).floor().as_ivec3() + IVec3::ONE;
-        for bc in Box3i::new(vlo >> LOG2, vhi >> LOG2).iter() {
+    for r in ranges {
+        for bc in r.iter() {
             set.insert((bc.z, bc.y, bc.x));
         }
     }
-    set
+    Some(set)
 }
 
 impl VoxelLighting {
@@ -109,14 +129,22 @@ impl VoxelLighting {
                 plans.push(None);
                 continue;
             };
-            let blocks: Vec<IVec3> =
-                needed_blocks(grid, scale).into_iter().map(|(z, y, x)| IVec3::new(x, y, z)).collect();
-            total += blocks.len() as u64 * (1 << (3 * LOG2));
-            if total > MAX_VOXELS {
-                return Err(invalid(
+            let too_many = || {
+                invalid(
                     "lighting scale",
                     format!("{scale} needs more than {MAX_VOXELS} buffer voxels for light {}; use a larger scale", light + 1),
-                ));
+                )
+            };
+            // The bound counts overlapping ranges more than once: allow 8× before refusing early.
+            let max_blocks = 8 * MAX_VOXELS >> (3 * LOG2);
+            let blocks: Vec<IVec3> = needed_blocks(grid, scale, max_blocks)
+                .ok_or_else(too_many)?
+                .into_iter()
+                .map(|(z, y, x)| IVec3::new(x, y, z))
+                .collect();
+            total += blocks.len() as u64 * (1 << (3 * LOG2));
+            if total > MAX_VOXELS {
+                return Err(too_many());
             }
             plans.push(Some((blocks, v2w * DMat4::from_scale(DVec3::splat(scale)))));
         }

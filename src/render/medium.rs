@@ -300,6 +300,7 @@ impl VoxelVolume {
         for g in grids {
             mark_nonzero(&mut occ, g);
         }
+        occ.finish();
         self.occupancy = Some(occ);
     }
 

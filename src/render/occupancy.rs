@@ -25,7 +25,16 @@ pub(crate) struct Occupancy {
     cmin: IVec3,
     dims: IVec3,
     bits: Vec<u64>,
+    /// Per cell, once [`Occupancy::finish`] ran: [`OCCUPIED`], or the sides to shrink the dead
+    /// core by (bits 0–2: low x, y, z; bits 3–5: high x, y, z) with [`NEAR`] when any neighbour
+    /// (face, edge or corner) is occupied. Empty before `finish` (then computed per visit).
+    flags: Vec<u8>,
 }
+
+/// Flag: the cell itself is occupied.
+const OCCUPIED: u8 = 0x80;
+/// Flag: some neighbour of the cell is occupied.
+const NEAR: u8 = 0x40;
 
 impl Occupancy {
     /// Empty grid covering voxel box `domain` (non-empty) with cells of at least `2^min_shift` voxels.
@@ -38,7 +47,7 @@ impl Occupancy {
             let n = d.x as i64 * d.y as i64 * d.z as i64;
             if n <= MAX_CELLS || shift >= 30 {
                 let words = (n as usize).div_ceil(64);
-                return Occupancy { shift, cmin, dims: d, bits: vec![0; words] };
+                return Occupancy { shift, cmin, dims: d, bits: vec![0; words], flags: Vec::new() };
             }
             shift += 1;
         }
@@ -59,11 +68,12 @@ impl Occupancy {
         self.index(c).is_some_and(|i| (self.bits[i >> 6] >> (i & 63)) & 1 != 0)
     }
 
-    /// Mark every cell overlapping voxel box `b` as occupied.
+    /// Mark every cell overlapping voxel box `b` as occupied (drops flags from [`Occupancy::finish`]).
     pub(crate) fn mark_box(&mut self, b: Box3i) {
         if b.is_empty() {
             return;
         }
+        self.flags.clear();
         let cb = Box3i::new(b.min >> self.shift, b.max >> self.shift);
         for c in cb.iter() {
             if let Some(i) = self.index(c) {
@@ -129,18 +139,25 @@ impl Occupancy {
         }
     }
 
-    /// Live part of the ray inside cell `c` over `[ta, tb]`.
-    #[allow(clippy::too_many_arguments)]
-    fn cell_live(&self, c: IVec3, o: DVec3, d: DVec3, ta: f64, tb: f64, edge: f64, out: &mut Merger<'_>) {
-        if self.occupied(c) {
-            out.push(ta, tb);
-            return;
+    /// Precompute every cell's flags (one byte per cell) so that the DDA reads one byte per cell
+    /// instead of probing 26 neighbours; call after the last [`Occupancy::mark_box`].
+    pub(crate) fn finish(&mut self) {
+        let n = (self.dims.x as usize) * (self.dims.y as usize) * (self.dims.z as usize);
+        let mut flags = vec![0u8; n];
+        for (i, f) in flags.iter_mut().enumerate() {
+            let (dx, dy) = (self.dims.x as usize, self.dims.y as usize);
+            let l = IVec3::new((i % dx) as i32, ((i / dx) % dy) as i32, (i / (dx * dy)) as i32);
+            *f = self.compute_flags(self.cmin + l);
         }
-        // Dead core: the cell box shrunk by half a voxel (+EPS) on every side that touches an
-        // occupied neighbour (face, edge or corner).
-        let mut shrink_lo = IVec3::ZERO;
-        let mut shrink_hi = IVec3::ZERO;
-        let mut any = false;
+        self.flags = flags;
+    }
+
+    /// The flags of cell `c` (see the `flags` field), computed from the bit grid.
+    fn compute_flags(&self, c: IVec3) -> u8 {
+        if self.occupied(c) {
+            return OCCUPIED;
+        }
+        let mut f = 0u8;
         for dz in -1..=1 {
             for dy in -1..=1 {
                 for dx in -1..=1 {
@@ -148,22 +165,41 @@ impl Occupancy {
                     if n == IVec3::ZERO || !self.occupied(c + n) {
                         continue;
                     }
-                    any = true;
+                    f |= NEAR;
                     for a in 0..3 {
                         if n[a] < 0 {
-                            shrink_lo[a] = 1;
+                            f |= 1 << a;
                         } else if n[a] > 0 {
-                            shrink_hi[a] = 1;
+                            f |= 8 << a;
                         }
                     }
                 }
             }
         }
-        if !any {
+        f
+    }
+
+    /// Live part of the ray inside cell `c` over `[ta, tb]`.
+    #[allow(clippy::too_many_arguments)]
+    fn cell_live(&self, c: IVec3, o: DVec3, d: DVec3, ta: f64, tb: f64, edge: f64, out: &mut Merger<'_>) {
+        let f = match self.index(c) {
+            Some(i) if !self.flags.is_empty() => self.flags[i],
+            _ => self.compute_flags(c),
+        };
+        if f & OCCUPIED != 0 {
+            out.push(ta, tb);
             return;
         }
-        let lo = c.as_dvec3() * edge + shrink_lo.as_dvec3() * (0.5 + EPS);
-        let hi = (c + IVec3::ONE).as_dvec3() * edge - shrink_hi.as_dvec3() * (0.5 + EPS);
+        // Dead core: the cell box shrunk by half a voxel (+EPS) on every side that touches an
+        // occupied neighbour (face, edge or corner).
+        if f & NEAR == 0 {
+            return;
+        }
+        let bit = |b: u8| if f & b != 0 { 1.0 } else { 0.0 };
+        let shrink_lo = DVec3::new(bit(1), bit(2), bit(4));
+        let shrink_hi = DVec3::new(bit(8), bit(16), bit(32));
+        let lo = c.as_dvec3() * edge + shrink_lo * (0.5 + EPS);
+        let hi = (c + IVec3::ONE).as_dvec3() * edge - shrink_hi * (0.5 + EPS);
         match super::medium::slab(o, d, lo, hi) {
             Some((da, db)) if da < tb && db > ta => {
                 if da > ta {
@@ -199,5 +235,43 @@ impl Merger<'_> {
             }
         }
         self.out.push((a, b));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic uniform numbers in [0, 1).
+    fn next(s: &mut u64) -> f64 {
+        *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (*s >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    #[test]
+    fn precomputed_flags_give_the_same_intervals_as_probing_neighbours() {
+        let mut seed = 7u64;
+        let domain = Box3i::new(IVec3::splat(-20), IVec3::splat(43));
+        let mut occ = Occupancy::new(domain, 3);
+        for _ in 0..12 {
+            let c = IVec3::new((next(&mut seed) * 64.0) as i32 - 20, (next(&mut seed) * 64.0) as i32 - 20, (next(&mut seed) * 64.0) as i32 - 20);
+            occ.mark_box(Box3i::new(c, c + IVec3::splat((next(&mut seed) * 6.0) as i32)));
+        }
+        let probing = occ.clone();
+        occ.finish();
+        assert!(!occ.flags.is_empty() && probing.flags.is_empty());
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        let mut nonempty = 0;
+        for _ in 0..2000 {
+            let o = DVec3::new(next(&mut seed), next(&mut seed), next(&mut seed)) * 90.0 - 25.0;
+            let d = (DVec3::new(next(&mut seed), next(&mut seed), next(&mut seed)) - 0.5).normalize();
+            a.clear();
+            b.clear();
+            occ.live_intervals(o, d, 0.0, 120.0, &mut a);
+            probing.live_intervals(o, d, 0.0, 120.0, &mut b);
+            assert_eq!(a, b, "ray {o:?} + t {d:?}");
+            nonempty += usize::from(!a.is_empty() && a != [(0.0, 120.0)]);
+        }
+        assert!(nonempty > 100, "rays must cross occupied and empty cells: {nonempty}");
     }
 }

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{Lcg, assert_same_grid, vdb_tool};
+use common::{Lcg, assert_same_grid, sphere_file, vdb_tool};
 use glam::{DMat4, DQuat, DVec3, IVec3};
 use nimbus::camera::{Camera, Projection};
 use nimbus::field::{BlockSize, SparseField};
@@ -28,18 +28,7 @@ fn openvdb_raw(path: &Path) -> Vec<vdb::RawGrid> {
 fn vdb_tool_files_round_trip_exactly_through_native_fields() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    vdb_tool(
-        d,
-        &[
-            "-quiet",
-            "-sphere",
-            "r=1.0",
-            "d=64",
-            "name=sphere",
-            "-o",
-            "sphere.vdb",
-        ],
-    );
+    sphere_file(d, "sphere.vdb");
     vdb_tool(
         d,
         &[
@@ -325,18 +314,7 @@ fn vdb_print_field<'a>(text: &'a str, key: &str) -> &'a str {
 fn info_agrees_with_vdb_print() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    vdb_tool(
-        d,
-        &[
-            "-quiet",
-            "-sphere",
-            "r=1.0",
-            "d=64",
-            "name=sphere",
-            "-o",
-            "sphere.vdb",
-        ],
-    );
+    sphere_file(d, "sphere.vdb");
     vdb_tool(
         d,
         &[

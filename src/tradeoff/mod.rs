@@ -151,9 +151,14 @@ struct Measured {
     extra_heap: Option<usize>,
 }
 
+/// A render job for `spec` whose image stays in memory (no output files; the sweep's pool threads).
+fn in_memory_job(spec: &SceneSpec) -> RenderJob {
+    RenderJob { spec: spec.clone(), output: PathBuf::new(), png: None, threads: None, half: false }
+}
+
 /// Prepare `spec` (loading excluded from the timing) and render it `repeat` times.
 fn measure(spec: &SceneSpec, pool: &rayon::ThreadPool, repeat: u32) -> Result<Measured, TradeoffError> {
-    let job = RenderJob { spec: spec.clone(), output: PathBuf::new(), png: None, threads: None, half: false };
+    let job = in_memory_job(spec);
     // The notes (level sets as surfaces, ...) were printed once when the baseline was checked.
     let (scene, rays, settings, _notes) = job.prepare_with(&mut |_| {})?;
     let mut best: Option<Measured> = None;
@@ -213,7 +218,7 @@ pub fn run(opts: &TradeoffOptions) -> Result<TradeoffReport, TradeoffError> {
     let res = sweep_res(opts, &base);
     base.render.res = Some(res);
     // Fail on a bad scene before anything is written or the long reference render starts.
-    RenderJob { spec: base.clone(), output: PathBuf::new(), png: None, threads: None, half: false }.prepare()?;
+    in_memory_job(&base).prepare()?;
     let dir = &opts.out_dir;
     std::fs::create_dir_all(dir).map_err(|source| TradeoffError::Dir { path: dir.clone(), source })?;
     let mut pool = rayon::ThreadPoolBuilder::new();

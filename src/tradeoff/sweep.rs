@@ -76,6 +76,7 @@ fn with(base: &SceneSpec, knob: &'static str, value: String, f: impl FnOnce(&mut
 /// cutoff. Interpolation is a model choice rather than a convergence knob: its rows measure the
 /// distance from the reference's interpolation (the scene's own).
 pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
+    let base = &with_defaults(base);
     let mut out = vec![with(base, "baseline", "scene settings".into(), |_| {})];
     let mut push = |s: Setting| {
         if !same_scene(&s.spec, base) {
@@ -84,10 +85,6 @@ pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
     };
     let steps: &[f64] = if quick { &[0.5, 2.0, 4.0] } else { &[0.25, 0.5, 1.0, 2.0, 4.0, 8.0] };
     for &v in steps {
-        // Unset means a 1-voxel step.
-        if base.render.step.is_none() && base.render.step_voxels.unwrap_or(1.0) == v {
-            continue;
-        }
         push(with(base, "step", format!("{} vox", fmt_num(v)), |s| {
             (s.render.step, s.render.step_voxels) = (None, Some(v));
         }));
@@ -115,25 +112,22 @@ pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
             ("dsm", 512.0, Some(0.005)),
         ]
     };
+    // Brute force only when the scene itself uses something else (its lights may override the
+    // [render] strategy, so this is decided on the effective strategies, not the text).
+    let base_is_brute = base.render.lighting.as_deref().unwrap_or("brute") == "brute"
+        && base.lights.iter().all(|l| l.lighting_keys().0.is_none_or(|k| k == "brute"));
     for &(kind, res, tol) in lighting {
         let (value, res) = match kind {
             "brute" => ("brute".to_string(), None),
             "voxel" => (format!("voxel {}", fmt_num(res)), Some(res)),
             _ => (format!("dsm {res} tol {}", fmt_num(tol.unwrap_or(0.0))), Some(res)),
         };
-        // Brute force only when the scene itself uses something else.
-        let base_is_brute = base.render.lighting.as_deref().unwrap_or("brute") == "brute"
-            && base.lights.iter().all(|l| l.lighting_keys().0.is_none_or(|k| k == "brute"));
         if kind == "brute" && base_is_brute {
             continue;
         }
         push(with(base, "lighting", value, |s| set_lighting(s, kind, res, tol)));
     }
     for name in ["nearest", "trilinear", "cubic"] {
-        // Unset means trilinear: that row would repeat the baseline.
-        if base.volumes.iter().all(|v| v.interpolation.as_deref().unwrap_or("trilinear") == name) {
-            continue;
-        }
         push(with(base, "interpolation", name.to_string(), |s| {
             for v in &mut s.volumes {
                 v.interpolation = Some(name.to_string());
@@ -142,10 +136,6 @@ pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
     }
     let samples: &[u32] = if quick { &[1, 3] } else { &[1, 2, 3, 4] };
     for &n in samples {
-        // Unset means 1×1.
-        if base.render.samples.unwrap_or(1) == n {
-            continue;
-        }
         push(with(base, "samples", format!("{n}x{n}"), |s| s.render.samples = Some(n)));
     }
     let cutoffs: &[f64] = if quick { &[1e-1, 1e-2] } else { &[2e-1, 1e-1, 3e-2, 1e-2, 1e-3] };
@@ -156,6 +146,21 @@ pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
         }));
     }
     out
+}
+
+/// `base` with the defaults of the knobs the sweep sets written out (1-voxel step, 1×1 samples,
+/// trilinear interpolation, as `render::job` applies them), so that a swept value equal to the
+/// scene's own, given or defaulted, yields the same scene and is skipped. Renders the same.
+fn with_defaults(base: &SceneSpec) -> SceneSpec {
+    let mut s = base.clone();
+    if s.render.step.is_none() {
+        s.render.step_voxels.get_or_insert(1.0);
+    }
+    s.render.samples.get_or_insert(1);
+    for v in &mut s.volumes {
+        v.interpolation.get_or_insert_with(|| "trilinear".to_string());
+    }
+    s
 }
 
 /// Whether two scenes describe the same render (compared through their full debug text).

@@ -136,7 +136,7 @@ impl VoxelLighting {
                 )
             };
             // The bound counts overlapping ranges more than once: allow 8× before refusing early.
-            let max_blocks = 8 * MAX_VOXELS >> (3 * LOG2);
+            let max_blocks = (8 * MAX_VOXELS) >> (3 * LOG2);
             let blocks: Vec<IVec3> = needed_blocks(grid, scale, max_blocks)
                 .ok_or_else(too_many)?
                 .into_iter()

@@ -11,7 +11,7 @@
 
 mod common;
 
-use nimbus::render::job::{RenderJob, SceneSpec};
+use nimbus::scene::{Loader, Prepared, SceneSpec, prepare};
 use nimbus::render::{Image, LightingStrategy, RenderStats, render_with_stats};
 use std::path::Path;
 
@@ -26,7 +26,8 @@ fn rmse(a: &Image, b: &Image) -> f64 {
 
 fn main() {
     let res = std::env::var("NIMBUS_BENCH_RES").unwrap_or_else(|_| "320x150".into());
-    let [w, h] = nimbus::render::job::parse_res(&res).expect("NIMBUS_BENCH_RES=WxH");
+    let (w, h) = res.split_once('x').expect("NIMBUS_BENCH_RES=WxH");
+    let (w, h): (u32, u32) = (w.parse().expect("width"), h.parse().expect("height"));
     let samples: u32 = env_or("NIMBUS_BENCH_SAMPLES", 1);
     let reps: usize = env_or("NIMBUS_BENCH_REPS", 3);
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/scenes/bunny.toml");
@@ -36,8 +37,7 @@ fn main() {
     if let Ok(v) = std::env::var("NIMBUS_BENCH_SHADOW_VOXELS") {
         spec.render.shadow_step_voxels = Some(v.parse().expect("NIMBUS_BENCH_SHADOW_VOXELS=N"));
     }
-    let job = RenderJob { spec, output: "unused.exr".into(), png: None, threads: None, half: false };
-    let (mut scene, rays, settings, _) = job.prepare().expect("prepare");
+    let Prepared { mut scene, camera: rays, settings, .. } = prepare(&spec, &mut Loader::new(), &nimbus::progress::Silent).expect("prepare");
     let nl = scene.lights.len();
     println!(
         "Lighting strategies: bunny fog {w}x{h}, {samples}x{samples} samples, step {:.4}, shadow step {:.4} world units, {nl} lights, {} threads, best of {reps}",

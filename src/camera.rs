@@ -199,6 +199,23 @@ impl Camera {
         Camera::new(m, projection, aspect, near, far)
     }
 
+    /// Perspective camera at `ws_eye` looking at `ws_target` with horizontal field of view
+    /// `fov_x_deg` (degrees) and image aspect `aspect`, clipping only at depth 1e-9 (near) and
+    /// 1e300 (far).
+    pub fn perspective(ws_eye: DVec3, ws_target: DVec3, ws_up: DVec3, fov_x_deg: f64, aspect: f64) -> Result<Self, MappingError> {
+        Camera::look_at(ws_eye, ws_target, ws_up, Projection::Perspective { fov_x_deg }, aspect, 1e-9, 1e300)
+    }
+
+    /// Orthographic camera whose `width × height` (world units) frame is centred at `ws_centre`,
+    /// looking along `ws_forward` with `ws_up` roughly up; rays start in the frame's plane.
+    pub fn orthographic(ws_centre: DVec3, ws_forward: DVec3, ws_up: DVec3, width: f64, height: f64) -> Result<Self, MappingError> {
+        if !(height > 0.0 && height.is_finite()) {
+            return Err(MappingError::BadCamera(format!("orthographic frame height {height} must be finite and > 0")));
+        }
+        let proj = Projection::Orthographic { frame_width: width };
+        Camera::look_at(ws_centre, ws_centre + ws_forward, ws_up, proj, width / height, 0.0, 1e300)
+    }
+
     /// Rigid camera-to-world matrix (column-vector convention: `ws_p = M · cs_p`).
     pub fn camera_to_world(&self) -> DMat4 {
         self.camera_to_world

@@ -27,7 +27,7 @@ pub enum DemoError {
     Vdb(#[from] VdbError),
     /// Rendering the fog volume failed.
     #[error(transparent)]
-    Render(#[from] crate::render::job::JobError),
+    Render(#[from] crate::scene::SceneError),
     /// The output directory could not be created.
     #[error("cannot create output directory {path}: {source}")]
     OutDir {
@@ -56,7 +56,7 @@ pub fn bundled_scene() -> PathBuf {
 }
 
 /// Run the demo into directory `out`; returns a summary of what was written.
-pub fn run(out: &Path) -> Result<String, DemoError> {
+pub fn run(out: &Path, observer: &dyn crate::progress::Observer) -> Result<String, DemoError> {
     std::fs::create_dir_all(out).map_err(|source| DemoError::OutDir {
         path: out.to_path_buf(),
         source,
@@ -91,29 +91,31 @@ pub fn run(out: &Path) -> Result<String, DemoError> {
     );
     s.push_str(&report.to_text());
     let scene_path = bundled_scene();
-    let mut spec = crate::render::job::SceneSpec::load(&scene_path)?;
+    let mut spec = crate::scene::SceneSpec::load(&scene_path)?;
+    // Render the grids just written straight from memory (the .vdb above shows the bridge; the
+    // renders need no round trip through it).
+    let [surface, density] = grids;
+    let in_memory = |g: Grid| crate::scene::VolumeSpec::from_grids(vec![g], None);
     for v in &mut spec.volumes {
-        v.file = vdb_path.clone();
-        v.grid = Some("density".into());
+        *v = crate::scene::VolumeSpec { material: v.material.clone(), ..in_memory(density.clone()) };
     }
     // The same scene with the level set as a grey diffuse surface (the lights are bright for fog).
     let mut surface_spec = spec.clone();
     for v in &mut surface_spec.volumes {
-        v.grid = Some("surface".into());
-        v.shader = Some("diffuse".into());
-        v.color = Some(glam::DVec3::splat(0.08));
+        *v = crate::scene::VolumeSpec {
+            shader: Some(crate::scene::ShaderKind::Diffuse),
+            color: Some(glam::DVec3::splat(0.08)),
+            material: v.material.clone(),
+            ..in_memory(surface.clone())
+        };
     }
-    let job = crate::render::job::RenderJob {
-        spec,
-        output: out.join("bunny.exr"),
-        png: Some(out.join("bunny.png")),
-        threads: None,
-        half: false,
-    };
-    let r = job.run()?;
+    let mut loader = crate::scene::Loader::new();
+    let mut job = crate::scene::RenderJob::new(spec, out.join("bunny.exr"));
+    job.png = Some(out.join("bunny.png"));
+    let r = job.run(&mut loader, observer)?;
     let _ = writeln!(
         s,
-        "rendered fog 'density' of {} with the scene {} ({}x{}) to {} and {}",
+        "rendered fog 'density' (in memory, as written to {}) with the scene {} ({}x{}) to {} and {}",
         vdb_path.display(),
         scene_path.display(),
         r.size.0,
@@ -121,14 +123,9 @@ pub fn run(out: &Path) -> Result<String, DemoError> {
         job.output.display(),
         job.png.as_ref().map_or(String::new(), |p| p.display().to_string())
     );
-    let job = crate::render::job::RenderJob {
-        spec: surface_spec,
-        output: out.join("bunny_surface.exr"),
-        png: Some(out.join("bunny_surface.png")),
-        threads: None,
-        half: false,
-    };
-    job.run()?;
+    let mut job = crate::scene::RenderJob::new(surface_spec, out.join("bunny_surface.exr"));
+    job.png = Some(out.join("bunny_surface.png"));
+    job.run(&mut loader, observer)?;
     let _ = writeln!(
         s,
         "rendered level set 'surface' as a diffuse surface to {} and {}",

@@ -7,6 +7,18 @@
 use glam::{DVec3, IVec3};
 use serde::Serialize;
 
+/// The 8 corners of the box `[lo, hi]`: corner `i` takes `hi` along axis `a` when bit `a` of `i`
+/// is set (x is bit 0), `lo` otherwise.
+pub fn box_corners(lo: DVec3, hi: DVec3) -> [DVec3; 8] {
+    std::array::from_fn(|i| {
+        DVec3::new(
+            if i & 1 == 0 { lo.x } else { hi.x },
+            if i & 2 == 0 { lo.y } else { hi.y },
+            if i & 4 == 0 { lo.z } else { hi.z },
+        )
+    })
+}
+
 /// Continuous coordinate of the centre of discrete voxel `i` (`i + 0.5`).
 #[inline]
 pub fn disc_to_cont(i: i32) -> f64 {

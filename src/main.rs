@@ -1,4 +1,9 @@
 //! The `nimbus` command line: parses arguments and calls the library.
+//!
+//! Binary-side modules (`cli/`): the clap definitions of `render` and the patch they make over a
+//! scene, progress bars, the tradeoff plot and the counting allocator.
+
+mod cli;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
@@ -45,7 +50,7 @@ enum Command {
         half: bool,
     },
     /// Render a .vdb or a scene .toml to EXR (and optionally PNG); see docs/RENDER.md.
-    Render(Box<nimbus::render::job::RenderArgs>),
+    Render(Box<cli::render::RenderArgs>),
     /// Convert a triangle mesh (.obj) to a narrow-band level set (.vdb).
     #[command(group(clap::ArgGroup::new("res").required(true).args(["voxel_size", "dim"])))]
     Mesh2ls {
@@ -109,7 +114,7 @@ enum Command {
         json: bool,
     },
     /// Measure what each speed/accuracy setting of a scene costs and buys (docs/TRADEOFF.md).
-    Tradeoff(nimbus::tradeoff::TradeoffOptions),
+    Tradeoff(cli::tradeoff::TradeoffArgs),
     /// Run the bundled demo and write its outputs to a directory.
     Demo {
         /// Output directory.
@@ -149,17 +154,36 @@ enum CompressionArg {
 
 /// Counting allocator: lets `nimbus tradeoff` report each render's peak heap.
 #[global_allocator]
-static ALLOC: nimbus::memory::CountingAlloc = nimbus::memory::CountingAlloc;
+static ALLOC: cli::alloc::CountingAlloc = cli::alloc::CountingAlloc;
+
+/// Exit code of a user error (bad input, failed I/O); `diff` uses 1 for "different".
+const EXIT_ERROR: i32 = 2;
+/// Exit code of an internal error (a panic: a bug in nimbus, never the user's input).
+const EXIT_INTERNAL: i32 = 3;
 
 fn main() {
     ALLOC.enable();
-    match run(Cli::parse()) {
-        Ok(code) => std::process::exit(code),
-        Err(e) => {
+    // A panic is a bug: say so, distinctly from a user error, with its own exit code. Worker
+    // threads' panics reach here through rayon, which re-raises them on the calling thread.
+    std::panic::set_hook(Box::new(|info| {
+        let msg = info
+            .payload()
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| info.payload().downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown panic".into());
+        let at = info.location().map(|l| format!(" at {}:{}", l.file(), l.line())).unwrap_or_default();
+        eprintln!("nimbus: internal error: {msg}{at} (this is a bug in nimbus; please report it)");
+    }));
+    let code = match std::panic::catch_unwind(|| run(Cli::parse())) {
+        Ok(Ok(code)) => code,
+        Ok(Err(e)) => {
             eprintln!("nimbus: error: {e:#}");
-            std::process::exit(2);
+            EXIT_ERROR
         }
-    }
+        Err(_) => EXIT_INTERNAL,
+    };
+    std::process::exit(code);
 }
 
 /// Run a command; `Ok` carries the exit code (1: `diff` found a difference above tolerance).
@@ -203,11 +227,12 @@ fn run(cli: Cli) -> Result<i32> {
             eprintln!("wrote {} grid(s) to {}", r.written.len(), output.display());
         }
         Command::Render(args) => {
-            let job = nimbus::render::job::RenderJob::from_args(&args)
-                .with_context(|| format!("cannot render {}", args.input.display()))?;
-            let report = job
-                .run()
-                .with_context(|| format!("cannot render {}", args.input.display()))?;
+            if std::env::var_os("NIMBUS_TEST_PANIC").is_some() {
+                panic!("NIMBUS_TEST_PANIC is set");
+            }
+            let ctx = || format!("cannot render {}", args.input.display());
+            let job = args.job().with_context(ctx)?;
+            let report = job.run(&mut nimbus::scene::Loader::new(), &cli::progress::Bars::default()).with_context(ctx)?;
             let files: Vec<String> = report.written.iter().map(|p| p.display().to_string()).collect();
             eprintln!(
                 "rendered {}x{} (step {:.4}, shadow step {:.4} world units) to {}",
@@ -311,13 +336,18 @@ fn run(cli: Cli) -> Result<i32> {
                 return Ok(1);
             }
         }
-        Command::Tradeoff(opts) => {
-            let rep = nimbus::tradeoff::run(&opts)
-                .with_context(|| format!("tradeoff {}", opts.scene.display()))?;
+        Command::Tradeoff(args) => {
+            let opts = args.options();
+            let ctx = || format!("tradeoff {}", opts.scene.display());
+            let heap = cli::alloc::is_counting().then_some(&cli::alloc::Meter as &dyn nimbus::tradeoff::HeapMeter);
+            let mut rep = nimbus::tradeoff::run(&opts, &cli::progress::Bars::default(), heap).with_context(ctx)?;
+            let png = opts.out_dir.join("tradeoff.png");
+            cli::plot::write_png(&rep, &png).with_context(ctx)?;
+            rep.written.push(png);
             print!("{}", nimbus::tradeoff::report::summary(&rep));
         }
         Command::Demo { out } => {
-            let summary = nimbus::demo::run(&out).context("demo failed")?;
+            let summary = nimbus::demo::run(&out, &cli::progress::Bars::default()).context("demo failed")?;
             println!("{summary}");
         }
     }

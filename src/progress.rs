@@ -1,24 +1,49 @@
-//! Progress reporting on stderr: a bar when stderr is a terminal, silence otherwise.
+//! How long-running library work reports progress and notes: through an [`Observer`] the caller
+//! passes in. The library never draws on the terminal; the `nimbus` binary implements `Observer`
+//! with progress bars (when stderr is a terminal) and prints notes.
 
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use std::io::IsTerminal;
-
-/// A progress bar over `len` units of work labelled `what`; hidden when stderr is not a terminal.
-pub fn bar(len: u64, what: &str) -> ProgressBar {
-    let pb = ProgressBar::with_draw_target(Some(len), draw_target());
-    pb.set_style(
-        ProgressStyle::with_template("{msg:>12} [{bar:40}] {pos}/{len} ({eta})")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    pb.set_message(what.to_string());
-    pb
+/// Receives progress and notes from long work. Every method has an empty default, and calls may
+/// come from any worker thread.
+pub trait Observer: Sync {
+    /// Work named `stage` (e.g. `render`, `shadow map`) starts with `total` units.
+    fn start(&self, stage: &str, total: u64) {
+        let _ = (stage, total);
+    }
+    /// `n` more units of `stage` are done.
+    fn advance(&self, stage: &str, n: u64) {
+        let _ = (stage, n);
+    }
+    /// `stage` is finished.
+    fn finish(&self, stage: &str) {
+        let _ = stage;
+    }
+    /// A note for the user (how a grid is rendered, an option that has no effect, ...).
+    fn note(&self, message: &str) {
+        let _ = message;
+    }
 }
 
-fn draw_target() -> ProgressDrawTarget {
-    if std::io::stderr().is_terminal() {
-        ProgressDrawTarget::stderr()
-    } else {
-        ProgressDrawTarget::hidden()
+/// An observer that ignores everything.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Silent;
+
+impl Observer for Silent {}
+
+/// An observer that collects the notes it receives and ignores progress.
+#[derive(Debug, Default)]
+pub struct Notes(pub std::sync::Mutex<Vec<String>>);
+
+impl Observer for Notes {
+    fn note(&self, message: &str) {
+        if let Ok(mut v) = self.0.lock() {
+            v.push(message.to_string());
+        }
+    }
+}
+
+impl Notes {
+    /// The notes received so far, in order.
+    pub fn take(&self) -> Vec<String> {
+        self.0.lock().map(|mut v| std::mem::take(&mut *v)).unwrap_or_default()
     }
 }

@@ -221,7 +221,7 @@ fn rough_render(interp: Interpolation, skip: bool) -> Image {
     let scene = Scene::new()
         .with_medium(rough_volume(interp))
         .with_light(Light::distant(DVec3::new(-0.3, 1.0, 0.4), DVec3::new(1.0, 0.9, 0.8)).unwrap());
-    let view = PerspectiveRays::look_at(DVec3::new(3.0, 2.2, 3.5), DVec3::splat(0.8), DVec3::Y, 0.7, 1.0).unwrap();
+    let view = nimbus::camera::Camera::perspective(DVec3::new(3.0, 2.2, 3.5), DVec3::splat(0.8), DVec3::Y, 0.7f64.to_degrees(), 1.0).unwrap();
     let settings = RenderSettings {
         width: 24,
         height: 24,
@@ -272,6 +272,6 @@ fn cubic_constant_box_is_exactly_constant_up_to_the_faces() {
     let mut rng = Lcg(1);
     for _ in 0..2000 {
         let p = rand_point(&mut rng, 0.0, 1.0);
-        assert_eq!(s.sample(p).density, 0.800000011920929, "at {p}");
+        assert_eq!(s.sample(p, 0.0).density, 0.800000011920929, "at {p}");
     }
 }

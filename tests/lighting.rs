@@ -9,7 +9,7 @@ use nimbus::field::SparseField;
 use nimbus::geom::{Box3i, disc_to_cont3};
 use nimbus::render::lighting::{DeepShadowMap, VoxelLighting, dsm};
 use nimbus::render::*;
-use nimbus::render::job;
+use nimbus::scene::{LightingKind, Loader, RenderJob, ScenePatch, SceneSpec};
 use rng::Lcg;
 use std::sync::OnceLock;
 
@@ -55,8 +55,8 @@ fn test_settings() -> RenderSettings {
     }
 }
 
-fn camera() -> OrthographicRays {
-    OrthographicRays::new(DVec3::new(1.0, 1.0, 5.0), DVec3::NEG_Z, DVec3::Y, 2.0, 2.0).unwrap()
+fn camera() -> nimbus::camera::Camera {
+    nimbus::camera::Camera::orthographic(DVec3::new(1.0, 1.0, 5.0), DVec3::NEG_Z, DVec3::Y, 2.0, 2.0).unwrap()
 }
 
 /// Brute-force image of the test scene (computed once per test binary) and its mean RGB.
@@ -368,15 +368,20 @@ fn bunny_scene(dir: &std::path::Path, render: &str, light1: &str) -> std::path::
     p
 }
 
-fn job_strategies(args: &job::RenderArgs) -> Result<Vec<LightingStrategy>, String> {
-    let j = job::RenderJob::from_args(args).map_err(|e| e.to_string())?;
-    j.prepare().map(|(scene, ..)| scene.lighting).map_err(|e| e.to_string())
+/// The lighting strategies of scene `path` with the command-line patch `patch` applied.
+fn job_strategies((path, patch): &(std::path::PathBuf, ScenePatch)) -> Result<Vec<LightingStrategy>, String> {
+    let mut spec = SceneSpec::from_input(path, None).map_err(|e| e.to_string())?;
+    patch.apply(&mut spec).map_err(|e| e.to_string())?;
+    let job = RenderJob::new(spec, "unused.exr");
+    nimbus::scene::prepare(&job.spec, &mut Loader::new(), &nimbus::progress::Silent)
+        .map(|p| p.scene.lighting)
+        .map_err(|e| e.to_string())
 }
 
 #[test]
 fn scene_and_cli_lighting_keys() {
     let dir = tempfile::tempdir().unwrap();
-    let args = |p: std::path::PathBuf| job::RenderArgs { input: p, output: dir.path().join("o.exr"), ..Default::default() };
+    let args = |p: std::path::PathBuf| (p, ScenePatch::default());
     // [render] sets the default; a light's own keys win; lighting_res carries over only to lights
     // using the [render] strategy.
     let p = bunny_scene(dir.path(), "lighting = \"dsm\"\nlighting_res = 64\ndsm_tolerance = 0.01", "lighting = \"voxel\"");
@@ -394,10 +399,10 @@ fn scene_and_cli_lighting_keys() {
     );
     // The command line overrides [render] and every light's keys.
     let mut a = args(p2);
-    a.lighting = Some("dsm".into());
-    a.dsm_tolerance = Some(0.05);
+    a.1.lighting = Some(LightingKind::Dsm);
+    a.1.dsm_tolerance = Some(0.05);
     assert_eq!(job_strategies(&a).unwrap(), vec![LightingStrategy::DeepShadowMap { resolution: 512, tolerance: 0.05 }; 2]);
-    a.lighting_res = Some(100.0);
+    a.1.lighting_res = Some(100.0);
     assert_eq!(job_strategies(&a).unwrap(), vec![LightingStrategy::DeepShadowMap { resolution: 100, tolerance: 0.05 }; 2]);
     // Bad values name where they come from.
     for (render, light1, needle) in [
@@ -461,7 +466,7 @@ fn surfaces_shadow_precomputed_lighting() {
         s.set_lighting(0, strategy);
         s
     };
-    let cam = OrthographicRays::new(DVec3::new(1.0, 1.0, 5.0), DVec3::NEG_Z, DVec3::Y, 3.0, 3.0).unwrap();
+    let cam = nimbus::camera::Camera::orthographic(DVec3::new(1.0, 1.0, 5.0), DVec3::NEG_Z, DVec3::Y, 3.0, 3.0).unwrap();
     let st = test_settings();
     let img = |s: &Scene| render(s, &cam, &st).unwrap();
     let brute = img(&scene(true, LightingStrategy::BruteForce));

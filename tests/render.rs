@@ -31,8 +31,8 @@ fn settings(step: f64) -> RenderSettings {
 }
 
 /// Orthographic view down −z over the central `w × w` of the box `[0, 1.6]³`.
-fn ortho_z(w: f64) -> OrthographicRays {
-    OrthographicRays::new(DVec3::new(0.8, 0.8, 5.0), DVec3::NEG_Z, DVec3::Y, w, w).unwrap()
+fn ortho_z(w: f64) -> nimbus::camera::Camera {
+    nimbus::camera::Camera::orthographic(DVec3::new(0.8, 0.8, 5.0), DVec3::NEG_Z, DVec3::Y, w, w).unwrap()
 }
 
 fn mean(v: DVec3) -> f64 {
@@ -199,7 +199,7 @@ fn lit_slab_converges_at_second_order() {
 #[test]
 fn lit_slab_image_matches_closed_form() {
     let (scene, want, _) = slab_scene(-0.3);
-    let rays = OrthographicRays::new(DVec3::new(2.0, 3.0, 2.0), DVec3::NEG_Y, DVec3::Z, 1.0, 1.0).unwrap();
+    let rays = nimbus::camera::Camera::orthographic(DVec3::new(2.0, 3.0, 2.0), DVec3::NEG_Y, DVec3::Z, 1.0, 1.0).unwrap();
     let s = RenderSettings { width: 4, height: 4, shadow_step: 0.2, ..settings(0.005) };
     let img = render(&scene, &rays, &s).unwrap();
     for p in &img.pixels {
@@ -214,12 +214,12 @@ struct SmoothBlob {
     material: Material,
 }
 
-struct SmoothBlobSampler;
+struct SmoothBlobSampler<'a>(&'a Material);
 
-impl MediumSampler for SmoothBlobSampler {
-    fn sample(&mut self, p: DVec3) -> MediumSample {
+impl MediumSampler for SmoothBlobSampler<'_> {
+    fn sample(&mut self, p: DVec3, _time: f64) -> MediumSample {
         let d = (-(p - DVec3::new(0.5, 0.55, 0.45)).length_squared() / (2.0 * 0.2 * 0.2)).exp();
-        MediumSample { density: d, emission: d }
+        MediumSample::of_material(self.0, d, d)
     }
 }
 
@@ -234,7 +234,7 @@ impl Medium for SmoothBlob {
         (t0 < t1).then_some((t0, t1))
     }
     fn sampler(&self) -> Box<dyn MediumSampler + '_> {
-        Box::new(SmoothBlobSampler)
+        Box::new(SmoothBlobSampler(&self.material))
     }
 }
 
@@ -360,8 +360,8 @@ fn sparse_scene() -> Scene {
         .with_light(Light::spot(DVec3::new(0.5, 3.5, 2.0), DVec3::new(0.0, -1.0, -0.3), DVec3::splat(8.0), 0.5, 0.2).unwrap())
 }
 
-fn sparse_view() -> PerspectiveRays {
-    PerspectiveRays::look_at(DVec3::new(4.5, 3.0, 5.0), DVec3::new(0.6, 0.5, 0.6), DVec3::Y, 0.9, 1.0).unwrap()
+fn sparse_view() -> nimbus::camera::Camera {
+    nimbus::camera::Camera::perspective(DVec3::new(4.5, 3.0, 5.0), DVec3::new(0.6, 0.5, 0.6), DVec3::Y, 0.9f64.to_degrees(), 1.0).unwrap()
 }
 
 fn sparse_settings(skip: bool) -> RenderSettings {

@@ -9,7 +9,6 @@ use nimbus::camera::Camera;
 use nimbus::field::SparseField;
 use nimbus::geom::Box3i;
 use nimbus::levelset::{LevelSetGrid, sphere_level_set};
-use nimbus::render::job::ClippedCamera;
 use nimbus::render::*;
 use std::path::Path;
 use std::process::Command;
@@ -207,12 +206,12 @@ type PixelRay = (Ray, Option<(DVec3, DVec3)>, bool);
 /// Per pixel-centre ray of a `w × h` image: the ray, the analytic hit (point, normal) or `None`,
 /// and whether the ray passes more than two voxels from the silhouette.
 fn analytic_pixels(cam: &Camera, w: u32, h: u32) -> Vec<PixelRay> {
-    let rays = ClippedCamera(cam.clone());
+    let rays = cam.clone();
     let mut v = Vec::new();
     for py in 0..h {
         for px in 0..w {
             let (sx, sy) = nimbus::camera::pixel_to_screen(px as f64, py as f64, w, h);
-            let r = rays.ray(sx, sy);
+            let r = RayGenerator::ray(&rays, &CameraSample::at_screen(sx, sy));
             let clear = (line_distance(r.origin, r.dir, CENTRE) - RADIUS).abs() > 2.0 * H;
             let hit = ray_sphere(r.origin, r.dir, CENTRE, RADIUS).map(|t| {
                 let p = r.at(t);

@@ -51,6 +51,20 @@ pub enum Interpolation {
     MonotonicCubic,
 }
 
+impl std::str::FromStr for Interpolation {
+    type Err = String;
+    /// Parse `nearest`, `trilinear` or `cubic`; the error names the choices.
+    fn from_str(s: &str) -> Result<Self, String> {
+        Interpolation::from_name(s.trim()).ok_or_else(|| format!("interpolation '{s}': expected nearest, trilinear or cubic"))
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Interpolation {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        String::deserialize(d)?.parse().map_err(serde::de::Error::custom)
+    }
+}
+
 impl Interpolation {
     /// Interpolation from its scene/CLI name: `nearest`, `trilinear` or `cubic`.
     pub fn from_name(name: &str) -> Option<Self> {

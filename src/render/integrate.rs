@@ -50,6 +50,7 @@
 //! [0, 1].
 
 use super::error::{RenderError, invalid};
+use super::film::{Pass, PixelWindow};
 use super::light::Light;
 use super::lighting::{CacheReader, LightCache, LightingStrategy, LightingStats};
 use super::medium::{Medium, MediumSampler};
@@ -124,6 +125,13 @@ pub struct RenderSettings {
     pub seed: u64,
     /// Edge of the square tiles rendered in parallel (pixels).
     pub tile_size: u32,
+    /// Render only this window of the `width × height` frame (`None`: the whole frame).
+    pub crop: Option<PixelWindow>,
+    /// Extra passes to render besides RGBA (see [`crate::render::film`]).
+    pub passes: Vec<Pass>,
+    /// Shutter `[open, close]` in frames: each camera sample's time is uniform in it (exactly
+    /// `open` when `close == open`).
+    pub shutter: [f64; 2],
 }
 
 impl Default for RenderSettings {
@@ -140,6 +148,9 @@ impl Default for RenderSettings {
             empty_space_skipping: true,
             seed: 0,
             tile_size: 16,
+            crop: None,
+            passes: Vec::new(),
+            shutter: [0.0, 0.0],
         }
     }
 }
@@ -169,7 +180,19 @@ impl RenderSettings {
         {
             return Err(invalid("roulette", format!("survival probability {q} is not in (0, 1]")));
         }
+        if let Some(c) = self.crop {
+            c.validate(self.width, self.height)?;
+        }
+        let [open, close] = self.shutter;
+        if !(open.is_finite() && close.is_finite() && close >= open) {
+            return Err(invalid("shutter", format!("[{open}, {close}] must be finite with close ≥ open")));
+        }
         Ok(())
+    }
+
+    /// The window of the frame that is rendered: the crop, or the whole frame.
+    pub fn window(&self) -> PixelWindow {
+        self.crop.unwrap_or(PixelWindow::full(self.width, self.height))
     }
 }
 
@@ -186,6 +209,51 @@ pub struct RaySample {
     pub pieces: u64,
     /// Number of shadow-ray pieces visited.
     pub shadow_pieces: u64,
+}
+
+/// One integrated piece of a camera ray, as a deep writer needs it: its own contribution, not
+/// attenuated by what lies in front of it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Segment {
+    /// Start of the piece (ray parameter, world units).
+    pub t0: f64,
+    /// End of the piece (ray parameter, world units).
+    pub t1: f64,
+    /// Radiance the piece emits and scatters toward the ray origin, as if nothing were in front
+    /// (RGB, premultiplied).
+    pub radiance: DVec3,
+    /// Visible opacity of the piece alone (RGB; `1 − T_seg` without holdouts).
+    pub opacity: DVec3,
+    /// Transmittance of the piece alone (RGB).
+    pub transmittance: DVec3,
+}
+
+/// What a traced ray reports besides its [`RaySample`]; each part is computed only when asked for,
+/// and asking changes nothing else (the radiance is the same bit for bit).
+#[derive(Clone, Debug, Default)]
+pub struct RayRecord {
+    /// Ask for the depth where the mean visible opacity first reaches this value.
+    pub depth_threshold: Option<f64>,
+    /// Ray parameter (world units) where the mean visible opacity first reached the threshold,
+    /// interpolated linearly within the piece; `None` if it never did (or was not asked for).
+    pub depth: Option<f64>,
+    /// Ask for per-light radiance by giving this one entry per light: each gets the single
+    /// scattering (from media and diffuse surfaces) lit by that light alone.
+    pub per_light: Vec<DVec3>,
+    /// Ask for the ray's pieces by setting `Some`: each visited piece that emits or attenuates is
+    /// appended, the surface hit (if any) last with transmittance 0.
+    pub segments: Option<Vec<Segment>>,
+}
+
+impl RayRecord {
+    /// Clear the results, keeping what is asked for.
+    pub fn reset(&mut self) {
+        self.depth = None;
+        self.per_light.iter_mut().for_each(|l| *l = DVec3::ZERO);
+        if let Some(s) = &mut self.segments {
+            s.clear();
+        }
+    }
 }
 
 /// `(T_seg, (1 − T_seg)/σ)` for a homogeneous segment of length `delta` with coefficient `sigma`.
@@ -271,6 +339,7 @@ pub struct Integrator<'s> {
     scene: &'s Scene,
     settings: RenderSettings,
     lighting: Vec<Option<LightCache>>,
+    progress: &'s dyn crate::progress::Observer,
 }
 
 impl<'s> Integrator<'s> {
@@ -292,11 +361,30 @@ impl<'s> Integrator<'s> {
         for s in &scene.lighting {
             s.validate()?;
         }
-        Ok(Integrator { scene, settings: settings.clone(), lighting: Vec::new() })
+        for p in &settings.passes {
+            if let Pass::Light(k) = p
+                && *k >= scene.lights.len()
+            {
+                return Err(invalid(
+                    "pass",
+                    format!("{} names light {} but the scene has {} light(s)", p.name(), k + 1, scene.lights.len()),
+                ));
+            }
+        }
+        Ok(Integrator { scene, settings: settings.clone(), lighting: Vec::new(), progress: &crate::progress::Silent })
     }
     /// The scene.
     pub fn scene(&self) -> &'s Scene {
         self.scene
+    }
+    /// Report the precomputed lighting's progress to `progress` (default: nowhere).
+    pub fn with_progress(mut self, progress: &'s dyn crate::progress::Observer) -> Self {
+        self.progress = progress;
+        self
+    }
+    /// Where progress goes.
+    pub fn progress(&self) -> &'s dyn crate::progress::Observer {
+        self.progress
     }
     /// Build the precomputed lighting of every light whose strategy is not brute force (tracers
     /// handed out afterwards use it); returns what each cost.
@@ -324,6 +412,7 @@ impl<'s> Integrator<'s> {
             s_ends: Vec::new(),
             s_live: Vec::new(),
             scat: Vec::new(),
+            light_src: vec![DVec3::ZERO; self.scene.lights.len()],
             light_reads: (0..self.scene.lights.len())
                 .map(|i| CacheReader::new(self.lighting.get(i).and_then(|c| c.as_ref())))
                 .collect(),
@@ -344,6 +433,7 @@ pub struct Tracer<'a> {
     s_ends: Vec<f64>,
     s_live: Vec<(f64, f64)>,
     scat: Vec<(DVec3, usize)>,
+    light_src: Vec<DVec3>,
     light_reads: Vec<CacheReader<'a>>,
 }
 
@@ -380,7 +470,16 @@ impl Tracer<'_> {
     /// Integrate `ray` with lattice jitter `jitter` ∈ [0,1) and `seed` for the shadow jitter and
     /// roulette decisions.
     pub fn trace(&mut self, ray: &Ray, jitter: f64, seed: u64) -> RaySample {
+        self.trace_into(ray, jitter, seed, &mut RayRecord::default())
+    }
+
+    /// [`Tracer::trace`], also filling what `rec` asks for (depth, per-light radiance, pieces);
+    /// `rec` is reset first.
+    pub fn trace_into(&mut self, ray: &Ray, jitter: f64, seed: u64, rec: &mut RayRecord) -> RaySample {
         let st = self.settings;
+        rec.reset();
+        let want_lights = rec.per_light.len() == self.scene.lights.len() && !rec.per_light.is_empty();
+        let mut light_src = std::mem::take(&mut self.light_src);
         // Opaque surfaces end the ray at the nearest hit; the volumes in front are integrated.
         let hit = self.nearest_surface(ray);
         let clipped;
@@ -414,20 +513,17 @@ impl Tracer<'_> {
                     Some((ta, tb)) if ta <= pc.mid && pc.mid <= tb => {}
                     _ => continue,
                 }
-                let s = self.samplers[i].sample(p);
-                if s.density <= 0.0 && s.emission <= 0.0 {
+                let s = self.samplers[i].sample(p, ray.time);
+                if s.is_empty() {
                     continue;
                 }
-                let mat = m.material();
-                let ext = mat.extinction() * s.density;
-                if mat.holdout {
-                    sig_hold += ext;
+                if m.material().holdout {
+                    sig_hold += s.sigma_t;
                 } else {
-                    sig_vis += ext;
-                    emis += mat.emission * s.emission;
-                    let ss = mat.scattering * s.density;
-                    if ss.cmpgt(DVec3::ZERO).any() {
-                        scat.push((ss, i));
+                    sig_vis += s.sigma_t;
+                    emis += s.emission;
+                    if s.sigma_s.cmpgt(DVec3::ZERO).any() {
+                        scat.push((s.sigma_s, i));
                     }
                 }
             }
@@ -436,13 +532,16 @@ impl Tracer<'_> {
                 return true;
             }
             let mut src = emis;
+            if want_lights {
+                light_src.iter_mut().for_each(|l| *l = DVec3::ZERO);
+            }
             if !scat.is_empty() {
                 for (li, light) in self.scene.lights.iter().enumerate() {
                     let Some(ls) = light.sample(p) else { continue };
                     let key = [seed, pc.cell as u64, pc.sub, li as u64];
                     let (tl, n) = match self.light_reads[li].transmittance(p, &scat) {
                         Some(t) => (t, 0),
-                        None => self.shadow(p, ls.to_light, ls.distance, key),
+                        None => self.shadow(p, ls.to_light, ls.distance, ray.time, key),
                     };
                     shadow_pieces += n;
                     if tl == DVec3::ZERO {
@@ -451,7 +550,11 @@ impl Tracer<'_> {
                     let cos = ls.to_light.dot(ray.dir);
                     let e = ls.irradiance * tl;
                     for &(ss, i) in &scat {
-                        src += ss * self.scene.media[i].material().phase.eval(cos) * e;
+                        let c = ss * self.scene.media[i].material().phase.eval(cos) * e;
+                        src += c;
+                        if want_lights {
+                            light_src[li] += c;
+                        }
                     }
                 }
             }
@@ -465,7 +568,34 @@ impl Tracer<'_> {
             let dl = t * src * f;
             l += DVec3::select(dl.is_nan_mask(), DVec3::ZERO, dl);
             let da = t * sig_vis * f;
+            let a_before = a;
             a += DVec3::select(da.is_nan_mask(), DVec3::ZERO, da);
+            if want_lights {
+                for (acc, c) in rec.per_light.iter_mut().zip(&light_src) {
+                    let d = t * *c * f;
+                    *acc += DVec3::select(d.is_nan_mask(), DVec3::ZERO, d);
+                }
+            }
+            if let Some(thr) = rec.depth_threshold
+                && rec.depth.is_none()
+            {
+                let (m0, m1) = (a_before.element_sum() / 3.0, a.element_sum() / 3.0);
+                if m1 >= thr && m1 > m0 {
+                    let w = ((thr - m0) / (m1 - m0)).clamp(0.0, 1.0);
+                    rec.depth = Some(pc.t0 + w * delta);
+                }
+            }
+            if let Some(segs) = &mut rec.segments {
+                let own = src * f;
+                let op = sig_vis * f;
+                segs.push(Segment {
+                    t0: pc.t0,
+                    t1: pc.t1,
+                    radiance: DVec3::select(own.is_nan_mask(), DVec3::ZERO, own),
+                    opacity: DVec3::select(op.is_nan_mask(), DVec3::ZERO, op),
+                    transmittance: tseg,
+                });
+            }
             if sig == DVec3::ZERO {
                 return true;
             }
@@ -492,11 +622,28 @@ impl Tracer<'_> {
         if let Some((i, h)) = hit
             && t != DVec3::ZERO
         {
-            let (c, n) = self.shade_surface(i, &h, ray.dir, seed);
+            let per_light = if want_lights { Some(&mut light_src[..]) } else { None };
+            let (c, n) = self.shade_surface(i, &h, ray, seed, per_light);
             shadow_pieces += n;
             l += t * c;
+            let a_before = a;
             a += t; // the surface is opaque: the remaining transmittance becomes opacity
+            if want_lights {
+                for (acc, c) in rec.per_light.iter_mut().zip(&light_src) {
+                    *acc += t * *c;
+                }
+            }
+            if let Some(thr) = rec.depth_threshold
+                && rec.depth.is_none()
+                && a.element_sum() / 3.0 >= thr.min(a_before.element_sum() / 3.0 + 1e-12)
+            {
+                rec.depth = Some(h.t);
+            }
+            if let Some(segs) = &mut rec.segments {
+                segs.push(Segment { t0: h.t, t1: h.t, radiance: c, opacity: DVec3::ONE, transmittance: DVec3::ZERO });
+            }
         }
+        self.light_src = light_src;
         let l = l.max(DVec3::ZERO);
         RaySample {
             radiance: l,
@@ -526,11 +673,15 @@ impl Tracer<'_> {
         Some((i, SurfaceHit { t, ws_p, ws_n }))
     }
 
-    /// Colour of hit `h` on surface `i` seen along `dir`, and the shadow pieces its lighting cost.
-    fn shade_surface(&mut self, i: usize, h: &SurfaceHit, dir: DVec3, seed: u64) -> (DVec3, u64) {
+    /// Colour of hit `h` on surface `i` seen along `ray`, and the shadow pieces its lighting cost;
+    /// `per_light`, when given, receives each light's share of a diffuse surface's colour.
+    fn shade_surface(&mut self, i: usize, h: &SurfaceHit, ray: &Ray, seed: u64, mut per_light: Option<&mut [DVec3]>) -> (DVec3, u64) {
         let surf = &self.scene.surfaces[i];
+        if let Some(pl) = per_light.as_deref_mut() {
+            pl.iter_mut().for_each(|l| *l = DVec3::ZERO);
+        }
         let SurfaceShader::Diffuse { color } = *surf.shader() else {
-            return (surf.shade_unlit(h, dir), 0);
+            return (surf.shade_unlit(h, ray.dir), 0);
         };
         // Leave the surface by a tenth of a voxel on the lit side so it does not shadow itself.
         let lift = 0.1 * surf.min_voxel_length();
@@ -544,18 +695,21 @@ impl Tracer<'_> {
             }
             let p = h.ws_p + h.ws_n * lift;
             let key = [seed, TAG_SURFACE_SHADOW, i as u64, li as u64];
-            let (tl, k) = self.shadow(p, ls.to_light, ls.distance, key);
+            let (tl, k) = self.shadow(p, ls.to_light, ls.distance, ray.time, key);
             n += k;
             e += ls.irradiance * cos * tl;
+            if let Some(pl) = per_light.as_deref_mut() {
+                pl[li] = color * (ls.irradiance * cos * tl);
+            }
         }
         (color * e, n)
     }
 
-    /// Transmittance (RGB) from `p` toward a light `dist` away along unit `dir`, and pieces visited.
-    /// Zero when a surface lies in between.
-    pub(crate) fn shadow(&mut self, p: DVec3, dir: DVec3, dist: f64, key: [u64; 4]) -> (DVec3, u64) {
+    /// Transmittance (RGB) from `p` toward a light `dist` away along unit `dir` at time `time`, and
+    /// pieces visited. Zero when a surface lies in between.
+    pub(crate) fn shadow(&mut self, p: DVec3, dir: DVec3, dist: f64, time: f64, key: [u64; 4]) -> (DVec3, u64) {
         let st = self.settings;
-        let ray = Ray { origin: p, dir, t_min: 0.0, t_max: dist };
+        let ray = Ray { origin: p, dir, t_min: 0.0, t_max: dist, time };
         if self.surfaces.iter_mut().any(|s| s.intersect_t(&ray).is_some()) {
             return (DVec3::ZERO, 0);
         }
@@ -570,14 +724,14 @@ impl Tracer<'_> {
             n += 1;
             let x = ray.at(pc.mid);
             let mut sig = DVec3::ZERO;
-            for (i, m) in self.scene.media.iter().enumerate() {
+            for i in 0..self.scene.media.len() {
                 match clips[i] {
                     Some((ta, tb)) if ta <= pc.mid && pc.mid <= tb => {}
                     _ => continue,
                 }
-                let s = self.samplers[i].sample(x);
+                let s = self.samplers[i].sample(x, ray.time);
                 if s.density > 0.0 {
-                    sig += m.material().extinction() * s.density;
+                    sig += s.sigma_t;
                 }
             }
             if sig == DVec3::ZERO {

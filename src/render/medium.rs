@@ -1,18 +1,26 @@
 //! Participating media: materials, the `Medium` interface the integrator marches, and
-//! `VoxelVolume`, a sparse density grid placed in the world by an affine voxel-to-world matrix.
+//! `VoxelVolume`, a sparse density grid with optional channels, placed in the world by its
+//! `Mapping` (affine or camera frustum) and an optional affine placement on top.
+//!
+//! A medium answers, at a world point and a time, with RGB extinction σt, scattering σs and emitted
+//! radiance ([`MediumSample`]), so colour, albedo and emission may vary in space.
 
 use super::error::{RenderError, invalid};
 use super::occupancy::Occupancy;
 use super::phase::PhaseFunction;
 use super::rays::Ray;
 use crate::field::{Interpolation, Outside, SparseAccessor, SparseField};
-use glam::{DMat4, DVec3, DVec4};
+use crate::geom::box_corners;
+use crate::mapping::{FrustumMapping, Mapping};
+use glam::{DMat4, DVec3, DVec4, Vec3};
+use std::sync::Arc;
 
 /// Optical properties of a medium. Coefficients are RGB, per world unit, at density 1.
 ///
 /// With `ρ = density × density_multiplier`: `σa = absorption·ρ`, `σs = scattering·ρ`,
 /// `σt = σa + σs` (all per world unit); emitted radiance per world unit is `emission·ρ`, or
-/// `emission·g` where the volume has an emission grid `g`.
+/// `emission·g` where the volume has an emission grid `g`. A colour channel `c` (RGB) tints the
+/// scattering: `σs = scattering·c·ρ`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Material {
     /// Absorption coefficient σa at density 1 (RGB, 1/world unit).
@@ -63,24 +71,55 @@ impl Material {
     }
 }
 
-/// What a medium holds at one point.
+/// What a medium holds at one point and time: RGB coefficients per world unit.
+///
+/// σa is `sigma_t − sigma_s`; the extinction is stored rather than σa so that a medium whose
+/// coefficients are `material × ρ` hands the integrator exactly `(σa + σs)·ρ`.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct MediumSample {
-    /// Density ρ (density grid × multiplier), ≥ 0; multiplies σa and σs.
+    /// Density ρ (density channel × multiplier), ≥ 0: what masks and diagnostics look at.
     pub density: f64,
-    /// Weight of the material's emission (emission grid value, or ρ), ≥ 0.
-    pub emission: f64,
+    /// Extinction σt = σa + σs (RGB, 1/world unit), ≥ 0.
+    pub sigma_t: DVec3,
+    /// Scattering σs (RGB, 1/world unit), ≥ 0, ≤ `sigma_t`.
+    pub sigma_s: DVec3,
+    /// Emitted radiance per world unit (RGB), ≥ 0.
+    pub emission: DVec3,
+}
+
+impl MediumSample {
+    /// The sample of `material` at density `density` with emission weight `emission_weight`
+    /// (σt = extinction·ρ, σs = scattering·ρ, emission = emission·weight).
+    #[inline]
+    pub fn of_material(material: &Material, density: f64, emission_weight: f64) -> Self {
+        MediumSample {
+            density,
+            sigma_t: material.extinction() * density,
+            sigma_s: material.scattering * density,
+            emission: material.emission * emission_weight,
+        }
+    }
+    /// Absorption σa = σt − σs (RGB, 1/world unit).
+    pub fn sigma_a(&self) -> DVec3 {
+        self.sigma_t - self.sigma_s
+    }
+    /// True when the sample neither attenuates nor emits.
+    #[inline]
+    pub fn is_empty(&self) -> bool {
+        self.sigma_t == DVec3::ZERO && self.emission == DVec3::ZERO
+    }
 }
 
 /// Per-thread reader of a medium (may cache, hence `&mut`).
 pub trait MediumSampler {
-    /// Density and emission weight at world-space point `ws_p`.
-    fn sample(&mut self, ws_p: DVec3) -> MediumSample;
+    /// Coefficients and emission at world-space point `ws_p` and time `time` (frames).
+    fn sample(&mut self, ws_p: DVec3, time: f64) -> MediumSample;
 }
 
 /// A participating medium the integrator can march.
 pub trait Medium: Send + Sync {
-    /// Optical properties.
+    /// Optical properties: the phase function and holdout flag apply to every sample; the
+    /// coefficients are those at density 1 (the samples carry the local ones).
     fn material(&self) -> &Material;
     /// Parameter interval `[t0, t1]` (world units along the ray) where the ray is inside the
     /// medium's bounds, clipped to `[ray.t_min, ray.t_max]`; `None` if it misses.
@@ -94,36 +133,117 @@ pub trait Medium: Send + Sync {
     }
     /// A reader for one thread.
     fn sampler(&self) -> Box<dyn MediumSampler + '_>;
-    /// Density ρ at world-space point `ws_p` (convenience; use a sampler in loops).
+    /// Density ρ at world-space point `ws_p`, time 0 (convenience; use a sampler in loops).
     fn density(&self, ws_p: DVec3) -> f64 {
-        self.sampler().sample(ws_p).density
+        self.sampler().sample(ws_p, 0.0).density
     }
     /// World-space axis-aligned box outside which the medium is empty (`None`: unbounded or
     /// unknown). Deep shadow maps frame it.
     fn world_bounds(&self) -> Option<(DVec3, DVec3)> {
         None
     }
-    /// The density grid and its voxel-to-world matrix, for media backed by one (voxelized lighting
-    /// aligns its buffers with it). Default: none.
+    /// The density grid and its affine voxel-to-world matrix, for media backed by one on a linear
+    /// mapping (voxelized lighting aligns its buffers with it). Default: none.
     fn voxel_grid(&self) -> Option<(&SparseField<f32>, DMat4)> {
         None
     }
 }
 
-/// A sparse density grid placed in the world by an affine voxel-to-world matrix (e.g. the one a
-/// field's `Mapping` provides).
+/// How a [`VoxelVolume`]'s continuous voxel space sits in the world.
+#[derive(Clone, Debug)]
+enum Space {
+    /// Affine: one matrix each way (the fast path).
+    Affine { voxel_to_world: DMat4, world_to_voxel: DMat4 },
+    /// A camera frustum (projective in x, y) with an affine placement on top; `planes` bound the
+    /// frustum's voxel box in world space as half-spaces `n·p ≤ d`.
+    Frustum { map: FrustumMapping, placement: DMat4, placement_inv: DMat4, planes: [(DVec3, f64); 6] },
+}
+
+impl Space {
+    #[inline]
+    fn world_to_voxel(&self, ws_p: DVec3) -> DVec3 {
+        match self {
+            Space::Affine { world_to_voxel, .. } => world_to_voxel.transform_point3(ws_p),
+            Space::Frustum { map, placement_inv, .. } => map.world_to_voxel(placement_inv.transform_point3(ws_p)),
+        }
+    }
+    fn voxel_to_world(&self, vs_p: DVec3) -> DVec3 {
+        match self {
+            Space::Affine { voxel_to_world, .. } => voxel_to_world.transform_point3(vs_p),
+            Space::Frustum { map, placement, .. } => placement.transform_point3(map.voxel_to_world(vs_p)),
+        }
+    }
+}
+
+/// World-space half-spaces `n·p ≤ d` bounding the image of the voxel box `[lo, hi]` under
+/// `to_world`, for maps that send the box's faces to planes (affine maps and frustum maps: a face
+/// of constant x or y goes through the lines of sight, a face of constant z is a depth plane). Each
+/// plane's offset is the largest over its four corners plus a relative margin, so the region is
+/// never smaller than the true one.
+fn face_planes(lo: DVec3, hi: DVec3, to_world: impl Fn(DVec3) -> DVec3) -> [(DVec3, f64); 6] {
+    let c = box_corners(lo, hi).map(&to_world);
+    let centre = c.iter().fold(DVec3::ZERO, |a, p| a + *p) / 8.0;
+    let scale = c.iter().fold(0.0f64, |a, p| a.max((*p - centre).abs().max_element())).max(centre.abs().max_element());
+    let mut out = [(DVec3::ZERO, 0.0); 6];
+    for (k, o) in out.iter_mut().enumerate() {
+        let (axis, high) = (k / 2, k % 2 == 1);
+        // Corner `i` takes hi along axis `a` when bit `a` of `i` is set (see `geom::box_corners`);
+        // the face's corners, in a loop, from its first corner and the other two axes' bits.
+        let bit = 1usize << axis;
+        let (u, v) = (1usize << ((axis + 1) % 3), 1usize << ((axis + 2) % 3));
+        let base = if high { bit } else { 0 };
+        let quad = [base, base | u, base | u | v, base | v];
+        // Newell's normal of the quad.
+        let mut n = DVec3::ZERO;
+        for i in 0..4 {
+            let (p, q) = (c[quad[i]], c[quad[(i + 1) % 4]]);
+            n += DVec3::new((p.y - q.y) * (p.z + q.z), (p.z - q.z) * (p.x + q.x), (p.x - q.x) * (p.y + q.y));
+        }
+        let n = n.normalize_or_zero();
+        let n = if n.dot(c[base] - centre) < 0.0 { -n } else { n };
+        let d = quad.iter().map(|&i| n.dot(c[i])).fold(f64::NEG_INFINITY, f64::max);
+        *o = (n, d + 1e-9 * scale.max(1e-300));
+    }
+    out
+}
+
+/// Parameter interval of `ray`'s line inside the convex region `∩ {n·p ≤ d}`, or `None`.
+fn clip_planes(ray: &Ray, planes: &[(DVec3, f64); 6]) -> Option<(f64, f64)> {
+    let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
+    for &(n, d) in planes {
+        let (dn, on) = (n.dot(ray.dir), d - n.dot(ray.origin));
+        if dn == 0.0 {
+            if on < 0.0 {
+                return None;
+            }
+        } else if dn > 0.0 {
+            t1 = t1.min(on / dn);
+        } else {
+            t0 = t0.max(on / dn);
+        }
+    }
+    if t0 <= t1 { Some((t0, t1)) } else { None }
+}
+
+/// A sparse density grid with optional emission and colour channels, placed in the world by its
+/// mapping (see [`VoxelVolume::from_mapping`]) or by an affine voxel-to-world matrix.
 ///
-/// The medium occupies the continuous voxel-space box of the grid's data window
-/// (`[min, max+1]`, voxel `i` centred at `i + 0.5`) and is zero outside. Inside, the grid is sampled
-/// trilinearly (or as set by `with_interpolation`) with reads clamped to the data window, so a
-/// constant grid gives a medium that is exactly constant up to the box faces. Negative values read
+/// The medium occupies the continuous voxel-space box of the grids' data windows
+/// (`[min, max+1]`, voxel `i` centred at `i + 0.5`) and is zero outside. Inside, the grids are
+/// sampled trilinearly (or as set by `with_interpolation`) with reads clamped to the data window, so
+/// a constant grid gives a medium that is exactly constant up to the box faces. Negative values read
 /// as zero.
+///
+/// Empty-space skipping uses the grids' blocks on affine mappings; on frustum mappings (where rays
+/// curve in voxel space unless the depth distribution is projective) the whole clipped interval is
+/// marched, which is exact and slower.
 pub struct VoxelVolume {
-    density: SparseField<f32>,
-    emission: Option<SparseField<f32>>,
+    density: Arc<SparseField<f32>>,
+    emission: Option<Arc<SparseField<f32>>>,
+    color: Option<Arc<SparseField<Vec3>>>,
+    velocity: Option<Arc<SparseField<Vec3>>>,
     material: Material,
-    voxel_to_world: DMat4,
-    world_to_voxel: DMat4,
+    space: Space,
     /// Continuous voxel-space bounds (union of the grids' data windows).
     lo: DVec3,
     hi: DVec3,
@@ -132,8 +252,8 @@ pub struct VoxelVolume {
 }
 
 /// Window-restricted sampler of one grid.
-struct GridRead<'a> {
-    acc: SparseAccessor<'a, f32>,
+struct GridRead<'a, T: crate::value::Value> {
+    acc: SparseAccessor<'a, T>,
     interp: Interpolation,
     lo: DVec3,
     hi: DVec3,
@@ -141,8 +261,8 @@ struct GridRead<'a> {
     inner_hi: DVec3,
 }
 
-impl<'a> GridRead<'a> {
-    fn new(f: &'a SparseField<f32>, interp: Interpolation) -> Self {
+impl<'a, T: crate::value::Value> GridRead<'a, T> {
+    fn new(f: &'a SparseField<T>, interp: Interpolation) -> Self {
         let (lo, hi) = f.data_window().cont_bounds();
         let (lo, hi) = if f.data_window().is_empty() { (DVec3::ONE, DVec3::ZERO) } else { (lo, hi) };
         // Inner window: the whole support (2³ trilinear, 4³ cubic) lies inside the data window.
@@ -154,40 +274,68 @@ impl<'a> GridRead<'a> {
         };
         GridRead { acc: f.accessor(), interp, lo, hi, inner_lo: lo + margin, inner_hi: hi - margin }
     }
-    /// Interpolated value at voxel-space `vs`, clamped reads, zero outside the window, ≥ 0.
+    /// Interpolated value at voxel-space `vs`, clamped reads, `None` outside the window.
     #[inline]
-    fn get(&mut self, vs: DVec3) -> f64 {
+    fn read(&mut self, vs: DVec3) -> Option<T> {
         if vs.cmplt(self.lo).any() || vs.cmpgt(self.hi).any() {
-            return 0.0;
+            return None;
         }
         let inner = vs.cmpge(self.inner_lo).all() && vs.cmple(self.inner_hi).all();
         // Inside, the support needs no clamping (same result, faster).
-        let v = match (self.interp, inner) {
+        Some(match (self.interp, inner) {
             (Interpolation::Trilinear, true) => self.acc.trilinear(vs),
             (Interpolation::MonotonicCubic, true) => self.acc.monotonic_cubic(vs),
             (i, _) => self.acc.sample(vs, i, Outside::Clamp),
-        };
-        v.max(0.0) as f64
+        })
+    }
+}
+
+impl GridRead<'_, f32> {
+    /// Interpolated value at voxel-space `vs`, zero outside the window, ≥ 0.
+    #[inline]
+    fn get(&mut self, vs: DVec3) -> f64 {
+        self.read(vs).map_or(0.0, |v| v.max(0.0) as f64)
+    }
+}
+
+impl GridRead<'_, Vec3> {
+    /// Interpolated colour at voxel-space `vs`, each channel ≥ 0; zero outside the window.
+    #[inline]
+    fn get_rgb(&mut self, vs: DVec3) -> DVec3 {
+        self.read(vs).map_or(DVec3::ZERO, |v| v.as_dvec3().max(DVec3::ZERO))
     }
 }
 
 struct VoxelSampler<'a> {
-    world_to_voxel: DMat4,
-    mult: f64,
-    density: GridRead<'a>,
-    emission: Option<GridRead<'a>>,
+    space: &'a Space,
+    material: &'a Material,
+    density: GridRead<'a, f32>,
+    emission: Option<GridRead<'a, f32>>,
+    color: Option<GridRead<'a, Vec3>>,
 }
 
 impl MediumSampler for VoxelSampler<'_> {
     #[inline]
-    fn sample(&mut self, ws_p: DVec3) -> MediumSample {
-        let vs = self.world_to_voxel.transform_point3(ws_p);
-        let density = self.density.get(vs) * self.mult;
-        let emission = match &mut self.emission {
+    fn sample(&mut self, ws_p: DVec3, _time: f64) -> MediumSample {
+        let vs = self.space.world_to_voxel(ws_p);
+        let mat = self.material;
+        let density = self.density.get(vs) * mat.density_multiplier;
+        let weight = match &mut self.emission {
             Some(e) => e.get(vs),
             None => density,
         };
-        MediumSample { density, emission }
+        match &mut self.color {
+            None => MediumSample::of_material(mat, density, weight),
+            Some(c) => {
+                let sigma_s = mat.scattering * c.get_rgb(vs) * density;
+                MediumSample {
+                    density,
+                    sigma_t: mat.absorption * density + sigma_s,
+                    sigma_s,
+                    emission: mat.emission * weight,
+                }
+            }
+        }
     }
 }
 
@@ -205,18 +353,58 @@ fn affine_inverse(m: DMat4) -> Result<DMat4, RenderError> {
     Ok(inv)
 }
 
+/// Check that a channel grid has the density grid's block size (they share one voxel space).
+fn same_space<T: crate::value::Value>(name: &'static str, g: &SparseField<T>, density: &SparseField<f32>) -> Result<(), RenderError> {
+    if g.mapping() != density.mapping() {
+        return Err(invalid(name, "grid must have the density grid's transform (same voxel space)"));
+    }
+    Ok(())
+}
+
 impl VoxelVolume {
     /// Volume from a density grid, its voxel-to-world affine matrix (continuous voxel coordinates →
-    /// world) and a material.
-    pub fn new(density: SparseField<f32>, voxel_to_world: DMat4, material: Material) -> Result<Self, RenderError> {
-        material.validate()?;
+    /// world) and a material. The grid may be shared (`Arc`) with other volumes.
+    pub fn new(density: impl Into<Arc<SparseField<f32>>>, voxel_to_world: DMat4, material: Material) -> Result<Self, RenderError> {
         let world_to_voxel = affine_inverse(voxel_to_world)?;
+        Self::with_space(density.into(), Space::Affine { voxel_to_world, world_to_voxel }, material)
+    }
+
+    /// Volume placed by the density grid's own [`Mapping`] followed by the affine `placement`
+    /// (world → world; identity for none). Linear mappings (matrix, or a frustum of taper 1) take
+    /// the affine path; frustum mappings are sampled through the mapping at every point.
+    pub fn from_mapping(density: impl Into<Arc<SparseField<f32>>>, placement: DMat4, material: Material) -> Result<Self, RenderError> {
+        let density = density.into();
+        let placement_inv = affine_inverse(placement)?;
+        let space = match density.mapping() {
+            m @ Mapping::Matrix(_) => {
+                let v2w = placement * m.voxel_to_world_matrix().ok_or(RenderError::BadTransform)?;
+                Space::Affine { voxel_to_world: v2w, world_to_voxel: affine_inverse(v2w)? }
+            }
+            Mapping::Frustum(f) if f.is_linear() => {
+                let v2w = placement * f.voxel_to_world_matrix().ok_or(RenderError::BadTransform)?;
+                Space::Affine { voxel_to_world: v2w, world_to_voxel: affine_inverse(v2w)? }
+            }
+            Mapping::Frustum(f) => {
+                let (lo, hi) = if density.data_window().is_empty() { (DVec3::ZERO, DVec3::ONE) } else { density.data_window().cont_bounds() };
+                let planes = face_planes(lo, hi, |vs| placement.transform_point3(f.voxel_to_world(vs)));
+                if planes.iter().any(|(n, d)| !n.is_finite() || *n == DVec3::ZERO || !d.is_finite()) {
+                    return Err(RenderError::BadTransform);
+                }
+                Space::Frustum { map: f.clone(), placement, placement_inv, planes }
+            }
+        };
+        Self::with_space(density, space, material)
+    }
+
+    fn with_space(density: Arc<SparseField<f32>>, space: Space, material: Material) -> Result<Self, RenderError> {
+        material.validate()?;
         let mut v = VoxelVolume {
             density,
             emission: None,
+            color: None,
+            velocity: None,
             material,
-            voxel_to_world,
-            world_to_voxel,
+            space,
             lo: DVec3::ZERO,
             hi: DVec3::ZERO,
             occupancy: None,
@@ -228,7 +416,7 @@ impl VoxelVolume {
 
     /// Volume with cubic voxels of `voxel_size` world units and voxel-space origin at world `ws_origin`.
     pub fn with_voxel_size(
-        density: SparseField<f32>,
+        density: impl Into<Arc<SparseField<f32>>>,
         voxel_size: f64,
         ws_origin: DVec3,
         material: Material,
@@ -241,10 +429,28 @@ impl VoxelVolume {
     }
 
     /// Use `grid` (same voxel space as the density) as the emission weight instead of the density.
-    pub fn with_emission_grid(mut self, grid: SparseField<f32>) -> Self {
-        self.emission = Some(grid);
+    pub fn with_emission_grid(mut self, grid: impl Into<Arc<SparseField<f32>>>) -> Self {
+        self.emission = Some(grid.into());
         self.rebuild();
         self
+    }
+
+    /// Use `grid` (RGB, same voxel space as the density) to tint the scattering: σs = scattering·c·ρ.
+    /// Errors when the grid's mapping differs from the density grid's.
+    pub fn with_color_grid(mut self, grid: impl Into<Arc<SparseField<Vec3>>>) -> Result<Self, RenderError> {
+        let grid = grid.into();
+        same_space("color", &grid, &self.density)?;
+        self.color = Some(grid);
+        Ok(self)
+    }
+
+    /// Attach a velocity grid (world units per second, same voxel space as the density), carried
+    /// for motion blur; the samples do not read it yet.
+    pub fn with_velocity_grid(mut self, grid: impl Into<Arc<SparseField<Vec3>>>) -> Result<Self, RenderError> {
+        let grid = grid.into();
+        same_space("velocity", &grid, &self.density)?;
+        self.velocity = Some(grid);
+        Ok(self)
     }
 
     /// Sample the grids with `interp` (default trilinear). Empty-space skipping stays exact for
@@ -263,17 +469,55 @@ impl VoxelVolume {
     pub fn density_grid(&self) -> &SparseField<f32> {
         &self.density
     }
-    /// The voxel-to-world matrix (continuous voxel space → world space).
-    pub fn voxel_to_world(&self) -> DMat4 {
-        self.voxel_to_world
+    /// The velocity grid, if one is attached.
+    pub fn velocity_grid(&self) -> Option<&SparseField<Vec3>> {
+        self.velocity.as_deref()
     }
-    /// The world-to-voxel matrix (inverse of `voxel_to_world`).
-    pub fn world_to_voxel(&self) -> DMat4 {
-        self.world_to_voxel
+    /// The affine voxel-to-world matrix (continuous voxel space → world), `None` on a frustum.
+    pub fn voxel_to_world(&self) -> Option<DMat4> {
+        match &self.space {
+            Space::Affine { voxel_to_world, .. } => Some(*voxel_to_world),
+            Space::Frustum { .. } => None,
+        }
     }
-    /// True when empty-space skipping has an occupancy grid (false if a background is positive).
+    /// World point of continuous voxel-space point `vs_p`.
+    pub fn voxel_to_world_point(&self, vs_p: DVec3) -> DVec3 {
+        self.space.voxel_to_world(vs_p)
+    }
+    /// Continuous voxel-space point of world point `ws_p`.
+    pub fn world_to_voxel(&self, ws_p: DVec3) -> DVec3 {
+        self.space.world_to_voxel(ws_p)
+    }
+    /// True when empty-space skipping has an occupancy grid (false if a background is positive, or
+    /// on a frustum mapping).
     pub fn has_occupancy(&self) -> bool {
         self.occupancy.is_some()
+    }
+
+    /// Shortest world length of one voxel step anywhere in the volume (world units): the smallest
+    /// column length of the linear part, or on a frustum the smallest voxel edge at the corners of
+    /// its box (the near corners hold the smallest voxels).
+    pub fn min_voxel_size(&self) -> f64 {
+        match &self.space {
+            Space::Affine { voxel_to_world: m, .. } => {
+                [m.x_axis.truncate().length(), m.y_axis.truncate().length(), m.z_axis.truncate().length()]
+                    .into_iter()
+                    .fold(f64::INFINITY, f64::min)
+            }
+            Space::Frustum { map, placement, .. } => {
+                let lin = glam::DMat3::from_mat4(*placement);
+                let (lo, hi) = if self.lo.cmpgt(self.hi).any() { (DVec3::ZERO, DVec3::ONE) } else { (self.lo, self.hi) };
+                box_corners(lo, hi)
+                    .into_iter()
+                    .map(|vs| {
+                        let ws = map.voxel_to_world(vs);
+                        let s = map.voxel_size(ws);
+                        let lin_min = [lin.x_axis.length(), lin.y_axis.length(), lin.z_axis.length()].into_iter().fold(f64::INFINITY, f64::min);
+                        s.min_element() * lin_min
+                    })
+                    .fold(f64::INFINITY, f64::min)
+            }
+        }
     }
 
     /// Recompute bounds and occupancy after a grid changed.
@@ -289,7 +533,14 @@ impl VoxelVolume {
             return;
         }
         (self.lo, self.hi) = window.cont_bounds();
-        let grids: Vec<&SparseField<f32>> = std::iter::once(&self.density).chain(self.emission.as_ref()).collect();
+        if let Space::Frustum { map, placement, planes, .. } = &mut self.space {
+            let (lo, hi) = (self.lo, self.hi);
+            let (m, p) = (map.clone(), *placement);
+            *planes = face_planes(lo, hi, |vs| p.transform_point3(m.voxel_to_world(vs)));
+            self.occupancy = None;
+            return;
+        }
+        let grids: Vec<&SparseField<f32>> = std::iter::once(&*self.density).chain(self.emission.as_deref()).collect();
         // Unallocated blocks read the background: with a positive one nothing is provably empty.
         if grids.iter().any(|g| g.background() > 0.0 || g.background().is_nan()) {
             self.occupancy = None;
@@ -304,10 +555,10 @@ impl VoxelVolume {
         self.occupancy = Some(occ);
     }
 
-    /// Voxel-space origin and direction of a world-space ray (same parameter t).
+    /// Voxel-space origin and direction of a world-space ray on an affine space (same parameter t).
     #[inline]
-    fn to_voxel(&self, ray: &Ray) -> (DVec3, DVec3) {
-        (self.world_to_voxel.transform_point3(ray.origin), self.world_to_voxel.transform_vector3(ray.dir))
+    fn to_voxel(m: &DMat4, ray: &Ray) -> (DVec3, DVec3) {
+        (m.transform_point3(ray.origin), m.transform_vector3(ray.dir))
     }
 }
 
@@ -363,19 +614,24 @@ impl Medium for VoxelVolume {
         if self.lo.cmpgt(self.hi).any() {
             return None;
         }
-        let (o, d) = self.to_voxel(ray);
-        let (t0, t1) = slab(o, d, self.lo, self.hi)?;
+        let (t0, t1) = match &self.space {
+            Space::Affine { world_to_voxel, .. } => {
+                let (o, d) = Self::to_voxel(world_to_voxel, ray);
+                slab(o, d, self.lo, self.hi)?
+            }
+            Space::Frustum { planes, .. } => clip_planes(ray, planes)?,
+        };
         let (t0, t1) = (t0.max(ray.t_min), t1.min(ray.t_max));
         if t0 < t1 { Some((t0, t1)) } else { None }
     }
 
     fn occupied_intervals(&self, ray: &Ray, t0: f64, t1: f64, out: &mut Vec<(f64, f64)>) {
-        match &self.occupancy {
-            None => out.push((t0, t1)),
-            Some(occ) => {
-                let (o, d) = self.to_voxel(ray);
+        match (&self.occupancy, &self.space) {
+            (Some(occ), Space::Affine { world_to_voxel, .. }) => {
+                let (o, d) = Self::to_voxel(world_to_voxel, ray);
                 occ.live_intervals(o, d, t0, t1, out);
             }
+            _ => out.push((t0, t1)),
         }
     }
 
@@ -384,13 +640,8 @@ impl Medium for VoxelVolume {
             return Some((DVec3::ONE, DVec3::ZERO));
         }
         let (mut lo, mut hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
-        for i in 0..8 {
-            let c = DVec3::new(
-                if i & 1 == 0 { self.lo.x } else { self.hi.x },
-                if i & 2 == 0 { self.lo.y } else { self.hi.y },
-                if i & 4 == 0 { self.lo.z } else { self.hi.z },
-            );
-            let w = self.voxel_to_world.transform_point3(c);
+        for c in box_corners(self.lo, self.hi) {
+            let w = self.space.voxel_to_world(c);
             lo = lo.min(w);
             hi = hi.max(w);
         }
@@ -398,15 +649,20 @@ impl Medium for VoxelVolume {
     }
 
     fn voxel_grid(&self) -> Option<(&SparseField<f32>, DMat4)> {
-        Some((&self.density, self.voxel_to_world))
+        // Voxelized lighting tints nothing: a colour channel falls back to brute force.
+        if self.color.is_some() {
+            return None;
+        }
+        self.voxel_to_world().map(|m| (&*self.density, m))
     }
 
     fn sampler(&self) -> Box<dyn MediumSampler + '_> {
         Box::new(VoxelSampler {
-            world_to_voxel: self.world_to_voxel,
-            mult: self.material.density_multiplier,
+            space: &self.space,
+            material: &self.material,
             density: GridRead::new(&self.density, self.interpolation),
             emission: self.emission.as_ref().map(|e| GridRead::new(e, self.interpolation)),
+            color: self.color.as_ref().map(|c| GridRead::new(c, self.interpolation)),
         })
     }
 }

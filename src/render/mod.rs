@@ -25,9 +25,9 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 mod error;
+pub mod film;
 mod image;
 pub mod integrate;
-pub mod job;
 mod light;
 pub mod lighting;
 mod medium;
@@ -40,11 +40,12 @@ pub mod surface;
 
 pub use error::RenderError;
 pub use image::Image;
-pub use integrate::{Integrator, RaySample, RenderSettings, Scene, Tracer, segment_weights};
+pub use film::{Film, Pass, PassImage, PixelWindow, SampleSink};
+pub use integrate::{Integrator, RayRecord, RaySample, RenderSettings, Scene, Segment, Tracer, segment_weights};
 pub use light::{Light, LightSample};
 pub use medium::{Material, Medium, MediumSample, MediumSampler, VoxelVolume};
 pub use phase::PhaseFunction;
 pub use surface::{LevelSetSurface, SurfaceHit, SurfaceSampler, SurfaceShader};
-pub use rays::{FnRays, OrthographicRays, PerspectiveRays, Ray, RayGenerator};
+pub use rays::{CameraSample, FnRays, Ray, RayGenerator};
 pub use lighting::{LightingStats, LightingStrategy, RenderStats};
-pub use renderer::{render, render_with_progress, render_with_stats, tile_count};
+pub use renderer::{render, render_film, render_with_progress, render_with_stats, tile_count};

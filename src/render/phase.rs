@@ -96,3 +96,47 @@ fn hg(g: f64, c: f64) -> f64 {
     let d = 1.0 + g * g - 2.0 * g * c;
     (1.0 - g * g) / (4.0 * PI * d * d.sqrt())
 }
+
+impl std::str::FromStr for PhaseFunction {
+    type Err = String;
+    /// Parse `iso`, `hg:G`, `dhg:G1,G2,W` or `schlick:K`; the error names the forms.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (name, rest) = s.split_once(':').unwrap_or((s, ""));
+        let nums = |n: usize| -> Result<Vec<f64>, String> {
+            let v: Result<Vec<f64>, _> = rest.split(',').map(|t| t.trim().parse::<f64>()).collect();
+            match v {
+                Ok(v) if v.len() == n => Ok(v),
+                _ => Err(format!("phase '{s}': expected {n} comma-separated number(s) after ':'")),
+            }
+        };
+        let r = match name.trim() {
+            "iso" | "isotropic" if rest.is_empty() => Ok(PhaseFunction::Isotropic),
+            "hg" => PhaseFunction::henyey_greenstein(nums(1)?[0]),
+            "dhg" => {
+                let v = nums(3)?;
+                PhaseFunction::double_henyey_greenstein(v[0], v[1], v[2])
+            }
+            "schlick" => PhaseFunction::schlick(nums(1)?[0]),
+            _ => return Err(format!("phase '{s}': expected iso, hg:G, dhg:G1,G2,W or schlick:K")),
+        };
+        r.map_err(|e| format!("phase '{s}': {e}"))
+    }
+}
+
+impl std::fmt::Display for PhaseFunction {
+    /// The name `FromStr` reads back: `iso`, `hg:G`, `dhg:G1,G2,W`, `schlick:K`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            PhaseFunction::Isotropic => write!(f, "iso"),
+            PhaseFunction::HenyeyGreenstein { g } => write!(f, "hg:{g}"),
+            PhaseFunction::DoubleHenyeyGreenstein { g1, g2, weight } => write!(f, "dhg:{g1},{g2},{weight}"),
+            PhaseFunction::Schlick { k } => write!(f, "schlick:{k}"),
+        }
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for PhaseFunction {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        String::deserialize(d)?.parse().map_err(serde::de::Error::custom)
+    }
+}

@@ -1,9 +1,12 @@
-//! Rays and the ray-generator interface through which a camera plugs into the renderer.
+//! Rays, camera samples, and the ray-generator interface through which a camera plugs into the
+//! renderer. There is one camera model, [`crate::camera::Camera`] (field of view in degrees); it is
+//! a [`RayGenerator`] whose rays are clipped to its near/far depths.
 
-use super::error::{RenderError, invalid};
-use glam::DVec3;
+use crate::camera::Camera;
+use glam::{DVec2, DVec3};
 
-/// A world-space ray `origin + t·dir` restricted to `t ∈ [t_min, t_max]` (world units, `dir` unit).
+/// A world-space ray `origin + t·dir` restricted to `t ∈ [t_min, t_max]` (world units, `dir` unit),
+/// at time `time` (frames, within the shutter).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ray {
     /// World-space origin.
@@ -14,12 +17,18 @@ pub struct Ray {
     pub t_min: f64,
     /// End of the valid parameter range (world units; may be infinite).
     pub t_max: f64,
+    /// Time of the ray (frames); shadow rays inherit it from the camera ray.
+    pub time: f64,
 }
 
 impl Ray {
-    /// Ray over `[0, ∞)`; `dir` is normalised.
+    /// Ray over `[0, ∞)` at time 0; `dir` is normalised.
     pub fn new(origin: DVec3, dir: DVec3) -> Self {
-        Ray { origin, dir: dir.normalize(), t_min: 0.0, t_max: f64::INFINITY }
+        Ray { origin, dir: dir.normalize(), t_min: 0.0, t_max: f64::INFINITY, time: 0.0 }
+    }
+    /// The same ray at time `time` (frames).
+    pub fn at_time(self, time: f64) -> Self {
+        Ray { time, ..self }
     }
     /// World-space point at parameter `t`.
     #[inline]
@@ -28,94 +37,67 @@ impl Ray {
     }
 }
 
-/// Maps screen coordinates to world-space rays.
-///
-/// Screen coordinates are in `[0,1]²`, x to the right, y up; pixel `(px, py)` of a `w × h` image
-/// (row 0 at the top) has its centre at `sx = (px+0.5)/w`, `sy = 1 − (py+0.5)/h`.
-pub trait RayGenerator: Send + Sync {
-    /// World-space ray through screen point `(sx, sy)`.
-    fn ray(&self, sx: f64, sy: f64) -> Ray;
+/// Where on the film, the lens and the shutter one camera ray is taken.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CameraSample {
+    /// Film position in normalised screen coordinates `[0,1]²`, x right, y **up**: pixel `(px, py)`
+    /// of a `w × h` image (row 0 at the top) covers `[px/w, (px+1)/w] × [1−(py+1)/h, 1−py/h]`.
+    pub film: DVec2,
+    /// Lens position in `[0,1]²` (unused by pinhole and orthographic cameras).
+    pub lens: DVec2,
+    /// Time in frames, within the shutter interval.
+    pub time: f64,
 }
 
-/// Adapter for any closure `(sx, sy) -> (origin, unit dir)`, e.g. `|x, y| camera.ray(x, y)`.
+impl CameraSample {
+    /// A sample at screen point `(sx, sy)`, the lens centre, time 0.
+    pub fn at_screen(sx: f64, sy: f64) -> Self {
+        CameraSample { film: DVec2::new(sx, sy), lens: DVec2::splat(0.5), time: 0.0 }
+    }
+}
+
+/// Maps camera samples to world-space rays.
+pub trait RayGenerator: Send + Sync {
+    /// World-space ray of camera sample `s` (its time is `s.time`).
+    fn ray(&self, s: &CameraSample) -> Ray;
+    /// Camera depth (world units along the view axis) of the point at parameter `t` of `ray`, a ray
+    /// this generator made; the default is the ray distance `t`.
+    fn depth(&self, ray: &Ray, t: f64) -> f64 {
+        let _ = ray;
+        t
+    }
+}
+
+/// Adapter for any closure `(sx, sy) -> (origin, unit dir)`: rays over `[0, ∞)` at the sample's time.
 pub struct FnRays<F>(pub F);
 
 impl<F> RayGenerator for FnRays<F>
 where
     F: Fn(f64, f64) -> (DVec3, DVec3) + Send + Sync,
 {
-    fn ray(&self, sx: f64, sy: f64) -> Ray {
-        let (o, d) = (self.0)(sx, sy);
-        Ray::new(o, d)
+    fn ray(&self, s: &CameraSample) -> Ray {
+        let (o, d) = (self.0)(s.film.x, s.film.y);
+        Ray::new(o, d).at_time(s.time)
     }
 }
 
-/// A simple orthographic view: parallel rays over a `width × height` (world units) rectangle.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct OrthographicRays {
-    centre: DVec3,
-    right: DVec3,
-    up: DVec3,
-    dir: DVec3,
-}
-
-impl OrthographicRays {
-    /// Rays along `forward`, the frame centred at world-space `centre`, `up` roughly up, frame size
-    /// `width × height` world units.
-    pub fn new(centre: DVec3, forward: DVec3, up: DVec3, width: f64, height: f64) -> Result<Self, RenderError> {
-        let f = forward.normalize_or_zero();
-        let r = f.cross(up).normalize_or_zero();
-        if f == DVec3::ZERO || r == DVec3::ZERO || !f.is_finite() || !r.is_finite() {
-            return Err(invalid("forward/up", "must be non-zero and not parallel"));
+/// The camera's rays, clipped to its `[near, far]` depths along the view axis.
+///
+/// Perspective: rays start at the eye with `t_min = near / cos θ`, `t_max = far / cos θ` (θ between
+/// the ray and the view axis). Orthographic: ray distance equals depth, so the origin moves to the
+/// near plane (near may be negative) and `t ∈ [0, far − near]`.
+impl RayGenerator for Camera {
+    fn ray(&self, s: &CameraSample) -> Ray {
+        let (o, d) = Camera::ray(self, s.film.x, s.film.y);
+        if self.is_perspective() {
+            let cos = d.dot(self.ws_view_dir());
+            Ray { origin: o, dir: d, t_min: self.near() / cos, t_max: self.far() / cos, time: s.time }
+        } else {
+            Ray { origin: o + d * self.near(), dir: d, t_min: 0.0, t_max: self.far() - self.near(), time: s.time }
         }
-        if !(width > 0.0 && height > 0.0 && width.is_finite() && height.is_finite()) {
-            return Err(invalid("width/height", "must be positive and finite"));
-        }
-        let u = r.cross(f);
-        Ok(OrthographicRays { centre, right: r * width, up: u * height, dir: f })
     }
-}
 
-impl RayGenerator for OrthographicRays {
-    fn ray(&self, sx: f64, sy: f64) -> Ray {
-        let o = self.centre + self.right * (sx - 0.5) + self.up * (sy - 0.5);
-        Ray { origin: o, dir: self.dir, t_min: 0.0, t_max: f64::INFINITY }
-    }
-}
-
-/// Pinhole perspective view (horizontal field of view `fov_x` radians, square pixels).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PerspectiveRays {
-    eye: DVec3,
-    forward: DVec3,
-    right: DVec3,
-    up: DVec3,
-}
-
-impl PerspectiveRays {
-    /// Camera at world-space `eye` looking at `target`, `up` roughly up, horizontal field of view
-    /// `fov_x` (radians, in (0, π)), image aspect `width / height`.
-    pub fn look_at(eye: DVec3, target: DVec3, up: DVec3, fov_x: f64, aspect: f64) -> Result<Self, RenderError> {
-        let f = (target - eye).normalize_or_zero();
-        let r = f.cross(up).normalize_or_zero();
-        if f == DVec3::ZERO || r == DVec3::ZERO || !f.is_finite() || !r.is_finite() {
-            return Err(invalid("eye/target/up", "must give a non-degenerate frame"));
-        }
-        if !(fov_x > 0.0 && fov_x < std::f64::consts::PI) {
-            return Err(invalid("fov_x", format!("{fov_x} is not in (0, π)")));
-        }
-        if !(aspect > 0.0 && aspect.is_finite()) {
-            return Err(invalid("aspect", "must be positive and finite"));
-        }
-        let half_w = (0.5 * fov_x).tan();
-        let u = r.cross(f);
-        Ok(PerspectiveRays { eye, forward: f, right: r * (2.0 * half_w), up: u * (2.0 * half_w / aspect) })
-    }
-}
-
-impl RayGenerator for PerspectiveRays {
-    fn ray(&self, sx: f64, sy: f64) -> Ray {
-        let d = self.forward + self.right * (sx - 0.5) + self.up * (sy - 0.5);
-        Ray::new(self.eye, d)
+    fn depth(&self, ray: &Ray, t: f64) -> f64 {
+        if self.is_perspective() { t * ray.dir.dot(self.ws_view_dir()) } else { self.near() + t }
     }
 }

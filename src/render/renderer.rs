@@ -1,29 +1,39 @@
-//! Image rendering: square tiles in parallel (rayon), N×N stratified jittered samples per pixel.
+//! Image rendering: square tiles in parallel (rayon), N×N stratified jittered samples per pixel,
+//! into a [`Film`].
 //!
-//! Every random number of a pixel sample derives from `hash(seed, px, py, sample)`, so the image is
-//! the same for any number of threads and any tile order.
+//! Every random number of a pixel sample derives from `hash(seed, px, py, sample)` with `px, py` the
+//! pixel's frame coordinates, so the image is the same for any number of threads, any tile order
+//! and any crop window.
 
 use super::error::RenderError;
+use super::film::{DEPTH_THRESHOLD, Film, Pass, PassImage, SampleSink};
 use super::image::Image;
-use super::integrate::{Integrator, Scene, RenderSettings};
+use super::integrate::{Integrator, RayRecord, RenderSettings, Scene};
 use super::lighting::RenderStats;
-use super::rays::RayGenerator;
+use super::rays::{CameraSample, RayGenerator};
 use super::rng;
+use crate::progress::Observer;
+use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
 const TAG_SUBPIXEL_X: u64 = 0x5058;
 const TAG_SUBPIXEL_Y: u64 = 0x5059;
 const TAG_JITTER: u64 = 0x4A49;
+const TAG_LENS_X: u64 = 0x4C58;
+const TAG_LENS_Y: u64 = 0x4C59;
+const TAG_TIME: u64 = 0x544D;
 
-/// Render `scene` through `rays` into a linear premultiplied RGBA image (row 0 at the top).
+/// Render `scene` through `rays` into a linear premultiplied RGBA image (row 0 at the top) of the
+/// settings' crop window (the whole frame without one).
 pub fn render(scene: &Scene, rays: &dyn RayGenerator, settings: &RenderSettings) -> Result<Image, RenderError> {
     render_with_progress(scene, rays, settings, &|_, _| {})
 }
 
-/// Number of tiles [`render`] splits a `settings.width × settings.height` image into.
+/// Number of tiles [`render`] splits the settings' window into.
 pub fn tile_count(settings: &RenderSettings) -> u64 {
     let ts = settings.tile_size.max(1);
-    settings.width.div_ceil(ts) as u64 * settings.height.div_ceil(ts) as u64
+    let w = settings.window();
+    w.width().div_ceil(ts) as u64 * w.height().div_ceil(ts) as u64
 }
 
 /// [`render`], calling `on_tile(done, total)` (from any worker thread) after each finished tile;
@@ -45,25 +55,70 @@ pub fn render_with_stats(
     settings: &RenderSettings,
     on_tile: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<(Image, RenderStats), RenderError> {
-    let mut integ = Integrator::new(scene, settings)?;
+    struct Tiles<'a>(&'a (dyn Fn(u64, u64) + Sync), std::sync::atomic::AtomicU64, u64);
+    impl Observer for Tiles<'_> {
+        fn advance(&self, stage: &str, n: u64) {
+            if stage == "render" {
+                let d = self.1.fetch_add(n, std::sync::atomic::Ordering::Relaxed) + n;
+                (self.0)(d, self.2);
+            }
+        }
+    }
+    let obs = Tiles(on_tile, std::sync::atomic::AtomicU64::new(0), tile_count(settings));
+    render_film(scene, rays, settings, None, &obs).map(|(f, s)| (f.image, s))
+}
+
+/// Accumulated samples of one pixel.
+struct PixelAcc {
+    rgb: DVec3,
+    alpha: f64,
+    depth: f64,
+    lights: Vec<DVec3>,
+}
+
+/// Render into a [`Film`]: RGBA of the settings' window plus `settings.passes`, handing every
+/// camera sample's pieces to `sink` when given. Reports the precomputed lighting's and the tiles'
+/// progress (stages `voxel light`, `shadow map`, `render`) to `progress`. The RGBA image is the
+/// same, bit for bit, whatever passes or sink are asked for.
+pub fn render_film(
+    scene: &Scene,
+    rays: &dyn RayGenerator,
+    settings: &RenderSettings,
+    sink: Option<&dyn SampleSink>,
+    progress: &dyn Observer,
+) -> Result<(Film, RenderStats), RenderError> {
+    let mut integ = Integrator::new(scene, settings)?.with_progress(progress);
     let lighting = integ.precompute_lighting()?;
+    let win = settings.window();
     let (w, h, ts) = (settings.width, settings.height, settings.tile_size);
-    let (tx, ty) = (w.div_ceil(ts), h.div_ceil(ts));
+    let (tx, ty) = (win.width().div_ceil(ts), win.height().div_ceil(ts));
     let n = settings.samples_per_axis;
     let inv_n2 = 1.0 / (n as f64 * n as f64);
-    let total = tile_count(settings);
-    let done = std::sync::atomic::AtomicU64::new(0);
-    let tiles: Vec<(u32, u32, Vec<[f32; 4]>)> = (0..tx * ty)
+    let want_depth = settings.passes.contains(&Pass::Depth);
+    let light_passes: Vec<usize> = settings.passes.iter().filter_map(|p| if let Pass::Light(k) = p { Some(*k) } else { None }).collect();
+    let nl = scene.lights.len();
+    let [open, close] = settings.shutter;
+    progress.start("render", tile_count(settings));
+    let tiles: Vec<(u32, u32, Vec<[f32; 4]>, Vec<PixelAcc>)> = (0..tx * ty)
         .into_par_iter()
         .map(|ti| {
-            let (x0, y0) = ((ti % tx) * ts, (ti / tx) * ts);
-            let (x1, y1) = ((x0 + ts).min(w), (y0 + ts).min(h));
+            let (x0, y0) = (win.x0 + (ti % tx) * ts, win.y0 + (ti / tx) * ts);
+            let (x1, y1) = ((x0 + ts).min(win.x1), (y0 + ts).min(win.y1));
             let mut tracer = integ.tracer();
+            let mut rec = RayRecord {
+                depth_threshold: want_depth.then_some(DEPTH_THRESHOLD),
+                per_light: if light_passes.is_empty() { Vec::new() } else { vec![DVec3::ZERO; nl] },
+                segments: sink.map(|_| Vec::new()),
+                ..RayRecord::default()
+            };
+            let extras = want_depth || !light_passes.is_empty();
             let mut out = Vec::with_capacity(((x1 - x0) * (y1 - y0)) as usize);
+            let mut accs = Vec::new();
             for py in y0..y1 {
                 for px in x0..x1 {
-                    let mut rgb = glam::DVec3::ZERO;
+                    let mut rgb = DVec3::ZERO;
                     let mut alpha = 0.0;
+                    let mut acc = PixelAcc { rgb: DVec3::ZERO, alpha: 0.0, depth: f64::INFINITY, lights: vec![DVec3::ZERO; rec.per_light.len()] };
                     for s in 0..n * n {
                         let key = rng::hash(&[settings.seed, px as u64, py as u64, s as u64]);
                         let (i, j) = ((s % n) as f64, (s / n) as f64);
@@ -71,27 +126,64 @@ pub fn render_with_stats(
                         let uy = rng::unit(rng::mix64(key ^ TAG_SUBPIXEL_Y));
                         let sx = (px as f64 + (i + ux) / n as f64) / w as f64;
                         let sy = 1.0 - (py as f64 + (j + uy) / n as f64) / h as f64;
+                        let time = if close > open { open + (close - open) * rng::unit(rng::mix64(key ^ TAG_TIME)) } else { open };
+                        let lens = DVec2::new(rng::unit(rng::mix64(key ^ TAG_LENS_X)), rng::unit(rng::mix64(key ^ TAG_LENS_Y)));
+                        let cs = CameraSample { film: DVec2::new(sx, sy), lens, time };
                         let jitter = rng::unit(rng::mix64(key ^ TAG_JITTER));
-                        let r = tracer.trace(&rays.ray(sx, sy), jitter, key);
+                        let ray = rays.ray(&cs);
+                        let r = tracer.trace_into(&ray, jitter, key, &mut rec);
                         rgb += r.radiance;
                         alpha += r.alpha;
+                        if let Some(t) = rec.depth {
+                            acc.depth = acc.depth.min(rays.depth(&ray, t));
+                        }
+                        for (a, l) in acc.lights.iter_mut().zip(&rec.per_light) {
+                            *a += *l;
+                        }
+                        if let (Some(sk), Some(segs)) = (sink, &rec.segments) {
+                            sk.sample(px, py, s, inv_n2, &ray, segs);
+                        }
                     }
                     let c = rgb * inv_n2;
-                    out.push([c.x as f32, c.y as f32, c.z as f32, (alpha * inv_n2).clamp(0.0, 1.0) as f32]);
+                    let a = (alpha * inv_n2).clamp(0.0, 1.0);
+                    out.push([c.x as f32, c.y as f32, c.z as f32, a as f32]);
+                    if extras || settings.passes.contains(&Pass::Alpha) {
+                        acc.rgb = c;
+                        acc.alpha = a;
+                        acc.lights.iter_mut().for_each(|l| *l *= inv_n2);
+                        accs.push(acc);
+                    }
                 }
             }
-            let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-            on_tile(d, total);
-            (x0, y0, out)
+            progress.advance("render", 1);
+            (x0, y0, out, accs)
         })
         .collect();
-    let mut img = Image::new(w, h);
-    for (x0, y0, px) in tiles {
-        let tw = (x0 + ts).min(w) - x0;
+    progress.finish("render");
+    let (ww, wh) = (win.width(), win.height());
+    let mut img = Image::new(ww, wh);
+    let mut passes: Vec<PassImage> =
+        settings.passes.iter().map(|&p| PassImage { pass: p, data: vec![0.0; ww as usize * wh as usize * p.channels()] }).collect();
+    for (x0, y0, px, accs) in tiles {
+        let tw = (x0 + ts).min(win.x1) - x0;
         for (k, p) in px.into_iter().enumerate() {
-            let (x, y) = (x0 + k as u32 % tw, y0 + k as u32 / tw);
-            img.pixels[(y * w + x) as usize] = p;
+            let (x, y) = (x0 - win.x0 + k as u32 % tw, y0 - win.y0 + k as u32 / tw);
+            let idx = (y * ww + x) as usize;
+            img.pixels[idx] = p;
+            let Some(acc) = accs.get(k) else { continue };
+            for pi in &mut passes {
+                let c = pi.pass.channels();
+                let dst = &mut pi.data[idx * c..idx * c + c];
+                match pi.pass {
+                    Pass::Depth => dst[0] = acc.depth as f32,
+                    Pass::Alpha => dst[0] = acc.alpha as f32,
+                    Pass::Light(l) => {
+                        let v = acc.lights.get(l).copied().unwrap_or(DVec3::ZERO);
+                        dst.copy_from_slice(&[v.x as f32, v.y as f32, v.z as f32]);
+                    }
+                }
+            }
         }
     }
-    Ok((img, RenderStats { lighting }))
+    Ok((Film { width: w, height: h, window: win, image: img, passes }, RenderStats { lighting }))
 }

@@ -6,18 +6,21 @@
 //! precomputed lighting included, scene loading excluded; best of `repeat`, after one untimed
 //! warm-up render), its heap measured (peak live bytes during the render, when the binary's
 //! counting allocator is installed, see [`crate::memory`]) and its image compared with the
-//! reference ([`metrics::image_error`]). The results go to `DIR/tradeoff.csv`, `DIR/tradeoff.md`
-//! and `DIR/tradeoff.png` (error against time, log–log, Pareto front marked).
+//! reference ([`metrics::image_error`]). The results go to `DIR/tradeoff.csv` and `DIR/tradeoff.md`;
+//! the `nimbus` binary adds `DIR/tradeoff.png` (error against time, log–log, Pareto front marked).
+//!
+//! Every setting renders from one [`Loader`], so each grid of the scene's `.vdb` files is read once
+//! for the whole sweep ([`TradeoffReport::grid_reads`]).
 
 pub mod metrics;
-pub mod plot;
 pub mod reference;
 pub mod report;
 pub mod sweep;
 
 use crate::error::OutputError;
-use crate::render::job::{JobError, RenderJob, SceneSpec};
-use crate::render::{Image, RenderError, render_with_stats};
+use crate::progress::Observer;
+use crate::render::{Image, RenderError, render_film};
+use crate::scene::{Loader, SceneError, SceneSpec, prepare};
 use metrics::ImageError;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -27,7 +30,7 @@ use std::time::Instant;
 pub enum TradeoffError {
     /// Loading the scene or preparing a render failed.
     #[error(transparent)]
-    Job(#[from] JobError),
+    Scene(#[from] SceneError),
     /// A render failed.
     #[error(transparent)]
     Render(#[from] RenderError),
@@ -50,45 +53,38 @@ pub enum TradeoffError {
         /// What went wrong.
         message: String,
     },
-    /// The plot cannot be drawn.
-    #[error("cannot draw the plot {path}: {message}")]
-    Plot {
-        /// The plot file.
-        path: PathBuf,
-        /// What went wrong.
-        message: String,
-    },
     /// An option is out of range.
     #[error("{0}")]
     Invalid(String),
 }
 
-/// Options of a sweep (also the arguments of `nimbus tradeoff`).
-#[derive(Clone, Debug, clap::Args)]
+/// Options of a sweep (the `nimbus tradeoff` arguments).
+#[derive(Clone, Debug)]
 pub struct TradeoffOptions {
     /// Scene file (.toml, docs/SCENE.md).
     pub scene: PathBuf,
-    /// Output directory: cached reference, tradeoff.csv, tradeoff.md, tradeoff.png (created if missing).
-    #[arg(short = 'o', long = "output", value_name = "DIR")]
+    /// Output directory: cached reference, tradeoff.csv, tradeoff.md (created if missing).
     pub out_dir: PathBuf,
-    /// Small sweep with a cheaper reference, at half the scene's resolution unless --res is given.
-    #[arg(long)]
+    /// Small sweep with a cheaper reference, at half the scene's resolution unless `res` is given.
     pub quick: bool,
     /// Report the fastest setting whose RGB RMSE is at most this.
-    #[arg(long, value_name = "RMSE")]
     pub target_rmse: Option<f64>,
-    /// Image size for every render (default: the scene's; halved with --quick).
-    #[arg(long, value_name = "WxH", value_parser = crate::render::job::parse_res)]
+    /// Image size for every render (default: the scene's; halved with `quick`).
     pub res: Option<[u32; 2]>,
     /// Rendering threads (default: all cores).
-    #[arg(long)]
     pub threads: Option<usize>,
     /// Renders per setting; the fastest counts.
-    #[arg(long, default_value_t = 1)]
     pub repeat: u32,
     /// Render the reference again even if the cached one matches.
-    #[arg(long)]
     pub fresh_reference: bool,
+}
+
+/// Measures the heap during a render: the `nimbus` binary's counting allocator implements it.
+pub trait HeapMeter: Sync {
+    /// Reset the peak to the bytes live now, and return them.
+    fn reset_peak(&self) -> usize;
+    /// Peak live bytes since the last reset.
+    fn peak(&self) -> usize;
 }
 
 /// One measured setting.
@@ -137,8 +133,10 @@ pub struct TradeoffReport {
     pub fastest_within_target: Option<usize>,
     /// Threads used.
     pub threads: usize,
-    /// Files written (CSV, Markdown, PNG).
+    /// Files written (CSV, Markdown).
     pub written: Vec<PathBuf>,
+    /// Grid reads from `.vdb` files over the whole sweep (each grid is read once).
+    pub grid_reads: usize,
 }
 
 /// A render's image, best wall time and heap figures.
@@ -151,29 +149,25 @@ struct Measured {
     extra_heap: Option<usize>,
 }
 
-/// A render job for `spec` whose image stays in memory (no output files; the sweep's pool threads).
-fn in_memory_job(spec: &SceneSpec) -> RenderJob {
-    RenderJob { spec: spec.clone(), output: PathBuf::new(), png: None, threads: None, half: false }
-}
-
-/// Prepare `spec` (loading excluded from the timing) and render it `repeat` times.
-fn measure(spec: &SceneSpec, pool: &rayon::ThreadPool, repeat: u32) -> Result<Measured, TradeoffError> {
-    let job = in_memory_job(spec);
-    // The notes (level sets as surfaces, ...) were printed once when the baseline was checked.
-    let (scene, rays, settings, _notes) = job.prepare_with(&mut |_| {})?;
+/// Prepare `spec` through `loader` (loading excluded from the timing) and render it `repeat` times.
+fn measure(spec: &SceneSpec, loader: &mut Loader, pool: &rayon::ThreadPool, repeat: u32, heap: Option<&dyn HeapMeter>) -> Result<Measured, TradeoffError> {
+    // The notes (level sets as surfaces, ...) were reported once when the baseline was checked.
+    let p = prepare(spec, loader, &crate::progress::Silent)?;
     let mut best: Option<Measured> = None;
     for _ in 0..repeat.max(1) {
-        let before = crate::memory::reset_peak();
+        let before = heap.map(|h| h.reset_peak());
         let t = Instant::now();
-        let (image, stats) = pool.install(|| render_with_stats(&scene, &rays, &settings, &|_, _| {}))?;
+        let (film, stats) = pool.install(|| render_film(&p.scene, &p.camera, &p.settings, None, &crate::progress::Silent))?;
         let seconds = t.elapsed().as_secs_f64();
+        let image = film.image;
         let precompute_seconds = stats.lighting.iter().fold(0.0, |a, l| a + l.build_seconds);
         let precompute_bytes = stats.lighting.iter().map(|l| l.bytes).sum();
-        let (peak_heap, extra_heap) = if crate::memory::is_counting() {
-            let peak = crate::memory::peak_bytes();
-            (Some(peak), Some(peak.saturating_sub(before)))
-        } else {
-            (None, None)
+        let (peak_heap, extra_heap) = match (heap, before) {
+            (Some(h), Some(before)) => {
+                let peak = h.peak();
+                (Some(peak), Some(peak.saturating_sub(before)))
+            }
+            _ => (None, None),
         };
         if best.as_ref().is_none_or(|b| seconds < b.seconds) {
             best = Some(Measured { image, seconds, precompute_seconds, precompute_bytes, peak_heap, extra_heap });
@@ -211,14 +205,17 @@ fn sweep_res(opts: &TradeoffOptions, spec: &SceneSpec) -> [u32; 2] {
     if opts.quick { [w.div_ceil(2), h.div_ceil(2)] } else { [w, h] }
 }
 
-/// Run the sweep, write CSV, Markdown and PNG into `opts.out_dir`, and return what was measured.
-pub fn run(opts: &TradeoffOptions) -> Result<TradeoffReport, TradeoffError> {
+/// Run the sweep, write CSV and Markdown into `opts.out_dir`, and return what was measured.
+/// Progress (stage `tradeoff`, one unit per render) and the scene's notes go to `observer`; `heap`
+/// measures each render's peak heap when given.
+pub fn run(opts: &TradeoffOptions, observer: &dyn Observer, heap: Option<&dyn HeapMeter>) -> Result<TradeoffReport, TradeoffError> {
     check(opts)?;
     let mut base = SceneSpec::load(&opts.scene)?;
     let res = sweep_res(opts, &base);
     base.render.res = Some(res);
+    let mut loader = Loader::new();
     // Fail on a bad scene before anything is written or the long reference render starts.
-    in_memory_job(&base).prepare()?;
+    prepare(&base, &mut loader, observer)?;
     let dir = &opts.out_dir;
     std::fs::create_dir_all(dir).map_err(|source| TradeoffError::Dir { path: dir.clone(), source })?;
     let mut pool = rayon::ThreadPoolBuilder::new();
@@ -231,30 +228,27 @@ pub fn run(opts: &TradeoffOptions) -> Result<TradeoffReport, TradeoffError> {
     let ref_spec = ref_settings.apply(&base);
     let settings = sweep::settings(&base, opts.quick);
 
-    let pb = crate::progress::bar(settings.len() as u64 + 1, "tradeoff");
+    observer.start("tradeoff", settings.len() as u64 + 1);
     let key = reference::key(&ref_spec);
     let cached = if opts.fresh_reference { None } else { reference::load(dir, &key) };
     let (reference, reference_seconds) = match cached {
         Some(img) if (img.width, img.height) == (res[0], res[1]) => (img, None),
         _ => {
-            pb.set_message("reference");
-            let m = measure(&ref_spec, &pool, 1)?;
+            let m = measure(&ref_spec, &mut loader, &pool, 1, heap)?;
             reference::store(dir, &key, &m.image)?;
             (m.image, Some(m.seconds))
         }
     };
-    pb.inc(1);
+    observer.advance("tradeoff", 1);
     let reference_peak = reference.pixels.iter().flat_map(|p| [p[0], p[1], p[2]]).fold(0f32, f32::max) as f64;
 
     // One untimed render first, so the baseline is not charged for a cold start (thread pool,
     // page faults, caches) that later settings would not pay.
-    pb.set_message("warm-up");
-    measure(&settings[0].spec, &pool, 1)?;
+    measure(&settings[0].spec, &mut loader, &pool, 1, heap)?;
     let mut rows = Vec::with_capacity(settings.len());
     let mut baseline: Option<Image> = None;
     for s in &settings {
-        pb.set_message(format!("{} {}", s.knob, s.value));
-        let m = measure(&s.spec, &pool, opts.repeat)?;
+        let m = measure(&s.spec, &mut loader, &pool, opts.repeat, heap)?;
         let error = metrics::image_error(&m.image, &reference).expect("same image size as the reference");
         let base_img = baseline.get_or_insert_with(|| m.image.clone());
         let rmse_vs_baseline = metrics::image_error(&m.image, base_img).expect("same image size").rmse;
@@ -270,9 +264,9 @@ pub fn run(opts: &TradeoffOptions) -> Result<TradeoffReport, TradeoffError> {
             precompute_seconds: m.precompute_seconds,
             precompute_bytes: m.precompute_bytes,
         });
-        pb.inc(1);
+        observer.advance("tradeoff", 1);
     }
-    pb.finish_and_clear();
+    observer.finish("tradeoff");
     let points: Vec<(f64, f64)> = rows.iter().map(|r| (r.seconds, r.error.rmse)).collect();
     for i in metrics::pareto_front(&points) {
         rows[i].pareto = true;
@@ -293,16 +287,16 @@ pub fn run(opts: &TradeoffOptions) -> Result<TradeoffReport, TradeoffError> {
         fastest_within_target,
         threads: pool.current_num_threads(),
         written: Vec::new(),
+        grid_reads: loader.reads(),
     };
     rep.written = write_results(&rep, dir)?;
     Ok(rep)
 }
 
-/// Write `tradeoff.csv`, `tradeoff.md` and `tradeoff.png` into `dir`; returns their paths.
+/// Write `tradeoff.csv` and `tradeoff.md` into `dir`; returns their paths.
 fn write_results(rep: &TradeoffReport, dir: &Path) -> Result<Vec<PathBuf>, TradeoffError> {
-    let (csv, md, png) = (dir.join("tradeoff.csv"), dir.join("tradeoff.md"), dir.join("tradeoff.png"));
+    let (csv, md) = (dir.join("tradeoff.csv"), dir.join("tradeoff.md"));
     crate::output::write_text_atomic(&csv, &report::csv(rep))?;
     crate::output::write_text_atomic(&md, &report::markdown(rep))?;
-    plot::write_png(rep, &png)?;
-    Ok(vec![csv, md, png])
+    Ok(vec![csv, md])
 }

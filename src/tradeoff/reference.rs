@@ -6,18 +6,18 @@
 
 use super::TradeoffError;
 use crate::render::Image;
-use crate::render::job::SceneSpec;
+use crate::scene::SceneSpec;
 use std::path::{Path, PathBuf};
 
 /// Cache key of a reference render of `spec`.
 pub fn key(spec: &SceneSpec) -> String {
     let mut k = format!("nimbus {} tradeoff reference\n{spec:?}\n", env!("CARGO_PKG_VERSION"));
-    for v in &spec.volumes {
-        let stamp = std::fs::metadata(&v.file).ok().map(|m| {
+    for f in spec.volumes.iter().filter_map(|v| v.file.as_ref()) {
+        let stamp = std::fs::metadata(f).ok().map(|m| {
             let t = m.modified().ok().and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok());
             (m.len(), t.map(|d| d.as_nanos()))
         });
-        k.push_str(&format!("{}: {stamp:?}\n", v.file.display()));
+        k.push_str(&format!("{}: {stamp:?}\n", f.display()));
     }
     k
 }

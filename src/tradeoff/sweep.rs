@@ -1,7 +1,8 @@
 //! The settings a tradeoff sweep renders: the converged reference, the scene's own settings (the
 //! baseline) and one-knob-at-a-time variations of the baseline.
 
-use crate::render::job::SceneSpec;
+use crate::field::Interpolation;
+use crate::scene::{LightingKind, LightingSpec, SceneSpec};
 
 /// One render configuration of a sweep: a knob, its value, and the scene it gives.
 #[derive(Clone, Debug)]
@@ -42,7 +43,7 @@ impl ReferenceSettings {
         r.samples = Some(self.samples);
         r.cutoff = Some(self.cutoff);
         r.roulette = None;
-        set_lighting(&mut s, "brute", None, None);
+        set_lighting(&mut s, LightingKind::Brute, None, None);
         s
     }
 }
@@ -53,11 +54,10 @@ pub fn fmt_num(x: f64) -> String {
 }
 
 /// Give every light the lighting strategy `kind` with `res` and `tol` (the lights' own keys cleared).
-fn set_lighting(s: &mut SceneSpec, kind: &str, res: Option<f64>, tol: Option<f64>) {
-    (s.render.lighting, s.render.lighting_res, s.render.dsm_tolerance) = (Some(kind.to_string()), res, tol);
+fn set_lighting(s: &mut SceneSpec, kind: LightingKind, res: Option<f64>, tol: Option<f64>) {
+    (s.render.lighting, s.render.lighting_res, s.render.dsm_tolerance) = (Some(kind), res, tol);
     for l in &mut s.lights {
-        let (k, r, t) = l.lighting_keys_mut();
-        (*k, *r, *t) = (None, None, None);
+        l.lighting = LightingSpec::default();
     }
 }
 
@@ -95,42 +95,43 @@ pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
             (s.render.shadow_step, s.render.shadow_step_voxels) = (None, Some(v));
         }));
     }
-    let lighting: &[(&str, f64, Option<f64>)] = if quick {
-        &[("brute", 0.0, None), ("voxel", 2.0, None), ("voxel", 1.0, None), ("dsm", 256.0, Some(0.002)), ("dsm", 512.0, Some(0.002))]
+    use LightingKind::{Brute, Dsm, Voxel};
+    let lighting: &[(LightingKind, f64, Option<f64>)] = if quick {
+        &[(Brute, 0.0, None), (Voxel, 2.0, None), (Voxel, 1.0, None), (Dsm, 256.0, Some(0.002)), (Dsm, 512.0, Some(0.002))]
     } else {
         &[
-            ("brute", 0.0, None),
-            ("voxel", 4.0, None),
-            ("voxel", 2.0, None),
-            ("voxel", 1.0, None),
-            ("voxel", 0.5, None),
-            ("dsm", 128.0, Some(0.002)),
-            ("dsm", 256.0, Some(0.002)),
-            ("dsm", 512.0, Some(0.002)),
-            ("dsm", 1024.0, Some(0.002)),
-            ("dsm", 512.0, Some(0.02)),
-            ("dsm", 512.0, Some(0.005)),
+            (Brute, 0.0, None),
+            (Voxel, 4.0, None),
+            (Voxel, 2.0, None),
+            (Voxel, 1.0, None),
+            (Voxel, 0.5, None),
+            (Dsm, 128.0, Some(0.002)),
+            (Dsm, 256.0, Some(0.002)),
+            (Dsm, 512.0, Some(0.002)),
+            (Dsm, 1024.0, Some(0.002)),
+            (Dsm, 512.0, Some(0.02)),
+            (Dsm, 512.0, Some(0.005)),
         ]
     };
     // Brute force only when the scene itself uses something else (its lights may override the
     // [render] strategy, so this is decided on the effective strategies, not the text).
-    let base_is_brute = base.render.lighting.as_deref().unwrap_or("brute") == "brute"
-        && base.lights.iter().all(|l| l.lighting_keys().0.is_none_or(|k| k == "brute"));
+    let base_is_brute = base.render.lighting.unwrap_or(Brute) == Brute
+        && base.lights.iter().all(|l| l.lighting.lighting.is_none_or(|k| k == Brute));
     for &(kind, res, tol) in lighting {
         let (value, res) = match kind {
-            "brute" => ("brute".to_string(), None),
-            "voxel" => (format!("voxel {}", fmt_num(res)), Some(res)),
-            _ => (format!("dsm {res} tol {}", fmt_num(tol.unwrap_or(0.0))), Some(res)),
+            Brute => ("brute".to_string(), None),
+            Voxel => (format!("voxel {}", fmt_num(res)), Some(res)),
+            Dsm => (format!("dsm {res} tol {}", fmt_num(tol.unwrap_or(0.0))), Some(res)),
         };
-        if kind == "brute" && base_is_brute {
+        if kind == Brute && base_is_brute {
             continue;
         }
         push(with(base, "lighting", value, |s| set_lighting(s, kind, res, tol)));
     }
-    for name in ["nearest", "trilinear", "cubic"] {
-        push(with(base, "interpolation", name.to_string(), |s| {
+    for interp in [Interpolation::Nearest, Interpolation::Trilinear, Interpolation::MonotonicCubic] {
+        push(with(base, "interpolation", interp.name().to_string(), |s| {
             for v in &mut s.volumes {
-                v.interpolation = Some(name.to_string());
+                v.interpolation = Some(interp);
             }
         }));
     }
@@ -149,7 +150,7 @@ pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
 }
 
 /// `base` with the defaults of the knobs the sweep sets written out (1-voxel step, 1×1 samples,
-/// trilinear interpolation, as `render::job` applies them), so that a swept value equal to the
+/// trilinear interpolation, as `scene::build` applies them), so that a swept value equal to the
 /// scene's own, given or defaulted, yields the same scene and is skipped. Renders the same.
 fn with_defaults(base: &SceneSpec) -> SceneSpec {
     let mut s = base.clone();
@@ -158,7 +159,7 @@ fn with_defaults(base: &SceneSpec) -> SceneSpec {
     }
     s.render.samples.get_or_insert(1);
     for v in &mut s.volumes {
-        v.interpolation.get_or_insert_with(|| "trilinear".to_string());
+        v.interpolation.get_or_insert(Interpolation::Trilinear);
     }
     s
 }
@@ -171,7 +172,7 @@ fn same_scene(a: &SceneSpec, b: &SceneSpec) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::render::job::VolumeSpec;
+    use crate::scene::VolumeSpec;
 
     fn labels(spec: &SceneSpec) -> Vec<String> {
         settings(spec, false).iter().map(|s| format!("{} {}", s.knob, s.value)).collect()
@@ -179,7 +180,7 @@ mod tests {
 
     #[test]
     fn no_setting_repeats_the_baseline_whether_values_are_set_or_defaulted() {
-        let mut spec = SceneSpec { volumes: vec![VolumeSpec { file: "x.vdb".into(), ..VolumeSpec::default() }], ..SceneSpec::default() };
+        let mut spec = SceneSpec { volumes: vec![VolumeSpec::from_file("x.vdb", None)], ..SceneSpec::default() };
         // Defaults: 1-voxel step, 1×1 samples, trilinear, brute force.
         let l = labels(&spec);
         for gone in ["step 1 vox", "samples 1x1", "interpolation trilinear", "lighting brute"] {
@@ -189,8 +190,8 @@ mod tests {
         // Explicit values.
         spec.render.step_voxels = Some(0.5);
         spec.render.samples = Some(2);
-        spec.volumes[0].interpolation = Some("cubic".into());
-        spec.render.lighting = Some("dsm".into());
+        spec.volumes[0].interpolation = Some(Interpolation::MonotonicCubic);
+        spec.render.lighting = Some(LightingKind::Dsm);
         let l = labels(&spec);
         for gone in ["step 0.5 vox", "samples 2x2", "interpolation cubic"] {
             assert!(!l.iter().any(|x| x == gone), "{gone} repeats the baseline: {l:?}");
@@ -206,10 +207,10 @@ mod tests {
     #[test]
     fn reference_is_brute_force_with_its_own_steps() {
         let mut spec = SceneSpec::default();
-        spec.render.lighting = Some("voxel".into());
+        spec.render.lighting = Some(LightingKind::Voxel);
         spec.render.step = Some(0.3);
         let r = ReferenceSettings::FULL.apply(&spec);
-        assert_eq!(r.render.lighting.as_deref(), Some("brute"));
+        assert_eq!(r.render.lighting, Some(LightingKind::Brute));
         assert_eq!((r.render.step, r.render.step_voxels), (None, Some(0.25)));
         assert_eq!(r.render.samples, Some(6));
     }

@@ -196,7 +196,7 @@ impl<'a> Marcher<'a> {
             return;
         }
         if behind {
-            let back = Ray { origin: ray.origin, dir: -ray.dir, t_min: 0.0, t_max: f64::INFINITY };
+            let back = Ray { origin: ray.origin, dir: -ray.dir, t_min: 0.0, t_max: f64::INFINITY, time: ray.time };
             if self.surfaces.iter_mut().any(|s| s.intersect_t(&back).is_some()) {
                 out.clear();
                 out.push((0.0, DVec3::ZERO));
@@ -253,14 +253,14 @@ impl<'a> Marcher<'a> {
                     let mid = t0 + 0.5 * h;
                     let x = ray.at(mid);
                     let mut sig = DVec3::ZERO;
-                    for (i, m) in self.scene.media.iter().enumerate() {
+                    for i in 0..self.scene.media.len() {
                         match self.clips[i] {
                             Some((ta, tb)) if ta <= mid && mid <= tb => {}
                             _ => continue,
                         }
-                        let s = self.samplers[i].sample(x);
+                        let s = self.samplers[i].sample(x, ray.time);
                         if s.density > 0.0 {
-                            sig += m.material().extinction() * s.density;
+                            sig += s.sigma_t;
                         }
                     }
                     if sig == DVec3::ZERO {
@@ -295,6 +295,18 @@ impl DeepShadowMap {
         light: usize,
         resolution: u32,
         tolerance: f64,
+    ) -> Result<Self, RenderError> {
+        Self::build_observed(scene, settings, light, resolution, tolerance, &crate::progress::Silent)
+    }
+
+    /// [`DeepShadowMap::build`], reporting its rows to `progress` as stage `shadow map`.
+    pub fn build_observed(
+        scene: &Scene,
+        settings: &RenderSettings,
+        light: usize,
+        resolution: u32,
+        tolerance: f64,
+        progress: &dyn crate::progress::Observer,
     ) -> Result<Self, RenderError> {
         super::LightingStrategy::DeepShadowMap { resolution, tolerance }.validate()?;
         let l = *scene.lights.get(light).ok_or_else(|| invalid("light", format!("no light {light}")))?;
@@ -382,7 +394,7 @@ impl DeepShadowMap {
             values: Vec::new(),
         };
         let rows = map.faces() * resolution as usize;
-        let pb = crate::progress::bar(rows as u64, "shadow map");
+        progress.start("shadow map", rows as u64);
         let compress_tol = 0.75 * tolerance;
         let map_ref = &map;
         let per_row: Vec<RowOut> = (0..rows)
@@ -404,12 +416,12 @@ impl DeepShadowMap {
                             values.push([t.x as f32, t.y as f32, t.z as f32]);
                         }
                     }
-                    pb.inc(1);
+                    progress.advance("shadow map", 1);
                     (counts, depths, values)
                 },
             )
             .collect();
-        pb.finish_and_clear();
+        progress.finish("shadow map");
         let total: usize = per_row.iter().map(|r| r.1.len()).sum();
         if total > u32::MAX as usize {
             return Err(invalid("deep shadow map", format!("{total} vertices exceed the 32-bit index; lower the resolution")));
@@ -480,12 +492,13 @@ impl DeepShadowMap {
                 dir: -*d,
                 t_min: 0.0,
                 t_max: self.depth_max,
+                time: 0.0,
             },
             Projection::Persp { pos, faces, .. } => {
                 let fc = faces[f];
                 let dir = (fc.axis + fc.right * (fc.tan_half * (2.0 * x - 1.0)) + fc.up * (fc.tan_half * (2.0 * y - 1.0)))
                     .normalize();
-                Ray { origin: *pos, dir, t_min: 0.0, t_max: self.depth_max }
+                Ray { origin: *pos, dir, t_min: 0.0, t_max: self.depth_max, time: 0.0 }
             }
         }
     }

@@ -164,7 +164,7 @@ pub(crate) fn build_all(integ: &Integrator<'_>) -> Result<(Vec<Option<LightCache
                 (LightCache::Voxel(v), strategy.describe(), b)
             }
             LightingStrategy::DeepShadowMap { resolution, tolerance } => {
-                let d = DeepShadowMap::build(scene, integ.settings(), li, resolution, tolerance)?;
+                let d = DeepShadowMap::build_observed(scene, integ.settings(), li, resolution, tolerance, integ.progress())?;
                 let b = d.bytes();
                 let desc = format!("{} {}", strategy.describe(), d.projection_name());
                 (LightCache::Dsm(d), desc, b)

@@ -149,7 +149,8 @@ impl VoxelLighting {
             plans.push(Some((blocks, v2w * DMat4::from_scale(DVec3::splat(scale)))));
         }
         let nblocks: u64 = plans.iter().flatten().map(|(b, _)| b.len() as u64).sum();
-        let pb = crate::progress::bar(nblocks, "voxel light");
+        let progress = integ.progress();
+        progress.start("voxel light", nblocks);
         for (mi, plan) in plans.into_iter().enumerate() {
             let Some((blocks, buf_to_world)) = plan else {
                 buffers.push(None);
@@ -176,10 +177,10 @@ impl VoxelLighting {
                             if let Some((dir, dist)) = toward_light(&l, ws) {
                                 let h = rng::hash(&[ijk.x as u64, ijk.y as u64, ijk.z as u64]);
                                 let key = [seed ^ TAG_VOXEL_LIGHT, h, mi as u64, light as u64];
-                                *out = tr.shadow(ws, dir, dist, key).0.as_vec3();
+                                *out = tr.shadow(ws, dir, dist, 0.0, key).0.as_vec3();
                             }
                         }
-                        pb.inc(1);
+                        progress.advance("voxel light", 1);
                         v.into_boxed_slice()
                     },
                 )
@@ -191,7 +192,7 @@ impl VoxelLighting {
             field.shrink_to_fit();
             buffers.push(Some(Buffer { field, buf_to_world, world_to_buf }));
         }
-        pb.finish_and_clear();
+        progress.finish("voxel light");
         Ok(VoxelLighting { buffers, scale })
     }
 

@@ -2,9 +2,11 @@
 //! as a line, the baseline ringed and the `--target-rmse` level dashed. Drawn with `plotters` into
 //! an RGB buffer and written as PNG (atomically).
 //!
+//! Binary side: the library's `tradeoff` writes the tables; this draws the picture.
+//!
 //! Text uses DejaVu Sans from Debian's `fonts-dejavu-core` (`make deps` installs it).
 
-use super::{TradeoffError, TradeoffReport};
+use nimbus::tradeoff::TradeoffReport;
 use plotters::prelude::*;
 use std::path::Path;
 use std::sync::OnceLock;
@@ -131,12 +133,12 @@ fn draw<'b>(rep: &TradeoffReport, buf: &'b mut [u8]) -> Result<(), Box<dyn std::
 }
 
 /// Draw the sweep's plot and write it to `path` as an 8-bit RGB PNG.
-pub fn write_png(rep: &TradeoffReport, path: &Path) -> Result<(), TradeoffError> {
-    let err = |message: String| TradeoffError::Plot { path: path.to_path_buf(), message };
+pub fn write_png(rep: &TradeoffReport, path: &Path) -> anyhow::Result<()> {
+    let err = |message: String| anyhow::anyhow!("cannot draw the plot {}: {message}", path.display());
     font().map_err(err)?;
     let mut buf = vec![255u8; (SIZE.0 * SIZE.1 * 3) as usize];
     draw(rep, &mut buf).map_err(|e| err(e.to_string()))?;
-    crate::output::write_atomic_stream(path, |out| {
+    nimbus::output::write_atomic_stream(path, |out| {
         let mut enc = png::Encoder::new(out, SIZE.0, SIZE.1);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);

@@ -1,4 +1,4 @@
-//! Heap accounting: a counting global allocator the `nimbus` binary installs, so that a command can
+//! Heap accounting (binary side): a counting global allocator the `nimbus` binary installs, so that a command can
 //! report the peak heap a piece of work needed (`nimbus tradeoff` reports it per setting).
 //!
 //! The counters are process-wide. They count only while [`CountingAlloc`] is the global allocator
@@ -66,11 +66,6 @@ pub fn is_counting() -> bool {
     COUNTING.load(Ordering::Relaxed)
 }
 
-/// Live heap bytes now.
-pub fn current_bytes() -> usize {
-    CURRENT.load(Ordering::Relaxed)
-}
-
 /// Highest live heap bytes since the last [`reset_peak`].
 pub fn peak_bytes() -> usize {
     PEAK.load(Ordering::Relaxed)
@@ -81,4 +76,16 @@ pub fn reset_peak() -> usize {
     let now = CURRENT.load(Ordering::Relaxed);
     PEAK.store(now, Ordering::Relaxed);
     now
+}
+
+/// The counting allocator as the library's heap meter (for `nimbus tradeoff`).
+pub struct Meter;
+
+impl nimbus::tradeoff::HeapMeter for Meter {
+    fn reset_peak(&self) -> usize {
+        reset_peak()
+    }
+    fn peak(&self) -> usize {
+        peak_bytes()
+    }
 }

@@ -1,0 +1,408 @@
+//! Scene → render core: loads the grids a [`SceneSpec`] names (through a [`Loader`]), decides how
+//! each volume renders (fog, or a level set as a surface), builds materials, lights, lighting
+//! strategies, the camera (by default framing the volumes' active voxels from +Z) and the render
+//! settings. Every check happens here, before anything is rendered or written.
+
+use super::error::invalid;
+use super::load::{Loader, SharedGrid};
+use super::spec::{CameraSpec, ChannelRef, LightShape, LightSpec, LightingKind, MaterialSpec, ProjectionKind, RenderAs, RenderSpec, SceneSpec, ScaleSpec, ShaderKind, VolumeSpec};
+use super::SceneError;
+use crate::camera::{Camera, Projection};
+use crate::field::SparseField;
+use crate::geom::box_corners;
+use crate::grid::GridClass;
+use crate::levelset::sdf_to_fog;
+use crate::progress::Observer;
+use crate::render::lighting::MAX_DSM_RESOLUTION;
+use crate::render::{LevelSetSurface, Light, LightingStrategy, Material, PhaseFunction, RenderSettings, Scene, SurfaceShader, VoxelVolume};
+use glam::{DMat4, DVec3};
+use std::sync::Arc;
+
+/// A scene ready to render: the render core's scene, the camera, the settings and the notes that
+/// were reported while building it.
+pub struct Prepared {
+    /// Media, surfaces, lights and lighting strategies.
+    pub scene: Scene,
+    /// The camera (a `RayGenerator` clipped to its near/far depths).
+    pub camera: Camera,
+    /// Image, step, sampling, crop, passes and shutter settings.
+    pub settings: RenderSettings,
+    /// Notes for the user, in the order they were reported.
+    pub notes: Vec<String>,
+}
+
+/// Build the render core's inputs from `spec`, reading grids through `loader` and reporting each
+/// note to `observer` as it arises.
+pub fn prepare(spec: &SceneSpec, loader: &mut Loader, observer: &dyn Observer) -> Result<Prepared, SceneError> {
+    let r = &spec.render;
+    let [width, height] = r.res.unwrap_or([640, 360]);
+    if width == 0 || height == 0 {
+        return Err(invalid(format!("image size {width}x{height}: width and height must be positive")));
+    }
+    if spec.volumes.is_empty() {
+        return Err(invalid("the scene has no volume ([[volume]] with a file)"));
+    }
+    let lights = build_lights(&spec.lights)?;
+    let lighting = lighting_strategies(r, &spec.lights)?;
+    let shutter = [spec.shutter.open.unwrap_or(0.0), spec.shutter.close.or(spec.shutter.open).unwrap_or(0.0)];
+    let mut notes = Vec::new();
+    let mut note = |n: String| {
+        observer.note(&n);
+        notes.push(n);
+    };
+    let mut loaded = Vec::new();
+    for v in &spec.volumes {
+        loaded.push(load_volume(v, loader, &mut note, shutter)?);
+    }
+    // Steps follow the finest fog volume (any volume when all are surfaces).
+    let fog_voxel = loaded.iter().filter(|l| l.surface.is_none()).map(|l| l.voxel_size).fold(f64::INFINITY, f64::min);
+    let any_voxel = loaded.iter().map(|l| l.voxel_size).fold(f64::INFINITY, f64::min);
+    let voxel = if fog_voxel.is_finite() { fog_voxel } else { any_voxel };
+    let step = pick_step("step", r.step, r.step_voxels, 1.0, voxel)?;
+    let shadow_step = pick_step("shadow step", r.shadow_step, r.shadow_step_voxels, 3.0, voxel)?;
+    let mut scene = Scene::new();
+    scene.lights = lights;
+    scene.lighting = lighting;
+    let (mut lo, mut hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+    for l in loaded {
+        lo = lo.min(l.ws_lo);
+        hi = hi.max(l.ws_hi);
+        match l.surface {
+            Some(s) => scene.surfaces.push(s),
+            None => scene.media.push(Box::new(l.volume.expect("fog volumes carry a medium"))),
+        }
+    }
+    let settings = RenderSettings {
+        width,
+        height,
+        samples_per_axis: r.samples.unwrap_or(1),
+        step,
+        shadow_step,
+        min_transmittance: r.cutoff.unwrap_or(1e-4),
+        roulette: r.roulette,
+        seed: r.seed.unwrap_or(0),
+        crop: spec.film.window(),
+        passes: spec.film.passes.clone(),
+        shutter,
+        ..RenderSettings::default()
+    };
+    settings.validate()?;
+    let camera = build_camera(&spec.camera, width as f64 / height as f64, lo, hi)?;
+    Ok(Prepared { scene, camera, settings, notes })
+}
+
+/// One loaded volume: a medium or a surface, with its world box and finest voxel.
+struct Loaded {
+    volume: Option<VoxelVolume>,
+    surface: Option<LevelSetSurface>,
+    /// World-space corners of the active voxels' box.
+    ws_lo: DVec3,
+    ws_hi: DVec3,
+    voxel_size: f64,
+}
+
+/// Per-axis lengths of the linear part: the world size of one voxel along each voxel axis.
+fn voxel_size_of(m: &DMat4) -> f64 {
+    let s = [m.x_axis.truncate().length(), m.y_axis.truncate().length(), m.z_axis.truncate().length()];
+    s.into_iter().fold(f64::INFINITY, f64::min)
+}
+
+/// The volume's own placement: `T · Rz·Ry·Rx · S`, applied after the grid's mapping.
+fn user_transform(v: &VolumeSpec) -> Result<DMat4, SceneError> {
+    let t = v.translate.unwrap_or(DVec3::ZERO);
+    let r = v.rotate.unwrap_or(DVec3::ZERO);
+    let s = match v.scale {
+        None => DVec3::ONE,
+        Some(ScaleSpec::Uniform(k)) => DVec3::splat(k),
+        Some(ScaleSpec::Axes(a)) => a,
+    };
+    if !t.is_finite() || !r.is_finite() || !s.is_finite() || s.cmpeq(DVec3::ZERO).any() {
+        return Err(invalid(format!("volume {}: translate/rotate must be finite, scale finite and non-zero", v.source_name())));
+    }
+    Ok(DMat4::from_translation(t)
+        * DMat4::from_rotation_z(r.z.to_radians())
+        * DMat4::from_rotation_y(r.y.to_radians())
+        * DMat4::from_rotation_x(r.x.to_radians())
+        * DMat4::from_scale(s))
+}
+
+/// Grid `name` (or the first float grid) of volume `v`: from its in-memory grids, else its file.
+fn resolve(v: &VolumeSpec, loader: &mut Loader, name: Option<&str>) -> Result<Arc<SharedGrid>, SceneError> {
+    if !v.grids.is_empty() || v.file.is_none() {
+        let found = match name {
+            Some(n) => v.grids.iter().find(|g| g.name == n),
+            None => v.grids.iter().find(|g| g.as_float().is_some()),
+        };
+        return found.cloned().ok_or_else(|| SceneError::Volume {
+            source_name: v.source_name(),
+            reason: match name {
+                Some(n) => format!("no grid named '{n}'"),
+                None => "has no float grid to render".into(),
+            },
+        });
+    }
+    let file = v.file.as_deref().expect("checked above");
+    loader.grid(file, name)
+}
+
+/// Grid of a channel reference of volume `v`.
+fn channel(v: &VolumeSpec, loader: &mut Loader, c: &ChannelRef) -> Result<Arc<SharedGrid>, SceneError> {
+    match c {
+        ChannelRef::Name(n) => resolve(v, loader, Some(n)),
+        ChannelRef::InFile { file, grid } => loader.grid(file, Some(grid)),
+    }
+}
+
+/// Load one volume: read its grids, decide surface or fog (converting a level set to fog if asked),
+/// attach channels, check it has active voxels.
+fn load_volume(v: &VolumeSpec, loader: &mut Loader, note: &mut dyn FnMut(String), shutter: [f64; 2]) -> Result<Loaded, SceneError> {
+    let src = v.source_name();
+    let vol_err = |reason: String| SceneError::Volume { source_name: src.clone(), reason };
+    let grid = resolve(v, loader, v.grid.as_deref())?;
+    let Some(field) = grid.as_float().cloned() else {
+        return Err(vol_err(match &v.grid {
+            Some(n) => format!("grid '{n}' is not a float grid"),
+            None => "has no float grid to render".into(),
+        }));
+    };
+    let is_ls = grid.class == GridClass::LevelSet;
+    let as_surface = match v.render_as {
+        None => is_ls,
+        Some(RenderAs::Fog) => false,
+        Some(RenderAs::Surface) if is_ls => true,
+        Some(RenderAs::Surface) => {
+            return Err(vol_err(format!("grid '{}' is not a level set: it can only render as fog", grid.name)));
+        }
+    };
+    let shader_name = v.shader.unwrap_or(ShaderKind::Diffuse).name();
+    let placement = user_transform(v)?;
+    let bbox = field.active_bbox();
+    if as_surface {
+        note(format!(
+            "grid '{}' of {src} is a level set: rendering its surface with the {shader_name} shader \
+             (--as-fog or render_as = \"fog\" renders it as fog)",
+            grid.name
+        ));
+        if bbox.is_empty() {
+            return Err(vol_err(format!("grid '{}' has no active voxels: nothing to render", grid.name)));
+        }
+        let m = field
+            .mapping()
+            .voxel_to_world_matrix()
+            .ok_or_else(|| vol_err(format!("grid '{}' has a frustum transform: a level set on a frustum cannot render as a surface (render_as = \"fog\" can)", grid.name)))?;
+        let native_voxel = voxel_size_of(&m);
+        let m = placement * m;
+        let (ws_lo, ws_hi) = world_box(bbox.cont_bounds(), |c| m.transform_point3(c));
+        let voxel_size = voxel_size_of(&m);
+        if !(voxel_size > 0.0 && voxel_size.is_finite()) {
+            return Err(vol_err("degenerate voxel-to-world transform".into()));
+        }
+        let name = format!("{src} grid '{}'", grid.name);
+        let color = v.color.unwrap_or(DVec3::ONE);
+        let shader = SurfaceShader::from_name(shader_name, color).map_err(|e| invalid(format!("volume {name}: shader {e}")))?;
+        // Surfaces keep their own copy of the band (the render core's surface owns its field).
+        let surface = LevelSetSurface::new(SparseField::clone(&field), m, v.isovalue.unwrap_or(0.0), shader)
+            .and_then(|s| s.with_value_voxel(native_voxel))
+            .map_err(|e| invalid(format!("volume {name}: {e}")))?;
+        return Ok(Loaded { volume: None, surface: Some(surface), ws_lo, ws_hi, voxel_size });
+    }
+    let field = if is_ls {
+        note(format!("grid '{}' of {src} is a level set: rendering it as a fog volume (sdf_to_fog)", grid.name));
+        match &v.file {
+            Some(f) if v.grids.is_empty() => loader.derived(f, &grid.name, "sdf_to_fog", || sdf_to_fog(&field, None)),
+            _ => Arc::new(sdf_to_fog(&field, None)),
+        }
+    } else {
+        field
+    };
+    if v.shader.is_some() || v.isovalue.is_some() || v.color.is_some() {
+        note(format!("grid '{}' of {src} renders as fog: shader, isovalue and color are ignored", grid.name));
+    }
+    let bbox = field.active_bbox();
+    if bbox.is_empty() {
+        return Err(vol_err(format!("grid '{}' has no active voxels: nothing to render", grid.name)));
+    }
+    // The default coefficients are per voxel of the placed grid.
+    let probe = VoxelVolume::from_mapping(field.clone(), placement, Material::default()).map_err(|e| vol_err(format!("grid '{}': {e}", grid.name)))?;
+    let voxel_size = probe.min_voxel_size();
+    if !(voxel_size > 0.0 && voxel_size.is_finite()) {
+        return Err(vol_err("degenerate voxel-to-world transform".into()));
+    }
+    drop(probe);
+    let material = build_material(&v.material, voxel_size)?;
+    let mut vol = VoxelVolume::from_mapping(field.clone(), placement, material)?.with_interpolation(v.interpolation.unwrap_or_default());
+    let (ws_lo, ws_hi) = world_box(bbox.cont_bounds(), |c| vol.voxel_to_world_point(c));
+    let ch = &v.channels;
+    let check_space = |name: &str, g: &SharedGrid, m: &crate::mapping::Mapping| -> Result<(), SceneError> {
+        if m != field.mapping() {
+            return Err(vol_err(format!(
+                "{name} channel grid '{}' has another transform than the density grid '{}': channels must share the density's voxels",
+                g.name, grid.name
+            )));
+        }
+        Ok(())
+    };
+    if let Some(c) = &ch.emission {
+        let g = channel(v, loader, c)?;
+        let f = g.as_float().ok_or_else(|| vol_err(format!("emission channel grid '{}' is {}, not float", g.name, g.value_type())))?;
+        check_space("emission", &g, f.mapping())?;
+        vol = vol.with_emission_grid(f.clone());
+    }
+    if let Some(c) = &ch.color {
+        let g = channel(v, loader, c)?;
+        let f = g.as_vec3().ok_or_else(|| vol_err(format!("color channel grid '{}' is {}, not vec3s", g.name, g.value_type())))?;
+        check_space("color", &g, f.mapping())?;
+        vol = vol.with_color_grid(f.clone())?;
+    }
+    if let Some(c) = &ch.velocity {
+        let g = channel(v, loader, c)?;
+        let f = g.as_vec3().ok_or_else(|| vol_err(format!("velocity channel grid '{}' is {}, not vec3s", g.name, g.value_type())))?;
+        check_space("velocity", &g, f.mapping())?;
+        if shutter[1] > shutter[0] {
+            return Err(vol_err(format!(
+                "velocity channel grid '{}' with an open shutter: deformation blur is not implemented yet (use a zero-length shutter)",
+                g.name
+            )));
+        }
+        vol = vol.with_velocity_grid(f.clone())?;
+    }
+    Ok(Loaded { volume: Some(vol), surface: None, ws_lo, ws_hi, voxel_size })
+}
+
+/// World-space axis-aligned box of the voxel box `(lo, hi)` under `to_world`.
+fn world_box((lo, hi): (DVec3, DVec3), to_world: impl Fn(DVec3) -> DVec3) -> (DVec3, DVec3) {
+    box_corners(lo, hi).into_iter().map(to_world).fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(a, b), w| (a.min(w), b.max(w)))
+}
+
+fn pick_step(name: &str, world: Option<f64>, voxels: Option<f64>, default_voxels: f64, voxel: f64) -> Result<f64, SceneError> {
+    let s = match (world, voxels) {
+        (Some(_), Some(_)) => return Err(invalid(format!("give the {name} in world units or in voxels, not both"))),
+        (Some(w), None) => w,
+        (None, v) => v.unwrap_or(default_voxels) * voxel,
+    };
+    if !(s > 0.0 && s.is_finite()) {
+        return Err(invalid(format!("{name} {s} must be positive and finite")));
+    }
+    Ok(s)
+}
+
+fn build_material(m: &MaterialSpec, voxel_size: f64) -> Result<Material, SceneError> {
+    let mat = Material {
+        absorption: m.absorb.unwrap_or(DVec3::splat(0.1 / voxel_size)),
+        scattering: m.scatter.unwrap_or(DVec3::splat(1.5 / voxel_size)),
+        density_multiplier: m.density_mult.unwrap_or(1.0),
+        emission: m.emission.unwrap_or(DVec3::ZERO),
+        phase: m.phase.unwrap_or(PhaseFunction::Isotropic),
+        holdout: m.holdout.unwrap_or(false),
+    };
+    mat.validate()?;
+    Ok(mat)
+}
+
+/// The lighting strategy `kind` with its resolution (`voxel`: scale, default 1; `dsm`: pixels,
+/// default 512) and `dsm` tolerance (default 0.002).
+pub fn lighting_strategy(kind: LightingKind, res: Option<f64>, tolerance: Option<f64>) -> Result<LightingStrategy, String> {
+    let s = match kind {
+        LightingKind::Brute => LightingStrategy::BruteForce,
+        LightingKind::Voxel => {
+            let scale = res.unwrap_or(1.0);
+            if !(scale > 0.0 && scale.is_finite()) {
+                return Err(format!("lighting_res {scale}: the voxel-lighting scale must be positive and finite"));
+            }
+            LightingStrategy::Voxelized { scale }
+        }
+        LightingKind::Dsm => {
+            let r = res.unwrap_or(512.0);
+            if !(r >= 1.0 && r <= MAX_DSM_RESOLUTION as f64 && r.fract() == 0.0) {
+                return Err(format!(
+                    "lighting_res {r}: the deep-shadow-map resolution must be a whole number of pixels in [1, {MAX_DSM_RESOLUTION}]"
+                ));
+            }
+            let tolerance = tolerance.unwrap_or(0.002);
+            if !(0.0..1.0).contains(&tolerance) {
+                return Err(format!("dsm_tolerance {tolerance} is not in [0, 1)"));
+            }
+            LightingStrategy::DeepShadowMap { resolution: r as u32, tolerance }
+        }
+    };
+    Ok(s)
+}
+
+/// Strategy of each light: its own keys, else `[render]`'s (`lighting_res` only carries over to a
+/// light using the same strategy as `[render]`).
+fn lighting_strategies(r: &RenderSpec, lights: &[LightSpec]) -> Result<Vec<LightingStrategy>, SceneError> {
+    let default_kind = r.lighting.unwrap_or(LightingKind::Brute);
+    let render_level = lighting_strategy(default_kind, r.lighting_res, r.dsm_tolerance).map_err(|e| invalid(format!("[render] {e}")))?;
+    if lights.is_empty() {
+        return Ok(vec![render_level]);
+    }
+    lights
+        .iter()
+        .enumerate()
+        .map(|(i, l)| {
+            let k = l.lighting.lighting.unwrap_or(default_kind);
+            let res = l.lighting.lighting_res.or(if k == default_kind { r.lighting_res } else { None });
+            lighting_strategy(k, res, l.lighting.dsm_tolerance.or(r.dsm_tolerance)).map_err(|e| invalid(format!("light {}: {e}", i + 1)))
+        })
+        .collect()
+}
+
+/// Lights of the spec (the vdb_render default distant light when there are none).
+fn build_lights(specs: &[LightSpec]) -> Result<Vec<Light>, SceneError> {
+    if specs.is_empty() {
+        return Ok(vec![Light::distant(DVec3::new(0.3, 0.3, 0.0), DVec3::splat(0.7))?]);
+    }
+    specs
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let color = s.color.unwrap_or(DVec3::ONE);
+            match s.shape {
+                LightShape::Distant { direction } => Light::distant(direction, color),
+                LightShape::Point { position } => Light::point(position, color),
+                LightShape::Spot { position, axis, cone_angle, soft_edge } => {
+                    Light::spot(position, axis, color, cone_angle.to_radians(), soft_edge.unwrap_or(0.0).to_radians())
+                }
+            }
+            .map_err(|e| invalid(format!("light {}: {e}", i + 1)))
+        })
+        .collect()
+}
+
+/// The camera of the spec; unplaced cameras frame the world box `[lo, hi]` from +Z.
+fn build_camera(c: &CameraSpec, aspect: f64, lo: DVec3, hi: DVec3) -> Result<Camera, SceneError> {
+    let ortho = c.projection == Some(ProjectionKind::Ortho);
+    let centre = 0.5 * (lo + hi);
+    let radius = (0.5 * (hi - lo).length()).max(1e-9);
+    let projection = if ortho {
+        Projection::Orthographic { frame_width: c.frame.unwrap_or(2.0 * radius * aspect.max(1.0)) }
+    } else if let Some(f) = c.fov {
+        Projection::Perspective { fov_x_deg: f }
+    } else {
+        Projection::from_focal_length(c.focal.unwrap_or(50.0), c.aperture.unwrap_or(41.2))?
+    };
+    let near = c.near.unwrap_or(0.001);
+    let far = c.far.unwrap_or(3.4e38);
+    let up = c.up.unwrap_or(DVec3::Y);
+    let eye = match c.translate {
+        Some(t) => t,
+        None => {
+            let dist = match projection {
+                Projection::Perspective { fov_x_deg } => {
+                    let half_x = 0.5 * fov_x_deg.to_radians();
+                    let half_y = (half_x.tan() / aspect).atan();
+                    radius / half_x.min(half_y).sin()
+                }
+                Projection::Orthographic { .. } => 2.0 * radius + near.max(0.0),
+            };
+            centre + DVec3::new(0.0, 0.0, dist)
+        }
+    };
+    let cam = match (c.lookat, c.rotate, c.translate) {
+        (Some(target), _, _) => Camera::look_at(eye, target, up, projection, aspect, near, far)?,
+        (None, Some(rot), _) => Camera::from_translate_rotate(eye, rot, projection, aspect, near, far)?,
+        (None, None, Some(_)) => Camera::from_translate_rotate(eye, DVec3::ZERO, projection, aspect, near, far)?,
+        (None, None, None) => Camera::look_at(eye, centre, up, projection, aspect, near, far)?,
+    };
+    Ok(cam)
+}

@@ -1,15 +1,24 @@
-//! Coarse occupancy grid for empty-space skipping.
+//! Coarse occupancy grid for empty-space skipping, shared by fog volumes and level-set surfaces.
 //!
 //! Voxel space is cut into cubic cells of `2^shift` voxels (at least one field block, larger when the
-//! data window is huge, so the grid stays ≤ 2^24 cells). A cell is occupied when a block overlapping
-//! it holds a positive value. A trilinear read at `p` only uses voxels whose centres are less than one
-//! voxel from `p` on each axis, and clamping to the data window only moves reads closer, so density
-//! can be non-zero only within half a voxel of an occupied cell. The same holds for nearest and for
-//! the monotonic cubic: its 4³ support is wider, but its value lies within the range of those same
-//! 8 voxels (`field::interp`), so it is ≤ 0 (reads as 0) wherever they all are. Along a ray, an
-//! unoccupied cell is therefore dead except for a 0.5-voxel margin on the sides facing occupied
-//! neighbours; the live intervals are found with a 3D DDA over the cells.
+//! data window is huge, so the grid stays ≤ 2^24 cells). A cell is *occupied* (live) when a block or
+//! chunk tile overlapping it satisfies a per-block predicate ([`Occupancy::mark_field`]):
+//!
+//! * fog volumes (`render/medium.rs`): the block holds a positive value, so density may be non-zero;
+//! * level sets (`render/surface.rs`): the block holds per-voxel values, or a uniform value strictly
+//!   inside the band (`|φ| < background`); elsewhere φ is saturated (`|φ| ≥ background`).
+//!
+//! A trilinear read at `p` only uses voxels whose centres are less than one voxel from `p` on each
+//! axis, and clamping to the data window only moves reads closer, so a read can see a live block's
+//! voxels only within half a voxel of a live cell. The same holds for nearest and for the monotonic
+//! cubic: its 4³ support is wider, but its value lies within the range of those same 8 voxels
+//! (`field::interp`), so it is ≤ 0 (reads as 0) wherever they all are. An unoccupied cell is
+//! therefore *dead* except for a 0.5-voxel margin on the sides facing occupied neighbours (face, edge
+//! or corner): on its dead core every read sees only non-live voxels (density 0; a saturated φ).
+//! Along a ray, the live intervals (everything but the dead cores) are found with a 3D DDA over the
+//! cells, either all at once ([`Occupancy::live_intervals`]) or lazily ([`Occupancy::walk`]).
 
+use crate::field::{Block, SparseField};
 use crate::geom::Box3i;
 use glam::{DVec3, IVec3};
 
@@ -82,61 +91,76 @@ impl Occupancy {
         }
     }
 
+    /// Mark the cells of every block and chunk tile of `g` (clipped to its data window) whose values
+    /// satisfy `live` (see the module docs for the predicates of media and level sets).
+    pub(crate) fn mark_field(&mut self, g: &SparseField<f32>, live: impl Fn(BlockValues<'_>) -> bool) {
+        let dw = g.data_window();
+        for (bc, b) in g.blocks() {
+            let v = match b {
+                Block::Uniform { value, .. } => BlockValues::Uniform(*value),
+                Block::Dense(d) => BlockValues::Voxels(&d.values),
+            };
+            if live(v) {
+                self.mark_box(g.block_box(bc).intersect(&dw));
+            }
+        }
+        for (bx, v, _) in g.chunk_tiles() {
+            if live(BlockValues::Uniform(v)) {
+                self.mark_box(bx.intersect(&dw));
+            }
+        }
+    }
+
     /// Append the live sub-intervals of `[t0, t1]` along the voxel-space ray `o + t·d`, in order,
     /// merging touching ones.
     pub(crate) fn live_intervals(&self, o: DVec3, d: DVec3, t0: f64, t1: f64, out: &mut Vec<(f64, f64)>) {
-        if !(t0 < t1) {
-            return;
-        }
         // Merge only with intervals appended by this call (`out` may hold other media's).
         let base = out.len();
         let out = &mut Merger { out, base };
+        for (a, b) in self.walk(o, d, t0, t1) {
+            out.push(a, b);
+        }
+    }
+
+    /// The live pieces of `[t0, t1]` along the voxel-space ray `o + t·d`, in order, produced cell by
+    /// cell as the DDA advances (so a caller that stops early does not walk the rest of the ray).
+    /// Pieces are non-empty and may touch (at most two per cell, not merged); their union is the
+    /// union of [`Occupancy::live_intervals`].
+    pub(crate) fn walk(&self, o: DVec3, d: DVec3, t0: f64, t1: f64) -> Walk<'_> {
         let edge = (1i64 << self.shift) as f64;
+        let mut w = Walk {
+            occ: self,
+            o,
+            d,
+            t1,
+            edge,
+            c: IVec3::ZERO,
+            step: IVec3::ZERO,
+            t_next: DVec3::splat(f64::INFINITY),
+            t_delta: DVec3::splat(f64::INFINITY),
+            t: t0,
+            done: !(t0 < t1),
+            queue: Pieces::default(),
+        };
+        if w.done {
+            return w;
+        }
         // A point just past the entry picks the first cell; a wrong pick by rounding only costs an
         // empty step of the DDA (or a sliver assigned to a neighbour, handled geometrically).
         let start = o + d * (t0 + 0.5 * (t1 - t0).min(1e-6));
-        let mut c = (start / edge).floor().as_ivec3().clamp(self.cmin, self.cmin + self.dims - IVec3::ONE);
-        let mut step = IVec3::ZERO;
-        let mut t_next = DVec3::splat(f64::INFINITY);
-        let mut t_delta = DVec3::splat(f64::INFINITY);
+        w.c = (start / edge).floor().as_ivec3().clamp(self.cmin, self.cmin + self.dims - IVec3::ONE);
         for a in 0..3 {
             if d[a] > 0.0 {
-                step[a] = 1;
-                t_next[a] = ((c[a] as f64 + 1.0) * edge - o[a]) / d[a];
-                t_delta[a] = edge / d[a];
+                w.step[a] = 1;
+                w.t_next[a] = ((w.c[a] as f64 + 1.0) * edge - o[a]) / d[a];
+                w.t_delta[a] = edge / d[a];
             } else if d[a] < 0.0 {
-                step[a] = -1;
-                t_next[a] = (c[a] as f64 * edge - o[a]) / d[a];
-                t_delta[a] = -edge / d[a];
+                w.step[a] = -1;
+                w.t_next[a] = (w.c[a] as f64 * edge - o[a]) / d[a];
+                w.t_delta[a] = -edge / d[a];
             }
         }
-        let mut t = t0;
-        loop {
-            let t_exit = t_next.min_element().min(t1);
-            if t_exit > t {
-                self.cell_live(c, o, d, t, t_exit, edge, out);
-            }
-            if t_exit >= t1 {
-                break;
-            }
-            let a = if t_next.x <= t_next.y && t_next.x <= t_next.z {
-                0
-            } else if t_next.y <= t_next.z {
-                1
-            } else {
-                2
-            };
-            c[a] += step[a];
-            let l = c[a] - self.cmin[a];
-            if l < 0 || l >= self.dims[a] {
-                // Left the grid: the rest of the interval lies outside the domain (only rounding
-                // can leave a sliver); keep it live to stay conservative.
-                out.push(t_exit, t1);
-                break;
-            }
-            t = t_exit;
-            t_next[a] += t_delta[a];
-        }
+        w
     }
 
     /// Precompute every cell's flags (one byte per cell) so that the DDA reads one byte per cell
@@ -181,7 +205,7 @@ impl Occupancy {
 
     /// Live part of the ray inside cell `c` over `[ta, tb]`.
     #[allow(clippy::too_many_arguments)]
-    fn cell_live(&self, c: IVec3, o: DVec3, d: DVec3, ta: f64, tb: f64, edge: f64, out: &mut Merger<'_>) {
+    fn cell_live(&self, c: IVec3, o: DVec3, d: DVec3, ta: f64, tb: f64, edge: f64, out: &mut Pieces) {
         let f = match self.index(c) {
             Some(i) if !self.flags.is_empty() => self.flags[i],
             _ => self.compute_flags(c),
@@ -211,6 +235,121 @@ impl Occupancy {
             }
             _ => out.push(ta, tb),
         }
+    }
+}
+
+/// What a block or chunk tile holds, as seen by the predicate of [`Occupancy::mark_field`].
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum BlockValues<'a> {
+    /// Every voxel has this value.
+    Uniform(f32),
+    /// Per-voxel values (read by the fog predicate, "holds a positive value"; medium.rs still marks
+    /// its blocks with its own loop of the same meaning, see the tests, until it switches over).
+    #[allow(dead_code)]
+    Voxels(&'a [f32]),
+}
+
+/// Lazy DDA over the cells of an [`Occupancy`] along a ray: yields its live pieces in order
+/// (see [`Occupancy::walk`]).
+pub(crate) struct Walk<'a> {
+    occ: &'a Occupancy,
+    o: DVec3,
+    d: DVec3,
+    t1: f64,
+    edge: f64,
+    /// Current cell, per-axis step, parameter of the next crossing of each axis' cell planes and
+    /// the parameter length of a cell along each axis.
+    c: IVec3,
+    step: IVec3,
+    t_next: DVec3,
+    t_delta: DVec3,
+    /// Where the ray enters the current cell.
+    t: f64,
+    done: bool,
+    /// Pieces of the last visited cell not yet handed out.
+    queue: Pieces,
+}
+
+impl Iterator for Walk<'_> {
+    type Item = (f64, f64);
+
+    #[inline]
+    fn next(&mut self) -> Option<(f64, f64)> {
+        loop {
+            if let Some(p) = self.queue.pop_front() {
+                return Some(p);
+            }
+            if self.done {
+                return None;
+            }
+            self.advance();
+        }
+    }
+}
+
+impl Walk<'_> {
+    /// Visit the current cell (queueing its live pieces) and step to the next one.
+    fn advance(&mut self) {
+        let occ = self.occ;
+        let t_exit = self.t_next.min_element().min(self.t1);
+        if t_exit > self.t {
+            occ.cell_live(self.c, self.o, self.d, self.t, t_exit, self.edge, &mut self.queue);
+        }
+        if t_exit >= self.t1 {
+            self.done = true;
+            return;
+        }
+        let t_next = self.t_next;
+        let a = if t_next.x <= t_next.y && t_next.x <= t_next.z {
+            0
+        } else if t_next.y <= t_next.z {
+            1
+        } else {
+            2
+        };
+        self.c[a] += self.step[a];
+        let l = self.c[a] - occ.cmin[a];
+        if l < 0 || l >= occ.dims[a] {
+            // Left the grid: the rest of the interval lies outside the domain (only rounding
+            // can leave a sliver); keep it live to stay conservative.
+            self.queue.push(t_exit, self.t1);
+            self.done = true;
+            return;
+        }
+        self.t = t_exit;
+        self.t_next[a] += self.t_delta[a];
+    }
+}
+
+/// The non-empty live pieces of one DDA step, in order (at most two in a cell, plus the rest of the
+/// ray when it leaves the grid).
+#[derive(Clone, Copy, Debug, Default)]
+struct Pieces {
+    v: [(f64, f64); 3],
+    len: u8,
+    head: u8,
+}
+
+impl Pieces {
+    /// Queue `[a, b]` unless it is empty.
+    #[inline]
+    fn push(&mut self, a: f64, b: f64) {
+        if !(b > a) {
+            return;
+        }
+        if self.head == self.len {
+            (self.head, self.len) = (0, 0);
+        }
+        self.v[self.len as usize] = (a, b);
+        self.len += 1;
+    }
+
+    #[inline]
+    fn pop_front(&mut self) -> Option<(f64, f64)> {
+        (self.head < self.len).then(|| {
+            self.head += 1;
+            self.v[self.head as usize - 1]
+        })
     }
 }
 
@@ -273,5 +412,51 @@ mod tests {
             nonempty += usize::from(!a.is_empty() && a != [(0.0, 120.0)]);
         }
         assert!(nonempty > 100, "rays must cross occupied and empty cells: {nonempty}");
+    }
+
+    #[test]
+    fn the_lazy_walk_covers_the_same_intervals_and_mark_field_marks_positive_blocks() {
+        use crate::field::SparseField;
+        let mut seed = 3u64;
+        let dw = Box3i::new(IVec3::splat(-20), IVec3::splat(43));
+        let mut g = SparseField::new(dw, dw, 0.0f32);
+        let mut by_box = Occupancy::new(dw, 3);
+        for k in 0..40 {
+            let c = IVec3::new((next(&mut seed) * 64.0) as i32 - 20, (next(&mut seed) * 64.0) as i32 - 20, (next(&mut seed) * 64.0) as i32 - 20);
+            // Positive voxels, uniform positive blocks, and blocks of zeros or negatives (not marked).
+            let v = [1.0, 0.0, -2.0, 0.5][k % 4];
+            if k % 3 == 0 {
+                g.set(c, v);
+            } else {
+                let bc = c >> 3;
+                g.fill_box(g.block_box(bc).intersect(&dw), v, true);
+            }
+            if v > 0.0 {
+                by_box.mark_box(g.block_box(c >> 3).intersect(&dw));
+            }
+        }
+        let mut occ = Occupancy::new(dw, 3);
+        occ.mark_field(&g, |v| match v {
+            BlockValues::Uniform(x) => x > 0.0,
+            BlockValues::Voxels(xs) => xs.iter().any(|x| *x > 0.0),
+        });
+        assert_eq!(occ.bits, by_box.bits);
+        occ.finish();
+        let (mut a, mut merged) = (Vec::new(), Vec::new());
+        for _ in 0..2000 {
+            let o = DVec3::new(next(&mut seed), next(&mut seed), next(&mut seed)) * 90.0 - 25.0;
+            let d = (DVec3::new(next(&mut seed), next(&mut seed), next(&mut seed)) - 0.5).normalize();
+            a.clear();
+            merged.clear();
+            occ.live_intervals(o, d, 0.0, 120.0, &mut a);
+            for (p, q) in occ.walk(o, d, 0.0, 120.0) {
+                assert!(q > p && merged.last().is_none_or(|l: &(f64, f64)| p >= l.0), "pieces in order");
+                match merged.last_mut() {
+                    Some(l) if p <= l.1 => l.1 = l.1.max(q),
+                    _ => merged.push((p, q)),
+                }
+            }
+            assert_eq!(a, merged);
+        }
     }
 }

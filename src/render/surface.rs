@@ -6,12 +6,20 @@
 //! affine voxel-to-world matrix, and an isovalue. φ is sampled trilinearly (voxel `i` centred at
 //! `i + 0.5`, reads outside the data window give the background). A ray is
 //! 1. clipped to the continuous bounds of the active voxels (the surface cannot lie outside them);
-//! 2. marched: inside the *dead core* of a block that holds no per-voxel data and no uniform value
-//!    inside the band (the block shrunk by half a voxel on the sides touching blocks that do, so the
-//!    trilinear φ there is the constant background or interior value) the ray jumps to the core's
-//!    exit, and on through further dead cores. The sign of `f = φ − iso` is checked after the jump,
-//!    so a crossing inside a skipped region (only possible in a malformed level set whose interior
-//!    touches its exterior without a band) is still found, at block resolution. Elsewhere the ray is
+//! 2. marched over the live pieces of the band's occupancy grid (`render/occupancy.rs`, the same
+//!    structure fog volumes skip with), walked lazily by its 3D DDA. A cell is live when a block
+//!    overlapping it holds per-voxel values or a uniform value strictly inside the band
+//!    (`|φ| < background`); off the live cells and their half-voxel margins (the *dead cores*) every
+//!    trilinear read sees only saturated voxels (`|φ| ≥ background`: the background, or the interior
+//!    value of uniform blocks and tiles). As the isovalue is strictly inside the band
+//!    (`|iso| < background`, checked by [`LevelSetSurface::new`]), `f = φ − iso` has the sign of φ
+//!    on a dead core, so in a well-formed level set, where each dead region is on one side of the
+//!    isovalue (outside at +background, inside at −background), no crossing lies there. From a sample
+//!    in a gap between live pieces the next sample is at the start of the next live piece (or the
+//!    end of the ray), however many dead cells lie between. The sign of `f` is checked after the
+//!    jump, so a crossing inside a skipped region (only possible in a malformed level set whose
+//!    interior touches its exterior without a band) is still found when the gap holds an odd number
+//!    of them, bracketed by the jump. Inside live pieces the ray is
 //!    sphere-traced: from `t` the next sample is at `t + Δ`, `Δ = 0.9 · |f| / value_voxel · σ_min`,
 //!    where `value_voxel` is the length φ counts as one voxel and `σ_min` the smallest singular value
 //!    of the linear part of voxel-to-world (the shortest world length of a unit voxel-space step), so
@@ -35,10 +43,11 @@
 
 use super::error::{RenderError, invalid};
 use super::medium::slab;
+use super::occupancy::{BlockValues, Occupancy};
 use super::rays::Ray;
 use crate::field::{SparseAccessor, SparseField};
 use crate::geom::Box3i;
-use glam::{DMat3, DMat4, DVec3, DVec4, IVec3};
+use glam::{DMat3, DMat4, DVec3, DVec4};
 
 /// How a surface hit is coloured (RGB, linear; `color` multiplies every shader's result).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -128,8 +137,9 @@ pub struct LevelSetSurface {
     /// World box of the active voxel centres (position shader).
     ws_lo: DVec3,
     ws_hi: DVec3,
-    /// Where φ is provably a saturated constant (empty-space skipping).
-    live: BlockMask,
+    /// Cells where φ may be unsaturated (the band); off their margins φ is saturated and the ray
+    /// skips (empty-space skipping, see the module docs).
+    live: Occupancy,
 }
 
 /// Smallest singular value of `m` (power iteration on `(m⁻¹)ᵀm⁻¹`).
@@ -151,132 +161,19 @@ fn smallest_singular_value(m: DMat3) -> f64 {
     1.0 / (lambda * 1.000_001).sqrt()
 }
 
-/// Per-block skipping flags. A block is *live* when it holds per-voxel values or a uniform value
-/// strictly inside the band; elsewhere φ is a saturated constant. A trilinear read at `p` only uses
-/// voxels whose centres are less than one voxel from `p` per axis, so in a block that is not live φ
-/// is constant on its *dead core*: the block box shrunk by half a voxel on every side that touches a
-/// live neighbour (face, edge or corner). Blocks outside the mask have no live neighbour.
-#[derive(Clone, Debug)]
-struct BlockMask {
-    log2: i32,
-    bmin: IVec3,
-    dims: IVec3,
-    /// `LIVE`, or bits 0..3 (shrink the low face of axis a) and 3..6 (the high face).
-    flags: Vec<u8>,
-}
-
-const LIVE: u8 = 0x80;
-/// Margin (voxels) of a dead core: half a voxel plus a little against rounding.
-const CORE_MARGIN: f64 = 0.5 + 1e-6;
-
-impl BlockMask {
-    fn of_band(field: &SparseField<f32>) -> Self {
-        use crate::field::Block;
-        let log2 = field.block_size().log2() as i32;
-        let dw = field.data_window();
-        let (bmin, bmax) = ((dw.min >> log2) - IVec3::ONE, (dw.max >> log2) + IVec3::ONE);
-        let dims = bmax - bmin + IVec3::ONE;
-        let n = dims.x as usize * dims.y as usize * dims.z as usize;
-        let mut m = BlockMask { log2, bmin, dims, flags: vec![0; n] };
-        let bg = field.background().abs();
-        let unsaturated = |v: f32| !(v.abs() >= bg);
-        let mut live = Vec::new();
-        for (bc, b) in field.blocks() {
-            let l = match b {
-                Block::Uniform { value, .. } => unsaturated(*value),
-                Block::Dense(_) => true,
-            };
-            if l {
-                live.push(bc);
-            }
-        }
-        for (bx, v, _) in field.chunk_tiles() {
-            let bx = bx.intersect(&dw);
-            if unsaturated(v) && !bx.is_empty() {
-                live.extend(Box3i::new(bx.min >> log2, bx.max >> log2).iter());
-            }
-        }
-        for &bc in &live {
-            if let Some(i) = m.index(bc) {
-                m.flags[i] = LIVE;
-            }
-        }
-        for &bc in &live {
-            for dz in -1..=1 {
-                for dy in -1..=1 {
-                    for dx in -1..=1 {
-                        let off = IVec3::new(dx, dy, dz);
-                        let Some(i) = m.index(bc + off) else { continue };
-                        if m.flags[i] == LIVE {
-                            continue;
-                        }
-                        // The live block lies at −off from this one: shrink the faces on that side.
-                        for a in 0..3 {
-                            if off[a] > 0 {
-                                m.flags[i] |= 1 << a;
-                            } else if off[a] < 0 {
-                                m.flags[i] |= 8 << a;
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        m
-    }
-
-    #[inline]
-    fn index(&self, bc: IVec3) -> Option<usize> {
-        let l = bc - self.bmin;
-        if l.cmplt(IVec3::ZERO).any() || l.cmpge(self.dims).any() {
-            return None;
-        }
-        Some(l.x as usize + self.dims.x as usize * (l.y as usize + self.dims.y as usize * l.z as usize))
-    }
-
-    /// The dead core `(lo, hi)` (voxel space) containing `vs_p`, if `vs_p` lies in one.
-    #[inline]
-    fn dead_core(&self, vs_p: DVec3) -> Option<(DVec3, DVec3)> {
-        let bc = floor_i(vs_p) >> self.log2;
-        let f = match self.index(bc) {
-            None => 0,
-            Some(i) if self.flags[i] == LIVE => return None,
-            Some(i) => self.flags[i],
-        };
-        let edge = (1i32 << self.log2) as f64;
-        let mut lo = bc.as_dvec3() * edge;
-        let mut hi = lo + DVec3::splat(edge);
-        for a in 0..3 {
-            if f & (1 << a) != 0 {
-                lo[a] += CORE_MARGIN;
-            }
-            if f & (8 << a) != 0 {
-                hi[a] -= CORE_MARGIN;
-            }
-        }
-        (vs_p.cmpgt(lo).all() && vs_p.cmplt(hi).all()).then_some((lo, hi))
-    }
-}
-
-/// `floor` of each coordinate as integers (no libm call; coordinates must fit an `i32`).
-#[inline]
-fn floor_i(p: DVec3) -> IVec3 {
-    let t = p.as_ivec3(); // truncation toward zero
-    t - IVec3::new((p.x < t.x as f64) as i32, (p.y < t.y as f64) as i32, (p.z < t.z as f64) as i32)
-}
-
-/// Ray parameter where `o + t·d` leaves the box `[lo, hi]` it is inside of.
-#[inline]
-fn box_exit(lo: DVec3, hi: DVec3, o: DVec3, d: DVec3) -> f64 {
-    let mut t = f64::INFINITY;
-    for a in 0..3 {
-        if d[a] > 0.0 {
-            t = t.min((hi[a] - o[a]) / d[a]);
-        } else if d[a] < 0.0 {
-            t = t.min((lo[a] - o[a]) / d[a]);
-        }
-    }
-    t
+/// The occupancy of a level set's band: a block is live when it holds per-voxel values or a uniform
+/// value strictly inside the band (`|φ| < |background|`, or NaN); absent blocks read the background.
+/// The grid covers the data window and `active` (the box rays are clipped to).
+fn band_occupancy(field: &SparseField<f32>, active: Box3i) -> Occupancy {
+    let log2 = field.block_size().log2() as i32;
+    let bg = field.background().abs();
+    let mut occ = Occupancy::new(field.data_window().union(&active), log2);
+    occ.mark_field(field, |v| match v {
+        BlockValues::Uniform(value) => !(value.abs() >= bg),
+        BlockValues::Voxels(_) => true,
+    });
+    occ.finish();
+    occ
 }
 
 /// Per-thread reader of one surface.
@@ -317,7 +214,9 @@ impl LevelSetSurface {
             return Err(RenderError::BadTransform);
         }
         let bg = field.background().abs();
-        if !(isovalue.is_finite() && isovalue.abs() < bg as f64) {
+        // Strictly inside the band also after rounding to f32 (the type f is computed in), so that
+        // f = φ − iso is non-zero with the sign of φ wherever φ is saturated (see the module docs).
+        if !(isovalue.is_finite() && isovalue.abs() < bg as f64 && (isovalue as f32).abs() < bg) {
             return Err(invalid("isovalue", format!("{isovalue} is not inside the narrow band (−{bg}, {bg})")));
         }
         let c = shader.color();
@@ -343,7 +242,7 @@ impl LevelSetSurface {
             ws_hi = ws_hi.max(w);
         }
         let value_voxel = lin.x_axis.length().min(lin.y_axis.length()).min(lin.z_axis.length());
-        let live = BlockMask::of_band(&field);
+        let live = band_occupancy(&field, bbox);
         Ok(LevelSetSurface {
             field,
             voxel_to_world,
@@ -466,20 +365,22 @@ impl SurfaceSampler<'_> {
         }
         let inside = fa < 0.0;
         let crossed = |f: f64| f == 0.0 || (f < 0.0) != inside;
-        let eps = 1e-6 * vox;
+        // Live pieces of the ray, walked lazily: a ray that hits stops the DDA there.
+        let mut live = s.live.walk(o, d, t0, t1);
+        let mut piece = live.next();
         while ta < t1 {
-            let mut tb = ta;
-            // Dead cores: jump past their exits without sampling, up to where φ may vary.
-            while let Some((lo, hi)) = s.live.dead_core(o + d * tb) {
-                tb = (box_exit(lo, hi, o, d) + eps).max(tb + eps);
-                if tb >= t1 {
+            while let Some((_, b)) = piece {
+                if b > ta {
                     break;
                 }
+                piece = live.next();
             }
-            let tb = if tb > ta {
-                tb.min(t1)
-            } else {
-                (ta + (STEP_SAFETY * fa.abs() * to_world).clamp(min_step, max_step)).min(t1)
+            let tb = match piece {
+                // Dead up to the next live piece (or to the end): φ is saturated there, jump.
+                None => t1,
+                Some((a, _)) if a > ta => a.min(t1),
+                // Live: sphere-trace (a step may end past the piece; it is safe on its own).
+                Some(_) => (ta + (STEP_SAFETY * fa.abs() * to_world).clamp(min_step, max_step)).min(t1),
             };
             let fb = self.f(o + d * tb);
             if crossed(fb) {
@@ -527,5 +428,178 @@ impl SurfaceSampler<'_> {
         // Linear estimate inside the final bracket.
         let t = (ta * fb - tb * fa) / (fb - fa);
         if t > ta && t < tb { t } else { 0.5 * (ta + tb) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::SparseField;
+    use crate::levelset::{LevelSetGrid, sphere_level_set, union};
+    use glam::IVec3;
+
+    /// Deterministic uniform numbers in [0, 1).
+    fn next(s: &mut u64) -> f64 {
+        *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (*s >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// The same surface with every cell live: plain sphere tracing from the ray's entry, no skips.
+    fn brute_force(s: &LevelSetSurface) -> LevelSetSurface {
+        let mut b = s.clone();
+        let dom = b.field.data_window().union(&b.field.active_bbox());
+        let mut occ = Occupancy::new(dom, b.field.block_size().log2() as i32);
+        occ.mark_box(dom);
+        occ.finish();
+        b.live = occ;
+        b
+    }
+
+    const H: f64 = 0.05;
+    const CENTRES: [DVec3; 4] = [
+        DVec3::new(0.0, 0.0, 0.0),
+        DVec3::new(6.0, 0.3, -0.2),
+        DVec3::new(0.5, 6.0, 1.0),
+        DVec3::new(5.0, 5.5, 5.0),
+    ];
+    const RADII: [f64; 4] = [1.0, 0.8, 1.2, 0.6];
+
+    /// Four spheres (radius 12–24 voxels) with gaps of 3–5 world units (7–12 blocks) between them.
+    fn spheres() -> (SparseField<f32>, DMat4) {
+        let grid = LevelSetGrid::openvdb(H);
+        let mut ls = sphere_level_set(grid, CENTRES[0], RADII[0], 3.0, 3.0).unwrap();
+        for (c, r) in CENTRES.iter().zip(RADII).skip(1) {
+            ls = union(&ls, &sphere_level_set(grid, *c, r, 3.0, 3.0).unwrap());
+        }
+        let m = ls.field.mapping().voxel_to_world_matrix().unwrap();
+        (ls.field, m)
+    }
+
+    #[test]
+    fn skipping_finds_the_same_hits_as_brute_force_sphere_tracing_on_separated_spheres() {
+        let (field, m) = spheres();
+        let bg = field.background() as f64;
+        let shader = SurfaceShader::Matte { color: DVec3::ONE };
+        let mut seed = 11u64;
+        let (mut long_gaps, mut hits, mut analytic) = (0, 0, 0);
+        for iso in [0.0, 0.5 * bg, 0.9 * bg, 0.97 * bg, -0.9 * bg] {
+            let surf = LevelSetSurface::new(field.clone(), m, iso, shader).unwrap();
+            let brute = brute_force(&surf);
+            let (mut s, mut b) = (surf.sampler(), brute.sampler());
+            let cell = (surf.field.block_size().edge() as f64) * H;
+            for k in 0..3000 {
+                // From outside the spheres' hull toward a point near one sphere, or between two.
+                let i = k % 4;
+                let j = (k / 4) % 4;
+                let o = DVec3::new(next(&mut seed), next(&mut seed), next(&mut seed)) * 20.0 - 7.0;
+                let jitter = (DVec3::new(next(&mut seed), next(&mut seed), next(&mut seed)) - 0.5) * 2.6;
+                let target = if k % 3 == 0 { (CENTRES[i] + CENTRES[j]) * 0.5 } else { CENTRES[i] } + jitter * RADII[i];
+                let ray = Ray::new(o, target - o);
+                let (hs, hb) = (s.intersect_t(&ray), b.intersect_t(&ray));
+                match (hs, hb) {
+                    (Some(ts), Some(tb)) => {
+                        hits += 1;
+                        assert!((ts - tb).abs() <= 2.0 * REFINE_TOL_VOXELS * H, "iso {iso}, ray {ray:?}: {ts} vs {tb}");
+                    }
+                    (None, None) => {}
+                    _ => panic!("iso {iso}, ray {ray:?}: skipping {hs:?}, brute force {hb:?}"),
+                }
+                // Against the spheres themselves (trilinear error ≪ 0.05 voxel), off the silhouettes.
+                let r_iso = |r: f64| r + iso;
+                let first = CENTRES
+                    .iter()
+                    .zip(RADII)
+                    .filter_map(|(c, r)| {
+                        let oc = ray.origin - *c;
+                        let bq = oc.dot(ray.dir);
+                        let disc = bq * bq - (oc.length_squared() - r_iso(r).powi(2));
+                        (disc > 0.0).then(|| (-bq - disc.sqrt(), disc.sqrt()))
+                    })
+                    .min_by(|a, b| a.0.total_cmp(&b.0));
+                // (Near the band's edge the clamped voxels bend the trilinear surface: no check.)
+                if let Some((t, half_chord)) = first
+                    && iso.abs() <= 0.5 * bg
+                    && half_chord > 5.0 * H
+                    && t > 0.0
+                {
+                    analytic += 1;
+                    let ts = hs.unwrap_or_else(|| panic!("iso {iso}: ray {ray:?} misses the sphere hit at {t}"));
+                    assert!((ts - t).abs() < 0.5 * H, "iso {iso}: hit at {ts}, sphere at {t}");
+                }
+                // The ray must cross long runs of dead cells for the test to mean anything.
+                let (oo, dd) = (surf.world_to_voxel.transform_point3(o), surf.world_to_voxel.transform_vector3(ray.dir));
+                if let Some((t0, t1)) = slab(oo, dd, surf.lo, surf.hi) {
+                    let mut prev = t0.max(0.0);
+                    for (a, bb) in surf.live.walk(oo, dd, t0.max(0.0), t1) {
+                        long_gaps += usize::from(a - prev > 4.0 * cell);
+                        prev = bb;
+                    }
+                }
+            }
+        }
+        eprintln!("{hits} hits equal to brute force, {analytic} on the analytic spheres, {long_gaps} gaps > 4 cells");
+        assert!(hits > 5000 && analytic > 1000 && long_gaps > 5000, "{hits} {analytic} {long_gaps}");
+    }
+
+    /// One live block `[0, 8)³` of φ = −3 (background +3), isovalue 2.5: near the block's corner
+    /// (8, 8, 8) the isosurface bulges into the half-voxel margin of the diagonal (corner) neighbour
+    /// cell only. A ray grazing that bulge crosses the surface twice inside that cell; a skip that
+    /// ignored corner neighbours would miss it.
+    #[test]
+    fn a_ray_grazing_a_band_corner_is_not_skipped() {
+        let dw = Box3i::new(IVec3::splat(-32), IVec3::splat(39));
+        let mut f = SparseField::new(dw, dw, 3.0f32);
+        f.fill_box(Box3i::new(IVec3::ZERO, IVec3::splat(7)), -3.0, true);
+        f.set(IVec3::new(3, 4, 5), -2.9); // per-voxel values: live
+        // Saturated, active far blocks so that the active box (the ray clip) holds the corner.
+        f.fill_box(Box3i::new(IVec3::splat(-16), IVec3::splat(-9)), 3.0, true);
+        f.fill_box(Box3i::new(IVec3::splat(16), IVec3::splat(23)), 3.0, true);
+        // |∇φ| ≤ 6√3 per voxel: count 12 as one voxel so that sphere tracing stays safe.
+        let surf = LevelSetSurface::new(f, DMat4::IDENTITY, 2.5, SurfaceShader::Matte { color: DVec3::ONE })
+            .unwrap()
+            .with_value_voxel(12.0)
+            .unwrap();
+        let brute = brute_force(&surf);
+        let (mut s, mut b) = (surf.sampler(), brute.sampler());
+        // (8.0622, 8.0622, 8.0622) is just inside; along (1, −1, 0) f < 0 only for |Δx| < 0.036.
+        let q = DVec3::splat(8.0 + 0.0622);
+        assert!(s.f(q) < 0.0 && s.f(q + DVec3::new(0.062, -0.062, 0.0)) > 0.0);
+        let dir = DVec3::new(1.0, -1.0, 0.0).normalize();
+        let ray = Ray::new(q - dir * 40.0, dir);
+        let t = s.intersect_t(&ray).expect("the corner graze must be hit");
+        let tb = b.intersect_t(&ray).expect("brute force hits");
+        assert!((t - tb).abs() < 2e-5 && t > 40.0 - 0.08 && t < 40.0, "{t} vs brute force {tb}");
+        let p = ray.at(t);
+        assert!(p.cmpgt(DVec3::splat(8.0)).all() && p.cmplt(DVec3::splat(8.5)).all(), "hit {p} in the corner cell's margin");
+        // The same graze from every corner of the block (mirror images), and off-axis variants.
+        let mut seed = 5u64;
+        for k in 0..64 {
+            let sign = DVec3::new(
+                if k & 1 == 0 { 1.0 } else { -1.0 },
+                if k & 2 == 0 { 1.0 } else { -1.0 },
+                if k & 4 == 0 { 1.0 } else { -1.0 },
+            );
+            let centre = DVec3::splat(4.0);
+            let q = centre + sign * (DVec3::splat(4.0 + 0.0622 - 0.01 * next(&mut seed)));
+            let a = (k >> 3) % 3;
+            let mut d = DVec3::ZERO;
+            d[a] = 1.0;
+            d[(a + 1) % 3] = -1.0 + 0.2 * (next(&mut seed) - 0.5);
+            let d = (d * sign).normalize();
+            let ray = Ray::new(q - d * 40.0, d);
+            let (ts, tb) = (s.intersect_t(&ray), b.intersect_t(&ray));
+            assert!(s.f(q) < 0.0, "{q}");
+            let (ts, tb) = (ts.expect("skipping hits"), tb.expect("brute force hits"));
+            assert!((ts - tb).abs() < 2e-5 && ts < 40.0, "corner {sign}: {ts} vs {tb}");
+        }
+        // Grazes along a face (through the face neighbour's margin) and an edge (the edge
+        // neighbour's), through points just inside the surface.
+        for (q, d) in [(DVec3::new(4.0, 4.3, 8.05), DVec3::new(1.0, 0.01, 0.0)), (DVec3::new(8.05, 8.05, 4.0), DVec3::new(0.01, 0.0, 1.0))] {
+            assert!(s.f(q) < 0.0, "{q}");
+            let d = d.normalize();
+            let ray = Ray::new(q - d * 40.0, d);
+            let (ts, tb) = (s.intersect_t(&ray).expect("skipping hits"), b.intersect_t(&ray).expect("brute force hits"));
+            assert!((ts - tb).abs() < 2e-5 && ts < 40.0, "graze through {q}: {ts} vs {tb}");
+        }
     }
 }

@@ -6,7 +6,7 @@
 //! radiance ([`MediumSample`]), so colour, albedo and emission may vary in space.
 
 use super::error::{RenderError, invalid};
-use super::occupancy::Occupancy;
+use super::occupancy::{BlockValues, Occupancy};
 use super::phase::PhaseFunction;
 use super::rays::Ray;
 use crate::field::{Interpolation, Outside, SparseAccessor, SparseField};
@@ -549,7 +549,10 @@ impl VoxelVolume {
         let log2 = grids.iter().map(|g| g.block_size().log2()).max().unwrap_or(3) as i32;
         let mut occ = Occupancy::new(window, log2);
         for g in grids {
-            mark_nonzero(&mut occ, g);
+            occ.mark_field(g, |v| match v {
+                BlockValues::Uniform(x) => x > 0.0,
+                BlockValues::Voxels(xs) => xs.iter().any(|x| *x > 0.0),
+            });
         }
         occ.finish();
         self.occupancy = Some(occ);
@@ -559,26 +562,6 @@ impl VoxelVolume {
     #[inline]
     fn to_voxel(m: &DMat4, ray: &Ray) -> (DVec3, DVec3) {
         (m.transform_point3(ray.origin), m.transform_vector3(ray.dir))
-    }
-}
-
-/// Mark the cells of every block (and chunk tile) holding a positive value.
-fn mark_nonzero(occ: &mut Occupancy, g: &SparseField<f32>) {
-    use crate::field::Block;
-    let dw = g.data_window();
-    for (bc, b) in g.blocks() {
-        let nz = match b {
-            Block::Uniform { value, .. } => *value > 0.0,
-            Block::Dense(d) => d.values.iter().any(|v| *v > 0.0),
-        };
-        if nz {
-            occ.mark_box(g.block_box(bc).intersect(&dw));
-        }
-    }
-    for (bx, v, _) in g.chunk_tiles() {
-        if v > 0.0 {
-            occ.mark_box(bx.intersect(&dw));
-        }
     }
 }
 

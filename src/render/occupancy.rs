@@ -243,9 +243,7 @@ impl Occupancy {
 pub(crate) enum BlockValues<'a> {
     /// Every voxel has this value.
     Uniform(f32),
-    /// Per-voxel values (read by the fog predicate, "holds a positive value"; medium.rs still marks
-    /// its blocks with its own loop of the same meaning, see the tests, until it switches over).
-    #[allow(dead_code)]
+    /// Per-voxel values (read by the fog predicate, "holds a positive value").
     Voxels(&'a [f32]),
 }
 

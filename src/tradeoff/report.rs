@@ -117,6 +117,7 @@ pub fn markdown(rep: &TradeoffReport) -> String {
 pub fn summary(rep: &TradeoffReport) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "reference: {}", reference_line(rep));
+    let _ = writeln!(s, "grid reads from .vdb files: {} for {} renders", rep.grid_reads, rep.rows.len() + 2);
     if let Some(b) = rep.rows.first() {
         let _ = writeln!(s, "baseline (scene settings): {:.3} s, RMSE {:.3e}", b.seconds, b.error.rmse);
     }

@@ -105,6 +105,8 @@ int report(nvdb_status* status, nvdb_code code, int32_t detail, const char* fmt,
 void check_vdb_file(const char* path);
 void check_structure(const char* path);
 openvdb::GridPtrVecPtr read_all_grids(const char* path);
+std::vector<openvdb::GridBase::Ptr> read_named_grids(const char* path, const char* const* names,
+                                                     size_t name_count);
 nvdb_grid* make_handle(const openvdb::GridBase::Ptr& grid);
 const char* safe(const char* s);
 
@@ -196,22 +198,13 @@ int nvdb_file_read(const char* path, const char* const* names, size_t name_count
         require(names || name_count == 0, "names is NULL but name_count > 0");
         *out = nullptr;
         check_vdb_file(path);
-        openvdb::GridPtrVecPtr grids = read_all_grids(path);
         auto set = std::make_unique<nvdb_grid_set>();
         if (!names) {
+            openvdb::GridPtrVecPtr grids = read_all_grids(path);
             for (const auto& g : *grids) set->grids.push_back(make_handle(g));
         } else {
-            for (size_t i = 0; i < name_count; ++i) {
-                const std::string wanted = safe(names[i]);
-                openvdb::GridBase::Ptr found;
-                for (const auto& g : *grids) {
-                    if (g && g->getName() == wanted) { found = g; break; }
-                }
-                if (!found) {
-                    raise(NVDB_ERR_NO_SUCH_GRID, int32_t(i), "no grid named '%s' in '%s'",
-                          wanted.c_str(), path);
-                }
-                set->grids.push_back(make_handle(found));
+            for (const openvdb::GridBase::Ptr& g : read_named_grids(path, names, name_count)) {
+                set->grids.push_back(make_handle(g));
             }
         }
         *out = set.release();
@@ -735,6 +728,35 @@ openvdb::GridPtrVecPtr read_all_grids(const char* path)
     openvdb::io::Stream stream(is, /*delayLoad=*/false);
     openvdb::GridPtrVecPtr grids = stream.getGrids();
     if (!grids) raise(NVDB_ERR_CORRUPT, -1, "cannot read VDB file '%s': no grids", path);
+    return grids;
+}
+
+/// Read just the named grids, in the given order, with io::File's per-grid reader (the other
+/// grids' data is never parsed). Truncation is caught first by check_structure (every grid must
+/// end inside the file); an unknown name is NVDB_ERR_NO_SUCH_GRID with `detail` its index,
+/// reported before any voxel data is read.
+std::vector<openvdb::GridBase::Ptr> read_named_grids(const char* path, const char* const* names,
+                                                     size_t name_count)
+{
+    check_structure(path);
+    openvdb::io::File file(path);
+    // Without delayed loading: the grid's data is read now, not on first access from a
+    // mapping of the file, so errors in it surface here.
+    file.open(/*delayLoad=*/false);
+    for (size_t i = 0; i < name_count; ++i) {
+        const char* wanted = safe(names[i]);
+        if (!file.hasGrid(wanted)) {
+            raise(NVDB_ERR_NO_SUCH_GRID, int32_t(i), "no grid named '%s' in '%s'", wanted, path);
+        }
+    }
+    std::vector<openvdb::GridBase::Ptr> grids;
+    grids.reserve(name_count);
+    for (size_t i = 0; i < name_count; ++i) {
+        openvdb::GridBase::Ptr g = file.readGrid(safe(names[i]));
+        if (!g) raise(NVDB_ERR_CORRUPT, -1, "cannot read grid '%s' of '%s'", safe(names[i]), path);
+        grids.push_back(std::move(g));
+    }
+    file.close();
     return grids;
 }
 

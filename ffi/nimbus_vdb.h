@@ -200,11 +200,16 @@ int nvdb_has_blosc(void) NVDB_NOEXCEPT;
  *  transform but an empty tree (their statistics are zero). */
 int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) NVDB_NOEXCEPT;
 
-/** Read grids of `path`. With `names == NULL` all grids in file order, otherwise one grid per
- *  name in the given order (the first grid of that name); a missing name is
- *  NVDB_ERR_NO_SUCH_GRID with `detail` its index. Grids of any value type are read. The whole
- *  file is parsed, through a stream that throws on short reads, so that truncation is always
- *  reported as NVDB_ERR_CORRUPT (io::File's delayed, seeking reader does not notice it). */
+/** Read grids of `path`. Grids of any value type are read.
+ *  With `names == NULL` all grids in file order: the whole file is parsed through a stream that
+ *  throws on short reads, so that truncation is always reported as NVDB_ERR_CORRUPT.
+ *  Otherwise one grid per name in the given order (the first grid of that name; as in
+ *  io::File, "name[N]" picks the N-th of several grids called "name"), and only those grids
+ *  are read, with io::File::readGrid (no delayed loading): the other grids' data is neither
+ *  parsed nor held. A missing name is NVDB_ERR_NO_SUCH_GRID with `detail` its index, found
+ *  before any voxel data is read. Truncation anywhere in the file is NVDB_ERR_CORRUPT (every
+ *  grid descriptor's end offset is checked against the file size first, since io::File's
+ *  seeking reader does not notice short reads), and so is damaged data in a grid that is read. */
 int nvdb_file_read(const char* path, const char* const* names, size_t name_count,
                    nvdb_grid_set** out, nvdb_status* status) NVDB_NOEXCEPT;
 

@@ -600,6 +600,97 @@ fn grids_are_selected_by_name_in_request_order() {
     }
 }
 
+/// A file holding a large level set `big`, its fog volume `fog` and a small level set `small`.
+fn multi_grid_file(dir: &Path) -> std::path::PathBuf {
+    vdb_tool(
+        dir,
+        &[
+            "-quiet", "-sphere", "r=1.0", "d=96", "name=big", "-ls2fog", "keep=1", "name=fog",
+            "-sphere", "r=0.3", "d=12", "name=small", "-o", "multi.vdb",
+        ],
+    );
+    dir.join("multi.vdb")
+}
+
+#[test]
+fn one_named_grid_of_a_multi_grid_file_reads_as_in_a_whole_file_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = multi_grid_file(dir.path());
+    let all = vdb::read_grids(&path, None).unwrap();
+    let mut names: Vec<&str> = all.iter().map(|g| g.name()).collect();
+    names.sort();
+    assert_eq!(names, ["big", "fog", "small"]);
+    for name in ["small", "fog", "big"] {
+        let got = vdb::read_grids(&path, Some(&[name.to_string()])).unwrap();
+        assert_eq!(got.len(), 1, "{name}");
+        assert_eq!(got[0].name(), name);
+        let whole = all.iter().find(|g| g.name() == name).unwrap();
+        assert_raw_identical(&got[0].to_raw().unwrap(), &whole.to_raw().unwrap());
+        assert_eq!(got[0].stats().unwrap(), whole.stats().unwrap(), "{name}");
+    }
+    // The same through the native reader.
+    let native = vdb::read_file(&path, Some(&["small".to_string()])).unwrap();
+    assert_eq!(native.grids.len(), 1);
+    assert_eq!(native.grids[0].0.name, "small");
+    let small = all.iter().find(|g| g.name() == "small").unwrap();
+    assert_eq!(native.grids[0].1, small.stats().unwrap());
+
+    // An unknown name, alone or after a good one, names the file and the grid.
+    for wanted in [vec!["nope"], vec!["small", "nope"]] {
+        let wanted: Vec<String> = wanted.into_iter().map(String::from).collect();
+        let err = vdb::read_grids(&path, Some(&wanted)).unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("multi.vdb") && text.contains("nope"), "{text}");
+        match err {
+            VdbError::NoSuchGrid { file, grid } => {
+                assert_eq!((file.as_path(), grid.as_str()), (path.as_path(), "nope"));
+            }
+            e => panic!("expected NoSuchGrid, got {e}"),
+        }
+        let err = vdb::read_file(&path, Some(&wanted)).unwrap_err();
+        assert!(matches!(&err, VdbError::NoSuchGrid { grid, .. } if grid == "nope"), "{err}");
+    }
+}
+
+#[test]
+fn named_reads_of_damaged_files_are_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = multi_grid_file(dir.path());
+    let bytes = std::fs::read(&path).unwrap();
+    // Cut anywhere, even inside a grid that is not asked for: still Corrupt, naming the file.
+    for keep in [200, bytes.len() / 2, bytes.len() - 1] {
+        let cut = dir.path().join(format!("cut_{keep}.vdb"));
+        std::fs::write(&cut, &bytes[..keep]).unwrap();
+        for name in ["small", "big", "fog"] {
+            let err = vdb::read_grids(&cut, Some(&[name.to_string()])).unwrap_err();
+            assert!(
+                matches!(&err, VdbError::Corrupt { file, .. } if *file == cut),
+                "cut at {keep}, {name}: {err}"
+            );
+        }
+    }
+    // Damaged voxel data: a quarter into the file lies in `fog` (the first grid `vdb_tool`
+    // writes here, about half the file). Reading `fog` is an error; the grids after it are
+    // read intact, since only the named grid's data is parsed.
+    assert!(bytes.len() > 100_000, "{}", bytes.len());
+    let mut garbled = bytes.clone();
+    let at = bytes.len() / 4;
+    for b in &mut garbled[at..at + 4096] {
+        *b ^= 0x5a;
+    }
+    let bad = dir.path().join("garbled.vdb");
+    std::fs::write(&bad, &garbled).unwrap();
+    let err = vdb::read_grids(&bad, Some(&["fog".to_string()])).unwrap_err();
+    assert!(matches!(&err, VdbError::Corrupt { file, .. } if *file == bad), "{err}");
+    assert!(err.to_string().contains("garbled.vdb"), "{err}");
+    for name in ["big", "small"] {
+        let want = vec![name.to_string()];
+        let good = vdb::read_grids(&path, Some(&want)).unwrap();
+        let from_bad = vdb::read_grids(&bad, Some(&want)).unwrap();
+        assert_raw_identical(&from_bad[0].to_raw().unwrap(), &good[0].to_raw().unwrap());
+    }
+}
+
 #[test]
 fn bad_inputs_give_typed_errors_naming_the_file() {
     let dir = tempfile::tempdir().unwrap();

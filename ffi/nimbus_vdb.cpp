@@ -23,6 +23,7 @@
 #include <openvdb/util/NullInterrupter.h>
 
 #include <tbb/blocked_range.h>
+#include <tbb/global_control.h>
 #include <tbb/parallel_for.h>
 
 #include <sys/stat.h>
@@ -35,6 +36,7 @@
 #include <fstream>
 #include <ios>
 #include <memory>
+#include <mutex>
 #include <new>
 #include <sstream>
 #include <string>
@@ -170,6 +172,36 @@ int nvdb_has_blosc(void) noexcept
     } catch (...) {
         return 0;
     }
+}
+
+int nvdb_set_max_threads(int32_t n, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "set max threads", "", [&] {
+        if (n < 1) {
+            raise(NVDB_ERR_INVALID_ARGUMENT, -1,
+                  "invalid argument: the thread bound must be at least 1 (got %d)", int(n));
+        }
+        // Deliberately never freed: a global_control destroyed during static destruction
+        // could outlive TBB's own state, and the bound is meant to last until exit anyway.
+        static std::mutex mutex;
+        static tbb::global_control* control = nullptr;
+        auto next = std::make_unique<tbb::global_control>(
+            tbb::global_control::max_allowed_parallelism, size_t(n));
+        std::lock_guard<std::mutex> lock(mutex);
+        // TBB applies the smallest bound of all live controls: install the new one, then drop
+        // the old, so there is never a moment without a bound.
+        tbb::global_control* old = control;
+        control = next.release();
+        delete old;
+    });
+}
+
+int nvdb_max_threads(size_t* out, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "max threads", "", [&] {
+        require(out != nullptr, "out must not be NULL");
+        *out = tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism);
+    });
 }
 
 int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) noexcept

@@ -191,6 +191,18 @@ int nvdb_initialize(nvdb_status* status) NVDB_NOEXCEPT;
 /** Whether this OpenVDB build has blosc compression. */
 int nvdb_has_blosc(void) NVDB_NOEXCEPT;
 
+/** Bound the worker threads OpenVDB (through TBB) may use in this process to `n` (>= 1):
+ *  installs a process-wide tbb::global_control(max_allowed_parallelism, n), replacing the one
+ *  an earlier call installed (the new bound takes effect before the old is released). The
+ *  bound holds until the next call or process exit. n < 1 is NVDB_ERR_INVALID_ARGUMENT and
+ *  leaves the current bound in place. Thread safe. */
+int nvdb_set_max_threads(int32_t n, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** The number of threads OpenVDB (TBB) may use now: tbb::global_control::active_value(
+ *  max_allowed_parallelism), i.e. the smallest bound of all live controls in the process (TBB's
+ *  default, the hardware concurrency, when there is none). */
+int nvdb_max_threads(size_t* out, nvdb_status* status) NVDB_NOEXCEPT;
+
 /* ---------------------------------------------------------------------------------------- */
 /* Files                                                                                    */
 /* ---------------------------------------------------------------------------------------- */

@@ -8,7 +8,8 @@
 //! * `list_grids` reads a file's grid descriptions from metadata only;
 //! * `read_grids` loads grids into `VdbGrid` handles (float and vec3s only);
 //! * `VdbGrid::to_raw` / `VdbGrid::from_raw` move whole grids as flat leaf buffers and tiles;
-//! * `write_grids` writes handles atomically (temporary file, then rename).
+//! * `write_grids` writes handles atomically (temporary file, then rename);
+//! * `set_max_threads` bounds the threads OpenVDB's own (TBB) algorithms use.
 
 #![warn(missing_docs)]
 
@@ -17,12 +18,14 @@ mod file;
 mod grid;
 mod raw;
 mod sys;
+mod threads;
 
 use std::sync::OnceLock;
 
 pub use error::{Result, VdbError};
 pub use file::{list_grids, read_grids, write_grids};
 pub use grid::VdbGrid;
+pub use threads::{max_threads, set_max_threads};
 pub use raw::{
     Compression, GridClass, GridDesc, GridStats, LEAF_DIM, LEAF_MASK_WORDS, LEAF_VOXELS, MetaValue,
     RawGrid, RawTile, VdbTransform, WriteOptions, leaf_offset,

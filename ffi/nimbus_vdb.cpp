@@ -581,25 +581,6 @@ int nvdb_level_set_csg(const nvdb_grid* a, const nvdb_grid* b, int32_t op, nvdb_
     });
 }
 
-int nvdb_test_write_int_grid(const char* path, nvdb_status* status) noexcept
-{
-    return guard(status, NVDB_ERR_WRITE, "cannot write VDB file", path, [&] {
-        require(path != nullptr, "path must not be NULL");
-        openvdb::Int32Grid::Ptr ints = openvdb::Int32Grid::create(0);
-        ints->setName("ints");
-        ints->tree().setValue(openvdb::Coord(1, 2, 3), 7);
-        ints->tree().setValue(openvdb::Coord(-20, 0, 5), -3);
-        openvdb::FloatGrid::Ptr density = openvdb::FloatGrid::create(0.0f);
-        density->setName("density");
-        density->setGridClass(openvdb::GRID_FOG_VOLUME);
-        density->tree().setValue(openvdb::Coord(0, 0, 0), 0.5f);
-        openvdb::GridCPtrVec grids{ints, density};
-        openvdb::io::File file(path);
-        file.write(grids);
-        file.close();
-    });
-}
-
 } // extern "C"
 
 // ---------------------------------------------------------------------------------------------

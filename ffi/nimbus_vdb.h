@@ -351,14 +351,6 @@ int nvdb_mesh_to_level_set(const float* xyz_f32, const double* xyz_f64, size_t v
 int nvdb_level_set_csg(const nvdb_grid* a, const nvdb_grid* b, int32_t op, nvdb_grid** out,
                        nvdb_status* status) NVDB_NOEXCEPT;
 
-/* ---------------------------------------------------------------------------------------- */
-/* Testing                                                                                  */
-/* ---------------------------------------------------------------------------------------- */
-
-/** Write a small file with an int32 grid named "ints" followed by a float grid named
- *  "density" (for tests of unsupported value types). */
-int nvdb_test_write_int_grid(const char* path, nvdb_status* status) NVDB_NOEXCEPT;
-
 #ifdef __cplusplus
 } /* extern "C" */
 #endif

@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::vdb_tool;
+use common::{int_grid_file, vdb_tool};
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -84,8 +84,7 @@ fn convert_keeps_values_and_honours_options() {
 #[test]
 fn convert_skips_unsupported_grids_with_a_warning_and_picks_by_name() {
     let dir = tempfile::tempdir().unwrap();
-    let src = dir.path().join("mixed.vdb");
-    nimbus::vdb::write_int_grid_for_tests(&src).unwrap();
+    let src = int_grid_file(dir.path(), "mixed.vdb");
     let out = dir.path().join("out.vdb");
     let o = nimbus(&["convert", p(&src), p(&out)]);
     assert!(o.status.success(), "{}", stderr(&o));

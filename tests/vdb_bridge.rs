@@ -753,8 +753,7 @@ fn bad_inputs_give_typed_errors_naming_the_file() {
     assert!(matches!(err, VdbError::Corrupt { .. }), "{err}");
 
     // A file with an int32 grid: listed, refused when read, the float grid still readable.
-    let ints = dir.path().join("ints.vdb");
-    vdb::write_int_grid_for_tests(&ints).unwrap();
+    let ints = int_grid_file(dir.path(), "ints.vdb");
     let listed = vdb::list_grids(&ints).unwrap();
     assert_eq!(
         listed

@@ -171,21 +171,3 @@ pub fn write_grids(
         )
     })
 }
-
-/// Test helper: write a file with an int32 grid `"ints"` and a float grid `"density"`.
-pub fn write_int_grid_for_tests(path: impl AsRef<Path>) -> Result<()> {
-    init()?;
-    let path = path.as_ref();
-    let cpath = path_cstring(path)?;
-    let mut st = new_status();
-    // SAFETY: valid C string and status.
-    let code = unsafe { sys::nvdb_test_write_int_grid(cpath.as_ptr(), &mut st) };
-    check(
-        code,
-        &st,
-        Context {
-            file: Some(path),
-            ..Default::default()
-        },
-    )
-}

@@ -31,9 +31,6 @@ pub use raw::{
     RawGrid, RawTile, VdbTransform, WriteOptions, leaf_offset,
 };
 
-#[doc(hidden)]
-pub use file::write_int_grid_for_tests;
-
 /// Initialise OpenVDB once per process (registers its grid, metadata and map types).
 pub(crate) fn init() -> Result<()> {
     static INIT: OnceLock<std::result::Result<(), String>> = OnceLock::new();

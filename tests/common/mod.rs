@@ -59,6 +59,16 @@ pub fn sphere_file(dir: &Path, name: &str) -> PathBuf {
     dir.join(name)
 }
 
+/// A copy, as `dir/name`, of the fixture `tests/data/ints.vdb`: an int32 grid `ints` (7 at
+/// (1,2,3), -3 at (-20,0,5)) and a float fog volume `density` (0.5 at the origin); see
+/// `tests/data/README.md`.
+pub fn int_grid_file(dir: &Path, name: &str) -> PathBuf {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/ints.vdb");
+    let path = dir.join(name);
+    std::fs::copy(&fixture, &path).expect("copy tests/data/ints.vdb");
+    path
+}
+
 /// The same sphere converted to a fog volume (has active tiles), file `name` in `dir`.
 pub fn fog_file(dir: &Path, name: &str) -> PathBuf {
     vdb_tool(

@@ -6,8 +6,6 @@ use glam::Vec3;
 pub trait Value: Copy + Send + Sync + PartialEq + std::fmt::Debug + Default + 'static {
     /// Number of `f32` components (1 for `f32`, 3 for `Vec3`).
     const COMPONENTS: usize;
-    /// Name of the value type as OpenVDB spells it (`float`, `vec3s`).
-    const VDB_TYPE: &'static str;
     /// Linear blend `a + (b - a) * t`.
     fn lerp(a: Self, b: Self, t: f32) -> Self;
     /// `self * w`.
@@ -28,7 +26,6 @@ pub trait Value: Copy + Send + Sync + PartialEq + std::fmt::Debug + Default + 's
 
 impl Value for f32 {
     const COMPONENTS: usize = 1;
-    const VDB_TYPE: &'static str = "float";
     #[inline]
     fn lerp(a: f32, b: f32, t: f32) -> f32 {
         a + (b - a) * t
@@ -57,7 +54,6 @@ impl Value for f32 {
 
 impl Value for Vec3 {
     const COMPONENTS: usize = 3;
-    const VDB_TYPE: &'static str = "vec3s";
     #[inline]
     fn lerp(a: Vec3, b: Vec3, t: f32) -> Vec3 {
         a + (b - a) * t

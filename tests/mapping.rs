@@ -7,9 +7,8 @@
 use glam::{DMat4, DVec3, DVec4, IVec3};
 use nimbus::camera::{Camera, Projection};
 use nimbus::geom::Box3i;
-use nimbus::mapping::{
-    FrustumMapping, Mapping, MappingError, MatrixMapping, VdbFrustum, ZDistribution,
-};
+use nimbus::mapping::{FrustumMapping, Mapping, MappingError, MatrixMapping, ZDistribution};
+use nimbus::vdb::{UnsupportedForOpenVdb, VdbFrustum, frustum_from_vdb, frustum_to_vdb};
 
 // ---------------------------------------------------------------------------------------------
 // Helpers
@@ -332,7 +331,7 @@ fn transcription_matches_openvdb_library_values() {
 
 #[test]
 fn from_openvdb_matches_openvdb_library_values() {
-    let m = FrustumMapping::from_openvdb(&golden_vdb(), Box3i::from_res(IVec3::splat(40))).unwrap();
+    let m = frustum_from_vdb(&golden_vdb(), Box3i::from_res(IVec3::splat(40))).unwrap();
     for (i, w) in GOLDEN_FWD {
         let got = m.voxel_to_world(DVec3::from_array(i) + DVec3::splat(0.5));
         assert!(
@@ -360,7 +359,7 @@ fn from_openvdb_matches_create_frustum_transform() {
         depth: 2.0,
         second_map: DMat4::from_scale(DVec3::splat(0.25)),
     };
-    let m = FrustumMapping::from_openvdb(&f, Box3i::from_res(IVec3::new(100, 50, 80))).unwrap();
+    let m = frustum_from_vdb(&f, Box3i::from_res(IVec3::new(100, 50, 80))).unwrap();
     let golden = [
         (
             [0.01, 0.02, 0.1],
@@ -389,7 +388,7 @@ fn to_openvdb_agrees_with_openvdb_map_for_cameras() {
     let mut rng = Rng(0x1234_5678_9abc_def0);
     for (label, cam, extents) in test_cameras() {
         let m = FrustumMapping::new(&cam, extents, ZDistribution::Uniform).unwrap();
-        let f = m.to_openvdb().unwrap();
+        let f = frustum_to_vdb(&m).unwrap();
         // bbox is the extents' continuous box shifted by −0.5 into index space.
         assert_eq!(
             f.bbox_min,
@@ -446,7 +445,7 @@ fn from_openvdb_agrees_with_arbitrary_openvdb_frustums() {
             bbox_min.round().as_ivec3(),
             (bbox_min + size).round().as_ivec3(),
         );
-        let m = FrustumMapping::from_openvdb(&f, extents).unwrap();
+        let m = frustum_from_vdb(&f, extents).unwrap();
         let o = OvdbFrustum::from_vdb(&f);
         // World points from random index points in the bbox grown by 10% on each side.
         let pts: Vec<DVec3> = (0..200)
@@ -457,7 +456,7 @@ fn from_openvdb_agrees_with_arbitrary_openvdb_frustums() {
             .collect();
         assert_agrees(&m, &o, &pts, &format!("random frustum {case}"));
         // And writing it back out reproduces the same index-to-world map.
-        let o2 = OvdbFrustum::from_vdb(&m.to_openvdb().unwrap());
+        let o2 = OvdbFrustum::from_vdb(&frustum_to_vdb(&m).unwrap());
         for &ws in &pts {
             assert!(
                 close(o2.world_to_index(ws), o.world_to_index(ws), 1e-6),
@@ -472,7 +471,7 @@ fn openvdb_round_trip_preserves_camera_frustum() {
     let mut rng = Rng(42);
     for (label, cam, extents) in test_cameras() {
         let m = FrustumMapping::new(&cam, extents, ZDistribution::Uniform).unwrap();
-        let back = FrustumMapping::from_openvdb(&m.to_openvdb().unwrap(), extents).unwrap();
+        let back = frustum_from_vdb(&frustum_to_vdb(&m).unwrap(), extents).unwrap();
         assert!(back.camera().is_none());
         for ws in camera_points(&cam, &mut rng, 100) {
             assert!(
@@ -487,10 +486,7 @@ fn openvdb_round_trip_preserves_camera_frustum() {
 fn perspective_z_distribution_is_not_representable_in_openvdb() {
     let (_, cam, extents) = test_cameras().remove(0);
     let m = FrustumMapping::new(&cam, extents, ZDistribution::Perspective).unwrap();
-    assert!(matches!(
-        m.to_openvdb(),
-        Err(MappingError::UnsupportedForOpenVdb(_))
-    ));
+    assert!(matches!(frustum_to_vdb(&m), Err(UnsupportedForOpenVdb(_))));
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -826,7 +822,7 @@ fn invalid_frustum_inputs_are_errors() {
         depth: 1.0,
         second_map: DMat4::IDENTITY,
     };
-    assert!(FrustumMapping::from_openvdb(&ok, e).is_ok());
+    assert!(frustum_from_vdb(&ok, e).is_ok());
     let bad = [
         VdbFrustum {
             bbox_max: DVec3::new(8.0, 8.0, 0.0),
@@ -848,7 +844,7 @@ fn invalid_frustum_inputs_are_errors() {
         },
     ];
     for f in bad {
-        assert!(FrustumMapping::from_openvdb(&f, e).is_err(), "{f:?}");
+        assert!(frustum_from_vdb(&f, e).is_err(), "{f:?}");
     }
     let persp = Projection::Perspective { fov_x_deg: 45.0 };
     assert!(matches!(

@@ -442,7 +442,7 @@ fn frustum_transform_round_trips() {
         DQuat::from_rotation_y(0.3),
         DVec3::new(10.0, -5.0, 1e4),
     );
-    let frustum = VdbTransform::Frustum(nimbus::mapping::VdbFrustum {
+    let frustum = VdbTransform::Frustum(nimbus::vdb::VdbFrustum {
         bbox_min: DVec3::new(-8.0, -8.0, 0.0),
         bbox_max: DVec3::new(63.5, 31.0, 127.0),
         taper: 0.5,

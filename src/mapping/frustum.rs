@@ -1,4 +1,4 @@
-//! Frustum mappings: voxels laid out in a camera's (or an OpenVDB frustum's) view volume.
+//! Frustum mappings: voxels laid out in a camera's (or any given frustum's) view volume.
 //!
 //! # General form
 //! A frustum mapping takes local `ls = (u, v, w) ∈ [0,1]³` to world space in three steps:
@@ -17,14 +17,9 @@
 //! `taper = n/f` (1 for orthographic) and
 //! `A = C · [W·x̂ | H·ŷ | −(f−n)·ẑ | (0, 0, −n)]`, so depth `d = n + t·(f − n)`.
 //!
-//! # OpenVDB `NonlinearFrustumMap`
-//! OpenVDB maps an index point `i` (voxel centre at integer index; nimbus voxel-space
-//! `vs = i + 0.5`) through `bbox`, `taper` τ, `depth` D and a linear `secondMap` M:
-//! with `L = bbox.max − bbox.min`, `l = (i − bbox.min) / L`,
-//! `p = ((l.x − ½)·s, (l.y − ½)·(L.y/L.x)·s, l.z·D)`, `s = 1 + (1/τ − 1)·l.z`, `ws = M·p`.
-//! Hence, with `ρ = L.y/L.x`: `bbox = vs_box − 0.5`, `taper` equal, `M = A · diag(1, 1/ρ, 1/D)`,
-//! where D is free; nimbus picks `D = |A·ẑ| / |A·x̂|` (depth over near-face width, OpenVDB's
-//! camera convention). Only `ZDistribution::Uniform` is representable.
+//! Conversion to and from OpenVDB's frustum transform lives in the OpenVDB bridge
+//! (`crate::vdb::frustum_from_vdb` / `frustum_to_vdb`), built on
+//! [`FrustumMapping::from_parts_in_box`] and the accessors here.
 
 use super::{MappingError, is_affine, is_singular, local_box};
 use crate::camera::Camera;
@@ -43,24 +38,6 @@ pub enum ZDistribution {
     Perspective,
 }
 
-/// OpenVDB `NonlinearFrustumMap` parameters; `second_map` uses glam's column-vector convention.
-///
-/// OpenVDB's `Mat4d` is row-vector (`p' = p · M`), so its row-major elements equal
-/// `second_map.to_cols_array()` in order.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct VdbFrustum {
-    /// Index-space bbox minimum (OpenVDB index coordinates, voxel centres at integers).
-    pub bbox_min: DVec3,
-    /// Index-space bbox maximum (OpenVDB index coordinates).
-    pub bbox_max: DVec3,
-    /// Near-face width / far-face width (dimensionless).
-    pub taper: f64,
-    /// Unit-frustum depth in units of the near-face width (dimensionless).
-    pub depth: f64,
-    /// Linear map from OpenVDB's unit frustum to world space (column-vector convention).
-    pub second_map: DMat4,
-}
-
 /// Frustum-shaped mapping (see the module docs for the exact formulas).
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrustumMapping {
@@ -74,9 +51,6 @@ pub struct FrustumMapping {
     world_to_frustum: DAffine3,
     camera: Option<Camera>,
 }
-
-/// Minimum |size| of an OpenVDB frustum bbox axis (OpenVDB rejects approximately zero sizes).
-const MIN_BBOX_SIZE: f64 = 1e-8;
 
 impl FrustumMapping {
     /// Frustum over `camera`'s view volume between its near and far planes; local x, y are the
@@ -164,69 +138,28 @@ impl FrustumMapping {
         })
     }
 
-    /// Frustum reproducing an OpenVDB `NonlinearFrustumMap`; local space spans the frustum's bbox
-    /// (`vs_box = bbox + 0.5`), `extents` is only recorded. Errors for a degenerate bbox,
-    /// taper ≤ 0, depth = 0, non-finite values or a singular / projective second map.
-    pub fn from_openvdb(f: &VdbFrustum, extents: Box3i) -> Result<Self, MappingError> {
-        if !f.bbox_min.is_finite()
-            || !f.bbox_max.is_finite()
-            || !f.taper.is_finite()
-            || !f.depth.is_finite()
-        {
-            return Err(MappingError::NonFinite("OpenVDB frustum parameters"));
+    /// General frustum as [`FrustumMapping::from_parts`], but with local space spanning the
+    /// continuous voxel-space box `vs_box = (min, max)` instead of the extents' box; `extents`
+    /// is only recorded (until `set_extents`). Errors for a box with a non-finite or zero-size
+    /// axis, and as `from_parts` for the taper and matrix.
+    pub fn from_parts_in_box(
+        frustum_to_world: DMat4,
+        taper: f64,
+        z_distribution: ZDistribution,
+        extents: Box3i,
+        vs_box: (DVec3, DVec3),
+    ) -> Result<Self, MappingError> {
+        let (lo, hi) = vs_box;
+        if !lo.is_finite() || !hi.is_finite() {
+            return Err(MappingError::NonFinite("voxel-space box"));
         }
-        let l = f.bbox_max - f.bbox_min;
-        if l.abs().min_element() < MIN_BBOX_SIZE {
+        if (hi - lo).abs().min_element() == 0.0 {
             return Err(MappingError::BadFrustum(format!(
-                "bbox size {l} has a zero axis"
+                "voxel-space box size {} has a zero axis",
+                hi - lo
             )));
         }
-        if f.depth == 0.0 {
-            return Err(MappingError::BadFrustum("depth must be non-zero".into()));
-        }
-        if !f.second_map.is_finite() {
-            return Err(MappingError::NonFinite("second map"));
-        }
-        if !is_affine(&f.second_map) {
-            return Err(MappingError::NotAffine("second map"));
-        }
-        let rho = l.y / l.x;
-        let a = f.second_map * DMat4::from_scale(DVec3::new(1.0, rho, f.depth));
-        let half = DVec3::splat(0.5);
-        Self::build(
-            a,
-            f.taper,
-            ZDistribution::Uniform,
-            extents,
-            f.bbox_min + half,
-            f.bbox_max + half,
-        )
-    }
-
-    /// OpenVDB `NonlinearFrustumMap` parameters mapping every world point to OpenVDB index
-    /// `world_to_voxel(ws_p) − 0.5`. Errors for `ZDistribution::Perspective` unless taper is 1.
-    pub fn to_openvdb(&self) -> Result<VdbFrustum, MappingError> {
-        if self.z_distribution == ZDistribution::Perspective && self.k != 0.0 {
-            return Err(MappingError::UnsupportedForOpenVdb(
-                "OpenVDB frustums are uniform in depth (ZDistribution::Perspective)",
-            ));
-        }
-        let l = self.vs_box_max - self.vs_box_min;
-        let rho = l.y / l.x;
-        let m = self.frustum_to_world.matrix3;
-        let wx = m.x_axis.length();
-        let wz = m.z_axis.length();
-        let depth = if wx > 0.0 && wz > 0.0 { wz / wx } else { 1.0 };
-        let second_map = DMat4::from(self.frustum_to_world)
-            * DMat4::from_scale(DVec3::new(1.0, 1.0 / rho, 1.0 / depth));
-        let half = DVec3::splat(0.5);
-        Ok(VdbFrustum {
-            bbox_min: self.vs_box_min - half,
-            bbox_max: self.vs_box_max - half,
-            taper: self.taper,
-            depth,
-            second_map,
-        })
+        Self::build(frustum_to_world, taper, z_distribution, extents, lo, hi)
     }
 
     /// The field extents (integer voxel box).
@@ -242,7 +175,7 @@ impl FrustumMapping {
         self.vs_box_max = hi;
     }
 
-    /// The camera the frustum was built from, if any (`None` after `from_openvdb`/`from_parts`).
+    /// The camera the frustum was built from, if any (`None` for frustums built from parts).
     pub fn camera(&self) -> Option<&Camera> {
         self.camera.as_ref()
     }
@@ -410,7 +343,6 @@ mod tests {
             assert!((ls.z - want).abs() < 1e-12, "{d}: {} vs {want}", ls.z);
             assert!((ls.x - 0.3).abs() < 1e-12 && (ls.y - 0.6).abs() < 1e-12);
         }
-        assert!(m.to_openvdb().is_err());
     }
 
     #[test]
@@ -436,6 +368,27 @@ mod tests {
     }
 
     #[test]
+    fn from_parts_in_box_spans_the_given_box() {
+        let e = Box3i::from_res(IVec3::splat(4));
+        let a = DMat4::from_scale(DVec3::new(2.0, 3.0, 4.0));
+        let bx = (DVec3::new(-1.5, 0.5, 2.0), DVec3::new(10.5, 5.5, 9.0));
+        let m = FrustumMapping::from_parts_in_box(a, 0.5, ZDistribution::Uniform, e, bx).unwrap();
+        assert_eq!(m.vs_box(), bx);
+        assert_eq!(m.extents(), e);
+        assert_eq!(m.voxel_to_local(bx.0), DVec3::ZERO);
+        assert_eq!(m.voxel_to_local(bx.1), DVec3::ONE);
+        let flat = (bx.0, DVec3::new(10.5, 0.5, 9.0));
+        assert!(
+            FrustumMapping::from_parts_in_box(a, 0.5, ZDistribution::Uniform, e, flat).is_err()
+        );
+        let nan = (bx.0, DVec3::new(f64::NAN, 5.5, 9.0));
+        assert!(
+            FrustumMapping::from_parts_in_box(a, 0.5, ZDistribution::Uniform, e, nan).is_err()
+        );
+        assert!(FrustumMapping::from_parts_in_box(a, 0.0, ZDistribution::Uniform, e, bx).is_err());
+    }
+
+    #[test]
     fn invalid_frustums_are_rejected() {
         let e = Box3i::from_res(IVec3::splat(4));
         assert!(
@@ -446,44 +399,5 @@ mod tests {
                 .is_err()
         );
         assert!(FrustumMapping::from_parts(DMat4::ZERO, 0.5, ZDistribution::Uniform, e).is_err());
-        let good = VdbFrustum {
-            bbox_min: DVec3::ZERO,
-            bbox_max: DVec3::new(10.0, 5.0, 8.0),
-            taper: 0.5,
-            depth: 2.0,
-            second_map: DMat4::IDENTITY,
-        };
-        assert!(FrustumMapping::from_openvdb(&good, e).is_ok());
-        assert!(
-            FrustumMapping::from_openvdb(
-                &VdbFrustum {
-                    bbox_max: DVec3::new(10.0, 0.0, 8.0),
-                    ..good
-                },
-                e
-            )
-            .is_err()
-        );
-        assert!(FrustumMapping::from_openvdb(&VdbFrustum { depth: 0.0, ..good }, e).is_err());
-        assert!(
-            FrustumMapping::from_openvdb(
-                &VdbFrustum {
-                    taper: -1.0,
-                    ..good
-                },
-                e
-            )
-            .is_err()
-        );
-        assert!(
-            FrustumMapping::from_openvdb(
-                &VdbFrustum {
-                    second_map: DMat4::ZERO,
-                    ..good
-                },
-                e
-            )
-            .is_err()
-        );
     }
 }

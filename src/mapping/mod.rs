@@ -3,8 +3,8 @@
 //! * voxel space (`vs_`): continuous voxel coordinates, voxel `i` centred at `i + 0.5` (see `crate::geom`);
 //! * local space (`ls_`): `[0,1]³` over the mapping's continuous voxel-space box. For a
 //!   [`MatrixMapping`] that box is always the extents' continuous bounds `[min, max+1]`; a
-//!   [`FrustumMapping`] starts with that box too (except [`FrustumMapping::from_openvdb`], which
-//!   takes the box from the OpenVDB frustum) and resets to it on `set_extents`;
+//!   [`FrustumMapping`] starts with that box too (except [`FrustumMapping::from_parts_in_box`],
+//!   which is given its box) and resets to it on `set_extents`;
 //! * world space (`ws_`): scene units.
 //!
 //! Empty extents: the local box falls back to a single voxel at the origin, continuous `[0,1]³`,
@@ -16,7 +16,7 @@
 mod frustum;
 mod matrix;
 
-pub use frustum::{FrustumMapping, VdbFrustum, ZDistribution};
+pub use frustum::{FrustumMapping, ZDistribution};
 pub use matrix::MatrixMapping;
 
 use crate::geom::Box3i;
@@ -56,9 +56,6 @@ pub enum MappingError {
     /// A frustum parameter (taper, depth, box) is invalid.
     #[error("bad frustum: {0}")]
     BadFrustum(String),
-    /// The mapping cannot be expressed as an OpenVDB transform.
-    #[error("not representable in OpenVDB: {0}")]
-    UnsupportedForOpenVdb(&'static str),
 }
 
 /// Continuous voxel-space box `(min, max)` that local `[0,1]³` spans for `extents`:

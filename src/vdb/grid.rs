@@ -1,7 +1,7 @@
 //! `VdbGrid`: an owned handle to one OpenVDB grid, with conversion from/to `RawGrid` and batched
 //! queries through OpenVDB itself (for cross-checks and benchmarks).
 
-use crate::mapping::VdbFrustum;
+use super::VdbFrustum;
 use std::ffi::{CStr, CString, c_char};
 use std::path::{Path, PathBuf};
 use std::ptr::NonNull;

@@ -15,6 +15,7 @@
 
 mod error;
 mod file;
+mod frustum;
 mod grid;
 mod raw;
 mod sys;
@@ -24,6 +25,7 @@ use std::sync::OnceLock;
 
 pub use error::{Result, VdbError};
 pub use file::{list_grids, read_grids, write_grids};
+pub use frustum::{UnsupportedForOpenVdb, VdbFrustum, frustum_from_vdb, frustum_to_vdb};
 pub use grid::VdbGrid;
 pub use threads::{max_threads, set_max_threads};
 pub use raw::{
@@ -58,6 +60,6 @@ mod levelset;
 mod native;
 pub use levelset::{MeshToVolumeOptions, csg, mesh_to_level_set, mesh_to_level_set_with};
 pub use native::{
-    VdbFile, grid_from_raw, grid_to_raw, index_to_world_matrix, mapping_from_vdb, mapping_to_vdb,
-    read_file, write_file,
+    VdbFile, VdbValue, grid_from_raw, grid_to_raw, index_to_world_matrix, mapping_from_vdb,
+    mapping_to_vdb, read_file, write_file,
 };

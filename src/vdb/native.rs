@@ -6,17 +6,32 @@
 //! `nimbus voxel_to_world = OpenVDB index_to_world · translate(−0.5)`; for frustum maps the
 //! continuous voxel box of the frustum is OpenVDB's index bbox shifted by +0.5.
 
+use super::frustum::{UnsupportedForOpenVdb, frustum_from_vdb, frustum_to_vdb};
 use super::{GridDesc, GridStats, RawGrid, RawTile, VdbError, VdbGrid, VdbTransform, WriteOptions};
 use crate::field::{Block, BlockSize, DenseBlock, SparseField};
 use crate::geom::Box3i;
 use crate::grid::{FieldData, Grid};
-use crate::mapping::{FrustumMapping, Mapping, MatrixMapping};
+use crate::mapping::{Mapping, MatrixMapping};
 use crate::value::Value;
 use glam::{DMat4, IVec3, Vec3};
 use std::path::{Path, PathBuf};
 
 /// Voxels per OpenVDB leaf.
 const LEAF_VOXELS: usize = 512;
+
+/// A voxel value type with an OpenVDB grid value type.
+pub trait VdbValue: Value {
+    /// Name of the value type as OpenVDB spells it (`float`, `vec3s`).
+    const VDB_TYPE: &'static str;
+}
+
+impl VdbValue for f32 {
+    const VDB_TYPE: &'static str = "float";
+}
+
+impl VdbValue for Vec3 {
+    const VDB_TYPE: &'static str = "vec3s";
+}
 
 /// Native mapping for an OpenVDB transform, with local space over `extents`.
 pub fn mapping_from_vdb(
@@ -27,18 +42,18 @@ pub fn mapping_from_vdb(
         VdbTransform::Linear { index_to_world, .. } => Mapping::Matrix(
             MatrixMapping::from_index_to_world(*index_to_world, extents)?,
         ),
-        VdbTransform::Frustum(f) => Mapping::Frustum(FrustumMapping::from_openvdb(f, extents)?),
+        VdbTransform::Frustum(f) => Mapping::Frustum(frustum_from_vdb(f, extents)?),
     })
 }
 
 /// OpenVDB transform for a native mapping.
-pub fn mapping_to_vdb(m: &Mapping) -> Result<VdbTransform, crate::mapping::MappingError> {
+pub fn mapping_to_vdb(m: &Mapping) -> Result<VdbTransform, UnsupportedForOpenVdb> {
     Ok(match m {
         Mapping::Matrix(mm) => VdbTransform::Linear {
             map_type: String::new(),
             index_to_world: mm.index_to_world_matrix(),
         },
-        Mapping::Frustum(f) => VdbTransform::Frustum(f.to_openvdb()?),
+        Mapping::Frustum(f) => VdbTransform::Frustum(frustum_to_vdb(f)?),
     })
 }
 

@@ -41,7 +41,7 @@ pub enum VdbTransform {
     },
     /// OpenVDB's `NonlinearFrustumMap`.
     /// OpenVDB's `NonlinearFrustumMap`: index bbox, taper, depth and secondary linear map.
-    Frustum(crate::mapping::VdbFrustum),
+    Frustum(super::VdbFrustum),
 }
 
 impl VdbTransform {

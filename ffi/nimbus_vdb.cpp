@@ -110,6 +110,7 @@ openvdb::GridPtrVecPtr read_all_grids(const char* path);
 std::vector<openvdb::GridBase::Ptr> read_named_grids(const char* path, const char* const* names,
                                                      size_t name_count);
 nvdb_grid* make_handle(const openvdb::GridBase::Ptr& grid);
+void push_handle(nvdb_grid_set& set, const openvdb::GridBase::Ptr& grid);
 const char* safe(const char* s);
 
 void fill_info(const nvdb_grid& h, nvdb_grid_info* info);
@@ -217,7 +218,7 @@ int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) n
         openvdb::GridPtrVecPtr grids = file.readAllGridMetadata();
         file.close();
         auto set = std::make_unique<nvdb_grid_set>();
-        for (const auto& g : *grids) set->grids.push_back(make_handle(g));
+        for (const auto& g : *grids) push_handle(*set, g);
         *out = set.release();
     });
 }
@@ -233,10 +234,10 @@ int nvdb_file_read(const char* path, const char* const* names, size_t name_count
         auto set = std::make_unique<nvdb_grid_set>();
         if (!names) {
             openvdb::GridPtrVecPtr grids = read_all_grids(path);
-            for (const auto& g : *grids) set->grids.push_back(make_handle(g));
+            for (const auto& g : *grids) push_handle(*set, g);
         } else {
             for (const openvdb::GridBase::Ptr& g : read_named_grids(path, names, name_count)) {
-                set->grids.push_back(make_handle(g));
+                push_handle(*set, g);
             }
         }
         *out = set.release();
@@ -889,6 +890,15 @@ openvdb::GridClass class_from_code(int32_t c)
     case NVDB_CLASS_STAGGERED: return openvdb::GRID_STAGGERED;
     default: raise(NVDB_ERR_INVALID_ARGUMENT, -1, "unknown grid class code %d", int(c));
     }
+}
+
+/// Append a new handle for `grid` to `set`. The handle is owned by a unique_ptr until the set
+/// holds it, so nothing leaks when push_back throws (bad_alloc).
+void push_handle(nvdb_grid_set& set, const GridBase::Ptr& grid)
+{
+    std::unique_ptr<nvdb_grid> h(make_handle(grid));
+    set.grids.push_back(h.get());
+    h.release();
 }
 
 nvdb_grid* make_handle(const GridBase::Ptr& grid)

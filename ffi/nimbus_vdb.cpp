@@ -23,6 +23,7 @@
 #include <openvdb/util/NullInterrupter.h>
 
 #include <tbb/blocked_range.h>
+#include <tbb/global_control.h>
 #include <tbb/parallel_for.h>
 
 #include <sys/stat.h>
@@ -35,6 +36,7 @@
 #include <fstream>
 #include <ios>
 #include <memory>
+#include <mutex>
 #include <new>
 #include <sstream>
 #include <string>
@@ -105,7 +107,10 @@ int report(nvdb_status* status, nvdb_code code, int32_t detail, const char* fmt,
 void check_vdb_file(const char* path);
 void check_structure(const char* path);
 openvdb::GridPtrVecPtr read_all_grids(const char* path);
+std::vector<openvdb::GridBase::Ptr> read_named_grids(const char* path, const char* const* names,
+                                                     size_t name_count);
 nvdb_grid* make_handle(const openvdb::GridBase::Ptr& grid);
+void push_handle(nvdb_grid_set& set, const openvdb::GridBase::Ptr& grid);
 const char* safe(const char* s);
 
 void fill_info(const nvdb_grid& h, nvdb_grid_info* info);
@@ -170,6 +175,36 @@ int nvdb_has_blosc(void) noexcept
     }
 }
 
+int nvdb_set_max_threads(int32_t n, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "set max threads", "", [&] {
+        if (n < 1) {
+            raise(NVDB_ERR_INVALID_ARGUMENT, -1,
+                  "invalid argument: the thread bound must be at least 1 (got %d)", int(n));
+        }
+        // Deliberately never freed: a global_control destroyed during static destruction
+        // could outlive TBB's own state, and the bound is meant to last until exit anyway.
+        static std::mutex mutex;
+        static tbb::global_control* control = nullptr;
+        auto next = std::make_unique<tbb::global_control>(
+            tbb::global_control::max_allowed_parallelism, size_t(n));
+        std::lock_guard<std::mutex> lock(mutex);
+        // TBB applies the smallest bound of all live controls: install the new one, then drop
+        // the old, so there is never a moment without a bound.
+        tbb::global_control* old = control;
+        control = next.release();
+        delete old;
+    });
+}
+
+int nvdb_max_threads(size_t* out, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "max threads", "", [&] {
+        require(out != nullptr, "out must not be NULL");
+        *out = tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism);
+    });
+}
+
 int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) noexcept
 {
     // Anything OpenVDB throws while parsing a file means the file is damaged.
@@ -183,7 +218,7 @@ int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) n
         openvdb::GridPtrVecPtr grids = file.readAllGridMetadata();
         file.close();
         auto set = std::make_unique<nvdb_grid_set>();
-        for (const auto& g : *grids) set->grids.push_back(make_handle(g));
+        for (const auto& g : *grids) push_handle(*set, g);
         *out = set.release();
     });
 }
@@ -196,22 +231,13 @@ int nvdb_file_read(const char* path, const char* const* names, size_t name_count
         require(names || name_count == 0, "names is NULL but name_count > 0");
         *out = nullptr;
         check_vdb_file(path);
-        openvdb::GridPtrVecPtr grids = read_all_grids(path);
         auto set = std::make_unique<nvdb_grid_set>();
         if (!names) {
-            for (const auto& g : *grids) set->grids.push_back(make_handle(g));
+            openvdb::GridPtrVecPtr grids = read_all_grids(path);
+            for (const auto& g : *grids) push_handle(*set, g);
         } else {
-            for (size_t i = 0; i < name_count; ++i) {
-                const std::string wanted = safe(names[i]);
-                openvdb::GridBase::Ptr found;
-                for (const auto& g : *grids) {
-                    if (g && g->getName() == wanted) { found = g; break; }
-                }
-                if (!found) {
-                    raise(NVDB_ERR_NO_SUCH_GRID, int32_t(i), "no grid named '%s' in '%s'",
-                          wanted.c_str(), path);
-                }
-                set->grids.push_back(make_handle(found));
+            for (const openvdb::GridBase::Ptr& g : read_named_grids(path, names, name_count)) {
+                push_handle(*set, g);
             }
         }
         *out = set.release();
@@ -556,25 +582,6 @@ int nvdb_level_set_csg(const nvdb_grid* a, const nvdb_grid* b, int32_t op, nvdb_
     });
 }
 
-int nvdb_test_write_int_grid(const char* path, nvdb_status* status) noexcept
-{
-    return guard(status, NVDB_ERR_WRITE, "cannot write VDB file", path, [&] {
-        require(path != nullptr, "path must not be NULL");
-        openvdb::Int32Grid::Ptr ints = openvdb::Int32Grid::create(0);
-        ints->setName("ints");
-        ints->tree().setValue(openvdb::Coord(1, 2, 3), 7);
-        ints->tree().setValue(openvdb::Coord(-20, 0, 5), -3);
-        openvdb::FloatGrid::Ptr density = openvdb::FloatGrid::create(0.0f);
-        density->setName("density");
-        density->setGridClass(openvdb::GRID_FOG_VOLUME);
-        density->tree().setValue(openvdb::Coord(0, 0, 0), 0.5f);
-        openvdb::GridCPtrVec grids{ints, density};
-        openvdb::io::File file(path);
-        file.write(grids);
-        file.close();
-    });
-}
-
 } // extern "C"
 
 // ---------------------------------------------------------------------------------------------
@@ -738,6 +745,35 @@ openvdb::GridPtrVecPtr read_all_grids(const char* path)
     return grids;
 }
 
+/// Read just the named grids, in the given order, with io::File's per-grid reader (the other
+/// grids' data is never parsed). Truncation is caught first by check_structure (every grid must
+/// end inside the file); an unknown name is NVDB_ERR_NO_SUCH_GRID with `detail` its index,
+/// reported before any voxel data is read.
+std::vector<openvdb::GridBase::Ptr> read_named_grids(const char* path, const char* const* names,
+                                                     size_t name_count)
+{
+    check_structure(path);
+    openvdb::io::File file(path);
+    // Without delayed loading: the grid's data is read now, not on first access from a
+    // mapping of the file, so errors in it surface here.
+    file.open(/*delayLoad=*/false);
+    for (size_t i = 0; i < name_count; ++i) {
+        const char* wanted = safe(names[i]);
+        if (!file.hasGrid(wanted)) {
+            raise(NVDB_ERR_NO_SUCH_GRID, int32_t(i), "no grid named '%s' in '%s'", wanted, path);
+        }
+    }
+    std::vector<openvdb::GridBase::Ptr> grids;
+    grids.reserve(name_count);
+    for (size_t i = 0; i < name_count; ++i) {
+        openvdb::GridBase::Ptr g = file.readGrid(safe(names[i]));
+        if (!g) raise(NVDB_ERR_CORRUPT, -1, "cannot read grid '%s' of '%s'", safe(names[i]), path);
+        grids.push_back(std::move(g));
+    }
+    file.close();
+    return grids;
+}
+
 // --- metadata --------------------------------------------------------------------------------
 
 bool is_reserved_key(const std::string& key)
@@ -854,6 +890,15 @@ openvdb::GridClass class_from_code(int32_t c)
     case NVDB_CLASS_STAGGERED: return openvdb::GRID_STAGGERED;
     default: raise(NVDB_ERR_INVALID_ARGUMENT, -1, "unknown grid class code %d", int(c));
     }
+}
+
+/// Append a new handle for `grid` to `set`. The handle is owned by a unique_ptr until the set
+/// holds it, so nothing leaks when push_back throws (bad_alloc).
+void push_handle(nvdb_grid_set& set, const GridBase::Ptr& grid)
+{
+    std::unique_ptr<nvdb_grid> h(make_handle(grid));
+    set.grids.push_back(h.get());
+    h.release();
 }
 
 nvdb_grid* make_handle(const GridBase::Ptr& grid)

@@ -191,6 +191,18 @@ int nvdb_initialize(nvdb_status* status) NVDB_NOEXCEPT;
 /** Whether this OpenVDB build has blosc compression. */
 int nvdb_has_blosc(void) NVDB_NOEXCEPT;
 
+/** Bound the worker threads OpenVDB (through TBB) may use in this process to `n` (>= 1):
+ *  installs a process-wide tbb::global_control(max_allowed_parallelism, n), replacing the one
+ *  an earlier call installed (the new bound takes effect before the old is released). The
+ *  bound holds until the next call or process exit. n < 1 is NVDB_ERR_INVALID_ARGUMENT and
+ *  leaves the current bound in place. Thread safe. */
+int nvdb_set_max_threads(int32_t n, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** The number of threads OpenVDB (TBB) may use now: tbb::global_control::active_value(
+ *  max_allowed_parallelism), i.e. the smallest bound of all live controls in the process (TBB's
+ *  default, the hardware concurrency, when there is none). */
+int nvdb_max_threads(size_t* out, nvdb_status* status) NVDB_NOEXCEPT;
+
 /* ---------------------------------------------------------------------------------------- */
 /* Files                                                                                    */
 /* ---------------------------------------------------------------------------------------- */
@@ -200,11 +212,16 @@ int nvdb_has_blosc(void) NVDB_NOEXCEPT;
  *  transform but an empty tree (their statistics are zero). */
 int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) NVDB_NOEXCEPT;
 
-/** Read grids of `path`. With `names == NULL` all grids in file order, otherwise one grid per
- *  name in the given order (the first grid of that name); a missing name is
- *  NVDB_ERR_NO_SUCH_GRID with `detail` its index. Grids of any value type are read. The whole
- *  file is parsed, through a stream that throws on short reads, so that truncation is always
- *  reported as NVDB_ERR_CORRUPT (io::File's delayed, seeking reader does not notice it). */
+/** Read grids of `path`. Grids of any value type are read.
+ *  With `names == NULL` all grids in file order: the whole file is parsed through a stream that
+ *  throws on short reads, so that truncation is always reported as NVDB_ERR_CORRUPT.
+ *  Otherwise one grid per name in the given order (the first grid of that name; as in
+ *  io::File, "name[N]" picks the N-th of several grids called "name"), and only those grids
+ *  are read, with io::File::readGrid (no delayed loading): the other grids' data is neither
+ *  parsed nor held. A missing name is NVDB_ERR_NO_SUCH_GRID with `detail` its index, found
+ *  before any voxel data is read. Truncation anywhere in the file is NVDB_ERR_CORRUPT (every
+ *  grid descriptor's end offset is checked against the file size first, since io::File's
+ *  seeking reader does not notice short reads), and so is damaged data in a grid that is read. */
 int nvdb_file_read(const char* path, const char* const* names, size_t name_count,
                    nvdb_grid_set** out, nvdb_status* status) NVDB_NOEXCEPT;
 
@@ -333,14 +350,6 @@ int nvdb_mesh_to_level_set(const float* xyz_f32, const double* xyz_f64, size_t v
  *  +-background (as nimbus's native CSG does). */
 int nvdb_level_set_csg(const nvdb_grid* a, const nvdb_grid* b, int32_t op, nvdb_grid** out,
                        nvdb_status* status) NVDB_NOEXCEPT;
-
-/* ---------------------------------------------------------------------------------------- */
-/* Testing                                                                                  */
-/* ---------------------------------------------------------------------------------------- */
-
-/** Write a small file with an int32 grid named "ints" followed by a float grid named
- *  "density" (for tests of unsupported value types). */
-int nvdb_test_write_int_grid(const char* path, nvdb_status* status) NVDB_NOEXCEPT;
 
 #ifdef __cplusplus
 } /* extern "C" */

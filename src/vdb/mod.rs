@@ -8,28 +8,30 @@
 //! * `list_grids` reads a file's grid descriptions from metadata only;
 //! * `read_grids` loads grids into `VdbGrid` handles (float and vec3s only);
 //! * `VdbGrid::to_raw` / `VdbGrid::from_raw` move whole grids as flat leaf buffers and tiles;
-//! * `write_grids` writes handles atomically (temporary file, then rename).
+//! * `write_grids` writes handles atomically (temporary file, then rename);
+//! * `set_max_threads` bounds the threads OpenVDB's own (TBB) algorithms use.
 
 #![warn(missing_docs)]
 
 mod error;
 mod file;
+mod frustum;
 mod grid;
 mod raw;
 mod sys;
+mod threads;
 
 use std::sync::OnceLock;
 
 pub use error::{Result, VdbError};
 pub use file::{list_grids, read_grids, write_grids};
+pub use frustum::{UnsupportedForOpenVdb, VdbFrustum, frustum_from_vdb, frustum_to_vdb};
 pub use grid::VdbGrid;
+pub use threads::{max_threads, set_max_threads};
 pub use raw::{
     Compression, GridClass, GridDesc, GridStats, LEAF_DIM, LEAF_MASK_WORDS, LEAF_VOXELS, MetaValue,
     RawGrid, RawTile, VdbTransform, WriteOptions, leaf_offset,
 };
-
-#[doc(hidden)]
-pub use file::write_int_grid_for_tests;
 
 /// Initialise OpenVDB once per process (registers its grid, metadata and map types).
 pub(crate) fn init() -> Result<()> {
@@ -58,6 +60,6 @@ mod levelset;
 mod native;
 pub use levelset::{MeshToVolumeOptions, csg, mesh_to_level_set, mesh_to_level_set_with};
 pub use native::{
-    VdbFile, grid_from_raw, grid_to_raw, index_to_world_matrix, mapping_from_vdb, mapping_to_vdb,
-    read_file, write_file,
+    VdbFile, VdbValue, grid_from_raw, grid_to_raw, index_to_world_matrix, mapping_from_vdb,
+    mapping_to_vdb, read_file, write_file,
 };

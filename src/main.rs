@@ -232,6 +232,10 @@ fn run(cli: Cli) -> Result<i32> {
             }
             let ctx = || format!("cannot render {}", args.input.display());
             let job = args.job().with_context(ctx)?;
+            if let Some(n) = args.threads.filter(|&n| n > 0) {
+                // The same bound for OpenVDB's (TBB's) threads as for rayon's.
+                nimbus::vdb::set_max_threads(n).with_context(ctx)?;
+            }
             let report = job.run(&mut nimbus::scene::Loader::new(), &cli::progress::Bars::default()).with_context(ctx)?;
             let files: Vec<String> = report.written.iter().map(|p| p.display().to_string()).collect();
             eprintln!(
@@ -339,6 +343,9 @@ fn run(cli: Cli) -> Result<i32> {
         Command::Tradeoff(args) => {
             let opts = args.options();
             let ctx = || format!("tradeoff {}", opts.scene.display());
+            if let Some(n) = opts.threads.filter(|&n| n > 0) {
+                nimbus::vdb::set_max_threads(n).with_context(ctx)?;
+            }
             let heap = cli::alloc::is_counting().then_some(&cli::alloc::Meter as &dyn nimbus::tradeoff::HeapMeter);
             let mut rep = nimbus::tradeoff::run(&opts, &cli::progress::Bars::default(), heap).with_context(ctx)?;
             let png = opts.out_dir.join("tradeoff.png");

@@ -168,6 +168,17 @@ impl Mapping {
         }
     }
 
+    /// True when `self` and `other` put every voxel at the same world position, within `tol` world
+    /// units at the corners of both mappings' extents (the extents themselves may differ).
+    pub fn same_voxel_space(&self, other: &Mapping, tol: f64) -> bool {
+        let mut pts = Vec::with_capacity(16);
+        for e in [self.extents(), other.extents()] {
+            let (lo, hi) = local_box(e);
+            pts.extend(crate::geom::box_corners(lo, hi));
+        }
+        pts.iter().all(|&vs| (self.voxel_to_world(vs) - other.voxel_to_world(vs)).abs().max_element() <= tol)
+    }
+
     /// True when voxel-to-world is affine (always for `Matrix`; for `Frustum` only with taper 1
     /// and uniform z), i.e. exactly when [`Mapping::voxel_to_world_matrix`] is `Some`.
     pub fn is_linear(&self) -> bool {

@@ -299,10 +299,11 @@ impl GridRead<'_, f32> {
 }
 
 impl GridRead<'_, Vec3> {
-    /// Interpolated colour at voxel-space `vs`, each channel ≥ 0; zero outside the window.
+    /// Interpolated colour at voxel-space `vs`, the grid's background outside its window; each
+    /// channel ≥ 0.
     #[inline]
-    fn get_rgb(&mut self, vs: DVec3) -> DVec3 {
-        self.read(vs).map_or(DVec3::ZERO, |v| v.as_dvec3().max(DVec3::ZERO))
+    fn get_rgb(&mut self, vs: DVec3, background: Vec3) -> DVec3 {
+        self.read(vs).unwrap_or(background).as_dvec3().max(DVec3::ZERO)
     }
 }
 
@@ -311,7 +312,7 @@ struct VoxelSampler<'a> {
     material: &'a Material,
     density: GridRead<'a, f32>,
     emission: Option<GridRead<'a, f32>>,
-    color: Option<GridRead<'a, Vec3>>,
+    color: Option<(GridRead<'a, Vec3>, Vec3)>,
 }
 
 impl MediumSampler for VoxelSampler<'_> {
@@ -326,8 +327,8 @@ impl MediumSampler for VoxelSampler<'_> {
         };
         match &mut self.color {
             None => MediumSample::of_material(mat, density, weight),
-            Some(c) => {
-                let sigma_s = mat.scattering * c.get_rgb(vs) * density;
+            Some((c, bg)) => {
+                let sigma_s = mat.scattering * c.get_rgb(vs, *bg) * density;
                 MediumSample {
                     density,
                     sigma_t: mat.absorption * density + sigma_s,
@@ -353,9 +354,11 @@ fn affine_inverse(m: DMat4) -> Result<DMat4, RenderError> {
     Ok(inv)
 }
 
-/// Check that a channel grid has the density grid's block size (they share one voxel space).
+/// Check that a channel grid puts its voxels where the density grid's are (to 1e-6 voxel).
 fn same_space<T: crate::value::Value>(name: &'static str, g: &SparseField<T>, density: &SparseField<f32>) -> Result<(), RenderError> {
-    if g.mapping() != density.mapping() {
+    let dm = density.mapping();
+    let tol = 1e-6 * dm.voxel_size(dm.voxel_to_world(DVec3::ZERO)).min_element();
+    if !g.mapping().same_voxel_space(dm, tol) {
         return Err(invalid(name, "grid must have the density grid's transform (same voxel space)"));
     }
     Ok(())
@@ -645,7 +648,7 @@ impl Medium for VoxelVolume {
             material: &self.material,
             density: GridRead::new(&self.density, self.interpolation),
             emission: self.emission.as_ref().map(|e| GridRead::new(e, self.interpolation)),
-            color: self.color.as_ref().map(|c| GridRead::new(c, self.interpolation)),
+            color: self.color.as_ref().map(|c| (GridRead::new(c, self.interpolation), c.background())),
         })
     }
 }

@@ -233,8 +233,12 @@ fn load_volume(v: &VolumeSpec, loader: &mut Loader, note: &mut dyn FnMut(String)
     let mut vol = VoxelVolume::from_mapping(field.clone(), placement, material)?.with_interpolation(v.interpolation.unwrap_or_default());
     let (ws_lo, ws_hi) = world_box(bbox.cont_bounds(), |c| vol.voxel_to_world_point(c));
     let ch = &v.channels;
+    // Channels must put their voxels where the density's are (to a millionth of a voxel: a grid
+    // that went through a .vdb file may differ in the last bits of its transform).
+    let dm = field.mapping();
+    let tol = 1e-6 * dm.voxel_size(dm.voxel_to_world(DVec3::ZERO)).min_element();
     let check_space = |name: &str, g: &SharedGrid, m: &crate::mapping::Mapping| -> Result<(), SceneError> {
-        if m != field.mapping() {
+        if !m.same_voxel_space(dm, tol) {
             return Err(vol_err(format!(
                 "{name} channel grid '{}' has another transform than the density grid '{}': channels must share the density's voxels",
                 g.name, grid.name

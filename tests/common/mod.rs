@@ -210,3 +210,15 @@ pub fn canonical(raw: &RawGrid) -> RawGrid {
 pub fn assert_same_grid(a: &RawGrid, b: &RawGrid) {
     assert_raw_identical(&canonical(a), &canonical(b));
 }
+
+/// The RGBA pixels of an EXR's first layer, row-major.
+pub fn read_rgba(p: &Path) -> Vec<[f32; 4]> {
+    use exr::prelude::*;
+    let img = read_first_rgba_layer_from_file(
+        p,
+        |res, _| (res.width(), vec![[0f32; 4]; res.width() * res.height()]),
+        |(w, px), pos, (r, g, b, a): (f32, f32, f32, f32)| px[pos.y() * *w + pos.x()] = [r, g, b, a],
+    )
+    .expect("read exr");
+    img.layer_data.channel_data.pixels.1
+}

@@ -32,7 +32,9 @@ demo: build
 
 ## test: the whole test suite (unit, integration, OpenVDB cross-checks)
 test: deps
-	$(CARGO) test --release --lib --bins --tests
+	$(CARGO) test --release --lib --bins --tests --examples
+	$(CARGO) test --release --doc
+	$(CARGO) check --release --lib --no-default-features
 
 ## bench: measured figures for docs/BENCHMARKS.md (nimbus against OpenVDB in the same run)
 bench: build

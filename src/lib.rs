@@ -20,7 +20,7 @@
 //!
 #![doc = concat!("```no_run\n", include_str!("../examples/render_in_memory.rs"), "\n```")]
 
-pub mod camera;
+pub use mapping::camera;
 pub mod commands;
 pub mod convert;
 pub mod demo;

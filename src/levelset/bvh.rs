@@ -8,67 +8,7 @@ const LEAF: usize = 4;
 /// Far-field acceptance: a cluster is approximated when the query is farther than `BETA × radius`.
 const BETA: f64 = 2.0;
 
-/// Closest point to `p` on triangle `abc` (Ericson, Real-Time Collision Detection §5.1.5).
-#[inline]
-pub fn closest_point_on_triangle(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> DVec3 {
-    let ab = b - a;
-    let ac = c - a;
-    let ap = p - a;
-    let d1 = ab.dot(ap);
-    let d2 = ac.dot(ap);
-    if d1 <= 0.0 && d2 <= 0.0 {
-        return a;
-    }
-    let bp = p - b;
-    let d3 = ab.dot(bp);
-    let d4 = ac.dot(bp);
-    if d3 >= 0.0 && d4 <= d3 {
-        return b;
-    }
-    let vc = d1 * d4 - d3 * d2;
-    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
-        return a + ab * (d1 / (d1 - d3));
-    }
-    let cp = p - c;
-    let d5 = ab.dot(cp);
-    let d6 = ac.dot(cp);
-    if d6 >= 0.0 && d5 <= d6 {
-        return c;
-    }
-    let vb = d5 * d2 - d1 * d6;
-    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
-        return a + ac * (d2 / (d2 - d6));
-    }
-    let va = d3 * d6 - d5 * d4;
-    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
-        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
-    }
-    let denom = 1.0 / (va + vb + vc);
-    if !denom.is_finite() {
-        // Degenerate (zero-area) triangle: closest of its three edges.
-        let e = [seg(p, a, b), seg(p, b, c), seg(p, c, a)];
-        return *e
-            .iter()
-            .min_by(|x, y| {
-                (p - **x)
-                    .length_squared()
-                    .total_cmp(&(p - **y).length_squared())
-            })
-            .unwrap();
-    }
-    a + ab * (vb * denom) + ac * (vc * denom)
-}
-
-/// Closest point to `p` on segment `ab`.
-#[inline]
-fn seg(p: DVec3, a: DVec3, b: DVec3) -> DVec3 {
-    let d = b - a;
-    let l2 = d.length_squared();
-    if l2 == 0.0 {
-        return a;
-    }
-    a + d * ((p - a).dot(d) / l2).clamp(0.0, 1.0)
-}
+pub use crate::geom::closest_point_on_triangle;
 
 /// Signed solid angle (steradians) of triangle `abc` seen from `p`; positive when `p` is on the
 /// side opposite to the right-hand normal (van Oosterom & Strackee 1983).

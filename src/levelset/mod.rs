@@ -448,10 +448,7 @@ pub(crate) fn block_voxel(bc: IVec3, n: usize) -> IVec3 {
     (bc << BLOG2 as i32) + IVec3::new((n & 7) as i32, ((n >> 3) & 7) as i32, (n >> 6) as i32)
 }
 
-/// Unsigned distance (world units) from `p` to triangle `abc`.
-pub fn point_triangle_distance(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> f64 {
-    (p - closest_point_on_triangle(p, a, b, c)).length()
-}
+pub use crate::geom::point_triangle_distance;
 
 /// Exact unsigned distance (world units) from `p` to the mesh by brute force (for tests/checks).
 pub fn mesh_distance_brute_force(mesh: &TriMesh, p: DVec3) -> f64 {

@@ -22,7 +22,7 @@
 //! [`FrustumMapping::from_parts_in_box`] and the accessors here.
 
 use super::{MappingError, is_affine, is_singular, local_box};
-use crate::camera::Camera;
+use super::camera::Camera;
 use crate::geom::Box3i;
 use glam::{DAffine3, DMat3, DMat4, DVec3};
 

@@ -13,6 +13,7 @@
 //! `set_extents` follows Field3D: the local-to-world transform stays fixed and the voxel
 //! transform changes (the field keeps its world-space footprint, its voxels change size).
 
+pub mod camera;
 mod frustum;
 mod matrix;
 

@@ -123,7 +123,7 @@ pub fn icosphere_sagitta(mesh: &TriMesh, centre: DVec3, radius: f64) -> f64 {
     (0..mesh.face_count())
         .map(|t| {
             let [a, b, c] = mesh.triangle(t);
-            radius - crate::levelset::point_triangle_distance(centre, a, b, c)
+            radius - crate::geom::point_triangle_distance(centre, a, b, c)
         })
         .fold(0.0, f64::max)
 }

@@ -5,7 +5,7 @@
 //! one knob at a time ([`sweep::settings`]). Each setting is timed (wall time of the render alone,
 //! precomputed lighting included, scene loading excluded; best of `repeat`, after one untimed
 //! warm-up render), its heap measured (peak live bytes during the render, when the binary's
-//! counting allocator is installed, see [`crate::memory`]) and its image compared with the
+//! counting allocator is installed: a [`HeapMeter`]) and its image compared with the
 //! reference ([`metrics::image_error`]). The results go to `DIR/tradeoff.csv` and `DIR/tradeoff.md`;
 //! the `nimbus` binary adds `DIR/tradeoff.png` (error against time, log–log, Pareto front marked).
 //!

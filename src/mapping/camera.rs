@@ -1,4 +1,5 @@
-//! A pinhole or orthographic camera shared by frustum mappings and the renderer.
+//! The one camera model: pinhole or orthographic, shared by frustum mappings and the renderer
+//! (field of view in degrees). Re-exported at the crate root as `nimbus::camera`.
 //!
 //! Conventions (the same as OpenVDB's `vdb_render` cameras):
 //! * camera space is right-handed; the camera looks down its **−Z** axis with **+Y** up and +X right;
@@ -9,7 +10,7 @@
 //!   `sx = (px + 0.5) / w`, `sy = 1 − (py + 0.5) / h` (see [`pixel_to_screen`]);
 //! * `aspect = width / height` of the image, so the frame height is `frame width / aspect`.
 
-use crate::mapping::MappingError;
+use super::MappingError;
 use glam::{DMat3, DMat4, DVec3, DVec4};
 
 /// Tolerance used to decide whether a camera-to-world matrix is rigid (orthonormal, det +1).

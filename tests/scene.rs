@@ -325,3 +325,48 @@ fn a_panic_is_an_internal_error_with_its_own_exit_code() {
     let o = nimbus(&["render", s(&dir.path().join("missing.vdb")), "-o", s(&out)]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+/// Collects every sample's pieces.
+struct Collect(std::sync::Mutex<Vec<(u32, u32, u32, f64, Vec<Segment>)>>);
+
+impl SampleSink for Collect {
+    fn sample(&self, px: u32, py: u32, index: u32, weight: f64, _ray: &Ray, segments: &[Segment]) {
+        self.0.lock().unwrap().push((px, py, index, weight, segments.to_vec()));
+    }
+}
+
+#[test]
+fn the_sample_sink_gets_pieces_that_composite_to_the_pixel() {
+    let (w, h) = (12, 9);
+    let scene = blob_scene();
+    let cam = blob_camera(w as f64 / h as f64);
+    // No roulette: the pieces' own transmittances then multiply to the ray's.
+    let st = RenderSettings { roulette: None, min_transmittance: 1e-4, ..blob_settings(w, h) };
+    let sink = Collect(Default::default());
+    let (film, _) = render_film(&scene, &cam, &st, Some(&sink), &nimbus::progress::Silent).unwrap();
+    let got = sink.0.into_inner().unwrap();
+    assert_eq!(got.len(), (w * h * 4) as usize, "every sample of every pixel");
+    let mut per_pixel = vec![DVec3::ZERO; (w * h) as usize];
+    let mut deep = 0;
+    for (px, py, _, weight, segs) in &got {
+        // Front to back: L = Σ T_before · radiance_i with T_before the product of the pieces in front.
+        let mut t = DVec3::ONE;
+        let mut l = DVec3::ZERO;
+        let mut last = f64::NEG_INFINITY;
+        for sg in segs {
+            assert!(sg.t0 >= last && sg.t1 >= sg.t0, "pieces in ray order");
+            last = sg.t1;
+            l += t * sg.radiance;
+            t *= sg.transmittance;
+        }
+        deep += segs.len();
+        per_pixel[(py * w + px) as usize] += l * *weight;
+    }
+    assert!(deep > 100, "{deep} pieces");
+    for (i, p) in film.image.pixels.iter().enumerate() {
+        for c in 0..3 {
+            let (a, b) = (per_pixel[i][c], p[c] as f64);
+            assert!((a - b).abs() <= 1e-5 * b.abs().max(1e-3), "pixel {i} c{c}: pieces {a} vs image {b}");
+        }
+    }
+}

@@ -326,8 +326,11 @@ fn a_panic_is_an_internal_error_with_its_own_exit_code() {
     assert_eq!(o.status.code(), Some(2));
 }
 
+/// One sample as the sink saw it: pixel, sample index, weight, pieces.
+type Seen = (u32, u32, u32, f64, Vec<Segment>);
+
 /// Collects every sample's pieces.
-struct Collect(std::sync::Mutex<Vec<(u32, u32, u32, f64, Vec<Segment>)>>);
+struct Collect(std::sync::Mutex<Vec<Seen>>);
 
 impl SampleSink for Collect {
     fn sample(&self, px: u32, py: u32, index: u32, weight: f64, _ray: &Ray, segments: &[Segment]) {

@@ -184,8 +184,7 @@ impl Film {
                 channels.push(AnyChannel::new(name.as_str(), s));
             }
         }
-        let mut attrs = LayerAttributes::default();
-        attrs.layer_position = Vec2(self.window.x0 as i32, self.window.y0 as i32);
+        let attrs = LayerAttributes { layer_position: Vec2(self.window.x0 as i32, self.window.y0 as i32), ..LayerAttributes::default() };
         let layer = Layer::new((w, h), attrs, Encoding::default(), AnyChannels::sort(channels.into()));
         let mut img = exr::image::Image::from_layer(layer);
         img.attributes.display_window = IntegerBounds::new((0, 0), (self.width as usize, self.height as usize));

@@ -724,8 +724,8 @@ impl Tracer<'_> {
             n += 1;
             let x = ray.at(pc.mid);
             let mut sig = DVec3::ZERO;
-            for i in 0..self.scene.media.len() {
-                match clips[i] {
+            for (i, clip) in clips.iter().enumerate() {
+                match *clip {
                     Some((ta, tb)) if ta <= pc.mid && pc.mid <= tb => {}
                     _ => continue,
                 }

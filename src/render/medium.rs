@@ -151,12 +151,23 @@ pub trait Medium: Send + Sync {
 
 /// How a [`VoxelVolume`]'s continuous voxel space sits in the world.
 #[derive(Clone, Debug)]
+// The affine variant is the per-sample fast path: kept inline, the rare frustum one boxed.
+#[allow(clippy::large_enum_variant)]
 enum Space {
     /// Affine: one matrix each way (the fast path).
     Affine { voxel_to_world: DMat4, world_to_voxel: DMat4 },
     /// A camera frustum (projective in x, y) with an affine placement on top; `planes` bound the
     /// frustum's voxel box in world space as half-spaces `n·p ≤ d`.
-    Frustum { map: FrustumMapping, placement: DMat4, placement_inv: DMat4, planes: [(DVec3, f64); 6] },
+    Frustum(Box<FrustumSpace>),
+}
+
+/// The frustum case of [`Space`] (boxed: it is large and off the fast path).
+#[derive(Clone, Debug)]
+struct FrustumSpace {
+    map: FrustumMapping,
+    placement: DMat4,
+    placement_inv: DMat4,
+    planes: [(DVec3, f64); 6],
 }
 
 impl Space {
@@ -164,13 +175,13 @@ impl Space {
     fn world_to_voxel(&self, ws_p: DVec3) -> DVec3 {
         match self {
             Space::Affine { world_to_voxel, .. } => world_to_voxel.transform_point3(ws_p),
-            Space::Frustum { map, placement_inv, .. } => map.world_to_voxel(placement_inv.transform_point3(ws_p)),
+            Space::Frustum(f) => f.map.world_to_voxel(f.placement_inv.transform_point3(ws_p)),
         }
     }
     fn voxel_to_world(&self, vs_p: DVec3) -> DVec3 {
         match self {
             Space::Affine { voxel_to_world, .. } => voxel_to_world.transform_point3(vs_p),
-            Space::Frustum { map, placement, .. } => placement.transform_point3(map.voxel_to_world(vs_p)),
+            Space::Frustum(f) => f.placement.transform_point3(f.map.voxel_to_world(vs_p)),
         }
     }
 }
@@ -393,7 +404,7 @@ impl VoxelVolume {
                 if planes.iter().any(|(n, d)| !n.is_finite() || *n == DVec3::ZERO || !d.is_finite()) {
                     return Err(RenderError::BadTransform);
                 }
-                Space::Frustum { map: f.clone(), placement, placement_inv, planes }
+                Space::Frustum(Box::new(FrustumSpace { map: f.clone(), placement, placement_inv, planes }))
             }
         };
         Self::with_space(density, space, material)
@@ -480,7 +491,7 @@ impl VoxelVolume {
     pub fn voxel_to_world(&self) -> Option<DMat4> {
         match &self.space {
             Space::Affine { voxel_to_world, .. } => Some(*voxel_to_world),
-            Space::Frustum { .. } => None,
+            Space::Frustum(_) => None,
         }
     }
     /// World point of continuous voxel-space point `vs_p`.
@@ -507,8 +518,8 @@ impl VoxelVolume {
                     .into_iter()
                     .fold(f64::INFINITY, f64::min)
             }
-            Space::Frustum { map, placement, .. } => {
-                let lin = glam::DMat3::from_mat4(*placement);
+            Space::Frustum(f) => {
+                let (map, lin) = (&f.map, glam::DMat3::from_mat4(f.placement));
                 let (lo, hi) = if self.lo.cmpgt(self.hi).any() { (DVec3::ZERO, DVec3::ONE) } else { (self.lo, self.hi) };
                 box_corners(lo, hi)
                     .into_iter()
@@ -536,10 +547,10 @@ impl VoxelVolume {
             return;
         }
         (self.lo, self.hi) = window.cont_bounds();
-        if let Space::Frustum { map, placement, planes, .. } = &mut self.space {
+        if let Space::Frustum(f) = &mut self.space {
             let (lo, hi) = (self.lo, self.hi);
-            let (m, p) = (map.clone(), *placement);
-            *planes = face_planes(lo, hi, |vs| p.transform_point3(m.voxel_to_world(vs)));
+            let (m, p) = (f.map.clone(), f.placement);
+            f.planes = face_planes(lo, hi, |vs| p.transform_point3(m.voxel_to_world(vs)));
             self.occupancy = None;
             return;
         }
@@ -605,7 +616,7 @@ impl Medium for VoxelVolume {
                 let (o, d) = Self::to_voxel(world_to_voxel, ray);
                 slab(o, d, self.lo, self.hi)?
             }
-            Space::Frustum { planes, .. } => clip_planes(ray, planes)?,
+            Space::Frustum(f) => clip_planes(ray, &f.planes)?,
         };
         let (t0, t1) = (t0.max(ray.t_min), t1.min(ray.t_max));
         if t0 < t1 { Some((t0, t1)) } else { None }

@@ -68,6 +68,10 @@ pub fn render_with_stats(
     render_film(scene, rays, settings, None, &obs).map(|(f, s)| (f.image, s))
 }
 
+/// A finished tile: its first frame pixel, RGBA per pixel, and the pass accumulators (empty when no
+/// pass is asked for).
+type TileOut = (u32, u32, Vec<[f32; 4]>, Vec<PixelAcc>);
+
 /// Accumulated samples of one pixel.
 struct PixelAcc {
     rgb: DVec3,
@@ -99,7 +103,7 @@ pub fn render_film(
     let nl = scene.lights.len();
     let [open, close] = settings.shutter;
     progress.start("render", tile_count(settings));
-    let tiles: Vec<(u32, u32, Vec<[f32; 4]>, Vec<PixelAcc>)> = (0..tx * ty)
+    let tiles: Vec<TileOut> = (0..tx * ty)
         .into_par_iter()
         .map(|ti| {
             let (x0, y0) = (win.x0 + (ti % tx) * ts, win.y0 + (ti / tx) * ts);

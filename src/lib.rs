@@ -5,7 +5,8 @@
 //! * data: [`geom`], [`value`] → [`field`] (tiled sparse voxel buffers) + [`mapping`] (world /
 //!   local / voxel spaces, matrix and camera frustum) + [`camera`] → [`grid`] (named fields);
 //! * files: [`vdb`] (the only OpenVDB bridge: `.vdb` I/O, OpenVDB's level-set tools), [`mesh`] (OBJ);
-//! * modeling: [`levelset`] (mesh → SDF, CSG, fog);
+//! * modeling: [`model`] (noise, rasterization primitives, the sparse modeler), [`levelset`]
+//!   (mesh → SDF, CSG, fog);
 //! * [`scene`]: the scene as typed data → [`scene::Loader`] (reads only the named grids, once) →
 //!   [`scene::prepare`] (the render core's inputs);
 //! * [`render`]: the render core (camera samples with time, media with RGB coefficients, lights,
@@ -32,6 +33,7 @@ pub mod info;
 pub mod levelset;
 pub mod mapping;
 pub mod mesh;
+pub mod model;
 pub mod output;
 pub mod progress;
 pub mod render;

@@ -113,6 +113,23 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Rasterize a scene's modeled volumes (docs/SCENE.md, Models) and write them to a .vdb.
+    Model {
+        /// Scene file (.toml) with [[volume]] model tables.
+        scene: PathBuf,
+        /// Output .vdb file (written atomically).
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Voxel edge in world units for every model (overrides the scene's).
+        #[arg(long, conflicts_with = "resolution")]
+        voxel_size: Option<f64>,
+        /// Voxels along the longest axis of every model's bounds (overrides the scene's).
+        #[arg(long)]
+        resolution: Option<u32>,
+        /// Refuse a model whose blocks would exceed this many MiB (default: half the memory).
+        #[arg(long, value_name = "MIB")]
+        max_memory: Option<f64>,
+    },
     /// Measure what each speed/accuracy setting of a scene costs and buys (docs/TRADEOFF.md).
     Tradeoff(cli::tradeoff::TradeoffArgs),
     /// Run the bundled demo and write its outputs to a directory.
@@ -352,6 +369,29 @@ fn run(cli: Cli) -> Result<i32> {
             cli::plot::write_png(&rep, &png).with_context(ctx)?;
             rep.written.push(png);
             print!("{}", nimbus::tradeoff::report::summary(&rep));
+        }
+        Command::Model { scene, output, voxel_size, resolution, max_memory } => {
+            let ctx = || format!("cannot model {}", scene.display());
+            let mut spec = nimbus::scene::SceneSpec::load(&scene).with_context(ctx)?;
+            for m in spec.volumes.iter_mut().filter_map(|v| v.model.as_mut()) {
+                if voxel_size.is_some() || resolution.is_some() {
+                    (m.voxel_size, m.resolution) = (voxel_size, resolution);
+                }
+                if max_memory.is_some() {
+                    m.max_memory_mib = max_memory;
+                }
+            }
+            let modeled = nimbus::scene::build::model_volumes(&spec, &cli::progress::Bars::default()).with_context(ctx)?;
+            let (grids, reports): (Vec<_>, Vec<_>) = modeled.into_iter().unzip();
+            nimbus::vdb::write_file(&output, &grids, WriteOptions::default()).with_context(ctx)?;
+            for (g, r) in grids.iter().zip(&reports) {
+                let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
+                eprintln!(
+                    "grid '{}': {} primitive(s), {} culled, voxel size {:.4e}, {} of {} candidate blocks allocated, {:.2} MiB of a {:.2} MiB dense domain",
+                    g.name, r.primitives, r.culled, r.voxel_size, r.allocated_blocks, r.candidate_blocks, mib(r.allocated_bytes), mib(r.dense_bytes)
+                );
+            }
+            eprintln!("wrote {} grid(s) to {}", grids.len(), output.display());
         }
         Command::Demo { out } => {
             let summary = nimbus::demo::run(&out, &cli::progress::Bars::default()).context("demo failed")?;

@@ -50,9 +50,15 @@ pub fn prepare(spec: &SceneSpec, loader: &mut Loader, observer: &dyn Observer) -
         observer.note(&n);
         notes.push(n);
     };
+    let aspect = width as f64 / height as f64;
+    let cull_camera = placed_camera(&spec.camera, aspect)?;
     let mut loaded = Vec::new();
-    for v in &spec.volumes {
-        loaded.push(load_volume(v, loader, &mut note, shutter)?);
+    for (i, v) in spec.volumes.iter().enumerate() {
+        let modeled = match v.model {
+            Some(_) => Some(model_volume(i, v, loader, &mut note, cull_camera.as_ref())?),
+            None => None,
+        };
+        loaded.push(load_volume(v, modeled, loader, &mut note, shutter)?);
     }
     // Steps follow the finest fog volume (any volume when all are surfaces).
     let fog_voxel = loaded.iter().filter(|l| l.surface.is_none()).map(|l| l.voxel_size).fold(f64::INFINITY, f64::min);
@@ -87,8 +93,93 @@ pub fn prepare(spec: &SceneSpec, loader: &mut Loader, observer: &dyn Observer) -
         ..RenderSettings::default()
     };
     settings.validate()?;
-    let camera = build_camera(&spec.camera, width as f64 / height as f64, lo, hi)?;
+    let camera = build_camera(&spec.camera, aspect, lo, hi)?;
     Ok(Prepared { scene, camera, settings, notes })
+}
+
+/// The camera when its placement does not depend on the volumes (a `translate` is given, and an
+/// orthographic camera has its `frame`): modeled volumes cull against it.
+fn placed_camera(c: &CameraSpec, aspect: f64) -> Result<Option<Camera>, SceneError> {
+    if c.translate.is_none() || (c.projection == Some(ProjectionKind::Ortho) && c.frame.is_none()) {
+        return Ok(None);
+    }
+    // The box is unused once the camera is placed.
+    build_camera(c, aspect, DVec3::ZERO, DVec3::ONE).map(Some)
+}
+
+/// The loader key of volume `v`'s model (its whole spec: the same model is rasterized once).
+fn model_key(v: &VolumeSpec, camera: Option<&Camera>) -> String {
+    format!("{:?} {:?}", v.model, camera.map(|c| (c.camera_to_world(), c.projection(), c.aspect(), c.near(), c.far())))
+}
+
+/// Rasterize volume `i`'s model (once per loader) into an in-memory density grid, and report what
+/// it allocated as a note.
+fn model_volume(i: usize, v: &VolumeSpec, loader: &mut Loader, note: &mut dyn FnMut(String), camera: Option<&Camera>) -> Result<Arc<SharedGrid>, SceneError> {
+    if v.file.is_some() || !v.grids.is_empty() {
+        return Err(invalid(format!("volume {}: give a file, in-memory grids or a model, not several", i + 1)));
+    }
+    let mut report = None;
+    let g = loader.built(model_key(v, camera), || {
+        let (field, r) = rasterize_volume(i, v, camera, &crate::progress::Silent)?;
+        report = Some(r);
+        Ok(SharedGrid { name: v.grid.clone().unwrap_or_else(|| "density".into()), class: GridClass::FogVolume, data: crate::scene::SharedData::Float(Arc::new(field)) })
+    })?;
+    if let Some(r) = report {
+        note(format!(
+            "volume {}: modeled {} primitive(s) ({} culled) at voxel size {:.4e}: {} blocks, {:.1} MiB allocated of a {:.1} MiB dense domain",
+            i + 1,
+            r.primitives,
+            r.culled,
+            r.voxel_size,
+            r.allocated_blocks,
+            r.allocated_bytes as f64 / (1 << 20) as f64,
+            r.dense_bytes as f64 / (1 << 20) as f64
+        ));
+    }
+    Ok(g)
+}
+
+/// Rasterize the model of volume `i` (culling against `camera` unless the model says not to).
+fn rasterize_volume(
+    i: usize,
+    v: &VolumeSpec,
+    camera: Option<&Camera>,
+    observer: &dyn Observer,
+) -> Result<(SparseField<f32>, crate::model::ModelReport), SceneError> {
+    let m = v.model.as_ref().ok_or_else(|| invalid(format!("volume {} has no model", i + 1)))?;
+    let merr = |source| SceneError::Model { volume: i + 1, source };
+    if m.primitives.is_empty() {
+        return Err(merr(crate::model::ModelError::Invalid("model has no primitive ([[volume.model.primitive]])".into())));
+    }
+    let names: Vec<String> = m.primitives.iter().enumerate().map(|(k, p)| format!("primitive {} ({})", k + 1, p.kind())).collect();
+    let prims = m.primitives.iter().zip(&names).map(|(p, n)| p.build(n)).collect::<Result<Vec<_>, _>>().map_err(merr)?;
+    let refs: Vec<&dyn crate::model::Primitive> = prims.iter().map(|b| b.as_ref()).collect();
+    let settings = crate::model::ModelSettings {
+        resolution: m.resolution().map_err(merr)?,
+        max_memory: m.max_memory().map_err(merr)?,
+        camera: if m.cull.unwrap_or(true) { camera.cloned() } else { None },
+        cull_padding: m.cull_padding.unwrap_or(0.1),
+    };
+    crate::model::rasterize(&refs, &names, &settings, observer).map_err(merr)
+}
+
+/// Model every volume of `spec` that has a model, returning each grid (named `density`, or
+/// `density_N` for volume N when there are several) with what it allocated.
+pub fn model_volumes(spec: &SceneSpec, observer: &dyn Observer) -> Result<Vec<(crate::grid::Grid, crate::model::ModelReport)>, SceneError> {
+    let [w, h] = spec.render.res.unwrap_or([640, 360]);
+    let camera = placed_camera(&spec.camera, w.max(1) as f64 / h.max(1) as f64)?;
+    let modeled: Vec<usize> = (0..spec.volumes.len()).filter(|&i| spec.volumes[i].model.is_some()).collect();
+    if modeled.is_empty() {
+        return Err(invalid("the scene has no modeled volume ([[volume]] with a model)"));
+    }
+    let mut out = Vec::new();
+    for &i in &modeled {
+        let v = &spec.volumes[i];
+        let (field, r) = rasterize_volume(i, v, camera.as_ref(), observer)?;
+        let name = v.grid.clone().unwrap_or_else(|| if modeled.len() > 1 { format!("density_{}", i + 1) } else { "density".into() });
+        out.push((crate::grid::Grid::float(name, GridClass::FogVolume, field), r));
+    }
+    Ok(out)
 }
 
 /// One loaded volume: a medium or a surface, with its world box and finest voxel.
@@ -128,6 +219,12 @@ fn user_transform(v: &VolumeSpec) -> Result<DMat4, SceneError> {
 
 /// Grid `name` (or the first float grid) of volume `v`: from its in-memory grids, else its file.
 fn resolve(v: &VolumeSpec, loader: &mut Loader, name: Option<&str>) -> Result<Arc<SharedGrid>, SceneError> {
+    if v.model.is_some() {
+        return Err(SceneError::Volume {
+            source_name: v.source_name(),
+            reason: format!("a modeled volume has no grid '{}' of its own: name channels of a file as {{ file = …, grid = … }}", name.unwrap_or("density")),
+        });
+    }
     if !v.grids.is_empty() || v.file.is_none() {
         let found = match name {
             Some(n) => v.grids.iter().find(|g| g.name == n),
@@ -155,10 +252,19 @@ fn channel(v: &VolumeSpec, loader: &mut Loader, c: &ChannelRef) -> Result<Arc<Sh
 
 /// Load one volume: read its grids, decide surface or fog (converting a level set to fog if asked),
 /// attach channels, check it has active voxels.
-fn load_volume(v: &VolumeSpec, loader: &mut Loader, note: &mut dyn FnMut(String), shutter: [f64; 2]) -> Result<Loaded, SceneError> {
+fn load_volume(
+    v: &VolumeSpec,
+    density: Option<Arc<SharedGrid>>,
+    loader: &mut Loader,
+    note: &mut dyn FnMut(String),
+    shutter: [f64; 2],
+) -> Result<Loaded, SceneError> {
     let src = v.source_name();
     let vol_err = |reason: String| SceneError::Volume { source_name: src.clone(), reason };
-    let grid = resolve(v, loader, v.grid.as_deref())?;
+    let grid = match density {
+        Some(g) => g,
+        None => resolve(v, loader, v.grid.as_deref())?,
+    };
     let Some(field) = grid.as_float().cloned() else {
         return Err(vol_err(match &v.grid {
             Some(n) => format!("grid '{n}' is not a float grid"),

@@ -48,6 +48,14 @@ pub enum SceneError {
     /// Building the scene, rendering or writing an image failed.
     #[error(transparent)]
     Render(#[from] RenderError),
+    /// Modeling a volume failed (a primitive out of range, too much memory, ...).
+    #[error("volume {volume}: {source}")]
+    Model {
+        /// 1-based volume number.
+        volume: usize,
+        /// What went wrong.
+        source: crate::model::ModelError,
+    },
     /// The thread pool could not be built.
     #[error("cannot build a thread pool: {0}")]
     Threads(String),

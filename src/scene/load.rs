@@ -91,6 +91,7 @@ struct FileCache {
 pub struct Loader {
     files: HashMap<PathBuf, FileCache>,
     derived: HashMap<(PathBuf, String, &'static str), Arc<SparseField<f32>>>,
+    modeled: HashMap<String, Arc<SharedGrid>>,
     reads: usize,
 }
 
@@ -149,6 +150,16 @@ impl Loader {
         };
         let g = Arc::new(SharedGrid::from(g));
         entry.grids.insert(name, g.clone());
+        Ok(g)
+    }
+
+    /// A grid built by `make` (e.g. a modeled volume) under `key`, built once and shared after.
+    pub fn built(&mut self, key: String, make: impl FnOnce() -> Result<SharedGrid, SceneError>) -> Result<Arc<SharedGrid>, SceneError> {
+        if let Some(g) = self.modeled.get(&key) {
+            return Ok(g.clone());
+        }
+        let g = Arc::new(make()?);
+        self.modeled.insert(key, g.clone());
         Ok(g)
     }
 

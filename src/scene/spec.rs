@@ -257,6 +257,8 @@ pub struct VolumeSpec {
     /// Grids held in memory (set in code, never in a file); names are looked up here first.
     #[serde(skip)]
     pub grids: Vec<Arc<SharedGrid>>,
+    /// Primitives rasterized into this volume's density (instead of a file).
+    pub model: Option<crate::model::ModelSpec>,
     /// Density grid name (default: the first float grid).
     pub grid: Option<String>,
     /// Optional channels (emission, color, velocity).
@@ -294,11 +296,12 @@ impl VolumeSpec {
         let grids = grids.into_iter().map(|g| Arc::new(SharedGrid::from(g))).collect();
         VolumeSpec { grids, grid: density, ..VolumeSpec::default() }
     }
-    /// How messages name the volume: its file, or `in-memory grids`.
+    /// How messages name the volume: its file, `model`, or `in-memory grids`.
     pub fn source_name(&self) -> String {
-        match &self.file {
-            Some(f) => f.display().to_string(),
-            None => "in-memory grids".into(),
+        match (&self.file, &self.model) {
+            (Some(f), _) => f.display().to_string(),
+            (None, Some(_)) => "model".into(),
+            (None, None) => "in-memory grids".into(),
         }
     }
 }

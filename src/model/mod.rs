@@ -1,0 +1,43 @@
+//! Volume modeling: noise, rasterization primitives and the modeler that turns them into sparse
+//! voxel buffers, allocating only the blocks the primitives touch (PVR's modeling pipeline:
+//! primitives → domain → rasterize → voxel buffer).
+//!
+//! * [`noise`]: seeded, band-limited gradient noise, fBm, turbulence, vector noise;
+//! * [`primitive`]: the [`Primitive`] trait and the sphere, solid-noise point, pyroclastic point
+//!   (3D or 2D displacement) and pyroclastic line;
+//! * [`modeler`]: domain, camera culling, memory estimate and refusal, parallel block fill;
+//! * [`spec`]: primitives as scene data (`[[volume]] model = …`, `docs/SCENE.md`).
+
+pub mod modeler;
+pub mod noise;
+pub mod primitive;
+pub mod spec;
+
+pub use modeler::{ModelReport, ModelSettings, Resolution, rasterize};
+pub use noise::{Fractal, FractalParams, Perlin};
+pub use primitive::{NoisePoint, Primitive, PyroclasticLine, PyroclasticPoint, Sphere};
+pub use spec::{ModelSpec, PrimitiveSpec};
+
+/// Errors of modeling, naming the primitive, the key and a value that would work.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// A primitive or setting is out of range.
+    #[error("{0}")]
+    Invalid(String),
+    /// The buffer would exceed the memory limit.
+    #[error(
+        "{primitive}: at voxel size {voxel_size} the model needs {need_mib:.0} MiB of voxel blocks, above the limit of {limit_mib:.0} MiB; use a voxel size of at least {fit:.3e} (or raise --max-memory)"
+    )]
+    TooMuchMemory {
+        /// The primitive that touches the most blocks.
+        primitive: String,
+        /// The voxel size asked for.
+        voxel_size: f64,
+        /// Estimated MiB.
+        need_mib: f64,
+        /// The limit, MiB.
+        limit_mib: f64,
+        /// A voxel size that would fit.
+        fit: f64,
+    },
+}

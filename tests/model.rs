@@ -1,0 +1,229 @@
+//! Volume modeling: primitives against closed forms, band-limited noise against aliasing, sparse
+//! allocation and the memory limit, bad input, determinism, culling, and `nimbus model`.
+
+mod common;
+
+use common::{nimbus, s, stderr};
+use glam::DVec3;
+use nimbus::camera::Camera;
+use nimbus::model::*;
+
+fn rasterize_one(p: &dyn Primitive, h: f64) -> (nimbus::field::SparseField<f32>, ModelReport) {
+    let settings = ModelSettings { resolution: Resolution::VoxelSize(h), ..ModelSettings::default() };
+    rasterize(&[p], &["p".into()], &settings, &nimbus::progress::Silent).unwrap()
+}
+
+fn mass(f: &nimbus::field::SparseField<f32>, h: f64) -> f64 {
+    f.data_window().iter().map(|ijk| f.value(ijk) as f64).sum::<f64>() * h * h * h
+}
+
+#[test]
+fn sphere_mass_matches_the_ball_at_every_resolution() {
+    let sphere = Sphere { centre: DVec3::new(0.3, -0.2, 0.1), radius: 0.8, density: 2.0 };
+    let want = 2.0 * 4.0 / 3.0 * std::f64::consts::PI * 0.8f64.powi(3);
+    for h in [0.1, 0.05, 0.02] {
+        let (f, r) = rasterize_one(&sphere, h);
+        let rel = (mass(&f, h) - want).abs() / want;
+        eprintln!("h {h}: mass {:.5} vs {want:.5} (rel {rel:.2e}), {} blocks", mass(&f, h), r.allocated_blocks);
+        // The one-voxel ramp is centred on the surface: the error is second order in h/r.
+        assert!(rel < 0.5 * (h / 0.8) * (h / 0.8) + 1e-3, "h {h}: relative mass error {rel}");
+        // The mapping puts voxel centres at (i + 0.5)·h from the world origin.
+        let c = f.mapping().voxel_to_world(DVec3::splat(0.5));
+        assert!((c - DVec3::splat(0.5 * h)).length() < 1e-12);
+    }
+}
+
+/// Fraction of the energy of `f` sampled at `n` points `dx` apart along x that lies above
+/// frequency `f_cut` (cycles per unit), by a direct DFT.
+fn energy_above(f: impl Fn(f64) -> f64, n: usize, dx: f64, f_cut: f64) -> f64 {
+    let v: Vec<f64> = (0..n).map(|i| f(i as f64 * dx)).collect();
+    let mean = v.iter().sum::<f64>() / n as f64;
+    let (mut above, mut total) = (0.0, 0.0);
+    for k in 1..n / 2 {
+        let (mut re, mut im) = (0.0, 0.0);
+        for (i, x) in v.iter().enumerate() {
+            let a = std::f64::consts::TAU * (k * i) as f64 / n as f64;
+            re += (x - mean) * a.cos();
+            im -= (x - mean) * a.sin();
+        }
+        let e = re * re + im * im;
+        total += e;
+        if k as f64 / (n as f64 * dx) > f_cut {
+            above += e;
+        }
+    }
+    above / total
+}
+
+#[test]
+fn band_limited_noise_keeps_its_energy_below_the_buffer_nyquist() {
+    // Octaves from 1 to 128 cycles per unit; a buffer of voxel h = 1/16 has Nyquist 8.
+    let params = FractalParams { octaves: 8, frequency: 1.0, amplitude: 1.0, gain: 0.75, seed: 4, ..FractalParams::default() };
+    let f = Fractal::new(params).unwrap();
+    let h = 1.0 / 16.0;
+    let line = |x: f64| DVec3::new(x, 0.37, -0.61);
+    // What a coarse rasterization evaluates, sampled 8× finer than the buffer: the energy above the
+    // buffer's Nyquist frequency is what sampling at h would alias.
+    let (n, dx, f_n) = (2048, h / 8.0, 0.5 / h);
+    let limited = energy_above(|x| f.eval(line(x), h), n, dx, f_n);
+    let unlimited = energy_above(|x| f.eval(line(x), 0.0), n, dx, f_n);
+    eprintln!("energy above Nyquist: band-limited {limited:.4}, unlimited {unlimited:.4}");
+    // Perlin octaves are not strictly band-limited: each leaks a little past twice its frequency.
+    assert!(limited < 0.02, "band-limited: {limited} of the energy above Nyquist");
+    assert!(unlimited > 5.0 * limited, "unlimited {unlimited} vs band-limited {limited}");
+    // A fine buffer keeps every octave: the band limit changes nothing below Nyquist.
+    let fine = h / 64.0; // Nyquist 512: every octave (up to 128) is below half of it
+    for i in 0..100 {
+        let p = line(i as f64 * 0.013);
+        assert_eq!(f.eval(p, fine), f.eval(p, 0.0));
+    }
+}
+
+#[test]
+fn only_touched_blocks_are_allocated() {
+    // Two small spheres 173 units apart: the domain is 2000³ voxels (32 GB dense), the blocks a few hundred.
+    let a = Sphere { centre: DVec3::ZERO, radius: 0.5, density: 1.0 };
+    let b = Sphere { centre: DVec3::splat(100.0), radius: 0.5, density: 1.0 };
+    let settings = ModelSettings { resolution: Resolution::VoxelSize(0.05), ..ModelSettings::default() };
+    let (f, r) = rasterize(&[&a, &b], &["a".into(), "b".into()], &settings, &nimbus::progress::Silent).unwrap();
+    eprintln!("{r:?}");
+    let ball_blocks = 2.0 * 4.0 / 3.0 * std::f64::consts::PI * (0.55f64 / 0.4).powi(3);
+    assert!((r.allocated_blocks as f64) < 4.0 * ball_blocks + 64.0, "{} blocks", r.allocated_blocks);
+    assert!(r.allocated_bytes * 1000 < r.dense_bytes, "allocated {} of dense {}", r.allocated_bytes, r.dense_bytes);
+    assert_eq!(f.blocks().count(), r.allocated_blocks);
+    // Memory of the field follows the blocks, not the domain.
+    assert!(f.memory_bytes() < 4 * r.allocated_bytes as usize + (1 << 20));
+}
+
+#[test]
+fn the_memory_limit_refuses_with_a_voxel_size_that_fits() {
+    let p = Sphere { centre: DVec3::ZERO, radius: 1.0, density: 1.0 };
+    let tight = ModelSettings { resolution: Resolution::VoxelSize(0.005), max_memory: 64 << 20, ..ModelSettings::default() };
+    let e = rasterize(&[&p], &["primitive 1 (sphere)".into()], &tight, &nimbus::progress::Silent).unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.contains("primitive 1 (sphere)") && msg.contains("voxel size 0.005") && msg.contains("64 MiB"), "{msg}");
+    let ModelError::TooMuchMemory { fit, .. } = e else { panic!("{msg}") };
+    let ok = ModelSettings { resolution: Resolution::VoxelSize(fit), ..tight };
+    let (_, r) = rasterize(&[&p], &["s".into()], &ok, &nimbus::progress::Silent).unwrap();
+    assert!(r.allocated_bytes <= 64 << 20, "the suggested voxel size {fit} fits: {} bytes", r.allocated_bytes);
+    // Indices beyond ±2^29 are refused before anything is allocated.
+    let far = Sphere { centre: DVec3::new(1e9, 0.0, 0.0), radius: 1.0, density: 1.0 };
+    let e = rasterize(&[&far], &["far".into()], &ModelSettings { resolution: Resolution::VoxelSize(0.01), ..ModelSettings::default() }, &nimbus::progress::Silent).unwrap_err();
+    assert!(e.to_string().contains("2^29"), "{e}");
+}
+
+#[test]
+fn pyroclastic_2d_has_no_overhangs_and_3d_does() {
+    let noise = Fractal::new(FractalParams { octaves: 4, frequency: 2.0, amplitude: 0.5, seed: 9, ..FractalParams::default() }).unwrap();
+    let mk = |displace_2d| PyroclasticPoint { centre: DVec3::ZERO, radius: 1.0, density: 1.0, noise: noise.clone(), displace_2d };
+    let (p2, p3) = (mk(true), mk(false));
+    let mut overhangs = 0;
+    for k in 0..400 {
+        let (th, ph) = (k as f64 * 0.618 * std::f64::consts::TAU, ((k as f64 + 0.5) / 400.0 * 2.0 - 1.0).acos());
+        let dir = DVec3::new(ph.sin() * th.cos(), ph.sin() * th.sin(), ph.cos());
+        let (mut last2, mut last3, mut rose3) = (f64::INFINITY, f64::INFINITY, false);
+        for i in 0..300 {
+            let q = dir * (0.5 + i as f64 * 0.005);
+            let (d2, d3) = (p2.density(q, 0.01), p3.density(q, 0.01));
+            assert!(d2 <= last2 + 1e-12, "2D displacement rose along a ray at {q}");
+            if d3 > last3 + 1e-9 {
+                rose3 = true;
+            }
+            (last2, last3) = (d2, d3);
+        }
+        overhangs += rose3 as u32;
+    }
+    assert!(overhangs > 0, "3D displacement makes overhangs");
+}
+
+#[test]
+fn the_model_is_the_same_for_any_thread_count() {
+    let noise = Fractal::new(FractalParams { octaves: 5, amplitude: 0.4, seed: 2, ..FractalParams::default() }).unwrap();
+    let p = PyroclasticPoint { centre: DVec3::ZERO, radius: 0.7, density: 1.0, noise, displace_2d: false };
+    let run = |n| {
+        rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap().install(|| rasterize_one(&p, 0.03).0)
+    };
+    let (a, b) = (run(1), run(2));
+    let w = a.data_window().union(&b.data_window());
+    assert!(w.iter().all(|ijk| a.value(ijk).to_bits() == b.value(ijk).to_bits()));
+}
+
+#[test]
+fn primitives_outside_the_camera_are_culled() {
+    let cam = Camera::perspective(DVec3::new(0.0, 0.0, 5.0), DVec3::ZERO, DVec3::Y, 40.0, 1.0).unwrap();
+    let front = Sphere { centre: DVec3::ZERO, radius: 0.5, density: 1.0 };
+    let behind = Sphere { centre: DVec3::new(0.0, 0.0, 9.0), radius: 0.5, density: 1.0 };
+    let aside = Sphere { centre: DVec3::new(30.0, 0.0, 0.0), radius: 0.5, density: 1.0 };
+    let settings = ModelSettings { resolution: Resolution::VoxelSize(0.05), camera: Some(cam), ..ModelSettings::default() };
+    let names: Vec<String> = ["front", "behind", "aside"].map(String::from).to_vec();
+    let (f, r) = rasterize(&[&front, &behind, &aside], &names, &settings, &nimbus::progress::Silent).unwrap();
+    assert_eq!(r.culled, 2);
+    let (g, _) = rasterize_one(&front, 0.05);
+    assert!(g.data_window().iter().all(|ijk| f.value(ijk) == g.value(ijk)));
+    assert!(nimbus::model::modeler::outside_view(&settings.camera.clone().unwrap(), DVec3::splat(20.0), DVec3::splat(21.0), 0.1));
+}
+
+#[test]
+fn bad_primitives_name_the_primitive_and_the_key() {
+    let good_noise = FractalParams::default();
+    for (spec, needle) in [
+        (PrimitiveSpec::Sphere { center: DVec3::ZERO, radius: -1.0, density: None }, "radius -1"),
+        (PrimitiveSpec::Sphere { center: DVec3::NAN, radius: 1.0, density: None }, "center"),
+        (PrimitiveSpec::Sphere { center: DVec3::ZERO, radius: 1.0, density: Some(f64::INFINITY) }, "density inf"),
+        (PrimitiveSpec::NoisePoint { center: DVec3::ZERO, radius: 1.0, density: None, noise: FractalParams { octaves: 0, ..good_noise } }, "octaves 0"),
+        (PrimitiveSpec::Pyroclastic { center: DVec3::ZERO, radius: 1.0, density: None, noise: FractalParams { gain: 2.0, ..good_noise }, displace_2d: false }, "gain 2"),
+        (PrimitiveSpec::PyroclasticLine { points: vec![DVec3::ZERO], radius: vec![1.0], density: vec![], noise: good_noise }, "at least 2 vertices"),
+        (PrimitiveSpec::PyroclasticLine { points: vec![DVec3::ZERO, DVec3::X, DVec3::Y], radius: vec![1.0, 2.0], density: vec![], noise: good_noise }, "radius has 2 values for 3 points"),
+    ] {
+        let e = spec.build("primitive 3 (x)").err().expect("refused").to_string();
+        assert!(e.contains("primitive 3 (x)") && e.contains(needle), "{e} lacks {needle:?}");
+    }
+}
+
+fn write(dir: &std::path::Path, name: &str, text: &str) -> std::path::PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn nimbus_model_writes_a_grid_openvdb_reads_and_render_uses_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = write(
+        dir.path(),
+        "cloud.toml",
+        "[[volume]]\n[volume.model]\nvoxel_size = 0.05\n[[volume.model.primitive]]\ntype = \"pyroclastic\"\ncenter = [0.0, 0.0, 0.0]\nradius = 0.6\n\
+         [render]\nres = [32, 24]\n",
+    );
+    let out = dir.path().join("cloud.vdb");
+    let o = nimbus(&["model", s(&scene), "-o", s(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = stderr(&o);
+    let blocks: usize = e.split(" of ").next().unwrap().rsplit(", ").next().unwrap().split(' ').next().unwrap().parse().unwrap();
+    assert!(blocks > 0, "{e}");
+    let listed = std::process::Command::new("vdb_print").args(["-l", s(&out)]).output().unwrap();
+    let text = String::from_utf8_lossy(&listed.stdout);
+    assert!(text.contains("density") && text.contains("float"), "{text}");
+    let info = nimbus::vdb::read_file(&out, None).unwrap();
+    let g = &info.grids[0].0;
+    assert_eq!(g.name, "density");
+    assert!(g.active_voxel_count() > 1000);
+    // The render of the scene models the same grid in memory.
+    let exr = dir.path().join("cloud.exr");
+    let o = nimbus(&["render", s(&scene), "-o", s(&exr)]);
+    assert!(o.status.success() && stderr(&o).contains("modeled 1 primitive"), "{}", stderr(&o));
+    // Bad input: a negative radius names the volume, primitive and key; nothing is written.
+    let bad = write(dir.path(), "bad.toml", "[[volume]]\n[volume.model]\n[[volume.model.primitive]]\ntype = \"sphere\"\ncenter = [0.0, 0.0, 0.0]\nradius = -2.0\n");
+    let out2 = dir.path().join("bad.vdb");
+    let o = nimbus(&["model", s(&bad), "-o", s(&out2)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("volume 1: primitive 1 (sphere): radius -2"), "{}", stderr(&o));
+    assert!(!out2.exists());
+    // An unknown primitive type is a scene error naming the line.
+    let unk = write(dir.path(), "unk.toml", "[[volume]]\n[volume.model]\n[[volume.model.primitive]]\ntype = \"teapot\"\n");
+    let o = nimbus(&["model", s(&unk), "-o", s(&out2)]);
+    assert!(!o.status.success() && stderr(&o).contains("unk.toml:4") && stderr(&o).contains("teapot"), "{}", stderr(&o));
+    // A memory limit below the model's need is refused with a voxel size that fits.
+    let o = nimbus(&["model", s(&scene), "-o", s(&out2), "--voxel-size", "0.002", "--max-memory", "16"]);
+    assert!(!o.status.success() && stderr(&o).contains("use a voxel size of at least"), "{}", stderr(&o));
+}

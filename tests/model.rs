@@ -227,3 +227,206 @@ fn nimbus_model_writes_a_grid_openvdb_reads_and_render_uses_it() {
     let o = nimbus(&["model", s(&scene), "-o", s(&out2), "--voxel-size", "0.002", "--max-memory", "16"]);
     assert!(!o.status.success() && stderr(&o).contains("use a voxel size of at least"), "{}", stderr(&o));
 }
+
+use nimbus::model::points::{load_csv, load_ply};
+
+fn uni(r: &mut common::Lcg, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * r.next_f64()
+}
+
+fn cloud(n: usize, seed: u64, with_v: bool) -> PointCloud {
+    let mut r = common::Lcg(seed);
+    let mut pc = PointCloud::default();
+    let (mut m, mut v) = (Vec::new(), Vec::new());
+    for _ in 0..n {
+        pc.p.push(DVec3::new(uni(&mut r, -1.0, 1.0), uni(&mut r, -0.5, 0.5), uni(&mut r, 2.0, 3.0)));
+        m.push(uni(&mut r, 0.1, 2.0));
+        v.push(DVec3::new(uni(&mut r, -3.0, 3.0), uni(&mut r, 0.0, 5.0), 0.0));
+    }
+    pc.density = Some(m);
+    pc.v = with_v.then_some(v);
+    pc
+}
+
+fn splat_settings(h: f64, filter: SplatFilter, shutter: f64) -> SplatSettings {
+    SplatSettings { voxel_size: h, filter, shutter_seconds: shutter, max_memory: 1 << 30 }
+}
+
+fn grid_sum(f: &nimbus::field::SparseField<f32>) -> f64 {
+    f.data_window().iter().map(|ijk| f.value(ijk) as f64).sum()
+}
+
+#[test]
+fn splats_conserve_mass_with_and_without_smear() {
+    let pc = cloud(20000, 3, true);
+    let total: f64 = pc.density.as_ref().unwrap().iter().sum();
+    for filter in [SplatFilter::Nearest, SplatFilter::Trilinear] {
+        for shutter in [0.0, 0.04] {
+            let (f, r) = splat_mass(&pc, &splat_settings(0.03, filter, shutter)).unwrap();
+            let rel = (grid_sum(&f) - total).abs() / total;
+            assert!(rel < 1e-6, "{filter:?} shutter {shutter}: grid {} vs points {total} (rel {rel:e})", grid_sum(&f));
+            if shutter > 0.0 {
+                assert!(r.samples > 4 * r.points as u64, "smear sub-samples {}", r.samples);
+            } else {
+                assert_eq!(r.samples, r.points as u64);
+            }
+        }
+    }
+}
+
+#[test]
+fn the_smear_has_the_length_of_velocity_times_shutter() {
+    let h = 0.01;
+    let pc = PointCloud { p: vec![DVec3::new(0.105, 0.205, 0.305)], v: Some(vec![DVec3::new(2.0, 0.0, 0.0)]), density: Some(vec![3.0]), ..PointCloud::default() };
+    let (f, r) = splat_mass(&pc, &splat_settings(h, SplatFilter::Nearest, 0.1)).unwrap();
+    // 0.2 world units = 20 voxels, sampled every half voxel: 40 sub-samples from the middle of
+    // voxel 10 to the middle of voxel 30, so 21 voxels.
+    assert_eq!(r.samples, 40);
+    let bb = f.active_bbox();
+    assert_eq!((bb.min.x, bb.max.x, bb.max.y - bb.min.y, bb.max.z - bb.min.z), (10, 30, 0, 0), "{bb:?}");
+    let (mut m, mut mx) = (0.0, 0.0);
+    for ijk in bb.iter() {
+        let v = f.value(ijk) as f64;
+        m += v;
+        mx += v * (ijk.x as f64 + 0.5) * h;
+    }
+    assert!((m - 3.0).abs() < 1e-6 && (mx / m - (0.105 + 0.1)).abs() < 0.5 * h, "mass {m}, centroid {}", mx / m);
+}
+
+#[test]
+fn trilinear_splat_equals_the_brute_force_sum() {
+    let pc = cloud(300, 5, false);
+    let h = 0.07;
+    let (f, _) = splat_mass(&pc, &splat_settings(h, SplatFilter::Trilinear, 0.0)).unwrap();
+    let m = pc.density.as_ref().unwrap();
+    let mut brute: std::collections::HashMap<glam::IVec3, f64> = Default::default();
+    for (p, mi) in pc.p.iter().zip(m) {
+        let vs = *p / h;
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let ijk = (vs - 0.5).floor().as_ivec3() + glam::IVec3::new(dx, dy, dz) + glam::IVec3::ONE;
+                    let c = ijk.as_dvec3() + 0.5;
+                    let w = (1.0 - (vs - c).abs()).max(DVec3::ZERO);
+                    let w = w.x * w.y * w.z;
+                    if w > 0.0 {
+                        *brute.entry(ijk).or_default() += w * mi;
+                    }
+                }
+            }
+        }
+    }
+    for ijk in f.data_window().iter() {
+        let want = brute.get(&ijk).copied().unwrap_or(0.0);
+        assert!((f.value(ijk) as f64 - want).abs() <= 1e-6 * want.max(1.0), "{ijk}: {} vs {want}", f.value(ijk));
+    }
+    assert!(brute.keys().all(|k| f.data_window().contains(*k)), "nothing is lost outside the domain");
+}
+
+#[test]
+fn the_weighted_average_transfer_matches_its_definition() {
+    let pc = cloud(500, 9, false);
+    let h = 0.1;
+    let s = splat_settings(h, SplatFilter::Trilinear, 0.0);
+    let attr: Vec<f64> = pc.p.iter().map(|p| 2.0 + p.x - 0.5 * p.y).collect();
+    let avg = transfer_average(&pc, &attr, &s).unwrap();
+    let (mut num, mut den): (std::collections::HashMap<glam::IVec3, f64>, std::collections::HashMap<glam::IVec3, f64>) = Default::default();
+    for (p, a) in pc.p.iter().zip(&attr) {
+        let vs = *p / h;
+        let b = (vs - 0.5).floor().as_ivec3();
+        for k in 0..8 {
+            let o = glam::IVec3::new(k & 1, (k >> 1) & 1, (k >> 2) & 1);
+            let c = (b + o).as_dvec3() + 0.5;
+            let w = (1.0 - (vs - c).abs()).max(DVec3::ZERO);
+            let w = w.x * w.y * w.z;
+            *num.entry(b + o).or_default() += w * a;
+            *den.entry(b + o).or_default() += w;
+        }
+    }
+    let mut checked = 0;
+    for (k, d) in &den {
+        if *d > 0.0 {
+            let want = num[k] / d;
+            assert!((avg.value(*k) as f64 - want).abs() < 1e-5, "{k}: {} vs {want}", avg.value(*k));
+            checked += 1;
+        }
+    }
+    assert!(checked > 100);
+    // A constant attribute transfers exactly.
+    let c = transfer_average(&pc, &vec![0.75; pc.len()], &s).unwrap();
+    assert!(den.keys().all(|k| den[k] == 0.0 || c.value(*k) == 0.75));
+}
+
+#[test]
+fn splats_are_the_same_for_any_thread_count() {
+    let pc = cloud(50000, 11, true);
+    let run = |n| {
+        rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap().install(|| splat_mass(&pc, &splat_settings(0.02, SplatFilter::Trilinear, 0.03)).unwrap().0)
+    };
+    let (a, b) = (run(1), run(2));
+    assert!(a.data_window().iter().all(|ijk| a.value(ijk).to_bits() == b.value(ijk).to_bits()));
+}
+
+#[test]
+fn point_files_read_back_every_attribute() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = write(dir.path(), "p.csv", "x,y,z,vx,vy,vz,pscale,density,r,g,b\n0.5,1,2,0,1,0,0.1,2,1,0.5,0.25\n-1,0,3.5,1,0,0,0.2,1,0,0,1\n");
+    let pc = load_csv(&csv).unwrap();
+    assert_eq!(pc.p, vec![DVec3::new(0.5, 1.0, 2.0), DVec3::new(-1.0, 0.0, 3.5)]);
+    assert_eq!(pc.v.as_ref().unwrap()[0], DVec3::Y);
+    assert_eq!(pc.pscale, Some(vec![0.1, 0.2]));
+    assert_eq!(pc.density, Some(vec![2.0, 1.0]));
+    assert_eq!(pc.cd.as_ref().unwrap()[0], DVec3::new(1.0, 0.5, 0.25));
+    // ASCII and binary PLY of the same points, with 8-bit colours.
+    let ascii = write(dir.path(), "a.ply", "ply\nformat ascii 1.0\ncomment test\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nelement face 0\nproperty list uchar int vertex_indices\nend_header\n0.5 1 2 255 0 51\n-1 0 3.5 0 255 0\n");
+    let mut bin = b"ply\nformat binary_little_endian 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n".to_vec();
+    for (p, c) in [([0.5f32, 1.0, 2.0], [255u8, 0, 51]), ([-1.0, 0.0, 3.5], [0, 255, 0])] {
+        for x in p {
+            bin.extend(x.to_le_bytes());
+        }
+        bin.extend(c);
+    }
+    let binp = dir.path().join("b.ply");
+    std::fs::write(&binp, &bin).unwrap();
+    for p in [&ascii, &binp] {
+        let pc = load_ply(p).unwrap();
+        assert_eq!(pc.p, vec![DVec3::new(0.5, 1.0, 2.0), DVec3::new(-1.0, 0.0, 3.5)], "{}", p.display());
+        assert_eq!(pc.cd.as_ref().unwrap()[0], DVec3::new(1.0, 0.0, 0.2));
+    }
+    // Bad files name the file and the line or vertex.
+    for (name, text, needle) in [
+        ("rag.csv", "x,y,z\n1,2,3\n1,2\n", "line 3"),
+        ("nan.csv", "x,y,z\n1,2,abc\n", "'abc' is not a number"),
+        ("nox.csv", "a,b,c\n1,2,3\n", "no x, y, z"),
+        ("trunc.ply", "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n", "ends after 1 of 3"),
+        ("huge.ply", "ply\nformat binary_little_endian 1.0\nelement vertex 4000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n", "cannot fit"),
+        ("noply.ply", "hello\n", "not a PLY file"),
+    ] {
+        let p = write(dir.path(), name, text);
+        let e = nimbus::model::load_points(&p).unwrap_err().to_string();
+        assert!(e.contains(name) && e.contains(needle), "{e} lacks {needle:?}");
+    }
+    // Values out of range are refused when the cloud is used.
+    let neg = PointCloud { p: vec![DVec3::ZERO], pscale: Some(vec![-1.0]), ..PointCloud::default() };
+    assert!(neg.validate("points.csv").unwrap_err().contains("pscale -1"));
+    let empty = PointCloud::default();
+    assert!(empty.validate("points.csv").unwrap_err().contains("no points"));
+    let nan = PointCloud { p: vec![DVec3::new(f64::NAN, 0.0, 0.0)], ..PointCloud::default() };
+    assert!(splat_mass(&nan, &splat_settings(0.1, SplatFilter::Nearest, 0.0)).is_err());
+}
+
+#[test]
+fn instanced_points_are_deterministic_and_inside_their_bounds() {
+    let disp = Fractal::new(FractalParams { octaves: 3, amplitude: 0.2, seed: 1, ..FractalParams::default() }).unwrap();
+    let inst = SphereInstancer { centre: DVec3::new(1.0, 2.0, 3.0), radius: 0.5, count: 20000, surface: false, mass: 0.01, seed: 7, displacement: Some(disp), modulation: None, velocity: DVec3::ZERO };
+    let pc = inst.points().unwrap();
+    assert_eq!(pc.len(), 20000);
+    assert_eq!(pc, inst.points().unwrap());
+    let maxr = pc.p.iter().map(|p| (*p - inst.centre).length()).fold(0.0, f64::max);
+    // Displacement at most the amplitude per axis: within radius·(1 + √3·0.2).
+    assert!(maxr <= 0.5 * (1.0 + 3f64.sqrt() * 0.2) + 1e-9 && maxr > 0.45, "max radius {maxr}");
+    let surf = SphereInstancer { surface: true, displacement: None, ..inst.clone() }.points().unwrap();
+    assert!(surf.p.iter().all(|p| ((*p - inst.centre).length() - 0.5).abs() < 1e-12));
+    assert!(SphereInstancer { count: 0, ..inst.clone() }.points().is_err());
+    assert!(SphereInstancer { radius: f64::NAN, ..inst }.points().is_err());
+}

@@ -6,17 +6,26 @@
 //! * [`primitive`]: the [`Primitive`] trait and the sphere, solid-noise point, pyroclastic point
 //!   (3D or 2D displacement) and pyroclastic line;
 //! * [`modeler`]: domain, camera culling, memory estimate and refusal, parallel block fill;
+//! * [`points`]: point clouds from PLY and CSV; [`instance`]: instancers that scatter points;
+//! * [`splat`]: mass-conserving nearest/trilinear splats with motion smear, and the weighted
+//!   average transfer;
 //! * [`spec`]: primitives as scene data (`[[volume]] model = …`, `docs/SCENE.md`).
 
 pub mod modeler;
+pub mod instance;
 pub mod noise;
+pub mod points;
 pub mod primitive;
 pub mod spec;
+pub mod splat;
 
 pub use modeler::{ModelReport, ModelSettings, Resolution, rasterize};
 pub use noise::{Fractal, FractalParams, Perlin};
 pub use primitive::{NoisePoint, Primitive, PyroclasticLine, PyroclasticPoint, Sphere};
+pub use instance::SphereInstancer;
+pub use points::{PointCloud, PointsError, load_points};
 pub use spec::{ModelSpec, PrimitiveSpec};
+pub use splat::{SplatFilter, SplatReport, SplatSettings, splat_mass, transfer_average};
 
 /// Errors of modeling, naming the primitive, the key and a value that would work.
 #[derive(Debug, thiserror::Error)]

@@ -1,0 +1,271 @@
+//! Splatting points into sparse voxel buffers (PVR's splatting layer), mass-conserving, in
+//! parallel and bit-identical for any thread count.
+//!
+//! * [`splat_mass`]: each point carries a mass (its `density`, default 1) distributed over the
+//!   voxels around it with weights that sum to 1 — nearest (the containing voxel) or trilinear
+//!   (the 8 voxels whose centres surround it, tent weights) — so the grid's sum equals the
+//!   points' total mass. Values are mass per voxel.
+//! * Motion smear: with a shutter duration `dt` (seconds), a point with velocity `v` becomes `N`
+//!   sub-samples evenly spread along `[p, p + v·dt]` (centred samples), each of mass `m/N`, with
+//!   `N = ceil(|v|·dt / (h/2))` so sub-samples are at most half a voxel apart.
+//! * [`transfer_average`]: OpenVDB's `rasterizeTrilinear` transfer (PIC/FLIP): per voxel
+//!   `Σ wᵢ aᵢ / Σ wᵢ` of a point attribute with trilinear weights, not mass-conserving.
+//!
+//! Points are binned to the 8³ blocks their footprints touch; each block then sums its own
+//! points in point order, so the result never depends on scheduling. Only touched blocks are
+//! allocated; the bins' and blocks' memory is estimated first and refused over the limit.
+
+use super::ModelError;
+use super::points::PointCloud;
+use crate::field::{Block, DenseBlock, SparseField};
+use crate::geom::Box3i;
+use crate::mapping::{Mapping, MatrixMapping};
+use glam::{DVec3, IVec3};
+use rayon::prelude::*;
+use rustc_hash::FxHashMap;
+
+/// How a point spreads over voxels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SplatFilter {
+    /// All of it into the voxel containing the point.
+    Nearest,
+    /// Tent weights over the 8 voxels whose centres surround the point.
+    Trilinear,
+}
+
+impl std::str::FromStr for SplatFilter {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.trim() {
+            "nearest" => Ok(SplatFilter::Nearest),
+            "trilinear" => Ok(SplatFilter::Trilinear),
+            _ => Err(format!("splat filter '{s}': expected nearest or trilinear")),
+        }
+    }
+}
+
+/// Settings of a splat.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SplatSettings {
+    /// Voxel edge, world units (voxel-space origin at the world origin).
+    pub voxel_size: f64,
+    /// Nearest or trilinear.
+    pub filter: SplatFilter,
+    /// Shutter duration in seconds for the motion smear along each point's velocity (0: none).
+    pub shutter_seconds: f64,
+    /// Refuse more than this many bytes of blocks and bins.
+    pub max_memory: u64,
+}
+
+/// What a splat did.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct SplatReport {
+    /// Points splatted.
+    pub points: usize,
+    /// Sub-samples splatted (points × their smear samples).
+    pub samples: u64,
+    /// The voxel box the footprints cover.
+    pub domain: Box3i,
+    /// Blocks allocated.
+    pub allocated_blocks: usize,
+    /// Bytes of the allocated blocks.
+    pub allocated_bytes: u64,
+}
+
+/// Sub-samples of point `i`: `(position, weight)` with the weights summing to 1.
+#[inline]
+fn sub_samples(pc: &PointCloud, i: usize, s: &SplatSettings) -> (usize, DVec3, DVec3) {
+    let p = pc.p[i];
+    let d = match &pc.v {
+        Some(v) if s.shutter_seconds > 0.0 => v[i] * s.shutter_seconds,
+        _ => DVec3::ZERO,
+    };
+    let n = (d.length() / (0.5 * s.voxel_size)).ceil().max(1.0) as usize;
+    (n, p, d)
+}
+
+/// The `k`-th of `n` centred sub-sample positions along `p + d·t`, `t ∈ [0, 1]`.
+#[inline]
+fn sub_position(p: DVec3, d: DVec3, k: usize, n: usize) -> DVec3 {
+    p + d * ((k as f64 + 0.5) / n as f64)
+}
+
+/// Voxels and weights a sample at voxel-space `vs` reaches.
+#[inline]
+fn footprint(vs: DVec3, filter: SplatFilter, mut f: impl FnMut(IVec3, f64)) {
+    match filter {
+        SplatFilter::Nearest => f(vs.floor().as_ivec3(), 1.0),
+        SplatFilter::Trilinear => {
+            let b = (vs - 0.5).floor();
+            let t = vs - 0.5 - b;
+            let b = b.as_ivec3();
+            for k in 0..8 {
+                let o = IVec3::new(k & 1, (k >> 1) & 1, (k >> 2) & 1);
+                let w = (if o.x == 1 { t.x } else { 1.0 - t.x }) * (if o.y == 1 { t.y } else { 1.0 - t.y }) * (if o.z == 1 { t.z } else { 1.0 - t.z });
+                f(b + o, w);
+            }
+        }
+    }
+}
+
+/// The voxel box a point's sub-samples reach.
+fn point_box(pc: &PointCloud, i: usize, s: &SplatSettings) -> Box3i {
+    let (_, p, d) = sub_samples(pc, i, s);
+    let (a, b) = (p / s.voxel_size, (p + d) / s.voxel_size);
+    let (lo, hi) = (a.min(b), a.max(b));
+    match s.filter {
+        SplatFilter::Nearest => Box3i::new(lo.floor().as_ivec3(), hi.floor().as_ivec3()),
+        SplatFilter::Trilinear => Box3i::new((lo - 0.5).floor().as_ivec3(), (hi - 0.5).floor().as_ivec3() + IVec3::ONE),
+    }
+}
+
+fn check(pc: &PointCloud, s: &SplatSettings) -> Result<(), ModelError> {
+    pc.validate("points").map_err(ModelError::Invalid)?;
+    if !(s.voxel_size > 0.0 && s.voxel_size.is_finite()) {
+        return Err(ModelError::Invalid(format!("splat voxel size {}: must be positive and finite", s.voxel_size)));
+    }
+    if !(s.shutter_seconds >= 0.0 && s.shutter_seconds.is_finite()) {
+        return Err(ModelError::Invalid(format!("shutter {} s: must be finite and ≥ 0", s.shutter_seconds)));
+    }
+    let reach = pc.p.iter().fold(0.0f64, |a, p| a.max(p.abs().max_element())) / s.voxel_size;
+    if reach > (1u64 << 29) as f64 {
+        return Err(ModelError::Invalid(format!(
+            "points reach {reach:.3e} voxels from the origin at voxel size {}: use a larger voxel size",
+            s.voxel_size
+        )));
+    }
+    Ok(())
+}
+
+/// Bin every point to the blocks its footprint touches (points in index order within a bin).
+fn bin(pc: &PointCloud, s: &SplatSettings) -> Result<(Vec<(IVec3, Vec<u32>)>, Box3i, u64), ModelError> {
+    if pc.len() > u32::MAX as usize {
+        return Err(ModelError::Invalid(format!("{} points: at most {} per splat", pc.len(), u32::MAX)));
+    }
+    // Per chunk of points, in parallel: the blocks each touches; then merged in chunk order.
+    let chunk = 1 << 16;
+    let parts: Vec<(FxHashMap<IVec3, Vec<u32>>, Box3i, u64)> = (0..pc.len().div_ceil(chunk))
+        .into_par_iter()
+        .map(|c| {
+            let mut m: FxHashMap<IVec3, Vec<u32>> = FxHashMap::default();
+            let (mut dom, mut samples) = (Box3i::EMPTY, 0u64);
+            for i in c * chunk..((c + 1) * chunk).min(pc.len()) {
+                let b = point_box(pc, i, s);
+                dom = dom.union(&b);
+                samples += sub_samples(pc, i, s).0 as u64;
+                for bc in Box3i::new(b.min >> 3, b.max >> 3).iter() {
+                    m.entry(bc).or_default().push(i as u32);
+                }
+            }
+            (m, dom, samples)
+        })
+        .collect();
+    let mut all: FxHashMap<IVec3, Vec<u32>> = FxHashMap::default();
+    let (mut dom, mut samples) = (Box3i::EMPTY, 0u64);
+    let mut entries = 0u64;
+    for (m, d, n) in parts {
+        dom = dom.union(&d);
+        samples += n;
+        for (bc, v) in m {
+            entries += v.len() as u64;
+            all.entry(bc).or_default().extend(v);
+        }
+        let need = all.len() as u64 * super::modeler::BLOCK_BYTES + entries * 4;
+        if need > s.max_memory {
+            return Err(ModelError::Invalid(format!(
+                "splatting needs more than {:.0} MiB of blocks and bins at voxel size {}, above the limit of {:.0} MiB: use a larger voxel size",
+                need as f64 / (1 << 20) as f64,
+                s.voxel_size,
+                s.max_memory as f64 / (1 << 20) as f64
+            )));
+        }
+    }
+    let mut v: Vec<(IVec3, Vec<u32>)> = all.into_iter().collect();
+    v.sort_unstable_by_key(|(bc, _)| (bc.z, bc.y, bc.x));
+    Ok((v, dom, samples))
+}
+
+/// Per block, `num` and (for averages) `den` sums over its points.
+fn accumulate(
+    pc: &PointCloud,
+    s: &SplatSettings,
+    bins: &[(IVec3, Vec<u32>)],
+    value: impl Fn(usize) -> f64 + Sync,
+    average: bool,
+) -> Vec<(IVec3, Vec<f64>, Vec<f64>)> {
+    let inv_h = 1.0 / s.voxel_size;
+    bins.par_iter()
+        .map(|(bc, list)| {
+            let (mut num, mut den) = (vec![0.0f64; 512], if average { vec![0.0f64; 512] } else { Vec::new() });
+            let base: IVec3 = *bc << 3i32;
+            for &i in list {
+                let i = i as usize;
+                let (n, p, d) = sub_samples(pc, i, s);
+                let a = value(i);
+                let w_sub = 1.0 / n as f64;
+                for k in 0..n {
+                    let vs = sub_position(p, d, k, n) * inv_h;
+                    footprint(vs, s.filter, |ijk: IVec3, w: f64| {
+                        let l = ijk - base;
+                        if l.cmpge(IVec3::ZERO).all() && l.cmplt(IVec3::splat(8)).all() {
+                            let o = (l.x + 8 * (l.y + 8 * l.z)) as usize;
+                            num[o] += w * w_sub * a;
+                            if average {
+                                den[o] += w * w_sub;
+                            }
+                        }
+                    });
+                }
+            }
+            (*bc, num, den)
+        })
+        .collect()
+}
+
+fn field_from(blocks: Vec<(IVec3, Vec<f64>, Vec<f64>)>, dom: Box3i, s: &SplatSettings, average: bool) -> (SparseField<f32>, usize) {
+    let extents = if dom.is_empty() { Box3i::from_res(IVec3::ONE) } else { dom };
+    let mut field = SparseField::new(extents, extents, 0.0f32);
+    field.set_mapping(Mapping::Matrix(MatrixMapping::uniform(s.voxel_size, DVec3::ZERO, extents)));
+    let mut n = 0;
+    for (bc, num, den) in blocks {
+        let mut active = vec![0u64; 8];
+        let values: Vec<f32> = (0..512)
+            .map(|o| {
+                let touched = if average { den[o] > 0.0 } else { num[o] != 0.0 };
+                if touched {
+                    active[o / 64] |= 1 << (o % 64);
+                }
+                if average { if den[o] > 0.0 { (num[o] / den[o]) as f32 } else { 0.0 } } else { num[o] as f32 }
+            })
+            .collect();
+        if active.iter().any(|w| *w != 0) {
+            field.set_block(bc, Block::Dense(DenseBlock { values: values.into_boxed_slice(), active: active.into_boxed_slice() }));
+            n += 1;
+        }
+    }
+    (field, n)
+}
+
+/// Splat the points' mass (`density`, default 1 per point); see the module doc.
+pub fn splat_mass(pc: &PointCloud, s: &SplatSettings) -> Result<(SparseField<f32>, SplatReport), ModelError> {
+    check(pc, s)?;
+    let (bins, dom, samples) = bin(pc, s)?;
+    let mass = |i: usize| pc.density.as_ref().map_or(1.0, |d| d[i]);
+    let blocks = accumulate(pc, s, &bins, mass, false);
+    let (field, n) = field_from(blocks, dom, s, false);
+    let report = SplatReport { points: pc.len(), samples, domain: dom, allocated_blocks: n, allocated_bytes: n as u64 * super::modeler::BLOCK_BYTES };
+    Ok((field, report))
+}
+
+/// The weighted average `Σ wᵢ aᵢ / Σ wᵢ` of `attr` (one value per point) over the voxels the
+/// points reach, trilinear weights (OpenVDB's `rasterizeTrilinear` transfer); voxels no point
+/// reaches stay inactive at 0.
+pub fn transfer_average(pc: &PointCloud, attr: &[f64], s: &SplatSettings) -> Result<SparseField<f32>, ModelError> {
+    check(pc, s)?;
+    if attr.len() != pc.len() {
+        return Err(ModelError::Invalid(format!("attribute has {} values for {} points", attr.len(), pc.len())));
+    }
+    let (bins, dom, _) = bin(pc, s)?;
+    let blocks = accumulate(pc, s, &bins, |i| attr[i], true);
+    Ok(field_from(blocks, dom, s, true).0)
+}

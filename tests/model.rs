@@ -175,7 +175,7 @@ fn bad_primitives_name_the_primitive_and_the_key() {
         (PrimitiveSpec::PyroclasticLine { points: vec![DVec3::ZERO], radius: vec![1.0], density: vec![], noise: good_noise }, "at least 2 vertices"),
         (PrimitiveSpec::PyroclasticLine { points: vec![DVec3::ZERO, DVec3::X, DVec3::Y], radius: vec![1.0, 2.0], density: vec![], noise: good_noise }, "radius has 2 values for 3 points"),
     ] {
-        let e = spec.build("primitive 3 (x)").err().expect("refused").to_string();
+        let e = spec.build("primitive 3 (x)", Some(0.1)).err().expect("refused").to_string();
         assert!(e.contains("primitive 3 (x)") && e.contains(needle), "{e} lacks {needle:?}");
     }
 }
@@ -429,4 +429,35 @@ fn instanced_points_are_deterministic_and_inside_their_bounds() {
     assert!(surf.p.iter().all(|p| ((*p - inst.centre).length() - 0.5).abs() < 1e-12));
     assert!(SphereInstancer { count: 0, ..inst.clone() }.points().is_err());
     assert!(SphereInstancer { radius: f64::NAN, ..inst }.points().is_err());
+}
+
+#[test]
+fn a_level_set_primitive_holds_the_mesh_volume_and_grows_with_displacement() {
+    let dir = tempfile::tempdir().unwrap();
+    // A unit cube as an OBJ (volume 1).
+    let obj = write(
+        dir.path(),
+        "cube.obj",
+        "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\n\
+         f 1 4 3 2\nf 5 6 7 8\nf 1 2 6 5\nf 2 3 7 6\nf 3 4 8 7\nf 4 1 5 8\n",
+    );
+    let h = 0.05;
+    let mk = |amp: f64| PrimitiveSpec::LevelSet {
+        mesh: obj.clone(),
+        density: None,
+        noise: FractalParams { amplitude: amp, seed: 3, ..FractalParams::default() },
+        noise_scale: Some(0.5),
+    };
+    let plain = mk(0.0).build("primitive 1 (level_set)", Some(h)).unwrap();
+    let (f, _) = rasterize_one(plain.as_ref(), h);
+    let m = mass(&f, h);
+    assert!((m - 1.0).abs() < 0.03, "cube volume {m}");
+    let bumpy = mk(0.1).build("primitive 1 (level_set)", Some(h)).unwrap();
+    let (g, _) = rasterize_one(bumpy.as_ref(), h);
+    let mb = mass(&g, h);
+    // |fbm| ≤ 0.1 pushes the surface out by at most 0.1: the volume grows, below (1.2)³.
+    assert!(mb > m + 0.01 && mb < 1.2f64.powi(3), "displaced volume {mb} vs {m}");
+    assert!(mk(0.0).build("p", None).err().unwrap().to_string().contains("voxel_size"));
+    let missing = PrimitiveSpec::LevelSet { mesh: dir.path().join("nope.obj"), density: None, noise: FractalParams::default(), noise_scale: None };
+    assert!(missing.build("primitive 2 (level_set)", Some(h)).err().unwrap().to_string().contains("nope.obj"));
 }

@@ -4,7 +4,7 @@
 //!
 //! * [`noise`]: seeded, band-limited gradient noise, fBm, turbulence, vector noise;
 //! * [`primitive`]: the [`Primitive`] trait and the sphere, solid-noise point, pyroclastic point
-//!   (3D or 2D displacement) and pyroclastic line;
+//!   (3D or 2D displacement), pyroclastic line and noise-displaced level set (any OBJ mesh);
 //! * [`modeler`]: domain, camera culling, memory estimate and refusal, parallel block fill;
 //! * [`points`]: point clouds from PLY and CSV; [`instance`]: instancers that scatter points;
 //! * [`splat`]: mass-conserving nearest/trilinear splats with motion smear, and the weighted
@@ -21,7 +21,7 @@ pub mod splat;
 
 pub use modeler::{ModelReport, ModelSettings, Resolution, rasterize};
 pub use noise::{Fractal, FractalParams, Perlin};
-pub use primitive::{NoisePoint, Primitive, PyroclasticLine, PyroclasticPoint, Sphere};
+pub use primitive::{LevelSetPrimitive, NoisePoint, Primitive, PyroclasticLine, PyroclasticPoint, Sphere};
 pub use instance::SphereInstancer;
 pub use points::{PointCloud, PointsError, load_points};
 pub use spec::{ModelSpec, PrimitiveSpec};

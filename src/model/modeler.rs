@@ -250,3 +250,29 @@ fn too_much(name: &str, h: f64, need: u64, limit: u64) -> ModelError {
         fit,
     }
 }
+
+/// `dst += k · src` voxel by voxel, both on the same voxel grid (the modeler's: voxel-space origin
+/// at the world origin, same voxel size); `dst`'s extents and data window grow to cover `src`'s.
+pub fn add_scaled(dst: &mut SparseField<f32>, src: &SparseField<f32>, k: f64) {
+    let w = dst.data_window().union(&src.data_window());
+    if w != dst.data_window() {
+        let mut grown = SparseField::new(w, w, 0.0f32);
+        let h = dst.mapping().voxel_size(DVec3::ZERO).x;
+        grown.set_mapping(Mapping::Matrix(MatrixMapping::uniform(h, DVec3::ZERO, w)));
+        for (bc, b) in dst.blocks() {
+            grown.set_block(bc, b.clone());
+        }
+        *dst = grown;
+    }
+    for (bc, b) in src.blocks() {
+        if let Block::Dense(d) = b {
+            for (n, v) in d.values.iter().enumerate() {
+                if *v != 0.0 {
+                    let ijk = (bc << 3) + IVec3::new((n & 7) as i32, ((n >> 3) & 7) as i32, (n >> 6) as i32);
+                    let old = dst.value(ijk);
+                    dst.set(ijk, (old as f64 + k * *v as f64) as f32);
+                }
+            }
+        }
+    }
+}

@@ -209,3 +209,60 @@ impl Primitive for PyroclasticLine {
 pub fn fractal(params: FractalParams) -> Result<Fractal, String> {
     Fractal::new(params)
 }
+
+/// A level set (signed distances in world units, negative inside, e.g. a mesh converted with
+/// `levelset::mesh_to_level_set`) whose surface is displaced outward by `|fbm|` (amplitude in
+/// world units, noise looked up at the world point scaled by `1/noise_scale`), as fog: density 1
+/// inside the displaced surface with a one-voxel ramp. The level set's band must reach the
+/// largest displacement plus a voxel outside the surface.
+#[derive(Clone, Debug)]
+pub struct LevelSetPrimitive {
+    /// The signed distance field, placed by its mapping (must be linear).
+    pub sdf: crate::field::SparseField<f32>,
+    /// Density inside (≥ 0).
+    pub density: f64,
+    /// Displacement noise (amplitude in world units).
+    pub noise: Fractal,
+    /// World length of one noise-space unit.
+    pub noise_scale: f64,
+    world_to_voxel: glam::DMat4,
+    bounds: (DVec3, DVec3),
+}
+
+impl LevelSetPrimitive {
+    /// The displaced level set of `sdf` (linear mapping, active voxels); errors name the problem.
+    pub fn new(sdf: crate::field::SparseField<f32>, density: f64, noise: Fractal, noise_scale: f64) -> Result<Self, String> {
+        let m = sdf.mapping().voxel_to_world_matrix().ok_or("the level set's transform is not linear")?;
+        let bbox = sdf.active_bbox();
+        if bbox.is_empty() {
+            return Err("the level set has no active voxels".into());
+        }
+        if !(noise_scale > 0.0 && noise_scale.is_finite()) || !(density >= 0.0 && density.is_finite()) {
+            return Err(format!("noise_scale {noise_scale} must be positive and density {density} ≥ 0"));
+        }
+        let (lo, hi) = bbox.cont_bounds();
+        let (mut a, mut b) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+        for c in crate::geom::box_corners(lo, hi) {
+            let w = m.transform_point3(c);
+            a = a.min(w);
+            b = b.max(w);
+        }
+        let pad = noise.max_amplitude();
+        Ok(LevelSetPrimitive { sdf, density, noise, noise_scale, world_to_voxel: m.inverse(), bounds: (a - pad, b + pad) })
+    }
+}
+
+impl Primitive for LevelSetPrimitive {
+    fn world_bounds(&self, voxel: f64) -> (DVec3, DVec3) {
+        (self.bounds.0 - voxel, self.bounds.1 + voxel)
+    }
+    fn density(&self, ws_p: DVec3, voxel: f64) -> f64 {
+        let vs = self.world_to_voxel.transform_point3(ws_p);
+        let phi = self.sdf.sample(vs, crate::field::Interpolation::Trilinear, crate::field::Outside::Background) as f64;
+        if phi - self.noise.max_amplitude() >= 0.5 * voxel {
+            return 0.0;
+        }
+        let disp = self.noise.eval(ws_p / self.noise_scale, voxel / self.noise_scale).abs();
+        self.density * ramp(phi - disp, voxel)
+    }
+}

@@ -46,6 +46,59 @@ pub enum PrimitiveSpec {
         #[serde(default)]
         displace_2d: bool,
     },
+    /// Points from a PLY or CSV file, splatted (mass per point = its `density`, default 1, times
+    /// `mass`; density in the buffer = mass / voxel volume).
+    Points {
+        /// The point file (relative paths are relative to the scene file).
+        file: std::path::PathBuf,
+        /// `nearest` or `trilinear` (default).
+        filter: Option<String>,
+        /// Motion smear over this shutter duration in seconds along each point's `v` (default 0).
+        shutter_seconds: Option<f64>,
+        /// Mass multiplier (default 1).
+        mass: Option<f64>,
+    },
+    /// Points scattered in (or on) a sphere, displaced by vector noise, mass modulated by scalar
+    /// noise, splatted.
+    SphereInstancer {
+        /// World centre.
+        center: DVec3,
+        /// Radius, world units.
+        radius: f64,
+        /// Number of points.
+        count: u64,
+        /// On the surface instead of in the volume (default false).
+        #[serde(default)]
+        surface: bool,
+        /// Total mass of the points (default 1); each point gets total / count before modulation.
+        mass: Option<f64>,
+        /// Scatter seed (default 0).
+        #[serde(default)]
+        seed: u64,
+        /// Vector displacement noise (amplitude in radii); none by default.
+        displacement: Option<FractalParams>,
+        /// Mass modulation noise: mass × max(0, 1 + noise); none by default.
+        modulation: Option<FractalParams>,
+        /// `nearest` or `trilinear` (default).
+        filter: Option<String>,
+        /// Velocity of every point, world units per second (default 0).
+        velocity: Option<DVec3>,
+        /// Motion smear over this shutter duration in seconds along the velocity (default 0).
+        shutter_seconds: Option<f64>,
+    },
+    /// A triangle mesh (OBJ) converted to a level set at the model's voxel size, its surface
+    /// displaced by `|fbm|` (amplitude in world units), as fog.
+    LevelSet {
+        /// The OBJ mesh (relative paths are relative to the scene file).
+        mesh: std::path::PathBuf,
+        /// Density inside (default 1).
+        density: Option<f64>,
+        /// The displacement fractal (amplitude in world units; default none).
+        #[serde(default = "no_noise")]
+        noise: FractalParams,
+        /// World length of one noise-space unit (default 1).
+        noise_scale: Option<f64>,
+    },
     /// A polyline with per-vertex radius and density, displaced by `|fbm|`.
     PyroclasticLine {
         /// Vertex positions (at least 2).
@@ -59,6 +112,10 @@ pub enum PrimitiveSpec {
         #[serde(default = "pyro_noise")]
         noise: FractalParams,
     },
+}
+
+fn no_noise() -> FractalParams {
+    FractalParams { amplitude: 0.0, ..FractalParams::default() }
 }
 
 fn pyro_noise() -> FractalParams {
@@ -117,12 +174,89 @@ impl PrimitiveSpec {
             PrimitiveSpec::NoisePoint { .. } => "noise_point",
             PrimitiveSpec::Pyroclastic { .. } => "pyroclastic",
             PrimitiveSpec::PyroclasticLine { .. } => "pyroclastic_line",
+            PrimitiveSpec::Points { .. } => "points",
+            PrimitiveSpec::LevelSet { .. } => "level_set",
+            PrimitiveSpec::SphereInstancer { .. } => "sphere_instancer",
         }
     }
 
-    /// The primitive, checked; `what` names it in errors (e.g. `primitive 2 (pyroclastic)`).
-    pub fn build(&self, what: &str) -> Result<Box<dyn Primitive>, ModelError> {
+    /// True for primitives that make points to splat rather than a density function.
+    pub fn is_points(&self) -> bool {
+        matches!(self, PrimitiveSpec::Points { .. } | PrimitiveSpec::SphereInstancer { .. })
+    }
+
+    /// The points of a point primitive (read or scattered), the filter and the smear, checked;
+    /// `base` resolves relative files.
+    pub fn points(&self, what: &str, base: &std::path::Path) -> Result<(super::PointCloud, super::SplatFilter, f64), ModelError> {
+        let inv = |m: String| ModelError::Invalid(format!("{what}: {m}"));
+        let filter = |f: &Option<String>| f.as_deref().unwrap_or("trilinear").parse::<super::SplatFilter>().map_err(inv);
+        match self {
+            PrimitiveSpec::Points { file, filter: fl, shutter_seconds, mass } => {
+                let path = if file.is_relative() { base.join(file) } else { file.clone() };
+                let mut pc = super::load_points(&path).map_err(|e| inv(e.to_string()))?;
+                let k = mass.unwrap_or(1.0);
+                check_nonneg(what, "mass", k)?;
+                let sh = shutter_seconds.unwrap_or(0.0);
+                check_nonneg(what, "shutter_seconds", sh)?;
+                pc.validate(&path.display().to_string()).map_err(inv)?;
+                if k != 1.0 {
+                    let m = pc.density.get_or_insert_with(|| vec![1.0; pc.p.len()]);
+                    m.iter_mut().for_each(|x| *x *= k);
+                }
+                Ok((pc, filter(fl)?, sh))
+            }
+            PrimitiveSpec::SphereInstancer { center, radius, count, surface, mass, seed, displacement, modulation, filter: fl, velocity, shutter_seconds } => {
+                let sh = shutter_seconds.unwrap_or(0.0);
+                check_nonneg(what, "shutter_seconds", sh)?;
+                let velocity = velocity.unwrap_or(DVec3::ZERO);
+                check_point(what, "velocity", velocity)?;
+                check_point(what, "center", *center)?;
+                check_pos(what, "radius", *radius)?;
+                let total = mass.unwrap_or(1.0);
+                check_nonneg(what, "mass", total)?;
+                if *count == 0 || *count > super::instance::MAX_POINTS {
+                    return Err(inv(format!("count {count}: must be 1 to {}", super::instance::MAX_POINTS)));
+                }
+                let inst = super::SphereInstancer {
+                    centre: *center,
+                    radius: *radius,
+                    count: *count,
+                    surface: *surface,
+                    mass: total / *count as f64,
+                    seed: *seed,
+                    displacement: displacement.map(|p| fractal(what, p)).transpose()?,
+                    modulation: modulation.map(|p| fractal(what, p)).transpose()?,
+                    velocity,
+                };
+                Ok((inst.points().map_err(inv)?, filter(fl)?, sh))
+            }
+            _ => Err(inv("not a point primitive".into())),
+        }
+    }
+
+    /// The primitive, checked, for a buffer of voxel size `voxel` when known (a level set needs it);
+    /// `what` names it in errors (e.g. `primitive 2 (pyroclastic)`). Point primitives are not
+    /// density functions: see [`PrimitiveSpec::points`].
+    pub fn build(&self, what: &str, voxel: Option<f64>) -> Result<Box<dyn Primitive>, ModelError> {
         Ok(match self {
+            PrimitiveSpec::LevelSet { mesh, density, noise, noise_scale } => {
+                let inv = |m: String| ModelError::Invalid(format!("{what}: {m}"));
+                let h = voxel.ok_or_else(|| inv("a level-set primitive needs the model's voxel_size (not resolution)".into()))?;
+                let density = density.unwrap_or(1.0);
+                check_nonneg(what, "density", density)?;
+                let scale = noise_scale.unwrap_or(1.0);
+                check_pos(what, "noise_scale", scale)?;
+                let noise = fractal(what, *noise)?;
+                let obj = crate::mesh::load_obj(mesh, &crate::mesh::ObjOptions::default()).map_err(|e| inv(e.to_string()))?;
+                // Outside band: the displacement plus two voxels; inside: the same (deeper is 1).
+                let band = (noise.max_amplitude() / h).ceil() + 2.0;
+                let ls = crate::levelset::mesh_to_level_set(&obj.mesh, &crate::levelset::LevelSetParams::with_voxel_size(h).bands(band, band))
+                    .map_err(|e| inv(e.to_string()))?;
+                Box::new(super::primitive::LevelSetPrimitive::new(ls.into_field(), density, noise, scale).map_err(inv)?)
+            }
+            PrimitiveSpec::Points { .. } | PrimitiveSpec::SphereInstancer { .. } => {
+                return Err(ModelError::Invalid(format!("{what}: a point primitive is splatted, not rasterized")));
+            }
             PrimitiveSpec::Sphere { center, radius, density } => {
                 check_point(what, "center", *center)?;
                 check_pos(what, "radius", *radius)?;

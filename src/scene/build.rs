@@ -152,15 +152,44 @@ fn rasterize_volume(
         return Err(merr(crate::model::ModelError::Invalid("model has no primitive ([[volume.model.primitive]])".into())));
     }
     let names: Vec<String> = m.primitives.iter().enumerate().map(|(k, p)| format!("primitive {} ({})", k + 1, p.kind())).collect();
-    let prims = m.primitives.iter().zip(&names).map(|(p, n)| p.build(n)).collect::<Result<Vec<_>, _>>().map_err(merr)?;
+    let (splats, rasters): (Vec<usize>, Vec<usize>) = (0..m.primitives.len()).partition(|&k| m.primitives[k].is_points());
+    let resolution = m.resolution().map_err(merr)?;
+    let voxel = match resolution {
+        crate::model::Resolution::VoxelSize(h) => Some(h),
+        crate::model::Resolution::LongestAxis(_) => None,
+    };
+    let prims = rasters.iter().map(|&k| m.primitives[k].build(&names[k], voxel)).collect::<Result<Vec<_>, _>>().map_err(merr)?;
     let refs: Vec<&dyn crate::model::Primitive> = prims.iter().map(|b| b.as_ref()).collect();
+    let raster_names: Vec<String> = rasters.iter().map(|&k| names[k].clone()).collect();
+    let max_memory = m.max_memory().map_err(merr)?;
+    if !splats.is_empty() && !matches!(resolution, crate::model::Resolution::VoxelSize(_)) {
+        return Err(merr(crate::model::ModelError::Invalid(format!("{}: a model with points needs voxel_size (not resolution)", names[splats[0]]))));
+    }
     let settings = crate::model::ModelSettings {
-        resolution: m.resolution().map_err(merr)?,
-        max_memory: m.max_memory().map_err(merr)?,
+        resolution,
+        max_memory,
         camera: if m.cull.unwrap_or(true) { camera.cloned() } else { None },
         cull_padding: m.cull_padding.unwrap_or(0.1),
     };
-    crate::model::rasterize(&refs, &names, &settings, observer).map_err(merr)
+    let (mut field, mut report) = crate::model::rasterize(&refs, &raster_names, &settings, observer).map_err(merr)?;
+    report.primitives = m.primitives.len();
+    let h = report.voxel_size;
+    for &k in &splats {
+        // Scene files resolve relative point files when parsed; in-code specs are relative to the
+        // working directory.
+        let (pc, filter, shutter_seconds) = m.primitives[k].points(&names[k], std::path::Path::new(".")).map_err(merr)?;
+        let s = crate::model::SplatSettings { voxel_size: h, filter, shutter_seconds, max_memory: max_memory.saturating_sub(report.allocated_bytes) };
+        let (g, _) = crate::model::splat_mass(&pc, &s).map_err(merr)?;
+        crate::model::modeler::add_scaled(&mut field, &g, 1.0 / (h * h * h));
+    }
+    if !splats.is_empty() {
+        report.allocated_blocks = field.blocks().filter(|(_, b)| matches!(b, crate::field::Block::Dense(_))).count();
+        report.allocated_bytes = report.allocated_blocks as u64 * crate::model::modeler::BLOCK_BYTES;
+        report.domain = field.data_window();
+        let d = report.domain.dims().as_dvec3();
+        report.dense_bytes = (d.x * d.y * d.z * 4.0) as u64;
+    }
+    Ok((field, report))
 }
 
 /// Model every volume of `spec` that has a model, returning each grid (named `density`, or

@@ -441,6 +441,12 @@ impl SceneSpec {
             if let Some(f) = &mut v.file {
                 rebase(f);
             }
+            for p in v.model.iter_mut().flat_map(|m| m.primitives.iter_mut()) {
+                match p {
+                    crate::model::PrimitiveSpec::Points { file, .. } | crate::model::PrimitiveSpec::LevelSet { mesh: file, .. } => rebase(file),
+                    _ => {}
+                }
+            }
             for c in [&mut v.channels.emission, &mut v.channels.color, &mut v.channels.velocity].into_iter().flatten() {
                 if let ChannelRef::InFile { file, .. } = c {
                     rebase(file);

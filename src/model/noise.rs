@@ -78,7 +78,14 @@ impl Perlin {
     /// Noise value at `p` (noise-space units; period 256), in about `[-1, 1]`.
     #[inline]
     pub fn eval(&self, p: DVec3) -> f64 {
-        let (fx, fy, fz) = (p.x.floor(), p.y.floor(), p.z.floor());
+        // floor without a libm call (baseline x86-64 has no rounding instruction); exact for
+        // |p| < 2^52, and noise coordinates are far below that.
+        #[inline]
+        fn floor(x: f64) -> f64 {
+            let t = x as i64 as f64;
+            if t > x { t - 1.0 } else { t }
+        }
+        let (fx, fy, fz) = (floor(p.x), floor(p.y), floor(p.z));
         let (x, y, z) = (p.x - fx, p.y - fy, p.z - fz);
         let (xi, yi, zi) = ((fx as i64 & 255) as usize, (fy as i64 & 255) as usize, (fz as i64 & 255) as usize);
         let (u, v, w) = (fade(x), fade(y), fade(z));

@@ -22,7 +22,6 @@ use crate::geom::Box3i;
 use crate::mapping::{Mapping, MatrixMapping};
 use glam::{DVec3, IVec3};
 use rayon::prelude::*;
-use rustc_hash::FxHashMap;
 
 /// How a point spreads over voxels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -142,46 +141,45 @@ fn bin(pc: &PointCloud, s: &SplatSettings) -> Result<(Vec<(IVec3, Vec<u32>)>, Bo
     if pc.len() > u32::MAX as usize {
         return Err(ModelError::Invalid(format!("{} points: at most {} per splat", pc.len(), u32::MAX)));
     }
-    // Per chunk of points, in parallel: the blocks each touches; then merged in chunk order.
-    let chunk = 1 << 16;
-    let parts: Vec<(FxHashMap<IVec3, Vec<u32>>, Box3i, u64)> = (0..pc.len().div_ceil(chunk))
-        .into_par_iter()
-        .map(|c| {
-            let mut m: FxHashMap<IVec3, Vec<u32>> = FxHashMap::default();
-            let (mut dom, mut samples) = (Box3i::EMPTY, 0u64);
-            for i in c * chunk..((c + 1) * chunk).min(pc.len()) {
-                let b = point_box(pc, i, s);
-                dom = dom.union(&b);
-                samples += sub_samples(pc, i, s).0 as u64;
-                for bc in Box3i::new(b.min >> 3, b.max >> 3).iter() {
-                    m.entry(bc).or_default().push(i as u32);
-                }
-            }
-            (m, dom, samples)
-        })
+    // Every (block, point) pair, made in parallel, then sorted: each block's points end up in
+    // index order whatever the scheduling.
+    let per_point: Vec<(Box3i, u64)> = (0..pc.len()).into_par_iter().map(|i| (point_box(pc, i, s), sub_samples(pc, i, s).0 as u64)).collect();
+    let (dom, samples) = per_point.iter().fold((Box3i::EMPTY, 0u64), |(d, n), (b, k)| (d.union(b), n + k));
+    let entries: u64 = per_point.iter().map(|(b, _)| Box3i::new(b.min >> 3, b.max >> 3).volume()).sum();
+    let need = entries * 16;
+    if need > s.max_memory {
+        return Err(ModelError::Invalid(format!(
+            "splatting needs {:.0} MiB for binning {} points at voxel size {}, above the limit of {:.0} MiB: use a larger voxel size",
+            need as f64 / (1 << 20) as f64,
+            pc.len(),
+            s.voxel_size,
+            s.max_memory as f64 / (1 << 20) as f64
+        )));
+    }
+    let mut pairs: Vec<(i32, i32, i32, u32)> = per_point
+        .par_iter()
+        .enumerate()
+        .flat_map_iter(|(i, (b, _))| Box3i::new(b.min >> 3, b.max >> 3).iter().map(move |bc| (bc.z, bc.y, bc.x, i as u32)))
         .collect();
-    let mut all: FxHashMap<IVec3, Vec<u32>> = FxHashMap::default();
-    let (mut dom, mut samples) = (Box3i::EMPTY, 0u64);
-    let mut entries = 0u64;
-    for (m, d, n) in parts {
-        dom = dom.union(&d);
-        samples += n;
-        for (bc, v) in m {
-            entries += v.len() as u64;
-            all.entry(bc).or_default().extend(v);
-        }
-        let need = all.len() as u64 * super::modeler::BLOCK_BYTES + entries * 4;
-        if need > s.max_memory {
-            return Err(ModelError::Invalid(format!(
-                "splatting needs more than {:.0} MiB of blocks and bins at voxel size {}, above the limit of {:.0} MiB: use a larger voxel size",
-                need as f64 / (1 << 20) as f64,
-                s.voxel_size,
-                s.max_memory as f64 / (1 << 20) as f64
-            )));
+    drop(per_point);
+    pairs.par_sort_unstable();
+    let mut v: Vec<(IVec3, Vec<u32>)> = Vec::new();
+    for (z, y, x, i) in pairs {
+        let bc = IVec3::new(x, y, z);
+        match v.last_mut() {
+            Some((last, list)) if *last == bc => list.push(i),
+            _ => v.push((bc, vec![i])),
         }
     }
-    let mut v: Vec<(IVec3, Vec<u32>)> = all.into_iter().collect();
-    v.sort_unstable_by_key(|(bc, _)| (bc.z, bc.y, bc.x));
+    let blocks = v.len() as u64 * super::modeler::BLOCK_BYTES;
+    if blocks > s.max_memory {
+        return Err(ModelError::Invalid(format!(
+            "splatting needs {:.0} MiB of blocks at voxel size {}, above the limit of {:.0} MiB: use a larger voxel size",
+            blocks as f64 / (1 << 20) as f64,
+            s.voxel_size,
+            s.max_memory as f64 / (1 << 20) as f64
+        )));
+    }
     Ok((v, dom, samples))
 }
 

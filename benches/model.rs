@@ -1,0 +1,70 @@
+//! Modeling throughput: noise samples per second (nimbus's band-limited fBm against the `noise`
+//! crate's `Fbm<Perlin>` on the same points, same run), splat points per second, and an
+//! instancing run. `cargo bench --bench model`; `NIMBUS_BENCH_POINTS` sets the instancer's point
+//! count (default 10⁷).
+
+use glam::DVec3;
+use nimbus::model::{Fractal, FractalParams, SphereInstancer, SplatFilter, SplatSettings, splat_mass};
+use ::noise::{Fbm, MultiFractal, NoiseFn, Perlin as CratePerlin};
+use std::time::Instant;
+
+fn best<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, T) {
+    let mut out = None;
+    let mut best = f64::INFINITY;
+    for _ in 0..reps {
+        let t = Instant::now();
+        let r = f();
+        best = best.min(t.elapsed().as_secs_f64());
+        out = Some(r);
+    }
+    (best, out.expect("one rep"))
+}
+
+fn main() {
+    let n = 2_000_000usize;
+    let pts: Vec<DVec3> = (0..n).map(|i| DVec3::new(i as f64 * 0.0137, (i % 997) as f64 * 0.031, (i % 113) as f64 * 0.17)).collect();
+    let ours = Fractal::new(FractalParams { octaves: 6, ..FractalParams::default() }).unwrap();
+    let theirs: Fbm<CratePerlin> = Fbm::new(0).set_octaves(6).set_frequency(1.0).set_lacunarity(2.0).set_persistence(0.5);
+    println!("Noise, {n} points, 6 octaves, one thread, best of 3:");
+    let (t, s1) = best(3, || pts.iter().map(|p| ours.eval(*p, 0.0)).sum::<f64>());
+    println!("  nimbus fBm (scalar)            {:8.2} M samples/s", n as f64 / t / 1e6);
+    let (t2, s2) = best(3, || pts.iter().map(|p| theirs.get([p.x, p.y, p.z])).sum::<f64>());
+    println!("  noise crate Fbm<Perlin>        {:8.2} M samples/s   (nimbus / crate: {:.2}x)", n as f64 / t2 / 1e6, t2 / t);
+    let (t3, s3) = best(3, || pts.iter().map(|p| ours.eval_vec(*p, 0.0).x).sum::<f64>());
+    println!("  nimbus vector fBm (3 channels) {:8.2} M samples/s", n as f64 / t3 / 1e6);
+    let (t4, s4) = best(3, || pts.iter().map(|p| theirs.get([p.x, p.y, p.z]) + theirs.get([p.y, p.z, p.x]) + theirs.get([p.z, p.x, p.y])).sum::<f64>());
+    println!("  noise crate, 3 channels        {:8.2} M samples/s   (nimbus / crate: {:.2}x)", n as f64 / t4 / 1e6, t4 / t3);
+    let _ = (s1, s2, s3, s4);
+
+    let count: u64 = std::env::var("NIMBUS_BENCH_POINTS").ok().and_then(|v| v.parse().ok()).unwrap_or(10_000_000);
+    let inst = SphereInstancer {
+        centre: DVec3::ZERO,
+        radius: 1.0,
+        count,
+        surface: false,
+        mass: 1.0 / count as f64,
+        seed: 1,
+        displacement: Some(Fractal::new(FractalParams { octaves: 4, amplitude: 0.3, ..FractalParams::default() }).unwrap()),
+        modulation: None,
+        velocity: DVec3::new(0.0, 2.0, 0.0),
+    };
+    let threads = rayon::current_num_threads();
+    println!("Instancing {count} points ({threads} threads):");
+    let (tp, pc) = best(1, || inst.points().unwrap());
+    println!("  scatter + displace             {:8.2} s  ({:.2} M points/s)", tp, count as f64 / tp / 1e6);
+    for (filter, shutter) in [(SplatFilter::Nearest, 0.0), (SplatFilter::Trilinear, 0.0), (SplatFilter::Trilinear, 0.02)] {
+        let s = SplatSettings { voxel_size: 0.01, filter, shutter_seconds: shutter, max_memory: 16 << 30 };
+        let (ts, (f, r)) = best(1, || splat_mass(&pc, &s).unwrap());
+        let d = r.domain.dims().as_dvec3();
+        println!(
+            "  splat {filter:?}, smear {shutter} s     {:8.2} s  ({:.2} M points/s, {} samples), {} blocks = {:.0} MiB of a {:.0} MiB dense domain",
+            ts,
+            count as f64 / ts / 1e6,
+            r.samples,
+            r.allocated_blocks,
+            r.allocated_bytes as f64 / (1 << 20) as f64,
+            d.x * d.y * d.z * 4.0 / (1 << 20) as f64
+        );
+        drop(f);
+    }
+}

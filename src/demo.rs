@@ -132,5 +132,17 @@ pub fn run(out: &Path, observer: &dyn crate::progress::Observer) -> Result<Strin
         job.output.display(),
         job.png.as_ref().map_or(String::new(), |p| p.display().to_string())
     );
+    // A volume modeled from primitives (no file at all): the pyroclastic cloud scene.
+    let cloud_scene = bundled_scene().with_file_name("pyroclastic_cloud.toml");
+    let mut job = crate::scene::RenderJob::new(crate::scene::SceneSpec::load(&cloud_scene)?, out.join("cloud.exr"));
+    job.png = Some(out.join("cloud.png"));
+    job.run(&mut loader, observer)?;
+    let _ = writeln!(
+        s,
+        "rendered the modeled pyroclastic cloud {} to {} and {}",
+        cloud_scene.display(),
+        job.output.display(),
+        job.png.as_ref().map_or(String::new(), |p| p.display().to_string())
+    );
     Ok(s)
 }

@@ -38,6 +38,8 @@ fn header_exists(rel: &str, include_dirs: &[PathBuf]) -> bool {
 fn main() {
     println!("cargo:rerun-if-changed={HEADER}");
     println!("cargo:rerun-if-changed={SOURCE}");
+    println!("cargo:rerun-if-changed=ffi/nimbus_points.h");
+    println!("cargo:rerun-if-changed=ffi/nimbus_points.cpp");
     println!("cargo:rerun-if-changed=build.rs");
 
     let tbb = probe("tbb");
@@ -61,6 +63,7 @@ fn main() {
         .cpp(true)
         .std("c++17")
         .file(SOURCE)
+        .file("ffi/nimbus_points.cpp")
         .include("ffi")
         .pic(true)
         .warnings(true)

@@ -9,7 +9,8 @@
 //! * `read_grids` loads grids into `VdbGrid` handles (float and vec3s only);
 //! * `VdbGrid::to_raw` / `VdbGrid::from_raw` move whole grids as flat leaf buffers and tiles;
 //! * `write_grids` writes handles atomically (temporary file, then rename);
-//! * `set_max_threads` bounds the threads OpenVDB's own (TBB) algorithms use.
+//! * `set_max_threads` bounds the threads OpenVDB's own (TBB) algorithms use;
+//! * [`points`]: PointDataGrid files and OpenVDB's point rasterizers (cross-checks).
 
 #![warn(missing_docs)]
 
@@ -17,6 +18,7 @@ mod error;
 mod file;
 mod frustum;
 mod grid;
+pub mod points;
 mod raw;
 mod sys;
 mod threads;

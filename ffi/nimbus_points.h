@@ -1,0 +1,51 @@
+/* nimbus_points.h — C API over OpenVDB's point grids and point rasterizers, for interchange
+ * (PointDataGrid files as Houdini and points::createPointDataGrid write them) and for
+ * cross-checking nimbus's splats against OpenVDB's own rasterizers.
+ *
+ * Same conventions as nimbus_vdb.h: every entry point is noexcept, catches every exception and
+ * reports it as an nvdb_status (code + message); it returns the code (0 on success). Buffers are
+ * owned by the caller; lengths are given explicitly. Grids are exchanged through .vdb files (the
+ * caller reads rasters back with nvdb_file_read), so no handle crosses this API. */
+#ifndef NIMBUS_POINTS_H
+#define NIMBUS_POINTS_H
+
+#include "nimbus_vdb.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/** Write `n` points (positions `p`, 3 doubles each, world units) as a PointDataGrid named `grid`
+ *  on a linear transform of voxel size `voxel_size` to `path`. Optional per-point attributes
+ *  (NULL to omit): `density` (float), `v` (3 floats, vec3s), `pscale` (float). */
+int nvdbp_write_points(const char* path, const char* grid, const double* p, size_t n, double voxel_size,
+                       const float* density, const float* v, const float* pscale, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Count the points of PointDataGrid `grid` of `path` and report which attributes it has
+ *  (`has` bits: 1 density, 2 v, 4 pscale, 8 Cd). */
+int nvdbp_count_points(const char* path, const char* grid, uint64_t* n, uint32_t* has, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Read the `n` points (as counted) of PointDataGrid `grid` of `path`, in OpenVDB's leaf order:
+ *  world positions into `p` (3n doubles) and each present attribute into its buffer (NULL skips
+ *  it): `density` (n), `v` (3n), `pscale` (n), `cd` (3n). */
+int nvdbp_read_points(const char* path, const char* grid, uint64_t n, double* p, float* density, float* v,
+                      float* pscale, float* cd, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** points::rasterizeTrilinear<false, float> of attribute `attr` of PointDataGrid `grid` of
+ *  `in_path` (the weighted average Σwᵢaᵢ/Σwᵢ), written as float grid `out_grid` to `out_path`. */
+int nvdbp_rasterize_trilinear(const char* in_path, const char* grid, const char* attr, const char* out_path,
+                              const char* out_grid, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** points::FrustumRasterizer in ACCUMULATE mode on the point grid's own linear transform:
+ *  attribute `attr` ("" for a uniform density of 1) summed into float grid `out_grid` of
+ *  `out_path`. `use_radius` spreads each point over a sphere of its `pscale`; `motion_blur`
+ *  smears it along `v` over [shutter_start, shutter_end] frames at `fps` with `samples` steps. */
+int nvdbp_frustum_accumulate(const char* in_path, const char* grid, const char* attr, int use_radius,
+                             int motion_blur, float fps, float shutter_start, float shutter_end, int samples,
+                             const char* out_path, const char* out_grid, nvdb_status* status) NVDB_NOEXCEPT;
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif

@@ -1,0 +1,215 @@
+//! OpenVDB point grids and point rasterizers (`ffi/nimbus_points.{h,cpp}`): PointDataGrid files
+//! in and out, and OpenVDB's `rasterizeTrilinear` and `FrustumRasterizer` for cross-checking
+//! nimbus's splats. Rasters come back through a `.vdb` file, read with `read_file`.
+
+use super::error::{Context, Result, VdbError, check, new_status};
+use super::{init, sys};
+use std::ffi::{CString, c_char, c_int};
+use std::path::Path;
+
+// Declarations of ffi/nimbus_points.h (written by hand: five plain C functions over the
+// bindgen-generated nvdb_status).
+unsafe extern "C" {
+    fn nvdbp_write_points(
+        path: *const c_char,
+        grid: *const c_char,
+        p: *const f64,
+        n: usize,
+        voxel_size: f64,
+        density: *const f32,
+        v: *const f32,
+        pscale: *const f32,
+        status: *mut sys::nvdb_status,
+    ) -> c_int;
+    fn nvdbp_count_points(path: *const c_char, grid: *const c_char, n: *mut u64, has: *mut u32, status: *mut sys::nvdb_status) -> c_int;
+    fn nvdbp_read_points(
+        path: *const c_char,
+        grid: *const c_char,
+        n: u64,
+        p: *mut f64,
+        density: *mut f32,
+        v: *mut f32,
+        pscale: *mut f32,
+        cd: *mut f32,
+        status: *mut sys::nvdb_status,
+    ) -> c_int;
+    fn nvdbp_rasterize_trilinear(
+        in_path: *const c_char,
+        grid: *const c_char,
+        attr: *const c_char,
+        out_path: *const c_char,
+        out_grid: *const c_char,
+        status: *mut sys::nvdb_status,
+    ) -> c_int;
+    fn nvdbp_frustum_accumulate(
+        in_path: *const c_char,
+        grid: *const c_char,
+        attr: *const c_char,
+        use_radius: c_int,
+        motion_blur: c_int,
+        fps: f32,
+        shutter_start: f32,
+        shutter_end: f32,
+        samples: c_int,
+        out_path: *const c_char,
+        out_grid: *const c_char,
+        status: *mut sys::nvdb_status,
+    ) -> c_int;
+}
+
+fn cs(s: &str) -> Result<CString> {
+    CString::new(s).map_err(|_| VdbError::InvalidArgument { message: format!("'{s}' contains a NUL byte") })
+}
+
+fn cpath(p: &Path) -> Result<CString> {
+    use std::os::unix::ffi::OsStrExt;
+    CString::new(p.as_os_str().as_bytes()).map_err(|_| VdbError::InvalidArgument { message: format!("path {} contains a NUL byte", p.display()) })
+}
+
+fn ctx<'a>(file: &'a Path, grid: &'a str) -> Context<'a> {
+    Context { file: Some(file), names: None, grid: Some(grid), value_type: None }
+}
+
+/// Points as OpenVDB stores them: world positions and optional `density`, `v`, `pscale`, `Cd`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct VdbPoints {
+    /// World positions (f64 triples).
+    pub p: Vec<[f64; 3]>,
+    /// `density` per point.
+    pub density: Option<Vec<f32>>,
+    /// `v` per point (world units per second).
+    pub v: Option<Vec<[f32; 3]>>,
+    /// `pscale` per point.
+    pub pscale: Option<Vec<f32>>,
+    /// `Cd` per point.
+    pub cd: Option<Vec<[f32; 3]>>,
+}
+
+/// Write `pts` as PointDataGrid `grid` (linear transform of `voxel_size`) to `path`.
+pub fn write_points(path: &Path, grid: &str, pts: &VdbPoints, voxel_size: f64) -> Result<()> {
+    init()?;
+    let n = pts.p.len();
+    let bad = |what: &str, len: usize| VdbError::InvalidArgument { message: format!("{what} has {len} values for {n} points") };
+    if let Some(d) = &pts.density
+        && d.len() != n
+    {
+        return Err(bad("density", d.len()));
+    }
+    if let Some(d) = &pts.v
+        && d.len() != n
+    {
+        return Err(bad("v", d.len()));
+    }
+    if let Some(d) = &pts.pscale
+        && d.len() != n
+    {
+        return Err(bad("pscale", d.len()));
+    }
+    let (cp, cg) = (cpath(path)?, cs(grid)?);
+    let mut st = new_status();
+    // SAFETY: every buffer holds `n` records of the documented width (checked above) and
+    // outlives the call; optional ones are NULL when absent.
+    let code = unsafe {
+        nvdbp_write_points(
+            cp.as_ptr(),
+            cg.as_ptr(),
+            pts.p.as_ptr().cast(),
+            n,
+            voxel_size,
+            pts.density.as_ref().map_or(std::ptr::null(), |d| d.as_ptr()),
+            pts.v.as_ref().map_or(std::ptr::null(), |d| d.as_ptr().cast()),
+            pts.pscale.as_ref().map_or(std::ptr::null(), |d| d.as_ptr()),
+            &mut st,
+        )
+    };
+    check(code, &st, ctx(path, grid))
+}
+
+/// Read PointDataGrid `grid` of `path` (points in OpenVDB's leaf order).
+pub fn read_points(path: &Path, grid: &str) -> Result<VdbPoints> {
+    init()?;
+    let (cp, cg) = (cpath(path)?, cs(grid)?);
+    let (mut n, mut has) = (0u64, 0u32);
+    let mut st = new_status();
+    // SAFETY: valid C strings and out-pointers.
+    let code = unsafe { nvdbp_count_points(cp.as_ptr(), cg.as_ptr(), &mut n, &mut has, &mut st) };
+    check(code, &st, ctx(path, grid))?;
+    let len = usize::try_from(n).map_err(|_| VdbError::InvalidArgument { message: format!("{n} points") })?;
+    let mut out = VdbPoints {
+        p: vec![[0.0; 3]; len],
+        density: (has & 1 != 0).then(|| vec![0.0; len]),
+        v: (has & 2 != 0).then(|| vec![[0.0; 3]; len]),
+        pscale: (has & 4 != 0).then(|| vec![0.0; len]),
+        cd: (has & 8 != 0).then(|| vec![[0.0; 3]; len]),
+    };
+    let mut st = new_status();
+    // SAFETY: the buffers hold `n` records of the documented widths, as counted just above; the
+    // shim checks the count again and fails if the file changed.
+    let code = unsafe {
+        nvdbp_read_points(
+            cp.as_ptr(),
+            cg.as_ptr(),
+            n,
+            out.p.as_mut_ptr().cast(),
+            out.density.as_mut().map_or(std::ptr::null_mut(), |d| d.as_mut_ptr()),
+            out.v.as_mut().map_or(std::ptr::null_mut(), |d| d.as_mut_ptr().cast()),
+            out.pscale.as_mut().map_or(std::ptr::null_mut(), |d| d.as_mut_ptr()),
+            out.cd.as_mut().map_or(std::ptr::null_mut(), |d| d.as_mut_ptr().cast()),
+            &mut st,
+        )
+    };
+    check(code, &st, ctx(path, grid))?;
+    Ok(out)
+}
+
+/// OpenVDB's `points::rasterizeTrilinear` (weighted average) of attribute `attr` of point grid
+/// `grid` of `input`, written as float grid `out_grid` to `output`.
+pub fn rasterize_trilinear(input: &Path, grid: &str, attr: &str, output: &Path, out_grid: &str) -> Result<()> {
+    init()?;
+    let (ci, cg, ca, co, cog) = (cpath(input)?, cs(grid)?, cs(attr)?, cpath(output)?, cs(out_grid)?);
+    let mut st = new_status();
+    // SAFETY: valid C strings.
+    let code = unsafe { nvdbp_rasterize_trilinear(ci.as_ptr(), cg.as_ptr(), ca.as_ptr(), co.as_ptr(), cog.as_ptr(), &mut st) };
+    check(code, &st, ctx(input, grid))
+}
+
+/// Motion blur of [`frustum_accumulate`]: shutter in frames, frames per second, samples.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PointBlur {
+    /// Shutter open, frames.
+    pub open: f32,
+    /// Shutter close, frames.
+    pub close: f32,
+    /// Frames per second.
+    pub fps: f32,
+    /// Motion samples.
+    pub samples: i32,
+}
+
+/// OpenVDB's `points::FrustumRasterizer` in accumulate mode on the points' own linear transform:
+/// attribute `attr` (`""`: 1 per point) summed per voxel, over spheres of `pscale` with
+/// `use_radius`, smeared along `v` with `blur`; written as float grid `out_grid` to `output`.
+pub fn frustum_accumulate(input: &Path, grid: &str, attr: &str, use_radius: bool, blur: Option<PointBlur>, output: &Path, out_grid: &str) -> Result<()> {
+    init()?;
+    let (ci, cg, ca, co, cog) = (cpath(input)?, cs(grid)?, cs(attr)?, cpath(output)?, cs(out_grid)?);
+    let b = blur.unwrap_or(PointBlur { open: 0.0, close: 0.0, fps: 24.0, samples: 2 });
+    let mut st = new_status();
+    // SAFETY: valid C strings.
+    let code = unsafe {
+        nvdbp_frustum_accumulate(
+            ci.as_ptr(),
+            cg.as_ptr(),
+            ca.as_ptr(),
+            use_radius as c_int,
+            blur.is_some() as c_int,
+            b.fps,
+            b.open,
+            b.close,
+            b.samples,
+            co.as_ptr(),
+            cog.as_ptr(),
+            &mut st,
+        )
+    };
+    check(code, &st, ctx(input, grid))
+}

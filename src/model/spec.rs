@@ -180,6 +180,26 @@ impl PrimitiveSpec {
         }
     }
 
+    /// Every fractal of the primitive (its noise, displacement and modulation), for sweeps.
+    pub fn noises_mut(&mut self) -> Vec<&mut FractalParams> {
+        match self {
+            PrimitiveSpec::Sphere { .. } | PrimitiveSpec::Points { .. } => Vec::new(),
+            PrimitiveSpec::NoisePoint { noise, .. }
+            | PrimitiveSpec::Pyroclastic { noise, .. }
+            | PrimitiveSpec::PyroclasticLine { noise, .. }
+            | PrimitiveSpec::LevelSet { noise, .. } => vec![noise],
+            PrimitiveSpec::SphereInstancer { displacement, modulation, .. } => displacement.iter_mut().chain(modulation.iter_mut()).collect(),
+        }
+    }
+
+    /// The splat filter of a point primitive (`None` for the others).
+    pub fn filter_mut(&mut self) -> Option<&mut Option<String>> {
+        match self {
+            PrimitiveSpec::Points { filter, .. } | PrimitiveSpec::SphereInstancer { filter, .. } => Some(filter),
+            _ => None,
+        }
+    }
+
     /// True for primitives that make points to splat rather than a density function.
     pub fn is_points(&self) -> bool {
         matches!(self, PrimitiveSpec::Points { .. } | PrimitiveSpec::SphereInstancer { .. })

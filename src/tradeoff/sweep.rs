@@ -74,7 +74,9 @@ fn with(base: &SceneSpec, knob: &'static str, value: String, f: impl FnOnce(&mut
 /// resolution (voxelized lighting scale; deep-shadow-map size and tolerance), interpolation of every
 /// volume (nearest, trilinear, monotonic cubic), pixel samples (N×N) and the early-termination
 /// cutoff. Interpolation is a model choice rather than a convergence knob: its rows measure the
-/// distance from the reference's interpolation (the scene's own).
+/// distance from the reference's interpolation (the scene's own). Scenes with modeled volumes
+/// also sweep the modeling knobs ([`model_settings`]): buffer voxel size, noise octaves and the
+/// splat filter.
 pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
     let base = &with_defaults(base);
     let mut out = vec![with(base, "baseline", "scene settings".into(), |_| {})];
@@ -146,6 +148,64 @@ pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
             s.render.roulette = None;
         }));
     }
+    for s in model_settings(base, quick) {
+        push(s);
+    }
+    out
+}
+
+/// The modeling knobs of a scene whose volumes are all modeled with a `voxel_size`: the buffer's
+/// voxel size (×2, ×1.5, ×0.75; the render steps stay at the baseline's world lengths, so the
+/// rows show what the buffer alone costs and buys), noise octaves (one and two fewer), and the
+/// splat filter (nearest instead of trilinear). Empty for other scenes.
+pub fn model_settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
+    let voxels: Vec<f64> = base.volumes.iter().filter_map(|v| v.model.as_ref()?.voxel_size).collect();
+    if voxels.is_empty() || voxels.len() != base.volumes.len() {
+        return Vec::new();
+    }
+    let finest = voxels.iter().copied().fold(f64::INFINITY, f64::min);
+    // The baseline's steps in world units (the defaults are 1 and 3 voxels of the finest volume).
+    let mut fixed = base.clone();
+    let r = &mut fixed.render;
+    if r.step.is_none() {
+        (r.step, r.step_voxels) = (Some(r.step_voxels.unwrap_or(1.0) * finest), None);
+    }
+    if r.shadow_step.is_none() {
+        (r.shadow_step, r.shadow_step_voxels) = (Some(r.shadow_step_voxels.unwrap_or(3.0) * finest), None);
+    }
+    let mut out = Vec::new();
+    let factors: &[f64] = if quick { &[2.0] } else { &[2.0, 1.5, 0.75] };
+    for &f in factors {
+        out.push(with(&fixed, "model voxel", format!("×{}", fmt_num(f)), |s| {
+            for m in s.volumes.iter_mut().filter_map(|v| v.model.as_mut()) {
+                m.voxel_size = m.voxel_size.map(|h| h * f);
+            }
+        }));
+    }
+    let has_noise = base.volumes.iter().flat_map(|v| v.model.iter().flat_map(|m| m.primitives.iter())).any(|p| !p.clone().noises_mut().is_empty());
+    if has_noise {
+        for fewer in [1u32, 2] {
+            out.push(with(base, "noise octaves", format!("−{fewer}"), |s| {
+                for p in s.volumes.iter_mut().filter_map(|v| v.model.as_mut()).flat_map(|m| m.primitives.iter_mut()) {
+                    for n in p.noises_mut() {
+                        n.octaves = n.octaves.saturating_sub(fewer).max(1);
+                    }
+                }
+            }));
+        }
+    }
+    let mut has_points = false;
+    let nearest = with(base, "splat filter", "nearest".into(), |s| {
+        for p in s.volumes.iter_mut().filter_map(|v| v.model.as_mut()).flat_map(|m| m.primitives.iter_mut()) {
+            if let Some(f) = p.filter_mut() {
+                *f = Some("nearest".into());
+                has_points = true;
+            }
+        }
+    });
+    if has_points {
+        out.push(nearest);
+    }
     out
 }
 
@@ -176,6 +236,28 @@ mod tests {
 
     fn labels(spec: &SceneSpec) -> Vec<String> {
         settings(spec, false).iter().map(|s| format!("{} {}", s.knob, s.value)).collect()
+    }
+
+    #[test]
+    fn modeled_scenes_sweep_the_buffer_octaves_and_filter() {
+        let text = "[[volume]]\n[volume.model]\nvoxel_size = 0.04\n[[volume.model.primitive]]\ntype = \"pyroclastic\"\ncenter = [0.0, 0.0, 0.0]\nradius = 1.0\n\
+                    [[volume.model.primitive]]\ntype = \"sphere_instancer\"\ncenter = [0.0, 0.0, 0.0]\nradius = 1.0\ncount = 10\n\
+                    displacement = { octaves = 1 }\n";
+        let spec = SceneSpec::parse(text, std::path::Path::new("m.toml")).unwrap();
+        let rows = model_settings(&spec, false);
+        let labels: Vec<String> = rows.iter().map(|s| format!("{} {}", s.knob, s.value)).collect();
+        assert_eq!(labels, ["model voxel ×2", "model voxel ×1.5", "model voxel ×0.75", "noise octaves −1", "noise octaves −2", "splat filter nearest"]);
+        let m = rows[0].spec.volumes[0].model.as_ref().unwrap();
+        assert_eq!(m.voxel_size, Some(0.08));
+        // The render steps stay at the baseline's world lengths (1 and 3 voxels of 0.04).
+        assert_eq!((rows[0].spec.render.step, rows[0].spec.render.shadow_step), (Some(0.04), Some(0.04 * 3.0)));
+        // Octaves never drop below 1.
+        let mut p = rows[4].spec.volumes[0].model.as_ref().unwrap().primitives[1].clone();
+        assert_eq!(p.noises_mut()[0].octaves, 1);
+        // A scene with a file-backed volume gets none of these knobs.
+        let mut mixed = spec.clone();
+        mixed.volumes.push(VolumeSpec::from_file("x.vdb", None));
+        assert!(model_settings(&mixed, false).is_empty());
     }
 
     #[test]

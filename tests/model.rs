@@ -461,3 +461,43 @@ fn a_level_set_primitive_holds_the_mesh_volume_and_grows_with_displacement() {
     let missing = PrimitiveSpec::LevelSet { mesh: dir.path().join("nope.obj"), density: None, noise: FractalParams::default(), noise_scale: None };
     assert!(missing.build("primitive 2 (level_set)", Some(h)).err().unwrap().to_string().contains("nope.obj"));
 }
+
+#[test]
+fn points_with_velocity_and_colour_give_the_volume_its_channels() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut csv = String::from("x,y,z,vx,vy,vz,density,r,g,b\n");
+    let mut r = common::Lcg(17);
+    for _ in 0..4000 {
+        let (x, y, z) = (r.next_f64() - 0.5, r.next_f64() - 0.5, r.next_f64() - 0.5);
+        csv.push_str(&format!("{x},{y},{z},1.5,0,0,1,1,0.1,0.1\n"));
+    }
+    write(dir.path(), "pts.csv", &csv);
+    let scene = write(
+        dir.path(),
+        "pts.toml",
+        "[[volume]]\nmaterial = { scatter = [20.0, 20.0, 20.0], absorb = [1.0, 1.0, 1.0] }\n[volume.model]\nvoxel_size = 0.05\n\
+         [[volume.model.primitive]]\ntype = \"points\"\nfile = \"pts.csv\"\nmass = 0.002\n[render]\nres = [24, 24]\n",
+    );
+    let out = dir.path().join("pts.vdb");
+    let o = nimbus(&["model", s(&scene), "-o", s(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let f = nimbus::vdb::read_file(&out, None).unwrap();
+    let mut names: Vec<&str> = f.grids.iter().map(|(g, _)| g.name.as_str()).collect();
+    names.sort();
+    assert_eq!(names, ["Cd", "density", "v"]);
+    let grid = |n: &str| &f.grids.iter().find(|(g, _)| g.name == n).unwrap().0;
+    // Every point moves at (1.5, 0, 0) and is red: the averages are exactly that where active.
+    for (g, want) in [(grid("v"), glam::Vec3::new(1.5, 0.0, 0.0)), (grid("Cd"), glam::Vec3::new(1.0, 0.1, 0.1))] {
+        let nimbus::grid::FieldData::Vec3(v) = &g.field else { panic!("vec3") };
+        let active: Vec<_> = v.data_window().iter().filter(|ijk| v.is_active(*ijk)).collect();
+        assert!(active.len() > 100);
+        assert!(active.iter().all(|ijk| (v.value(*ijk) - want).abs().max_element() < 1e-5), "{}", g.name);
+    }
+    // Rendered, the colour channel tints the scattering red.
+    let exr = dir.path().join("pts.exr");
+    let o = nimbus(&["render", s(&scene), "-o", s(&exr)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let px = common::read_rgba(&exr);
+    let (rs, gs) = px.iter().fold((0.0, 0.0), |(a, b), p| (a + p[0] as f64, b + p[1] as f64));
+    assert!(rs > 2.0 * gs && rs > 0.0, "red {rs} vs green {gs}");
+}

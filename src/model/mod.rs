@@ -25,7 +25,7 @@ pub use primitive::{LevelSetPrimitive, NoisePoint, Primitive, PyroclasticLine, P
 pub use instance::SphereInstancer;
 pub use points::{PointCloud, PointsError, load_points};
 pub use spec::{ModelSpec, PrimitiveSpec};
-pub use splat::{SplatFilter, SplatReport, SplatSettings, splat_mass, transfer_average};
+pub use splat::{SplatFilter, SplatReport, SplatSettings, splat_mass, transfer_average, transfer_average_vec3};
 
 /// Errors of modeling, naming the primitive, the key and a value that would work.
 #[derive(Debug, thiserror::Error)]

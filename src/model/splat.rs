@@ -267,3 +267,35 @@ pub fn transfer_average(pc: &PointCloud, attr: &[f64], s: &SplatSettings) -> Res
     let blocks = accumulate(pc, s, &bins, |i| attr[i], true);
     Ok(field_from(blocks, dom, s, true).0)
 }
+
+/// [`transfer_average`] of a vector attribute (e.g. velocity `v` or colour `Cd`), per component
+/// with the same weights.
+pub fn transfer_average_vec3(pc: &PointCloud, attr: &[DVec3], s: &SplatSettings) -> Result<SparseField<glam::Vec3>, ModelError> {
+    check(pc, s)?;
+    if attr.len() != pc.len() {
+        return Err(ModelError::Invalid(format!("attribute has {} values for {} points", attr.len(), pc.len())));
+    }
+    let (bins, dom, _) = bin(pc, s)?;
+    let comps: Vec<Vec<(IVec3, Vec<f64>, Vec<f64>)>> = (0..3).map(|c| accumulate(pc, s, &bins, |i| attr[i][c], true)).collect();
+    let extents = if dom.is_empty() { Box3i::from_res(IVec3::ONE) } else { dom };
+    let mut field = SparseField::new(extents, extents, glam::Vec3::ZERO);
+    field.set_mapping(Mapping::Matrix(MatrixMapping::uniform(s.voxel_size, DVec3::ZERO, extents)));
+    for (k, (bc, nx, den)) in comps[0].iter().enumerate() {
+        let (ny, nz) = (&comps[1][k].1, &comps[2][k].1);
+        let mut active = vec![0u64; 8];
+        let values: Vec<glam::Vec3> = (0..512)
+            .map(|o| {
+                if den[o] > 0.0 {
+                    active[o / 64] |= 1 << (o % 64);
+                    glam::Vec3::new((nx[o] / den[o]) as f32, (ny[o] / den[o]) as f32, (nz[o] / den[o]) as f32)
+                } else {
+                    glam::Vec3::ZERO
+                }
+            })
+            .collect();
+        if active.iter().any(|w| *w != 0) {
+            field.set_block(*bc, Block::Dense(DenseBlock { values: values.into_boxed_slice(), active: active.into_boxed_slice() }));
+        }
+    }
+    Ok(field)
+}

@@ -55,8 +55,8 @@ pub fn prepare(spec: &SceneSpec, loader: &mut Loader, observer: &dyn Observer) -
     let mut loaded = Vec::new();
     for (i, v) in spec.volumes.iter().enumerate() {
         let modeled = match v.model {
-            Some(_) => Some(model_volume(i, v, loader, &mut note, cull_camera.as_ref())?),
-            None => None,
+            Some(_) => model_volume(i, v, loader, &mut note, cull_camera.as_ref())?,
+            None => [None, None, None],
         };
         loaded.push(load_volume(v, modeled, loader, &mut note, shutter)?);
     }
@@ -114,16 +114,28 @@ fn model_key(v: &VolumeSpec, camera: Option<&Camera>) -> String {
 
 /// Rasterize volume `i`'s model (once per loader) into an in-memory density grid, and report what
 /// it allocated as a note.
-fn model_volume(i: usize, v: &VolumeSpec, loader: &mut Loader, note: &mut dyn FnMut(String), camera: Option<&Camera>) -> Result<Arc<SharedGrid>, SceneError> {
+fn model_volume(i: usize, v: &VolumeSpec, loader: &mut Loader, note: &mut dyn FnMut(String), camera: Option<&Camera>) -> Result<[Option<Arc<SharedGrid>>; 3], SceneError> {
     if v.file.is_some() || !v.grids.is_empty() {
         return Err(invalid(format!("volume {}: give a file, in-memory grids or a model, not several", i + 1)));
     }
     let mut report = None;
-    let g = loader.built(model_key(v, camera), || {
-        let (field, r) = rasterize_volume(i, v, camera, &crate::progress::Silent)?;
-        report = Some(r);
-        Ok(SharedGrid { name: v.grid.clone().unwrap_or_else(|| "density".into()), class: GridClass::FogVolume, data: crate::scene::SharedData::Float(Arc::new(field)) })
+    let key = model_key(v, camera);
+    let mut channels = (None, None);
+    let g = loader.built(key.clone(), || {
+        let m = rasterize_volume(i, v, camera, &crate::progress::Silent)?;
+        report = Some(m.report);
+        channels = (m.velocity, m.color);
+        Ok(SharedGrid { name: v.grid.clone().unwrap_or_else(|| "density".into()), class: GridClass::FogVolume, data: crate::scene::SharedData::Float(Arc::new(m.density)) })
     })?;
+    let mut vec3 = |suffix: &str, f: Option<SparseField<glam::Vec3>>| -> Result<Option<Arc<SharedGrid>>, SceneError> {
+        let k = format!("{key}/{suffix}");
+        match f {
+            Some(f) => loader.built(k, || Ok(SharedGrid { name: suffix.into(), class: GridClass::Unknown, data: crate::scene::SharedData::Vec3(Arc::new(f)) })).map(Some),
+            None => Ok(loader.built_get(&k)),
+        }
+    };
+    let velocity = vec3("v", channels.0)?;
+    let color = vec3("Cd", channels.1)?;
     if let Some(r) = report {
         note(format!(
             "volume {}: modeled {} primitive(s) ({} culled) at voxel size {:.4e}: {} blocks, {:.1} MiB allocated of a {:.1} MiB dense domain",
@@ -136,16 +148,24 @@ fn model_volume(i: usize, v: &VolumeSpec, loader: &mut Loader, note: &mut dyn Fn
             r.dense_bytes as f64 / (1 << 20) as f64
         ));
     }
-    Ok(g)
+    Ok([Some(g), velocity, color])
 }
 
 /// Rasterize the model of volume `i` (culling against `camera` unless the model says not to).
+/// A modeled volume's grids: density, and the velocity and colour its points carried.
+struct ModeledGrids {
+    density: SparseField<f32>,
+    velocity: Option<SparseField<glam::Vec3>>,
+    color: Option<SparseField<glam::Vec3>>,
+    report: crate::model::ModelReport,
+}
+
 fn rasterize_volume(
     i: usize,
     v: &VolumeSpec,
     camera: Option<&Camera>,
     observer: &dyn Observer,
-) -> Result<(SparseField<f32>, crate::model::ModelReport), SceneError> {
+) -> Result<ModeledGrids, SceneError> {
     let m = v.model.as_ref().ok_or_else(|| invalid(format!("volume {} has no model", i + 1)))?;
     let merr = |source| SceneError::Model { volume: i + 1, source };
     if m.primitives.is_empty() {
@@ -174,6 +194,7 @@ fn rasterize_volume(
     let (mut field, mut report) = crate::model::rasterize(&refs, &raster_names, &settings, observer).map_err(merr)?;
     report.primitives = m.primitives.len();
     let h = report.voxel_size;
+    let (mut velocity, mut color) = (None, None);
     for &k in &splats {
         // Scene files resolve relative point files when parsed; in-code specs are relative to the
         // working directory.
@@ -181,6 +202,18 @@ fn rasterize_volume(
         let s = crate::model::SplatSettings { voxel_size: h, filter, shutter_seconds, max_memory: max_memory.saturating_sub(report.allocated_bytes) };
         let (g, _) = crate::model::splat_mass(&pc, &s).map_err(merr)?;
         crate::model::modeler::add_scaled(&mut field, &g, 1.0 / (h * h * h));
+        // The first point set carrying velocity (colour) gives the volume its channel.
+        let avg = crate::model::SplatSettings { filter: crate::model::SplatFilter::Trilinear, shutter_seconds: 0.0, ..s };
+        if velocity.is_none()
+            && let Some(vv) = &pc.v
+        {
+            velocity = Some(crate::model::transfer_average_vec3(&pc, vv, &avg).map_err(merr)?);
+        }
+        if color.is_none()
+            && let Some(cd) = &pc.cd
+        {
+            color = Some(crate::model::transfer_average_vec3(&pc, cd, &avg).map_err(merr)?);
+        }
     }
     if !splats.is_empty() {
         report.allocated_blocks = field.blocks().filter(|(_, b)| matches!(b, crate::field::Block::Dense(_))).count();
@@ -189,7 +222,7 @@ fn rasterize_volume(
         let d = report.domain.dims().as_dvec3();
         report.dense_bytes = (d.x * d.y * d.z * 4.0) as u64;
     }
-    Ok((field, report))
+    Ok(ModeledGrids { density: field, velocity, color, report })
 }
 
 /// Model every volume of `spec` that has a model, returning each grid (named `density`, or
@@ -204,9 +237,16 @@ pub fn model_volumes(spec: &SceneSpec, observer: &dyn Observer) -> Result<Vec<(c
     let mut out = Vec::new();
     for &i in &modeled {
         let v = &spec.volumes[i];
-        let (field, r) = rasterize_volume(i, v, camera.as_ref(), observer)?;
-        let name = v.grid.clone().unwrap_or_else(|| if modeled.len() > 1 { format!("density_{}", i + 1) } else { "density".into() });
-        out.push((crate::grid::Grid::float(name, GridClass::FogVolume, field), r));
+        let g = rasterize_volume(i, v, camera.as_ref(), observer)?;
+        let suffix = if modeled.len() > 1 { format!("_{}", i + 1) } else { String::new() };
+        let name = v.grid.clone().unwrap_or_else(|| format!("density{suffix}"));
+        out.push((crate::grid::Grid::float(name, GridClass::FogVolume, g.density), g.report.clone()));
+        if let Some(f) = g.velocity {
+            out.push((crate::grid::Grid::vec3(format!("v{suffix}"), GridClass::Staggered, f), g.report.clone()));
+        }
+        if let Some(f) = g.color {
+            out.push((crate::grid::Grid::vec3(format!("Cd{suffix}"), GridClass::Unknown, f), g.report.clone()));
+        }
     }
     Ok(out)
 }
@@ -283,7 +323,7 @@ fn channel(v: &VolumeSpec, loader: &mut Loader, c: &ChannelRef) -> Result<Arc<Sh
 /// attach channels, check it has active voxels.
 fn load_volume(
     v: &VolumeSpec,
-    density: Option<Arc<SharedGrid>>,
+    [density, model_velocity, model_color]: [Option<Arc<SharedGrid>>; 3],
     loader: &mut Loader,
     note: &mut dyn FnMut(String),
     shutter: [f64; 2],
@@ -387,11 +427,21 @@ fn load_volume(
         check_space("emission", &g, f.mapping())?;
         vol = vol.with_emission_grid(f.clone());
     }
+    let model_color = model_color.filter(|_| ch.color.is_none());
+    if let Some(g) = model_color {
+        let f = g.as_vec3().expect("a modeled colour is vec3");
+        vol = vol.with_color_grid(f.clone())?;
+    }
     if let Some(c) = &ch.color {
         let g = channel(v, loader, c)?;
         let f = g.as_vec3().ok_or_else(|| vol_err(format!("color channel grid '{}' is {}, not vec3s", g.name, g.value_type())))?;
         check_space("color", &g, f.mapping())?;
         vol = vol.with_color_grid(f.clone())?;
+    }
+    let model_velocity = model_velocity.filter(|_| ch.velocity.is_none() && shutter[1] <= shutter[0]);
+    if let Some(g) = model_velocity {
+        let f = g.as_vec3().expect("a modeled velocity is vec3");
+        vol = vol.with_velocity_grid(f.clone())?;
     }
     if let Some(c) = &ch.velocity {
         let g = channel(v, loader, c)?;

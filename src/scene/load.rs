@@ -163,6 +163,11 @@ impl Loader {
         Ok(g)
     }
 
+    /// The grid built under `key`, if any.
+    pub fn built_get(&self, key: &str) -> Option<Arc<SharedGrid>> {
+        self.modeled.get(key).cloned()
+    }
+
     /// A field derived from grid `name` of `path` by `what` (e.g. `sdf_to_fog`), computed once by
     /// `make` and shared afterwards.
     pub fn derived(

@@ -64,6 +64,12 @@ struct nvdb_grid {
     std::vector<MetaEntry> meta;
 };
 
+struct nvdb_file_meta {
+    openvdb::MetaMap map;
+    std::vector<MetaEntry> entries;
+    size_t unlisted = 0;
+};
+
 struct nvdb_grid_set {
     std::vector<nvdb_grid*> grids;
     ~nvdb_grid_set()
@@ -114,6 +120,9 @@ void push_handle(nvdb_grid_set& set, const openvdb::GridBase::Ptr& grid);
 const char* safe(const char* s);
 
 void fill_info(const nvdb_grid& h, nvdb_grid_info* info);
+bool to_entry(const openvdb::Metadata& m, MetaEntry& e);
+void put_entry(const MetaEntry& m, nvdb_meta* out);
+void insert_meta(openvdb::MetaMap& map, const nvdb_meta& m, bool grid_level);
 void export_transform(const openvdb::math::Transform& xf, nvdb_transform* out);
 openvdb::math::Transform::Ptr import_transform(const nvdb_transform& in);
 void apply_desc(openvdb::GridBase& grid, const nvdb_grid_desc& desc);
@@ -245,7 +254,8 @@ int nvdb_file_read(const char* path, const char* const* names, size_t name_count
 }
 
 int nvdb_file_write(const char* path, const nvdb_grid* const* grids, size_t count,
-                    int32_t compression, int32_t half, nvdb_status* status) noexcept
+                    int32_t compression, int32_t half, const nvdb_file_meta* file_meta,
+                    nvdb_status* status) noexcept
 {
     return guard(status, NVDB_ERR_WRITE, "cannot write VDB file", path, [&] {
         require(path != nullptr, "path must not be NULL");
@@ -279,9 +289,82 @@ int nvdb_file_write(const char* path, const nvdb_grid* const* grids, size_t coun
         }
         openvdb::io::File file(path);
         file.setCompression(flags);
-        file.write(out);
+        file.write(out, file_meta ? file_meta->map : openvdb::MetaMap());
         file.close();
     });
+}
+
+int nvdb_file_read_meta(const char* path, nvdb_file_meta** out, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_CORRUPT, NVDB_ERR_CORRUPT, "cannot read VDB file", path, [&] {
+        require(path && out, "path and out must not be NULL");
+        *out = nullptr;
+        check_vdb_file(path);
+        check_structure(path);
+        openvdb::io::File file(path);
+        file.open(/*delayLoad=*/false);
+        openvdb::MetaMap::Ptr map = file.getMetadata();
+        file.close();
+        auto h = std::make_unique<nvdb_file_meta>();
+        if (map) h->map = *map->copyMeta();
+        for (auto it = h->map.beginMeta(); it != h->map.endMeta(); ++it) {
+            if (!it->second) continue;
+            MetaEntry e;
+            e.name = it->first;
+            if (to_entry(*it->second, e)) {
+                h->entries.push_back(std::move(e));
+            } else {
+                ++h->unlisted;
+            }
+        }
+        *out = h.release();
+    });
+}
+
+int nvdb_file_meta_create(const nvdb_meta* entries, size_t count, nvdb_file_meta** out,
+                          nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "file metadata", "", [&] {
+        require(out != nullptr, "out must not be NULL");
+        require(entries || count == 0, "entries is NULL but count > 0");
+        *out = nullptr;
+        auto h = std::make_unique<nvdb_file_meta>();
+        for (size_t i = 0; i < count; ++i) insert_meta(h->map, entries[i], false);
+        for (auto it = h->map.beginMeta(); it != h->map.endMeta(); ++it) {
+            MetaEntry e;
+            e.name = it->first;
+            if (to_entry(*it->second, e)) h->entries.push_back(std::move(e));
+        }
+        *out = h.release();
+    });
+}
+
+size_t nvdb_file_meta_len(const nvdb_file_meta* meta) noexcept
+{
+    return meta ? meta->entries.size() : 0;
+}
+
+size_t nvdb_file_meta_unlisted(const nvdb_file_meta* meta) noexcept
+{
+    return meta ? meta->unlisted : 0;
+}
+
+int nvdb_file_meta_get(const nvdb_file_meta* meta, size_t index, nvdb_meta* out,
+                       nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "file metadata", "", [&] {
+        require(meta && out, "meta and out must not be NULL");
+        if (index >= meta->entries.size()) {
+            raise(NVDB_ERR_INVALID_ARGUMENT, -1, "metadata index %zu out of range (%zu entries)",
+                  index, meta->entries.size());
+        }
+        put_entry(meta->entries[index], out);
+    });
+}
+
+void nvdb_file_meta_free(nvdb_file_meta* meta) noexcept
+{
+    delete meta;
 }
 
 size_t nvdb_grid_set_len(const nvdb_grid_set* set) noexcept
@@ -324,15 +407,7 @@ int nvdb_grid_get_meta(const nvdb_grid* grid, size_t index, nvdb_meta* out,
             raise(NVDB_ERR_INVALID_ARGUMENT, -1, "metadata index %zu out of range (%zu entries)",
                   index, grid->meta.size());
         }
-        const MetaEntry& m = grid->meta[index];
-        out->name = m.name.c_str();
-        out->kind = m.kind;
-        out->str = m.str.c_str();
-        out->str_len = m.str.size();
-        for (int i = 0; i < 3; ++i) {
-            out->ints[i] = m.ints[i];
-            out->reals[i] = m.reals[i];
-        }
+        put_entry(grid->meta[index], out);
     });
 }
 
@@ -829,11 +904,23 @@ bool to_entry(const openvdb::Metadata& m, MetaEntry& e)
     return true;
 }
 
-void insert_meta(GridBase& grid, const nvdb_meta& m)
+void put_entry(const MetaEntry& m, nvdb_meta* out)
+{
+    out->name = m.name.c_str();
+    out->kind = m.kind;
+    out->str = m.str.c_str();
+    out->str_len = m.str.size();
+    for (int i = 0; i < 3; ++i) {
+        out->ints[i] = m.ints[i];
+        out->reals[i] = m.reals[i];
+    }
+}
+
+void insert_meta(openvdb::MetaMap& grid, const nvdb_meta& m, bool grid_level)
 {
     const std::string key = safe(m.name);
     if (key.empty()) raise(NVDB_ERR_INVALID_ARGUMENT, -1, "metadata entry with an empty name");
-    if (is_reserved_key(key)) {
+    if (grid_level && is_reserved_key(key)) {
         raise(NVDB_ERR_INVALID_ARGUMENT, -1,
               "metadata key '%s' is reserved (set it through the grid description)", key.c_str());
     }
@@ -1171,7 +1258,7 @@ void apply_desc(GridBase& grid, const nvdb_grid_desc& desc)
         }
         grid.setVectorType(t);
     }
-    for (size_t i = 0; i < desc.meta_count; ++i) insert_meta(grid, desc.meta[i]);
+    for (size_t i = 0; i < desc.meta_count; ++i) insert_meta(grid, desc.meta[i], true);
     grid.setTransform(import_transform(desc.transform));
 }
 

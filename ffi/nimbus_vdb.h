@@ -181,6 +181,9 @@ typedef struct nvdb_grid nvdb_grid;
 /** Opaque list of grid handles returned by file functions. */
 typedef struct nvdb_grid_set nvdb_grid_set;
 
+/** Opaque file-level metadata of a VDB file (an openvdb::MetaMap). */
+typedef struct nvdb_file_meta nvdb_file_meta;
+
 /* ---------------------------------------------------------------------------------------- */
 /* Library                                                                                  */
 /* ---------------------------------------------------------------------------------------- */
@@ -225,10 +228,36 @@ int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) N
 int nvdb_file_read(const char* path, const char* const* names, size_t name_count,
                    nvdb_grid_set** out, nvdb_status* status) NVDB_NOEXCEPT;
 
-/** Write `count` grids to `path` (overwriting it). `half` stores float data as 16-bit
- *  half floats. The grids themselves are not modified. */
+/** Write `count` grids (of any value type) to `path` (overwriting it). `half` stores float
+ *  data as 16-bit half floats. `file_meta` (may be NULL: none) is written as the file-level
+ *  metadata, every entry of it, including kinds that nvdb_file_meta_get does not list. The
+ *  grids themselves are not modified. */
 int nvdb_file_write(const char* path, const nvdb_grid* const* grids, size_t count,
-                    int32_t compression, int32_t half, nvdb_status* status) NVDB_NOEXCEPT;
+                    int32_t compression, int32_t half, const nvdb_file_meta* file_meta,
+                    nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Read the file-level metadata of `path` (io::File::getMetadata) into a new handle, after the
+ *  same checks as nvdb_file_list. The handle keeps every entry for nvdb_file_write. */
+int nvdb_file_read_meta(const char* path, nvdb_file_meta** out, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** A new file-metadata handle holding `count` entries (kinds of nvdb_meta_kind; names unique
+ *  and non-empty; the last of equal names wins, as in openvdb::MetaMap::insertMeta). */
+int nvdb_file_meta_create(const nvdb_meta* entries, size_t count, nvdb_file_meta** out,
+                          nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Entries of a file-metadata handle whose kind is in nvdb_meta_kind (in name order). */
+size_t nvdb_file_meta_len(const nvdb_file_meta* meta) NVDB_NOEXCEPT;
+
+/** Entries of a file-metadata handle of other kinds (matrices, user types...): not listed,
+ *  but written back by nvdb_file_write. */
+size_t nvdb_file_meta_unlisted(const nvdb_file_meta* meta) NVDB_NOEXCEPT;
+
+/** Listed entry `index` (< nvdb_file_meta_len); pointers are owned by the handle. */
+int nvdb_file_meta_get(const nvdb_file_meta* meta, size_t index, nvdb_meta* out,
+                       nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Free a file-metadata handle. NULL is ignored. */
+void nvdb_file_meta_free(nvdb_file_meta* meta) NVDB_NOEXCEPT;
 
 /** Number of handles in a set. */
 size_t nvdb_grid_set_len(const nvdb_grid_set* set) NVDB_NOEXCEPT;

@@ -37,11 +37,15 @@ enum Command {
     Convert {
         /// Input .vdb file.
         input: PathBuf,
-        /// Output .vdb file (written atomically).
+        /// Output .vdb file (written atomically; never the input file).
         output: PathBuf,
-        /// Grid to convert (repeatable); default: all float and vec3s grids.
+        /// Grid to convert (repeatable, each once); default: all float and vec3s grids.
         #[arg(long = "grid", value_name = "NAME")]
         grids: Vec<String>,
+        /// Also copy the grids nimbus does not convert (bool, int, double, points...) unchanged
+        /// through OpenVDB; without it they are listed on stderr and left out.
+        #[arg(long, conflicts_with = "grids")]
+        pass_through: bool,
         /// File compression.
         #[arg(long, value_enum, default_value_t = CompressionArg::Zip)]
         compression: CompressionArg,
@@ -202,6 +206,7 @@ fn run(cli: Cli) -> Result<i32> {
             input,
             output,
             grids,
+            pass_through,
             compression,
             half,
         } => {
@@ -210,21 +215,27 @@ fn run(cli: Cli) -> Result<i32> {
                 CompressionArg::Zip => Compression::Zip,
                 CompressionArg::Blosc => Compression::Blosc,
             };
-            let r = nimbus::convert::convert(
-                &input,
-                &output,
-                &grids,
-                WriteOptions { compression, half },
-            )
-            .with_context(|| {
+            let opts = nimbus::convert::ConvertOptions {
+                names: grids,
+                write: WriteOptions { compression, half },
+                pass_through,
+            };
+            let r = nimbus::convert::convert(&input, &output, &opts).with_context(|| {
                 format!("cannot convert {} to {}", input.display(), output.display())
             })?;
             for (name, ty) in &r.skipped {
                 eprintln!(
-                    "nimbus: warning: skipped grid '{name}' of type {ty} (nimbus converts float and vec3s grids)"
+                    "nimbus: warning: left out grid '{name}' of type {ty} (nimbus converts float and vec3s grids; --pass-through copies the others unchanged)"
                 );
             }
-            eprintln!("wrote {} grid(s) to {}", r.written.len(), output.display());
+            eprintln!(
+                "wrote {} converted grid(s), {} passed through and {} file metadata entr{} to {}",
+                r.written.len(),
+                r.passed_through.len(),
+                r.file_metadata,
+                if r.file_metadata == 1 { "y" } else { "ies" },
+                output.display()
+            );
         }
         Command::Render(args) => {
             if std::env::var_os("NIMBUS_TEST_PANIC").is_some() {

@@ -102,6 +102,7 @@ pub fn mesh2ls(
     output: &Path,
     opts: &Mesh2LsOptions,
 ) -> Result<Mesh2LsReport, CommandError> {
+    super::refuse_same_file(&[input], output)?;
     let obj = load_obj(input, &ObjOptions::default())?;
     let grid = mesh_to_level_set_grid(&obj.mesh, opts).map_err(|e| match e {
         CommandError::LevelSet { source, .. } => CommandError::LevelSet {
@@ -190,6 +191,7 @@ pub fn csg_files(
     engine: Engine,
     grid: Option<&str>,
 ) -> Result<CsgReport, CommandError> {
+    super::refuse_same_file(&[a, b], output)?;
     let ga = pick_grid(a, grid)?;
     let gb = pick_grid(b, grid)?;
     for (g, f) in [(&ga, a), (&gb, b)] {

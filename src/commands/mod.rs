@@ -42,4 +42,20 @@ pub enum CommandError {
     /// Two grids cannot be compared or combined.
     #[error("{0}")]
     Incompatible(String),
+    /// The output is one of the inputs (same device and inode).
+    #[error("the output {} is the input file {} (same device and inode); write to another path", output.display(), input.display())]
+    SameFile {
+        /// The input path as given.
+        input: PathBuf,
+        /// The output path as given.
+        output: PathBuf,
+    },
+}
+
+/// Refuse an `output` that is one of `inputs` (whatever the spelling or symlink).
+pub(crate) fn refuse_same_file(inputs: &[&std::path::Path], output: &std::path::Path) -> Result<(), CommandError> {
+    match inputs.iter().find(|i| crate::output::same_file(i, output)) {
+        Some(i) => Err(CommandError::SameFile { input: i.to_path_buf(), output: output.to_path_buf() }),
+        None => Ok(()),
+    }
 }

@@ -6,7 +6,7 @@ use std::ptr::NonNull;
 
 use super::error::{Context, Result, VdbError, check, new_status};
 use super::grid::{VdbGrid, cstring};
-use super::raw::{Compression, GridDesc, WriteOptions};
+use super::raw::{Compression, GridDesc, MetaValue, WriteOptions};
 use super::{init, sys};
 
 fn path_cstring(path: &Path) -> Result<CString> {
@@ -120,11 +120,143 @@ pub fn read_grids(path: impl AsRef<Path>, names: Option<&[String]>) -> Result<Ve
     Ok(grids)
 }
 
+/// Read the named grids of a file whatever their value type (bool, int32, double, points...),
+/// as opaque handles that [`write_grids_with`] can write back unchanged. Only their name, type,
+/// class, transform and metadata can be inspected.
+pub fn read_grids_opaque(path: impl AsRef<Path>, names: &[String]) -> Result<Vec<VdbGrid>> {
+    init()?;
+    let path = path.as_ref();
+    if names.is_empty() {
+        return Ok(Vec::new());
+    }
+    let cpath = path_cstring(path)?;
+    let cnames = names.iter().map(|n| cstring(n, "grid name")).collect::<Result<Vec<_>>>()?;
+    let name_ptrs: Vec<*const c_char> = cnames.iter().map(|c| c.as_ptr()).collect();
+    let mut set: *mut sys::nvdb_grid_set = std::ptr::null_mut();
+    let mut st = new_status();
+    // SAFETY: the name array holds `len` valid C strings that outlive the call.
+    let code = unsafe { sys::nvdb_file_read(cpath.as_ptr(), name_ptrs.as_ptr(), name_ptrs.len(), &mut set, &mut st) };
+    let set = GridSet(set);
+    check(code, &st, Context { file: Some(path), names: Some(names), ..Default::default() })?;
+    set.into_grids(path)
+}
+
+/// The file-level metadata of a `.vdb` file (OpenVDB's file `MetaMap`), kept whole so that it
+/// can be written back unchanged.
+pub struct FileMetadata {
+    ptr: NonNull<sys::nvdb_file_meta>,
+    entries: Vec<(String, MetaValue)>,
+    unlisted: usize,
+}
+
+// SAFETY: the handle is never mutated after creation; the shim only reads it.
+unsafe impl Send for FileMetadata {}
+unsafe impl Sync for FileMetadata {}
+
+impl Drop for FileMetadata {
+    fn drop(&mut self) {
+        // SAFETY: the pointer came from the shim and is freed exactly once.
+        unsafe { sys::nvdb_file_meta_free(self.ptr.as_ptr()) };
+    }
+}
+
+impl std::fmt::Debug for FileMetadata {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FileMetadata").field("entries", &self.entries).field("unlisted", &self.unlisted).finish()
+    }
+}
+
+impl FileMetadata {
+    /// Entries of the kinds nimbus knows (strings, numbers, 3-vectors), in name order.
+    pub fn entries(&self) -> &[(String, MetaValue)] {
+        &self.entries
+    }
+    /// Entries of other kinds (matrices, user types): not listed, but written back.
+    pub fn unlisted(&self) -> usize {
+        self.unlisted
+    }
+    /// Whether the file has no file-level metadata at all.
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty() && self.unlisted == 0
+    }
+}
+
+/// Read the file-level metadata of `path`.
+pub fn read_file_metadata(path: impl AsRef<Path>) -> Result<FileMetadata> {
+    init()?;
+    let path = path.as_ref();
+    let cpath = path_cstring(path)?;
+    let mut ptr: *mut sys::nvdb_file_meta = std::ptr::null_mut();
+    let mut st = new_status();
+    // SAFETY: valid C string and out-pointers.
+    let code = unsafe { sys::nvdb_file_read_meta(cpath.as_ptr(), &mut ptr, &mut st) };
+    // Own the handle before checking, so that nothing leaks on error.
+    let owned = NonNull::new(ptr);
+    check(code, &st, Context { file: Some(path), ..Default::default() })?;
+    let ptr = owned.ok_or_else(|| VdbError::Openvdb { message: "file metadata handle missing".into() })?;
+    FileMetadata::from_ptr(ptr, Some(path))
+}
+
+impl FileMetadata {
+    /// File-level metadata holding `entries` (names non-empty; a later equal name wins).
+    pub fn new(entries: &[(String, MetaValue)]) -> Result<FileMetadata> {
+        init()?;
+        let names = entries.iter().map(|(k, _)| cstring(k, "metadata name")).collect::<Result<Vec<_>>>()?;
+        let sys_entries: Vec<sys::nvdb_meta> =
+            entries.iter().zip(&names).map(|((_, v), k)| super::grid::meta_to_sys(k, v)).collect();
+        let mut ptr: *mut sys::nvdb_file_meta = std::ptr::null_mut();
+        let mut st = new_status();
+        // SAFETY: `sys_entries` holds `len` records whose strings (`names`, the values' strings)
+        // outlive the call.
+        let code = unsafe { sys::nvdb_file_meta_create(sys_entries.as_ptr(), sys_entries.len(), &mut ptr, &mut st) };
+        let owned = NonNull::new(ptr);
+        check(code, &st, Context::default())?;
+        let ptr = owned.ok_or_else(|| VdbError::Openvdb { message: "file metadata handle missing".into() })?;
+        FileMetadata::from_ptr(ptr, None)
+    }
+
+    /// Take ownership of a shim handle and cache its listed entries.
+    fn from_ptr(ptr: NonNull<sys::nvdb_file_meta>, path: Option<&Path>) -> Result<FileMetadata> {
+    let mut meta = FileMetadata { ptr, entries: Vec::new(), unlisted: 0 };
+    // SAFETY: valid handle.
+    let (len, unlisted) = unsafe { (sys::nvdb_file_meta_len(ptr.as_ptr()), sys::nvdb_file_meta_unlisted(ptr.as_ptr())) };
+    meta.unlisted = unlisted;
+    for i in 0..len {
+        let mut m = sys::nvdb_meta::default();
+        let mut st = new_status();
+        // SAFETY: index in range; the entry's pointers stay valid while `meta` lives.
+        let code = unsafe { sys::nvdb_file_meta_get(ptr.as_ptr(), i, &mut m, &mut st) };
+        check(code, &st, Context { file: path, ..Default::default() })?;
+        if let Some(v) = super::grid::meta_from_sys(&m) {
+            let name = if m.name.is_null() {
+                String::new()
+            } else {
+                // SAFETY: NUL-terminated name owned by the handle.
+                unsafe { std::ffi::CStr::from_ptr(m.name) }.to_string_lossy().into_owned()
+            };
+            meta.entries.push((name, v));
+        }
+    }
+    Ok(meta)
+    }
+}
+
 /// Write grids to `path` atomically: into a temporary file in the same directory, then renamed
-/// over `path`. On failure nothing is left behind and an existing `path` is untouched.
+/// over `path`. On failure nothing is left behind and an existing `path` is untouched. (See
+/// `crate::output` for symlinks, devices and FIFOs.)
 pub fn write_grids(
     path: impl AsRef<Path>,
     grids: &[&VdbGrid],
+    options: WriteOptions,
+) -> Result<()> {
+    write_grids_with(path, grids, None, options)
+}
+
+/// [`write_grids`] with file-level metadata (`None`: none). Grids of any value type are written.
+pub fn write_grids_with(
+    path: impl AsRef<Path>,
+    grids: &[&VdbGrid],
+    file_meta: Option<&FileMetadata>,
     options: WriteOptions,
 ) -> Result<()> {
     init()?;
@@ -149,7 +281,8 @@ pub fn write_grids(
     crate::output::write_atomic(path, |tmp| {
         let ctmp = path_cstring(tmp)?;
         let mut st = new_status();
-        // SAFETY: `handles` holds `len` live grid handles borrowed for the call.
+        // SAFETY: `handles` holds `len` live grid handles borrowed for the call; `file_meta` is a
+        // live handle or NULL.
         let code = unsafe {
             sys::nvdb_file_write(
                 ctmp.as_ptr(),
@@ -157,6 +290,7 @@ pub fn write_grids(
                 handles.len(),
                 compression,
                 options.half as i32,
+                file_meta.map_or(std::ptr::null(), |m| m.ptr.as_ptr() as *const _),
                 &mut st,
             )
         };

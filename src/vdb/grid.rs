@@ -163,7 +163,7 @@ fn transform_to_sys(t: &VdbTransform) -> Result<sys::nvdb_transform> {
     Ok(out)
 }
 
-fn meta_from_sys(m: &sys::nvdb_meta) -> Option<MetaValue> {
+pub(crate) fn meta_from_sys(m: &sys::nvdb_meta) -> Option<MetaValue> {
     let i = m.ints;
     let r = m.reals;
     Some(match m.kind as u32 {
@@ -189,7 +189,7 @@ fn meta_from_sys(m: &sys::nvdb_meta) -> Option<MetaValue> {
 }
 
 /// Fill a shim metadata record (strings must outlive the call; `name` is NUL-terminated).
-fn meta_to_sys(name: &CStr, v: &MetaValue) -> sys::nvdb_meta {
+pub(crate) fn meta_to_sys(name: &CStr, v: &MetaValue) -> sys::nvdb_meta {
     let mut m = sys::nvdb_meta {
         name: name.as_ptr(),
         ..Default::default()

@@ -8,7 +8,8 @@
 //! * `list_grids` reads a file's grid descriptions from metadata only;
 //! * `read_grids` loads grids into `VdbGrid` handles (float and vec3s only);
 //! * `VdbGrid::to_raw` / `VdbGrid::from_raw` move whole grids as flat leaf buffers and tiles;
-//! * `write_grids` writes handles atomically (temporary file, then rename);
+//! * `write_grids` writes handles atomically (temporary file, then rename), `write_grids_with`
+//!   also file-level metadata (`read_file_metadata`) and grids of any type (`read_grids_opaque`);
 //! * `set_max_threads` bounds the threads OpenVDB's own (TBB) algorithms use.
 
 #![warn(missing_docs)]
@@ -24,7 +25,10 @@ mod threads;
 use std::sync::OnceLock;
 
 pub use error::{Result, VdbError};
-pub use file::{list_grids, read_grids, write_grids};
+pub use file::{
+    FileMetadata, list_grids, read_file_metadata, read_grids, read_grids_opaque, write_grids,
+    write_grids_with,
+};
 pub use frustum::{UnsupportedForOpenVdb, VdbFrustum, frustum_from_vdb, frustum_to_vdb};
 pub use grid::VdbGrid;
 pub use threads::{max_threads, set_max_threads};
@@ -61,5 +65,5 @@ mod native;
 pub use levelset::{MeshToVolumeOptions, csg, mesh_to_level_set, mesh_to_level_set_with};
 pub use native::{
     VdbFile, VdbValue, grid_from_raw, grid_to_raw, index_to_world_matrix, mapping_from_vdb,
-    mapping_to_vdb, read_file, write_file,
+    mapping_to_vdb, read_file, write_file, write_file_with,
 };

@@ -259,17 +259,33 @@ fn supported(value_type: &str) -> bool {
     matches!(value_type, "float" | "vec3s")
 }
 
+/// Each listed grid with the name that reads exactly it: its own name for the first grid of a
+/// name, `name[N]` for the N-th further grid of that name (OpenVDB's convention). Without this, a
+/// file with two grids called `density` would read the first one twice.
+fn unique_names(listed: Vec<GridDesc>) -> Vec<(String, GridDesc)> {
+    let mut seen: std::collections::HashMap<String, usize> = std::collections::HashMap::new();
+    listed
+        .into_iter()
+        .map(|d| {
+            let k = seen.entry(d.name.clone()).or_insert(0);
+            let u = if *k == 0 { d.name.clone() } else { format!("{}[{k}]", d.name) };
+            *k += 1;
+            (u, d)
+        })
+        .collect()
+}
+
 /// Read a `.vdb` into native grids (8³ blocks, leaves copied whole, tiles kept as tiles).
 ///
 /// With `names`, exactly those grids are read: a missing name is `NoSuchGrid`, an unsupported type
 /// `UnsupportedType`, both naming the file. Without, every float and vec3s grid is read and the
 /// others are listed in `skipped`.
 pub fn read_file(path: &Path, names: Option<&[String]>) -> Result<VdbFile, VdbError> {
-    let listed = super::list_grids(path)?;
+    let listed = unique_names(super::list_grids(path)?);
     let (wanted, skipped): (Vec<String>, Vec<GridDesc>) = match names {
         Some(names) => {
             for n in names {
-                match listed.iter().find(|d| &d.name == n) {
+                match listed.iter().find(|(u, d)| u == n || &d.name == n).map(|(_, d)| d) {
                     None => {
                         return Err(VdbError::NoSuchGrid {
                             file: path.to_path_buf(),
@@ -289,9 +305,15 @@ pub fn read_file(path: &Path, names: Option<&[String]>) -> Result<VdbFile, VdbEr
             (names.to_vec(), Vec::new())
         }
         None => {
-            let (ok, other): (Vec<GridDesc>, Vec<GridDesc>) =
-                listed.into_iter().partition(|d| supported(&d.value_type));
-            (ok.into_iter().map(|d| d.name).collect(), other)
+            let (ok, other): (Vec<_>, Vec<_>) =
+                listed.into_iter().partition(|(_, d)| supported(&d.value_type));
+            (
+                ok.into_iter().map(|(u, _)| u).collect(),
+                other
+                    .into_iter()
+                    .map(|(u, d)| GridDesc { name: u, ..d })
+                    .collect(),
+            )
         }
     };
     if wanted.is_empty() {
@@ -323,12 +345,24 @@ pub fn read_file(path: &Path, names: Option<&[String]>) -> Result<VdbFile, VdbEr
 
 /// Write native grids to a `.vdb` through OpenVDB, atomically.
 pub fn write_file(path: &Path, grids: &[Grid], opts: WriteOptions) -> Result<(), VdbError> {
+    write_file_with(path, grids, &[], None, opts)
+}
+
+/// [`write_file`] plus grids passed through as OpenVDB handles (written after the native ones,
+/// unchanged) and file-level metadata.
+pub fn write_file_with(
+    path: &Path,
+    grids: &[Grid],
+    pass_through: &[VdbGrid],
+    file_meta: Option<&super::FileMetadata>,
+    opts: WriteOptions,
+) -> Result<(), VdbError> {
     let handles = grids
         .iter()
         .map(|g| grid_to_raw(g).and_then(|raw| VdbGrid::from_raw(&raw)))
         .collect::<Result<Vec<_>, _>>()?;
-    let refs: Vec<&VdbGrid> = handles.iter().collect();
-    super::write_grids(path, &refs, opts)
+    let refs: Vec<&VdbGrid> = handles.iter().chain(pass_through).collect();
+    super::write_grids_with(path, &refs, file_meta, opts)
 }
 
 /// OpenVDB index-to-world matrix (column-vector convention) of a linear mapping; `None` for frustums.

@@ -1,0 +1,204 @@
+//! Files users trust nimbus with: `convert` loses nothing and never writes over its input;
+//! outputs that are symlinks, FIFOs or device nodes are followed or written in place.
+
+mod common;
+
+use common::{int_grid_file, nimbus, s, stderr, vdb_tool};
+use nimbus::vdb::{self, FileMetadata, MetaValue, WriteOptions};
+use std::os::unix::fs::{FileTypeExt, MetadataExt};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn fog(dir: &Path) -> PathBuf {
+    vdb_tool(dir, &["-quiet", "-sphere", "r=1.0", "d=24", "-ls2fog", "name=fog", "-o", "fog.vdb"]);
+    dir.join("fog.vdb")
+}
+
+/// `ints.vdb` (an int32 grid and a float grid) rewritten with file-level metadata.
+fn file_with_metadata(dir: &Path) -> PathBuf {
+    let src = int_grid_file(dir, "ints.vdb");
+    let grids = vdb::read_grids_opaque(&src, &["ints".into(), "density".into()]).unwrap();
+    let meta = FileMetadata::new(&[
+        ("creator".into(), MetaValue::String("houdini 20".into())),
+        ("frame".into(), MetaValue::Int32(1001)),
+        ("fps".into(), MetaValue::Double(23.976)),
+    ])
+    .unwrap();
+    let out = dir.join("meta.vdb");
+    let refs: Vec<_> = grids.iter().collect();
+    vdb::write_grids_with(&out, &refs, Some(&meta), WriteOptions::default()).unwrap();
+    out
+}
+
+fn vdb_print_m(p: &Path) -> String {
+    let o = Command::new("vdb_print").arg("-m").arg(p).output().expect("vdb_print");
+    assert!(o.status.success(), "vdb_print {}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+#[test]
+fn file_metadata_is_kept_and_other_grids_are_listed_or_passed_through() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = file_with_metadata(dir.path());
+    // OpenVDB itself sees the file metadata we wrote.
+    let text = vdb_print_m(&src);
+    assert!(text.contains("creator: houdini 20") && text.contains("frame: 1001"), "{text}");
+
+    // Default: the int32 grid is left out, with a warning naming it; file metadata is kept.
+    let out = dir.path().join("out.vdb");
+    let o = nimbus(&["convert", s(&src), s(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("'ints'") && stderr(&o).contains("int32"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("3 file metadata entries"), "{}", stderr(&o));
+    let meta = vdb::read_file_metadata(&out).unwrap();
+    assert_eq!(meta.entries(), vdb::read_file_metadata(&src).unwrap().entries());
+    assert_eq!(
+        meta.entries().iter().find(|(k, _)| k == "fps").map(|(_, v)| v.clone()),
+        Some(MetaValue::Double(23.976))
+    );
+    let names: Vec<String> = vdb::list_grids(&out).unwrap().into_iter().map(|d| d.name).collect();
+    assert_eq!(names, ["density"]);
+
+    // --pass-through: the int32 grid arrives unchanged (OpenVDB's own statistics of it agree).
+    let all = dir.path().join("all.vdb");
+    let o = nimbus(&["convert", s(&src), s(&all), "--pass-through"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let listed = vdb::list_grids(&all).unwrap();
+    let ints = listed.iter().find(|d| d.name == "ints").expect("ints passed through");
+    assert_eq!(ints.value_type, "int32");
+    let text = vdb_print_m(&all);
+    assert!(text.contains("creator: houdini 20"), "{text}");
+    let stats = |p: &Path| {
+        let o = Command::new("vdb_print").arg("-l").arg(p).output().unwrap();
+        let t = String::from_utf8_lossy(&o.stdout).into_owned();
+        let i = t.find("Name: ints").expect("ints listed");
+        let block = &t[i..];
+        let end = block.find("Memory footprint").unwrap();
+        block[..end].to_string()
+    };
+    assert_eq!(stats(&src), stats(&all), "the int32 grid is unchanged");
+    assert!(stats(&all).contains("Min value: -3") && stats(&all).contains("Max value: 7"));
+
+    // --pass-through with --grid is refused by the command line.
+    let o = nimbus(&["convert", s(&src), s(&all), "--pass-through", "--grid", "density"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}
+
+#[test]
+fn convert_refuses_to_write_over_its_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = file_with_metadata(dir.path());
+    let before = std::fs::read(&src).unwrap();
+    let link = dir.path().join("link.vdb");
+    std::os::unix::fs::symlink("meta.vdb", &link).unwrap();
+    let hard = dir.path().join("hard.vdb");
+    std::fs::hard_link(&src, &hard).unwrap();
+    let dotted = dir.path().join(".").join("meta.vdb");
+    for out in [&src, &link, &hard, &dotted] {
+        let o = nimbus(&["convert", s(&src), s(out)]);
+        assert_eq!(o.status.code(), Some(2), "{}: {}", out.display(), stderr(&o));
+        assert!(stderr(&o).contains("is the input file"), "{}", stderr(&o));
+        // Also the other way round: input through the link, output the file.
+        let o = nimbus(&["convert", s(out), s(&src)]);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    }
+    assert_eq!(std::fs::read(&src).unwrap(), before, "input untouched");
+    assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+}
+
+#[test]
+fn a_grid_asked_for_twice_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = fog(dir.path());
+    let out = dir.path().join("out.vdb");
+    let o = nimbus(&["convert", s(&src), s(&out), "--grid", "fog", "--grid", "fog"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("\"fog\"") && stderr(&o).contains("more than once"), "{}", stderr(&o));
+    assert!(!out.exists());
+}
+
+#[test]
+fn grids_sharing_a_name_are_all_converted() {
+    // Two different grids called "d" (OpenVDB allows it; "d[1]" names the second).
+    let dir = tempfile::tempdir().unwrap();
+    let src = int_grid_file(dir.path(), "ints.vdb");
+    let density = vdb::read_grids(&src, Some(&["density".into()])).unwrap().remove(0);
+    let mut raw = density.to_raw().unwrap();
+    raw.leaf_values.iter_mut().for_each(|v| *v *= 3.0);
+    let tripled = vdb::VdbGrid::from_raw(&raw).unwrap();
+    let two = dir.path().join("two.vdb");
+    vdb::write_grids(&two, &[&density, &tripled], WriteOptions::default()).unwrap();
+    let out = dir.path().join("out.vdb");
+    let o = nimbus(&["convert", s(&two), s(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let back = vdb::read_file(&out, None).unwrap();
+    let vals: Vec<f32> = back.grids.iter().map(|(g, _)| g.as_float().unwrap().value(glam::IVec3::ZERO)).collect();
+    assert_eq!(vals, [0.5, 1.5], "both grids, in file order, each with its own data");
+    assert!(back.grids.iter().all(|(g, _)| g.name == "density"));
+}
+
+#[test]
+fn outputs_through_symlinks_fifos_and_devices_are_never_replaced() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = fog(dir.path());
+    // A symlink: its target is replaced, the link stays.
+    let target = dir.path().join("target.vdb");
+    std::fs::write(&target, b"old").unwrap();
+    let link = dir.path().join("link.vdb");
+    std::os::unix::fs::symlink("target.vdb", &link).unwrap();
+    let o = nimbus(&["convert", s(&src), s(&link)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+    assert_eq!(vdb::list_grids(&target).unwrap()[0].name, "fog");
+
+    // A FIFO: the whole file flows through it; it stays a FIFO.
+    let fifo = dir.path().join("pipe.vdb");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let f2 = fifo.clone();
+    let reader = std::thread::spawn(move || std::fs::read(&f2).unwrap());
+    let o = nimbus(&["convert", s(&src), s(&fifo)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bytes = reader.join().unwrap();
+    assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo());
+    let copy = dir.path().join("from_fifo.vdb");
+    std::fs::write(&copy, &bytes).unwrap();
+    assert_eq!(vdb::list_grids(&copy).unwrap()[0].name, "fog");
+
+    // A device node (a private null device made in the temporary folder; needs root, as
+    // `make test` runs): .vdb, EXR and PNG writers all write into it in place.
+    let dev = dir.path().join("null");
+    if !Command::new("mknod").arg(&dev).args(["c", "1", "3"]).status().unwrap().success() {
+        assert_ne!(std::fs::metadata("/proc/self").unwrap().uid(), 0, "mknod failed as root");
+        eprintln!("skipped the device part: mknod needs root");
+        return;
+    }
+    let ino = std::fs::symlink_metadata(&dev).unwrap().ino();
+    let o = nimbus(&["convert", s(&src), s(&dev)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = nimbus(&["render", s(&src), "-o", s(&dev), "--png", s(&dev), "--res", "8x8"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m = std::fs::symlink_metadata(&dev).unwrap();
+    assert!(m.file_type().is_char_device() && m.ino() == ino, "device replaced");
+}
+
+#[test]
+fn mesh2ls_and_csg_refuse_to_write_over_an_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = dir.path().join("tri.obj");
+    std::fs::write(&obj, "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n").unwrap();
+    let before = std::fs::read(&obj).unwrap();
+    let o = nimbus(&["mesh2ls", s(&obj), "-o", s(&obj), "--dim", "8"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("is the input file"), "{}", stderr(&o));
+    assert_eq!(std::fs::read(&obj).unwrap(), before);
+    let ls = dir.path().join("ls.vdb");
+    let o = nimbus(&["mesh2ls", s(&obj), "-o", s(&ls), "--dim", "8"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let before = std::fs::read(&ls).unwrap();
+    let link = dir.path().join("l.vdb");
+    std::os::unix::fs::symlink("ls.vdb", &link).unwrap();
+    let o = nimbus(&["csg", "union", s(&ls), s(&ls), "-o", s(&link)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("is the input file"), "{}", stderr(&o));
+    assert_eq!(std::fs::read(&ls).unwrap(), before);
+}

@@ -225,7 +225,7 @@ fn run(cli: Cli) -> Result<i32> {
             })?;
             for (name, ty) in &r.skipped {
                 eprintln!(
-                    "nimbus: warning: left out grid '{name}' of type {ty} (nimbus converts float and vec3s grids; --pass-through copies the others unchanged)"
+                    "nimbus: warning: skipped grid '{name}' of type {ty} (nimbus converts float and vec3s grids; --pass-through copies the others unchanged)"
                 );
             }
             eprintln!(

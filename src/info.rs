@@ -19,6 +19,7 @@ pub struct GridReport {
     /// Grid class (`fog volume`, `level set`, …).
     pub class: String,
     /// Background value (1 or 3 components).
+    #[serde(serialize_with = "lossless::f32_slice")]
     pub background: Vec<f32>,
     /// World length of one voxel along each index axis at the grid's active-box centre.
     pub voxel_size: [f64; 3],
@@ -44,8 +45,15 @@ pub struct GridReport {
     pub memory_openvdb: u64,
     /// nimbus in-memory size of the native field, bytes.
     pub memory_nimbus: u64,
-    /// Smallest and largest active value (vector grids: length).
+    /// Smallest and largest active value (vector grids: length), NaNs left out and counted in
+    /// `active_nan`; infinities included. In JSON, non-finite numbers are the strings `"NaN"`,
+    /// `"Infinity"` and `"-Infinity"` (JSON numbers cannot hold them).
+    #[serde(serialize_with = "lossless::opt_f32_pair")]
     pub value_range: Option<[f32; 2]>,
+    /// Active voxels holding NaN (vector grids: in any component).
+    pub active_nan: u64,
+    /// Active voxels holding +infinity or −infinity (vector grids: in any component, no NaN).
+    pub active_inf: u64,
     /// Transform kind: `linear` or `frustum`.
     pub transform: String,
     /// OpenVDB index-to-world matrix in OpenVDB's row-vector layout (as `vdb_print` prints it);
@@ -121,22 +129,45 @@ fn world_bounds(m: &Mapping, b: Box3i) -> [[f64; 3]; 2] {
     [wmin.to_array(), wmax.to_array()]
 }
 
+/// Range of the active values by magnitude (NaNs left out), and the NaN and infinity counts.
+fn active_values<T: crate::value::Value>(f: &crate::field::SparseField<T>) -> (Option<(f32, f32)>, u64, u64) {
+    use crate::field::Block;
+    let (mut r, mut nan, mut inf): (Option<(f32, f32)>, u64, u64) = (None, 0, 0);
+    let mut add = |v: T, w: u64| {
+        let c = (0..T::COMPONENTS).map(|k| v.component(k));
+        if c.clone().any(f32::is_nan) {
+            nan += w;
+            return;
+        }
+        if c.into_iter().any(f32::is_infinite) {
+            inf += w;
+        }
+        let m = v.magnitude();
+        r = Some(match r {
+            None => (m, m),
+            Some((lo, hi)) => (lo.min(m), hi.max(m)),
+        });
+    };
+    let n = f.block_size().edge().pow(3) as u64;
+    for (_, b) in f.blocks() {
+        match b {
+            Block::Uniform { value, active: true } => add(*value, n),
+            Block::Uniform { .. } => {}
+            Block::Dense(d) => (0..d.values.len()).filter(|&i| d.is_active(i)).for_each(|i| add(d.values[i], 1)),
+        }
+    }
+    for (bx, v, a) in f.chunk_tiles() {
+        if a {
+            add(v, bx.volume());
+        }
+    }
+    (r, nan, inf)
+}
+
 fn report_grid(g: &Grid, s: &GridStats) -> GridReport {
-    let (bbox, range, (dense, uniform), tiles, edge) = match &g.field {
-        FieldData::Float(f) => (
-            f.active_bbox(),
-            f.active_value_range(),
-            f.block_counts(),
-            f.chunk_tile_count(),
-            f.block_size().edge(),
-        ),
-        FieldData::Vec3(f) => (
-            f.active_bbox(),
-            f.active_value_range(),
-            f.block_counts(),
-            f.chunk_tile_count(),
-            f.block_size().edge(),
-        ),
+    let ((range, nan, inf), bbox, (dense, uniform), tiles, edge) = match &g.field {
+        FieldData::Float(f) => (active_values(f), f.active_bbox(), f.block_counts(), f.chunk_tile_count(), f.block_size().edge()),
+        FieldData::Vec3(f) => (active_values(f), f.active_bbox(), f.block_counts(), f.chunk_tile_count(), f.block_size().edge()),
     };
     let m = g.mapping();
     let centre = if bbox.is_empty() {
@@ -168,6 +199,8 @@ fn report_grid(g: &Grid, s: &GridStats) -> GridReport {
         memory_openvdb: s.mem_bytes,
         memory_nimbus: g.memory_bytes() as u64,
         value_range: range.map(|(a, b)| [a, b]),
+        active_nan: nan,
+        active_inf: inf,
         transform: if m.is_linear() {
             "linear".into()
         } else {
@@ -234,9 +267,15 @@ impl FileReport {
                 Some([a, b]) => {
                     let _ = writeln!(o, "  value range:       [{a}, {b}]");
                 }
+                None if g.active_nan > 0 => {
+                    let _ = writeln!(o, "  value range:       none (every active value is NaN)");
+                }
                 None => {
                     let _ = writeln!(o, "  value range:       no active values");
                 }
+            }
+            if g.active_nan + g.active_inf > 0 {
+                let _ = writeln!(o, "  non-finite:        {} NaN, {} infinite active voxels", g.active_nan, g.active_inf);
             }
             let _ = writeln!(o, "  transform:         {}", g.transform);
             if let Some(m) = g.index_to_world {
@@ -261,5 +300,64 @@ impl FileReport {
             );
         }
         o
+    }
+}
+
+/// Serde helpers that keep JSON lossless for floats: finite values are numbers, NaN and the
+/// infinities are the strings `"NaN"`, `"Infinity"` and `"-Infinity"` (serde_json would write
+/// `null`, which a reader cannot tell from a missing value).
+pub mod lossless {
+    use serde::Serializer;
+    use serde::ser::SerializeSeq;
+
+    fn num<S: Serializer>(v: f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() {
+            s.serialize_f64(v)
+        } else if v.is_nan() {
+            s.serialize_str("NaN")
+        } else if v > 0.0 {
+            s.serialize_str("Infinity")
+        } else {
+            s.serialize_str("-Infinity")
+        }
+    }
+
+    struct Num(f64);
+    impl serde::Serialize for Num {
+        fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            num(self.0, s)
+        }
+    }
+
+    /// One `f64`.
+    pub fn f64<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        num(*v, s)
+    }
+
+    /// A slice of `f32` (each widened exactly to `f64`).
+    pub fn f32_slice<S: Serializer>(v: &[f32], s: S) -> Result<S::Ok, S::Error> {
+        let mut seq = s.serialize_seq(Some(v.len()))?;
+        for x in v {
+            seq.serialize_element(&Num(*x as f64))?;
+        }
+        seq.end()
+    }
+
+    /// An optional `[min, max]` of `f32`.
+    pub fn opt_f32_pair<S: Serializer>(v: &Option<[f32; 2]>, s: S) -> Result<S::Ok, S::Error> {
+        match v {
+            None => s.serialize_none(),
+            Some(p) => f32_slice(p, s),
+        }
+    }
+
+    /// A pair of `f64` lists.
+    pub fn f64_pair_vec<S: Serializer>(v: &[Vec<f64>; 2], s: S) -> Result<S::Ok, S::Error> {
+        let mut seq = s.serialize_seq(Some(2))?;
+        for list in v {
+            let l: Vec<Num> = list.iter().map(|x| Num(*x)).collect();
+            seq.serialize_element(&l)?;
+        }
+        seq.end()
     }
 }

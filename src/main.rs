@@ -101,19 +101,35 @@ enum Command {
         #[arg(long)]
         grid: Option<String>,
     },
-    /// Compare two float grids voxel by voxel; exits 1 when max |A-B| > tolerance.
+    /// Compare two .vdb files grid by grid (docs/RENDER.md): exits 1 when any category that is not
+    /// ignored differs.
     Diff {
         /// Reference .vdb.
         a: PathBuf,
-        /// Compared .vdb (resampled onto A's transform if it differs).
+        /// Compared .vdb.
         b: PathBuf,
-        /// Grid to compare in each file (default: the first level set).
-        #[arg(long)]
-        grid: Option<String>,
-        /// Largest accepted absolute difference (world units).
+        /// Grid to compare (repeatable; must exist in both files); default: every grid, by name.
+        #[arg(long = "grid", value_name = "NAME")]
+        grids: Vec<String>,
+        /// Largest accepted absolute difference of a value (grid units; vectors: length).
         #[arg(long, default_value_t = 0.0)]
         tolerance: f64,
-        /// Print the report as JSON.
+        /// Largest accepted distance (world units) between where the two transforms put any
+        /// corner of the grids' data windows.
+        #[arg(long, default_value_t = 0.0)]
+        transform_tolerance: f64,
+        /// Resample B onto A's transform when they differ (uniform level sets); the transform
+        /// difference is then not counted.
+        #[arg(long)]
+        resample: bool,
+        /// Categories not to count (comma-separated or repeated): grids, type, class,
+        /// background, transform, metadata, file-metadata, topology, values, inactive, nonfinite.
+        #[arg(long, value_delimiter = ',', value_name = "CATEGORY")]
+        ignore: Vec<String>,
+        /// Write the per-voxel differences (B - A, active where the grids differ) to this .vdb.
+        #[arg(long, value_name = "OUT.vdb")]
+        diff_grid: Option<PathBuf>,
+        /// Print the report as JSON (non-finite numbers as "NaN", "Infinity", "-Infinity").
         #[arg(long)]
         json: bool,
     },
@@ -332,22 +348,41 @@ fn run(cli: Cli) -> Result<i32> {
         Command::Diff {
             a,
             b,
-            grid,
+            grids,
             tolerance,
+            transform_tolerance,
+            resample,
+            ignore,
+            diff_grid,
             json,
         } => {
-            let r = commands::diff_files(&a, &b, grid.as_deref())
+            for (what, v) in [("--tolerance", tolerance), ("--transform-tolerance", transform_tolerance)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    anyhow::bail!("{what} {v} must be a finite number >= 0 (e.g. 0 or 1e-6)");
+                }
+            }
+            let ignored = ignore
+                .iter()
+                .map(|c| {
+                    commands::Category::parse(c).ok_or_else(|| {
+                        let all: Vec<&str> = commands::Category::ALL.iter().map(|c| c.as_str()).collect();
+                        anyhow::anyhow!("--ignore {c:?} is not a category (use one of {})", all.join(", "))
+                    })
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let opts = commands::DiffOptions { grids, tolerance, transform_tolerance, resample, diff_grid };
+            let mut r = commands::diff_files(&a, &b, &opts)
                 .with_context(|| format!("diff {} {}", a.display(), b.display()))?;
+            r.ignored = ignored;
             if json {
                 println!("{}", serde_json::to_string_pretty(&r)?);
             } else {
                 print!("{}", r.to_text());
             }
-            if !r.within(tolerance) {
-                eprintln!(
-                    "nimbus: max |A-B| {:e} exceeds tolerance {:e}",
-                    r.max_abs, tolerance
-                );
+            let failing = r.failing();
+            if !failing.is_empty() {
+                let names: Vec<&str> = failing.iter().map(|c| c.as_str()).collect();
+                eprintln!("nimbus: the files differ in: {}", names.join(", "));
                 return Ok(1);
             }
         }

@@ -202,3 +202,33 @@ fn mesh2ls_and_csg_refuse_to_write_over_an_input() {
     assert!(stderr(&o).contains("is the input file"), "{}", stderr(&o));
     assert_eq!(std::fs::read(&ls).unwrap(), before);
 }
+
+#[test]
+fn info_counts_nan_and_inf_and_keeps_them_in_json() {
+    use glam::IVec3;
+    use nimbus::field::SparseField;
+    use nimbus::geom::Box3i;
+    use nimbus::grid::{Grid, GridClass};
+    let dir = tempfile::tempdir().unwrap();
+    let dw = Box3i::new(IVec3::ZERO, IVec3::splat(7));
+    let mut f = SparseField::new(dw, dw, f32::NAN);
+    f.set(IVec3::new(0, 0, 0), 1.0);
+    f.set(IVec3::new(1, 0, 0), f32::NAN);
+    f.set(IVec3::new(2, 0, 0), f32::NAN);
+    f.set(IVec3::new(3, 0, 0), f32::NEG_INFINITY);
+    f.set(IVec3::new(4, 0, 0), 3.0);
+    let p = dir.path().join("nan.vdb");
+    vdb::write_file(&p, &[Grid::float("d", GridClass::FogVolume, f)], WriteOptions::default()).unwrap();
+    let o = nimbus(&["info", "--json", s(&p)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let g = &r["grids"][0];
+    assert_eq!(g["active_nan"].as_u64(), Some(2));
+    assert_eq!(g["active_inf"].as_u64(), Some(1));
+    // The range keeps the infinity and leaves NaN out; nothing is null.
+    assert_eq!(g["value_range"], serde_json::json!(["-Infinity", 3.0]));
+    assert_eq!(g["background"], serde_json::json!(["NaN"]));
+    let o = nimbus(&["info", s(&p)]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("2 NaN, 1 infinite"), "{text}");
+}

@@ -401,6 +401,9 @@ fn mesh2ls_writes_a_standard_level_set_with_both_engines() {
         "--json",
         "--tolerance",
         "1",
+        // The engines' bands have different shapes; this compares values where either is active.
+        "--ignore",
+        "topology,inactive",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
@@ -442,7 +445,7 @@ fn csg_command_combines_two_files_with_both_engines() {
         assert!(ls.sample_world(CA - DVec3::new(4.5, 0.0, 0.0)) < 0.0);
         outs.push(out);
     }
-    let o = nimbus(&["diff", s(&outs[0]), s(&outs[1]), "--tolerance", "0.2"]);
+    let o = nimbus(&["diff", s(&outs[0]), s(&outs[1]), "--tolerance", "0.2", "--ignore", "topology,inactive"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
 }
 
@@ -490,12 +493,13 @@ fn diff_reports_and_exit_codes() {
         "shell between r=1 and 1.01"
     );
     assert!(r["only_in_a"].as_u64().unwrap() + r["only_in_b"].as_u64().unwrap() > 0);
-    let o = nimbus(&["diff", s(&a), s(&p), "--tolerance", "0.0101"]);
+    // (The perturbed band covers other voxels: topology differs, asserted above.)
+    let o = nimbus(&["diff", s(&a), s(&p), "--tolerance", "0.0101", "--ignore", "topology"]);
     assert_eq!(o.status.code(), Some(0), "within tolerance");
     assert!(String::from_utf8_lossy(&o.stdout).contains("max |A-B|"));
 
     // Different transforms: B is resampled onto A.
-    let o = nimbus(&["diff", s(&a), s(&coarse), "--json", "--tolerance", "0.05"]);
+    let o = nimbus(&["diff", s(&a), s(&coarse), "--json", "--tolerance", "0.05", "--resample", "--ignore", "topology"]);
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(r["resampled"].as_bool(), Some(true));
     assert_eq!(o.status.code(), Some(0), "{r}");

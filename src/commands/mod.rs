@@ -6,7 +6,7 @@
 mod diff;
 mod levelset;
 
-pub use diff::{DiffReport, diff_files, diff_grids};
+pub use diff::{Category, DiffOptions, DiffReport, GridDiff, NonFinite, ValueStats, diff_files, diff_grids};
 pub use levelset::{
     CsgReport, Engine, Mesh2LsOptions, Mesh2LsReport, csg_files, csg_grids, mesh_to_level_set_grid,
     mesh2ls, pick_grid,

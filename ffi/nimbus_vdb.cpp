@@ -26,7 +26,9 @@
 #include <tbb/global_control.h>
 #include <tbb/parallel_for.h>
 
+#include <fcntl.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include <cerrno>
 #include <cmath>
@@ -748,14 +750,23 @@ void check_vdb_file(const char* path)
     struct stat st;
     if (::stat(path, &st) != 0) {
         const int err = errno;
-        raise(NVDB_ERR_NOT_FOUND, -1, "cannot open VDB file '%s': %s", path, std::strerror(err));
+        raise(err == ENOENT || err == ENOTDIR ? NVDB_ERR_NOT_FOUND : NVDB_ERR_CANNOT_OPEN, -1,
+              "cannot open VDB file '%s': %s", path, std::strerror(err));
     }
     if (!S_ISREG(st.st_mode)) {
         raise(NVDB_ERR_NOT_VDB, -1, "'%s' is not a VDB file (not a regular file)", path);
     }
+    // Open once with the OS call, so that the reason (permission denied, ...) is reported.
+    const int fd = ::open(path, O_RDONLY);
+    if (fd < 0) {
+        const int err = errno;
+        raise(NVDB_ERR_CANNOT_OPEN, -1, "cannot open VDB file '%s': %s", path,
+              std::strerror(err));
+    }
+    ::close(fd);
     std::ifstream is(path, std::ios::binary);
     if (!is) {
-        raise(NVDB_ERR_NOT_FOUND, -1, "cannot open VDB file '%s' for reading", path);
+        raise(NVDB_ERR_CANNOT_OPEN, -1, "cannot open VDB file '%s' for reading", path);
     }
     int64_t magic = 0;
     is.read(reinterpret_cast<char*>(&magic), sizeof magic);

@@ -48,7 +48,7 @@ extern "C" {
 /** Result codes of every entry point. */
 typedef enum nvdb_code {
     NVDB_OK = 0,
-    NVDB_ERR_NOT_FOUND = 1,        /**< the file does not exist or cannot be opened */
+    NVDB_ERR_NOT_FOUND = 1,        /**< the file (or a directory on its path) does not exist */
     NVDB_ERR_NOT_VDB = 2,          /**< the file is not a VDB file (bad magic number) */
     NVDB_ERR_CORRUPT = 3,          /**< truncated or corrupted VDB data */
     NVDB_ERR_NO_SUCH_GRID = 4,     /**< a requested grid name is not in the file */
@@ -58,7 +58,9 @@ typedef enum nvdb_code {
     NVDB_ERR_NO_BLOSC = 8,         /**< blosc compression requested but not compiled in */
     NVDB_ERR_OPENVDB = 9,          /**< any other openvdb::Exception */
     NVDB_ERR_STD = 10,             /**< any other std::exception (including bad_alloc) */
-    NVDB_ERR_UNKNOWN = 11          /**< an exception of unknown type */
+    NVDB_ERR_UNKNOWN = 11,         /**< an exception of unknown type */
+    NVDB_ERR_CANNOT_OPEN = 12      /**< the file exists but cannot be opened (permission
+                                        denied, ...); the message has the OS error */
 } nvdb_code;
 
 /** Caller-provided error report. `detail` is the index of the offending requested name for

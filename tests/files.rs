@@ -232,3 +232,28 @@ fn info_counts_nan_and_inf_and_keeps_them_in_json() {
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("2 NaN, 1 infinite"), "{text}");
 }
+
+#[test]
+fn a_file_that_cannot_be_read_is_not_reported_as_missing() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::set_permissions(dir.path(), std::fs::Permissions::from_mode(0o755)).unwrap();
+    let src = fog(dir.path());
+    std::fs::set_permissions(&src, std::fs::Permissions::from_mode(0o000)).unwrap();
+    // Root reads anything: run nimbus as `nobody` then (setpriv, util-linux).
+    let root = std::fs::metadata("/proc/self").unwrap().uid() == 0;
+    let mut cmd = if root {
+        let mut c = Command::new("setpriv");
+        c.args(["--reuid=65534", "--regid=65534", "--clear-groups", env!("CARGO_BIN_EXE_nimbus")]);
+        c
+    } else {
+        Command::new(env!("CARGO_BIN_EXE_nimbus"))
+    };
+    let o = cmd.args(["info", s(&src)]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("fog.vdb") && e.contains("Permission denied") && !e.contains("not found"), "{e}");
+    // A missing file still says so.
+    let o = nimbus(&["info", s(&dir.path().join("missing.vdb"))]);
+    assert!(stderr(&o).contains("not found"), "{}", stderr(&o));
+}

@@ -15,6 +15,14 @@ pub enum VdbError {
         /// OpenVDB bridge's explanation (includes the OS error).
         message: String,
     },
+    /// The file exists but cannot be opened (permission denied, ...).
+    #[error("cannot open VDB file {}: {message}", file.display())]
+    CannotOpen {
+        /// The file asked for.
+        file: PathBuf,
+        /// The OS error, as the bridge reports it.
+        message: String,
+    },
     /// The file exists but is not a VDB file.
     #[error("{} is not a VDB file: {message}", file.display())]
     NotVdb {
@@ -147,6 +155,10 @@ pub(crate) fn check(code: i32, status: &sys::nvdb_status, ctx: Context<'_>) -> R
     };
     Err(match code as u32 {
         sys::NVDB_ERR_NOT_FOUND => VdbError::NotFound {
+            file: file(),
+            message,
+        },
+        sys::NVDB_ERR_CANNOT_OPEN => VdbError::CannotOpen {
             file: file(),
             message,
         },

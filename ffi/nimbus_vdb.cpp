@@ -244,6 +244,7 @@ int nvdb_file_read(const char* path, const char* const* names, size_t name_count
         check_vdb_file(path);
         auto set = std::make_unique<nvdb_grid_set>();
         if (!names) {
+            check_structure(path);
             openvdb::GridPtrVecPtr grids = read_all_grids(path);
             for (const auto& g : *grids) push_handle(*set, g);
         } else {
@@ -813,8 +814,126 @@ public:
     }
 };
 
+/// Walks the header, the file metadata, every grid descriptor and every grid's metadata with
+/// plain reads, checking each length and count against the bytes left in the file before
+/// OpenVDB sees them: OpenVDB allocates a string's length before reading it, so one flipped byte
+/// in a length would otherwise allocate gigabytes. Files older than format 218 are left to
+/// OpenVDB's own checks.
+class LengthCheck
+{
+public:
+    explicit LengthCheck(const char* path) : path_(path)
+    {
+        is_.exceptions(std::ios::failbit | std::ios::badbit);
+        is_.open(path, std::ios::binary);
+        is_.seekg(0, std::ios::end);
+        size_ = int64_t(is_.tellg());
+        is_.seekg(0, std::ios::beg);
+    }
+
+    void run()
+    {
+        skip(8, "magic number");
+        const uint32_t version = u32();
+        if (version < openvdb::OPENVDB_FILE_VERSION_BOOST_UUID) return;
+        if (version > openvdb::OPENVDB_FILE_VERSION) return; // newer: OpenVDB refuses it itself
+        skip(8, "library version");
+        bool offsets = true;
+        if (version >= 212) offsets = byte() != 0;
+        if (version >= openvdb::OPENVDB_FILE_VERSION_SELECTIVE_COMPRESSION &&
+            version < openvdb::OPENVDB_FILE_VERSION_NODE_MASK_COMPRESSION) {
+            skip(1, "compression flag");
+        }
+        skip(36, "file UUID");
+        meta_map("file metadata");
+        const int32_t grids = i32();
+        if (grids < 0) corrupt("a negative grid count (%d)", int(grids));
+        if (!offsets) return;
+        for (int32_t g = 0; g < grids; ++g) {
+            string("grid name");
+            string("grid type");
+            if (version >= openvdb::OPENVDB_FILE_VERSION_GRID_INSTANCING) string("instance name");
+            const int64_t grid_pos = i64(), block_pos = i64(), end_pos = i64();
+            const int64_t here = int64_t(is_.tellg());
+            if (grid_pos < here || grid_pos > size_ || block_pos < grid_pos || block_pos > size_ ||
+                end_pos < block_pos || end_pos > size_) {
+                corrupt("grid %d has offsets %lld, %lld, %lld outside its %lld bytes", int(g),
+                        (long long)grid_pos, (long long)block_pos, (long long)end_pos,
+                        (long long)size_);
+            }
+            is_.seekg(grid_pos, std::ios::beg);
+            if (version >= openvdb::OPENVDB_FILE_VERSION_NODE_MASK_COMPRESSION) {
+                skip(4, "grid compression");
+            }
+            meta_map("grid metadata");
+            is_.seekg(end_pos, std::ios::beg);
+        }
+    }
+
+private:
+    [[noreturn]] void corrupt(const char* fmt, ...)
+    {
+        char buf[512];
+        va_list ap;
+        va_start(ap, fmt);
+        vformat(buf, sizeof buf, fmt, ap);
+        va_end(ap);
+        raise(NVDB_ERR_CORRUPT, -1, "VDB file '%s' is corrupt: %s", path_, buf);
+    }
+    int64_t left() { return size_ - int64_t(is_.tellg()); }
+    void need(int64_t n, const char* what)
+    {
+        const int64_t at = int64_t(is_.tellg());
+        if (n < 0 || n > size_ - at) {
+            corrupt("%s needs %lld bytes at byte %lld but only %lld are left", what,
+                    (long long)n, (long long)at, (long long)(size_ - at));
+        }
+    }
+    template<typename T> T read(const char* what)
+    {
+        need(int64_t(sizeof(T)), what);
+        T v;
+        is_.read(reinterpret_cast<char*>(&v), sizeof v);
+        return v;
+    }
+    uint32_t u32() { return read<uint32_t>("a 32-bit field"); }
+    int32_t i32() { return read<int32_t>("a 32-bit count"); }
+    int64_t i64() { return read<int64_t>("a 64-bit offset"); }
+    char byte() { return read<char>("a flag"); }
+    void skip(int64_t n, const char* what)
+    {
+        need(n, what);
+        is_.seekg(n, std::ios::cur);
+    }
+    void string(const char* what)
+    {
+        const uint32_t n = u32();
+        need(int64_t(n), what);
+        is_.seekg(int64_t(n), std::ios::cur);
+    }
+    void meta_map(const char* what)
+    {
+        const int32_t count = i32();
+        // Each entry holds at least two string lengths and a value size (12 bytes).
+        if (count < 0 || int64_t(count) * 12 > left()) {
+            corrupt("%s claims %d entries, more than its %lld bytes hold", what, int(count),
+                    (long long)left());
+        }
+        for (int32_t i = 0; i < count; ++i) {
+            string("a metadata name");
+            string("a metadata type");
+            string("a metadata value");
+        }
+    }
+
+    const char* path_;
+    std::ifstream is_;
+    int64_t size_ = 0;
+};
+
 void check_structure(const char* path)
 {
+    LengthCheck(path).run();
     StructureCheck().run(path);
 }
 

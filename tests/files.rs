@@ -257,3 +257,40 @@ fn a_file_that_cannot_be_read_is_not_reported_as_missing() {
     let o = nimbus(&["info", s(&dir.path().join("missing.vdb"))]);
     assert!(stderr(&o).contains("not found"), "{}", stderr(&o));
 }
+
+#[test]
+fn a_flipped_byte_in_a_header_length_fails_before_anything_is_allocated() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = file_with_metadata(dir.path());
+    let bytes = std::fs::read(&src).unwrap();
+    // The file metadata name "creator" is stored as a 32-bit length (7) then the bytes.
+    let at = bytes.windows(11).position(|w| w == b"\x07\x00\x00\x00creator").expect("length of 'creator'");
+    // Run with a 2 GiB address-space limit: a 4 GB allocation would fail with "out of memory".
+    for (k, byte) in [(3usize, 0xF0u8), (2, 0x10)] {
+        let mut bad = bytes.clone();
+        bad[at + k] = byte;
+        let p = dir.path().join(format!("bad{k}.vdb"));
+        std::fs::write(&p, &bad).unwrap();
+        for cmd in ["info", "convert"] {
+            let mut args = vec!["--as=2147483648", env!("CARGO_BIN_EXE_nimbus"), cmd, s(&p)];
+            let out = dir.path().join("out.vdb");
+            if cmd == "convert" {
+                args.push(s(&out));
+            }
+            let o = Command::new("prlimit").args(&args).output().expect("prlimit (util-linux)");
+            assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+            let e = stderr(&o);
+            assert!(e.contains(&format!("bad{k}.vdb")) && e.contains("is corrupt") && e.contains("a metadata name needs"), "{e}");
+            assert!(!out.exists());
+        }
+    }
+    // The grid's own metadata is checked too: the length of the grid metadata name "class".
+    let at = bytes.windows(9).position(|w| w == b"\x05\x00\x00\x00class").expect("length of 'class'");
+    let mut bad = bytes.clone();
+    bad[at + 3] = 0x7F;
+    let p = dir.path().join("badgrid.vdb");
+    std::fs::write(&p, &bad).unwrap();
+    let o = nimbus(&["info", s(&p)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("is corrupt"), "{}", stderr(&o));
+}

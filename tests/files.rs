@@ -294,3 +294,51 @@ fn a_flipped_byte_in_a_header_length_fails_before_anything_is_allocated() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("is corrupt"), "{}", stderr(&o));
 }
+
+#[test]
+fn both_mesh2ls_engines_refuse_what_would_exhaust_the_machine() {
+    let dir = tempfile::tempdir().unwrap();
+    let unit = dir.path().join("box.obj");
+    let cube = |o: f64, far: f64| {
+        let mut t = String::new();
+        for k in 0..8 {
+            let c = |b: usize| if k & b != 0 { 1.0 } else { 0.0 };
+            let x = o + c(1);
+            let z = if k == 7 { far } else { c(4) };
+            t += &format!("v {x} {} {z}\n", c(2));
+        }
+        for f in ["1 3 4 2", "5 6 8 7", "1 2 6 5", "3 7 8 4", "1 5 7 3", "2 4 8 6"] {
+            t += &format!("f {f}\n");
+        }
+        t
+    };
+    std::fs::write(&unit, cube(0.0, 1.0)).unwrap();
+    let far = dir.path().join("far.obj");
+    std::fs::write(&far, cube(0.0, 1e38)).unwrap();
+    let out = dir.path().join("out.vdb");
+    for engine in ["native", "openvdb"] {
+        let cases: [(&Path, &[&str], &str); 6] = [
+            (&unit, &["--voxel-size", "1e-6"], "blocks"),
+            (&unit, &["--voxel-size", "1e-9"], "voxels from the origin"),
+            (&unit, &["--dim", "4000000000"], "voxels from the origin"),
+            (&unit, &["--voxel-size", "0.1", "--ext-band", "1e9"], "voxels from the origin"),
+            (&unit, &["--voxel-size", "0.1", "--ext-band", "NaN"], "bands"),
+            (&far, &["--voxel-size", "0.1"], "voxels from the origin"),
+        ];
+        for (mesh, extra, needle) in cases {
+            let mut args = vec!["mesh2ls", s(mesh), "-o", s(&out), "--engine", engine];
+            args.extend_from_slice(extra);
+            let o = nimbus(&args);
+            assert_eq!(o.status.code(), Some(2), "{engine} {extra:?}: {}", stderr(&o));
+            assert!(stderr(&o).contains(needle) && stderr(&o).contains(mesh.file_name().unwrap().to_str().unwrap()), "{engine} {extra:?}: {}", stderr(&o));
+            assert!(!out.exists(), "nothing written");
+            let e = stderr(&o);
+            let first = e.find(needle).unwrap();
+            assert!(!e[first + 1..].contains(needle), "the error is printed once: {e}");
+        }
+        // A sane size still works.
+        let o = nimbus(&["mesh2ls", s(&unit), "-o", s(&out), "--engine", engine, "--voxel-size", "0.1"]);
+        assert!(o.status.success(), "{engine}: {}", stderr(&o));
+        std::fs::remove_file(&out).unwrap();
+    }
+}

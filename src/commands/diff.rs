@@ -624,7 +624,7 @@ fn diff_grid_pair(a: &Grid, b: &Grid, opts: &DiffOptions, out: Option<&mut Vec<G
                 a.name
             )));
         };
-        let lb = LevelSet::from_grid(b).map_err(|source| CommandError::LevelSet { what: format!("grid {:?}", b.name), source })?;
+        let lb = LevelSet::from_grid(b).map_err(|error| CommandError::LevelSet { what: format!("grid {:?}", b.name), error })?;
         Some(levelset::resample(&lb, &ga).into_field())
     } else {
         None

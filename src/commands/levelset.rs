@@ -64,14 +64,17 @@ fn voxel_size_for(mesh: &TriMesh, sizing: VoxelSizing) -> Result<f64, LevelSetEr
 
 /// Level-set grid (class level set, background `ext_band × voxel size`) of a mesh by `opts.engine`.
 pub fn mesh_to_level_set_grid(mesh: &TriMesh, opts: &Mesh2LsOptions) -> Result<Grid, CommandError> {
-    let ls_err = |source| CommandError::LevelSet {
+    let ls_err = |error| CommandError::LevelSet {
         what: format!("grid {:?}", opts.name),
-        source,
+        error,
     };
     if mesh.face_count() == 0 {
         return Err(ls_err(LevelSetError::EmptyMesh));
     }
     let h = voxel_size_for(mesh, opts.voxel).map_err(ls_err)?;
+    // The same estimate and limits for both engines, before any work (OpenVDB has none).
+    let (lo, hi) = mesh.bounds().ok_or(LevelSetError::EmptyMesh).map_err(ls_err)?;
+    levelset::check_mesh_extent(lo, hi, h, opts.ext_band, opts.int_band).map_err(ls_err)?;
     match opts.engine {
         Engine::Native => {
             let params = LevelSetParams::with_voxel_size(h).bands(opts.ext_band, opts.int_band);
@@ -105,9 +108,9 @@ pub fn mesh2ls(
     super::refuse_same_file(&[input], output)?;
     let obj = load_obj(input, &ObjOptions::default())?;
     let grid = mesh_to_level_set_grid(&obj.mesh, opts).map_err(|e| match e {
-        CommandError::LevelSet { source, .. } => CommandError::LevelSet {
+        CommandError::LevelSet { error, .. } => CommandError::LevelSet {
             what: input.display().to_string(),
-            source,
+            error,
         },
         e => e,
     })?;
@@ -153,9 +156,9 @@ pub fn pick_grid(file: &Path, name: Option<&str>) -> Result<Grid, CommandError> 
 
 /// Level set of a grid read from `file` (errors name the file and grid).
 fn as_level_set(g: &Grid, file: &str) -> Result<LevelSet, CommandError> {
-    LevelSet::from_grid(g).map_err(|source| CommandError::LevelSet {
+    LevelSet::from_grid(g).map_err(|error| CommandError::LevelSet {
         what: file.to_string(),
-        source,
+        error,
     })
 }
 

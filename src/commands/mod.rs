@@ -21,12 +21,14 @@ pub enum CommandError {
     #[error(transparent)]
     Mesh(#[from] crate::mesh::MeshError),
     /// Building or combining level sets failed.
-    #[error("{}: {source}", what)]
+    // The level-set error is part of the message and deliberately not a `source`: anyhow's
+    // `{:#}` would print it a second time.
+    #[error("{}: {error}", what)]
     LevelSet {
         /// The file or grid concerned.
         what: String,
         /// The level-set error.
-        source: crate::levelset::LevelSetError,
+        error: crate::levelset::LevelSetError,
     },
     /// Reading, writing or an OpenVDB operation failed.
     #[error(transparent)]

@@ -488,6 +488,38 @@ fn check_bands(ext: f64, int: f64) -> Result<(), LevelSetError> {
     Ok(())
 }
 
+/// Largest |index coordinate| (voxels) a level set may reach: OpenVDB's coordinates are 32-bit,
+/// and its mesh conversion works in single precision, exact to one voxel up to 2^24.
+const MAX_INDEX: f64 = (1u64 << 24) as f64;
+
+/// The estimate and limits every mesh → level set conversion (either engine) passes before any
+/// work: bands positive and finite, mesh bounds finite and inside OpenVDB's index range (2^24
+/// voxels from the origin, where single precision still resolves a voxel), and at most
+/// `MAX_BLOCKS` 8³ blocks in the band-dilated bounding box (computed in f64, so no overflow).
+pub fn check_mesh_extent(lo: DVec3, hi: DVec3, h: f64, ext_band: f64, int_band: f64) -> Result<(), LevelSetError> {
+    check_bands(ext_band, int_band)?;
+    if !(lo.is_finite() && hi.is_finite()) {
+        return Err(LevelSetError::NonFinite);
+    }
+    if !(h.is_finite() && h > 0.0) {
+        return Err(LevelSetError::InvalidParams(format!("voxel size {h} must be finite and positive")));
+    }
+    let band = ext_band.max(int_band);
+    let reach = (lo.abs().max(hi.abs()) / h).max_element() + band + 8.0;
+    if !(reach <= MAX_INDEX) {
+        return Err(LevelSetError::InvalidParams(format!(
+            "the mesh reaches {reach:.3e} voxels from the origin (limit {MAX_INDEX:.3e} = 2^24, where single precision still resolves a voxel); use a voxel size of at least {:.3e} or move the mesh nearer the origin",
+            (lo.abs().max(hi.abs())).max_element() / (MAX_INDEX - band - 8.0).max(1.0)
+        )));
+    }
+    let blocks = ((hi - lo) / h + DVec3::splat(2.0 * band + 1.0)) / 8.0 + DVec3::ONE;
+    let n = blocks.x.ceil() * blocks.y.ceil() * blocks.z.ceil();
+    if !(n <= MAX_BLOCKS as f64) {
+        return Err(LevelSetError::TooLarge(n.min(u64::MAX as f64) as u64));
+    }
+    Ok(())
+}
+
 fn check_block_count(b: &Box3i) -> Result<(), LevelSetError> {
     let n = b.volume();
     if n > MAX_BLOCKS {

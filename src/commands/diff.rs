@@ -520,7 +520,7 @@ fn compare_fields<T: Value>(fa: &SparseField<T>, fb: &SparseField<T>, walk: &mut
     for (cbox, va, aa) in fa.chunk_tiles() {
         done_chunks.insert(cbox.min);
         if let Some(&(vb, ab)) = tiles_b.get(&cbox.min) {
-            walk.pair((va, aa), (vb, ab), cbox.volume() as u64, cbox.min, Some(cbox));
+            walk.pair((va, aa), (vb, ab), cbox.volume(), cbox.min, Some(cbox));
         } else {
             for bc in Box3i::new(cbox.min >> log2, cbox.max >> log2).iter() {
                 if done.insert(bc) {
@@ -570,7 +570,8 @@ fn diff_grid_pair(a: &Grid, b: &Grid, opts: &DiffOptions, out: Option<&mut Vec<G
         let (x, y) = (bg_vec(a, bga), bg_vec(b, bgb));
         x.iter().zip(&y).any(|(p, q)| {
             let bits = (*p as f32).to_bits() == (*q as f32).to_bits();
-            !bits && !((p - q).abs() <= opts.tolerance)
+            let d = (p - q).abs();
+            !bits && (d.is_nan() || d > opts.tolerance)
         })
     } else {
         true

@@ -506,7 +506,7 @@ pub fn check_mesh_extent(lo: DVec3, hi: DVec3, h: f64, ext_band: f64, int_band: 
     }
     let band = ext_band.max(int_band);
     let reach = (lo.abs().max(hi.abs()) / h).max_element() + band + 8.0;
-    if !(reach <= MAX_INDEX) {
+    if reach.is_nan() || reach > MAX_INDEX {
         return Err(LevelSetError::InvalidParams(format!(
             "the mesh reaches {reach:.3e} voxels from the origin (limit {MAX_INDEX:.3e} = 2^24, where single precision still resolves a voxel); use a voxel size of at least {:.3e} or move the mesh nearer the origin",
             (lo.abs().max(hi.abs())).max_element() / (MAX_INDEX - band - 8.0).max(1.0)
@@ -514,7 +514,7 @@ pub fn check_mesh_extent(lo: DVec3, hi: DVec3, h: f64, ext_band: f64, int_band: 
     }
     let blocks = ((hi - lo) / h + DVec3::splat(2.0 * band + 1.0)) / 8.0 + DVec3::ONE;
     let n = blocks.x.ceil() * blocks.y.ceil() * blocks.z.ceil();
-    if !(n <= MAX_BLOCKS as f64) {
+    if n.is_nan() || n > MAX_BLOCKS as f64 {
         return Err(LevelSetError::TooLarge(n.min(u64::MAX as f64) as u64));
     }
     Ok(())

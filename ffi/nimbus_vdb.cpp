@@ -26,7 +26,9 @@
 #include <tbb/global_control.h>
 #include <tbb/parallel_for.h>
 
+#include <fcntl.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include <cerrno>
 #include <cmath>
@@ -62,6 +64,12 @@ struct nvdb_grid {
     std::string value_type;
     std::string vector_type;
     std::vector<MetaEntry> meta;
+};
+
+struct nvdb_file_meta {
+    openvdb::MetaMap map;
+    std::vector<MetaEntry> entries;
+    size_t unlisted = 0;
 };
 
 struct nvdb_grid_set {
@@ -114,6 +122,9 @@ void push_handle(nvdb_grid_set& set, const openvdb::GridBase::Ptr& grid);
 const char* safe(const char* s);
 
 void fill_info(const nvdb_grid& h, nvdb_grid_info* info);
+bool to_entry(const openvdb::Metadata& m, MetaEntry& e);
+void put_entry(const MetaEntry& m, nvdb_meta* out);
+void insert_meta(openvdb::MetaMap& map, const nvdb_meta& m, bool grid_level);
 void export_transform(const openvdb::math::Transform& xf, nvdb_transform* out);
 openvdb::math::Transform::Ptr import_transform(const nvdb_transform& in);
 void apply_desc(openvdb::GridBase& grid, const nvdb_grid_desc& desc);
@@ -233,6 +244,7 @@ int nvdb_file_read(const char* path, const char* const* names, size_t name_count
         check_vdb_file(path);
         auto set = std::make_unique<nvdb_grid_set>();
         if (!names) {
+            check_structure(path);
             openvdb::GridPtrVecPtr grids = read_all_grids(path);
             for (const auto& g : *grids) push_handle(*set, g);
         } else {
@@ -245,7 +257,8 @@ int nvdb_file_read(const char* path, const char* const* names, size_t name_count
 }
 
 int nvdb_file_write(const char* path, const nvdb_grid* const* grids, size_t count,
-                    int32_t compression, int32_t half, nvdb_status* status) noexcept
+                    int32_t compression, int32_t half, const nvdb_file_meta* file_meta,
+                    nvdb_status* status) noexcept
 {
     return guard(status, NVDB_ERR_WRITE, "cannot write VDB file", path, [&] {
         require(path != nullptr, "path must not be NULL");
@@ -279,9 +292,82 @@ int nvdb_file_write(const char* path, const nvdb_grid* const* grids, size_t coun
         }
         openvdb::io::File file(path);
         file.setCompression(flags);
-        file.write(out);
+        file.write(out, file_meta ? file_meta->map : openvdb::MetaMap());
         file.close();
     });
+}
+
+int nvdb_file_read_meta(const char* path, nvdb_file_meta** out, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_CORRUPT, NVDB_ERR_CORRUPT, "cannot read VDB file", path, [&] {
+        require(path && out, "path and out must not be NULL");
+        *out = nullptr;
+        check_vdb_file(path);
+        check_structure(path);
+        openvdb::io::File file(path);
+        file.open(/*delayLoad=*/false);
+        openvdb::MetaMap::Ptr map = file.getMetadata();
+        file.close();
+        auto h = std::make_unique<nvdb_file_meta>();
+        if (map) h->map = *map->copyMeta();
+        for (auto it = h->map.beginMeta(); it != h->map.endMeta(); ++it) {
+            if (!it->second) continue;
+            MetaEntry e;
+            e.name = it->first;
+            if (to_entry(*it->second, e)) {
+                h->entries.push_back(std::move(e));
+            } else {
+                ++h->unlisted;
+            }
+        }
+        *out = h.release();
+    });
+}
+
+int nvdb_file_meta_create(const nvdb_meta* entries, size_t count, nvdb_file_meta** out,
+                          nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "file metadata", "", [&] {
+        require(out != nullptr, "out must not be NULL");
+        require(entries || count == 0, "entries is NULL but count > 0");
+        *out = nullptr;
+        auto h = std::make_unique<nvdb_file_meta>();
+        for (size_t i = 0; i < count; ++i) insert_meta(h->map, entries[i], false);
+        for (auto it = h->map.beginMeta(); it != h->map.endMeta(); ++it) {
+            MetaEntry e;
+            e.name = it->first;
+            if (to_entry(*it->second, e)) h->entries.push_back(std::move(e));
+        }
+        *out = h.release();
+    });
+}
+
+size_t nvdb_file_meta_len(const nvdb_file_meta* meta) noexcept
+{
+    return meta ? meta->entries.size() : 0;
+}
+
+size_t nvdb_file_meta_unlisted(const nvdb_file_meta* meta) noexcept
+{
+    return meta ? meta->unlisted : 0;
+}
+
+int nvdb_file_meta_get(const nvdb_file_meta* meta, size_t index, nvdb_meta* out,
+                       nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "file metadata", "", [&] {
+        require(meta && out, "meta and out must not be NULL");
+        if (index >= meta->entries.size()) {
+            raise(NVDB_ERR_INVALID_ARGUMENT, -1, "metadata index %zu out of range (%zu entries)",
+                  index, meta->entries.size());
+        }
+        put_entry(meta->entries[index], out);
+    });
+}
+
+void nvdb_file_meta_free(nvdb_file_meta* meta) noexcept
+{
+    delete meta;
 }
 
 size_t nvdb_grid_set_len(const nvdb_grid_set* set) noexcept
@@ -324,15 +410,7 @@ int nvdb_grid_get_meta(const nvdb_grid* grid, size_t index, nvdb_meta* out,
             raise(NVDB_ERR_INVALID_ARGUMENT, -1, "metadata index %zu out of range (%zu entries)",
                   index, grid->meta.size());
         }
-        const MetaEntry& m = grid->meta[index];
-        out->name = m.name.c_str();
-        out->kind = m.kind;
-        out->str = m.str.c_str();
-        out->str_len = m.str.size();
-        for (int i = 0; i < 3; ++i) {
-            out->ints[i] = m.ints[i];
-            out->reals[i] = m.reals[i];
-        }
+        put_entry(grid->meta[index], out);
     });
 }
 
@@ -673,14 +751,23 @@ void check_vdb_file(const char* path)
     struct stat st;
     if (::stat(path, &st) != 0) {
         const int err = errno;
-        raise(NVDB_ERR_NOT_FOUND, -1, "cannot open VDB file '%s': %s", path, std::strerror(err));
+        raise(err == ENOENT || err == ENOTDIR ? NVDB_ERR_NOT_FOUND : NVDB_ERR_CANNOT_OPEN, -1,
+              "cannot open VDB file '%s': %s", path, std::strerror(err));
     }
     if (!S_ISREG(st.st_mode)) {
         raise(NVDB_ERR_NOT_VDB, -1, "'%s' is not a VDB file (not a regular file)", path);
     }
+    // Open once with the OS call, so that the reason (permission denied, ...) is reported.
+    const int fd = ::open(path, O_RDONLY);
+    if (fd < 0) {
+        const int err = errno;
+        raise(NVDB_ERR_CANNOT_OPEN, -1, "cannot open VDB file '%s': %s", path,
+              std::strerror(err));
+    }
+    ::close(fd);
     std::ifstream is(path, std::ios::binary);
     if (!is) {
-        raise(NVDB_ERR_NOT_FOUND, -1, "cannot open VDB file '%s' for reading", path);
+        raise(NVDB_ERR_CANNOT_OPEN, -1, "cannot open VDB file '%s' for reading", path);
     }
     int64_t magic = 0;
     is.read(reinterpret_cast<char*>(&magic), sizeof magic);
@@ -727,8 +814,126 @@ public:
     }
 };
 
+/// Walks the header, the file metadata, every grid descriptor and every grid's metadata with
+/// plain reads, checking each length and count against the bytes left in the file before
+/// OpenVDB sees them: OpenVDB allocates a string's length before reading it, so one flipped byte
+/// in a length would otherwise allocate gigabytes. Files older than format 218 are left to
+/// OpenVDB's own checks.
+class LengthCheck
+{
+public:
+    explicit LengthCheck(const char* path) : path_(path)
+    {
+        is_.exceptions(std::ios::failbit | std::ios::badbit);
+        is_.open(path, std::ios::binary);
+        is_.seekg(0, std::ios::end);
+        size_ = int64_t(is_.tellg());
+        is_.seekg(0, std::ios::beg);
+    }
+
+    void run()
+    {
+        skip(8, "magic number");
+        const uint32_t version = u32();
+        if (version < openvdb::OPENVDB_FILE_VERSION_BOOST_UUID) return;
+        if (version > openvdb::OPENVDB_FILE_VERSION) return; // newer: OpenVDB refuses it itself
+        skip(8, "library version");
+        bool offsets = true;
+        if (version >= 212) offsets = byte() != 0;
+        if (version >= openvdb::OPENVDB_FILE_VERSION_SELECTIVE_COMPRESSION &&
+            version < openvdb::OPENVDB_FILE_VERSION_NODE_MASK_COMPRESSION) {
+            skip(1, "compression flag");
+        }
+        skip(36, "file UUID");
+        meta_map("file metadata");
+        const int32_t grids = i32();
+        if (grids < 0) corrupt("a negative grid count (%d)", int(grids));
+        if (!offsets) return;
+        for (int32_t g = 0; g < grids; ++g) {
+            string("grid name");
+            string("grid type");
+            if (version >= openvdb::OPENVDB_FILE_VERSION_GRID_INSTANCING) string("instance name");
+            const int64_t grid_pos = i64(), block_pos = i64(), end_pos = i64();
+            const int64_t here = int64_t(is_.tellg());
+            if (grid_pos < here || grid_pos > size_ || block_pos < grid_pos || block_pos > size_ ||
+                end_pos < block_pos || end_pos > size_) {
+                corrupt("grid %d has offsets %lld, %lld, %lld outside its %lld bytes", int(g),
+                        (long long)grid_pos, (long long)block_pos, (long long)end_pos,
+                        (long long)size_);
+            }
+            is_.seekg(grid_pos, std::ios::beg);
+            if (version >= openvdb::OPENVDB_FILE_VERSION_NODE_MASK_COMPRESSION) {
+                skip(4, "grid compression");
+            }
+            meta_map("grid metadata");
+            is_.seekg(end_pos, std::ios::beg);
+        }
+    }
+
+private:
+    [[noreturn]] void corrupt(const char* fmt, ...)
+    {
+        char buf[512];
+        va_list ap;
+        va_start(ap, fmt);
+        vformat(buf, sizeof buf, fmt, ap);
+        va_end(ap);
+        raise(NVDB_ERR_CORRUPT, -1, "VDB file '%s' is corrupt: %s", path_, buf);
+    }
+    int64_t left() { return size_ - int64_t(is_.tellg()); }
+    void need(int64_t n, const char* what)
+    {
+        const int64_t at = int64_t(is_.tellg());
+        if (n < 0 || n > size_ - at) {
+            corrupt("%s needs %lld bytes at byte %lld but only %lld are left", what,
+                    (long long)n, (long long)at, (long long)(size_ - at));
+        }
+    }
+    template<typename T> T read(const char* what)
+    {
+        need(int64_t(sizeof(T)), what);
+        T v;
+        is_.read(reinterpret_cast<char*>(&v), sizeof v);
+        return v;
+    }
+    uint32_t u32() { return read<uint32_t>("a 32-bit field"); }
+    int32_t i32() { return read<int32_t>("a 32-bit count"); }
+    int64_t i64() { return read<int64_t>("a 64-bit offset"); }
+    char byte() { return read<char>("a flag"); }
+    void skip(int64_t n, const char* what)
+    {
+        need(n, what);
+        is_.seekg(n, std::ios::cur);
+    }
+    void string(const char* what)
+    {
+        const uint32_t n = u32();
+        need(int64_t(n), what);
+        is_.seekg(int64_t(n), std::ios::cur);
+    }
+    void meta_map(const char* what)
+    {
+        const int32_t count = i32();
+        // Each entry holds at least two string lengths and a value size (12 bytes).
+        if (count < 0 || int64_t(count) * 12 > left()) {
+            corrupt("%s claims %d entries, more than its %lld bytes hold", what, int(count),
+                    (long long)left());
+        }
+        for (int32_t i = 0; i < count; ++i) {
+            string("a metadata name");
+            string("a metadata type");
+            string("a metadata value");
+        }
+    }
+
+    const char* path_;
+    std::ifstream is_;
+    int64_t size_ = 0;
+};
+
 void check_structure(const char* path)
 {
+    LengthCheck(path).run();
     StructureCheck().run(path);
 }
 
@@ -829,11 +1034,23 @@ bool to_entry(const openvdb::Metadata& m, MetaEntry& e)
     return true;
 }
 
-void insert_meta(GridBase& grid, const nvdb_meta& m)
+void put_entry(const MetaEntry& m, nvdb_meta* out)
+{
+    out->name = m.name.c_str();
+    out->kind = m.kind;
+    out->str = m.str.c_str();
+    out->str_len = m.str.size();
+    for (int i = 0; i < 3; ++i) {
+        out->ints[i] = m.ints[i];
+        out->reals[i] = m.reals[i];
+    }
+}
+
+void insert_meta(openvdb::MetaMap& grid, const nvdb_meta& m, bool grid_level)
 {
     const std::string key = safe(m.name);
     if (key.empty()) raise(NVDB_ERR_INVALID_ARGUMENT, -1, "metadata entry with an empty name");
-    if (is_reserved_key(key)) {
+    if (grid_level && is_reserved_key(key)) {
         raise(NVDB_ERR_INVALID_ARGUMENT, -1,
               "metadata key '%s' is reserved (set it through the grid description)", key.c_str());
     }
@@ -1171,7 +1388,7 @@ void apply_desc(GridBase& grid, const nvdb_grid_desc& desc)
         }
         grid.setVectorType(t);
     }
-    for (size_t i = 0; i < desc.meta_count; ++i) insert_meta(grid, desc.meta[i]);
+    for (size_t i = 0; i < desc.meta_count; ++i) insert_meta(grid, desc.meta[i], true);
     grid.setTransform(import_transform(desc.transform));
 }
 

@@ -476,7 +476,7 @@ fn points_with_velocity_and_colour_give_the_volume_its_channels() {
         dir.path(),
         "pts.toml",
         "[[volume]]\nmaterial = { scatter = [20.0, 20.0, 20.0], absorb = [1.0, 1.0, 1.0] }\n[volume.model]\nvoxel_size = 0.05\n\
-         [[volume.model.primitive]]\ntype = \"points\"\nfile = \"pts.csv\"\nmass = 0.002\n[render]\nres = [24, 24]\n",
+         [[volume.model.primitive]]\ntype = \"points\"\nfile = \"pts.csv\"\nmass = 0.00002\n[render]\nres = [24, 24]\n",
     );
     let out = dir.path().join("pts.vdb");
     let o = nimbus(&["model", s(&scene), "-o", s(&out)]);
@@ -499,5 +499,7 @@ fn points_with_velocity_and_colour_give_the_volume_its_channels() {
     assert!(o.status.success(), "{}", stderr(&o));
     let px = common::read_rgba(&exr);
     let (rs, gs) = px.iter().fold((0.0, 0.0), |(a, b), p| (a + p[0] as f64, b + p[1] as f64));
-    assert!(rs > 2.0 * gs && rs > 0.0, "red {rs} vs green {gs}");
+    // Optically thin (about 0.3 along a ray): radiance follows σs, so red over green is near the
+    // tint's 10; a thick medium would saturate every channel.
+    assert!(rs > 3.0 * gs && rs > 0.0, "red {rs} vs green {gs}");
 }

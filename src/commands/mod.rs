@@ -6,7 +6,7 @@
 mod diff;
 mod levelset;
 
-pub use diff::{DiffReport, diff_files, diff_grids};
+pub use diff::{Category, DiffOptions, DiffReport, GridDiff, NonFinite, ValueStats, diff_files, diff_grids};
 pub use levelset::{
     CsgReport, Engine, Mesh2LsOptions, Mesh2LsReport, csg_files, csg_grids, mesh_to_level_set_grid,
     mesh2ls, pick_grid,
@@ -21,12 +21,14 @@ pub enum CommandError {
     #[error(transparent)]
     Mesh(#[from] crate::mesh::MeshError),
     /// Building or combining level sets failed.
-    #[error("{}: {source}", what)]
+    // The level-set error is part of the message and deliberately not a `source`: anyhow's
+    // `{:#}` would print it a second time.
+    #[error("{}: {error}", what)]
     LevelSet {
         /// The file or grid concerned.
         what: String,
         /// The level-set error.
-        source: crate::levelset::LevelSetError,
+        error: crate::levelset::LevelSetError,
     },
     /// Reading, writing or an OpenVDB operation failed.
     #[error(transparent)]
@@ -42,4 +44,20 @@ pub enum CommandError {
     /// Two grids cannot be compared or combined.
     #[error("{0}")]
     Incompatible(String),
+    /// The output is one of the inputs (same device and inode).
+    #[error("the output {} is the input file {} (same device and inode); write to another path", output.display(), input.display())]
+    SameFile {
+        /// The input path as given.
+        input: PathBuf,
+        /// The output path as given.
+        output: PathBuf,
+    },
+}
+
+/// Refuse an `output` that is one of `inputs` (whatever the spelling or symlink).
+pub(crate) fn refuse_same_file(inputs: &[&std::path::Path], output: &std::path::Path) -> Result<(), CommandError> {
+    match inputs.iter().find(|i| crate::output::same_file(i, output)) {
+        Some(i) => Err(CommandError::SameFile { input: i.to_path_buf(), output: output.to_path_buf() }),
+        None => Ok(()),
+    }
 }

@@ -1,18 +1,22 @@
-//! Builds the OpenVDB shim (`ffi/nimbus_vdb.cpp`) and generates its Rust bindings.
+//! Builds the OpenVDB shim (`ffi/nimbus_vdb.cpp`) and generates its Rust bindings, and the
+//! OpenImageIO shim (`ffi/nimbus_oiio.cpp`, bound by hand in `src/oiio/sys.rs`).
 //!
-//! Needs OpenVDB's headers and library, Boost headers, TBB, Imath, pkg-config and libclang.
+//! Needs OpenVDB's headers and library, Boost headers, TBB, Imath, OpenImageIO, pkg-config and
+//! libclang.
 
 use std::env;
 use std::path::{Path, PathBuf};
 
 const DEBIAN_PACKAGES: &str =
-    "libopenvdb-dev libboost-dev libtbb-dev libimath-dev libclang-dev pkg-config";
+    "libopenvdb-dev libboost-dev libtbb-dev libimath-dev libopenimageio-dev libclang-dev pkg-config";
 const HEADER: &str = "ffi/nimbus_vdb.h";
 const SOURCE: &str = "ffi/nimbus_vdb.cpp";
+const OIIO_HEADER: &str = "ffi/nimbus_oiio.h";
+const OIIO_SOURCE: &str = "ffi/nimbus_oiio.cpp";
 
 fn missing(what: &str) -> ! {
     panic!(
-        "\n\nnimbus cannot build its OpenVDB bridge: {what}.\n\
+        "\n\nnimbus cannot build its OpenVDB / OpenImageIO bridges: {what}.\n\
          On Debian/Ubuntu install the build dependencies with:\n\n    \
          apt-get install {DEBIAN_PACKAGES}\n\n"
     );
@@ -38,6 +42,8 @@ fn header_exists(rel: &str, include_dirs: &[PathBuf]) -> bool {
 fn main() {
     println!("cargo:rerun-if-changed={HEADER}");
     println!("cargo:rerun-if-changed={SOURCE}");
+    println!("cargo:rerun-if-changed={OIIO_HEADER}");
+    println!("cargo:rerun-if-changed={OIIO_SOURCE}");
     println!("cargo:rerun-if-changed=build.rs");
 
     let tbb = probe("tbb");
@@ -72,6 +78,7 @@ fn main() {
         build.include(dir);
     }
     build.compile("nimbus_vdb");
+    build_oiio_shim();
 
     // OpenVDB has no pkg-config file on Debian; tbb and Imath were linked by `probe`, and cc
     // adds the C++ standard library.
@@ -92,6 +99,22 @@ fn main() {
         .unwrap_or_else(|e| missing(&format!("bindgen failed on {HEADER} ({e})")))
         .write_to_file(out.join("nimbus_vdb_sys.rs"))
         .expect("cannot write the generated bindings to OUT_DIR");
+}
+
+/// The OpenImageIO shim: deep OpenEXR read/write (its C API is bound by hand in `src/oiio/sys.rs`).
+fn build_oiio_shim() {
+    let oiio = probe("OpenImageIO");
+    let mut dirs = oiio.include_paths.clone();
+    dirs.extend(probe("Imath").include_paths);
+    if !header_exists("OpenImageIO/deepdata.h", &dirs) {
+        missing("the OpenImageIO headers (OpenImageIO/deepdata.h) are not installed");
+    }
+    let mut build = cc::Build::new();
+    build.cpp(true).std("c++17").file(OIIO_SOURCE).include("ffi").pic(true).warnings(true).extra_warnings(true).opt_level(2).debug(false);
+    for dir in &dirs {
+        build.include(dir);
+    }
+    build.compile("nimbus_oiio");
 }
 
 /// Look for libclang where bindgen (via clang-sys) looks, so a missing libclang gets the

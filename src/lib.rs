@@ -32,6 +32,7 @@ pub mod info;
 pub mod levelset;
 pub mod mapping;
 pub mod mesh;
+pub mod oiio;
 pub mod output;
 pub mod progress;
 pub mod render;

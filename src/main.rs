@@ -246,6 +246,17 @@ fn run(cli: Cli) -> Result<i32> {
                 report.shadow_step,
                 files.join(" and ")
             );
+            if let Some(d) = &report.deep {
+                eprintln!(
+                    "deep: {} samples, {} bytes ({:.2} MiB), written in {:.3} s (tolerance {}) to {}",
+                    d.samples,
+                    d.bytes,
+                    d.bytes as f64 / (1024.0 * 1024.0),
+                    d.write_seconds,
+                    d.tolerance,
+                    d.path.display()
+                );
+            }
             for l in &report.lighting {
                 eprintln!(
                     "lighting: light {} {}: {:.2} MiB, built in {:.3} s",

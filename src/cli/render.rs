@@ -2,8 +2,8 @@
 
 use glam::DVec3;
 use nimbus::field::Interpolation;
-use nimbus::render::{Pass, PhaseFunction};
-use nimbus::scene::{LightingKind, ProjectionKind, RenderJob, SceneError, ScenePatch, SceneSpec, ShaderKind};
+use nimbus::render::{ExrCompression, Pass, PhaseFunction};
+use nimbus::scene::{HoldoutSpec, LightingKind, ProjectionKind, RenderJob, SceneError, ScenePatch, SceneSpec, ShaderKind};
 use std::path::PathBuf;
 
 /// Any `FromStr` type as a clap value parser (its error names the choices).
@@ -56,6 +56,24 @@ pub fn parse_crop(s: &str) -> Result<[u32; 4], String> {
 pub fn parse_shutter(s: &str) -> Result<[f64; 2], String> {
     let v = parse_floats(s, &[2])?;
     Ok([v[0], v[1]])
+}
+
+/// Parse `X,Y,Z,NX,NY,NZ`: a holdout plane's point and normal.
+pub fn parse_plane(s: &str) -> Result<HoldoutSpec, String> {
+    let v = parse_floats(s, &[6])?;
+    Ok(HoldoutSpec::Plane { point: DVec3::new(v[0], v[1], v[2]), normal: DVec3::new(v[3], v[4], v[5]) })
+}
+
+/// Parse `FILE.vdb[:GRID]`: a holdout level set.
+pub fn parse_levelset(s: &str) -> Result<HoldoutSpec, String> {
+    let (file, grid) = match s.rsplit_once(':') {
+        Some((f, g)) if f.to_ascii_lowercase().ends_with(".vdb") && !g.is_empty() => (f, Some(g.to_string())),
+        _ => (s, None),
+    };
+    if file.is_empty() {
+        return Err("expected FILE.vdb or FILE.vdb:GRID".into());
+    }
+    Ok(HoldoutSpec::Levelset { file: file.into(), grid, isovalue: None })
 }
 
 /// Options of `nimbus render` (each overrides the scene file's value when INPUT is a `.toml`).
@@ -196,6 +214,32 @@ pub struct RenderArgs {
     /// Shutter interval in frames (each sample gets a time in it).
     #[arg(long, value_name = "OPEN,CLOSE", value_parser = parse_shutter, allow_hyphen_values = true)]
     pub shutter: Option<[f64; 2]>,
+    /// Also write a deep EXR (per pixel and sample: R, G, B, A premultiplied, Z, ZBack) through
+    /// OpenImageIO; it flattens to the flat image.
+    #[arg(long, value_name = "OUT.exr")]
+    pub deep: Option<PathBuf>,
+    /// Merge tolerance of the deep samples, absolute on alpha and premultiplied radiance
+    /// (default 0.001; 0 keeps every piece that is not exactly collinear).
+    #[arg(long, value_name = "F", allow_hyphen_values = true)]
+    pub deep_tolerance: Option<f64>,
+    /// EXR compression: none, rle, zips, zip (default), piz, pxr24, b44, b44a (deep: the first four).
+    #[arg(long, value_name = "NAME", value_parser = from_str::<ExrCompression>)]
+    pub compression: Option<ExrCompression>,
+    /// Holdout plane through X,Y,Z with normal NX,NY,NZ: hides everything behind it (repeatable).
+    #[arg(long, value_name = "X,Y,Z,NX,NY,NZ", value_parser = parse_plane, allow_hyphen_values = true)]
+    pub holdout_plane: Vec<HoldoutSpec>,
+    /// Holdout level set FILE.vdb (its first float grid, or :GRID), opaque (repeatable).
+    #[arg(long, value_name = "FILE.vdb[:GRID]", value_parser = parse_levelset)]
+    pub holdout_levelset: Vec<HoldoutSpec>,
+    /// Holdout triangle mesh FILE.obj (world units), ray traced (repeatable).
+    #[arg(long, value_name = "FILE.obj")]
+    pub holdout_obj: Vec<PathBuf>,
+    /// Holdout deep EXR of the same camera and resolution (repeatable).
+    #[arg(long, value_name = "FILE.exr")]
+    pub holdout_deep: Vec<PathBuf>,
+    /// N for the N×N jittered rays per pixel tracing geometric holdouts (default 4).
+    #[arg(long, value_name = "N")]
+    pub holdout_samples: Option<u32>,
 }
 
 impl RenderArgs {
@@ -241,6 +285,18 @@ impl RenderArgs {
             crop: a.crop,
             passes: a.passes.clone(),
             shutter: a.shutter,
+            deep: a.deep.clone(),
+            deep_tolerance: a.deep_tolerance,
+            compression: a.compression,
+            holdouts: a
+                .holdout_plane
+                .iter()
+                .chain(&a.holdout_levelset)
+                .cloned()
+                .chain(a.holdout_obj.iter().map(|f| HoldoutSpec::Mesh { file: f.clone() }))
+                .chain(a.holdout_deep.iter().map(|f| HoldoutSpec::Deep { file: f.clone() }))
+                .collect(),
+            holdout_samples: a.holdout_samples,
         }
     }
 

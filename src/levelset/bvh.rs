@@ -139,6 +139,71 @@ impl Bvh {
         best_id.map(|k| (best, k))
     }
 
+    /// Nearest ray parameter `t ∈ [t_min, t_max]` where the ray `origin + t·dir` crosses a
+    /// triangle (either side; Möller–Trumbore, edges inclusive), if any.
+    pub fn ray_hit(&self, origin: DVec3, dir: DVec3, t_min: f64, t_max: f64) -> Option<f64> {
+        if self.nodes.is_empty() || !(t_min <= t_max) {
+            return None;
+        }
+        let inv = dir.recip();
+        let slab = |lo: DVec3, hi: DVec3, best: f64| -> bool {
+            let a = (lo - origin) * inv;
+            let b = (hi - origin) * inv;
+            // NaN (0 · ∞ on a slab plane) counts as inside: min/max ignore it.
+            let near = a.min(b).max_element().max(t_min);
+            let far = a.max(b).min_element().min(best);
+            near <= far
+        };
+        let mut best = t_max;
+        let mut found = false;
+        let mut stack: [u32; 64] = [0; 64];
+        let mut sp = 0usize;
+        if slab(self.nodes[0].lo, self.nodes[0].hi, best) {
+            stack[0] = 0;
+            sp = 1;
+        }
+        while sp > 0 {
+            sp -= 1;
+            let n = &self.nodes[stack[sp] as usize];
+            if !slab(n.lo, n.hi, best) {
+                continue;
+            }
+            if n.count > 0 {
+                for k in n.start..n.start + n.count {
+                    let [a, b, c] = self.tris[k as usize];
+                    let (e1, e2) = (b - a, c - a);
+                    let p = dir.cross(e2);
+                    let det = e1.dot(p);
+                    if det == 0.0 || !det.is_finite() {
+                        continue;
+                    }
+                    let s = origin - a;
+                    let u = s.dot(p) / det;
+                    if !(0.0..=1.0).contains(&u) {
+                        continue;
+                    }
+                    let q = s.cross(e1);
+                    let v = dir.dot(q) / det;
+                    if !(v >= 0.0 && u + v <= 1.0) {
+                        continue;
+                    }
+                    let t = e2.dot(q) / det;
+                    if t >= t_min && t <= best {
+                        best = t;
+                        found = true;
+                    }
+                }
+                continue;
+            }
+            if sp + 2 <= stack.len() {
+                stack[sp] = n.start;
+                stack[sp + 1] = n.right;
+                sp += 2;
+            }
+        }
+        found.then_some(best)
+    }
+
     /// Original index (in the list given to `new`) of BVH triangle `k` returned by `nearest`.
     pub fn original_id(&self, k: u32) -> u32 {
         self.ids[k as usize]

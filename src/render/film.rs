@@ -161,13 +161,17 @@ impl Film {
     }
 
     /// Write an EXR: linear premultiplied RGBA (32-bit floats, or 16-bit halves with `half`), each
-    /// pass as extra channels (`Z` for depth, `alpha.A`, `lightN.R/G/B`), the data window at the
-    /// crop inside the frame's display window; atomically.
+    /// pass as extra channels, the data window at the crop; ZIP-compressed, no metadata; atomically.
     pub fn write_exr(&self, path: impl AsRef<Path>, half: bool) -> Result<(), RenderError> {
-        if self.passes.is_empty() && self.window == PixelWindow::full(self.width, self.height) {
-            return if half { self.image.write_exr_half(path) } else { self.image.write_exr(path) };
-        }
+        self.write_exr_with(path, &ExrOptions { half, ..ExrOptions::default() })
+    }
+
+    /// Write an EXR: linear premultiplied RGBA (32-bit floats, or 16-bit halves), each pass as
+    /// extra channels (`Z` for depth, `alpha.A`, `lightN.R/G/B`), the data window at the crop
+    /// inside the frame's display window, the options' compression and metadata; atomically.
+    pub fn write_exr_with(&self, path: impl AsRef<Path>, opts: &ExrOptions) -> Result<(), RenderError> {
         use exr::prelude::*;
+        let half = opts.half;
         let path = path.as_ref();
         let (w, h) = (self.window.width() as usize, self.window.height() as usize);
         let samples = |v: Vec<f32>| if half { FlatSamples::F16(v.into_iter().map(f16::from_f32).collect()) } else { FlatSamples::F32(v) };
@@ -184,12 +188,170 @@ impl Film {
                 channels.push(AnyChannel::new(name.as_str(), s));
             }
         }
-        let attrs = LayerAttributes { layer_position: Vec2(self.window.x0 as i32, self.window.y0 as i32), ..LayerAttributes::default() };
-        let layer = Layer::new((w, h), attrs, Encoding::default(), AnyChannels::sort(channels.into()));
+        let mut attrs = LayerAttributes { layer_position: Vec2(self.window.x0 as i32, self.window.y0 as i32), ..LayerAttributes::default() };
+        opts.metadata.apply(&mut attrs);
+        let layer = Layer::new((w, h), attrs, opts.compression.encoding(), AnyChannels::sort(channels.into()));
         let mut img = exr::image::Image::from_layer(layer);
         img.attributes.display_window = IntegerBounds::new((0, 0), (self.width as usize, self.height as usize));
         write_atomic(path, |out| {
             img.write().to_buffered(out).map_err(|e| RenderError::Encode { path: path.to_path_buf(), message: e.to_string() })
         })
     }
+
+}
+
+/// EXR compression of the images nimbus writes (ZIP by default); deep images allow only `none`,
+/// `rle`, `zips` and `zip`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum ExrCompression {
+    /// Uncompressed.
+    None,
+    /// Run-length encoding.
+    Rle,
+    /// zlib, one scan line per block.
+    Zips,
+    /// zlib, 16 scan lines per block (the default).
+    #[default]
+    Zip,
+    /// Wavelet (lossless).
+    Piz,
+    /// Lossy 24-bit float (lossless for halves).
+    Pxr24,
+    /// Lossy 4×4 blocks for halves.
+    B44,
+    /// B44, flat areas smaller.
+    B44a,
+}
+
+impl ExrCompression {
+    /// Every choice, in the order `--compression` lists them.
+    pub const ALL: [ExrCompression; 8] = [Self::None, Self::Rle, Self::Zips, Self::Zip, Self::Piz, Self::Pxr24, Self::B44, Self::B44a];
+    /// Name as the scene file and `--compression` spell it (OpenImageIO's names).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Rle => "rle",
+            Self::Zips => "zips",
+            Self::Zip => "zip",
+            Self::Piz => "piz",
+            Self::Pxr24 => "pxr24",
+            Self::B44 => "b44",
+            Self::B44a => "b44a",
+        }
+    }
+    /// Whether deep OpenEXR allows it.
+    pub fn allows_deep(self) -> bool {
+        matches!(self, Self::None | Self::Rle | Self::Zips | Self::Zip)
+    }
+    /// The `exr` crate's encoding: scan lines (increasing y) with this compression.
+    fn encoding(self) -> exr::image::Encoding {
+        use exr::compression::Compression as C;
+        let compression = match self {
+            Self::None => C::Uncompressed,
+            Self::Rle => C::RLE,
+            Self::Zips => C::ZIP1,
+            Self::Zip => C::ZIP16,
+            Self::Piz => C::PIZ,
+            Self::Pxr24 => C::PXR24,
+            Self::B44 => C::B44,
+            Self::B44a => C::B44A,
+        };
+        exr::image::Encoding { compression, blocks: exr::image::Blocks::ScanLines, line_order: exr::meta::attribute::LineOrder::Increasing }
+    }
+}
+
+impl std::str::FromStr for ExrCompression {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let t = s.trim().to_ascii_lowercase();
+        Self::ALL.into_iter().find(|c| c.name() == t).ok_or_else(|| {
+            let names: Vec<&str> = Self::ALL.iter().map(|c| c.name()).collect();
+            format!("compression '{s}': expected {}", names.join(", "))
+        })
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for ExrCompression {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        String::deserialize(d)?.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+/// What compositors read from an EXR's header besides the pixels: the camera (`worldToCamera`,
+/// `worldToNDC`, OpenEXR's standard attributes) and the render settings as strings.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ExrMetadata {
+    /// World → camera (glam column-vector convention; camera looks down −Z as in
+    /// [`crate::camera::Camera`]). Written as OpenEXR's `worldToCamera` (left-handed, +Z forward).
+    pub world_to_camera: Option<glam::DMat4>,
+    /// World → NDC, projective (column-vector): NDC `(0,0)` is the display window's top-left
+    /// corner and `(1,1)` its bottom-right, after the homogeneous divide.
+    pub world_to_ndc: Option<glam::DMat4>,
+    /// String attributes (`nimbus/samples`, ...), in order.
+    pub attributes: Vec<(String, String)>,
+}
+
+impl ExrMetadata {
+    /// The camera matrices of `camera` for a `width × height` frame.
+    pub fn for_camera(camera: &crate::camera::Camera) -> Self {
+        use glam::{DMat4, DVec4};
+        let w2c = camera.world_to_camera();
+        let fw = camera.frame_width_at(1.0);
+        let fh = fw / camera.aspect();
+        // Rows of the projection in camera space (x right, y up, depth = −z).
+        let proj = if camera.is_perspective() {
+            DMat4::from_cols(
+                DVec4::new(1.0 / fw, 0.0, 0.0, 0.0),
+                DVec4::new(0.0, -1.0 / fh, 0.0, 0.0),
+                DVec4::new(-0.5, -0.5, -1.0, -1.0),
+                DVec4::ZERO,
+            )
+        } else {
+            DMat4::from_cols(
+                DVec4::new(1.0 / fw, 0.0, 0.0, 0.0),
+                DVec4::new(0.0, -1.0 / fh, 0.0, 0.0),
+                DVec4::new(0.0, 0.0, -1.0, 0.0),
+                DVec4::new(0.5, 0.5, 0.0, 1.0),
+            )
+        };
+        ExrMetadata { world_to_camera: Some(w2c), world_to_ndc: Some(proj * w2c), attributes: Vec::new() }
+    }
+
+    /// `worldToCamera` as OpenEXR stores it: 16 floats, row-vector convention, +Z forward.
+    pub fn world_to_camera_exr(&self) -> Option<[f32; 16]> {
+        self.world_to_camera.map(|m| (glam::DMat4::from_scale(glam::DVec3::new(1.0, 1.0, -1.0)) * m).to_cols_array().map(|v| v as f32))
+    }
+
+    /// `worldToNDC` as OpenEXR stores it: 16 floats, row-vector convention.
+    pub fn world_to_ndc_exr(&self) -> Option<[f32; 16]> {
+        self.world_to_ndc.map(|m| m.to_cols_array().map(|v| v as f32))
+    }
+
+    /// Set the attributes on an `exr` layer (the camera matrices and `software` are standard
+    /// attributes there, the rest custom text attributes).
+    fn apply(&self, layer: &mut exr::meta::header::LayerAttributes) {
+        use exr::meta::attribute::{AttributeValue, Text};
+        layer.world_to_camera = self.world_to_camera_exr();
+        layer.world_to_normalized_device = self.world_to_ndc_exr();
+        for (k, v) in &self.attributes {
+            let Some(v) = Text::new_or_none(v) else { continue };
+            if k == "software" {
+                layer.software_name = Some(v);
+                continue;
+            }
+            let Some(k) = Text::new_or_none(k) else { continue };
+            layer.other.insert(k, AttributeValue::Text(v));
+        }
+    }
+}
+
+/// How [`Film::write_exr_with`] writes: precision, compression, metadata.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ExrOptions {
+    /// 16-bit half-float colour channels (depth stays 32-bit).
+    pub half: bool,
+    /// Compression (ZIP by default).
+    pub compression: ExrCompression,
+    /// Header attributes.
+    pub metadata: ExrMetadata,
 }

@@ -32,7 +32,7 @@ impl Image {
         self.pixels[y as usize * self.width as usize + x as usize]
     }
 
-    /// Write a linear premultiplied RGBA EXR (32-bit float channels), atomically.
+    /// Write a linear premultiplied RGBA EXR (32-bit float channels, ZIP), atomically.
     pub fn write_exr(&self, path: impl AsRef<Path>) -> Result<(), RenderError> {
         use exr::prelude::*;
         let path = path.as_ref();
@@ -42,14 +42,14 @@ impl Image {
                 let p = self.pixels[y * w + x];
                 (p[0], p[1], p[2], p[3])
             });
-            exr::image::Image::from_channels((w, self.height as usize), channels)
+            exr::image::Image::from_encoded_channels((w, self.height as usize), exr::image::Encoding::SMALL_LOSSLESS, channels)
                 .write()
                 .to_buffered(out)
                 .map_err(|e| RenderError::Encode { path: path.to_path_buf(), message: e.to_string() })
         })
     }
 
-    /// Write a linear premultiplied RGBA EXR with 16-bit half-float channels, atomically.
+    /// Write a linear premultiplied RGBA EXR with 16-bit half-float channels (ZIP), atomically.
     pub fn write_exr_half(&self, path: impl AsRef<Path>) -> Result<(), RenderError> {
         use exr::prelude::*;
         let path = path.as_ref();
@@ -59,7 +59,7 @@ impl Image {
                 let p = self.pixels[y * w + x].map(f16::from_f32);
                 (p[0], p[1], p[2], p[3])
             });
-            exr::image::Image::from_channels((w, self.height as usize), channels)
+            exr::image::Image::from_encoded_channels((w, self.height as usize), exr::image::Encoding::SMALL_LOSSLESS, channels)
                 .write()
                 .to_buffered(out)
                 .map_err(|e| RenderError::Encode { path: path.to_path_buf(), message: e.to_string() })

@@ -70,6 +70,8 @@ pub struct Scene {
     pub lighting: Vec<LightingStrategy>,
     /// Opaque level-set surfaces (see [`crate::render::surface`]).
     pub surfaces: Vec<LevelSetSurface>,
+    /// Per-pixel holdout transmittance of camera rays (see [`crate::render::holdout`]).
+    pub holdout: Option<std::sync::Arc<super::holdout::HoldoutMap>>,
 }
 
 impl Scene {
@@ -243,6 +245,9 @@ pub struct RayRecord {
     /// Ask for the ray's pieces by setting `Some`: each visited piece that emits or attenuates is
     /// appended, the surface hit (if any) last with transmittance 0.
     pub segments: Option<Vec<Segment>>,
+    /// Input, not a result: the holdout transmittance along this ray (the renderer sets it per
+    /// camera ray from the scene's holdout map); `None` holds nothing out.
+    pub holdout: Option<super::holdout::RayHoldout>,
 }
 
 impl RayRecord {
@@ -564,6 +569,8 @@ impl Tracer<'_> {
             let (tz, fz) = segment_weights(sig.z, delta);
             let tseg = DVec3::new(tx, ty, tz);
             let f = DVec3::new(fx, fy, fz);
+            // Holdouts scale what the piece adds (radiance, opacity), never its transmittance.
+            let f = match &rec.holdout { Some(h) => f * h.piece(pc.t0, pc.t1, tseg), None => f };
             // An infinite source over an infinitely dense piece (inf · 0) contributes nothing.
             let dl = t * src * f;
             l += DVec3::select(dl.is_nan_mask(), DVec3::ZERO, dl);
@@ -625,6 +632,9 @@ impl Tracer<'_> {
             let per_light = if want_lights { Some(&mut light_src[..]) } else { None };
             let (c, n) = self.shade_surface(i, &h, ray, seed, per_light);
             shadow_pieces += n;
+            // A holdout in front of the hit scales its colour and opacity (exactly 1 without one).
+            let hold = rec.holdout.as_ref().map_or(1.0, |ho| ho.at(h.t));
+            let t = t * hold;
             l += t * c;
             let a_before = a;
             a += t; // the surface is opaque: the remaining transmittance becomes opacity
@@ -640,7 +650,7 @@ impl Tracer<'_> {
                 rec.depth = Some(h.t);
             }
             if let Some(segs) = &mut rec.segments {
-                segs.push(Segment { t0: h.t, t1: h.t, radiance: c, opacity: DVec3::ONE, transmittance: DVec3::ZERO });
+                segs.push(Segment { t0: h.t, t1: h.t, radiance: c * hold, opacity: DVec3::splat(hold), transmittance: DVec3::ZERO });
             }
         }
         self.light_src = light_src;

@@ -24,8 +24,10 @@
 // Negated comparisons (`!(x > 0.0)`) are deliberate: they also reject NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod deep;
 mod error;
 pub mod film;
+pub mod holdout;
 mod image;
 pub mod integrate;
 mod light;
@@ -40,7 +42,9 @@ pub mod surface;
 
 pub use error::RenderError;
 pub use image::Image;
-pub use film::{Film, Pass, PassImage, PixelWindow, SampleSink};
+pub use film::{ExrCompression, ExrMetadata, ExrOptions, Film, Pass, PassImage, PixelWindow, SampleSink};
+pub use deep::{DeepImage, DeepSample, DeepSink};
+pub use holdout::{Holdout, HoldoutMap, RayHoldout};
 pub use integrate::{Integrator, RayRecord, RaySample, RenderSettings, Scene, Segment, Tracer, segment_weights};
 pub use light::{Light, LightSample};
 pub use medium::{Material, Medium, MediumSample, MediumSampler, VoxelVolume};

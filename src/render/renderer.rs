@@ -135,6 +135,9 @@ pub fn render_film(
                         let cs = CameraSample { film: DVec2::new(sx, sy), lens, time };
                         let jitter = rng::unit(rng::mix64(key ^ TAG_JITTER));
                         let ray = rays.ray(&cs);
+                        if let Some(hm) = &scene.holdout {
+                            hm.fill_ray(px, py, &ray, rays, &mut rec.holdout);
+                        }
                         let r = tracer.trace_into(&ray, jitter, key, &mut rec);
                         rgb += r.radiance;
                         alpha += r.alpha;

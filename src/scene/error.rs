@@ -48,6 +48,9 @@ pub enum SceneError {
     /// Building the scene, rendering or writing an image failed.
     #[error(transparent)]
     Render(#[from] RenderError),
+    /// Reading or writing a deep image through OpenImageIO failed.
+    #[error(transparent)]
+    Oiio(#[from] crate::oiio::OiioError),
     /// The thread pool could not be built.
     #[error("cannot build a thread pool: {0}")]
     Threads(String),

@@ -1,14 +1,35 @@
 //! A render job: a scene plus where its outputs go. Prepares the scene through a [`Loader`],
-//! renders it into a film (on a pool of `threads` threads when given) and writes the EXR (with its
-//! passes and crop window) and an optional PNG preview, atomically. A failed job writes nothing.
+//! builds its holdout map, renders it into a film (on a pool of `threads` threads when given) and
+//! writes the EXR (with its passes, crop window, compression and compositor metadata), the deep EXR
+//! when `[film] deep` is set (through OpenImageIO) and an optional PNG preview, atomically. Every
+//! option is checked before rendering, so a failed job writes nothing.
 
 use super::build::{Prepared, prepare};
 use super::load::Loader;
 use super::spec::SceneSpec;
 use super::SceneError;
 use crate::progress::Observer;
-use crate::render::{LightingStats, render_film};
+use crate::render::{DeepSink, ExrMetadata, ExrOptions, LightingStats, RenderSettings, SampleSink, render_film};
 use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Default merge tolerance of deep output.
+pub const DEFAULT_DEEP_TOLERANCE: f64 = 1e-3;
+
+/// What writing the deep EXR cost.
+#[derive(Clone, Debug)]
+pub struct DeepReport {
+    /// The deep EXR.
+    pub path: PathBuf,
+    /// Its size in bytes.
+    pub bytes: u64,
+    /// Deep samples written.
+    pub samples: usize,
+    /// Seconds spent writing it (OpenImageIO, compression included).
+    pub write_seconds: f64,
+    /// The merge tolerance used.
+    pub tolerance: f64,
+}
 
 /// A render job ready to run: the scene and its outputs.
 #[derive(Clone, Debug)]
@@ -42,6 +63,28 @@ pub struct JobReport {
     pub lighting: Vec<LightingStats>,
     /// Grid reads from `.vdb` files this job made.
     pub grid_reads: usize,
+    /// The deep EXR, when one was asked for.
+    pub deep: Option<DeepReport>,
+    /// Seconds spent writing the flat EXR.
+    pub exr_write_seconds: f64,
+}
+
+/// The header attributes of a render: the camera and the settings that made the image.
+pub fn render_metadata(camera: &crate::camera::Camera, st: &RenderSettings) -> ExrMetadata {
+    let mut m = ExrMetadata::for_camera(camera);
+    let mut add = |k: &str, v: String| m.attributes.push((format!("nimbus/{k}"), v));
+    add("version", env!("CARGO_PKG_VERSION").into());
+    add("samples", format!("{0}x{0}", st.samples_per_axis));
+    add("step", format!("{}", st.step));
+    add("shadow_step", format!("{}", st.shadow_step));
+    add("cutoff", format!("{}", st.min_transmittance));
+    add("roulette", st.roulette.map_or("none".into(), |q| q.to_string()));
+    add("seed", st.seed.to_string());
+    add("shutter", format!("{},{}", st.shutter[0], st.shutter[1]));
+    let w = st.window();
+    add("crop", format!("{},{},{},{}", w.x0, w.y0, w.x1, w.y1));
+    m.attributes.push(("software".into(), format!("nimbus {}", env!("CARGO_PKG_VERSION"))));
+    m
 }
 
 impl RenderJob {
@@ -56,9 +99,33 @@ impl RenderJob {
         if self.threads == Some(0) {
             return Err(SceneError::Invalid("--threads must be at least 1".into()));
         }
+        let film_spec = &self.spec.film;
+        let compression = film_spec.compression.unwrap_or_default();
+        let tolerance = film_spec.deep_tolerance.unwrap_or(DEFAULT_DEEP_TOLERANCE);
+        if !(tolerance >= 0.0 && tolerance.is_finite()) {
+            return Err(SceneError::Invalid(format!("deep tolerance {tolerance} must be finite and ≥ 0 (default {DEFAULT_DEEP_TOLERANCE})")));
+        }
+        if let Some(d) = &film_spec.deep {
+            if !compression.allows_deep() {
+                return Err(SceneError::Invalid(format!(
+                    "compression {} cannot compress a deep EXR ({}): use none, rle, zips or zip",
+                    compression.name(),
+                    d.display()
+                )));
+            }
+            if d == &self.output || self.png.as_ref() == Some(d) {
+                return Err(SceneError::Invalid(format!("the deep EXR {} must be another file than the other outputs", d.display())));
+            }
+        }
         let reads_before = loader.reads();
-        let Prepared { scene, camera, settings, notes } = prepare(&self.spec, loader, observer)?;
-        let go = || render_film(&scene, &camera, &settings, None, observer);
+        let Prepared { mut scene, camera, settings, notes } = prepare(&self.spec, loader, observer)?;
+        scene.holdout = super::holdout::build_holdout_map(&self.spec, loader, &camera, &settings)?.map(Arc::new);
+        let win = settings.window();
+        let sink = match &film_spec.deep {
+            Some(_) => Some(DeepSink::new(&camera, settings.width, settings.height, win, settings.samples_per_axis, tolerance, settings.roulette)?),
+            None => None,
+        };
+        let go = || render_film(&scene, &camera, &settings, sink.as_ref().map(|s| s as &dyn SampleSink), observer);
         let (film, stats) = match self.threads {
             None => go(),
             Some(n) => rayon::ThreadPoolBuilder::new()
@@ -68,8 +135,21 @@ impl RenderJob {
                 .install(go),
         }?;
         let mut written = Vec::new();
-        film.write_exr(&self.output, self.half)?;
+        let metadata = render_metadata(&camera, &settings);
+        let clock = std::time::Instant::now();
+        film.write_exr_with(&self.output, &ExrOptions { half: self.half, compression, metadata: metadata.clone() })?;
+        let exr_write_seconds = clock.elapsed().as_secs_f64();
         written.push(self.output.clone());
+        let mut deep = None;
+        if let (Some(sink), Some(path)) = (sink, &film_spec.deep) {
+            let img = sink.finish();
+            let clock = std::time::Instant::now();
+            crate::oiio::write_deep(path, &img, compression, &metadata)?;
+            let write_seconds = clock.elapsed().as_secs_f64();
+            let bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+            written.push(path.clone());
+            deep = Some(DeepReport { path: path.clone(), bytes, samples: img.sample_count(), write_seconds, tolerance });
+        }
         if let Some(p) = &self.png {
             film.image.write_png(p)?;
             written.push(p.clone());
@@ -82,6 +162,8 @@ impl RenderJob {
             shadow_step: settings.shadow_step,
             lighting: stats.lighting,
             grid_reads: loader.reads() - reads_before,
+            deep,
+            exr_write_seconds,
         })
     }
 }

@@ -6,12 +6,14 @@
 //! * [`patch`]: [`ScenePatch`], overrides such as the command line's flags;
 //! * [`load`]: the [`Loader`], a per-file cache that reads only the grids a scene names;
 //! * [`build`]: scene → render core ([`prepare`] gives a [`Prepared`] scene, camera and settings);
-//! * [`job`]: [`RenderJob`], prepare + render + write the EXR/PNG outputs.
+//! * [`holdout`]: the scene's `[[holdout]]`s → the render core's holdout map;
+//! * [`job`]: [`RenderJob`], prepare + render + write the EXR/PNG (and deep EXR) outputs.
 //!
 //! Notes and progress go to a [`crate::progress::Observer`]; nothing here prints.
 
 pub mod build;
 mod error;
+pub mod holdout;
 pub mod job;
 pub mod load;
 pub mod patch;
@@ -19,10 +21,10 @@ pub mod spec;
 
 pub use build::{Prepared, lighting_strategy, prepare};
 pub use error::SceneError;
-pub use job::{JobReport, RenderJob};
+pub use job::{DeepReport, JobReport, RenderJob};
 pub use load::{Loader, SharedData, SharedGrid};
 pub use patch::ScenePatch;
 pub use spec::{
-    CameraSpec, ChannelRef, ChannelsSpec, FilmSpec, LightShape, LightSpec, LightingKind, LightingSpec, MaterialSpec,
+    CameraSpec, ChannelRef, ChannelsSpec, FilmSpec, HoldoutSpec, LightShape, LightSpec, LightingKind, LightingSpec, MaterialSpec,
     ProjectionKind, RenderAs, RenderSpec, ScaleSpec, SceneSpec, ShaderKind, ShutterSpec, VolumeSpec,
 };

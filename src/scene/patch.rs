@@ -3,9 +3,10 @@
 
 use super::SceneError;
 use super::error::invalid;
-use super::spec::{LightShape, LightSpec, LightingKind, LightingSpec, ProjectionKind, RenderAs, SceneSpec, ShaderKind};
+use super::spec::{HoldoutSpec, LightShape, LightSpec, LightingKind, LightingSpec, ProjectionKind, RenderAs, SceneSpec, ShaderKind};
 use crate::field::Interpolation;
-use crate::render::{Pass, PhaseFunction};
+use crate::render::{ExrCompression, Pass, PhaseFunction};
+use std::path::PathBuf;
 use glam::DVec3;
 
 /// Values that override a [`SceneSpec`]'s (see [`ScenePatch::apply`]).
@@ -87,6 +88,16 @@ pub struct ScenePatch {
     pub passes: Vec<Pass>,
     /// Shutter `[open, close]` in frames.
     pub shutter: Option<[f64; 2]>,
+    /// Deep EXR output.
+    pub deep: Option<PathBuf>,
+    /// Deep merge tolerance.
+    pub deep_tolerance: Option<f64>,
+    /// EXR compression.
+    pub compression: Option<ExrCompression>,
+    /// Holdouts added to the scene's.
+    pub holdouts: Vec<HoldoutSpec>,
+    /// N for the N×N rays per pixel tracing geometric holdouts.
+    pub holdout_samples: Option<u32>,
 }
 
 fn over<T: Clone>(dst: &mut Option<T>, src: &Option<T>) {
@@ -176,6 +187,11 @@ impl ScenePatch {
         if !a.passes.is_empty() {
             spec.film.passes = a.passes.clone();
         }
+        over(&mut spec.film.deep, &a.deep);
+        over(&mut spec.film.deep_tolerance, &a.deep_tolerance);
+        over(&mut spec.film.compression, &a.compression);
+        over(&mut spec.film.holdout_samples, &a.holdout_samples);
+        spec.holdouts.extend(a.holdouts.iter().cloned());
         if let Some([open, close]) = a.shutter {
             if !(open.is_finite() && close.is_finite() && close >= open) {
                 return Err(invalid(format!("--shutter {open},{close}: need finite times with close ≥ open")));

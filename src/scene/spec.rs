@@ -6,7 +6,7 @@ use super::SceneError;
 use crate::field::Interpolation;
 use super::load::SharedGrid;
 use crate::grid::Grid;
-use crate::render::{Pass, PhaseFunction, PixelWindow};
+use crate::render::{ExrCompression, Pass, PhaseFunction, PixelWindow};
 use glam::DVec3;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -343,12 +343,66 @@ pub struct FilmSpec {
     /// Extra passes: `depth`, `alpha`, `light1`, `light2`, ...
     #[serde(default)]
     pub passes: Vec<Pass>,
+    /// Also write a deep EXR here (relative paths are relative to the working directory, like
+    /// `-o`).
+    pub deep: Option<PathBuf>,
+    /// Merge tolerance of the deep samples, absolute on alpha and premultiplied radiance
+    /// (default 0.001; 0 merges only exactly collinear pieces).
+    pub deep_tolerance: Option<f64>,
+    /// EXR compression of the flat and deep images (default zip).
+    pub compression: Option<ExrCompression>,
+    /// N for the N×N jittered rays per pixel that trace the geometric holdouts (default 4).
+    pub holdout_samples: Option<u32>,
 }
 
 impl FilmSpec {
     /// The crop as a pixel window.
     pub fn window(&self) -> Option<PixelWindow> {
         self.crop.map(|[x0, y0, x1, y1]| PixelWindow { x0, y0, x1, y1 })
+    }
+}
+
+/// A holdout object (`[[holdout]]`, see `render::holdout`): it hides what lies behind it from the
+/// camera and adds neither colour nor alpha.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
+pub enum HoldoutSpec {
+    /// The plane through `point` with normal `normal` (world): everything behind it is held out.
+    Plane {
+        /// A point of the plane.
+        point: DVec3,
+        /// The plane's normal (non-zero).
+        normal: DVec3,
+    },
+    /// An opaque level set of a `.vdb` file (relative to the scene file).
+    Levelset {
+        /// The `.vdb` file.
+        file: PathBuf,
+        /// Level-set grid name (default: the first float grid).
+        grid: Option<String>,
+        /// Isovalue of its surface (default 0).
+        isovalue: Option<f64>,
+    },
+    /// A triangle mesh from an OBJ file (world units, relative to the scene file), ray traced.
+    Mesh {
+        /// The `.obj` file.
+        file: PathBuf,
+    },
+    /// A deep EXR of the same camera and resolution (relative to the scene file): per pixel,
+    /// holdout transmittance over depth.
+    Deep {
+        /// The deep `.exr` file.
+        file: PathBuf,
+    },
+}
+
+impl HoldoutSpec {
+    /// The holdout's file, if it has one.
+    pub fn file_mut(&mut self) -> Option<&mut PathBuf> {
+        match self {
+            HoldoutSpec::Plane { .. } => None,
+            HoldoutSpec::Levelset { file, .. } | HoldoutSpec::Mesh { file } | HoldoutSpec::Deep { file } => Some(file),
+        }
     }
 }
 
@@ -384,6 +438,9 @@ pub struct SceneSpec {
     /// Shutter interval.
     #[serde(default)]
     pub shutter: ShutterSpec,
+    /// Holdouts (`[[holdout]]`).
+    #[serde(default, rename = "holdout")]
+    pub holdouts: Vec<HoldoutSpec>,
 }
 
 /// 1-based line and column of byte `offset` in `text`.
@@ -434,6 +491,11 @@ impl SceneSpec {
                 *f = base.join(&*f);
             }
         };
+        for h in &mut spec.holdouts {
+            if let Some(f) = h.file_mut() {
+                rebase(f);
+            }
+        }
         for v in &mut spec.volumes {
             if let Some(f) = &mut v.file {
                 rebase(f);

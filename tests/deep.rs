@@ -267,7 +267,7 @@ fn a_deep_merge_with_a_sphere_has_no_matte_line_where_a_flat_one_sided_holdout_h
     let grey = ["--absorb", "0.6,0.6,0.6", "--scatter", "8,8,8", "--samples", "4"];
     // The volume, deep and flat.
     let (vol, vol_deep) = (dir.path().join("vol.exr"), dir.path().join("vol_deep.exr"));
-    render(&vol, &[&grey[..], &["--deep", s(&vol_deep), "--deep-tolerance", "0"]].concat());
+    render(&vol, &[&grey[..], &["--deep", s(&vol_deep), "--deep-tolerance", "1e-4"]].concat());
     // The sphere alone, black, deep, under the same camera: the scene keeps the bunny (density
     // 0) so that the default framing is the same; the sphere lies inside the bunny's box.
     let scene = dir.path().join("sphere.toml");

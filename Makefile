@@ -2,6 +2,7 @@
 # (as root, or a user with sudo): both install the Debian packages that are missing first.
 
 DEB_PACKAGES := libopenvdb-dev libopenvdb-tools libboost-dev libtbb-dev libimath-dev \
+                libopenimageio-dev openimageio-tools \
                 libclang-dev clang pkg-config g++ fonts-dejavu-core
 CARGO ?= cargo
 OUT ?= out
@@ -25,7 +26,7 @@ deps:
 build: deps
 	$(CARGO) build --release
 
-## demo: build, then run the main job on the bundled default scene
+## demo: build, then run the main job on the bundled default scene (writes out/bunny_deep.exr too)
 demo: build
 	@mkdir -p $(OUT)
 	./target/release/nimbus demo --out $(OUT)

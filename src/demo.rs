@@ -4,7 +4,9 @@
 //! writes both grids to a `.vdb` through OpenVDB, reads that file back and describes it, then renders
 //! the fog grid of that file with the bundled scene `data/scenes/bunny.toml` (its camera, lights,
 //! material and settings) to `bunny.exr` and `bunny.png`, and the level-set grid as a diffuse
-//! surface under the same camera and lights to `bunny_surface.exr` and `bunny_surface.png`.
+//! surface under the same camera and lights to `bunny_surface.exr` and `bunny_surface.png`. The fog
+//! render also writes the deep EXR `bunny_deep.exr` (through OpenImageIO), which flattens to
+//! `bunny.exr`.
 
 use crate::grid::{Grid, GridClass};
 use crate::levelset::{LevelSetParams, mesh_to_level_set, sdf_to_fog};
@@ -110,6 +112,7 @@ pub fn run(out: &Path, observer: &dyn crate::progress::Observer) -> Result<Strin
         };
     }
     let mut loader = crate::scene::Loader::new();
+    spec.film.deep = Some(out.join("bunny_deep.exr"));
     let mut job = crate::scene::RenderJob::new(spec, out.join("bunny.exr"));
     job.png = Some(out.join("bunny.png"));
     let r = job.run(&mut loader, observer)?;
@@ -123,6 +126,18 @@ pub fn run(out: &Path, observer: &dyn crate::progress::Observer) -> Result<Strin
         job.output.display(),
         job.png.as_ref().map_or(String::new(), |p| p.display().to_string())
     );
+    if let Some(d) = &r.deep {
+        let _ = writeln!(
+            s,
+            "wrote the deep EXR {} ({} deep samples, {:.2} MiB, tolerance {}; `oiiotool {} --flatten` gives {})",
+            d.path.display(),
+            d.samples,
+            d.bytes as f64 / (1024.0 * 1024.0),
+            d.tolerance,
+            d.path.display(),
+            job.output.display()
+        );
+    }
     let mut job = crate::scene::RenderJob::new(surface_spec, out.join("bunny_surface.exr"));
     job.png = Some(out.join("bunny_surface.png"));
     job.run(&mut loader, observer)?;

@@ -246,6 +246,7 @@ fn run(cli: Cli) -> Result<i32> {
                 report.shadow_step,
                 files.join(" and ")
             );
+            eprintln!("exr: written in {:.3} s", report.exr_write_seconds);
             if let Some(d) = &report.deep {
                 eprintln!(
                     "deep: {} samples, {} bytes ({:.2} MiB), written in {:.3} s (tolerance {}) to {}",

@@ -142,7 +142,7 @@ impl Bvh {
     /// Nearest ray parameter `t ∈ [t_min, t_max]` where the ray `origin + t·dir` crosses a
     /// triangle (either side; Möller–Trumbore, edges inclusive), if any.
     pub fn ray_hit(&self, origin: DVec3, dir: DVec3, t_min: f64, t_max: f64) -> Option<f64> {
-        if self.nodes.is_empty() || !(t_min <= t_max) {
+        if self.nodes.is_empty() || t_min.is_nan() || t_max.is_nan() || t_min > t_max {
             return None;
         }
         let inv = dir.recip();

@@ -83,8 +83,8 @@ impl DeepImage {
                 let mut acc = [0.0f64; 4];
                 for s in self.pixel(x, y) {
                     let t = 1.0 - acc[3];
-                    for c in 0..4 {
-                        acc[c] += t * s.rgba[c] as f64;
+                    for (a, v) in acc.iter_mut().zip(s.rgba) {
+                        *a += t * v as f64;
                     }
                 }
                 img.pixels[(y * w + x) as usize] = acc.map(|v| v as f32);

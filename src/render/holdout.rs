@@ -133,8 +133,7 @@ impl RayHoldout {
         let mut ua = 0.0;
         let mut ga = DVec3::ZERO;
         let len = t1 - t0;
-        for k in a..=b {
-            let tb = if k < b { v[k].0 } else { t1 };
+        for tb in v[a..b].iter().map(|p| p.0).chain([t1]) {
             let ub = ((tb - t0) / len).clamp(0.0, 1.0);
             if ub > ua {
                 let gb = growth(tseg, ub);

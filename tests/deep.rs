@@ -65,12 +65,12 @@ fn deep_files_open_in_oiiotool_with_the_expected_channels_and_metadata() {
     let info = oiiotool(&["--info", "-v", s(&deep)]);
     assert!(info.contains("deep float openexr"), "{info}");
     assert!(info.contains("channel list: R, G, B, A, Z, ZBack"), "{info}");
-    for key in ["worldToCamera", "worldToNDC", "nimbus/samples: \"2x2\"", "nimbus/crop: \"8,4,60,40\""] {
+    for key in ["worldToCamera", "worldToNDC", "nimbus/settings: \"samples=2x2 ", "crop=8,4,60,40\""] {
         assert!(info.contains(key), "{key} missing:\n{info}");
     }
     let info = oiiotool(&["--info", "-v", s(&flat)]);
     assert!(info.contains("compression: \"zip\""), "flat EXRs are ZIP by default:\n{info}");
-    assert!(info.contains("worldToNDC") && info.contains("nimbus/step"), "{info}");
+    assert!(info.contains("worldToNDC") && info.contains("nimbus/settings") && info.contains("software: \"nimbus"), "{info}");
     // The crop's data window, inside the full display window.
     assert!(info.contains("pixel data origin: x=8, y=4") && info.contains("full/display size: 64 x 48"), "{info}");
     let o = nimbus(&["render", s(&bunny()), "-o", s(&dir.path().join("r.exr")), "--res", "8x8", "--compression", "rle"]);
@@ -95,6 +95,19 @@ fn flattening_the_deep_image_gives_the_flat_render_within_1e5() {
         let d = max_diff(&a.2, &img.flatten().pixels);
         assert!(d.iter().all(|&e| e <= 1e-5), "tolerance {tol}: read_deep + flatten differs by {d:?}");
     }
+}
+
+#[test]
+fn threads_do_not_change_the_deep_image() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut images = Vec::new();
+    for t in ["1", "2"] {
+        let deep = dir.path().join(format!("d{t}.exr"));
+        render(&dir.path().join("f.exr"), &["--deep", s(&deep), "--threads", t]);
+        images.push(nimbus::oiio::read_deep(&deep).unwrap());
+    }
+    assert!(images[0].sample_count() > 1000);
+    assert_eq!(images[0], images[1]);
 }
 
 #[test]

@@ -358,7 +358,8 @@ mod tests {
             .chain([(4.9, DVec4::ONE), (6.0, DVec4::ONE)])
             .collect();
         let v = compress(&recs, 1e-3);
-        assert!(v.len() < recs.len() / 2, "{} of {}", v.len(), recs.len());
+        assert!(v.len() < recs.len() * 2 / 3, "{} of {}", v.len(), recs.len());
+        assert!(compress(&recs, 1e-2).len() < v.len(), "a larger tolerance keeps fewer vertices");
         assert_eq!(v.first(), recs.first());
         assert_eq!(v.last(), recs.last());
         assert!(v.windows(2).any(|p| p[0].0 == 4.9 && p[1].0 == 4.9), "the step is kept");

@@ -355,3 +355,40 @@ pub struct ExrOptions {
     /// Header attributes.
     pub metadata: ExrMetadata,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::{Camera, Projection};
+    use glam::{DVec3, DVec4};
+
+    #[test]
+    fn world_to_ndc_puts_points_where_the_camera_images_them() {
+        for proj in [Projection::Perspective { fov_x_deg: 40.0 }, Projection::Orthographic { frame_width: 6.0 }] {
+            let cam = Camera::look_at(DVec3::new(1.0, 2.0, 9.0), DVec3::new(0.5, 1.0, 0.0), DVec3::Y, proj, 1.5, 0.1, 100.0).unwrap();
+            let m = ExrMetadata::for_camera(&cam);
+            let ndc = m.world_to_ndc.unwrap();
+            for p in [DVec3::new(0.3, 1.2, 0.5), DVec3::new(-1.0, 2.5, -2.0), DVec3::new(2.0, 0.0, 3.0)] {
+                let s = cam.world_to_screen(p);
+                let h = ndc * DVec4::new(p.x, p.y, p.z, 1.0);
+                let (x, y) = (h.x / h.w, h.y / h.w);
+                assert!((x - s.x).abs() < 1e-12 && (y - (1.0 - s.y)).abs() < 1e-12, "{proj:?} {p}: ndc {x},{y} vs screen {s}");
+                // worldToCamera (OpenEXR: +Z forward) puts the point at its depth.
+                let c = m.world_to_camera_exr().unwrap();
+                let cz = c[2] as f64 * p.x + c[6] as f64 * p.y + c[10] as f64 * p.z + c[14] as f64;
+                assert!((cz - s.z).abs() < 1e-4 * s.z.abs().max(1.0), "depth {cz} vs {}", s.z);
+            }
+        }
+    }
+
+    #[test]
+    fn compression_names_round_trip_and_unknown_names_list_the_choices() {
+        for c in ExrCompression::ALL {
+            assert_eq!(c.name().parse::<ExrCompression>().unwrap(), c);
+        }
+        assert_eq!(ExrCompression::default(), ExrCompression::Zip);
+        let e = "lzw".parse::<ExrCompression>().unwrap_err();
+        assert!(e.contains("zip") && e.contains("b44a"), "{e}");
+        assert!(ExrCompression::Zips.allows_deep() && !ExrCompression::Piz.allows_deep());
+    }
+}

@@ -69,20 +69,28 @@ pub struct JobReport {
     pub exr_write_seconds: f64,
 }
 
-/// The header attributes of a render: the camera and the settings that made the image.
+/// The header attributes of a render: the camera and the settings that made the image, the
+/// settings as one `nimbus/settings` text attribute (one custom attribute, so that the `exr`
+/// crate's unordered attribute map cannot change the file's bytes from run to run).
 pub fn render_metadata(camera: &crate::camera::Camera, st: &RenderSettings) -> ExrMetadata {
     let mut m = ExrMetadata::for_camera(camera);
-    let mut add = |k: &str, v: String| m.attributes.push((format!("nimbus/{k}"), v));
-    add("version", env!("CARGO_PKG_VERSION").into());
-    add("samples", format!("{0}x{0}", st.samples_per_axis));
-    add("step", format!("{}", st.step));
-    add("shadow_step", format!("{}", st.shadow_step));
-    add("cutoff", format!("{}", st.min_transmittance));
-    add("roulette", st.roulette.map_or("none".into(), |q| q.to_string()));
-    add("seed", st.seed.to_string());
-    add("shutter", format!("{},{}", st.shutter[0], st.shutter[1]));
     let w = st.window();
-    add("crop", format!("{},{},{},{}", w.x0, w.y0, w.x1, w.y1));
+    let settings = format!(
+        "samples={0}x{0} step={1} shadow_step={2} cutoff={3} roulette={4} seed={5} shutter={6},{7} crop={8},{9},{10},{11}",
+        st.samples_per_axis,
+        st.step,
+        st.shadow_step,
+        st.min_transmittance,
+        st.roulette.map_or("none".into(), |q| q.to_string()),
+        st.seed,
+        st.shutter[0],
+        st.shutter[1],
+        w.x0,
+        w.y0,
+        w.x1,
+        w.y1
+    );
+    m.attributes.push(("nimbus/settings".into(), settings));
     m.attributes.push(("software".into(), format!("nimbus {}", env!("CARGO_PKG_VERSION"))));
     m
 }

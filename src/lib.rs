@@ -34,6 +34,7 @@ pub mod levelset;
 pub mod mapping;
 pub mod mesh;
 pub mod model;
+pub mod oiio;
 pub mod output;
 pub mod progress;
 pub mod render;

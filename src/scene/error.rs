@@ -56,6 +56,9 @@ pub enum SceneError {
         /// What went wrong.
         source: crate::model::ModelError,
     },
+    /// Reading or writing a deep image through OpenImageIO failed.
+    #[error(transparent)]
+    Oiio(#[from] crate::oiio::OiioError),
     /// The thread pool could not be built.
     #[error("cannot build a thread pool: {0}")]
     Threads(String),

@@ -116,34 +116,7 @@ pub fn compress(recs: &[Rec], tol: f64) -> Vec<Rec> {
 }
 
 fn compress_run(run: &[Rec], tol: f64, out: &mut Vec<Rec>) {
-    let n = run.len();
-    if n <= 2 {
-        out.extend_from_slice(run);
-        return;
-    }
-    out.push(run[0]);
-    let mut s = 0;
-    let (mut lo, mut hi) = (DVec4::NEG_INFINITY, DVec4::INFINITY);
-    let mut k = 1;
-    while k < n {
-        let (zs, vs) = run[s];
-        let (zk, vk) = run[k];
-        let dz = zk - zs;
-        let slope = (vk - vs) / dz;
-        if slope.cmpge(lo).all() && slope.cmple(hi).all() {
-            lo = lo.max((vk - tol - vs) / dz);
-            hi = hi.min((vk + tol - vs) / dz);
-            k += 1;
-        } else {
-            s = k - 1;
-            out.push(run[s]);
-            lo = DVec4::NEG_INFINITY;
-            hi = DVec4::INFINITY;
-        }
-    }
-    if s != n - 1 {
-        out.push(run[n - 1]);
-    }
+    crate::render::lighting::dsm::compress_into(run, tol, out);
 }
 
 /// `g(u) = (1 − T^u)/(1 − T)` per channel (`u` for T = 1, 1 for T = 0 and u > 0).

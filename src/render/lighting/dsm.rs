@@ -76,37 +76,80 @@ pub struct DeepShadowMap {
     values: Vec<[f32; 3]>,
 }
 
-/// Compress depth-sorted transmittance records into piecewise-linear vertices (a subset of the
-/// records, first and last kept) whose interpolant is within `tol` of every record, per channel.
-pub fn compress(samples: &[(f64, DVec3)], tol: f64) -> Vec<(f64, DVec3)> {
+/// Values the piecewise-linear compressor works on: glam vectors of any width, compared per
+/// channel.
+pub trait Channels: Copy + std::ops::Add<Output = Self> + std::ops::Sub<Output = Self> + std::ops::Div<f64, Output = Self> {
+    /// Every channel `v`.
+    fn splat(v: f64) -> Self;
+    /// Channel-wise minimum.
+    fn min(self, o: Self) -> Self;
+    /// Channel-wise maximum.
+    fn max(self, o: Self) -> Self;
+    /// True when every channel of `self` lies in `[lo, hi]`.
+    fn within(self, lo: Self, hi: Self) -> bool;
+}
+
+macro_rules! channels {
+    ($t:ty) => {
+        impl Channels for $t {
+            fn splat(v: f64) -> Self {
+                <$t>::splat(v)
+            }
+            fn min(self, o: Self) -> Self {
+                <$t>::min(self, o)
+            }
+            fn max(self, o: Self) -> Self {
+                <$t>::max(self, o)
+            }
+            fn within(self, lo: Self, hi: Self) -> bool {
+                self.cmpge(lo).all() && self.cmple(hi).all()
+            }
+        }
+    };
+}
+channels!(DVec3);
+channels!(glam::DVec4);
+
+/// Compress depth-sorted records into piecewise-linear vertices (a subset of the records, first
+/// and last kept) whose interpolant is within `tol` of every record, per channel: the greedy
+/// slope window (a vertex is dropped while one line through the last kept vertex stays within
+/// `tol` of every record since).
+pub fn compress_into<V: Channels>(samples: &[(f64, V)], tol: f64, out: &mut Vec<(f64, V)>) {
     let n = samples.len();
     if n <= 2 {
-        return samples.to_vec();
+        out.extend_from_slice(samples);
+        return;
     }
-    let mut out = vec![samples[0]];
+    out.push(samples[0]);
     let mut s = 0;
-    let mut lo = DVec3::NEG_INFINITY;
-    let mut hi = DVec3::INFINITY;
+    let (mut lo, mut hi) = (V::splat(f64::NEG_INFINITY), V::splat(f64::INFINITY));
     let mut k = 1;
     while k < n {
-        let (zs, ts) = samples[s];
-        let (zk, tk) = samples[k];
+        let (zs, vs) = samples[s];
+        let (zk, vk) = samples[k];
         let dz = zk - zs;
-        let slope = (tk - ts) / dz;
-        if slope.cmpge(lo).all() && slope.cmple(hi).all() {
-            lo = lo.max((tk - tol - ts) / dz);
-            hi = hi.min((tk + tol - ts) / dz);
+        let slope = (vk - vs) / dz;
+        if slope.within(lo, hi) {
+            lo = lo.max((vk - V::splat(tol) - vs) / dz);
+            hi = hi.min((vk + V::splat(tol) - vs) / dz);
             k += 1;
         } else {
             s = k - 1;
             out.push(samples[s]);
-            lo = DVec3::NEG_INFINITY;
-            hi = DVec3::INFINITY;
+            lo = V::splat(f64::NEG_INFINITY);
+            hi = V::splat(f64::INFINITY);
         }
     }
     if s != n - 1 {
         out.push(samples[n - 1]);
     }
+}
+
+/// Compress depth-sorted transmittance records into piecewise-linear vertices within `tol` per
+/// channel ([`compress_into`]).
+pub fn compress(samples: &[(f64, DVec3)], tol: f64) -> Vec<(f64, DVec3)> {
+    let mut out = Vec::with_capacity(samples.len().min(64));
+    compress_into(samples, tol, &mut out);
     out
 }
 

@@ -11,6 +11,9 @@
 //!   average transfer;
 //! * [`spec`]: primitives as scene data (`[[volume]] model = …`, `docs/SCENE.md`).
 
+// Negated comparisons (`!(x > 0.0)`) are deliberate: they also reject NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
+
 pub mod modeler;
 pub mod instance;
 pub mod noise;

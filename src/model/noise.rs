@@ -198,7 +198,7 @@ impl Fractal {
         }
         let sum: f64 = w.iter().sum();
         let weights = w.into_iter().map(|x| x / sum).collect();
-        let mut s = params.seed ^ 0x0FF5_E7;
+        let mut s = params.seed ^ 0x000F_F5E7;
         let mut off = || (splitmix(&mut s) >> 11) as f64 / (1u64 << 53) as f64 * 256.0;
         let offsets = (0..params.octaves).map(|_| std::array::from_fn(|_| DVec3::new(off(), off(), off()))).collect();
         Ok(Fractal { params, noise: Perlin::new(params.seed), weights, offsets })

@@ -89,6 +89,12 @@ fn sub_position(p: DVec3, d: DVec3, k: usize, n: usize) -> DVec3 {
     p + d * ((k as f64 + 0.5) / n as f64)
 }
 
+/// Points binned per 8³ block: block coordinates and the indices of the points whose footprint
+/// reaches the block, in index order.
+type Bins = Vec<(IVec3, Vec<u32>)>;
+/// Per block, the weighted sums of an attribute and of the weights (empty unless averaging).
+type BlockSums = Vec<(IVec3, Vec<f64>, Vec<f64>)>;
+
 /// Voxels and weights a sample at voxel-space `vs` reaches.
 #[inline]
 fn footprint(vs: DVec3, filter: SplatFilter, mut f: impl FnMut(IVec3, f64)) {
@@ -137,7 +143,7 @@ fn check(pc: &PointCloud, s: &SplatSettings) -> Result<(), ModelError> {
 }
 
 /// Bin every point to the blocks its footprint touches (points in index order within a bin).
-fn bin(pc: &PointCloud, s: &SplatSettings) -> Result<(Vec<(IVec3, Vec<u32>)>, Box3i, u64), ModelError> {
+fn bin(pc: &PointCloud, s: &SplatSettings) -> Result<(Bins, Box3i, u64), ModelError> {
     if pc.len() > u32::MAX as usize {
         return Err(ModelError::Invalid(format!("{} points: at most {} per splat", pc.len(), u32::MAX)));
     }
@@ -190,7 +196,7 @@ fn accumulate(
     bins: &[(IVec3, Vec<u32>)],
     value: impl Fn(usize) -> f64 + Sync,
     average: bool,
-) -> Vec<(IVec3, Vec<f64>, Vec<f64>)> {
+) -> BlockSums {
     let inv_h = 1.0 / s.voxel_size;
     bins.par_iter()
         .map(|(bc, list)| {
@@ -220,7 +226,7 @@ fn accumulate(
         .collect()
 }
 
-fn field_from(blocks: Vec<(IVec3, Vec<f64>, Vec<f64>)>, dom: Box3i, s: &SplatSettings, average: bool) -> (SparseField<f32>, usize) {
+fn field_from(blocks: BlockSums, dom: Box3i, s: &SplatSettings, average: bool) -> (SparseField<f32>, usize) {
     let extents = if dom.is_empty() { Box3i::from_res(IVec3::ONE) } else { dom };
     let mut field = SparseField::new(extents, extents, 0.0f32);
     field.set_mapping(Mapping::Matrix(MatrixMapping::uniform(s.voxel_size, DVec3::ZERO, extents)));
@@ -276,7 +282,7 @@ pub fn transfer_average_vec3(pc: &PointCloud, attr: &[DVec3], s: &SplatSettings)
         return Err(ModelError::Invalid(format!("attribute has {} values for {} points", attr.len(), pc.len())));
     }
     let (bins, dom, _) = bin(pc, s)?;
-    let comps: Vec<Vec<(IVec3, Vec<f64>, Vec<f64>)>> = (0..3).map(|c| accumulate(pc, s, &bins, |i| attr[i][c], true)).collect();
+    let comps: Vec<BlockSums> = (0..3).map(|c| accumulate(pc, s, &bins, |i| attr[i][c], true)).collect();
     let extents = if dom.is_empty() { Box3i::from_res(IVec3::ONE) } else { dom };
     let mut field = SparseField::new(extents, extents, glam::Vec3::ZERO);
     field.set_mapping(Mapping::Matrix(MatrixMapping::uniform(s.voxel_size, DVec3::ZERO, extents)));

@@ -102,6 +102,26 @@ impl Scene {
     }
 }
 
+/// Largest `samples_per_axis`: N² samples per pixel are counted in 32 bits.
+pub const MAX_SAMPLES_PER_AXIS: u32 = 65535;
+
+/// Longest march allowed along one ray, in steps (a medium's diagonal over the step): beyond it
+/// lattice indices lose exactness in f64 long before a render could finish.
+pub const MAX_STEPS_PER_RAY: f64 = (1u64 << 40) as f64;
+
+/// Refuse a step that would take more than [`MAX_STEPS_PER_RAY`] steps over `length` world units.
+fn check_reach(settings: &RenderSettings, length: f64) -> Result<(), RenderError> {
+    for (name, s) in [("step", settings.step), ("shadow_step", settings.shadow_step)] {
+        if !(length / s <= MAX_STEPS_PER_RAY) {
+            return Err(invalid(
+                name,
+                format!("{s} world units would take {:.3e} steps over {length:.3e} world units of the scene: use at least {:.3e}", length / s, length / MAX_STEPS_PER_RAY),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Integration and image settings.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderSettings {
@@ -163,6 +183,12 @@ impl RenderSettings {
         }
         if self.samples_per_axis == 0 {
             return Err(invalid("samples_per_axis", "must be positive"));
+        }
+        if self.samples_per_axis > MAX_SAMPLES_PER_AXIS {
+            return Err(invalid(
+                "samples_per_axis",
+                format!("{} gives {}² samples per pixel, more than a 32-bit count holds: use at most {MAX_SAMPLES_PER_AXIS}", self.samples_per_axis, self.samples_per_axis),
+            ));
         }
         if self.tile_size == 0 {
             return Err(invalid("tile_size", "must be positive"));
@@ -329,10 +355,96 @@ pub(crate) fn merge(v: &mut Vec<(f64, f64)>) {
     v.truncate(w);
 }
 
+/// Pieces of optical depth (largest channel) above this take the shadow transmittance toward each
+/// light as an exponential through its values at the piece's two ends, integrated in closed form
+/// against the piece's own transmittance; thinner pieces take it at the midpoint (second order).
+pub const TAU_THIN: f64 = 0.3;
+/// Pieces thicker than this optical depth are cut into sub-pieces of at most this depth (each
+/// sampled at its own midpoint), so the shadow at a sub-piece's far end is never cut off while the
+/// camera ray still sees it.
+pub const TAU_SUB: f64 = 4.0;
+/// Most sub-pieces one piece is cut into.
+const MAX_SUB_PIECES: f64 = (1u64 << 20) as f64;
+
+/// `(1 − e^{−x})/x`, 1 at 0, for any x (negative too).
+#[inline]
+fn phi(x: f64) -> f64 {
+    if x.abs() < 1e-12 { 1.0 - 0.5 * x } else { -(-x).exp_m1() / x }
+}
+
+/// Mean of the shadow transmittance over a piece of optical depth `tau`, weighted by the piece's own
+/// transmittance `e^{−τ s}` (s ∈ [0, 1] across the piece), for a shadow transmittance that is the
+/// exponential through `a` (at the near end) and `b` (at the far end):
+/// `a·φ(τ + ln(a/b)) / φ(τ)` with `φ(x) = (1 − e^{−x})/x`; exact for a homogeneous medium lit through
+/// a homogeneous medium. An end that is 0 (blocked or cut off) makes the model linear instead. The
+/// result always lies between `a` and `b`.
+#[inline]
+pub fn exp_shadow_mean(a: f64, b: f64, tau: f64) -> f64 {
+    let (lo, hi) = (a.min(b), a.max(b));
+    if a == b || !(tau >= 0.0) {
+        return a;
+    }
+    if !tau.is_finite() {
+        return a;
+    }
+    let m = if lo > 0.0 {
+        a * phi(tau + (a / b).ln()) / phi(tau)
+    } else {
+        // Mean position under the weight e^{−τ s}: 1/τ − 1/(e^τ − 1) (→ 1/2 as τ → 0).
+        let s = if tau < 1e-6 { 0.5 - tau / 12.0 } else { 1.0 / tau - 1.0 / tau.exp_m1() };
+        a + (b - a) * s
+    };
+    if m.is_nan() { a } else { m.clamp(lo, hi) }
+}
+
+/// Visible opacity of a piece per channel: `σt_visible · (1 − T_seg)/σt`, and for an infinitely
+/// dense channel the visible share of `1 − T_seg` (never Inf·0).
+#[inline]
+fn visible_opacity(sig_vis: DVec3, sig: DVec3, tseg: DVec3, f: DVec3) -> DVec3 {
+    let one = |v: f64, s: f64, t: f64, f: f64| -> f64 {
+        if s.is_finite() {
+            let o = v * f;
+            if o.is_nan() { 0.0 } else { o }
+        } else if v.is_infinite() {
+            1.0 - t
+        } else {
+            0.0
+        }
+    };
+    DVec3::new(one(sig_vis.x, sig.x, tseg.x, f.x), one(sig_vis.y, sig.y, tseg.y, f.y), one(sig_vis.z, sig.z, tseg.z, f.z))
+}
+
+/// The ray and per-ray constants a piece needs.
+struct PieceCtx<'r> {
+    ray: &'r Ray,
+    clips: &'r [Option<(f64, f64)>],
+    seed: u64,
+    want_lights: bool,
+}
+
+/// Summed coefficients of every medium at a piece's midpoint `x`.
+#[derive(Clone, Copy)]
+struct PieceMedia {
+    x: f64,
+    sig_vis: DVec3,
+    sig_hold: DVec3,
+    emis: DVec3,
+}
+
+/// What a camera ray has accumulated so far.
+struct Acc {
+    t: DVec3,
+    l: DVec3,
+    a: DVec3,
+    pieces: u64,
+    shadow_pieces: u64,
+}
+
 const TAG_SHADOW_JITTER: u64 = 0x5348_4144;
 const TAG_ROULETTE: u64 = 0x5252_0001;
 const TAG_SHADOW_ROULETTE: u64 = 0x5252_0002;
 const TAG_SURFACE_SHADOW: u64 = 0x5355_5246;
+const TAG_END_SHADOW: u64 = 0x454E_4453;
 
 /// Checked scene plus settings; hands out per-thread tracers.
 pub struct Integrator<'s> {
@@ -371,7 +483,28 @@ impl<'s> Integrator<'s> {
                 ));
             }
         }
+        for m in &scene.media {
+            if let Some((lo, hi)) = m.world_bounds()
+                && lo.cmple(hi).all()
+            {
+                check_reach(settings, (hi - lo).length())?;
+            }
+        }
         Ok(Integrator { scene, settings: settings.clone(), lighting: Vec::new(), progress: &crate::progress::Silent })
+    }
+
+    /// Check that rays starting at `ws_origin` can reach every medium in at most
+    /// [`MAX_STEPS_PER_RAY`] steps (camera and shadow), so lattice indices stay exact.
+    pub fn check_origin(&self, ws_origin: DVec3) -> Result<(), RenderError> {
+        for m in &self.scene.media {
+            if let Some((lo, hi)) = m.world_bounds()
+                && lo.cmple(hi).all()
+            {
+                let far = crate::geom::box_corners(lo, hi).iter().map(|c| (*c - ws_origin).length()).fold(0.0, f64::max);
+                check_reach(&self.settings, far)?;
+            }
+        }
+        Ok(())
     }
     /// The scene.
     pub fn scene(&self) -> &'s Scene {
@@ -416,6 +549,7 @@ impl<'s> Integrator<'s> {
             light_reads: (0..self.scene.lights.len())
                 .map(|i| CacheReader::new(self.lighting.get(i).and_then(|c| c.as_ref())))
                 .collect(),
+            end_shadow: vec![(f64::NAN, DVec3::ZERO); self.scene.lights.len()],
         }
     }
 }
@@ -435,6 +569,8 @@ pub struct Tracer<'a> {
     scat: Vec<(DVec3, usize)>,
     light_src: Vec<DVec3>,
     light_reads: Vec<CacheReader<'a>>,
+    /// Per light, the last thick-piece end (ray parameter) and its shadow transmittance.
+    end_shadow: Vec<(f64, DVec3)>,
 }
 
 /// Bounds, breakpoints and live intervals of a ray against every medium.
@@ -496,124 +632,53 @@ impl Tracer<'_> {
         let mut scat = std::mem::take(&mut self.scat);
         prepare(self.scene, ray, st.empty_space_skipping, &mut clips, &mut ends, &mut live);
 
-        let mut t = DVec3::ONE;
-        let mut l = DVec3::ZERO;
-        let mut a = DVec3::ZERO;
-        let mut pieces = 0u64;
-        let mut shadow_pieces = 0u64;
+        let mut acc = Acc { t: DVec3::ONE, l: DVec3::ZERO, a: DVec3::ZERO, pieces: 0, shadow_pieces: 0 };
+        self.end_shadow.iter_mut().for_each(|e| e.0 = f64::NAN);
+        let ctx = PieceCtx { ray, clips: &clips, seed, want_lights };
         for_each_piece(&live, &ends, st.step, jitter, |pc| {
-            pieces += 1;
-            let p = ray.at(pc.mid);
-            let mut sig_vis = DVec3::ZERO;
-            let mut sig_hold = DVec3::ZERO;
-            let mut emis = DVec3::ZERO;
-            scat.clear();
-            for (i, m) in self.scene.media.iter().enumerate() {
-                match clips[i] {
-                    Some((ta, tb)) if ta <= pc.mid && pc.mid <= tb => {}
-                    _ => continue,
-                }
-                let s = self.samplers[i].sample(p, ray.time);
-                if s.is_empty() {
-                    continue;
-                }
-                if m.material().holdout {
-                    sig_hold += s.sigma_t;
-                } else {
-                    sig_vis += s.sigma_t;
-                    emis += s.emission;
-                    if s.sigma_s.cmpgt(DVec3::ZERO).any() {
-                        scat.push((s.sigma_s, i));
+            acc.pieces += 1;
+            let med = self.sample_media(&ctx, pc.mid, &mut scat);
+            let tau = (med.sig_vis + med.sig_hold).max_element() * (pc.t1 - pc.t0);
+            if !(tau > TAU_SUB && tau.is_finite()) {
+                return self.piece(&ctx, &mut acc, rec, &mut scat, &mut light_src, pc.t0, pc.t1, med, (pc.cell, pc.sub));
+            }
+            // An optically thick piece: cut into sub-pieces of optical depth ≤ TAU_SUB, each sampled
+            // at its own midpoint, until the camera ray is spent.
+            // At most 2²⁰ sub-pieces (a sub-piece stays longer than the rounding of t), and a
+            // sub-piece that rounds to nothing takes the rest of the piece.
+            let n = (tau / TAU_SUB).ceil().min(MAX_SUB_PIECES);
+            let len = (pc.t1 - pc.t0) / n;
+            let mut j = 0.0;
+            let mut med = Some(med);
+            while j < n {
+                let u = pc.t0 + j * len;
+                let v = if j + 1.0 >= n { pc.t1 } else { pc.t0 + (j + 1.0) * len };
+                let (v, last) = if v > u { (v, j + 1.0 >= n) } else { (pc.t1, true) };
+                let m = match med.take() {
+                    Some(m) => m,
+                    None => self.sample_media(&ctx, 0.5 * (u + v), &mut scat),
+                };
+                let sub = if j == 0.0 { pc.sub } else { rng::hash(&[pc.sub, j as u64]) };
+                if !self.piece(&ctx, &mut acc, rec, &mut scat, &mut light_src, u, v, m, (pc.cell, sub)) {
+                    // Stopped at the cutoff (not killed by roulette): the rest of the piece is
+                    // integrated in one go, so a piece that absorbs everything still does.
+                    if acc.t != DVec3::ZERO && v < pc.t1 {
+                        let rest = rng::hash(&[pc.sub, n as u64]);
+                        self.piece(&ctx, &mut acc, rec, &mut scat, &mut light_src, v, pc.t1, m, (pc.cell, rest));
                     }
+                    return false;
                 }
-            }
-            let sig = sig_vis + sig_hold;
-            if sig == DVec3::ZERO && emis == DVec3::ZERO {
-                return true;
-            }
-            let mut src = emis;
-            if want_lights {
-                light_src.iter_mut().for_each(|l| *l = DVec3::ZERO);
-            }
-            if !scat.is_empty() {
-                for (li, light) in self.scene.lights.iter().enumerate() {
-                    let Some(ls) = light.sample(p) else { continue };
-                    let key = [seed, pc.cell as u64, pc.sub, li as u64];
-                    let (tl, n) = match self.light_reads[li].transmittance(p, &scat) {
-                        Some(t) => (t, 0),
-                        None => self.shadow(p, ls.to_light, ls.distance, ray.time, key),
-                    };
-                    shadow_pieces += n;
-                    if tl == DVec3::ZERO {
-                        continue;
-                    }
-                    let cos = ls.to_light.dot(ray.dir);
-                    let e = ls.irradiance * tl;
-                    for &(ss, i) in &scat {
-                        let c = ss * self.scene.media[i].material().phase.eval(cos) * e;
-                        src += c;
-                        if want_lights {
-                            light_src[li] += c;
-                        }
-                    }
+                if acc.t == DVec3::ZERO {
+                    return false;
                 }
-            }
-            let delta = pc.t1 - pc.t0;
-            let (tx, fx) = segment_weights(sig.x, delta);
-            let (ty, fy) = segment_weights(sig.y, delta);
-            let (tz, fz) = segment_weights(sig.z, delta);
-            let tseg = DVec3::new(tx, ty, tz);
-            let f = DVec3::new(fx, fy, fz);
-            // An infinite source over an infinitely dense piece (inf · 0) contributes nothing.
-            let dl = t * src * f;
-            l += DVec3::select(dl.is_nan_mask(), DVec3::ZERO, dl);
-            let da = t * sig_vis * f;
-            let a_before = a;
-            a += DVec3::select(da.is_nan_mask(), DVec3::ZERO, da);
-            if want_lights {
-                for (acc, c) in rec.per_light.iter_mut().zip(&light_src) {
-                    let d = t * *c * f;
-                    *acc += DVec3::select(d.is_nan_mask(), DVec3::ZERO, d);
+                if last {
+                    break;
                 }
-            }
-            if let Some(thr) = rec.depth_threshold
-                && rec.depth.is_none()
-            {
-                let (m0, m1) = (a_before.element_sum() / 3.0, a.element_sum() / 3.0);
-                if m1 >= thr && m1 > m0 {
-                    let w = ((thr - m0) / (m1 - m0)).clamp(0.0, 1.0);
-                    rec.depth = Some(pc.t0 + w * delta);
-                }
-            }
-            if let Some(segs) = &mut rec.segments {
-                let own = src * f;
-                let op = sig_vis * f;
-                segs.push(Segment {
-                    t0: pc.t0,
-                    t1: pc.t1,
-                    radiance: DVec3::select(own.is_nan_mask(), DVec3::ZERO, own),
-                    opacity: DVec3::select(op.is_nan_mask(), DVec3::ZERO, op),
-                    transmittance: tseg,
-                });
-            }
-            if sig == DVec3::ZERO {
-                return true;
-            }
-            t *= tseg;
-            if t.max_element() < st.min_transmittance {
-                match st.roulette {
-                    Some(q) if rng::unit(rng::hash(&[seed, pc.cell as u64, pc.sub, TAG_ROULETTE])) < q => {
-                        t /= q;
-                    }
-                    Some(_) => {
-                        t = DVec3::ZERO;
-                        return false;
-                    }
-                    None => return false,
-                }
+                j += 1.0;
             }
             true
         });
+        let Acc { t, mut l, mut a, pieces, mut shadow_pieces } = acc;
 
         self.clips = clips;
         self.ends = ends;
@@ -652,6 +717,180 @@ impl Tracer<'_> {
             pieces,
             shadow_pieces,
         }
+    }
+
+    /// Coefficients of every medium at ray parameter `x`: visible σt, holdout σt, emission; the
+    /// scattering media are listed in `scat`.
+    fn sample_media(&mut self, ctx: &PieceCtx<'_>, x: f64, scat: &mut Vec<(DVec3, usize)>) -> PieceMedia {
+        let p = ctx.ray.at(x);
+        let mut m = PieceMedia { x, sig_vis: DVec3::ZERO, sig_hold: DVec3::ZERO, emis: DVec3::ZERO };
+        scat.clear();
+        for (i, medium) in self.scene.media.iter().enumerate() {
+            match ctx.clips[i] {
+                Some((ta, tb)) if ta <= x && x <= tb => {}
+                _ => continue,
+            }
+            let s = self.samplers[i].sample(p, ctx.ray.time);
+            if s.is_empty() {
+                continue;
+            }
+            if medium.material().holdout {
+                m.sig_hold += s.sigma_t;
+            } else {
+                m.sig_vis += s.sigma_t;
+                m.emis += s.emission;
+                if s.sigma_s.cmpgt(DVec3::ZERO).any() {
+                    scat.push((s.sigma_s, i));
+                }
+            }
+        }
+        m
+    }
+
+    /// Shadow transmittance toward light `li` from ray parameter `x` (an end of a thick piece),
+    /// cached so that the next piece, which starts there, reuses it.
+    fn end_shadow(&mut self, ctx: &PieceCtx<'_>, li: usize, x: f64, scat: &[(DVec3, usize)], n: &mut u64) -> DVec3 {
+        if self.end_shadow[li].0 == x {
+            return self.end_shadow[li].1;
+        }
+        let p = ctx.ray.at(x);
+        let tl = match self.scene.lights[li].sample(p) {
+            None => DVec3::ZERO,
+            Some(ls) => match self.light_reads[li].transmittance(p, scat) {
+                Some(t) => t,
+                None => {
+                    let key = [ctx.seed, x.to_bits(), TAG_END_SHADOW, li as u64];
+                    let (t, k) = self.shadow(p, ls.to_light, ls.distance, ctx.ray.time, key);
+                    *n += k;
+                    t
+                }
+            },
+        };
+        self.end_shadow[li] = (x, tl);
+        tl
+    }
+
+    /// Integrate the homogeneous piece `[u, v]` with coefficients `med` (sampled at its midpoint)
+    /// into `acc`; `key` is its lattice cell and sub-piece index. Returns false when the ray stops.
+    #[allow(clippy::too_many_arguments)]
+    fn piece(
+        &mut self,
+        ctx: &PieceCtx<'_>,
+        acc: &mut Acc,
+        rec: &mut RayRecord,
+        scat: &mut Vec<(DVec3, usize)>,
+        light_src: &mut [DVec3],
+        u: f64,
+        v: f64,
+        med: PieceMedia,
+        key: (i64, u64),
+    ) -> bool {
+        let st = self.settings;
+        let PieceMedia { x: mid, sig_vis, sig_hold, emis } = med;
+        let sig = sig_vis + sig_hold;
+        if sig == DVec3::ZERO && emis == DVec3::ZERO {
+            return true;
+        }
+        let delta = v - u;
+        let (tx, fx) = segment_weights(sig.x, delta);
+        let (ty, fy) = segment_weights(sig.y, delta);
+        let (tz, fz) = segment_weights(sig.z, delta);
+        let tseg = DVec3::new(tx, ty, tz);
+        let f = DVec3::new(fx, fy, fz);
+        // Thick pieces: the shadow transmittance is an exponential through its values at the ends.
+        let thick = sig.max_element() * delta > TAU_THIN;
+        let mut src = emis;
+        if ctx.want_lights {
+            light_src.iter_mut().for_each(|l| *l = DVec3::ZERO);
+        }
+        if !scat.is_empty() {
+            let p = ctx.ray.at(mid);
+            for li in 0..self.scene.lights.len() {
+                let Some(ls) = self.scene.lights[li].sample(p) else { continue };
+                let tl = if thick {
+                    let mut n = 0;
+                    let a = self.end_shadow(ctx, li, u, scat, &mut n);
+                    let b = self.end_shadow(ctx, li, v, scat, &mut n);
+                    acc.shadow_pieces += n;
+                    DVec3::new(
+                        exp_shadow_mean(a.x, b.x, sig.x * delta),
+                        exp_shadow_mean(a.y, b.y, sig.y * delta),
+                        exp_shadow_mean(a.z, b.z, sig.z * delta),
+                    )
+                } else {
+                    let k = [ctx.seed, key.0 as u64, key.1, li as u64];
+                    match self.light_reads[li].transmittance(p, scat) {
+                        Some(t) => t,
+                        None => {
+                            let (t, n) = self.shadow(p, ls.to_light, ls.distance, ctx.ray.time, k);
+                            acc.shadow_pieces += n;
+                            t
+                        }
+                    }
+                };
+                if tl == DVec3::ZERO {
+                    continue;
+                }
+                let cos = ls.to_light.dot(ctx.ray.dir);
+                let e = ls.irradiance * tl;
+                for &(ss, i) in scat.iter() {
+                    let c = ss * self.scene.media[i].material().phase.eval(cos) * e;
+                    src += c;
+                    if ctx.want_lights {
+                        light_src[li] += c;
+                    }
+                }
+            }
+        }
+        let t = acc.t;
+        // An infinite source over an infinitely dense piece (inf · 0) contributes nothing.
+        let dl = t * src * f;
+        acc.l += DVec3::select(dl.is_nan_mask(), DVec3::ZERO, dl);
+        let op = visible_opacity(sig_vis, sig, tseg, f);
+        let a_before = acc.a;
+        acc.a += t * op;
+        if ctx.want_lights {
+            for (a, c) in rec.per_light.iter_mut().zip(light_src.iter()) {
+                let d = t * *c * f;
+                *a += DVec3::select(d.is_nan_mask(), DVec3::ZERO, d);
+            }
+        }
+        if let Some(thr) = rec.depth_threshold
+            && rec.depth.is_none()
+        {
+            let (m0, m1) = (a_before.element_sum() / 3.0, acc.a.element_sum() / 3.0);
+            if m1 >= thr && m1 > m0 {
+                let w = ((thr - m0) / (m1 - m0)).clamp(0.0, 1.0);
+                rec.depth = Some(u + w * delta);
+            }
+        }
+        if let Some(segs) = &mut rec.segments {
+            let own = src * f;
+            segs.push(Segment {
+                t0: u,
+                t1: v,
+                radiance: DVec3::select(own.is_nan_mask(), DVec3::ZERO, own),
+                opacity: op,
+                transmittance: tseg,
+            });
+        }
+        if sig == DVec3::ZERO {
+            return true;
+        }
+        acc.t *= tseg;
+        if acc.t.max_element() < st.min_transmittance {
+            match st.roulette {
+                Some(q) if rng::unit(rng::hash(&[ctx.seed, key.0 as u64, key.1, TAG_ROULETTE])) < q => {
+                    acc.t /= q;
+                }
+                Some(_) => {
+                    acc.t = DVec3::ZERO;
+                    return false;
+                }
+                None => return false,
+            }
+        }
+        true
     }
 
     /// Nearest surface hit along `ray` (index of the surface and the hit), if any.

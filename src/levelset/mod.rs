@@ -88,12 +88,33 @@ pub enum LevelSetError {
         /// What is wrong with the mapping.
         reason: String,
     },
+    /// A grid holds NaN or infinite values, which no signed distance has.
+    #[error("grid {grid:?} holds {count} NaN or infinite values: a level set's distances must be finite")]
+    NonFiniteValues {
+        /// Grid name (`<field>` for bare fields).
+        grid: String,
+        /// Number of non-finite stored values (and 1 for a non-finite background).
+        count: u64,
+    },
     /// A grid does not hold scalar (float) values.
     #[error("grid {grid:?} is not a float grid and cannot be a level set")]
     NotScalar {
         /// Grid name.
         grid: String,
     },
+}
+
+/// Number of non-finite values stored in `f` (blocks and chunk tiles).
+fn non_finite_count(f: &SparseField<f32>) -> u64 {
+    let bvox = f.block_size().voxels() as u64;
+    let blocks: u64 = f
+        .blocks()
+        .map(|(_, b)| match b {
+            crate::field::Block::Uniform { value, .. } => if value.is_finite() { 0 } else { bvox },
+            crate::field::Block::Dense(d) => d.values.iter().filter(|v| !v.is_finite()).count() as u64,
+        })
+        .sum();
+    blocks + f.chunk_tiles().filter(|(_, v, _)| !v.is_finite()).map(|(b, _, _)| b.volume()).sum::<u64>()
 }
 
 /// How the voxel size of a mesh level set is chosen.
@@ -286,6 +307,10 @@ impl LevelSet {
             }
         })?;
         let bg = field.background();
+        let bad = non_finite_count(&field) + u64::from(!bg.is_finite());
+        if bad > 0 {
+            return Err(LevelSetError::NonFiniteValues { grid: name.to_string(), count: bad });
+        }
         let mut interior = -bg;
         let mut note = |v: f32, a: bool| {
             if !a && v < 0.0 && v < interior {

@@ -87,6 +87,10 @@ pub(crate) fn smoothstep(e0: f64, e1: f64, x: f64) -> f64 {
 }
 
 impl Light {
+    /// True for a distant light.
+    pub fn is_distant(&self) -> bool {
+        matches!(self, Light::Distant { .. })
+    }
     /// Distant light; `toward_light` (world space) is normalised, `irradiance` is RGB ≥ 0.
     pub fn distant(toward_light: DVec3, irradiance: DVec3) -> Result<Self, RenderError> {
         check_colour("irradiance", irradiance)?;

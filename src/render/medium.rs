@@ -149,6 +149,90 @@ pub trait Medium: Send + Sync {
     }
 }
 
+/// Non-finite voxel values of a grid (stored voxels, active or not).
+///
+/// The renderer's policy (docs/STABILITY.md): `+Inf` reads as the largest finite `f32` (an opaque
+/// voxel, whose neighbours interpolate toward it), NaN and `−Inf` read as 0, and the counts are
+/// reported so the caller can warn; a non-finite background is refused.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct NonFinite {
+    /// NaN voxels.
+    pub nan: u64,
+    /// `+Inf` voxels.
+    pub pos_inf: u64,
+    /// `−Inf` voxels.
+    pub neg_inf: u64,
+}
+
+impl NonFinite {
+    /// Total count.
+    pub fn total(&self) -> u64 {
+        self.nan + self.pos_inf + self.neg_inf
+    }
+    fn add(&mut self, v: f32, n: u64) {
+        if v.is_nan() {
+            self.nan += n;
+        } else if v == f32::INFINITY {
+            self.pos_inf += n;
+        } else if v == f32::NEG_INFINITY {
+            self.neg_inf += n;
+        }
+    }
+    fn merge(mut self, o: NonFinite) -> Self {
+        self.nan += o.nan;
+        self.pos_inf += o.pos_inf;
+        self.neg_inf += o.neg_inf;
+        self
+    }
+}
+
+/// Count the non-finite values stored in `f` (blocks and chunk tiles).
+pub fn count_non_finite(f: &SparseField<f32>) -> NonFinite {
+    use crate::field::Block;
+    use rayon::prelude::*;
+    let bvox = f.block_size().voxels() as u64;
+    let mut c = f
+        .par_blocks()
+        .map(|(_, b)| {
+            let mut c = NonFinite::default();
+            match b {
+                Block::Uniform { value, .. } => c.add(*value, bvox),
+                Block::Dense(d) => d.values.iter().filter(|v| !v.is_finite()).for_each(|v| c.add(*v, 1)),
+            }
+            c
+        })
+        .reduce(NonFinite::default, NonFinite::merge);
+    for (b, v, _) in f.chunk_tiles() {
+        c.add(v, b.volume());
+    }
+    c
+}
+
+/// `f` with the renderer's non-finite policy applied (`+Inf` → `f32::MAX`, NaN and `−Inf` → 0),
+/// or `None` when `f` has no non-finite value.
+fn sanitized(f: &SparseField<f32>, name: &'static str) -> Result<(Option<SparseField<f32>>, NonFinite), RenderError> {
+    use crate::field::Block;
+    use rayon::prelude::*;
+    if !f.background().is_finite() {
+        return Err(invalid(name, format!("grid background {} is not finite: use a finite background (e.g. 0)", f.background())));
+    }
+    let c = count_non_finite(f);
+    if c.total() == 0 {
+        return Ok((None, c));
+    }
+    let fix = |v: f32| if v == f32::INFINITY { f32::MAX } else if v.is_finite() { v } else { 0.0 };
+    let mut g = f.clone();
+    g.par_blocks_mut().for_each(|(_, b)| match b {
+        Block::Uniform { value, .. } => *value = fix(*value),
+        Block::Dense(d) => d.values.iter_mut().for_each(|v| *v = fix(*v)),
+    });
+    let tiles: Vec<_> = g.chunk_tiles().filter(|(_, v, _)| !v.is_finite()).collect();
+    for (b, v, a) in tiles {
+        g.fill_box(b, fix(v), a);
+    }
+    Ok((Some(g), c))
+}
+
 /// How a [`VoxelVolume`]'s continuous voxel space sits in the world.
 #[derive(Clone, Debug)]
 // The affine variant is the per-sample fast path: kept inline, the rare frustum one boxed.
@@ -260,6 +344,7 @@ pub struct VoxelVolume {
     hi: DVec3,
     occupancy: Option<Occupancy>,
     interpolation: Interpolation,
+    non_finite: NonFinite,
 }
 
 /// Window-restricted sampler of one grid.
@@ -412,6 +497,8 @@ impl VoxelVolume {
 
     fn with_space(density: Arc<SparseField<f32>>, space: Space, material: Material) -> Result<Self, RenderError> {
         material.validate()?;
+        let (fixed, non_finite) = sanitized(&density, "density")?;
+        let density = fixed.map_or(density, Arc::new);
         let mut v = VoxelVolume {
             density,
             emission: None,
@@ -423,6 +510,7 @@ impl VoxelVolume {
             hi: DVec3::ZERO,
             occupancy: None,
             interpolation: Interpolation::Trilinear,
+            non_finite,
         };
         v.rebuild();
         Ok(v)
@@ -443,10 +531,36 @@ impl VoxelVolume {
     }
 
     /// Use `grid` (same voxel space as the density) as the emission weight instead of the density.
+    /// Non-finite values (NaN, ±Inf) are read by the density's policy ([`NonFinite`]) and counted;
+    /// a non-finite background reads as 0.
     pub fn with_emission_grid(mut self, grid: impl Into<Arc<SparseField<f32>>>) -> Self {
-        self.emission = Some(grid.into());
+        let grid = grid.into();
+        let grid = match sanitized(&grid, "emission") {
+            Ok((None, _)) => grid,
+            Ok((Some(g), c)) => {
+                self.non_finite = self.non_finite.merge(c);
+                Arc::new(g)
+            }
+            // A non-finite background: rebuild the grid around a zero background.
+            Err(_) => {
+                let mut g = grid.empty_like(0.0f32);
+                grid.for_each_active(|ijk, v| {
+                    g.set(ijk, v);
+                });
+                let (fixed, c) = sanitized(&g, "emission").unwrap_or((None, NonFinite::default()));
+                self.non_finite = self.non_finite.merge(c);
+                Arc::new(fixed.unwrap_or(g))
+            }
+        };
+        self.emission = Some(grid);
         self.rebuild();
         self
+    }
+
+    /// Non-finite voxel values found in the density and emission grids (read by the policy of
+    /// [`NonFinite`]).
+    pub fn non_finite(&self) -> NonFinite {
+        self.non_finite
     }
 
     /// Use `grid` (RGB, same voxel space as the density) to tint the scattering: σs = scattering·c·ρ.

@@ -92,6 +92,9 @@ pub fn render_film(
     progress: &dyn Observer,
 ) -> Result<(Film, RenderStats), RenderError> {
     let mut integ = Integrator::new(scene, settings)?.with_progress(progress);
+    let [open, close] = settings.shutter;
+    let centre = rays.ray(&CameraSample { film: DVec2::splat(0.5), lens: DVec2::splat(0.5), time: open });
+    integ.check_origin(centre.origin)?;
     let lighting = integ.precompute_lighting()?;
     let win = settings.window();
     let (w, h, ts) = (settings.width, settings.height, settings.tile_size);
@@ -101,7 +104,6 @@ pub fn render_film(
     let want_depth = settings.passes.contains(&Pass::Depth);
     let light_passes: Vec<usize> = settings.passes.iter().filter_map(|p| if let Pass::Light(k) = p { Some(*k) } else { None }).collect();
     let nl = scene.lights.len();
-    let [open, close] = settings.shutter;
     progress.start("render", tile_count(settings));
     let tiles: Vec<TileOut> = (0..tx * ty)
         .into_par_iter()
@@ -123,6 +125,7 @@ pub fn render_film(
                     let mut rgb = DVec3::ZERO;
                     let mut alpha = 0.0;
                     let mut acc = PixelAcc { rgb: DVec3::ZERO, alpha: 0.0, depth: f64::INFINITY, lights: vec![DVec3::ZERO; rec.per_light.len()] };
+                    // N ≤ MAX_SAMPLES_PER_AXIS, so N² and every index fit in u32.
                     for s in 0..n * n {
                         let key = rng::hash(&[settings.seed, px as u64, py as u64, s as u64]);
                         let (i, j) = ((s % n) as f64, (s / n) as f64);

@@ -227,6 +227,17 @@ impl LevelSetSurface {
         if bbox.is_empty() {
             return Err(invalid("level set", "has no active voxels"));
         }
+        // NaN or ±Inf distances have no surface meaning: refused (docs/STABILITY.md).
+        let nf = super::medium::count_non_finite(&field);
+        if nf.total() > 0 {
+            return Err(invalid(
+                "level set",
+                format!(
+                    "holds {} NaN, {} +Inf and {} −Inf values: a signed distance must be finite (rebuild it, e.g. vdb_tool -read in.vdb -ls2fog or nimbus mesh2ls)",
+                    nf.nan, nf.pos_inf, nf.neg_inf
+                ),
+            ));
+        }
         let lin = DMat3::from_mat4(voxel_to_world);
         let (lo, hi) = bbox.cont_bounds();
         let (mut ws_lo, mut ws_hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
@@ -270,7 +281,11 @@ impl LevelSetSurface {
         Ok(self)
     }
 
-    /// The shader.
+    /// The level set's field (signed distances).
+    pub fn field(&self) -> &SparseField<f32> {
+        &self.field
+    }
+    /// The surface's shader.
     pub fn shader(&self) -> &SurfaceShader {
         &self.shader
     }

@@ -255,21 +255,75 @@ pub struct ObjMesh {
     pub degenerate_dropped: usize,
     /// Number of duplicate vertices merged.
     pub vertices_welded: usize,
+    /// What was ignored on the way (unreadable bytes, material libraries): geometry loads anyway.
+    pub warnings: Vec<String>,
 }
 
 /// Load an OBJ file: polygons are triangulated (fans), all objects/groups are merged or one is picked.
+///
+/// Files as exporters write them load: a UTF-8 byte-order mark is skipped, bytes that are not
+/// UTF-8 (Latin-1 names and comments) are read as U+FFFD, and materials are never needed — a
+/// missing or broken material library, or a `usemtl` without a name, is a warning in
+/// [`ObjMesh::warnings`]. Coordinates are parsed in f64.
 pub fn load_obj(path: impl AsRef<Path>, opts: &ObjOptions) -> Result<ObjMesh, MeshError> {
     let path = path.as_ref();
-    let text = std::fs::read_to_string(path).map_err(|source| MeshError::Io {
+    let bytes = std::fs::read(path).map_err(|source| MeshError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    load_obj_str(&text, path, opts)
+    let mut warnings = Vec::new();
+    let text = match String::from_utf8(bytes) {
+        Ok(s) => s,
+        Err(e) => {
+            warnings.push(format!(
+                "{}: not UTF-8 (first bad byte at offset {}): names and comments read with replacement characters",
+                path.display(),
+                e.utf8_error().valid_up_to()
+            ));
+            String::from_utf8_lossy(e.as_bytes()).into_owned()
+        }
+    };
+    let dir = path.parent().unwrap_or(Path::new("."));
+    for (ln, l) in text.lines().enumerate() {
+        let l = l.trim_start_matches('\u{feff}').trim();
+        if let Some(lib) = l.strip_prefix("mtllib").filter(|r| r.starts_with(char::is_whitespace)) {
+            let lib = lib.split('#').next().unwrap_or("").trim();
+            if !lib.is_empty() && !dir.join(lib).is_file() {
+                warnings.push(format!(
+                    "{}:{}: material library {lib:?} not found: materials are ignored (level sets need none)",
+                    path.display(),
+                    ln + 1
+                ));
+            }
+        }
+    }
+    let mut m = load_obj_str(&text, path, opts)?;
+    warnings.append(&mut m.warnings);
+    m.warnings = warnings;
+    Ok(m)
 }
 
-/// Load OBJ text; `path` is only used to name the source in errors.
+/// Load OBJ text; `path` is only used to name the source in errors and warnings. Material
+/// statements (`mtllib`, `usemtl`) are skipped (the geometry needs none), and so are point and
+/// line elements (`p`, `l`).
 pub fn load_obj_str(text: &str, path: &Path, opts: &ObjOptions) -> Result<ObjMesh, MeshError> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     scan_obj(text, path)?;
+    let mut warnings = Vec::new();
+    // Blank material statements (keeping the line count), so no material can break the geometry.
+    let cleaned: String = text
+        .lines()
+        .enumerate()
+        .map(|(ln, l)| {
+            let kw = l.split_whitespace().next().unwrap_or("");
+            if kw == "usemtl" && l.split('#').next().unwrap_or("").split_whitespace().nth(1).is_none() {
+                warnings.push(format!("{}:{}: `usemtl` without a material name: ignored", path.display(), ln + 1));
+            }
+            // Point and line elements are not surfaces (the parser would make a triangle of `l a b c`).
+            if matches!(kw, "usemtl" | "mtllib" | "l" | "p") { "#\n".to_string() } else { format!("{l}\n") }
+        })
+        .collect();
+    let text = cleaned.as_str();
     let load = tobj::LoadOptions {
         triangulate: true,
         single_index: true,
@@ -310,7 +364,7 @@ pub fn load_obj_str(text: &str, path: &Path, opts: &ObjOptions) -> Result<ObjMes
         let part = TriMesh {
             positions: p
                 .chunks_exact(3)
-                .map(|c| DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64))
+                .map(|c| DVec3::new(c[0], c[1], c[2]))
                 .collect(),
             triangles: m
                 .mesh
@@ -338,6 +392,7 @@ pub fn load_obj_str(text: &str, path: &Path, opts: &ObjOptions) -> Result<ObjMes
         objects,
         degenerate_dropped,
         vertices_welded,
+        warnings,
     })
 }
 

@@ -239,11 +239,11 @@ fn run(cli: Cli) -> Result<i32> {
             let report = job.run(&mut nimbus::scene::Loader::new(), &cli::progress::Bars::default()).with_context(ctx)?;
             let files: Vec<String> = report.written.iter().map(|p| p.display().to_string()).collect();
             eprintln!(
-                "rendered {}x{} (step {:.4}, shadow step {:.4} world units) to {}",
+                "rendered {}x{} (step {}, shadow step {} world units) to {}",
                 report.size.0,
                 report.size.1,
-                report.step,
-                report.shadow_step,
+                cli::render::sig4(report.step),
+                cli::render::sig4(report.shadow_step),
                 files.join(" and ")
             );
             for l in &report.lighting {

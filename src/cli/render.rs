@@ -22,6 +22,18 @@ fn parse_floats(s: &str, counts: &[usize]) -> Result<Vec<f64>, String> {
     Ok(v)
 }
 
+/// `x` with 4 significant digits: fixed point between 1e-3 and 1e5, scientific outside, so that
+/// small voxels never print as `0.0000`.
+pub fn sig4(x: f64) -> String {
+    let a = x.abs();
+    if a != 0.0 && !(1e-3..1e5).contains(&a) {
+        format!("{x:.3e}")
+    } else {
+        let digits = if a == 0.0 { 4 } else { (3 - a.log10().floor() as i32).clamp(0, 6) as usize };
+        format!("{x:.digits$}")
+    }
+}
+
 /// Parse `X,Y,Z` into a vector.
 pub fn parse_vec3(s: &str) -> Result<DVec3, String> {
     let v = parse_floats(s, &[3])?;
@@ -151,6 +163,10 @@ pub struct RenderArgs {
     /// Random seed (default 0).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Render even when the estimated work (1e13 medium samples), memory (the machine's RAM) or
+    /// --threads (8 per core) exceed nimbus's limits.
+    #[arg(long)]
+    pub no_limits: bool,
     /// Rendering threads (default: all cores); the image does not depend on it.
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
@@ -228,6 +244,7 @@ impl RenderArgs {
             lights: a.light.clone(),
             point_lights: a.point_light.clone(),
             samples: a.samples,
+            no_limits: a.no_limits,
             seed: a.seed,
             cutoff: a.cutoff,
             roulette: a.roulette,

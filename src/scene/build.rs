@@ -87,8 +87,145 @@ pub fn prepare(spec: &SceneSpec, loader: &mut Loader, observer: &dyn Observer) -
         ..RenderSettings::default()
     };
     settings.validate()?;
-    let camera = build_camera(&spec.camera, width as f64 / height as f64, lo, hi)?;
+    let camera = build_camera(&spec.camera, width as f64 / height as f64, lo, hi, any_voxel)?;
+    let estimate = Estimate::of(&scene, &settings, lo, hi);
+    if !r.no_limits.unwrap_or(false) {
+        estimate.check(&Limits::default(), &settings)?;
+    }
     Ok(Prepared { scene, camera, settings, notes })
+}
+
+/// What nimbus refuses to start without `--no-limits` (`render.no_limits = true`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Limits {
+    /// Largest estimated number of medium samples (camera and shadow steps over every ray).
+    pub work: f64,
+    /// Largest estimated bytes of the render's own buffers.
+    pub bytes: f64,
+    /// Largest number of render threads per available core.
+    pub threads_per_core: usize,
+}
+
+/// Default work limit: about an hour or more of marching on a small machine.
+pub const MAX_WORK: f64 = 1e13;
+
+impl Default for Limits {
+    /// [`MAX_WORK`] medium samples, the machine's RAM (16 GiB when unknown), 8 threads per core.
+    fn default() -> Self {
+        Limits { work: MAX_WORK, bytes: physical_memory().unwrap_or(16u64 << 30) as f64, threads_per_core: 8 }
+    }
+}
+
+/// Total RAM in bytes (Linux `/proc/meminfo`), if known.
+pub fn physical_memory() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = s.lines().find(|l| l.starts_with("MemTotal:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// An upper estimate of a render's work and memory, made before anything is allocated: every
+/// camera ray is taken to cross the scene's whole diagonal, and at every step to march a shadow
+/// ray across it to each brute-force light.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate {
+    /// Camera rays (window pixels × N²).
+    pub rays: f64,
+    /// Camera steps per ray.
+    pub steps_per_ray: f64,
+    /// Medium samples per camera step (1 plus the shadow steps toward brute-force lights).
+    pub samples_per_step: f64,
+    /// Bytes of the image, pass and tile buffers, the surfaces' copies of their level sets, the
+    /// voxelized-lighting buffers and the deep shadow maps.
+    pub bytes: f64,
+}
+
+impl Estimate {
+    /// Estimate for `scene` rendered with `settings`, the scene's world box being `[lo, hi]`.
+    pub fn of(scene: &Scene, settings: &RenderSettings, lo: DVec3, hi: DVec3) -> Self {
+        let diag = (hi - lo).length();
+        let win = settings.window();
+        let px = win.width() as f64 * win.height() as f64;
+        let n = settings.samples_per_axis as f64;
+        let rays = px * n * n;
+        let steps_per_ray = diag / settings.step + 1.0;
+        let brute = (0..scene.lights.len()).filter(|&i| matches!(scene.lighting.get(i), None | Some(LightingStrategy::BruteForce))).count();
+        let samples_per_step = 1.0 + brute as f64 * (diag / settings.shadow_step + 1.0);
+        // Tile output, image, EXR copy (16 bytes each), passes, per-pixel pass accumulators.
+        let pass_floats: usize = settings.passes.iter().map(|p| p.channels()).sum();
+        let per_px = 48.0 + 8.0 * pass_floats as f64 + if settings.passes.is_empty() { 0.0 } else { 56.0 + 24.0 * scene.lights.len() as f64 };
+        let mut bytes = px * per_px;
+        bytes += scene.surfaces.iter().map(|s| s.field().memory_bytes() as f64).sum::<f64>();
+        for (i, s) in scene.lighting.iter().enumerate().take(scene.lights.len()) {
+            match *s {
+                LightingStrategy::BruteForce => {}
+                LightingStrategy::Voxelized { scale } => {
+                    for m in &scene.media {
+                        if let Some((g, _)) = m.voxel_grid() {
+                            let (dense, _) = g.block_counts();
+                            let voxels = (dense as f64 + 1.0) * g.block_size().voxels() as f64 / (scale * scale * scale).max(1e-300);
+                            bytes += voxels * 12.0;
+                        }
+                    }
+                }
+                LightingStrategy::DeepShadowMap { resolution, .. } => {
+                    let faces = if scene.lights[i].is_distant() { 1.0 } else { 6.0 };
+                    // Offsets plus a few compressed vertices (depth + RGB) per pixel.
+                    bytes += faces * (resolution as f64).powi(2) * (4.0 + 4.0 * 16.0);
+                }
+            }
+        }
+        Estimate { rays, steps_per_ray, samples_per_step, bytes }
+    }
+
+    /// Estimated medium samples: rays × steps per ray × samples per step.
+    pub fn work(&self) -> f64 {
+        self.rays * self.steps_per_ray * self.samples_per_step
+    }
+
+    /// Refuse an estimate beyond `limits`, naming the setting to change and a value that fits.
+    pub fn check(&self, limits: &Limits, settings: &RenderSettings) -> Result<(), SceneError> {
+        let work = self.work();
+        if !(work <= limits.work) {
+            let k = limits.work / work;
+            let n = settings.samples_per_axis;
+            let hint = if n > 1 && self.rays / (n as f64 * n as f64) * self.steps_per_ray * self.samples_per_step <= limits.work {
+                format!("--samples {} or fewer", ((n as f64 * k.sqrt()).floor() as u64).max(1))
+            } else if self.samples_per_step > self.steps_per_ray {
+                format!("--shadow-step (now {:.3e} world units) of at least {:.3e}", settings.shadow_step, settings.shadow_step / k)
+            } else {
+                format!("--step (now {:.3e} world units) of at least {:.3e}, or a smaller --res", settings.step, settings.step / k)
+            };
+            return Err(invalid(format!(
+                "this render would take about {work:.2e} medium samples ({:.3e} camera rays × {:.3e} steps × {:.3e} samples per step), \
+                 more than the limit of {:.0e}: use {hint}, or pass --no-limits (render.no_limits = true) to render anyway",
+                self.rays, self.steps_per_ray, self.samples_per_step, limits.work
+            )));
+        }
+        if !(self.bytes <= limits.bytes) {
+            return Err(invalid(format!(
+                "this render would need about {:.2e} bytes of buffers (image and passes, surfaces, lighting), more than this \
+                 machine's {:.2e}: use a smaller --res, --crop, --lighting-res, or pass --no-limits (render.no_limits = true)",
+                self.bytes, limits.bytes
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Refuse more than `limits.threads_per_core` threads per available core (`no_limits` lifts it).
+pub fn check_threads(threads: usize, limits: &Limits) -> Result<(), SceneError> {
+    if threads == 0 {
+        return Err(invalid("--threads must be at least 1"));
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let max = cores.saturating_mul(limits.threads_per_core);
+    if threads > max {
+        return Err(invalid(format!(
+            "--threads {threads}: this machine has {cores} core(s); use at most {max} (images do not depend on it), or pass --no-limits"
+        )));
+    }
+    Ok(())
 }
 
 /// One loaded volume: a medium or a surface, with its world box and finest voxel.
@@ -373,11 +510,18 @@ fn build_lights(specs: &[LightSpec]) -> Result<Vec<Light>, SceneError> {
         .collect()
 }
 
-/// The camera of the spec; unplaced cameras frame the world box `[lo, hi]` from +Z.
-fn build_camera(c: &CameraSpec, aspect: f64, lo: DVec3, hi: DVec3) -> Result<Camera, SceneError> {
+/// The default near clip depth for a scene whose finest voxel is `voxel` world units: a hundredth
+/// of a voxel (0.001 for voxels of 0.1), so tiny and huge scenes are clipped alike.
+pub fn default_near(voxel: f64) -> f64 {
+    if voxel > 0.0 && voxel.is_finite() { 0.01 * voxel } else { 0.001 }
+}
+
+/// The camera of the spec; unplaced cameras frame the world box `[lo, hi]` from +Z; the default
+/// near plane follows the finest voxel `voxel`.
+fn build_camera(c: &CameraSpec, aspect: f64, lo: DVec3, hi: DVec3, voxel: f64) -> Result<Camera, SceneError> {
     let ortho = c.projection == Some(ProjectionKind::Ortho);
     let centre = 0.5 * (lo + hi);
-    let radius = (0.5 * (hi - lo).length()).max(1e-9);
+    let radius = (0.5 * (hi - lo).length()).max(f64::MIN_POSITIVE);
     let projection = if ortho {
         Projection::Orthographic { frame_width: c.frame.unwrap_or(2.0 * radius * aspect.max(1.0)) }
     } else if let Some(f) = c.fov {
@@ -385,7 +529,7 @@ fn build_camera(c: &CameraSpec, aspect: f64, lo: DVec3, hi: DVec3) -> Result<Cam
     } else {
         Projection::from_focal_length(c.focal.unwrap_or(50.0), c.aperture.unwrap_or(41.2))?
     };
-    let near = c.near.unwrap_or(0.001);
+    let near = c.near.unwrap_or(default_near(voxel));
     let far = c.far.unwrap_or(3.4e38);
     let up = c.up.unwrap_or(DVec3::Y);
     let eye = match c.translate {

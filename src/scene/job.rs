@@ -53,8 +53,10 @@ impl RenderJob {
     /// Prepare the scene (reading grids through `loader`), render and write the outputs, reporting
     /// notes and progress to `observer`.
     pub fn run(&self, loader: &mut Loader, observer: &dyn Observer) -> Result<JobReport, SceneError> {
-        if self.threads == Some(0) {
-            return Err(SceneError::Invalid("--threads must be at least 1".into()));
+        if let Some(n) = self.threads {
+            let limits = super::build::Limits::default();
+            let lim = if self.spec.render.no_limits.unwrap_or(false) { super::build::Limits { threads_per_core: usize::MAX, ..limits } } else { limits };
+            super::build::check_threads(n, &lim)?;
         }
         let reads_before = loader.reads();
         let Prepared { scene, camera, settings, notes } = prepare(&self.spec, loader, observer)?;

@@ -61,6 +61,8 @@ pub struct ScenePatch {
     pub point_lights: Vec<(DVec3, Option<DVec3>)>,
     /// Samples per axis.
     pub samples: Option<u32>,
+    /// Lift the work, memory and thread limits (`--no-limits`; false leaves the scene's setting).
+    pub no_limits: bool,
     /// Random seed.
     pub seed: Option<u64>,
     /// Cutoff transmittance.
@@ -127,6 +129,9 @@ impl ScenePatch {
             (r.shadow_step, r.shadow_step_voxels) = (a.shadow_step, a.shadow_step_voxels);
         }
         over(&mut r.samples, &a.samples);
+        if a.no_limits {
+            r.no_limits = Some(true);
+        }
         over(&mut r.seed, &a.seed);
         over(&mut r.cutoff, &a.cutoff);
         over(&mut r.roulette, &a.roulette);

@@ -332,6 +332,9 @@ pub struct RenderSpec {
     pub lighting_res: Option<f64>,
     /// Deep-shadow-map compression tolerance, absolute transmittance (default 0.002).
     pub dsm_tolerance: Option<f64>,
+    /// Render even when the estimated work, memory or thread count exceeds nimbus's limits
+    /// (`scene::build::Limits`; default false).
+    pub no_limits: Option<bool>,
 }
 
 /// What the film records besides RGBA, and which part of the frame.

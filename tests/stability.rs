@@ -70,3 +70,188 @@ fn thin_threshold_errors() {
         eprintln!("tau {tau}: worst {:.3} %", worst * 100.0);
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// Issue 14 items 1, 2, 4, 5, 7 and the work limits, through the library and the binary.
+
+/// A 16³ box of density `value` in voxels of `voxel`, as a .vdb file in `dir`.
+fn box_file(dir: &std::path::Path, voxel: f64, origin: DVec3, value: f32) -> std::path::PathBuf {
+    use nimbus::grid::{Grid, GridClass};
+    use nimbus::mapping::{Mapping, MatrixMapping};
+    let b = Box3i::from_res(IVec3::splat(16));
+    let mut f = const_field(IVec3::splat(16), value);
+    f.set_mapping(Mapping::Matrix(MatrixMapping::uniform(voxel, origin, b)));
+    let path = dir.join(format!("box_{voxel}_{}.vdb", origin.x));
+    nimbus::vdb::write_file(&path, &[Grid::float("density", GridClass::FogVolume, f)], Default::default()).unwrap();
+    path
+}
+
+fn nimbus(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_nimbus")).args(args).output().unwrap()
+}
+
+/// Mean alpha of an EXR.
+fn mean_alpha(p: &std::path::Path) -> f64 {
+    use exr::prelude::*;
+    let img = read_first_rgba_layer_from_file(
+        p,
+        |res, _| vec![0f32; res.width() * res.height()],
+        |px: &mut Vec<f32>, pos, (_r, _g, _b, a): (f32, f32, f32, f32)| px[pos.y() * 8 + pos.x()] = a,
+    )
+    .unwrap();
+    let v = &img.layer_data.channel_data.pixels;
+    v.iter().map(|a| *a as f64).sum::<f64>() / v.len() as f64
+}
+
+/// Item 1: N ≥ 65536 is refused (N² would wrap in 32 bits), and a large N still averages right.
+#[test]
+fn samples_per_axis_is_bounded_and_large_counts_average_right() {
+    let s = RenderSettings { samples_per_axis: 65536, ..RenderSettings::default() };
+    let e = s.validate().unwrap_err().to_string();
+    assert!(e.contains("samples_per_axis") && e.contains("65535"), "{e}");
+    assert!(RenderSettings { samples_per_axis: MAX_SAMPLES_PER_AXIS, ..RenderSettings::default() }.validate().is_ok());
+    // 300² = 90000 samples of a 1×1 image of an absorbing box: alpha = 1 − exp(−σ·1.6).
+    let mat = Material { absorption: DVec3::splat(0.5), scattering: DVec3::ZERO, ..Material::default() };
+    let vol = VoxelVolume::with_voxel_size(const_field(IVec3::splat(16), 1.0), 0.1, DVec3::ZERO, mat).unwrap();
+    let scene = Scene::new().with_medium(vol);
+    let cam = nimbus::camera::Camera::orthographic(DVec3::new(0.8, 0.8, 5.0), DVec3::NEG_Z, DVec3::Y, 1.0, 1.0).unwrap();
+    let st = RenderSettings { width: 1, height: 1, samples_per_axis: 300, step: 0.1, shadow_step: 0.1, ..RenderSettings::default() };
+    let img = render(&scene, &cam, &st).unwrap();
+    let want = 1.0 - (-0.5f64 * 1.6).exp();
+    assert!((img.pixels[0][3] as f64 - want).abs() < 1e-5, "{} vs {want}", img.pixels[0][3]);
+}
+
+/// Item 2: `+Inf` voxels are opaque, NaN voxels read 0 and are counted, in the renderer; level
+/// sets with NaN are refused.
+#[test]
+fn infinite_voxels_are_opaque_and_nan_voxels_are_counted() {
+    let cam = nimbus::camera::Camera::orthographic(DVec3::new(0.8, 0.8, 5.0), DVec3::NEG_Z, DVec3::Y, 0.2, 0.2).unwrap();
+    let st = RenderSettings { width: 4, height: 4, step: 0.1, shadow_step: 0.3, ..RenderSettings::default() };
+    let mat = Material { absorption: DVec3::splat(0.1), scattering: DVec3::splat(1.0), ..Material::default() };
+    for (value, opaque) in [(f32::INFINITY, true), (f32::NAN, false), (f32::NEG_INFINITY, false)] {
+        let mut f = const_field(IVec3::splat(16), 0.0);
+        f.fill_box(Box3i::new(IVec3::new(6, 6, 6), IVec3::new(9, 9, 9)), value, true);
+        let vol = VoxelVolume::with_voxel_size(f, 0.1, DVec3::ZERO, mat).unwrap();
+        let nf = vol.non_finite();
+        assert_eq!(nf.total(), 64, "{value}: {nf:?}");
+        let scene = Scene::new().with_medium(vol).with_light(Light::distant(DVec3::Z, DVec3::ONE).unwrap());
+        let img = render(&scene, &cam, &st).unwrap();
+        for p in &img.pixels {
+            assert!(p.iter().all(|v| v.is_finite()), "{value}: {p:?}");
+            if opaque {
+                assert_eq!(p[3], 1.0, "{value}: {p:?}");
+                assert!(p[0] > 0.0, "an opaque scatterer lit from the camera still scatters: {p:?}");
+            } else {
+                assert_eq!(*p, [0.0; 4], "{value}: {p:?}");
+            }
+        }
+    }
+    let grid = nimbus::levelset::LevelSetGrid::openvdb(0.1);
+    let mut ls = nimbus::levelset::sphere_level_set(grid, DVec3::ZERO, 1.0, 3.0, 3.0).unwrap().into_field();
+    ls.set(IVec3::new(10, 0, 0), f32::NAN);
+    let e = nimbus::levelset::LevelSet::from_field(ls.clone()).err().expect("NaN level set refused").to_string();
+    assert!(e.contains("NaN"), "{e}");
+    let m = ls.mapping().voxel_to_world_matrix().unwrap();
+    let e = LevelSetSurface::new(ls, m, 0.0, SurfaceShader::from_name("normal", DVec3::ONE).unwrap()).err().expect("refused").to_string();
+    assert!(e.contains("1 NaN"), "{e}");
+}
+
+/// Item 4: a step that would take more than 2⁴⁰ steps across the scene is refused, naming the
+/// step and a value that works; so is a camera so far away that lattice indices lose exactness.
+#[test]
+fn absurd_steps_are_refused() {
+    let vol = VoxelVolume::with_voxel_size(const_field(IVec3::splat(16), 1.0), 0.1, DVec3::ZERO, Material::default()).unwrap();
+    let scene = Scene::new().with_medium(vol);
+    for (step, shadow) in [(1e-300, 0.1), (0.1, 1e-300), (1e-12, 0.1)] {
+        let st = RenderSettings { step, shadow_step: shadow, ..RenderSettings::default() };
+        let e = Integrator::new(&scene, &st).err().expect("refused").to_string();
+        assert!(e.contains("step") && e.contains("use at least"), "{e}");
+    }
+    let far = nimbus::camera::Camera::orthographic(DVec3::new(0.8, 0.8, 1e12), DVec3::NEG_Z, DVec3::Y, 1.0, 1.0).unwrap();
+    let st = RenderSettings { width: 2, height: 2, step: 1e-3, shadow_step: 1e-3, ..RenderSettings::default() };
+    assert!(render(&scene, &far, &st).is_err());
+}
+
+/// Item 7: `look_at` accepts cameras far from the origin (no absolute tolerance) and tiny ones.
+#[test]
+fn look_at_has_no_absolute_tolerance() {
+    use nimbus::camera::{Camera, Projection};
+    let p = Projection::Perspective { fov_x_deg: 40.0 };
+    for (eye, target) in [
+        (DVec3::new(1e15, 0.0, 100.0), DVec3::new(1e15, 0.0, 0.0)),
+        (DVec3::new(0.0, 0.0, 1e-13), DVec3::ZERO),
+        (DVec3::splat(1e9), DVec3::splat(1e9) - DVec3::new(0.0, 0.0, 1e-3)),
+    ] {
+        let c = Camera::look_at(eye, target, DVec3::Y, p, 1.0, 1e-20, 1e300).unwrap_or_else(|e| panic!("{eye} → {target}: {e}"));
+        assert!((c.ws_view_dir() - (target - eye).normalize()).length() < 1e-6);
+    }
+    assert!(Camera::look_at(DVec3::ONE, DVec3::ONE, DVec3::Y, p, 1.0, 0.1, 10.0).is_err());
+}
+
+/// Item 5 (and 7's progress line): the default near plane follows the scene, so volumes of tiny
+/// voxels render like ordinary ones, and the step is printed in significant digits.
+#[test]
+fn tiny_and_huge_scenes_render_alike() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut alphas = Vec::new();
+    // 2e-5 is near the smallest voxel OpenVDB can write (its scale maps need a determinant above
+    // 3e-15); the old default near plane of 0.001 clipped this whole volume.
+    for (voxel, origin) in [(0.1, 0.0), (2e-5, 0.0), (1e4, 0.0), (0.1, 1e9)] {
+        let f = box_file(dir.path(), voxel, DVec3::splat(origin), 1.0);
+        let out = dir.path().join(format!("v{voxel}_{origin}.exr"));
+        let o = nimbus(&["render", f.to_str().unwrap(), "-o", out.to_str().unwrap(), "--res", "8x8"]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "voxel {voxel} at {origin}: {err}");
+        assert!(!err.contains("step 0.0000"), "{err}");
+        alphas.push(mean_alpha(&out));
+    }
+    for a in &alphas {
+        assert!(*a > 0.05 && (a - alphas[0]).abs() < 1e-3 * alphas[0].max(1e-3) + 1e-4, "{alphas:?}");
+    }
+}
+
+/// Unbounded work: refused before rendering with the flag to change and a value that works;
+/// `--no-limits` lifts the refusal.
+#[test]
+fn unbounded_work_is_refused_with_a_value_that_works() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = box_file(dir.path(), 0.1, DVec3::ZERO, 1.0);
+    let out = dir.path().join("x.exr");
+    let (fs, os) = (f.to_str().unwrap(), out.to_str().unwrap());
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let too_many = (8 * cores + 1).to_string();
+    for (args, needle) in [
+        (vec!["--samples", "65535"], "--samples"),
+        (vec!["--samples", "65536"], "65535"),
+        (vec!["--step-voxels", "1e-6"], "--step"),
+        (vec!["--shadow-step-voxels", "1e-7"], "--shadow-step"),
+        (vec!["--threads", "100000"], "--threads"),
+        (vec!["--threads", &too_many], "use at most"),
+        (vec!["--res", "1000000x1000000", "--step-voxels", "1000", "--shadow-step-voxels", "1000"], "bytes"),
+    ] {
+        let mut a = vec!["render", fs, "-o", os];
+        a.extend(&args);
+        let o = nimbus(&a);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+        assert!(e.contains(needle), "{args:?}: {e}");
+        assert!(!out.exists());
+    }
+    let o = nimbus(&["render", fs, "-o", os, "--res", "4x4", "--threads", &too_many, "--no-limits"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// Threads: one and two threads give the same bytes (the image never depends on them).
+#[test]
+fn one_and_two_threads_are_byte_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = box_file(dir.path(), 0.1, DVec3::ZERO, 1.0);
+    let mut files = Vec::new();
+    for t in ["1", "2"] {
+        let out = dir.path().join(format!("t{t}.exr"));
+        let o = nimbus(&["render", f.to_str().unwrap(), "-o", out.to_str().unwrap(), "--res", "24x16", "--threads", t, "--samples", "2"]);
+        assert!(o.status.success());
+        files.push(std::fs::read(out).unwrap());
+    }
+    assert_eq!(files[0], files[1]);
+}

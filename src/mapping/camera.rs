@@ -177,7 +177,9 @@ impl Camera {
         }
         let back = ws_eye - ws_target; // camera +Z points away from the target
         let len = back.length();
-        if len <= 1e-12 * ws_eye.length().max(ws_target.length()).max(1.0) {
+        // Relative to the coordinates' own rounding only: a camera 1e15 from the origin looking at
+        // a target 100 away is as valid as one at the origin (no absolute tolerance).
+        if !(len > 8.0 * f64::EPSILON * ws_eye.abs().max_element().max(ws_target.abs().max_element())) {
             return Err(MappingError::BadCamera(
                 "look-at eye and target coincide".into(),
             ));

@@ -407,6 +407,13 @@ fn load_volume(v: &VolumeSpec, loader: &mut Loader, note: &mut dyn FnMut(String)
         }
         vol = vol.with_velocity_grid(f.clone())?;
     }
+    let nf = vol.non_finite();
+    if nf.total() > 0 {
+        note(format!(
+            "warning: grid '{}' of {src} holds non-finite voxels: {} NaN and {} −Inf read as 0, {} +Inf read as opaque (docs/STABILITY.md)",
+            grid.name, nf.nan, nf.neg_inf, nf.pos_inf
+        ));
+    }
     Ok(Loaded { volume: Some(vol), surface: None, ws_lo, ws_hi, voxel_size })
 }
 

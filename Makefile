@@ -6,7 +6,7 @@ DEB_PACKAGES := libopenvdb-dev libopenvdb-tools libboost-dev libtbb-dev libimath
 CARGO ?= cargo
 OUT ?= out
 
-.PHONY: deps build demo test bench clean
+.PHONY: deps build demo test fuzz bench clean
 
 ## deps: install the Debian packages nimbus builds and tests against (only those missing)
 deps:
@@ -35,6 +35,10 @@ test: deps
 	$(CARGO) test --release --lib --bins --tests --examples
 	$(CARGO) test --release --doc
 	$(CARGO) check --release --lib --no-default-features
+
+## fuzz: the fuzz tests of tests/fuzz.rs with 50 000 cases per input (make test runs 2 000)
+fuzz: deps
+	NIMBUS_FUZZ_CASES=$${NIMBUS_FUZZ_CASES:-50000} $(CARGO) test --release --test fuzz -- --nocapture
 
 ## bench: measured figures for docs/BENCHMARKS.md (nimbus against OpenVDB in the same run)
 bench: build

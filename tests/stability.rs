@@ -255,3 +255,23 @@ fn one_and_two_threads_are_byte_identical() {
     }
     assert_eq!(files[0], files[1]);
 }
+
+/// Writes the inputs docs/STABILITY.md compares against `vdb_render` into `$NIMBUS_STABILITY_DIR`
+/// (run by hand: `cargo test --release --test stability -- --ignored write_comparison_inputs`).
+#[test]
+#[ignore]
+fn write_comparison_inputs() {
+    use nimbus::grid::{Grid, GridClass};
+    use nimbus::mapping::{Mapping, MatrixMapping};
+    let dir = std::path::PathBuf::from(std::env::var("NIMBUS_STABILITY_DIR").unwrap_or("/tmp/nimbus-stability".into()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (name, v) in [("inf", f32::INFINITY), ("nan", f32::NAN)] {
+        let b = Box3i::from_res(IVec3::splat(16));
+        let mut f = const_field(IVec3::splat(16), 1.0);
+        f.fill_box(Box3i::new(IVec3::splat(6), IVec3::splat(9)), v, true);
+        f.set_mapping(Mapping::Matrix(MatrixMapping::uniform(0.1, DVec3::ZERO, b)));
+        nimbus::vdb::write_file(&dir.join(format!("{name}.vdb")), &[Grid::float("density", GridClass::FogVolume, f)], Default::default()).unwrap();
+    }
+    box_file(&dir, 2e-5, DVec3::ZERO, 1.0);
+    box_file(&dir, 0.1, DVec3::ZERO, 1.0);
+}

@@ -15,8 +15,24 @@
 //! * `T *= T_seg`.
 //!
 //! This is a midpoint rule for the optical depth and the source: the error of one piece is O(δ³),
-//! so the scheme is second order in Δ for smooth media; homogeneous media are integrated exactly
-//! whatever Δ (pieces never straddle a medium boundary). Observed (tests/render.rs): a lit
+//! so the scheme is second order in Δ for smooth media. The camera transmittance of homogeneous
+//! media is exact whatever Δ (pieces never straddle a medium boundary); the shadow transmittance
+//! at the midpoint is not, once a piece is optically thick, so:
+//!
+//! * a piece of optical depth `τ = max(σt)·δ` above [`TAU_THIN`] (0.3) takes each light's shadow
+//!   transmittance as the exponential through its values `a`, `b` at the piece's two ends and
+//!   integrates it in closed form against the piece's own transmittance: the source uses
+//!   `T_shadow = a·φ(τ + ln(a/b))/φ(τ)`, `φ(x) = (1 − e^{−x})/x` ([`exp_shadow_mean`]), exact for a
+//!   homogeneous medium lit through a homogeneous medium; ends are shared by consecutive pieces, so
+//!   this costs about one shadow ray per piece, as the midpoint does;
+//! * a piece above [`TAU_SUB`] (4) is cut into sub-pieces of optical depth ≤ 4 (at most 2²⁰), each
+//!   sampled at its own midpoint, until the ray is spent (so the shadow at a far end is never cut off
+//!   while the camera still sees it); a cutoff inside a cut piece integrates the rest in one go.
+//!
+//! Thinner pieces keep the midpoint rule (images at optical depths below 0.3 per step are
+//! unchanged). A lit slab seen along the light is within 1.1 % of its closed form at any optical
+//! depth per voxel at the default step (tests/stability.rs), where the midpoint alone was 6 % dark at
+//! 1 per voxel and 98 % at 100. Observed (tests/render.rs): a lit
 //! homogeneous slab gives orders 1.94–2.00 per halving (Δ = 0.15 … 0.0047, relative error
 //! 5.8e-3 → 6.2e-6); a C∞ procedural medium 2.01–2.14; a voxel grid, whose trilinear interpolant
 //! has slope kinks at voxel-centre planes, fluctuates per halving (0.6–3.5) but its least-squares

@@ -149,10 +149,10 @@ fn infinite_voxels_are_opaque_and_nan_voxels_are_counted() {
     let grid = nimbus::levelset::LevelSetGrid::openvdb(0.1);
     let mut ls = nimbus::levelset::sphere_level_set(grid, DVec3::ZERO, 1.0, 3.0, 3.0).unwrap().into_field();
     ls.set(IVec3::new(10, 0, 0), f32::NAN);
-    let e = nimbus::levelset::LevelSet::from_field(ls.clone()).err().expect("NaN level set refused").to_string();
+    let e = nimbus::levelset::LevelSet::from_field(ls.clone()).map(|_| ()).expect_err("NaN level set refused").to_string();
     assert!(e.contains("NaN"), "{e}");
     let m = ls.mapping().voxel_to_world_matrix().unwrap();
-    let e = LevelSetSurface::new(ls, m, 0.0, SurfaceShader::from_name("normal", DVec3::ONE).unwrap()).err().expect("refused").to_string();
+    let e = LevelSetSurface::new(ls, m, 0.0, SurfaceShader::from_name("normal", DVec3::ONE).unwrap()).map(|_| ()).expect_err("refused").to_string();
     assert!(e.contains("1 NaN"), "{e}");
 }
 

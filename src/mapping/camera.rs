@@ -179,7 +179,7 @@ impl Camera {
         let len = back.length();
         // Relative to the coordinates' own rounding only: a camera 1e15 from the origin looking at
         // a target 100 away is as valid as one at the origin (no absolute tolerance).
-        if !(len > 8.0 * f64::EPSILON * ws_eye.abs().max_element().max(ws_target.abs().max_element())) {
+        if len.is_nan() || len <= 8.0 * f64::EPSILON * ws_eye.abs().max_element().max(ws_target.abs().max_element()) {
             return Err(MappingError::BadCamera(
                 "look-at eye and target coincide".into(),
             ));

@@ -656,7 +656,7 @@ impl Tracer<'_> {
             let med = self.sample_media(&ctx, pc.mid, &mut scat);
             let tau = (med.sig_vis + med.sig_hold).max_element() * (pc.t1 - pc.t0);
             if !(tau > TAU_SUB && tau.is_finite()) {
-                return self.piece(&ctx, &mut acc, rec, &mut scat, &mut light_src, pc.t0, pc.t1, med, (pc.cell, pc.sub));
+                return self.piece(&ctx, &mut acc, rec, &scat, &mut light_src, pc.t0, pc.t1, med, (pc.cell, pc.sub));
             }
             // An optically thick piece: cut into sub-pieces of optical depth ≤ TAU_SUB, each sampled
             // at its own midpoint, until the camera ray is spent.
@@ -675,12 +675,12 @@ impl Tracer<'_> {
                     None => self.sample_media(&ctx, 0.5 * (u + v), &mut scat),
                 };
                 let sub = if j == 0.0 { pc.sub } else { rng::hash(&[pc.sub, j as u64]) };
-                if !self.piece(&ctx, &mut acc, rec, &mut scat, &mut light_src, u, v, m, (pc.cell, sub)) {
+                if !self.piece(&ctx, &mut acc, rec, &scat, &mut light_src, u, v, m, (pc.cell, sub)) {
                     // Stopped at the cutoff (not killed by roulette): the rest of the piece is
                     // integrated in one go, so a piece that absorbs everything still does.
                     if acc.t != DVec3::ZERO && v < pc.t1 {
                         let rest = rng::hash(&[pc.sub, n as u64]);
-                        self.piece(&ctx, &mut acc, rec, &mut scat, &mut light_src, v, pc.t1, m, (pc.cell, rest));
+                        self.piece(&ctx, &mut acc, rec, &scat, &mut light_src, v, pc.t1, m, (pc.cell, rest));
                     }
                     return false;
                 }
@@ -788,13 +788,13 @@ impl Tracer<'_> {
 
     /// Integrate the homogeneous piece `[u, v]` with coefficients `med` (sampled at its midpoint)
     /// into `acc`; `key` is its lattice cell and sub-piece index. Returns false when the ray stops.
-    #[allow(clippy::too_many_arguments)]
+    #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
     fn piece(
         &mut self,
         ctx: &PieceCtx<'_>,
         acc: &mut Acc,
         rec: &mut RayRecord,
-        scat: &mut Vec<(DVec3, usize)>,
+        scat: &[(DVec3, usize)],
         light_src: &mut [DVec3],
         u: f64,
         v: f64,

@@ -186,7 +186,7 @@ impl Estimate {
     /// Refuse an estimate beyond `limits`, naming the setting to change and a value that fits.
     pub fn check(&self, limits: &Limits, settings: &RenderSettings) -> Result<(), SceneError> {
         let work = self.work();
-        if !(work <= limits.work) {
+        if work.is_nan() || work > limits.work {
             let k = limits.work / work;
             let n = settings.samples_per_axis;
             let hint = if n > 1 && self.rays / (n as f64 * n as f64) * self.steps_per_ray * self.samples_per_step <= limits.work {
@@ -202,7 +202,7 @@ impl Estimate {
                 self.rays, self.steps_per_ray, self.samples_per_step, limits.work
             )));
         }
-        if !(self.bytes <= limits.bytes) {
+        if self.bytes.is_nan() || self.bytes > limits.bytes {
             return Err(invalid(format!(
                 "this render would need about {:.2e} bytes of buffers (image and passes, surfaces, lighting), more than this \
                  machine's {:.2e}: use a smaller --res, --crop, --lighting-res, or pass --no-limits (render.no_limits = true)",

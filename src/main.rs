@@ -336,6 +336,9 @@ fn run(cli: Cli) -> Result<i32> {
             };
             let r = commands::mesh2ls(&input, &output, &opts)
                 .with_context(|| format!("mesh2ls {} -> {}", input.display(), output.display()))?;
+            for w in &r.warnings {
+                eprintln!("nimbus: warning: {}: {w}", input.display());
+            }
             eprintln!(
                 "wrote level set of {} triangles (voxel size {}, {} active voxels) to {}",
                 r.triangles,

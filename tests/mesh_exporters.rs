@@ -103,3 +103,17 @@ fn mesh2ls_converts_every_exporter_file() {
         assert!(d < 0.0, "{f}: centre reads {d}");
     }
 }
+
+#[test]
+fn mesh2ls_prints_the_loaders_warnings() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("max.vdb");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_nimbus"))
+        .args(["mesh2ls", data("max_box_negative.obj").to_str().unwrap(), "--dim", "16", "-o", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{e}");
+    // Its material library does not exist: the geometry loads, the user is told.
+    assert!(e.contains("nimbus: warning:") && e.contains("missing_library.mtl"), "{e}");
+}

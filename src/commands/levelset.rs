@@ -40,6 +40,8 @@ pub struct Mesh2LsReport {
     pub voxel_size: f64,
     /// Active voxels of the level set.
     pub active_voxels: u64,
+    /// What the OBJ loader warned about (missing materials, non-UTF-8 bytes, ...).
+    pub warnings: Vec<String>,
 }
 
 /// Voxel size (world units) that `sizing` gives for `mesh` (the native rule for `--dim`).
@@ -121,6 +123,7 @@ pub fn mesh2ls(
         triangles: obj.mesh.face_count(),
         voxel_size,
         active_voxels,
+        warnings: obj.warnings,
     })
 }
 

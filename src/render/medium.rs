@@ -92,6 +92,11 @@ impl MediumSample {
     /// (σt = extinction·ρ, σs = scattering·ρ, emission = emission·weight).
     #[inline]
     pub fn of_material(material: &Material, density: f64, emission_weight: f64) -> Self {
+        // Empty space (most samples of a sparse volume): no products to form (materials are
+        // finite, so they would all be zero).
+        if density == 0.0 && emission_weight == 0.0 {
+            return MediumSample::default();
+        }
         MediumSample {
             density,
             sigma_t: material.extinction() * density,

@@ -105,19 +105,39 @@ fn main() {
 }
 
 /// The OpenImageIO shim: deep OpenEXR read/write (its C API is bound by hand in `src/oiio/sys.rs`).
+///
+/// Built as its own shared library (`OUT_DIR/libnimbus_oiio.so`), which `oiio::sys` loads on first
+/// use: linking OpenImageIO into the binary would load its 240-odd dependent libraries at every
+/// start of every command (0.17 s), though only deep EXRs need it.
 fn build_oiio_shim() {
-    let oiio = probe("OpenImageIO");
+    let oiio = pkg_config::Config::new()
+        .cargo_metadata(false)
+        .probe("OpenImageIO")
+        .unwrap_or_else(|e| missing(&format!("pkg-config cannot find `OpenImageIO` ({e})")));
     let mut dirs = oiio.include_paths.clone();
     dirs.extend(probe("Imath").include_paths);
     if !header_exists("OpenImageIO/deepdata.h", &dirs) {
         missing("the OpenImageIO headers (OpenImageIO/deepdata.h) are not installed");
     }
-    let mut build = cc::Build::new();
-    build.cpp(true).std("c++17").file(OIIO_SOURCE).include("ffi").pic(true).warnings(true).extra_warnings(true).opt_level(2).debug(false);
-    for dir in &dirs {
-        build.include(dir);
+    let out = PathBuf::from(env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
+    let so = out.join("libnimbus_oiio.so");
+    let compiler = cc::Build::new().cpp(true).get_compiler();
+    let mut cmd = compiler.to_command();
+    cmd.args(["-shared", "-fPIC", "-O2", "-std=c++17", "-Wall", "-Wextra", "-Iffi", "-o"]).arg(&so).arg(OIIO_SOURCE);
+    for d in &dirs {
+        cmd.arg(format!("-I{}", d.display()));
     }
-    build.compile("nimbus_oiio");
+    for d in &oiio.link_paths {
+        cmd.arg(format!("-L{}", d.display()));
+    }
+    for l in &oiio.libs {
+        cmd.arg(format!("-l{l}"));
+    }
+    let status = cmd.status().unwrap_or_else(|e| missing(&format!("cannot run the C++ compiler for {OIIO_SOURCE} ({e})")));
+    if !status.success() {
+        missing(&format!("{OIIO_SOURCE} did not compile into {}", so.display()));
+    }
+    println!("cargo:rustc-env=NIMBUS_OIIO_SO={}", so.display());
 }
 
 /// Look for libclang where bindgen (via clang-sys) looks, so a missing libclang gets the

@@ -180,6 +180,14 @@ impl Mapping {
         pts.iter().all(|&vs| (self.voxel_to_world(vs) - other.voxel_to_world(vs)).abs().max_element() <= tol)
     }
 
+    /// [`Mapping::same_voxel_space`] to a millionth of `other`'s voxel (at its voxel origin): the
+    /// rule for channel grids sharing a density grid's voxels, lenient enough for a transform
+    /// that went through a `.vdb` file and lost its last bits.
+    pub fn same_voxels(&self, other: &Mapping) -> bool {
+        let tol = 1e-6 * other.voxel_size(other.voxel_to_world(DVec3::ZERO)).min_element();
+        self.same_voxel_space(other, tol)
+    }
+
     /// True when voxel-to-world is affine (always for `Matrix`; for `Frustum` only with taper 1
     /// and uniform z), i.e. exactly when [`Mapping::voxel_to_world_matrix`] is `Some`.
     pub fn is_linear(&self) -> bool {

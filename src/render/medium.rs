@@ -457,9 +457,7 @@ fn affine_inverse(m: DMat4) -> Result<DMat4, RenderError> {
 
 /// Check that a channel grid puts its voxels where the density grid's are (to 1e-6 voxel).
 fn same_space<T: crate::value::Value>(name: &'static str, g: &SparseField<T>, density: &SparseField<f32>) -> Result<(), RenderError> {
-    let dm = density.mapping();
-    let tol = 1e-6 * dm.voxel_size(dm.voxel_to_world(DVec3::ZERO)).min_element();
-    if !g.mapping().same_voxel_space(dm, tol) {
+    if !g.mapping().same_voxels(density.mapping()) {
         return Err(invalid(name, "grid must have the density grid's transform (same voxel space)"));
     }
     Ok(())
@@ -639,15 +637,11 @@ impl VoxelVolume {
             }
             Space::Frustum(f) => {
                 let (map, lin) = (&f.map, glam::DMat3::from_mat4(f.placement));
+                let lin_min = [lin.x_axis.length(), lin.y_axis.length(), lin.z_axis.length()].into_iter().fold(f64::INFINITY, f64::min);
                 let (lo, hi) = if self.lo.cmpgt(self.hi).any() { (DVec3::ZERO, DVec3::ONE) } else { (self.lo, self.hi) };
                 box_corners(lo, hi)
                     .into_iter()
-                    .map(|vs| {
-                        let ws = map.voxel_to_world(vs);
-                        let s = map.voxel_size(ws);
-                        let lin_min = [lin.x_axis.length(), lin.y_axis.length(), lin.z_axis.length()].into_iter().fold(f64::INFINITY, f64::min);
-                        s.min_element() * lin_min
-                    })
+                    .map(|vs| map.voxel_size(map.voxel_to_world(vs)).min_element() * lin_min)
                     .fold(f64::INFINITY, f64::min)
             }
         }

@@ -546,24 +546,28 @@ fn load_volume(
     let mut vol = VoxelVolume::from_mapping(field.clone(), placement, material)?.with_interpolation(v.interpolation.unwrap_or_default());
     let (ws_lo, ws_hi) = world_box(bbox.cont_bounds(), |c| vol.voxel_to_world_point(c));
     let ch = &v.channels;
-    // Channels must put their voxels where the density's are (to a millionth of a voxel: a grid
-    // that went through a .vdb file may differ in the last bits of its transform).
-    let dm = field.mapping();
-    let tol = 1e-6 * dm.voxel_size(dm.voxel_to_world(DVec3::ZERO)).min_element();
-    let check_space = |name: &str, g: &SharedGrid, m: &crate::mapping::Mapping| -> Result<(), SceneError> {
-        if !m.same_voxel_space(dm, tol) {
+    // Channels must put their voxels where the density's are (`Mapping::same_voxels`), and be of
+    // the channel's type.
+    let channel_grid = |loader: &mut Loader, name: &str, c: &ChannelRef, want: &str| -> Result<Arc<SharedGrid>, SceneError> {
+        let g = channel(v, loader, c)?;
+        if g.value_type() != want {
+            return Err(vol_err(format!("{name} channel grid '{}' is {}, not {want}", g.name, g.value_type())));
+        }
+        let m = match &g.data {
+            crate::scene::SharedData::Float(f) => f.mapping(),
+            crate::scene::SharedData::Vec3(f) => f.mapping(),
+        };
+        if !m.same_voxels(field.mapping()) {
             return Err(vol_err(format!(
                 "{name} channel grid '{}' has another transform than the density grid '{}': channels must share the density's voxels",
                 g.name, grid.name
             )));
         }
-        Ok(())
+        Ok(g)
     };
     if let Some(c) = &ch.emission {
-        let g = channel(v, loader, c)?;
-        let f = g.as_float().ok_or_else(|| vol_err(format!("emission channel grid '{}' is {}, not float", g.name, g.value_type())))?;
-        check_space("emission", &g, f.mapping())?;
-        vol = vol.with_emission_grid(f.clone());
+        let g = channel_grid(loader, "emission", c, "float")?;
+        vol = vol.with_emission_grid(g.as_float().expect("checked float").clone());
     }
     let model_color = model_color.filter(|_| ch.color.is_none());
     if let Some(g) = model_color {
@@ -571,10 +575,8 @@ fn load_volume(
         vol = vol.with_color_grid(f.clone())?;
     }
     if let Some(c) = &ch.color {
-        let g = channel(v, loader, c)?;
-        let f = g.as_vec3().ok_or_else(|| vol_err(format!("color channel grid '{}' is {}, not vec3s", g.name, g.value_type())))?;
-        check_space("color", &g, f.mapping())?;
-        vol = vol.with_color_grid(f.clone())?;
+        let g = channel_grid(loader, "color", c, "vec3s")?;
+        vol = vol.with_color_grid(g.as_vec3().expect("checked vec3s").clone())?;
     }
     let model_velocity = model_velocity.filter(|_| ch.velocity.is_none() && shutter[1] <= shutter[0]);
     if let Some(g) = model_velocity {
@@ -582,9 +584,8 @@ fn load_volume(
         vol = vol.with_velocity_grid(f.clone())?;
     }
     if let Some(c) = &ch.velocity {
-        let g = channel(v, loader, c)?;
-        let f = g.as_vec3().ok_or_else(|| vol_err(format!("velocity channel grid '{}' is {}, not vec3s", g.name, g.value_type())))?;
-        check_space("velocity", &g, f.mapping())?;
+        let g = channel_grid(loader, "velocity", c, "vec3s")?;
+        let f = g.as_vec3().expect("checked vec3s");
         if shutter[1] > shutter[0] {
             return Err(vol_err(format!(
                 "velocity channel grid '{}' with an open shutter: deformation blur is not implemented yet (use a zero-length shutter)",

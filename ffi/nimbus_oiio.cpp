@@ -64,6 +64,7 @@ template<typename Body> int guard(noiio_status* status, Body&& body) noexcept
 [[noreturn]] void fail(noiio_code code, const std::string& msg) { throw Failure(code, msg); }
 
 const char* const kChannels[6] = {"R", "G", "B", "A", "Z", "ZBack"};
+const char* const kChannelsRgbAlpha[9] = {"R", "G", "B", "A", "AR", "AG", "AB", "Z", "ZBack"};
 
 } // namespace
 
@@ -82,14 +83,16 @@ int noiio_write_deep(const char* path, const noiio_deep_desc* desc, const uint32
             fail(NOIIO_ERR_INVALID_ARGUMENT, "sample counts do not match the data window");
         uint64_t total = 0;
         for (size_t i = 0; i < pixel_count; ++i) total += counts[i];
-        if (float_count != total * 6)
-            fail(NOIIO_ERR_INVALID_ARGUMENT, "sample buffer does not hold 6 floats per sample");
+        const int nc = desc->channel_alpha ? 9 : 6;
+        if (float_count != total * uint64_t(nc))
+            fail(NOIIO_ERR_INVALID_ARGUMENT,
+                 "sample buffer does not hold " + std::to_string(nc) + " floats per sample");
         std::string comp = desc->compression ? desc->compression : "zip";
         if (comp != "none" && comp != "rle" && comp != "zips" && comp != "zip")
             fail(NOIIO_ERR_INVALID_ARGUMENT,
                  "compression '" + comp + "' cannot compress deep OpenEXR (none, rle, zips or zip)");
 
-        OIIO::ImageSpec spec(int(desc->width), int(desc->height), 6, OIIO::TypeDesc::FLOAT);
+        OIIO::ImageSpec spec(int(desc->width), int(desc->height), nc, OIIO::TypeDesc::FLOAT);
         spec.x = desc->x;
         spec.y = desc->y;
         spec.full_x = 0;
@@ -97,9 +100,12 @@ int noiio_write_deep(const char* path, const noiio_deep_desc* desc, const uint32
         spec.full_width = int(desc->full_width);
         spec.full_height = int(desc->full_height);
         spec.deep = true;
-        spec.channelnames.assign(kChannels, kChannels + 6);
+        if (desc->channel_alpha)
+            spec.channelnames.assign(kChannelsRgbAlpha, kChannelsRgbAlpha + 9);
+        else
+            spec.channelnames.assign(kChannels, kChannels + 6);
         spec.alpha_channel = 3;
-        spec.z_channel = 4;
+        spec.z_channel = nc - 2;
         spec.attribute("compression", comp);
         if (desc->world_to_camera)
             spec.attribute("worldToCamera", OIIO::TypeMatrix44, desc->world_to_camera);
@@ -115,7 +121,7 @@ int noiio_write_deep(const char* path, const noiio_deep_desc* desc, const uint32
         const float* s = samples;
         for (size_t p = 0; p < pixel_count; ++p)
             for (uint32_t k = 0; k < counts[p]; ++k)
-                for (int c = 0; c < 6; ++c) dd.set_deep_value(int64_t(p), c, int(k), *s++);
+                for (int c = 0; c < nc; ++c) dd.set_deep_value(int64_t(p), c, int(k), *s++);
 
         auto out = OIIO::ImageOutput::create("openexr");
         if (!out) fail(NOIIO_ERR_WRITE, "OpenImageIO has no OpenEXR writer: " + OIIO::geterror());

@@ -49,7 +49,10 @@ typedef struct noiio_status {
     char message[1024];
 } noiio_status;
 
-/** What a deep image to write looks like. The channels are fixed: R, G, B, A, Z, ZBack. */
+/**
+ * What a deep image to write looks like. The channels are R, G, B, A, Z, ZBack, or with
+ * `channel_alpha` R, G, B, A, AR, AG, AB, Z, ZBack (OpenEXR's per-channel alphas).
+ */
 typedef struct noiio_deep_desc {
     int32_t x;              /**< data window origin in the frame (pixels) */
     int32_t y;
@@ -63,12 +66,14 @@ typedef struct noiio_deep_desc {
     const char* const* attr_names;  /**< extra string attributes (attr_count of them) */
     const char* const* attr_values;
     size_t attr_count;
+    uint32_t channel_alpha;  /**< non-zero: AR, AG, AB follow A in every sample */
 } noiio_deep_desc;
 
 /**
  * Write a deep scanline OpenEXR file at `path` (the format is OpenEXR whatever the extension, so
  * callers may write a temporary file and rename it). `counts` holds width*height sample counts;
- * `samples` holds 6 floats (R, G, B, A, Z, ZBack) per sample, sum(counts)*6 floats in all.
+ * `samples` holds 6 floats (R, G, B, A, Z, ZBack) per sample, or 9 (R, G, B, A, AR, AG, AB, Z,
+ * ZBack) with `desc->channel_alpha`: sum(counts) times that many floats in all.
  */
 int noiio_write_deep(const char* path, const noiio_deep_desc* desc, const uint32_t* counts,
                      size_t pixel_count, const float* samples, size_t float_count,

@@ -171,6 +171,7 @@ fn a_holdout_with_transmittance_1_leaves_the_image_bit_identical() {
         window: nimbus::render::PixelWindow::full(64, 48),
         offsets: (0..=64 * 48).collect(),
         samples: vec![nimbus::render::DeepSample { z: 1.0, z_back: 100.0, rgba: [0.0; 4] }; 64 * 48],
+        channel_alpha: None,
     };
     nimbus::oiio::write_deep(&zero_deep, &alpha0, Default::default(), &Default::default()).unwrap();
     let held = dir.path().join("held.exr");
@@ -314,4 +315,154 @@ fn a_deep_merge_with_a_sphere_has_no_matte_line_where_a_flat_one_sided_holdout_h
     eprintln!("silhouette ({} px, brightest {scale:.4}): deep merge mean {deep_mean:.2e} max {deep_max:.2e}; flat one-sided mean {flat_mean:.2e} max {flat_max:.2e}", edge.len());
     assert!(flat_mean > 10.0 * deep_mean, "the flat holdout shows a matte line the deep merge does not: deep {deep_mean:.2e}, flat {flat_mean:.2e}");
     assert!(deep_max <= 0.02 * scale.max(1e-3), "deep merge edge error {deep_max:.2e} vs brightness {scale:.3}");
+}
+
+/// A homogeneous slab of density 1 on 32 × 8 × 32 voxels of 0.125: world `[0, 4] × [0, 1] × [0, 4]`.
+fn slab_vdb(dir: &Path) -> PathBuf {
+    use glam::{DVec3, IVec3};
+    use nimbus::field::SparseField;
+    use nimbus::geom::Box3i;
+    use nimbus::mapping::{Mapping, MatrixMapping};
+    let b = Box3i::from_res(IVec3::new(32, 8, 32));
+    let mut f = SparseField::new(b, b, 0.0f32);
+    f.fill_box(b, 1.0, true);
+    f.set_mapping(Mapping::Matrix(MatrixMapping::uniform(0.125, DVec3::ZERO, b)));
+    let path = dir.join("slab.vdb");
+    vdb::write_file(&path, &[Grid::float("density", GridClass::FogVolume, f)], WriteOptions::default()).unwrap();
+    path
+}
+
+/// A scene seeing the slab straight down −Z through an orthographic camera (rays parallel to any
+/// horizontal plane), `material` and `extra` TOML appended.
+fn slab_scene(dir: &Path, material: &str, extra: &str) -> PathBuf {
+    let slab = slab_vdb(dir);
+    let scene = dir.join("slab.toml");
+    std::fs::write(
+        &scene,
+        format!(
+            "[camera]\nprojection = \"ortho\"\ntranslate = [2.0, 0.5, 10.0]\nrotate = [0.0, 0.0, 0.0]\nframe = 4.0\n\
+             [[volume]]\nfile = \"{}\"\nmaterial = {material}\n[render]\nres = [32, 8]\nsamples = 2\n{extra}",
+            slab.display()
+        ),
+    )
+    .unwrap();
+    scene
+}
+
+#[test]
+fn holdout_shadows_cast_the_holdouts_shadow_on_the_volume_with_every_lighting_strategy() {
+    let dir = tempfile::tempdir().unwrap();
+    // Lit from straight above; a horizontal quad at y = 3 over the left half (x < 2) of the slab,
+    // out of the camera's view (its rays run parallel to it, below it).
+    let scene = slab_scene(dir.path(), "{ scatter = [2.0, 2.0, 2.0], absorb = [0.5, 0.5, 0.5] }", "[[light]]\ntype = \"distant\"\ndirection = [0.0, 1.0, 0.0]\ncolor = [1.0, 1.0, 1.0]\n");
+    let quad = dir.path().join("quad.obj");
+    std::fs::write(&quad, "v -1 3 -1\nv 2 3 -1\nv 2 3 5\nv -1 3 5\nf 1 2 3 4\n").unwrap();
+    let run = |name: &str, extra: &[&str]| -> Vec<[f32; 4]> {
+        let out = dir.path().join(name);
+        let mut args = vec!["render", s(&scene), "-o", s(&out)];
+        args.extend_from_slice(extra);
+        let o = nimbus(&args);
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+        read_exr(&out).2
+    };
+    let bits = |v: &[[f32; 4]]| v.iter().flat_map(|p| p.map(f32::to_bits)).collect::<Vec<u32>>();
+    let plain = run("plain.exr", &[]);
+    assert!(plain.iter().all(|p| p[0] > 1e-3), "the slab is lit");
+    // Off (the default): camera rays never meet the quad, so the image does not change.
+    let off = run("off.exr", &["--holdout-obj", s(&quad)]);
+    assert_eq!(bits(&plain), bits(&off), "a holdout out of view without holdout shadows");
+    // On: the left half gets no light at all, the right half is untouched; alpha never changes.
+    let on = run("on.exr", &["--holdout-obj", s(&quad), "--holdout-shadows"]);
+    for y in 0..8 {
+        for x in 0..32 {
+            let (p, q) = (plain[y * 32 + x], on[y * 32 + x]);
+            assert_eq!(p[3].to_bits(), q[3].to_bits(), "alpha at ({x}, {y})");
+            if x < 15 {
+                assert_eq!([q[0], q[1], q[2]], [0.0; 3], "shadowed pixel ({x}, {y})");
+            } else if x > 16 {
+                assert_eq!(p.map(f32::to_bits), q.map(f32::to_bits), "lit pixel ({x}, {y})");
+            }
+        }
+    }
+    // A plane holdout above everything shadows the whole slab.
+    let plane = run("plane.exr", &["--holdout-plane", "0,3,0,0,1,0", "--holdout-shadows"]);
+    assert!(plane.iter().zip(&plain).all(|(q, p)| q[0] == 0.0 && q[3] == p[3]), "a plane above casts its shadow everywhere");
+    // Precomputed lighting sees the holdout too.
+    for strategy in ["voxel", "dsm"] {
+        let img = run(&format!("{strategy}.exr"), &["--holdout-obj", s(&quad), "--holdout-shadows", "--lighting", strategy]);
+        let mean = |im: &[[f32; 4]], x0: usize, x1: usize| {
+            let mut sum = 0.0f64;
+            for y in 0..8 {
+                for x in x0..x1 {
+                    sum += im[y * 32 + x][0] as f64;
+                }
+            }
+            sum / ((x1 - x0) * 8) as f64
+        };
+        let unheld = run(&format!("{strategy}_unheld.exr"), &["--lighting", strategy]);
+        let (dark, lit, lit_unheld) = (mean(&img, 0, 12), mean(&img, 20, 32), mean(&unheld, 20, 32));
+        assert!(dark < 0.01 * lit, "{strategy}: shadowed {dark} against lit {lit}");
+        assert!((lit - lit_unheld).abs() < 0.01 * lit_unheld, "{strategy}: lit half {lit} against {lit_unheld} without the holdout");
+    }
+    // A deep holdout cannot cast shadows, and says so.
+    let deep = dir.path().join("d.exr");
+    let o = nimbus(&["render", s(&scene), "-o", s(&dir.path().join("x.exr")), "--deep", s(&deep)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = nimbus(&["render", s(&scene), "-o", s(&dir.path().join("y.exr")), "--holdout-deep", s(&deep), "--holdout-shadows"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("casts no shadows"), "{}", stderr(&o));
+}
+
+#[test]
+fn rgb_deep_alpha_flattens_exactly_and_attenuates_each_channel_in_a_deep_merge() {
+    let dir = tempfile::tempdir().unwrap();
+    // A chromatic emitting, absorbing slab seen through its 4 units of depth: closed form per
+    // channel T_c = exp(−4 σ_c), L_c = ε/σ_c (1 − T_c).
+    let sigma = [0.6f64, 0.25, 0.05];
+    let scene = slab_scene(dir.path(), "{ absorb = [0.6, 0.25, 0.05], scatter = [0.0, 0.0, 0.0], emission = [0.2, 0.2, 0.2] }", "");
+    let flat = dir.path().join("flat.exr");
+    let (rgb, grey) = (dir.path().join("rgb.exr"), dir.path().join("grey.exr"));
+    for (deep, mode) in [(&rgb, "rgb"), (&grey, "grey")] {
+        let o = nimbus(&["render", s(&scene), "-o", s(&flat), "--deep", s(deep), "--deep-alpha", mode]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let info = oiiotool(&["--info", "-v", s(&rgb)]);
+    assert!(info.contains("channel list: R, G, B, A, AR, AG, AB, Z, ZBack"), "{info}");
+    let (_, _, f) = read_exr(&flat);
+    for (c, s) in sigma.iter().enumerate() {
+        let l = 0.2 / s * (1.0 - (-4.0 * s).exp());
+        assert!((f[0][c] as f64 - l).abs() < 1e-4, "flat channel {c}: {} against {l}", f[0][c]);
+    }
+    let rgb_img = nimbus::oiio::read_deep(&rgb).unwrap();
+    let grey_img = nimbus::oiio::read_deep(&grey).unwrap();
+    assert!(rgb_img.channel_alpha.is_some() && grey_img.channel_alpha.is_none());
+    // Flattening with each channel under its own alpha gives the flat render.
+    let d = max_diff(&rgb_img.flatten().pixels, &f);
+    assert!(d.iter().all(|&e| e < 1e-5), "rgb flatten against the flat render: {d:?}");
+    // A deep merge with an opaque white card behind the slab: what comes through is T_c per
+    // channel with per-channel alpha; grey alpha lets the mean through in every channel.
+    let behind = |img: &nimbus::render::DeepImage, k: usize| -> [f64; 3] {
+        let mut t = [1.0f64; 3];
+        for j in img.offsets[k]..img.offsets[k + 1] {
+            let a = img.channel_alpha.as_ref().map_or([img.samples[j].rgba[3]; 3], |c| c[j]);
+            for c in 0..3 {
+                t[c] *= 1.0 - a[c] as f64;
+            }
+        }
+        t
+    };
+    let (mut err_rgb, mut err_grey) = (0.0f64, 0.0f64);
+    for k in 0..32 * 8 {
+        let (tr, tg) = (behind(&rgb_img, k), behind(&grey_img, k));
+        for (c, s) in sigma.iter().enumerate() {
+            let t = (-4.0 * s).exp();
+            err_rgb = err_rgb.max((tr[c] - t).abs());
+            err_grey = err_grey.max((tg[c] - t).abs());
+        }
+    }
+    assert!(err_rgb < 1e-4, "per-channel transmittance behind the slab off by {err_rgb}");
+    assert!(err_grey > 0.2, "grey alpha cannot carry a chromatic transmittance (off by {err_grey})");
+    // Bad values are refused.
+    let o = nimbus(&["render", s(&scene), "-o", s(&flat), "--deep", s(&rgb), "--deep-alpha", "purple"]);
+    assert!(!o.status.success() && stderr(&o).contains("expected grey or rgb"), "{}", stderr(&o));
 }

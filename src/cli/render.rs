@@ -256,6 +256,12 @@ pub struct RenderArgs {
     /// N for the N×N jittered rays per pixel tracing geometric holdouts (default 4).
     #[arg(long, value_name = "N")]
     pub holdout_samples: Option<u32>,
+    /// Geometric holdouts also block shadow rays (they cast shadows on the volumes).
+    #[arg(long)]
+    pub holdout_shadows: bool,
+    /// Alpha of the deep EXR: grey (default, A) or rgb (also AR, AG, AB, for chromatic media).
+    #[arg(long, value_name = "grey|rgb", value_parser = from_str::<nimbus::render::DeepAlpha>)]
+    pub deep_alpha: Option<nimbus::render::DeepAlpha>,
 }
 
 impl RenderArgs {
@@ -314,6 +320,8 @@ impl RenderArgs {
                 .chain(a.holdout_deep.iter().map(|f| HoldoutSpec::Deep { file: f.clone() }))
                 .collect(),
             holdout_samples: a.holdout_samples,
+            holdout_shadows: a.holdout_shadows.then_some(true),
+            deep_alpha: a.deep_alpha,
         }
     }
 

@@ -96,7 +96,15 @@ pub fn write_deep(path: impl AsRef<Path>, image: &DeepImage, compression: ExrCom
         return Err(werr("inconsistent deep image (offsets do not match the window)".into()));
     }
     let counts: Vec<u32> = image.offsets.windows(2).map(|p| (p[1] - p[0]) as u32).collect();
-    let data: Vec<f32> = image.samples.iter().flat_map(|s| [s.rgba[0], s.rgba[1], s.rgba[2], s.rgba[3], s.z, s.z_back]).collect();
+    let data: Vec<f32> = match &image.channel_alpha {
+        None => image.samples.iter().flat_map(|s| [s.rgba[0], s.rgba[1], s.rgba[2], s.rgba[3], s.z, s.z_back]).collect(),
+        Some(ca) => {
+            if ca.len() != image.samples.len() {
+                return Err(werr("inconsistent deep image (per-channel alphas do not match the samples)".into()));
+            }
+            image.samples.iter().zip(ca).flat_map(|(s, a)| [s.rgba[0], s.rgba[1], s.rgba[2], s.rgba[3], a[0], a[1], a[2], s.z, s.z_back]).collect()
+        }
+    };
     let comp = CString::new(compression.name()).expect("compression names have no NUL");
     let w2c = metadata.world_to_camera_exr();
     let w2n = metadata.world_to_ndc_exr();
@@ -117,6 +125,7 @@ pub fn write_deep(path: impl AsRef<Path>, image: &DeepImage, compression: ExrCom
         attr_names: key_ptrs.as_ptr(),
         attr_values: val_ptrs.as_ptr(),
         attr_count: key_ptrs.len(),
+        channel_alpha: image.channel_alpha.is_some() as u32,
     };
     write_atomic(path, |tmp| {
         let cp = c_path(tmp)?;
@@ -197,6 +206,11 @@ pub fn read_deep(path: impl AsRef<Path>) -> Result<DeepImage, OiioError> {
             DeepSample { z, z_back: izb.map_or(z, |i| s[i]).max(z), rgba: [c(irgb[0]), c(irgb[1]), c(irgb[2]), s[ia]] }
         })
         .collect();
+    // Per-channel alphas when the file has all three (a channel without one uses A).
+    let ichan = [find("AR"), find("AG"), find("AB")];
+    let channel_alpha = ichan.iter().any(Option::is_some).then(|| {
+        data.chunks_exact(nc.max(1)).map(|s| ichan.map(|i| s[i.unwrap_or(ia)])).collect()
+    });
     let mut offsets = Vec::with_capacity(npix + 1);
     offsets.push(0);
     let mut acc = 0usize;
@@ -211,5 +225,5 @@ pub fn read_deep(path: impl AsRef<Path>) -> Result<DeepImage, OiioError> {
         return Err(OiioError::Read { path: p(), message: format!("data window starts at {x0},{y0}, outside the display window") });
     }
     let window = PixelWindow { x0: x0 as u32, y0: y0 as u32, x1: x0 as u32 + info.width, y1: y0 as u32 + info.height };
-    Ok(DeepImage { width: info.full_width, height: info.full_height, window, offsets, samples })
+    Ok(DeepImage { width: info.full_width, height: info.full_height, window, offsets, samples, channel_alpha })
 }

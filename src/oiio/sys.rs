@@ -37,6 +37,7 @@ pub struct noiio_deep_desc {
     pub attr_names: *const *const c_char,
     pub attr_values: *const *const c_char,
     pub attr_count: usize,
+    pub channel_alpha: u32,
 }
 
 #[repr(C)]

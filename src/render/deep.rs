@@ -21,8 +21,20 @@
 //! tolerance bounds how far `Ā`, `L̄` are from the marched model *between* vertices, which is what
 //! a deep merge with another image at another depth sees.
 //!
-//! Alpha is one channel (the mean over RGB), as in the flat image: colour and alpha flatten
-//! exactly for any medium, while a deep merge treats a chromatic medium's opacity as grey.
+//! # Alpha: grey or per channel
+//! By default ([`DeepAlpha::Grey`]) alpha is one channel, the mean over RGB as in the flat image:
+//! colour and alpha flatten exactly for any medium, but a deep merge treats a chromatic medium's
+//! opacity as grey, so a surface behind a red-absorbing medium comes through with the mean
+//! transmittance in every channel. [`DeepAlpha::Rgb`] also carries the visible opacity per channel
+//! `A_c(z)` and writes OpenEXR's per-channel alphas `AR`, `AG`, `AB` beside `A`:
+//!
+//! `α_c = 1 − (1 − A_c,b)/(1 − A_c,a), C_c = (L_c,b − L_c,a)/(1 − A_c,a)`,
+//!
+//! so compositing channel `c` with its own alpha telescopes to `L_c(∞)` (the flat pixel again)
+//! and a deep merge attenuates each channel by the medium's own transmittance. `A` stays the grey
+//! alpha of the mean. The records always carry the three channel opacities; in grey mode they are
+//! set to the mean, which the compressor already follows, so grey images are unchanged by it.
+//!
 //! Russian roulette reweights surviving rays in a way pieces do not carry, so deep output refuses
 //! it (see [`DeepSink::new`]).
 
@@ -33,6 +45,28 @@ use super::integrate::Segment;
 use super::rays::{Ray, RayGenerator};
 use glam::{DVec3, DVec4};
 use std::sync::Mutex;
+
+/// How deep samples carry alpha (see the module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DeepAlpha {
+    /// One alpha, the mean over RGB (channel `A`).
+    #[default]
+    Grey,
+    /// `A` plus one alpha per colour channel (`AR`, `AG`, `AB`).
+    Rgb,
+}
+
+impl std::str::FromStr for DeepAlpha {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.trim() {
+            "grey" | "gray" => Ok(DeepAlpha::Grey),
+            "rgb" => Ok(DeepAlpha::Rgb),
+            _ => Err(format!("deep alpha '{s}': expected grey or rgb")),
+        }
+    }
+}
 
 /// One sample of a deep pixel: the depth interval `[z, z_back]` (camera depth, world units;
 /// `z == z_back` for a surface) and its premultiplied RGBA.
@@ -59,6 +93,9 @@ pub struct DeepImage {
     pub offsets: Vec<usize>,
     /// All samples.
     pub samples: Vec<DeepSample>,
+    /// Per sample, the alpha of R, G and B (OpenEXR's `AR`, `AG`, `AB`), parallel to `samples`,
+    /// when the image has them; `None`: every channel uses `rgba[3]`.
+    pub channel_alpha: Option<Vec<[f32; 3]>>,
 }
 
 impl DeepImage {
@@ -80,14 +117,21 @@ impl DeepImage {
         let mut img = Image::new(w, h);
         for y in 0..h {
             for x in 0..w {
+                let k = (y * w + x) as usize;
+                // Running opacity of R, G, B and A; each colour channel composites under its own.
                 let mut acc = [0.0f64; 4];
-                for s in self.pixel(x, y) {
-                    let t = 1.0 - acc[3];
-                    for (a, v) in acc.iter_mut().zip(s.rgba) {
-                        *a += t * v as f64;
+                let mut opa = [0.0f64; 4];
+                for (i, s) in self.samples[self.offsets[k]..self.offsets[k + 1]].iter().enumerate() {
+                    let ca = self.channel_alpha.as_ref().map_or([s.rgba[3]; 3], |c| c[self.offsets[k] + i]);
+                    let alphas = [ca[0], ca[1], ca[2], s.rgba[3]];
+                    for c in 0..4 {
+                        let t = 1.0 - opa[c];
+                        acc[c] += t * s.rgba[c] as f64;
+                        opa[c] += t * alphas[c] as f64;
                     }
                 }
-                img.pixels[(y * w + x) as usize] = acc.map(|v| v as f32);
+                acc[3] = opa[3];
+                img.pixels[k] = acc.map(|v| v as f32);
             }
         }
         img
@@ -97,13 +141,81 @@ impl DeepImage {
 /// Largest number of sub-records a dense piece is split into.
 const MAX_SUB: usize = 16;
 
-/// A record of one ray's (or a pixel's) accumulated functions at depth `z`: `[A, Lr, Lg, Lb]`.
-type Rec = (f64, DVec4);
+/// Accumulated functions at one depth: visible opacity `a = [A, A_r, A_g, A_b]` (`A` the mean)
+/// and radiance `l = [L_r, L_g, L_b, 0]`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Acc {
+    a: DVec4,
+    l: DVec4,
+}
+
+impl Acc {
+    const ZERO: Acc = Acc { a: DVec4::ZERO, l: DVec4::ZERO };
+    fn is_finite(self) -> bool {
+        self.a.is_finite() && self.l.is_finite()
+    }
+    fn nan_to_zero(self) -> Acc {
+        let z = |v: DVec4| DVec4::select(v.is_nan_mask(), DVec4::ZERO, v);
+        Acc { a: z(self.a), l: z(self.l) }
+    }
+}
+
+impl std::ops::Add for Acc {
+    type Output = Acc;
+    fn add(self, o: Acc) -> Acc {
+        Acc { a: self.a + o.a, l: self.l + o.l }
+    }
+}
+impl std::ops::AddAssign for Acc {
+    fn add_assign(&mut self, o: Acc) {
+        *self = *self + o;
+    }
+}
+impl std::ops::Sub for Acc {
+    type Output = Acc;
+    fn sub(self, o: Acc) -> Acc {
+        Acc { a: self.a - o.a, l: self.l - o.l }
+    }
+}
+impl std::ops::Mul<f64> for Acc {
+    type Output = Acc;
+    fn mul(self, k: f64) -> Acc {
+        Acc { a: self.a * k, l: self.l * k }
+    }
+}
+impl std::ops::Div<f64> for Acc {
+    type Output = Acc;
+    fn div(self, k: f64) -> Acc {
+        Acc { a: self.a / k, l: self.l / k }
+    }
+}
+impl std::iter::Sum for Acc {
+    fn sum<I: Iterator<Item = Acc>>(it: I) -> Acc {
+        it.fold(Acc::ZERO, |x, y| x + y)
+    }
+}
+impl crate::render::lighting::dsm::Channels for Acc {
+    fn splat(v: f64) -> Self {
+        Acc { a: DVec4::splat(v), l: DVec4::splat(v) }
+    }
+    fn min(self, o: Self) -> Self {
+        Acc { a: self.a.min(o.a), l: self.l.min(o.l) }
+    }
+    fn max(self, o: Self) -> Self {
+        Acc { a: self.a.max(o.a), l: self.l.max(o.l) }
+    }
+    fn within(self, lo: Self, hi: Self) -> bool {
+        self.a.cmpge(lo.a).all() && self.a.cmple(hi.a).all() && self.l.cmpge(lo.l).all() && self.l.cmple(hi.l).all()
+    }
+}
+
+/// A record of one ray's (or a pixel's) accumulated functions at depth `z`.
+type Rec = (f64, Acc);
 
 /// Compress depth-ordered records within `tol` per channel: runs of strictly increasing depth are
 /// compressed greedily (the slope-window algorithm of `lighting::dsm::compress`, on four
 /// channels); steps (two records at one depth) are always kept.
-pub fn compress(recs: &[Rec], tol: f64) -> Vec<Rec> {
+fn compress(recs: &[Rec], tol: f64) -> Vec<Rec> {
     let mut out = Vec::with_capacity(recs.len().min(64));
     let mut start = 0;
     for i in 1..=recs.len() {
@@ -134,17 +246,19 @@ fn growth(tseg: DVec3, u: f64) -> DVec3 {
 }
 
 /// The records of one ray: accumulated `[A, L]` at every piece end (and inside dense pieces).
-fn ray_records(ray: &Ray, rays: &dyn RayGenerator, segments: &[Segment], tol: f64, out: &mut Vec<Rec>) {
+fn ray_records(ray: &Ray, rays: &dyn RayGenerator, segments: &[Segment], tol: f64, alpha: DeepAlpha, out: &mut Vec<Rec>) {
     out.clear();
     let mut t = DVec3::ONE;
-    let mut acc = DVec4::ZERO;
+    let mut acc = Acc::ZERO;
     let depth = |p: f64| rays.depth(ray, p);
     for s in segments {
         let (z0, z1) = (depth(s.t0), depth(s.t1));
         let add = |g: DVec3| {
-            let a = (t * s.opacity * g).element_sum() / 3.0;
+            let ac = t * s.opacity * g;
+            let a = ac.element_sum() / 3.0;
             let l = t * s.radiance * g;
-            DVec4::new(a, l.x, l.y, l.z)
+            let ac = if alpha == DeepAlpha::Rgb { ac } else { DVec3::splat(a) };
+            Acc { a: DVec4::new(a, ac.x, ac.y, ac.z), l: DVec4::new(l.x, l.y, l.z, 0.0) }
         };
         if out.last().is_none_or(|r| r.0 < z0 || (r.0 == z0 && r.1 != acc)) {
             out.push((z0, acc));
@@ -161,7 +275,7 @@ fn ray_records(ray: &Ray, rays: &dyn RayGenerator, segments: &[Segment], tol: f6
         }
         acc += add(DVec3::ONE);
         if !acc.is_finite() {
-            acc = DVec4::select(acc.is_nan_mask(), DVec4::ZERO, acc);
+            acc = acc.nan_to_zero();
         }
         out.push((z1, acc));
         t *= s.transmittance;
@@ -170,10 +284,10 @@ fn ray_records(ray: &Ray, rays: &dyn RayGenerator, segments: &[Segment], tol: f6
 
 /// Value of piecewise-linear records at depth `z`: the left limit (`right = false`) or right limit.
 /// Before the first record 0; after the last, the last.
-fn eval(recs: &[Rec], z: f64, right: bool) -> DVec4 {
+fn eval(recs: &[Rec], z: f64, right: bool) -> Acc {
     let i = if right { recs.partition_point(|r| r.0 <= z) } else { recs.partition_point(|r| r.0 < z) };
     if i == 0 {
-        return DVec4::ZERO;
+        return Acc::ZERO;
     }
     if i == recs.len() {
         return recs[i - 1].1;
@@ -187,14 +301,14 @@ fn eval(recs: &[Rec], z: f64, right: bool) -> DVec4 {
 }
 
 /// The deep samples of one pixel from its rays' compressed records and weights.
-fn pixel_samples(rays: &[(f64, Vec<Rec>)], tol: f64, out: &mut Vec<DeepSample>) {
+fn pixel_samples(rays: &[(f64, Vec<Rec>)], tol: f64, alpha: DeepAlpha, out: &mut Vec<DeepSample>, out_alpha: &mut Vec<[f32; 3]>) {
     let mut zs: Vec<f64> = rays.iter().flat_map(|(_, r)| r.iter().map(|v| v.0)).collect();
     zs.sort_by(f64::total_cmp);
     zs.dedup();
     let mut mean: Vec<Rec> = Vec::with_capacity(zs.len() + 8);
     for &z in &zs {
-        let left: DVec4 = rays.iter().map(|(w, r)| *w * eval(r, z, false)).sum();
-        let right: DVec4 = rays.iter().map(|(w, r)| *w * eval(r, z, true)).sum();
+        let left: Acc = rays.iter().map(|(w, r)| eval(r, z, false) * *w).sum();
+        let right: Acc = rays.iter().map(|(w, r)| eval(r, z, true) * *w).sum();
         mean.push((z, left));
         if right != left {
             mean.push((z, right));
@@ -203,16 +317,33 @@ fn pixel_samples(rays: &[(f64, Vec<Rec>)], tol: f64, out: &mut Vec<DeepSample>) 
     let v = compress(&mean, 0.5 * tol);
     for pair in v.windows(2) {
         let ((za, va), (zb, vb)) = (pair[0], pair[1]);
-        let ta = 1.0 - va.x;
+        let ta = 1.0 - va.a.x;
         if !(ta > 1e-12) {
             break;
         }
-        let alpha = (1.0 - (1.0 - vb.x) / ta).clamp(0.0, 1.0);
-        let c = (vb - va) / ta;
-        if alpha == 0.0 && c.y == 0.0 && c.z == 0.0 && c.w == 0.0 {
+        let grey = (1.0 - (1.0 - vb.a.x) / ta).clamp(0.0, 1.0);
+        let dl = vb.l - va.l;
+        let (c, ca) = match alpha {
+            DeepAlpha::Grey => (dl / ta, [grey; 3]),
+            DeepAlpha::Rgb => {
+                // Each channel under its own transmittance; a channel already opaque adds nothing.
+                let mut c = DVec4::ZERO;
+                let mut ca = [0.0; 3];
+                for k in 0..3 {
+                    let tk = 1.0 - va.a[k + 1];
+                    if tk > 1e-12 {
+                        c[k] = dl[k] / tk;
+                        ca[k] = (1.0 - (1.0 - vb.a[k + 1]) / tk).clamp(0.0, 1.0);
+                    }
+                }
+                (c, ca)
+            }
+        };
+        if grey == 0.0 && ca == [0.0; 3] && c.x == 0.0 && c.y == 0.0 && c.z == 0.0 {
             continue;
         }
-        out.push(DeepSample { z: za as f32, z_back: zb as f32, rgba: [c.y as f32, c.z as f32, c.w as f32, alpha as f32] });
+        out.push(DeepSample { z: za as f32, z_back: zb as f32, rgba: [c.x as f32, c.y as f32, c.z as f32, grey as f32] });
+        out_alpha.push(ca.map(|v| v as f32));
     }
 }
 
@@ -220,7 +351,7 @@ fn pixel_samples(rays: &[(f64, Vec<Rec>)], tol: f64, out: &mut Vec<DeepSample>) 
 #[derive(Default)]
 struct Shard {
     pending: rustc_hash::FxHashMap<u32, Vec<(f64, Vec<Rec>)>>,
-    done: Vec<(u32, Vec<DeepSample>)>,
+    done: Vec<(u32, Vec<DeepSample>, Vec<[f32; 3]>)>,
 }
 
 const SHARDS: usize = 64;
@@ -234,6 +365,7 @@ pub struct DeepSink<'a> {
     height: u32,
     per_pixel: u32,
     tolerance: f64,
+    alpha: DeepAlpha,
     shards: Vec<Mutex<Shard>>,
 }
 
@@ -269,28 +401,41 @@ impl<'a> DeepSink<'a> {
             height,
             per_pixel: samples_per_axis.max(1).pow(2),
             tolerance,
+            alpha: DeepAlpha::Grey,
             shards: (0..SHARDS).map(|_| Mutex::new(Shard::default())).collect(),
         })
+    }
+
+    /// Carry alpha as `alpha` (default grey; see the module docs).
+    pub fn with_alpha(mut self, alpha: DeepAlpha) -> Self {
+        self.alpha = alpha;
+        self
     }
 
     /// The deep image of every pixel received (pixels that got no sample are empty).
     pub fn finish(self) -> DeepImage {
         let n = (self.window.width() * self.window.height()) as usize;
-        let mut per: Vec<Vec<DeepSample>> = vec![Vec::new(); n];
+        let mut per: Vec<(Vec<DeepSample>, Vec<[f32; 3]>)> = vec![Default::default(); n];
         for s in self.shards {
             let s = s.into_inner().unwrap_or_else(|e| e.into_inner());
-            for (k, v) in s.done {
-                per[k as usize] = v;
+            for (k, v, a) in s.done {
+                per[k as usize] = (v, a);
             }
         }
+        let total = per.iter().map(|p| p.0.len()).sum();
         let mut offsets = Vec::with_capacity(n + 1);
-        let mut samples = Vec::with_capacity(per.iter().map(Vec::len).sum());
+        let mut samples = Vec::with_capacity(total);
+        let mut alphas = Vec::with_capacity(if self.alpha == DeepAlpha::Rgb { total } else { 0 });
         offsets.push(0);
-        for v in per {
+        for (v, a) in per {
             samples.extend(v);
+            if self.alpha == DeepAlpha::Rgb {
+                alphas.extend(a);
+            }
             offsets.push(samples.len());
         }
-        DeepImage { width: self.width, height: self.height, window: self.window, offsets, samples }
+        let channel_alpha = (self.alpha == DeepAlpha::Rgb).then_some(alphas);
+        DeepImage { width: self.width, height: self.height, window: self.window, offsets, samples, channel_alpha }
     }
 }
 
@@ -302,7 +447,7 @@ impl SampleSink for DeepSink<'_> {
         }
         let k = (py - w.y0) * w.width() + (px - w.x0);
         let mut recs = Vec::new();
-        ray_records(ray, self.rays, segments, 0.5 * self.tolerance, &mut recs);
+        ray_records(ray, self.rays, segments, 0.5 * self.tolerance, self.alpha, &mut recs);
         let recs = compress(&recs, 0.5 * self.tolerance);
         let mut shard = self.shards[k as usize % SHARDS].lock().unwrap_or_else(|e| e.into_inner());
         let list = shard.pending.entry(k).or_default();
@@ -310,9 +455,9 @@ impl SampleSink for DeepSink<'_> {
         if list.len() as u32 >= self.per_pixel {
             let list = shard.pending.remove(&k).unwrap_or_default();
             drop(shard);
-            let mut out = Vec::new();
-            pixel_samples(&list, self.tolerance, &mut out);
-            self.shards[k as usize % SHARDS].lock().unwrap_or_else(|e| e.into_inner()).done.push((k, out));
+            let (mut out, mut alpha) = (Vec::new(), Vec::new());
+            pixel_samples(&list, self.tolerance, self.alpha, &mut out, &mut alpha);
+            self.shards[k as usize % SHARDS].lock().unwrap_or_else(|e| e.into_inner()).done.push((k, out, alpha));
         }
     }
 }
@@ -326,9 +471,10 @@ mod tests {
         let recs: Vec<Rec> = (0..50)
             .map(|i| {
                 let z = i as f64 * 0.1;
-                (z, DVec4::splat(1.0 - (-z).exp()))
+                let v = DVec4::splat(1.0 - (-z).exp());
+                (z, Acc { a: v, l: v })
             })
-            .chain([(4.9, DVec4::ONE), (6.0, DVec4::ONE)])
+            .chain([(4.9, Acc { a: DVec4::ONE, l: DVec4::ONE }), (6.0, Acc { a: DVec4::ONE, l: DVec4::ONE })])
             .collect();
         let v = compress(&recs, 1e-3);
         assert!(v.len() < recs.len() * 2 / 3, "{} of {}", v.len(), recs.len());
@@ -337,7 +483,8 @@ mod tests {
         assert_eq!(v.last(), recs.last());
         assert!(v.windows(2).any(|p| p[0].0 == 4.9 && p[1].0 == 4.9), "the step is kept");
         for r in &recs[..50] {
-            let e = (eval(&v, r.0, false) - r.1).abs().max_element();
+            let d = eval(&v, r.0, false) - r.1;
+            let e = d.a.abs().max_element().max(d.l.abs().max_element());
             assert!(e <= 1e-3 + 1e-12, "z {}: {e}", r.0);
         }
     }

@@ -22,8 +22,12 @@
 //! neither: a holdout with `H = 1` leaves the image bit-identical (every factor is exactly 1), and
 //! a plane at the near plane gives alpha 0.
 //!
-//! Holdouts act on camera rays; shadow rays do not see them (a holdout object casts no shadow on
-//! the volume).
+//! Holdouts act on camera rays. As an option ([`crate::render::Scene::shadow_holdouts`], the
+//! scene's `[film] holdout_shadows`), the geometric ones also block shadow rays — brute force,
+//! voxelized lighting and deep shadow maps alike — so a holdout object casts its shadow on the
+//! volume as the real object would; a shadow ray that meets one gets `T_shadow = 0`, like one that
+//! meets a surface. A deep-image holdout cannot: it describes the object only as the camera sees
+//! it.
 
 use super::deep::DeepImage;
 use super::error::{RenderError, invalid};
@@ -210,33 +214,53 @@ impl Holdout {
     }
 }
 
-/// First geometric-holdout hit along `ray` (ray parameter), if any.
-fn first_hit(geo: &[&Holdout], surfaces: &mut [super::surface::SurfaceSampler<'_>], ray: &Ray) -> Option<f64> {
-    let mut best: Option<f64> = None;
-    let mut si = 0;
-    // A hit a hair in front of t_min (the near plane itself, after rounding) counts as at t_min.
-    let t_lo = ray.t_min - SNAP * ray.t_min.abs().max(1.0);
-    for h in geo {
-        let t_max = best.unwrap_or(ray.t_max);
-        let t = match h {
-            Holdout::Plane { point, normal } => {
-                let den = normal.dot(ray.dir);
-                let t = normal.dot(*point - ray.origin) / den;
-                (den != 0.0 && t >= t_lo && t <= t_max).then_some(t.max(ray.t_min))
-            }
-            Holdout::Mesh(bvh) => bvh.ray_hit(ray.origin, ray.dir, t_lo, t_max).map(|t| t.max(ray.t_min)),
-            Holdout::LevelSet(_) => {
-                let s = &mut surfaces[si];
-                si += 1;
-                s.intersect_t(&Ray { t_max, ..*ray })
-            }
-            Holdout::Deep(_) => None,
-        };
-        if let Some(t) = t {
-            best = Some(best.map_or(t, |b| b.min(t)));
-        }
+/// Ray tests against geometric holdouts, with per-thread level-set samplers.
+pub(crate) struct HoldoutTracer<'a> {
+    geo: Vec<&'a Holdout>,
+    surfaces: Vec<super::surface::SurfaceSampler<'a>>,
+}
+
+impl<'a> HoldoutTracer<'a> {
+    /// A tracer of the geometric holdouts among `holdouts` (deep images are skipped).
+    pub(crate) fn new(holdouts: impl IntoIterator<Item = &'a Holdout>) -> Self {
+        let geo: Vec<&Holdout> = holdouts.into_iter().filter(|h| !matches!(h, Holdout::Deep(_))).collect();
+        let surfaces = geo.iter().filter_map(|h| if let Holdout::LevelSet(s) = h { Some(s.sampler()) } else { None }).collect();
+        HoldoutTracer { geo, surfaces }
     }
-    best
+
+    /// No geometric holdout to test.
+    pub(crate) fn is_empty(&self) -> bool {
+        self.geo.is_empty()
+    }
+
+    /// First hit along `ray` in `[t_min, t_max]` (ray parameter), if any.
+    pub(crate) fn first_hit(&mut self, ray: &Ray) -> Option<f64> {
+        let mut best: Option<f64> = None;
+        let mut si = 0;
+        // A hit a hair in front of t_min (the near plane itself, after rounding) counts as at t_min.
+        let t_lo = ray.t_min - SNAP * ray.t_min.abs().max(1.0);
+        for h in &self.geo {
+            let t_max = best.unwrap_or(ray.t_max);
+            let t = match h {
+                Holdout::Plane { point, normal } => {
+                    let den = normal.dot(ray.dir);
+                    let t = normal.dot(*point - ray.origin) / den;
+                    (den != 0.0 && t >= t_lo && t <= t_max).then_some(t.max(ray.t_min))
+                }
+                Holdout::Mesh(bvh) => bvh.ray_hit(ray.origin, ray.dir, t_lo, t_max).map(|t| t.max(ray.t_min)),
+                Holdout::LevelSet(_) => {
+                    let s = &mut self.surfaces[si];
+                    si += 1;
+                    s.intersect_t(&Ray { t_max, ..*ray })
+                }
+                Holdout::Deep(_) => None,
+            };
+            if let Some(t) = t {
+                best = Some(best.map_or(t, |b| b.min(t)));
+            }
+        }
+        best
+    }
 }
 
 impl HoldoutMap {
@@ -258,7 +282,7 @@ impl HoldoutMap {
             }
         }
         let win = settings.window();
-        let geo: Vec<&Holdout> = holdouts.iter().filter(|h| !matches!(h, Holdout::Deep(_))).collect();
+        let any_geo = holdouts.iter().any(|h| !matches!(h, Holdout::Deep(_)));
         let deeps: Vec<&DeepImage> = holdouts.iter().filter_map(|h| if let Holdout::Deep(d) = h { Some(&**d) } else { None }).collect();
         let (w, h) = (settings.width as f64, settings.height as f64);
         let n = samples_per_axis;
@@ -267,13 +291,12 @@ impl HoldoutMap {
         let rows: Vec<Vec<Vec<(f64, f64)>>> = (win.y0..win.y1)
             .into_par_iter()
             .map(|py| {
-                let mut surfaces: Vec<_> =
-                    geo.iter().filter_map(|h| if let Holdout::LevelSet(s) = h { Some(s.sampler()) } else { None }).collect();
+                let mut tracer = HoldoutTracer::new(holdouts);
                 let mut hits = Vec::new();
                 (win.x0..win.x1)
                     .map(|px| {
                         let mut verts = Vec::new();
-                        if !geo.is_empty() {
+                        if any_geo {
                             hits.clear();
                             for s in 0..n * n {
                                 // The render's own sample pattern (renderer.rs): with as many
@@ -289,7 +312,7 @@ impl HoldoutMap {
                                     time,
                                 };
                                 let ray = rays.ray(&cs);
-                                if let Some(t) = first_hit(&geo, &mut surfaces, &ray) {
+                                if let Some(t) = tracer.first_hit(&ray) {
                                     hits.push(rays.depth(&ray, t));
                                 }
                             }

@@ -88,6 +88,8 @@ pub struct Scene {
     pub surfaces: Vec<LevelSetSurface>,
     /// Per-pixel holdout transmittance of camera rays (see [`crate::render::holdout`]).
     pub holdout: Option<std::sync::Arc<super::holdout::HoldoutMap>>,
+    /// Holdout objects that also block shadow rays (geometric ones; deep images are ignored).
+    pub shadow_holdouts: Vec<super::holdout::Holdout>,
 }
 
 impl Scene {
@@ -559,6 +561,7 @@ impl<'s> Integrator<'s> {
             settings: &self.settings,
             samplers: self.scene.media.iter().map(|m| m.sampler()).collect(),
             surfaces: self.scene.surfaces.iter().map(|s| s.sampler()).collect(),
+            holdouts: super::holdout::HoldoutTracer::new(&self.scene.shadow_holdouts),
             clips: Vec::new(),
             ends: Vec::new(),
             live: Vec::new(),
@@ -581,6 +584,7 @@ pub struct Tracer<'a> {
     settings: &'a RenderSettings,
     samplers: Vec<Box<dyn MediumSampler + 'a>>,
     surfaces: Vec<SurfaceSampler<'a>>,
+    holdouts: super::holdout::HoldoutTracer<'a>,
     clips: Vec<Option<(f64, f64)>>,
     ends: Vec<f64>,
     live: Vec<(f64, f64)>,
@@ -971,11 +975,15 @@ impl Tracer<'_> {
     }
 
     /// Transmittance (RGB) from `p` toward a light `dist` away along unit `dir` at time `time`, and
-    /// pieces visited. Zero when a surface lies in between.
+    /// pieces visited. Zero when a surface, or a holdout of [`Scene::shadow_holdouts`], lies in
+    /// between.
     pub(crate) fn shadow(&mut self, p: DVec3, dir: DVec3, dist: f64, time: f64, key: [u64; 4]) -> (DVec3, u64) {
         let st = self.settings;
         let ray = Ray { origin: p, dir, t_min: 0.0, t_max: dist, time };
         if self.surfaces.iter_mut().any(|s| s.intersect_t(&ray).is_some()) {
+            return (DVec3::ZERO, 0);
+        }
+        if !self.holdouts.is_empty() && self.holdouts.first_hit(&ray).is_some() {
             return (DVec3::ZERO, 0);
         }
         let mut clips = std::mem::take(&mut self.s_clips);

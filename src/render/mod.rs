@@ -43,7 +43,7 @@ pub mod surface;
 pub use error::RenderError;
 pub use image::Image;
 pub use film::{ExrCompression, ExrMetadata, ExrOptions, Film, Pass, PassImage, PixelWindow, SampleSink};
-pub use deep::{DeepImage, DeepSample, DeepSink};
+pub use deep::{DeepAlpha, DeepImage, DeepSample, DeepSink};
 pub use holdout::{Holdout, HoldoutMap, RayHoldout};
 pub use integrate::{Integrator, MAX_SAMPLES_PER_AXIS, MAX_STEPS_PER_RAY, RayRecord, RaySample, RenderSettings, Scene, Segment, Tracer, exp_shadow_mean, segment_weights};
 pub use light::{Light, LightSample};

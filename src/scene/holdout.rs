@@ -59,15 +59,38 @@ fn build_one(h: &HoldoutSpec, loader: &mut Loader) -> Result<Holdout, SceneError
     })
 }
 
-/// The holdout map of `spec`'s holdouts for `camera` and `settings`, or `None` without holdouts.
-pub fn build_holdout_map(spec: &SceneSpec, loader: &mut Loader, camera: &Camera, settings: &RenderSettings) -> Result<Option<HoldoutMap>, SceneError> {
+/// What the scene's holdouts become: the camera rays' map, and the holdouts that block shadow rays.
+#[derive(Default)]
+pub struct Holdouts {
+    /// Per-pixel holdout transmittance of camera rays; `None` without holdouts.
+    pub map: Option<HoldoutMap>,
+    /// The geometric holdouts, when `[film] holdout_shadows` is on (else empty).
+    pub shadow: Vec<Holdout>,
+    /// Notes for the user (e.g. a deep holdout that cannot cast shadows).
+    pub notes: Vec<String>,
+}
+
+/// The holdout map of `spec`'s holdouts for `camera` and `settings`, and the shadow-casting ones.
+pub fn build_holdouts(spec: &SceneSpec, loader: &mut Loader, camera: &Camera, settings: &RenderSettings) -> Result<Holdouts, SceneError> {
     let n = spec.film.holdout_samples.unwrap_or(DEFAULT_HOLDOUT_SAMPLES);
     if n == 0 || n > 64 {
         return Err(invalid(format!("holdout_samples {n}: must be in [1, 64] (default {DEFAULT_HOLDOUT_SAMPLES})")));
     }
     if spec.holdouts.is_empty() {
-        return Ok(None);
+        return Ok(Holdouts::default());
     }
     let hs: Vec<Holdout> = spec.holdouts.iter().map(|h| build_one(h, loader)).collect::<Result<_, _>>()?;
-    Ok(Some(HoldoutMap::build(&hs, camera, settings, n)?))
+    let map = Some(HoldoutMap::build(&hs, camera, settings, n)?);
+    let mut notes = Vec::new();
+    let shadow = if spec.film.holdout_shadows.unwrap_or(false) {
+        for h in &spec.holdouts {
+            if let HoldoutSpec::Deep { file } = h {
+                notes.push(format!("holdout deep image {}: casts no shadows (a deep image holds out camera rays only)", file.display()));
+            }
+        }
+        hs.into_iter().filter(|h| !matches!(h, Holdout::Deep(_))).collect()
+    } else {
+        Vec::new()
+    };
+    Ok(Holdouts { map, shadow, notes })
 }

@@ -128,11 +128,20 @@ impl RenderJob {
             }
         }
         let reads_before = loader.reads();
-        let Prepared { mut scene, camera, settings, notes } = prepare(&self.spec, loader, observer)?;
-        scene.holdout = super::holdout::build_holdout_map(&self.spec, loader, &camera, &settings)?.map(Arc::new);
+        let Prepared { mut scene, camera, settings, mut notes } = prepare(&self.spec, loader, observer)?;
+        let holdouts = super::holdout::build_holdouts(&self.spec, loader, &camera, &settings)?;
+        for n in &holdouts.notes {
+            observer.note(n);
+        }
+        notes.extend(holdouts.notes);
+        scene.holdout = holdouts.map.map(Arc::new);
+        scene.shadow_holdouts = holdouts.shadow;
         let win = settings.window();
         let sink = match &film_spec.deep {
-            Some(_) => Some(DeepSink::new(&camera, settings.width, settings.height, win, settings.samples_per_axis, tolerance, settings.roulette)?),
+            Some(_) => Some(
+                DeepSink::new(&camera, settings.width, settings.height, win, settings.samples_per_axis, tolerance, settings.roulette)?
+                    .with_alpha(film_spec.deep_alpha.unwrap_or_default()),
+            ),
             None => None,
         };
         let go = || render_film(&scene, &camera, &settings, sink.as_ref().map(|s| s as &dyn SampleSink), observer);

@@ -100,6 +100,10 @@ pub struct ScenePatch {
     pub holdouts: Vec<HoldoutSpec>,
     /// N for the N×N rays per pixel tracing geometric holdouts.
     pub holdout_samples: Option<u32>,
+    /// Geometric holdouts block shadow rays too.
+    pub holdout_shadows: Option<bool>,
+    /// Alpha of the deep EXR.
+    pub deep_alpha: Option<crate::render::DeepAlpha>,
 }
 
 fn over<T: Clone>(dst: &mut Option<T>, src: &Option<T>) {
@@ -196,6 +200,8 @@ impl ScenePatch {
         over(&mut spec.film.deep_tolerance, &a.deep_tolerance);
         over(&mut spec.film.compression, &a.compression);
         over(&mut spec.film.holdout_samples, &a.holdout_samples);
+        over(&mut spec.film.holdout_shadows, &a.holdout_shadows);
+        over(&mut spec.film.deep_alpha, &a.deep_alpha);
         spec.holdouts.extend(a.holdouts.iter().cloned());
         if let Some([open, close]) = a.shutter {
             if !(open.is_finite() && close.is_finite() && close >= open) {

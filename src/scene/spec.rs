@@ -359,6 +359,11 @@ pub struct FilmSpec {
     pub compression: Option<ExrCompression>,
     /// N for the N×N jittered rays per pixel that trace the geometric holdouts (default 4).
     pub holdout_samples: Option<u32>,
+    /// Geometric holdouts (planes, level sets, meshes) also block shadow rays, so they cast
+    /// shadows on the volumes (default false: holdouts act on camera rays only).
+    pub holdout_shadows: Option<bool>,
+    /// Alpha of the deep EXR: `grey` (default, channel A) or `rgb` (also AR, AG, AB).
+    pub deep_alpha: Option<crate::render::DeepAlpha>,
 }
 
 impl FilmSpec {

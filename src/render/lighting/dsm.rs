@@ -207,6 +207,8 @@ struct Marcher<'a> {
     scene: &'a Scene,
     samplers: Vec<Box<dyn MediumSampler + 'a>>,
     surfaces: Vec<crate::render::surface::SurfaceSampler<'a>>,
+    /// Holdouts that block shadow rays (opaque like surfaces).
+    holdouts: crate::render::holdout::HoldoutTracer<'a>,
     clips: Vec<Option<(f64, f64)>>,
     ends: Vec<f64>,
     live: Vec<(f64, f64)>,
@@ -221,6 +223,7 @@ impl<'a> Marcher<'a> {
             scene,
             samplers: scene.media.iter().map(|m| m.sampler()).collect(),
             surfaces: scene.surfaces.iter().map(|s| s.sampler()).collect(),
+            holdouts: crate::render::holdout::HoldoutTracer::new(&scene.shadow_holdouts),
             clips: Vec::new(),
             ends: Vec::new(),
             live: Vec::new(),
@@ -235,23 +238,33 @@ impl<'a> Marcher<'a> {
     /// away from the light: an orthographic map) and a surface lies between the light and the origin.
     fn march(&mut self, ray: &Ray, behind: bool, out: &mut Vec<(f64, DVec3)>) {
         self.march_media(ray, out);
-        if self.surfaces.is_empty() {
+        if self.surfaces.is_empty() && self.holdouts.is_empty() {
             return;
         }
         if behind {
             let back = Ray { origin: ray.origin, dir: -ray.dir, t_min: 0.0, t_max: f64::INFINITY, time: ray.time };
-            if self.surfaces.iter_mut().any(|s| s.intersect_t(&back).is_some()) {
+            if self.opaque_hit(&back).is_some() {
                 out.clear();
                 out.push((0.0, DVec3::ZERO));
                 return;
             }
         }
-        let hit = self.surfaces.iter_mut().filter_map(|s| s.intersect_t(ray)).min_by(f64::total_cmp);
+        let hit = self.opaque_hit(ray);
         if let Some(ts) = hit {
             let t_at = eval(out, ts);
             out.retain(|r| r.0 < ts);
             out.push((ts, t_at));
             out.push((ts + 1e-9 * (1.0 + ts.abs()), DVec3::ZERO));
+        }
+    }
+
+    /// First opaque thing along `ray`: a surface, or a holdout that blocks shadow rays.
+    fn opaque_hit(&mut self, ray: &Ray) -> Option<f64> {
+        let s = self.surfaces.iter_mut().filter_map(|s| s.intersect_t(ray)).min_by(f64::total_cmp);
+        let h = if self.holdouts.is_empty() { None } else { self.holdouts.first_hit(ray) };
+        match (s, h) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
         }
     }
 

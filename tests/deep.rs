@@ -419,7 +419,7 @@ fn rgb_deep_alpha_flattens_exactly_and_attenuates_each_channel_in_a_deep_merge()
     // A chromatic emitting, absorbing slab seen through its 4 units of depth: closed form per
     // channel T_c = exp(−4 σ_c), L_c = ε/σ_c (1 − T_c).
     let sigma = [0.6f64, 0.25, 0.05];
-    let scene = slab_scene(dir.path(), "{ absorb = [0.6, 0.25, 0.05], scatter = [0.0, 0.0, 0.0], emission = [0.2, 0.2, 0.2] }", "");
+    let scene = slab_scene(dir.path(), "{ absorb = [0.6, 0.25, 0.05], scatter = [0.0, 0.0, 0.0], emission = [0.2, 0.2, 0.2] }\ninterpolation = \"nearest\"", "");
     let flat = dir.path().join("flat.exr");
     let (rgb, grey) = (dir.path().join("rgb.exr"), dir.path().join("grey.exr"));
     for (deep, mode) in [(&rgb, "rgb"), (&grey, "grey")] {
@@ -429,9 +429,13 @@ fn rgb_deep_alpha_flattens_exactly_and_attenuates_each_channel_in_a_deep_merge()
     let info = oiiotool(&["--info", "-v", s(&rgb)]);
     assert!(info.contains("channel list: R, G, B, A, AR, AG, AB, Z, ZBack"), "{info}");
     let (_, _, f) = read_exr(&flat);
+    // Nearest reads give a slab with sharp faces, as the closed form assumes; interior pixels keep
+    // the jittered rays away from its sides.
+    let interior = |k: usize| (1..31).contains(&(k % 32)) && (1..7).contains(&(k / 32));
     for (c, s) in sigma.iter().enumerate() {
         let l = 0.2 / s * (1.0 - (-4.0 * s).exp());
-        assert!((f[0][c] as f64 - l).abs() < 1e-4, "flat channel {c}: {} against {l}", f[0][c]);
+        let k = 4 * 32 + 16;
+        assert!((f[k][c] as f64 - l).abs() < 1e-4, "flat channel {c}: {} against {l}", f[k][c]);
     }
     let rgb_img = nimbus::oiio::read_deep(&rgb).unwrap();
     let grey_img = nimbus::oiio::read_deep(&grey).unwrap();
@@ -452,7 +456,7 @@ fn rgb_deep_alpha_flattens_exactly_and_attenuates_each_channel_in_a_deep_merge()
         t
     };
     let (mut err_rgb, mut err_grey) = (0.0f64, 0.0f64);
-    for k in 0..32 * 8 {
+    for k in (0..32 * 8).filter(|&k| interior(k)) {
         let (tr, tg) = (behind(&rgb_img, k), behind(&grey_img, k));
         for (c, s) in sigma.iter().enumerate() {
             let t = (-4.0 * s).exp();

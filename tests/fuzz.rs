@@ -200,3 +200,67 @@ fn damaged_vdb_files_are_errors_not_crashes() {
     }
     assert!(crashes.is_empty(), "{} of {n} damaged files crashed nimbus:\n{}", crashes.len(), crashes.join("\n"));
 }
+
+/// PLY (ASCII and binary little endian) and CSV point files, mutated like the OBJs, and binary
+/// PLYs with bytes flipped: the loaders never panic; a loaded cloud has one entry per point in
+/// every attribute; every error names the file.
+#[test]
+fn point_loaders_never_panic() {
+    use nimbus::model::load_points;
+    let dir = tempfile::tempdir().unwrap();
+    let rows: Vec<[f32; 11]> = (0..6).map(|i| {
+        let t = i as f32;
+        [t, 0.5 * t, -t, 1.0, 0.0, 0.5, 0.1 + 0.01 * t, 1.0, 0.9, 0.5, 0.1]
+    }).collect();
+    let names = ["x", "y", "z", "vx", "vy", "vz", "pscale", "density", "r", "g", "b"];
+    let csv = std::iter::once(names.join(","))
+        .chain(rows.iter().map(|r| r.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",")))
+        .collect::<Vec<_>>()
+        .join("\n");
+    let header = |format: &str| {
+        let mut h = format!("ply\nformat {format} 1.0\nelement vertex {}\n", rows.len());
+        for n in names {
+            h += &format!("property float {n}\n");
+        }
+        h + "end_header\n"
+    };
+    let ply_ascii = header("ascii") + &rows.iter().map(|r| r.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(" ")).collect::<Vec<_>>().join("\n");
+    let mut ply_bin = header("binary_little_endian").into_bytes();
+    for r in &rows {
+        for v in r {
+            ply_bin.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    let mut rng = Lcg(17);
+    let mut loaded = 0;
+    for i in 0..cases() {
+        let (name, bytes): (&str, Vec<u8>) = match i % 3 {
+            0 => ("fuzz.csv", { let mut t = csv.clone(); for _ in 0..rng.range(1, 3) { t = mutate(&mut rng, &t); } t.into_bytes() }),
+            1 => ("fuzz.ply", { let mut t = ply_ascii.clone(); for _ in 0..rng.range(1, 3) { t = mutate(&mut rng, &t); } t.into_bytes() }),
+            _ => ("fuzz.ply", {
+                let mut b = ply_bin.clone();
+                for _ in 0..rng.range(1, 4) {
+                    let k = rng.range(0, b.len() as i32 - 1) as usize;
+                    b[k] ^= 1 << rng.range(0, 7);
+                }
+                if rng.next_f64() < 0.3 {
+                    b.truncate(rng.range(0, b.len() as i32) as usize);
+                }
+                b
+            }),
+        };
+        let path = dir.path().join(name);
+        std::fs::write(&path, &bytes).unwrap();
+        match catch_unwind(AssertUnwindSafe(|| load_points(&path))) {
+            Err(_) => panic!("case {i} ({name}) panicked on:\n{}", String::from_utf8_lossy(&bytes)),
+            Ok(Ok(pc)) => {
+                loaded += 1;
+                let n = pc.len();
+                let lens = [pc.v.as_ref().map(Vec::len), pc.pscale.as_ref().map(Vec::len), pc.density.as_ref().map(Vec::len), pc.cd.as_ref().map(Vec::len)];
+                assert!(lens.iter().flatten().all(|&l| l == n), "case {i}: attribute lengths {lens:?} for {n} points");
+            }
+            Ok(Err(e)) => assert!(e.to_string().contains(name), "case {i}: error does not name the file: {e}"),
+        }
+    }
+    assert!(loaded > cases() / 10, "{loaded} loaded");
+}

@@ -261,8 +261,10 @@ fn cubic_volume_renders_identically_with_and_without_skipping() {
 }
 
 #[test]
-fn cubic_constant_box_is_exactly_constant_up_to_the_faces() {
-    // Clamped reads inside the window: a constant grid gives σt·length exactly, as trilinear does.
+fn cubic_constant_box_is_constant_inside_and_stays_in_range_at_the_faces() {
+    // Reads outside the window are the background (as OpenVDB's samplers read them): a constant
+    // grid is exactly constant where the whole 4³ support lies inside (1.5 voxels from the faces),
+    // and near the faces stays within the local range [0, 0.8], reaching 0 half a voxel beyond.
     let b = Box3i::from_res(IVec3::splat(10));
     let mut f = SparseField::new(b, b, 0.0f32);
     f.fill_box(b, 0.8, true);
@@ -271,7 +273,15 @@ fn cubic_constant_box_is_exactly_constant_up_to_the_faces() {
     let mut s = v.sampler();
     let mut rng = Lcg(1);
     for _ in 0..2000 {
-        let p = rand_point(&mut rng, 0.0, 1.0);
+        let p = rand_point(&mut rng, 0.15, 0.85);
         assert_eq!(s.sample(p, 0.0).density, 0.800000011920929, "at {p}");
+    }
+    for _ in 0..2000 {
+        let p = rand_point(&mut rng, -0.1, 1.1);
+        let d = s.sample(p, 0.0).density;
+        assert!((0.0..=0.800000011920929).contains(&d), "at {p}: {d}");
+        if p.min_element() < -0.05 || p.max_element() > 1.05 {
+            assert_eq!(d, 0.0, "half a voxel beyond the faces, at {p}");
+        }
     }
 }

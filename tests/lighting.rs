@@ -221,13 +221,15 @@ fn dsm_pixels_are_within_tolerance_of_their_records() {
     }
 }
 
-/// A 16×16×8 box of voxels of 0.1 (world [0,1.6]×[0,1.6]×[0,0.8]) of constant density 1, absorbing.
+/// A 16×16×8 box of voxels of 0.1 (world [0,1.6]×[0,1.6]×[0,0.8]) of constant density 1, absorbing,
+/// read with nearest interpolation so that its faces are sharp (trilinear reads fall to the
+/// background over the voxel straddling each face, as OpenVDB's `BoxSampler` does).
 fn slab(sigma: DVec3) -> Scene {
     let b = Box3i::from_res(IVec3::new(16, 16, 8));
     let mut f = SparseField::new(b, b, 0.0);
     f.fill_box(b, 1.0, true);
     let mat = Material { absorption: sigma, scattering: DVec3::ZERO, ..Material::default() };
-    Scene::new().with_medium(VoxelVolume::with_voxel_size(f, 0.1, DVec3::ZERO, mat).unwrap())
+    Scene::new().with_medium(VoxelVolume::with_voxel_size(f, 0.1, DVec3::ZERO, mat).unwrap().with_interpolation(nimbus::field::Interpolation::Nearest))
 }
 
 #[test]

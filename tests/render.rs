@@ -1,12 +1,14 @@
 //! Renderer tests against closed forms (nimbus::render).
 
 use glam::{DMat4, DQuat, DVec3, IVec3};
-use nimbus::field::SparseField;
+use nimbus::field::{Interpolation, SparseField};
 use nimbus::geom::Box3i;
 use nimbus::render::*;
 use std::f64::consts::PI;
 
-/// A `res` voxel field holding `value` everywhere in its window (background 0).
+/// A `res` voxel field holding `value` everywhere in its window (background 0). The closed-form
+/// box tests read it with nearest interpolation, which makes a box with sharp faces; trilinear
+/// reads, like OpenVDB's `BoxSampler`, fall to the background over the voxel straddling each face.
 fn const_field(res: IVec3, value: f32) -> SparseField<f32> {
     let b = Box3i::from_res(res);
     let mut f = SparseField::new(b, b, 0.0);
@@ -47,7 +49,7 @@ fn absorbing_box_alpha_is_beer_lambert() {
     // 16³ voxels of 0.1: a box of side L = 1.6; every pixel's ray crosses exactly L.
     let sigma = DVec3::new(0.5, 1.5, 3.0);
     let len = 1.6;
-    let vol = VoxelVolume::with_voxel_size(const_field(IVec3::splat(16), 1.0), 0.1, DVec3::ZERO, absorber(sigma)).unwrap();
+    let vol = VoxelVolume::with_voxel_size(const_field(IVec3::splat(16), 1.0), 0.1, DVec3::ZERO, absorber(sigma)).unwrap().with_interpolation(Interpolation::Nearest);
     let scene = Scene::new().with_medium(vol);
     let want_t = (-sigma * len).exp();
     let want_alpha = 1.0 - mean(want_t);
@@ -76,7 +78,7 @@ fn transformed_box_uses_world_space_path_length() {
         * DMat4::from_quat(rot)
         * DMat4::from_scale(DVec3::new(0.1, 0.2, 0.05));
     let sigma = DVec3::new(0.4, 0.8, 1.2);
-    let vol = VoxelVolume::new(const_field(IVec3::new(20, 10, 40), 1.0), m, absorber(sigma)).unwrap();
+    let vol = VoxelVolume::new(const_field(IVec3::new(20, 10, 40), 1.0), m, absorber(sigma)).unwrap().with_interpolation(Interpolation::Nearest);
     let centre = m.transform_point3(DVec3::new(10.0, 5.0, 20.0));
     let axis = rot * DVec3::X;
     let scene = Scene::new().with_medium(vol);
@@ -94,7 +96,7 @@ fn emissive_box_matches_closed_form() {
         (DVec3::ZERO, DVec3::new(0.25, 0.5, 1.0)),
     ] {
         let mat = Material { emission: e, ..absorber(sigma) };
-        let vol = VoxelVolume::with_voxel_size(const_field(IVec3::splat(16), 1.0), 0.1, DVec3::ZERO, mat).unwrap();
+        let vol = VoxelVolume::with_voxel_size(const_field(IVec3::splat(16), 1.0), 0.1, DVec3::ZERO, mat).unwrap().with_interpolation(Interpolation::Nearest);
         let scene = Scene::new().with_medium(vol);
         let want = DVec3::from_array([0, 1, 2].map(|c| {
             if sigma[c] == 0.0 { e[c] * len } else { e[c] / sigma[c] * (1.0 - (-sigma[c] * len).exp()) }
@@ -115,7 +117,7 @@ fn extreme_extinction_is_finite_and_bounded() {
     let e = DVec3::new(1.0, 2.0, 3.0);
     for (sigma, step) in [(1e-30, 0.1), (1e-300, 0.1), (1e7, 0.1), (1e12, 0.013), (1e300, 0.5)] {
         let mat = Material { emission: e, ..absorber(DVec3::splat(sigma)) };
-        let vol = VoxelVolume::with_voxel_size(const_field(IVec3::splat(16), 1.0), 0.1, DVec3::ZERO, mat).unwrap();
+        let vol = VoxelVolume::with_voxel_size(const_field(IVec3::splat(16), 1.0), 0.1, DVec3::ZERO, mat).unwrap().with_interpolation(Interpolation::Nearest);
         let scene = Scene::new().with_medium(vol);
         let img = render(&scene, &ortho_z(1.2), &settings(step)).unwrap();
         for p in &img.pixels {
@@ -161,7 +163,7 @@ fn slab_scene(g: f64) -> (Scene, DVec3, Ray) {
     let phase = PhaseFunction::henyey_greenstein(g).unwrap();
     let mat = Material { absorption: sigma_a, scattering: sigma_s, phase, ..Material::default() };
     // 32 × 8 × 32 voxels of 0.125: x, z ∈ [0, 4], y ∈ [0, 1].
-    let vol = VoxelVolume::with_voxel_size(const_field(IVec3::new(32, 8, 32), 1.0), 0.125, DVec3::ZERO, mat).unwrap();
+    let vol = VoxelVolume::with_voxel_size(const_field(IVec3::new(32, 8, 32), 1.0), 0.125, DVec3::ZERO, mat).unwrap().with_interpolation(Interpolation::Nearest);
     let scene = Scene::new().with_medium(vol).with_light(Light::distant(DVec3::Y, e).unwrap());
     let st = sigma_s + sigma_a;
     let p = phase.eval(-1.0);
@@ -433,7 +435,7 @@ fn one_and_four_threads_give_identical_images() {
 }
 
 fn x_box(res: IVec3, voxel: f64, origin: DVec3, mat: Material) -> VoxelVolume {
-    VoxelVolume::with_voxel_size(const_field(res, 1.0), voxel, origin, mat).unwrap()
+    VoxelVolume::with_voxel_size(const_field(res, 1.0), voxel, origin, mat).unwrap().with_interpolation(Interpolation::Nearest)
 }
 
 #[test]
@@ -627,7 +629,8 @@ fn emission_grid_emits_where_density_is_empty() {
     let e = DVec3::new(0.5, 1.0, 0.25);
     let vol = VoxelVolume::with_voxel_size(dens, 0.1, DVec3::ZERO, Material { emission: e, ..absorber(DVec3::ONE) })
         .unwrap()
-        .with_emission_grid(const_field(IVec3::splat(16), 2.0));
+        .with_emission_grid(const_field(IVec3::splat(16), 2.0))
+        .with_interpolation(Interpolation::Nearest);
     let scene = Scene::new().with_medium(vol);
     for skip in [true, false] {
         let s = RenderSettings { empty_space_skipping: skip, ..settings(0.07) };

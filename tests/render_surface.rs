@@ -290,7 +290,8 @@ fn volume_in_front_of_a_surface_attenuates_it_and_adds_its_light() {
     let b = Box3i::from_res(IVec3::new(32, 8, 32));
     let mut f = SparseField::new(b, b, 0.0f32);
     f.fill_box(b, 1.0, true);
-    let slab = VoxelVolume::with_voxel_size(f, 0.125, DVec3::new(-2.0, 0.0, -2.0), mat).unwrap();
+    // Nearest reads: a slab with sharp faces, as the closed form assumes.
+    let slab = VoxelVolume::with_voxel_size(f, 0.125, DVec3::new(-2.0, 0.0, -2.0), mat).unwrap().with_interpolation(nimbus::field::Interpolation::Nearest);
     let ls = sphere_level_set(LevelSetGrid::openvdb(H), DVec3::new(0.0, -1.5, 0.0), 0.4, 3.0, 3.0).unwrap();
     let m = ls.field.mapping().voxel_to_world_matrix().unwrap();
     let color = DVec3::new(0.3, 0.6, 0.9);

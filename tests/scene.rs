@@ -6,7 +6,7 @@ mod common;
 use common::{nimbus, s, stderr};
 use glam::{DVec3, IVec3, Vec3};
 use nimbus::camera::{Camera, Projection};
-use nimbus::field::SparseField;
+use nimbus::field::{Interpolation, SparseField};
 use nimbus::geom::{Box3i, disc_to_cont3};
 use nimbus::grid::{Grid, GridClass};
 use nimbus::mapping::{FrustumMapping, Mapping, ZDistribution};
@@ -112,7 +112,10 @@ fn depth_pass_finds_the_front_of_a_slab() {
     // 5 − 1.6 + (−ln 0.99)/σ.
     let sigma = 2.0;
     let b = Box3i::from_res(IVec3::splat(16));
-    let vol = VoxelVolume::with_voxel_size(SparseField::new(b, b, 1.0f32), 0.1, DVec3::ZERO, Material { absorption: DVec3::splat(sigma), scattering: DVec3::ZERO, ..Material::default() }).unwrap();
+    // Nearest reads: a slab with sharp faces (trilinear reads ramp over the voxel straddling each).
+    let vol = VoxelVolume::with_voxel_size(SparseField::new(b, b, 1.0f32), 0.1, DVec3::ZERO, Material { absorption: DVec3::splat(sigma), scattering: DVec3::ZERO, ..Material::default() })
+        .unwrap()
+        .with_interpolation(Interpolation::Nearest);
     let scene = Scene::new().with_medium(vol);
     let cam = Camera::orthographic(DVec3::new(0.8, 0.8, 5.0), DVec3::NEG_Z, DVec3::Y, 1.0, 1.0).unwrap();
     let st = RenderSettings { width: 4, height: 4, step: 0.01, passes: vec![Pass::Depth], ..RenderSettings::default() };
@@ -139,7 +142,7 @@ fn colour_and_emission_channels_vary_in_space() {
     let (sigma_a, sigma_s, e) = (DVec3::new(0.2, 0.1, 0.3), DVec3::splat(1.5), DVec3::new(1.0, 0.5, 2.0));
     let phase = PhaseFunction::henyey_greenstein(0.3).unwrap();
     let mat = Material { absorption: sigma_a, scattering: sigma_s, phase, ..Material::default() };
-    let vol = VoxelVolume::with_voxel_size(density.clone(), 0.125, DVec3::ZERO, mat).unwrap().with_color_grid(color).unwrap();
+    let vol = VoxelVolume::with_voxel_size(density.clone(), 0.125, DVec3::ZERO, mat).unwrap().with_color_grid(color).unwrap().with_interpolation(Interpolation::Nearest);
     let scene = Scene::new().with_medium(vol).with_light(Light::distant(DVec3::Y, e).unwrap());
     let s = RenderSettings { step: 0.002, shadow_step: 0.002, ..RenderSettings::default() };
     let integ = Integrator::new(&scene, &s).unwrap();
@@ -154,7 +157,7 @@ fn colour_and_emission_channels_vary_in_space() {
     // Emission channel: weight 0.5 on the left, 2 on the right, absorber σ: L = e·w/σ·(1 − e^(−σL)).
     let sigma = DVec3::new(0.5, 1.0, 2.0);
     let mat = Material { absorption: sigma, scattering: DVec3::ZERO, emission: DVec3::new(1.0, 2.0, 3.0), ..Material::default() };
-    let vol = VoxelVolume::with_voxel_size(density, 0.125, DVec3::ZERO, mat).unwrap().with_emission_grid(emis);
+    let vol = VoxelVolume::with_voxel_size(density, 0.125, DVec3::ZERO, mat).unwrap().with_emission_grid(emis).with_interpolation(Interpolation::Nearest);
     let scene = Scene::new().with_medium(vol);
     let integ = Integrator::new(&scene, &RenderSettings { step: 0.05, ..RenderSettings::default() }).unwrap();
     for (x, w) in [(1.0, 0.5), (3.0, 2.0)] {

@@ -24,7 +24,10 @@ fn thick_slab(tau_voxel: f64, to_light: DVec3) -> (Scene, f64) {
     let voxel = 0.125;
     let st = tau_voxel / voxel;
     let mat = Material { absorption: DVec3::splat(0.2 * st), scattering: DVec3::splat(0.8 * st), ..Material::default() };
-    let vol = VoxelVolume::with_voxel_size(const_field(IVec3::new(32, 8, 32), 1.0), voxel, DVec3::ZERO, mat).unwrap();
+    // Nearest reads: a slab with sharp faces, as the closed form assumes.
+    let vol = VoxelVolume::with_voxel_size(const_field(IVec3::new(32, 8, 32), 1.0), voxel, DVec3::ZERO, mat)
+        .unwrap()
+        .with_interpolation(nimbus::field::Interpolation::Nearest);
     let dir = to_light.normalize();
     let scene = Scene::new().with_medium(vol).with_light(Light::distant(dir, DVec3::ONE).unwrap());
     let mu = dir.y;
@@ -54,10 +57,12 @@ fn thick_lit_slab_matches_closed_form_at_every_optical_depth() {
     }
 }
 
+/// Between the optical depths the issue names, and on both sides of the scheme's switch
+/// (`TAU_THIN`): the worst error over 50 jitters of the lit slab's single scattering at one-voxel
+/// steps stays below 0.6 % at every optical depth per step (the midpoint rule alone: 1.04 % at 0.29).
 #[test]
-#[ignore]
-fn thin_threshold_errors() {
-    for tau in [0.1, 0.2, 0.29, 0.31, 0.5, 0.7, 1.0, 3.0, 10.0] {
+fn single_scattering_error_is_bounded_at_every_optical_depth_per_step() {
+    for tau in [0.05, 0.1, 0.15, 0.19, 0.2, 0.21, 0.25, 0.29, 0.31, 0.5, 0.7, 1.0, 3.0, 10.0, 30.0] {
         let (scene, want) = thick_slab(tau, DVec3::Y);
         let s = RenderSettings { step: 0.125, shadow_step: 0.375, ..RenderSettings::default() };
         let integ = Integrator::new(&scene, &s).unwrap();
@@ -68,6 +73,7 @@ fn thin_threshold_errors() {
             worst = worst.max((r.radiance.x - want).abs() / want);
         }
         eprintln!("tau {tau}: worst {:.3} %", worst * 100.0);
+        assert!(worst < 6e-3, "τ {tau} per step: worst error {:.3} %", worst * 100.0);
     }
 }
 
@@ -112,7 +118,9 @@ fn samples_per_axis_is_bounded_and_large_counts_average_right() {
     assert!(RenderSettings { samples_per_axis: MAX_SAMPLES_PER_AXIS, ..RenderSettings::default() }.validate().is_ok());
     // 300² = 90000 samples of a 1×1 image of an absorbing box: alpha = 1 − exp(−σ·1.6).
     let mat = Material { absorption: DVec3::splat(0.5), scattering: DVec3::ZERO, ..Material::default() };
-    let vol = VoxelVolume::with_voxel_size(const_field(IVec3::splat(16), 1.0), 0.1, DVec3::ZERO, mat).unwrap();
+    let vol = VoxelVolume::with_voxel_size(const_field(IVec3::splat(16), 1.0), 0.1, DVec3::ZERO, mat)
+        .unwrap()
+        .with_interpolation(nimbus::field::Interpolation::Nearest);
     let scene = Scene::new().with_medium(vol);
     let cam = nimbus::camera::Camera::orthographic(DVec3::new(0.8, 0.8, 5.0), DVec3::NEG_Z, DVec3::Y, 1.0, 1.0).unwrap();
     let st = RenderSettings { width: 1, height: 1, samples_per_axis: 300, step: 0.1, shadow_step: 0.1, ..RenderSettings::default() };
@@ -274,4 +282,198 @@ fn write_comparison_inputs() {
     }
     box_file(&dir, 2e-5, DVec3::ZERO, 1.0);
     box_file(&dir, 0.1, DVec3::ZERO, 1.0);
+}
+
+/// Item 6: reads near the edges of the data window follow OpenVDB's `tools::BoxSampler`: voxels
+/// outside the window read the background (no clamped plateau), inactive voxels read their stored
+/// value. One 8³ leaf with values at a corner, an edge, a face and an inactive voxel inside,
+/// sampled at random points over the leaf and a voxel and a half around it, and at its corners.
+#[test]
+fn samples_at_leaf_edges_and_corners_match_openvdb_box_sampler() {
+    use nimbus::field::Interpolation;
+    use nimbus::grid::{Grid, GridClass};
+    let b = Box3i::from_res(IVec3::splat(8));
+    let mut f = SparseField::new(b, b, 0.0f32);
+    for (ijk, v) in [(IVec3::splat(7), 1.0), (IVec3::new(0, 3, 5), 0.5), (IVec3::new(7, 0, 4), 2.0), (IVec3::new(0, 0, 0), 0.75)] {
+        f.set_value_only(ijk, v);
+        f.set_active(ijk, true);
+    }
+    f.set_value_only(IVec3::new(3, 3, 3), 0.25);
+    f.set_mapping(nimbus::mapping::Mapping::Matrix(nimbus::mapping::MatrixMapping::uniform(1.0, DVec3::ZERO, b)));
+    let grid = Grid::float("density", GridClass::FogVolume, f.clone());
+    let vdb = nimbus::vdb::VdbGrid::from_raw(&nimbus::vdb::grid_to_raw(&grid).unwrap()).unwrap();
+    let mat = Material { absorption: DVec3::ONE, scattering: DVec3::ZERO, ..Material::default() };
+    let vol = VoxelVolume::with_voxel_size(f, 1.0, DVec3::ZERO, mat).unwrap().with_interpolation(Interpolation::Trilinear);
+    let mut s = vol.sampler();
+    // OpenVDB index space has voxel centres at integers; nimbus voxel space at i + 0.5, and here
+    // world = voxel space.
+    let mut rng = 0x1234_5678u64;
+    let mut next = || {
+        rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (rng >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut index: Vec<DVec3> = (0..4000).map(|_| DVec3::new(next(), next(), next()) * 11.0 - 1.5).collect();
+    for c in 0..8 {
+        let corner = DVec3::new((c & 1) as f64, ((c >> 1) & 1) as f64, ((c >> 2) & 1) as f64) * 7.0;
+        for d in [-0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 0.75] {
+            index.push(corner + (corner - 3.5).signum() * d);
+        }
+    }
+    let want = vdb.sample_box(&index).unwrap();
+    let mut worst = 0.0f64;
+    let mut edge_nonzero = 0;
+    for (p, w) in index.iter().zip(&want) {
+        let got = s.sample(*p + 0.5, 0.0).density;
+        worst = worst.max((got - *w as f64).abs());
+        if p.max_element() > 7.0 && *w > 0.0 {
+            edge_nonzero += 1;
+        }
+    }
+    eprintln!("max |nimbus − BoxSampler| {worst:.2e} over {} points ({edge_nonzero} beyond the last voxel centres)", index.len());
+    assert!(worst < 1e-6, "nimbus and OpenVDB sample the grid differently: {worst}");
+    assert!(edge_nonzero > 20, "the points must probe the ramp beyond the window's last voxel centres");
+    // The corner voxel's value falls to half at the window's face and to 0 half a voxel beyond.
+    let at = |vs: DVec3, s: &mut Box<dyn MediumSampler + '_>| s.sample(vs, 0.0).density;
+    assert!((at(DVec3::splat(7.5), &mut s) - 1.0).abs() < 1e-12);
+    assert!((at(DVec3::new(8.0, 7.5, 7.5), &mut s) - 0.5).abs() < 1e-12);
+    assert_eq!(at(DVec3::new(8.5, 7.5, 7.5), &mut s), 0.0);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Extremes the table lists: HG g near ±1, a light inside a volume, one-voxel grids, level-set
+// bands of 1 and 100 voxels.
+
+/// `∫ f(x) dx` over `[a, b]` by composite Simpson with `n` (even) intervals.
+fn simpson(f: impl Fn(f64) -> f64, a: f64, b: f64, n: usize) -> f64 {
+    let h = (b - a) / n as f64;
+    let mut s = f(a) + f(b);
+    for i in 1..n {
+        s += f(a + i as f64 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
+    }
+    s * h / 3.0
+}
+
+/// Henyey–Greenstein at g = ±0.999 and ±0.99: normalised and of mean cosine g (integrated in
+/// w = ln(1 + g² − 2gμ), where the peak is smooth), and a lit slab seen along the light (forward
+/// peak) and against it (backward peak) renders its closed form.
+#[test]
+fn henyey_greenstein_near_plus_minus_one_is_normalised_and_renders_its_closed_form() {
+    for g in [0.999, -0.999, 0.99, -0.99] {
+        let p = PhaseFunction::henyey_greenstein(g).unwrap();
+        let mu = |w: f64| (1.0 + g * g - w.exp()) / (2.0 * g);
+        // dμ = −e^w/(2g) dw; integrate over μ from −1 to 1.
+        let (w0, w1) = ((1.0 + g * g + 2.0 * g).ln(), (1.0 + g * g - 2.0 * g).ln());
+        let jac = |w: f64| w.exp() / (2.0 * g).abs();
+        let norm = simpson(|w| 2.0 * std::f64::consts::PI * p.eval(mu(w)) * jac(w), w0.min(w1), w0.max(w1), 20_000);
+        let mean = simpson(|w| 2.0 * std::f64::consts::PI * p.eval(mu(w)) * mu(w) * jac(w), w0.min(w1), w0.max(w1), 20_000);
+        assert!((norm - 1.0).abs() < 1e-6, "g {g}: ∫p = {norm}");
+        assert!((mean - g).abs() < 1e-6, "g {g}: mean cosine {mean}");
+    }
+    // Slab 0 ≤ y ≤ 1, σt = 0.8 (σs = 0.64), lit from straight above with irradiance 1.
+    let st = 0.8;
+    let make = |g: f64| {
+        let mat = Material { absorption: DVec3::splat(0.2 * st), scattering: DVec3::splat(0.8 * st), phase: PhaseFunction::henyey_greenstein(g).unwrap(), ..Material::default() };
+        let vol = VoxelVolume::with_voxel_size(const_field(IVec3::new(32, 8, 32), 1.0), 0.125, DVec3::ZERO, mat).unwrap().with_interpolation(nimbus::field::Interpolation::Nearest);
+        Scene::new().with_medium(vol).with_light(Light::distant(DVec3::Y, DVec3::ONE).unwrap())
+    };
+    let s = RenderSettings { step: 0.01, shadow_step: 0.01, min_transmittance: 1e-9, ..RenderSettings::default() };
+    // Seen from below looking up (scattering straight on, cos θ = 1): every depth is seen through
+    // the whole slab, L = σs p(1) H e^{−σt H}.
+    let fwd = make(0.999);
+    let r = Integrator::new(&fwd, &s).unwrap().tracer().trace(&Ray::new(DVec3::new(2.0, -2.0, 2.0), DVec3::Y), 0.3, 1);
+    let want = 0.8 * st * PhaseFunction::henyey_greenstein(0.999).unwrap().eval(1.0) * (-st).exp();
+    assert!(r.radiance.is_finite() && ((r.radiance.x - want) / want).abs() < 1e-3, "forward: {} vs {want}", r.radiance.x);
+    // Seen from above (cos θ = −1): the thick_slab closed form with p(−1).
+    let back = make(-0.999);
+    let r = Integrator::new(&back, &s).unwrap().tracer().trace(&Ray::new(DVec3::new(2.0, 3.0, 2.0), DVec3::NEG_Y), 0.3, 1);
+    let want = 0.8 * st * PhaseFunction::henyey_greenstein(-0.999).unwrap().eval(-1.0) * -(-2.0 * st).exp_m1() / (2.0 * st);
+    assert!(((r.radiance.x - want) / want).abs() < 1e-3, "backward: {} vs {want}", r.radiance.x);
+}
+
+/// A point light inside a homogeneous box: a ray passing 0.3 from the light matches the quadrature
+/// of `σs p I e^{−σt r}/r² · e^{−σt (exit distance)}`; a ray through the light itself (where the
+/// integral diverges as 1/r²) stays finite.
+#[test]
+fn a_light_inside_a_volume_matches_quadrature_and_stays_finite_through_it() {
+    let (sa, ss) = (0.5, 0.5);
+    let st = sa + ss;
+    let mat = Material { absorption: DVec3::splat(sa), scattering: DVec3::splat(ss), ..Material::default() };
+    let vol = VoxelVolume::with_voxel_size(const_field(IVec3::splat(16), 1.0), 0.1, DVec3::ZERO, mat).unwrap().with_interpolation(nimbus::field::Interpolation::Nearest);
+    let light = DVec3::splat(0.8);
+    let scene = Scene::new().with_medium(vol).with_light(Light::point(light, DVec3::ONE).unwrap());
+    let s = RenderSettings { step: 0.002, shadow_step: 0.002, min_transmittance: 1e-9, ..RenderSettings::default() };
+    let integ = Integrator::new(&scene, &s).unwrap();
+    let b = 0.3;
+    let p = PhaseFunction::Isotropic.eval(0.0);
+    // The ray runs down −Z at x = 0.8 + b, y = 0.8 from z = 5: at box depth z it has crossed
+    // (1.6 − z) of the box; the light is at r = √(b² + (z − 0.8)²), wholly inside the box.
+    let want = simpson(|z| {
+        let r2 = b * b + (z - 0.8) * (z - 0.8);
+        ss * p * (-st * r2.sqrt()).exp() / r2 * (-st * (1.6 - z)).exp()
+    }, 0.0, 1.6, 20_000);
+    let r = integ.tracer().trace(&Ray::new(DVec3::new(0.8 + b, 0.8, 5.0), DVec3::NEG_Z), 0.4, 1);
+    assert!(((r.radiance.x - want) / want).abs() < 5e-3, "{} vs {want}", r.radiance.x);
+    let through = integ.tracer().trace(&Ray::new(DVec3::new(0.8, 0.8, 5.0), DVec3::NEG_Z), 0.4, 1);
+    assert!(through.radiance.is_finite() && through.radiance.x > want, "through the light: {}", through.radiance);
+    assert!((through.transmittance.x - (-st * 1.6f64).exp()).abs() < 1e-9);
+}
+
+/// A grid of one voxel: with trilinear reads (OpenVDB's BoxSampler) it is a tent reaching the
+/// neighbouring voxel centres, whose integral along an axis through its centre is one voxel, so
+/// T = exp(−σ h) as for the nearest-read cube; off-axis the tent is lower.
+#[test]
+fn a_one_voxel_grid_is_a_tent_of_one_voxel_s_optical_depth() {
+    use nimbus::field::Interpolation;
+    let (h, sigma) = (0.1, 4.0);
+    let b = Box3i::from_res(IVec3::ONE);
+    for interp in [Interpolation::Trilinear, Interpolation::Nearest] {
+        let vol = VoxelVolume::with_voxel_size(const_field(IVec3::ONE, 1.0), h, DVec3::ZERO, Material { absorption: DVec3::splat(sigma), scattering: DVec3::ZERO, ..Material::default() })
+            .unwrap()
+            .with_interpolation(interp);
+        assert_eq!(b.volume(), 1);
+        let scene = Scene::new().with_medium(vol);
+        let s = RenderSettings { step: h / 200.0, ..RenderSettings::default() };
+        let integ = Integrator::new(&scene, &s).unwrap();
+        let r = integ.tracer().trace(&Ray::new(DVec3::new(0.05, 0.05, 1.0), DVec3::NEG_Z), 0.5, 0);
+        let want = (-sigma * h).exp();
+        assert!((r.transmittance.x - want).abs() < 1e-5, "{interp:?}: T {} vs {want}", r.transmittance.x);
+        // A quarter voxel off the centre in x: the tent's cross-section is (1 − 0.25) there.
+        let r = integ.tracer().trace(&Ray::new(DVec3::new(0.075, 0.05, 1.0), DVec3::NEG_Z), 0.5, 0);
+        let want = if interp == Interpolation::Nearest { (-sigma * h).exp() } else { (-sigma * h * 0.75).exp() };
+        assert!((r.transmittance.x - want).abs() < 1e-5, "{interp:?} off-centre: T {} vs {want}", r.transmittance.x);
+    }
+}
+
+/// Level sets with bands of 1 and of 100 voxels each side are the same sphere to the renderer:
+/// hits within 0.06 voxel of the analytic sphere (measured: 0.019–0.024 voxel for both bands, the
+/// trilinear interpolant's own error on a sphere of 10 voxels, and 0.049 voxel for the 1-voxel band
+/// at a grazing 0.95 offset, where the saturated band corners pull the crossing), and the two bands
+/// agree within 0.01 voxel away from grazing.
+#[test]
+fn level_set_bands_of_1_and_100_voxels_give_the_same_surface() {
+    use nimbus::levelset::{LevelSetGrid, sphere_level_set};
+    let (h, radius) = (0.1, 1.0);
+    let centre = DVec3::new(0.03, -0.02, 0.01);
+    let offsets = [0.0, 0.3, 0.7, 0.95];
+    let mut hits = Vec::new();
+    for band in [1.0, 100.0] {
+        let ls = sphere_level_set(LevelSetGrid::openvdb(h), centre, radius, band, band).unwrap();
+        let m = ls.field.mapping().voxel_to_world_matrix().unwrap();
+        let surf = LevelSetSurface::new(ls.field, m, 0.0, SurfaceShader::Matte { color: DVec3::ONE }).unwrap();
+        let mut s = surf.sampler();
+        let mut ts = Vec::new();
+        for off in offsets {
+            let o = centre + DVec3::new(off, 0.0, 5.0);
+            let hit = s.intersect(&Ray::new(o, DVec3::NEG_Z)).unwrap_or_else(|| panic!("band {band}: no hit at offset {off}"));
+            let want = 5.0 - (radius * radius - off * off).sqrt();
+            eprintln!("band {band}, offset {off}: |t − analytic| = {:.4} voxel", (hit.t - want).abs() / h);
+            assert!((hit.t - want).abs() < 0.06 * h, "band {band}, offset {off}: t {} vs {want}", hit.t);
+            ts.push(hit.t);
+        }
+        assert!(s.intersect(&Ray::new(centre + DVec3::new(1.05, 0.0, 5.0), DVec3::NEG_Z)).is_none(), "band {band}: a miss");
+        hits.push(ts);
+    }
+    for k in 0..3 {
+        assert!((hits[0][k] - hits[1][k]).abs() < 0.01 * h, "offset {}: bands 1 and 100 differ by {}", offsets[k], (hits[0][k] - hits[1][k]).abs());
+    }
 }

@@ -19,7 +19,7 @@
 //! media is exact whatever Δ (pieces never straddle a medium boundary); the shadow transmittance
 //! at the midpoint is not, once a piece is optically thick, so:
 //!
-//! * a piece of optical depth `τ = max(σt)·δ` above [`TAU_THIN`] (0.3) takes each light's shadow
+//! * a piece of optical depth `τ = max(σt)·δ` above [`TAU_THIN`] (0.2) takes each light's shadow
 //!   transmittance as the exponential through its values `a`, `b` at the piece's two ends and
 //!   integrates it in closed form against the piece's own transmittance: the source uses
 //!   `T_shadow = a·φ(τ + ln(a/b))/φ(τ)`, `φ(x) = (1 − e^{−x})/x` ([`exp_shadow_mean`]), exact for a
@@ -29,10 +29,11 @@
 //!   sampled at its own midpoint, until the ray is spent (so the shadow at a far end is never cut off
 //!   while the camera still sees it); a cutoff inside a cut piece integrates the rest in one go.
 //!
-//! Thinner pieces keep the midpoint rule (images at optical depths below 0.3 per step are
-//! unchanged). A lit slab seen along the light is within 1.1 % of its closed form at any optical
-//! depth per voxel at the default step (tests/stability.rs), where the midpoint alone was 6 % dark at
-//! 1 per voxel and 98 % at 100. Observed (tests/render.rs): a lit
+//! Thinner pieces keep the midpoint rule, whose error on a lit slab grows as about 12 %·τ² (0.5 %
+//! at 0.2, 1 % at 0.29: the threshold sits where it meets the exponential scheme's). A lit slab seen
+//! along the light is within 0.6 % of its closed form at any optical depth per step at the default
+//! step (tests/stability.rs: `single_scattering_error_is_bounded_at_every_optical_depth_per_step`),
+//! where the midpoint alone was 6 % dark at 1 per voxel and 98 % at 100. Observed (tests/render.rs): a lit
 //! homogeneous slab gives orders 1.94–2.00 per halving (Δ = 0.15 … 0.0047, relative error
 //! 5.8e-3 → 6.2e-6); a C∞ procedural medium 2.01–2.14; a voxel grid, whose trilinear interpolant
 //! has slope kinks at voxel-centre planes, fluctuates per halving (0.6–3.5) but its least-squares
@@ -381,7 +382,7 @@ pub(crate) fn merge(v: &mut Vec<(f64, f64)>) {
 /// Pieces of optical depth (largest channel) above this take the shadow transmittance toward each
 /// light as an exponential through its values at the piece's two ends, integrated in closed form
 /// against the piece's own transmittance; thinner pieces take it at the midpoint (second order).
-pub const TAU_THIN: f64 = 0.3;
+pub const TAU_THIN: f64 = 0.2;
 /// Pieces thicker than this optical depth are cut into sub-pieces of at most this depth (each
 /// sampled at its own midpoint), so the shadow at a sub-piece's far end is never cut off while the
 /// camera ray still sees it.

@@ -328,11 +328,15 @@ fn clip_planes(ray: &Ray, planes: &[(DVec3, f64); 6]) -> Option<(f64, f64)> {
 /// A sparse density grid with optional emission and colour channels, placed in the world by its
 /// mapping (see [`VoxelVolume::from_mapping`]) or by an affine voxel-to-world matrix.
 ///
-/// The medium occupies the continuous voxel-space box of the grids' data windows
-/// (`[min, max+1]`, voxel `i` centred at `i + 0.5`) and is zero outside. Inside, the grids are
-/// sampled trilinearly (or as set by `with_interpolation`) with reads clamped to the data window, so
-/// a constant grid gives a medium that is exactly constant up to the box faces. Negative values read
-/// as zero.
+/// The grids are sampled as OpenVDB's samplers do (`tools::BoxSampler` for trilinear): a read at
+/// voxel-space `p` interpolates the stored values around it (active or not), and voxels outside the
+/// data window read the grid's background. So a constant box of density `d` is `d` up to half a
+/// voxel inside its faces and falls linearly to the background over the voxel that straddles
+/// each face, exactly like vdb_render's; an axis-aligned ray through it sees the same optical
+/// depth as through a sharp box, because the ramp integrates to the half voxel it replaces. The
+/// medium occupies the data windows (`[min, max+1]`, voxel `i` centred at `i + 0.5`) grown by
+/// [`support_margin`] (where a read still reaches a voxel inside: half a voxel, none for nearest), and is zero outside: a non-zero
+/// background does not fill space beyond it. Negative values read as zero.
 ///
 /// Empty-space skipping uses the grids' blocks on affine mappings; on frustum mappings (where rays
 /// curve in voxel space unless the depth distribution is projective) the whole clipped interval is
@@ -352,41 +356,43 @@ pub struct VoxelVolume {
     non_finite: NonFinite,
 }
 
+/// How far (voxels) beyond its data window a grid's reads still reach a voxel inside it: a
+/// trilinear read uses the voxels whose centres are within one voxel, and a monotonic cubic read lies
+/// within the range of those same 8 voxels, so half a voxel past the window's faces every read is
+/// the background; a nearest read is the background as soon as it leaves the window.
+pub fn support_margin(interp: Interpolation) -> f64 {
+    match interp {
+        Interpolation::Nearest => 0.0,
+        _ => 0.5,
+    }
+}
+
 /// Window-restricted sampler of one grid.
 struct GridRead<'a, T: crate::value::Value> {
     acc: SparseAccessor<'a, T>,
     interp: Interpolation,
     lo: DVec3,
     hi: DVec3,
-    inner_lo: DVec3,
-    inner_hi: DVec3,
 }
 
 impl<'a, T: crate::value::Value> GridRead<'a, T> {
     fn new(f: &'a SparseField<T>, interp: Interpolation) -> Self {
         let (lo, hi) = f.data_window().cont_bounds();
-        let (lo, hi) = if f.data_window().is_empty() { (DVec3::ONE, DVec3::ZERO) } else { (lo, hi) };
-        // Inner window: the whole support (2³ trilinear, 4³ cubic) lies inside the data window.
-        // On its upper faces the outermost support voxels get weight exactly 0 (t = 0), so the
-        // unclamped read gives the clamped read's value there too.
-        let margin = match interp {
-            Interpolation::MonotonicCubic => 1.5,
-            _ => 0.5,
-        };
-        GridRead { acc: f.accessor(), interp, lo, hi, inner_lo: lo + margin, inner_hi: hi - margin }
+        let m = support_margin(interp);
+        let (lo, hi) = if f.data_window().is_empty() { (DVec3::ONE, DVec3::ZERO) } else { (lo - m, hi + m) };
+        GridRead { acc: f.accessor(), interp, lo, hi }
     }
-    /// Interpolated value at voxel-space `vs`, clamped reads, `None` outside the window.
+    /// Interpolated value at voxel-space `vs` (voxels outside the data window read the
+    /// background, as OpenVDB's samplers read it), `None` beyond the window's support margin.
     #[inline]
     fn read(&mut self, vs: DVec3) -> Option<T> {
         if vs.cmplt(self.lo).any() || vs.cmpgt(self.hi).any() {
             return None;
         }
-        let inner = vs.cmpge(self.inner_lo).all() && vs.cmple(self.inner_hi).all();
-        // Inside, the support needs no clamping (same result, faster).
-        Some(match (self.interp, inner) {
-            (Interpolation::Trilinear, true) => self.acc.trilinear(vs),
-            (Interpolation::MonotonicCubic, true) => self.acc.monotonic_cubic(vs),
-            (i, _) => self.acc.sample(vs, i, Outside::Clamp),
+        Some(match self.interp {
+            Interpolation::Trilinear => self.acc.trilinear(vs),
+            Interpolation::MonotonicCubic => self.acc.monotonic_cubic(vs),
+            i => self.acc.sample(vs, i, Outside::Background),
         })
     }
 }
@@ -588,6 +594,7 @@ impl VoxelVolume {
     /// every choice: each reads within the range of the 8 voxels nearest the point.
     pub fn with_interpolation(mut self, interp: Interpolation) -> Self {
         self.interpolation = interp;
+        self.rebuild();
         self
     }
 
@@ -659,7 +666,9 @@ impl VoxelVolume {
             self.occupancy = None;
             return;
         }
-        (self.lo, self.hi) = window.cont_bounds();
+        let (lo, hi) = window.cont_bounds();
+        let m = support_margin(self.interpolation);
+        (self.lo, self.hi) = (lo - m, hi + m);
         if let Space::Frustum(f) = &mut self.space {
             let (lo, hi) = (self.lo, self.hi);
             let (m, p) = (f.map.clone(), f.placement);
@@ -674,7 +683,9 @@ impl VoxelVolume {
             return;
         }
         let log2 = grids.iter().map(|g| g.block_size().log2()).max().unwrap_or(3) as i32;
-        let mut occ = Occupancy::new(window, log2);
+        // One cell more on every side, so the cells holding the support margin exist (they are
+        // dead but for the half voxel facing live cells).
+        let mut occ = Occupancy::with_border(window, log2, 1);
         for g in grids {
             occ.mark_field(g, |v| match v {
                 BlockValues::Uniform(x) => x > 0.0,

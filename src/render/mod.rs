@@ -45,7 +45,7 @@ pub use image::Image;
 pub use film::{ExrCompression, ExrMetadata, ExrOptions, Film, Pass, PassImage, PixelWindow, SampleSink};
 pub use deep::{DeepAlpha, DeepImage, DeepSample, DeepSink};
 pub use holdout::{Holdout, HoldoutMap, RayHoldout};
-pub use integrate::{Integrator, MAX_SAMPLES_PER_AXIS, MAX_STEPS_PER_RAY, RayRecord, RaySample, RenderSettings, Scene, Segment, Tracer, exp_shadow_mean, segment_weights};
+pub use integrate::{Integrator, MAX_SAMPLES_PER_AXIS, MAX_STEPS_PER_RAY, RayRecord, RaySample, RenderSettings, Scene, Segment, TAU_SUB, TAU_THIN, Tracer, exp_shadow_mean, segment_weights};
 pub use light::{Light, LightSample};
 pub use medium::{Material, Medium, MediumSample, MediumSampler, NonFinite, VoxelVolume, count_non_finite};
 pub use phase::PhaseFunction;

@@ -9,8 +9,8 @@
 //!   inside the band (`|φ| < background`); elsewhere φ is saturated (`|φ| ≥ background`).
 //!
 //! A trilinear read at `p` only uses voxels whose centres are less than one voxel from `p` on each
-//! axis, and clamping to the data window only moves reads closer, so a read can see a live block's
-//! voxels only within half a voxel of a live cell. The same holds for nearest and for the monotonic
+//! axis (voxels outside the data window read the background, as in OpenVDB's samplers), so a read
+//! can see a live block's voxels only within half a voxel of a live cell. The same holds for nearest and for the monotonic
 //! cubic: its 4³ support is wider, but its value lies within the range of those same 8 voxels
 //! (`field::interp`), so it is ≤ 0 (reads as 0) wherever they all are. An unoccupied cell is
 //! therefore *dead* except for a 0.5-voxel margin on the sides facing occupied neighbours (face, edge
@@ -48,6 +48,12 @@ const NEAR: u8 = 0x40;
 impl Occupancy {
     /// Empty grid covering voxel box `domain` (non-empty) with cells of at least `2^min_shift` voxels.
     pub(crate) fn new(domain: Box3i, min_shift: i32) -> Self {
+        Self::with_border(domain, min_shift, 0)
+    }
+
+    /// Like [`Occupancy::new`], with `border` more cells on every side of the domain (not counted
+    /// against the cell limit), for reads that reach beyond the domain's faces.
+    pub(crate) fn with_border(domain: Box3i, min_shift: i32, border: i32) -> Self {
         let mut shift = min_shift;
         loop {
             let cmin = domain.min >> shift;
@@ -55,6 +61,8 @@ impl Occupancy {
             let d = cmax - cmin + IVec3::ONE;
             let n = d.x as i64 * d.y as i64 * d.z as i64;
             if n <= MAX_CELLS || shift >= 30 {
+                let (cmin, d) = (cmin - IVec3::splat(border), d + IVec3::splat(2 * border));
+                let n = d.x as i64 * d.y as i64 * d.z as i64;
                 let words = (n as usize).div_ceil(64);
                 return Occupancy { shift, cmin, dims: d, bits: vec![0; words], flags: Vec::new() };
             }

@@ -181,9 +181,10 @@ fn lit_slab_converges_at_second_order() {
     let (scene, want, ray) = slab_scene(0.4);
     for jitter in [0.5, 0.137] {
         let mut errs = Vec::new();
-        // From Δ = 0.15 (σt·Δ ≤ 0.23, in the asymptotic range) down to Δ = 0.15/32.
+        // From Δ = 0.1 (σt·Δ ≤ 0.15: in the asymptotic range, and below `TAU_THIN`, where the
+        // midpoint rule is used; thicker pieces switch to the exponential scheme) down to Δ = 0.1/32.
         for i in 0..6 {
-            let step = 0.15 / (1 << i) as f64;
+            let step = 0.1 / (1 << i) as f64;
             let s = RenderSettings { shadow_step: 0.21, ..settings(step) };
             let integ = Integrator::new(&scene, &s).unwrap();
             let r = integ.tracer().trace(&ray, jitter, 3);
@@ -287,7 +288,8 @@ fn smooth_heterogeneous_medium_converges_at_second_order() {
         .with_light(Light::distant(DVec3::new(1.0, 1.0, 0.3), DVec3::splat(3.0)).unwrap());
     let ray = Ray::new(DVec3::new(-1.0, 0.45, 0.4), DVec3::new(1.0, 0.1, 0.05));
     for jitter in [0.5, 0.1234] {
-        let errs = step_errors(&scene, &ray, 0.05, 5, jitter);
+        // Coarsest Δ = 0.025 keeps every piece below `TAU_THIN` (the midpoint regime).
+        let errs = step_errors(&scene, &ray, 0.025, 5, jitter);
         let ord = orders(&errs);
         eprintln!("smooth medium, jitter {jitter}: errors {errs:?}, orders {ord:?}");
         for o in &ord {

@@ -34,10 +34,10 @@
 //! along the light is within 0.6 % of its closed form at any optical depth per step at the default
 //! step (tests/stability.rs: `single_scattering_error_is_bounded_at_every_optical_depth_per_step`),
 //! where the midpoint alone was 6 % dark at 1 per voxel and 98 % at 100. Observed (tests/render.rs): a lit
-//! homogeneous slab gives orders 1.94–2.00 per halving (Δ = 0.15 … 0.0047, relative error
-//! 5.8e-3 → 6.2e-6); a C∞ procedural medium 2.01–2.14; a voxel grid, whose trilinear interpolant
-//! has slope kinks at voxel-centre planes, fluctuates per halving (0.6–3.5) but its least-squares
-//! order over six halvings is 1.80–2.05. Shadow rays toward each light use the same
+//! homogeneous slab gives orders 1.91–2.00 per halving in the midpoint regime (Δ = 0.1 … 0.0031,
+//! relative error 2.7e-3 → 2.7e-6); a C∞ procedural medium 2.00–2.06; a voxel grid, whose
+//! trilinear interpolant has slope kinks at voxel-centre planes, fluctuates per halving but its
+//! least-squares order over six halvings is 1.9–2.1. Shadow rays toward each light use the same
 //! scheme with their own step and jitter, accumulating only transmittance, unless the light's
 //! [`LightingStrategy`] looks the transmittance up in a precomputed structure instead
 //! (`crate::render::lighting`).

@@ -230,6 +230,13 @@ pub struct RenderArgs {
     /// Shutter interval in frames (each sample gets a time in it).
     #[arg(long, value_name = "OPEN,CLOSE", value_parser = parse_shutter, allow_hyphen_values = true)]
     pub shutter: Option<[f64; 2]>,
+    /// Centre the shutter interval on frame 0 ([shutter] centered = true).
+    #[arg(long)]
+    pub shutter_centered: bool,
+    /// Frame rate in frames per second: velocity grids (world units per second) move the density
+    /// by v·t/fps at time t frames (default 24).
+    #[arg(long, value_name = "F", allow_hyphen_values = true)]
+    pub fps: Option<f64>,
     /// Also write a deep EXR (per pixel and sample: R, G, B, A premultiplied, Z, ZBack) through
     /// OpenImageIO; it flattens to the flat image.
     #[arg(long, value_name = "OUT.exr")]
@@ -302,6 +309,8 @@ impl RenderArgs {
             crop: a.crop,
             passes: a.passes.clone(),
             shutter: a.shutter,
+            shutter_centered: a.shutter_centered,
+            fps: a.fps,
             deep: a.deep.clone(),
             deep_tolerance: a.deep_tolerance,
             compression: a.compression,

@@ -9,9 +9,14 @@
 //! * pixel `(px, py)` of a `w × h` image, row 0 at the **top**, has its centre at
 //!   `sx = (px + 0.5) / w`, `sy = 1 − (py + 0.5) / h` (see [`pixel_to_screen`]);
 //! * `aspect = width / height` of the image, so the frame height is `frame width / aspect`.
+//!
+//! Camera motion: [`Camera::with_motion`] keys the rigid placement at two or more times (frames);
+//! [`Camera::at_time`] interpolates it like `render::motion` does volumes (position linearly,
+//! orientation by quaternion slerp along the shortest arc), holding still outside the keys.
 
 use super::MappingError;
-use glam::{DMat3, DMat4, DVec3, DVec4};
+use glam::{DMat3, DMat4, DQuat, DVec3, DVec4};
+use std::sync::Arc;
 
 /// Tolerance used to decide whether a camera-to-world matrix is rigid (orthonormal, det +1).
 const RIGID_TOL: f64 = 1e-9;
@@ -86,6 +91,15 @@ pub struct Camera {
     aspect: f64,
     near: f64,
     far: f64,
+    /// Keyed poses `(time, position, orientation)`, strictly increasing times; `None`: static.
+    motion: Option<Arc<[(f64, DVec3, DQuat)]>>,
+}
+
+/// The rigid inverse of a rigid matrix: transpose the rotation, rotate the negated translation.
+fn rigid_inverse(m: &DMat4) -> DMat4 {
+    let r = DMat3::from_mat4(*m).transpose();
+    let t = -(r * m.w_axis.truncate());
+    DMat4::from_cols(r.x_axis.extend(0.0), r.y_axis.extend(0.0), r.z_axis.extend(0.0), t.extend(1.0))
 }
 
 impl Camera {
@@ -122,15 +136,7 @@ impl Camera {
         if far <= near {
             return Err(MappingError::BadNearFar { near, far });
         }
-        // Rigid inverse: transpose the rotation, rotate the negated translation.
-        let r = DMat3::from_mat4(camera_to_world).transpose();
-        let t = -(r * camera_to_world.w_axis.truncate());
-        let world_to_camera = DMat4::from_cols(
-            r.x_axis.extend(0.0),
-            r.y_axis.extend(0.0),
-            r.z_axis.extend(0.0),
-            t.extend(1.0),
-        );
+        let world_to_camera = rigid_inverse(&camera_to_world);
         Ok(Camera {
             camera_to_world,
             world_to_camera,
@@ -138,7 +144,71 @@ impl Camera {
             aspect,
             near,
             far,
+            motion: None,
         })
+    }
+
+    /// This camera moving through the rigid camera-to-world placements `poses` `(time in frames,
+    /// matrix)`: at least two, times finite and strictly increasing, every matrix rigid. Its own
+    /// placement stays what [`Camera::camera_to_world`] reports (the pose of the scene file).
+    pub fn with_motion(mut self, poses: &[(f64, DMat4)]) -> Result<Self, MappingError> {
+        if poses.len() < 2 {
+            return Err(MappingError::BadCamera(format!("camera motion has {} key(s): give at least two times", poses.len())));
+        }
+        let mut keys = Vec::with_capacity(poses.len());
+        for (i, (t, m)) in poses.iter().enumerate() {
+            if !t.is_finite() || (i > 0 && !(*t > poses[i - 1].0)) {
+                return Err(MappingError::BadCamera(format!("camera motion key {}: time {t} must be finite and later than the key before", i + 1)));
+            }
+            if !m.is_finite() {
+                return Err(MappingError::NonFinite("camera motion matrix"));
+            }
+            if !is_rigid(m) {
+                return Err(MappingError::NotRigid);
+            }
+            keys.push((*t, m.w_axis.truncate(), DQuat::from_mat3(&DMat3::from_mat4(*m)).normalize()));
+        }
+        self.motion = Some(keys.into());
+        Ok(self)
+    }
+
+    /// True when the camera has keyed motion.
+    pub fn is_moving(&self) -> bool {
+        self.motion.is_some()
+    }
+
+    /// The keyed poses' times (frames), empty for a static camera.
+    pub fn motion_times(&self) -> Vec<f64> {
+        self.motion.as_deref().map_or(Vec::new(), |k| k.iter().map(|p| p.0).collect())
+    }
+
+    /// The static camera at time `time` (frames): the interpolated pose of a moving camera (held
+    /// at the first or last key outside them), this camera otherwise.
+    pub fn at_time(&self, time: f64) -> Camera {
+        let Some(k) = self.motion.as_deref() else {
+            return self.clone();
+        };
+        let n = k.len();
+        let i = k.iter().position(|p| time < p.0).unwrap_or(n);
+        let (pos, rot) = match i {
+            0 => (k[0].1, k[0].2),
+            i if i == n => (k[n - 1].1, k[n - 1].2),
+            i => {
+                let (a, b) = (&k[i - 1], &k[i]);
+                let u = (time - a.0) / (b.0 - a.0);
+                (a.1.lerp(b.1, u), a.2.slerp(b.2, u).normalize())
+            }
+        };
+        let camera_to_world = DMat4::from_rotation_translation(rot, pos);
+        Camera {
+            camera_to_world,
+            world_to_camera: rigid_inverse(&camera_to_world),
+            projection: self.projection,
+            aspect: self.aspect,
+            near: self.near,
+            far: self.far,
+            motion: None,
+        }
     }
 
     /// Camera placed like `vdb_render -rotate rx,ry,rz -translate tx,ty,tz`: rotate by `rotate_deg`

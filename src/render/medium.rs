@@ -6,13 +6,14 @@
 //! radiance ([`MediumSample`]), so colour, albedo and emission may vary in space.
 
 use super::error::{RenderError, invalid};
+use super::motion::MotionKeys;
 use super::occupancy::{BlockValues, Occupancy};
 use super::phase::PhaseFunction;
 use super::rays::Ray;
 use crate::field::{Interpolation, Outside, SparseAccessor, SparseField};
 use crate::geom::box_corners;
 use crate::mapping::{FrustumMapping, Mapping};
-use glam::{DMat4, DVec3, DVec4, Vec3};
+use glam::{DMat3, DMat4, DVec3, DVec4, Vec3};
 use std::sync::Arc;
 
 /// Optical properties of a medium. Coefficients are RGB, per world unit, at density 1.
@@ -152,6 +153,52 @@ pub trait Medium: Send + Sync {
     fn voxel_grid(&self) -> Option<(&SparseField<f32>, DMat4)> {
         None
     }
+    /// [`Medium::voxel_grid`] with the placement at time `time` (frames) for moving media;
+    /// default: the static one.
+    fn voxel_grid_at(&self, time: f64) -> Option<(&SparseField<f32>, DMat4)> {
+        let _ = time;
+        self.voxel_grid()
+    }
+}
+
+/// Where a velocity grid's vectors sit in their voxels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum VelocityLayout {
+    /// All three components at the voxel centre (OpenVDB's default class).
+    CellCentred,
+    /// OpenVDB/Houdini staggered (MAC) layout: component a of voxel `ijk` sits at the centre of
+    /// the voxel's lower face along axis a (grid class `staggered`).
+    Staggered,
+}
+
+/// Deformation blur of a volume by its velocity grid.
+///
+/// At time `t` (frames) every channel is read at `p − v(p)·(t − t₀)/fps` (in the grid's own world
+/// space, before the volume's placement), with `v(p)` the velocity interpolated trilinearly at the
+/// sample point itself (not advected) and `t₀ = 0` the frame the grids describe. Times outside
+/// `shutter` are clamped into it, so the dilated bounds and occupancy stay exact for every time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Deformation {
+    /// Layout of the velocity vectors.
+    pub layout: VelocityLayout,
+    /// Frame rate, frames per second (velocities are world units per second).
+    pub fps: f64,
+    /// Times `[open, close]` (frames) the samples are taken in.
+    pub shutter: [f64; 2],
+}
+
+/// A volume's deformation blur, ready to sample.
+#[derive(Clone, Debug)]
+struct Deform {
+    grid: Arc<SparseField<Vec3>>,
+    layout: VelocityLayout,
+    /// Grid-world vector → continuous voxel-space vector.
+    to_vs: DMat3,
+    /// Seconds per frame.
+    spf: f64,
+    shutter: [f64; 2],
+    /// Largest displacement over the shutter, voxels per axis.
+    reach: DVec3,
 }
 
 /// Non-finite voxel values of a grid (stored voxels, active or not).
@@ -211,6 +258,34 @@ pub fn count_non_finite(f: &SparseField<f32>) -> NonFinite {
         c.add(v, b.volume());
     }
     c
+}
+
+/// Largest absolute value per component over every stored value of a vector grid (blocks, chunk
+/// tiles and the background: trilinear reads never leave their range), or an error naming the
+/// count of non-finite values (a NaN velocity has no meaningful displacement).
+fn max_abs_vec3(f: &SparseField<Vec3>) -> Result<DVec3, RenderError> {
+    use crate::field::Block;
+    use rayon::prelude::*;
+    let bvox = f.block_size().voxels() as u64;
+    let fold = |(m, bad): (DVec3, u64), v: &Vec3, n: u64| if v.is_finite() { (m.max(v.abs().as_dvec3()), bad) } else { (m, bad + n) };
+    let (mut m, mut bad) = f
+        .par_blocks()
+        .map(|(_, b)| match b {
+            Block::Uniform { value, .. } => fold((DVec3::ZERO, 0), value, bvox),
+            Block::Dense(d) => d.values.iter().fold((DVec3::ZERO, 0), |a, v| fold(a, v, 1)),
+        })
+        .reduce(|| (DVec3::ZERO, 0), |a, b| (a.0.max(b.0), a.1 + b.1));
+    for (b, v, _) in f.chunk_tiles() {
+        (m, bad) = fold((m, bad), &v, b.volume());
+    }
+    (m, bad) = fold((m, bad), &f.background(), 1);
+    if bad > 0 {
+        return Err(invalid(
+            "velocity",
+            format!("the velocity grid holds {bad} non-finite value(s) (NaN or ±Inf): deformation blur needs finite velocities (fix or zero them)"),
+        ));
+    }
+    Ok(m)
 }
 
 /// `f` with the renderer's non-finite policy applied (`+Inf` → `f32::MAX`, NaN and `−Inf` → 0),
@@ -342,6 +417,8 @@ pub struct VoxelVolume {
     emission: Option<Arc<SparseField<f32>>>,
     color: Option<Arc<SparseField<Vec3>>>,
     velocity: Option<Arc<SparseField<Vec3>>>,
+    deform: Option<Deform>,
+    motion: Option<MotionKeys>,
     material: Material,
     space: Space,
     /// Continuous voxel-space bounds (union of the grids' data windows).
@@ -414,12 +491,48 @@ struct VoxelSampler<'a> {
     density: GridRead<'a, f32>,
     emission: Option<GridRead<'a, f32>>,
     color: Option<(GridRead<'a, Vec3>, Vec3)>,
+    /// Object motion and the inverse placement of the last time asked for (rays keep one time).
+    motion: Option<(&'a MotionKeys, f64, DMat4)>,
+    deform: Option<(GridRead<'a, Vec3>, &'a Deform)>,
+}
+
+impl VoxelSampler<'_> {
+    /// Continuous voxel-space point whose (undeformed) values the medium shows at `ws_p`, `time`.
+    #[inline]
+    fn source_point(&mut self, ws_p: DVec3, time: f64) -> DVec3 {
+        let mut vs = match &mut self.motion {
+            None => self.space.world_to_voxel(ws_p),
+            Some((keys, t, inv)) => {
+                if t.to_bits() != time.to_bits() {
+                    *t = time;
+                    *inv = keys.matrix_at(time).inverse();
+                }
+                self.space.world_to_voxel(inv.transform_point3(ws_p))
+            }
+        };
+        if let Some((vel, d)) = &mut self.deform {
+            let dt = time.clamp(d.shutter[0], d.shutter[1]) * d.spf;
+            if dt != 0.0 {
+                let bg = d.grid.background();
+                let v = match d.layout {
+                    VelocityLayout::CellCentred => vel.read(vs).unwrap_or(bg),
+                    VelocityLayout::Staggered => Vec3::new(
+                        vel.read(vs + DVec3::new(0.5, 0.0, 0.0)).unwrap_or(bg).x,
+                        vel.read(vs + DVec3::new(0.0, 0.5, 0.0)).unwrap_or(bg).y,
+                        vel.read(vs + DVec3::new(0.0, 0.0, 0.5)).unwrap_or(bg).z,
+                    ),
+                };
+                vs -= d.to_vs * (v.as_dvec3() * dt);
+            }
+        }
+        vs
+    }
 }
 
 impl MediumSampler for VoxelSampler<'_> {
     #[inline]
-    fn sample(&mut self, ws_p: DVec3, _time: f64) -> MediumSample {
-        let vs = self.space.world_to_voxel(ws_p);
+    fn sample(&mut self, ws_p: DVec3, time: f64) -> MediumSample {
+        let vs = if self.motion.is_none() && self.deform.is_none() { self.space.world_to_voxel(ws_p) } else { self.source_point(ws_p, time) };
         let mat = self.material;
         let density = self.density.get(vs) * mat.density_multiplier;
         let weight = match &mut self.emission {
@@ -507,6 +620,8 @@ impl VoxelVolume {
             emission: None,
             color: None,
             velocity: None,
+            deform: None,
+            motion: None,
             material,
             space,
             lo: DVec3::ZERO,
@@ -575,13 +690,78 @@ impl VoxelVolume {
         Ok(self)
     }
 
-    /// Attach a velocity grid (world units per second, same voxel space as the density), carried
-    /// for motion blur; the samples do not read it yet.
+    /// Attach a velocity grid (world units per second, same voxel space as the density) without
+    /// deforming anything (an instantaneous shutter); see [`VoxelVolume::with_deformation`].
     pub fn with_velocity_grid(mut self, grid: impl Into<Arc<SparseField<Vec3>>>) -> Result<Self, RenderError> {
         let grid = grid.into();
         same_space("velocity", &grid, &self.density)?;
         self.velocity = Some(grid);
         Ok(self)
+    }
+
+    /// Deformation blur by velocity grid `grid` (world units per second of the grid's own world
+    /// space, same voxel space as the density): see [`Deformation`]. The bounds and the
+    /// empty-space occupancy grow by the largest displacement over the shutter, so skipping stays
+    /// exact. Errors: another voxel space, non-finite velocities, a bad frame rate or shutter, or
+    /// a non-linear frustum mapping.
+    pub fn with_deformation(mut self, grid: impl Into<Arc<SparseField<Vec3>>>, d: Deformation) -> Result<Self, RenderError> {
+        let grid = grid.into();
+        same_space("velocity", &grid, &self.density)?;
+        if !(d.fps > 0.0 && d.fps.is_finite() && d.fps <= 1e9) {
+            return Err(invalid("fps", format!("{} frames per second must be positive, finite and at most 1e9 (e.g. 24)", d.fps)));
+        }
+        let [open, close] = d.shutter;
+        if !(open.is_finite() && close.is_finite() && close >= open) {
+            return Err(invalid("shutter", format!("[{open}, {close}] must be finite with close ≥ open")));
+        }
+        let m = self.density.mapping().voxel_to_world_matrix().ok_or_else(|| {
+            invalid("velocity", "deformation blur needs a linear density transform (not a tapered frustum)")
+        })?;
+        let to_vs = DMat3::from_mat4(m).inverse();
+        let vmax = max_abs_vec3(&grid)?;
+        let abs = DMat3::from_cols(to_vs.x_axis.abs(), to_vs.y_axis.abs(), to_vs.z_axis.abs());
+        let spf = 1.0 / d.fps;
+        let reach = abs * vmax * (open.abs().max(close.abs()) * spf);
+        if !reach.is_finite() || reach.max_element() > 1e9 {
+            return Err(invalid(
+                "velocity",
+                format!("velocities up to {vmax} world units per second move the density {reach} voxels over the shutter: more than 1e9 voxels (check units and fps)"),
+            ));
+        }
+        self.deform = Some(Deform { grid: grid.clone(), layout: d.layout, to_vs, spf, shutter: d.shutter, reach });
+        self.velocity = Some(grid);
+        self.rebuild();
+        Ok(self)
+    }
+
+    /// Object motion: the volume's placement (applied after the grid's own mapping, replacing the
+    /// `placement` it was built with) follows `keys` over time.
+    pub fn with_motion(mut self, keys: MotionKeys) -> Self {
+        self.motion = Some(keys);
+        self
+    }
+
+    /// The object motion, if any.
+    pub fn motion(&self) -> Option<&MotionKeys> {
+        self.motion.as_ref()
+    }
+
+    /// Largest displacement of the deformation blur over the shutter (voxels per axis; zero
+    /// without one).
+    pub fn deformation_reach(&self) -> DVec3 {
+        self.deform.as_ref().map_or(DVec3::ZERO, |d| d.reach)
+    }
+
+    /// The ray in the volume's unmoved frame (same parameter t) at the ray's time.
+    #[inline]
+    fn local_ray(&self, ray: &Ray) -> Ray {
+        match &self.motion {
+            None => *ray,
+            Some(k) => {
+                let inv = k.matrix_at(ray.time).inverse();
+                Ray { origin: inv.transform_point3(ray.origin), dir: inv.transform_vector3(ray.dir), ..*ray }
+            }
+        }
     }
 
     /// Sample the grids with `interp` (default trilinear). Empty-space skipping stays exact for
@@ -660,6 +840,9 @@ impl VoxelVolume {
             return;
         }
         (self.lo, self.hi) = window.cont_bounds();
+        let reach = self.deformation_reach();
+        self.lo -= reach;
+        self.hi += reach;
         if let Space::Frustum(f) = &mut self.space {
             let (lo, hi) = (self.lo, self.hi);
             let (m, p) = (f.map.clone(), f.placement);
@@ -674,13 +857,17 @@ impl VoxelVolume {
             return;
         }
         let log2 = grids.iter().map(|g| g.block_size().log2()).max().unwrap_or(3) as i32;
-        let mut occ = Occupancy::new(window, log2);
+        // Deformation reads the grids up to `reach` voxels away: the domain grows to hold the
+        // dilated cells.
+        let grow = if reach == DVec3::ZERO { 0 } else { reach.max_element().ceil() as i32 + 1 };
+        let mut occ = Occupancy::new(window.dilate(grow), log2);
         for g in grids {
             occ.mark_field(g, |v| match v {
                 BlockValues::Uniform(x) => x > 0.0,
                 BlockValues::Voxels(xs) => xs.iter().any(|x| *x > 0.0),
             });
         }
+        occ.dilate(reach);
         occ.finish();
         self.occupancy = Some(occ);
     }
@@ -724,6 +911,8 @@ impl Medium for VoxelVolume {
         if self.lo.cmpgt(self.hi).any() {
             return None;
         }
+        let local = self.local_ray(ray);
+        let ray = &local;
         let (t0, t1) = match &self.space {
             Space::Affine { world_to_voxel, .. } => {
                 let (o, d) = Self::to_voxel(world_to_voxel, ray);
@@ -736,6 +925,8 @@ impl Medium for VoxelVolume {
     }
 
     fn occupied_intervals(&self, ray: &Ray, t0: f64, t1: f64, out: &mut Vec<(f64, f64)>) {
+        let local = self.local_ray(ray);
+        let ray = &local;
         match (&self.occupancy, &self.space) {
             (Some(occ), Space::Affine { world_to_voxel, .. }) => {
                 let (o, d) = Self::to_voxel(world_to_voxel, ray);
@@ -750,20 +941,48 @@ impl Medium for VoxelVolume {
             return Some((DVec3::ONE, DVec3::ZERO));
         }
         let (mut lo, mut hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
-        for c in box_corners(self.lo, self.hi) {
-            let w = self.space.voxel_to_world(c);
-            lo = lo.min(w);
-            hi = hi.max(w);
+        let corners = box_corners(self.lo, self.hi).map(|c| self.space.voxel_to_world(c));
+        let Some(k) = &self.motion else {
+            for w in corners {
+                lo = lo.min(w);
+                hi = hi.max(w);
+            }
+            return Some((lo, hi));
+        };
+        // The swept box: the corners at 32 times per key segment, padded by the largest move of a
+        // corner between consecutive times (the path between them stays within that of either).
+        let (first, last) = (k.keys()[0].0, k.keys()[k.keys().len() - 1].0);
+        let mut pad = 0.0f64;
+        let mut prev: Option<[DVec3; 8]> = None;
+        for t in k.sweep_times(first, last, 32) {
+            let m = k.matrix_at(t);
+            let cs = corners.map(|c| m.transform_point3(c));
+            for (i, w) in cs.iter().enumerate() {
+                lo = lo.min(*w);
+                hi = hi.max(*w);
+                if let Some(p) = &prev {
+                    pad = pad.max((*w - p[i]).length());
+                }
+            }
+            prev = Some(cs);
         }
-        Some((lo, hi))
+        Some((lo - DVec3::splat(pad), hi + DVec3::splat(pad)))
     }
 
     fn voxel_grid(&self) -> Option<(&SparseField<f32>, DMat4)> {
+        self.voxel_grid_at(0.0)
+    }
+
+    fn voxel_grid_at(&self, time: f64) -> Option<(&SparseField<f32>, DMat4)> {
         // Voxelized lighting tints nothing: a colour channel falls back to brute force.
         if self.color.is_some() {
             return None;
         }
-        self.voxel_to_world().map(|m| (&*self.density, m))
+        let placed = |m: DMat4| match &self.motion {
+            None => m,
+            Some(k) => k.matrix_at(time) * m,
+        };
+        self.voxel_to_world().map(|m| (&*self.density, placed(m)))
     }
 
     fn sampler(&self) -> Box<dyn MediumSampler + '_> {
@@ -773,6 +992,8 @@ impl Medium for VoxelVolume {
             density: GridRead::new(&self.density, self.interpolation),
             emission: self.emission.as_ref().map(|e| GridRead::new(e, self.interpolation)),
             color: self.color.as_ref().map(|c| (GridRead::new(c, self.interpolation), c.background())),
+            motion: self.motion.as_ref().map(|k| (k, f64::NAN, DMat4::IDENTITY)),
+            deform: self.deform.as_ref().map(|d| (GridRead::new(&d.grid, Interpolation::Trilinear), d)),
         })
     }
 }

@@ -91,6 +91,62 @@ impl Occupancy {
         }
     }
 
+    /// Mark every cell within `vs_r` voxels (per axis, a box) of an occupied cell as occupied, so
+    /// that a medium read at `p − δ` with `|δ| ≤ vs_r` per axis (deformation blur) is live wherever
+    /// the undeformed medium is (drops flags from [`Occupancy::finish`]). Separable: one pass per
+    /// axis, each linear in the cell count.
+    pub(crate) fn dilate(&mut self, vs_r: DVec3) {
+        let edge = (1i64 << self.shift) as f64;
+        let k = (vs_r + DVec3::splat(EPS)) / edge;
+        if !(k.max_element() > 0.0) {
+            return;
+        }
+        self.flags.clear();
+        let d = self.dims.as_i64vec3();
+        let n = (d.x * d.y * d.z) as usize;
+        let mut cur: Vec<bool> = (0..n).map(|i| (self.bits[i >> 6] >> (i & 63)) & 1 != 0).collect();
+        let stride = [1i64, d.x, d.x * d.y];
+        for a in 0..3 {
+            let r = k[a].ceil().min(d[a] as f64) as i64;
+            if r == 0 {
+                continue;
+            }
+            let len = d[a];
+            let mut next = vec![false; n];
+            // Every line along axis `a`: a cell is live when a live cell lies within r of it.
+            for start in 0..n as i64 {
+                let l = [start % d.x, (start / d.x) % d.y, start / (d.x * d.y)];
+                if l[a] != 0 {
+                    continue;
+                }
+                let mut last = i64::MIN / 2;
+                for i in 0..len {
+                    if cur[(start + i * stride[a]) as usize] {
+                        last = i;
+                    }
+                    if i - last <= r {
+                        next[(start + i * stride[a]) as usize] = true;
+                    }
+                }
+                last = i64::MAX / 2;
+                for i in (0..len).rev() {
+                    if cur[(start + i * stride[a]) as usize] {
+                        last = i;
+                    }
+                    if last - i <= r {
+                        next[(start + i * stride[a]) as usize] = true;
+                    }
+                }
+            }
+            cur = next;
+        }
+        for (i, live) in cur.into_iter().enumerate() {
+            if live {
+                self.bits[i >> 6] |= 1 << (i & 63);
+            }
+        }
+    }
+
     /// Mark the cells of every block and chunk tile of `g` (clipped to its data window) whose values
     /// satisfy `live` (see the module docs for the predicates of media and level sets).
     pub(crate) fn mark_field(&mut self, g: &SparseField<f32>, live: impl Fn(BlockValues<'_>) -> bool) {

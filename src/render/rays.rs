@@ -86,8 +86,13 @@ where
 /// Perspective: rays start at the eye with `t_min = near / cos θ`, `t_max = far / cos θ` (θ between
 /// the ray and the view axis). Orthographic: ray distance equals depth, so the origin moves to the
 /// near plane (near may be negative) and `t ∈ [0, far − near]`.
+///
+/// A moving camera ([`Camera::with_motion`]) makes each ray from its pose at the sample's time.
 impl RayGenerator for Camera {
     fn ray(&self, s: &CameraSample) -> Ray {
+        if self.is_moving() {
+            return RayGenerator::ray(&self.at_time(s.time), s);
+        }
         let (o, d) = Camera::ray(self, s.film.x, s.film.y);
         if self.is_perspective() {
             let cos = d.dot(self.ws_view_dir());
@@ -98,6 +103,9 @@ impl RayGenerator for Camera {
     }
 
     fn depth(&self, ray: &Ray, t: f64) -> f64 {
+        if self.is_moving() {
+            return RayGenerator::depth(&self.at_time(ray.time), ray, t);
+        }
         if self.is_perspective() { t * ray.dir.dot(self.ws_view_dir()) } else { self.near() + t }
     }
 }

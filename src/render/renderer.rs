@@ -4,6 +4,11 @@
 //! Every random number of a pixel sample derives from `hash(seed, px, py, sample)` with `px, py` the
 //! pixel's frame coordinates, so the image is the same for any number of threads, any tile order
 //! and any crop window.
+//!
+//! Sample times are stratified with the pixel samples: the N² film strata of a pixel take the N²
+//! time strata of the shutter in a per-pixel random order (a hashed permutation, [`permute`]), each
+//! jittered within its stratum, so every pixel sees the whole shutter evenly whatever N. A
+//! zero-length shutter gives every sample exactly the opening time.
 
 use super::error::RenderError;
 use super::film::{DEPTH_THRESHOLD, Film, Pass, PassImage, SampleSink};
@@ -22,6 +27,54 @@ const TAG_JITTER: u64 = 0x4A49;
 const TAG_LENS_X: u64 = 0x4C58;
 const TAG_LENS_Y: u64 = 0x4C59;
 const TAG_TIME: u64 = 0x544D;
+const TAG_TIME_PERM: u64 = 0x5450;
+
+/// Element `i` of a pseudo-random permutation of `0..l` chosen by `p` (Kensler, "Correlated
+/// Multi-Jittered Sampling", 2013: a hash that is a bijection on the next power of two, walked
+/// until it lands below `l`). `l ≥ 1`.
+pub fn permute(mut i: u32, l: u32, p: u32) -> u32 {
+    let mut w = l.wrapping_sub(1);
+    w |= w >> 1;
+    w |= w >> 2;
+    w |= w >> 4;
+    w |= w >> 8;
+    w |= w >> 16;
+    loop {
+        i ^= p;
+        i = i.wrapping_mul(0xe170_893d);
+        i ^= p >> 16;
+        i ^= (i & w) >> 4;
+        i ^= p >> 8;
+        i = i.wrapping_mul(0x0929_eb3f);
+        i ^= p >> 23;
+        i ^= (i & w) >> 1;
+        i = i.wrapping_mul(1 | (p >> 27));
+        i = i.wrapping_mul(0x6935_fa69);
+        i ^= (i & w) >> 11;
+        i = i.wrapping_mul(0x74dc_b303);
+        i ^= (i & w) >> 2;
+        i = i.wrapping_mul(0x9e50_1cc3);
+        i ^= (i & w) >> 2;
+        i = i.wrapping_mul(0xc860_a3df);
+        i &= w;
+        i ^= i >> 5;
+        if i < l {
+            break;
+        }
+    }
+    ((i as u64 + p as u64) % l as u64) as u32
+}
+
+/// Time (frames) of sample `s` of the `n2` samples of a pixel whose hash is `pixel_key`, with
+/// `u ∈ [0,1)` its jitter: stratum `permute(s)` of the shutter `[open, close]`.
+pub fn sample_time(open: f64, close: f64, s: u32, n2: u32, pixel_key: u64, u: f64) -> f64 {
+    if !(close > open) {
+        return open;
+    }
+    let k = permute(s, n2, (pixel_key ^ (pixel_key >> 32)) as u32);
+    let t = open + (close - open) * ((k as f64 + u) / n2 as f64);
+    t.min(close)
+}
 
 /// Render `scene` through `rays` into a linear premultiplied RGBA image (row 0 at the top) of the
 /// settings' crop window (the whole frame without one).
@@ -124,6 +177,7 @@ pub fn render_film(
                 for px in x0..x1 {
                     let mut rgb = DVec3::ZERO;
                     let mut alpha = 0.0;
+                    let pixel_key = rng::hash(&[settings.seed, px as u64, py as u64, TAG_TIME_PERM]);
                     let mut acc = PixelAcc { rgb: DVec3::ZERO, alpha: 0.0, depth: f64::INFINITY, lights: vec![DVec3::ZERO; rec.per_light.len()] };
                     // N ≤ MAX_SAMPLES_PER_AXIS, so N² and every index fit in u32.
                     for s in 0..n * n {
@@ -133,7 +187,7 @@ pub fn render_film(
                         let uy = rng::unit(rng::mix64(key ^ TAG_SUBPIXEL_Y));
                         let sx = (px as f64 + (i + ux) / n as f64) / w as f64;
                         let sy = 1.0 - (py as f64 + (j + uy) / n as f64) / h as f64;
-                        let time = if close > open { open + (close - open) * rng::unit(rng::mix64(key ^ TAG_TIME)) } else { open };
+                        let time = sample_time(open, close, s, n * n, pixel_key, rng::unit(rng::mix64(key ^ TAG_TIME)));
                         let lens = DVec2::new(rng::unit(rng::mix64(key ^ TAG_LENS_X)), rng::unit(rng::mix64(key ^ TAG_LENS_Y)));
                         let cs = CameraSample { film: DVec2::new(sx, sy), lens, time };
                         let jitter = rng::unit(rng::mix64(key ^ TAG_JITTER));

@@ -14,7 +14,7 @@ use crate::grid::GridClass;
 use crate::levelset::sdf_to_fog;
 use crate::progress::Observer;
 use crate::render::lighting::MAX_DSM_RESOLUTION;
-use crate::render::{LevelSetSurface, Light, LightingStrategy, Material, PhaseFunction, RenderSettings, Scene, SurfaceShader, VoxelVolume};
+use crate::render::{Deformation, LevelSetSurface, Light, LightingStrategy, Material, MotionKeys, PhaseFunction, RenderSettings, Scene, SurfaceShader, VelocityLayout, VoxelVolume, Xform};
 use glam::{DMat4, DVec3};
 use std::sync::Arc;
 
@@ -44,7 +44,7 @@ pub fn prepare(spec: &SceneSpec, loader: &mut Loader, observer: &dyn Observer) -
     }
     let lights = build_lights(&spec.lights)?;
     let lighting = lighting_strategies(r, &spec.lights)?;
-    let shutter = [spec.shutter.open.unwrap_or(0.0), spec.shutter.close.or(spec.shutter.open).unwrap_or(0.0)];
+    let (shutter, fps) = spec.shutter.resolve()?;
     let mut notes = Vec::new();
     let mut note = |n: String| {
         observer.note(&n);
@@ -58,7 +58,7 @@ pub fn prepare(spec: &SceneSpec, loader: &mut Loader, observer: &dyn Observer) -
             Some(_) => model_volume(i, v, loader, &mut note, cull_camera.as_ref())?,
             None => [None, None, None],
         };
-        loaded.push(load_volume(v, modeled, loader, &mut note, shutter)?);
+        loaded.push(load_volume(v, modeled, loader, &mut note, (shutter, fps))?);
     }
     // Steps follow the finest fog volume (any volume when all are surfaces).
     let fog_voxel = loaded.iter().filter(|l| l.surface.is_none()).map(|l| l.voxel_size).fold(f64::INFINITY, f64::min);
@@ -93,7 +93,7 @@ pub fn prepare(spec: &SceneSpec, loader: &mut Loader, observer: &dyn Observer) -
         ..RenderSettings::default()
     };
     settings.validate()?;
-    let camera = build_camera(&spec.camera, aspect, lo, hi, any_voxel)?;
+    let camera = build_moving_camera(&spec.camera, aspect, lo, hi, any_voxel)?;
     let estimate = Estimate::of(&scene, &settings, lo, hi);
     if !r.no_limits.unwrap_or(false) {
         estimate.check(&Limits::default(), &settings)?;
@@ -237,7 +237,8 @@ pub fn check_threads(threads: usize, limits: &Limits) -> Result<(), SceneError> 
 /// The camera when its placement does not depend on the volumes (a `translate` is given, and an
 /// orthographic camera has its `frame`): modeled volumes cull against it.
 fn placed_camera(c: &CameraSpec, aspect: f64) -> Result<Option<Camera>, SceneError> {
-    if c.translate.is_none() || (c.projection == Some(ProjectionKind::Ortho) && c.frame.is_none()) {
+    // A moving camera sees more than any one of its poses: no culling.
+    if !c.motion.is_empty() || c.translate.is_none() || (c.projection == Some(ProjectionKind::Ortho) && c.frame.is_none()) {
         return Ok(None);
     }
     // The box is unused once the camera is placed; the culling camera clips at its own near plane
@@ -380,7 +381,8 @@ pub fn model_volumes(spec: &SceneSpec, observer: &dyn Observer) -> Result<Vec<(c
         let name = v.grid.clone().unwrap_or_else(|| format!("density{suffix}"));
         out.push((crate::grid::Grid::float(name, GridClass::FogVolume, g.density), g.report.clone()));
         if let Some(f) = g.velocity {
-            out.push((crate::grid::Grid::vec3(format!("v{suffix}"), GridClass::Staggered, f), g.report.clone()));
+            // The weighted-average transfer gives voxel-centre values: not a staggered grid.
+            out.push((crate::grid::Grid::vec3(format!("v{suffix}"), GridClass::Unknown, f), g.report.clone()));
         }
         if let Some(f) = g.color {
             out.push((crate::grid::Grid::vec3(format!("Cd{suffix}"), GridClass::Unknown, f), g.report.clone()));
@@ -403,6 +405,63 @@ struct Loaded {
 fn voxel_size_of(m: &DMat4) -> f64 {
     let s = [m.x_axis.truncate().length(), m.y_axis.truncate().length(), m.z_axis.truncate().length()];
     s.into_iter().fold(f64::INFINITY, f64::min)
+}
+
+/// The volume's object motion (`[[volume.motion]]`), `None` without keys. Keys inherit the
+/// volume's `translate`/`rotate`/`scale` for what they leave out.
+fn volume_motion(v: &VolumeSpec) -> Result<Option<MotionKeys>, SceneError> {
+    if v.motion.is_empty() {
+        return Ok(None);
+    }
+    let keys = v
+        .motion
+        .iter()
+        .map(|k| {
+            let s = match k.scale.or(v.scale) {
+                None => DVec3::ONE,
+                Some(ScaleSpec::Uniform(x)) => DVec3::splat(x),
+                Some(ScaleSpec::Axes(a)) => a,
+            };
+            let r = k.rotate.or(v.rotate).unwrap_or(DVec3::ZERO);
+            (k.time, Xform::from_trs_degrees(k.translate.or(v.translate).unwrap_or(DVec3::ZERO), r, s))
+        })
+        .collect();
+    MotionKeys::new(keys).map(Some).map_err(|e| invalid(format!("volume {}: [[volume.motion]] {e}", v.source_name())))
+}
+
+/// The camera of the spec with its motion keys (`[[camera.motion]]`), each key a full camera
+/// spec: the camera's own keys overridden by the key's.
+fn build_moving_camera(c: &CameraSpec, aspect: f64, lo: DVec3, hi: DVec3, voxel: f64) -> Result<Camera, SceneError> {
+    let cam = build_camera(c, aspect, lo, hi, voxel)?;
+    if c.motion.is_empty() {
+        return Ok(cam);
+    }
+    let mut poses = Vec::with_capacity(c.motion.len());
+    for (i, k) in c.motion.iter().enumerate() {
+        let mut kc = CameraSpec { motion: Vec::new(), ..c.clone() };
+        if k.translate.is_some() {
+            kc.translate = k.translate;
+        }
+        if k.rotate.is_some() {
+            (kc.rotate, kc.lookat) = (k.rotate, None);
+        }
+        if k.lookat.is_some() {
+            kc.lookat = k.lookat;
+        }
+        if k.up.is_some() {
+            kc.up = k.up;
+        }
+        // An unplaced camera keeps the framing eye of the camera itself.
+        if kc.translate.is_none() {
+            kc.translate = Some(cam.ws_position());
+            if kc.lookat.is_none() && kc.rotate.is_none() {
+                kc.lookat = Some(0.5 * (lo + hi));
+            }
+        }
+        let kcam = build_camera(&kc, aspect, lo, hi, voxel).map_err(|e| invalid(format!("[[camera.motion]] key {} (time {}): {e}", i + 1, k.time)))?;
+        poses.push((k.time, kcam.camera_to_world()));
+    }
+    cam.with_motion(&poses).map_err(|e| invalid(format!("[[camera.motion]]: {e}")))
 }
 
 /// The volume's own placement: `T · Rz·Ry·Rx · S`, applied after the grid's mapping.
@@ -464,7 +523,7 @@ fn load_volume(
     [density, model_velocity, model_color]: [Option<Arc<SharedGrid>>; 3],
     loader: &mut Loader,
     note: &mut dyn FnMut(String),
-    shutter: [f64; 2],
+    (shutter, fps): ([f64; 2], f64),
 ) -> Result<Loaded, SceneError> {
     let src = v.source_name();
     let vol_err = |reason: String| SceneError::Volume { source_name: src.clone(), reason };
@@ -488,8 +547,15 @@ fn load_volume(
         }
     };
     let shader_name = v.shader.unwrap_or(ShaderKind::Diffuse).name();
-    let placement = user_transform(v)?;
+    let motion = volume_motion(v)?;
+    let placement = if motion.is_some() { DMat4::IDENTITY } else { user_transform(v)? };
     let bbox = field.active_bbox();
+    if as_surface && motion.is_some() {
+        return Err(vol_err(format!(
+            "grid '{}' is a level set rendered as a surface: object motion ([[volume.motion]]) applies to fog volumes (render_as = \"fog\")",
+            grid.name
+        )));
+    }
     if as_surface {
         note(format!(
             "grid '{}' of {src} is a level set: rendering its surface with the {shader_name} shader \
@@ -537,14 +603,41 @@ fn load_volume(
     }
     // The default coefficients are per voxel of the placed grid.
     let probe = VoxelVolume::from_mapping(field.clone(), placement, Material::default()).map_err(|e| vol_err(format!("grid '{}': {e}", grid.name)))?;
-    let voxel_size = probe.min_voxel_size();
+    let mut voxel_size = probe.min_voxel_size();
+    if let Some(k) = &motion {
+        // The finest voxel over the motion (column lengths vary with a changing scale).
+        for t in k.sweep_times(k.keys()[0].0, k.keys()[k.keys().len() - 1].0, 16) {
+            let p = VoxelVolume::from_mapping(field.clone(), k.matrix_at(t), Material::default()).map_err(|e| vol_err(format!("grid '{}': {e}", grid.name)))?;
+            voxel_size = voxel_size.min(p.min_voxel_size());
+        }
+    }
     if !(voxel_size > 0.0 && voxel_size.is_finite()) {
         return Err(vol_err("degenerate voxel-to-world transform".into()));
     }
     drop(probe);
     let material = build_material(&v.material, voxel_size)?;
     let mut vol = VoxelVolume::from_mapping(field.clone(), placement, material)?.with_interpolation(v.interpolation.unwrap_or_default());
-    let (ws_lo, ws_hi) = world_box(bbox.cont_bounds(), |c| vol.voxel_to_world_point(c));
+    let (mut ws_lo, mut ws_hi) = world_box(bbox.cont_bounds(), |c| vol.voxel_to_world_point(c));
+    if let Some(k) = motion {
+        // Default framing sees the volume at every key.
+        for (_, x) in k.keys() {
+            let m = x.matrix();
+            let (a, b) = world_box(bbox.cont_bounds(), |c| m.transform_point3(vol.voxel_to_world_point(c)));
+            (ws_lo, ws_hi) = (ws_lo.min(a), ws_hi.max(b));
+        }
+        vol = vol.with_motion(k);
+    }
+    // Deformation blur whenever a sample time differs from frame 0.
+    let deforming = shutter != [0.0, 0.0];
+    let deform = |vol: VoxelVolume, g: &SharedGrid| -> Result<VoxelVolume, SceneError> {
+        let f = g.as_vec3().expect("a velocity is vec3").clone();
+        if !deforming {
+            return Ok(vol.with_velocity_grid(f)?);
+        }
+        let layout = if g.class == GridClass::Staggered { VelocityLayout::Staggered } else { VelocityLayout::CellCentred };
+        vol.with_deformation(f, Deformation { layout, fps, shutter })
+            .map_err(|e| vol_err(format!("velocity channel grid '{}': {e}", g.name)))
+    };
     let ch = &v.channels;
     // Channels must put their voxels where the density's are (`Mapping::same_voxels`), and be of
     // the channel's type.
@@ -578,21 +671,21 @@ fn load_volume(
         let g = channel_grid(loader, "color", c, "vec3s")?;
         vol = vol.with_color_grid(g.as_vec3().expect("checked vec3s").clone())?;
     }
-    let model_velocity = model_velocity.filter(|_| ch.velocity.is_none() && shutter[1] <= shutter[0]);
+    let model_velocity = model_velocity.filter(|_| ch.velocity.is_none());
     if let Some(g) = model_velocity {
-        let f = g.as_vec3().expect("a modeled velocity is vec3");
-        vol = vol.with_velocity_grid(f.clone())?;
+        let smeared = v.model.iter().flat_map(|m| m.primitives.iter()).any(|p| {
+            matches!(p, crate::model::PrimitiveSpec::Points { shutter_seconds: Some(s), .. } | crate::model::PrimitiveSpec::SphereInstancer { shutter_seconds: Some(s), .. } if *s > 0.0)
+        });
+        if deforming && smeared {
+            note(format!(
+                "warning: volume {src}: points smeared at modeling time (shutter_seconds > 0) are blurred again by the render shutter; set shutter_seconds = 0 for render-time blur only"
+            ));
+        }
+        vol = deform(vol, &g)?;
     }
     if let Some(c) = &ch.velocity {
         let g = channel_grid(loader, "velocity", c, "vec3s")?;
-        let f = g.as_vec3().expect("checked vec3s");
-        if shutter[1] > shutter[0] {
-            return Err(vol_err(format!(
-                "velocity channel grid '{}' with an open shutter: deformation blur is not implemented yet (use a zero-length shutter)",
-                g.name
-            )));
-        }
-        vol = vol.with_velocity_grid(f.clone())?;
+        vol = deform(vol, &g)?;
     }
     let nf = vol.non_finite();
     if nf.total() > 0 {

@@ -90,6 +90,10 @@ pub struct ScenePatch {
     pub passes: Vec<Pass>,
     /// Shutter `[open, close]` in frames.
     pub shutter: Option<[f64; 2]>,
+    /// Centre the shutter on frame 0 (`[shutter] centered = true`).
+    pub shutter_centered: bool,
+    /// Frame rate, frames per second (`[shutter] fps`).
+    pub fps: Option<f64>,
     /// Deep EXR output.
     pub deep: Option<PathBuf>,
     /// Deep merge tolerance.
@@ -202,6 +206,15 @@ impl ScenePatch {
                 return Err(invalid(format!("--shutter {open},{close}: need finite times with close ≥ open")));
             }
             (spec.shutter.open, spec.shutter.close) = (Some(open), Some(close));
+        }
+        if a.shutter_centered {
+            spec.shutter.centered = Some(true);
+        }
+        if let Some(f) = a.fps {
+            if !(f > 0.0 && f <= 1e9) {
+                return Err(invalid(format!("--fps {f}: the frame rate must be positive and at most 1e9 frames per second (e.g. 24)")));
+            }
+            spec.shutter.fps = Some(f);
         }
         Ok(())
     }

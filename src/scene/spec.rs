@@ -120,6 +120,41 @@ pub struct CameraSpec {
     pub near: Option<f64>,
     /// Far clip depth along the view axis (world units, default 3.4e38).
     pub far: Option<f64>,
+    /// Camera motion (`[[camera.motion]]`): the placement at two or more times.
+    #[serde(default)]
+    pub motion: Vec<CameraKeySpec>,
+}
+
+/// One key of a camera's motion: its placement at `time` (frames); keys not given are the
+/// camera's own (`translate`, `rotate`, `lookat`, `up`).
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CameraKeySpec {
+    /// Time of the key, frames.
+    pub time: f64,
+    /// Camera position (world units).
+    pub translate: Option<DVec3>,
+    /// Camera rotation about X, then Y, then Z (degrees).
+    pub rotate: Option<DVec3>,
+    /// Point the camera looks at.
+    pub lookat: Option<DVec3>,
+    /// Up vector used with `lookat`.
+    pub up: Option<DVec3>,
+}
+
+/// One key of a volume's motion: its placement at `time` (frames); keys not given are the
+/// volume's own (`translate`, `rotate`, `scale`).
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct VolumeKeySpec {
+    /// Time of the key, frames.
+    pub time: f64,
+    /// Translation (world units).
+    pub translate: Option<DVec3>,
+    /// Rotation about X, then Y, then Z (degrees).
+    pub rotate: Option<DVec3>,
+    /// Scale (about the world origin), one number or one per axis.
+    pub scale: Option<ScaleSpec>,
 }
 
 /// The lighting keys a light may carry (each defaults to `[render]`'s).
@@ -270,6 +305,10 @@ pub struct VolumeSpec {
     pub rotate: Option<DVec3>,
     /// Scale applied after the grid's mapping (about the world origin).
     pub scale: Option<ScaleSpec>,
+    /// Object motion (`[[volume.motion]]`): the placement at two or more times, interpolated
+    /// (translation and scale linearly, rotation by slerp).
+    #[serde(default)]
+    pub motion: Vec<VolumeKeySpec>,
     /// Optical properties (volumes rendered as fog).
     #[serde(default)]
     pub material: MaterialSpec,
@@ -412,7 +451,8 @@ impl HoldoutSpec {
     }
 }
 
-/// The shutter interval in frames.
+/// The shutter interval in frames (time 0 is the frame the grids and the placements without
+/// motion describe).
 #[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ShutterSpec {
@@ -420,6 +460,36 @@ pub struct ShutterSpec {
     pub open: Option<f64>,
     /// Closing time, frames (default: `open`, an instantaneous shutter).
     pub close: Option<f64>,
+    /// Centre the interval on frame 0: `[open, close]` becomes `[open − c, close − c]` with
+    /// `c = (open + close)/2` (default false).
+    pub centered: Option<bool>,
+    /// Frame rate, frames per second: velocity grids (world units per second) move the density
+    /// by `v·t/fps` at time `t` frames (default 24).
+    pub fps: Option<f64>,
+}
+
+/// Default frame rate of the shutter, frames per second.
+pub const DEFAULT_FPS: f64 = 24.0;
+
+impl ShutterSpec {
+    /// The shutter `[open, close]` in frames (centred if asked) and the frame rate; errors name
+    /// the key and a value that works.
+    pub fn resolve(&self) -> Result<([f64; 2], f64), SceneError> {
+        let open = self.open.unwrap_or(0.0);
+        let close = self.close.unwrap_or(open);
+        if !(open.is_finite() && close.is_finite()) {
+            return Err(SceneError::Invalid(format!("[shutter] open = {open}, close = {close}: times must be finite frames (e.g. open = 0, close = 0.5)")));
+        }
+        if !(close >= open) {
+            return Err(SceneError::Invalid(format!("[shutter] close = {close} is before open = {open}: need close ≥ open (e.g. close = {open})")));
+        }
+        let fps = self.fps.unwrap_or(DEFAULT_FPS);
+        if !(fps > 0.0 && fps <= 1e9) {
+            return Err(SceneError::Invalid(format!("[shutter] fps = {fps}: the frame rate must be positive and at most 1e9 frames per second (e.g. 24)")));
+        }
+        let c = if self.centered.unwrap_or(false) { 0.5 * open + 0.5 * close } else { 0.0 };
+        Ok(([open - c, close - c], fps))
+    }
 }
 
 /// A whole scene.

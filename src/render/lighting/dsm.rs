@@ -70,6 +70,9 @@ pub struct DeepShadowMap {
     tolerance: f64,
     proj: Projection,
     depth_max: f64,
+    /// Time (frames) the map is built at: the shutter's centre (moving media cast the shadow of
+    /// their pose at mid-shutter).
+    time: f64,
     /// Vertex range of pixel `k` (faces × res × res, row-major per face): `offsets[k]..offsets[k+1]`.
     offsets: Vec<u32>,
     depths: Vec<f32>,
@@ -362,6 +365,7 @@ impl DeepShadowMap {
                 tolerance,
                 proj,
                 depth_max: 0.0,
+                time: 0.5 * (settings.shutter[0] + settings.shutter[1]),
                 offsets: vec![0; n + 1],
                 depths: Vec::new(),
                 values: Vec::new(),
@@ -432,6 +436,7 @@ impl DeepShadowMap {
             tolerance,
             proj,
             depth_max,
+            time: 0.5 * (settings.shutter[0] + settings.shutter[1]),
             offsets: Vec::new(),
             depths: Vec::new(),
             values: Vec::new(),
@@ -535,13 +540,13 @@ impl DeepShadowMap {
                 dir: -*d,
                 t_min: 0.0,
                 t_max: self.depth_max,
-                time: 0.0,
+                time: self.time,
             },
             Projection::Persp { pos, faces, .. } => {
                 let fc = faces[f];
                 let dir = (fc.axis + fc.right * (fc.tan_half * (2.0 * x - 1.0)) + fc.up * (fc.tan_half * (2.0 * y - 1.0)))
                     .normalize();
-                Ray { origin: *pos, dir, t_min: 0.0, t_max: self.depth_max, time: 0.0 }
+                Ray { origin: *pos, dir, t_min: 0.0, t_max: self.depth_max, time: self.time }
             }
         }
     }

@@ -14,6 +14,12 @@
 //! time are reported as [`LightingStats`]. Precomputed strategies only change the shadow
 //! transmittance; the light's unshadowed irradiance and the phase function are evaluated exactly at
 //! every sample.
+//!
+//! Motion blur: both precomputed structures are built once, at the shutter's centre (voxelized
+//! buffers aligned with each volume's pose at that time, shadow-map rays at that time), and looked
+//! up at the shading point's world position whatever its time; brute force marches each shadow
+//! ray at its camera ray's time. The error this costs against brute force is measured in
+//! `tests/motion.rs` and docs/BENCHMARKS.md.
 
 pub mod dsm;
 pub mod voxelized;

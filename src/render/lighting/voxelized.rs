@@ -119,13 +119,15 @@ impl VoxelLighting {
         let scene = integ.scene();
         let l = *scene.lights.get(light).ok_or_else(|| invalid("light", format!("no light {light}")))?;
         let seed = integ.settings().seed;
+        // Built once, at the shutter's centre: moving media are lit as at mid-shutter.
+        let time = 0.5 * (integ.settings().shutter[0] + integ.settings().shutter[1]);
         let mut buffers = Vec::with_capacity(scene.media.len());
         let mut total: u64 = 0;
         let mut plans = Vec::new();
         for m in &scene.media {
             // Only scattering media are ever shaded: holdouts and pure emitters get no buffer.
             let mat = m.material();
-            let Some((grid, v2w)) = m.voxel_grid().filter(|_| !mat.holdout && mat.scattering != DVec3::ZERO) else {
+            let Some((grid, v2w)) = m.voxel_grid_at(time).filter(|_| !mat.holdout && mat.scattering != DVec3::ZERO) else {
                 plans.push(None);
                 continue;
             };
@@ -177,7 +179,7 @@ impl VoxelLighting {
                             if let Some((dir, dist)) = toward_light(&l, ws) {
                                 let h = rng::hash(&[ijk.x as u64, ijk.y as u64, ijk.z as u64]);
                                 let key = [seed ^ TAG_VOXEL_LIGHT, h, mi as u64, light as u64];
-                                *out = tr.shadow(ws, dir, dist, 0.0, key).0.as_vec3();
+                                *out = tr.shadow(ws, dir, dist, time, key).0.as_vec3();
                             }
                         }
                         progress.advance("voxel light", 1);

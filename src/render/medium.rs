@@ -419,6 +419,9 @@ pub struct VoxelVolume {
     velocity: Option<Arc<SparseField<Vec3>>>,
     deform: Option<Deform>,
     motion: Option<MotionKeys>,
+    /// Voxel-to-world matrix of the grid's own world (velocities' space) before any placement:
+    /// the mapping's, or the matrix given to [`VoxelVolume::new`]; `None` on a tapered frustum.
+    native: Option<DMat4>,
     material: Material,
     space: Space,
     /// Continuous voxel-space bounds (union of the grids' data windows).
@@ -581,7 +584,9 @@ impl VoxelVolume {
     /// world) and a material. The grid may be shared (`Arc`) with other volumes.
     pub fn new(density: impl Into<Arc<SparseField<f32>>>, voxel_to_world: DMat4, material: Material) -> Result<Self, RenderError> {
         let world_to_voxel = affine_inverse(voxel_to_world)?;
-        Self::with_space(density.into(), Space::Affine { voxel_to_world, world_to_voxel }, material)
+        let mut v = Self::with_space(density.into(), Space::Affine { voxel_to_world, world_to_voxel }, material)?;
+        v.native = Some(voxel_to_world);
+        Ok(v)
     }
 
     /// Volume placed by the density grid's own [`Mapping`] followed by the affine `placement`
@@ -608,7 +613,10 @@ impl VoxelVolume {
                 Space::Frustum(Box::new(FrustumSpace { map: f.clone(), placement, placement_inv, planes }))
             }
         };
-        Self::with_space(density, space, material)
+        let native = density.mapping().voxel_to_world_matrix();
+        let mut v = Self::with_space(density, space, material)?;
+        v.native = native;
+        Ok(v)
     }
 
     fn with_space(density: Arc<SparseField<f32>>, space: Space, material: Material) -> Result<Self, RenderError> {
@@ -622,6 +630,7 @@ impl VoxelVolume {
             velocity: None,
             deform: None,
             motion: None,
+            native: None,
             material,
             space,
             lo: DVec3::ZERO,
@@ -700,7 +709,8 @@ impl VoxelVolume {
     }
 
     /// Deformation blur by velocity grid `grid` (world units per second of the grid's own world
-    /// space, same voxel space as the density): see [`Deformation`]. The bounds and the
+    /// space — its mapping's, or the matrix given to [`VoxelVolume::new`] — same voxel space as
+    /// the density): see [`Deformation`]. The bounds and the
     /// empty-space occupancy grow by the largest displacement over the shutter, so skipping stays
     /// exact. Errors: another voxel space, non-finite velocities, a bad frame rate or shutter, or
     /// a non-linear frustum mapping.
@@ -714,7 +724,7 @@ impl VoxelVolume {
         if !(open.is_finite() && close.is_finite() && close >= open) {
             return Err(invalid("shutter", format!("[{open}, {close}] must be finite with close ≥ open")));
         }
-        let m = self.density.mapping().voxel_to_world_matrix().ok_or_else(|| {
+        let m = self.native.ok_or_else(|| {
             invalid("velocity", "deformation blur needs a linear density transform (not a tapered frustum)")
         })?;
         let to_vs = DMat3::from_mat4(m).inverse();

@@ -25,6 +25,6 @@ pub use job::{DeepReport, JobReport, RenderJob};
 pub use load::{Loader, SharedData, SharedGrid};
 pub use patch::ScenePatch;
 pub use spec::{
-    CameraSpec, ChannelRef, ChannelsSpec, FilmSpec, HoldoutSpec, LightShape, LightSpec, LightingKind, LightingSpec, MaterialSpec,
-    ProjectionKind, RenderAs, RenderSpec, ScaleSpec, SceneSpec, ShaderKind, ShutterSpec, VolumeSpec,
+    CameraKeySpec, CameraSpec, ChannelRef, ChannelsSpec, FilmSpec, HoldoutSpec, LightShape, LightSpec, LightingKind, LightingSpec, MaterialSpec,
+    ProjectionKind, RenderAs, RenderSpec, ScaleSpec, SceneSpec, ShaderKind, ShutterSpec, VolumeKeySpec, VolumeSpec, DEFAULT_FPS,
 };

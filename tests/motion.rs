@@ -10,6 +10,9 @@ use nimbus::render::*;
 use nimbus::scene::{ChannelRef, Loader, SceneSpec, VolumeKeySpec, VolumeSpec, prepare};
 use std::sync::Mutex;
 
+mod common;
+use common::{nimbus, s, stderr};
+
 const VOXEL: f64 = 0.1;
 const SIGMA: f64 = 2.0;
 /// Box side (8 voxels of 0.1) and its x displacement over the shutter [0, 0.5] frame.
@@ -530,4 +533,30 @@ fn precomputed_lighting_with_motion_is_close_to_brute_force() {
     assert!(v2 < 0.35 && d2 < 0.35, "quarter turn: voxel {v2}, dsm {d2}");
     // The error is the motion's: it grows with the shutter.
     assert!(v2 > v1 && d2 > d1);
+}
+
+#[test]
+fn cli_motion_flags_at_their_edges() {
+    let dir = tempfile::tempdir().unwrap();
+    let fog = common::fog_file(dir.path(), "fog.vdb");
+    let out = dir.path().join("m.exr");
+    // Good: a centred shutter with a frame rate (no velocity: nothing moves, the flags are accepted).
+    let o = nimbus(&["render", s(&fog), "-o", s(&out), "--res", "8x6", "--shutter", "0,0.5", "--shutter-centered", "--fps", "30"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // Bad frame rates and shutters: exit 2, the flag named, nothing written.
+    std::fs::remove_file(&out).unwrap();
+    for (flag, value, needle) in [
+        ("--fps", "0", "--fps 0"),
+        ("--fps", "-24", "--fps -24"),
+        ("--fps", "nan", "--fps NaN"),
+        ("--fps", "inf", "--fps inf"),
+        ("--fps", "1e300", "--fps 1e300"),
+        ("--shutter", "1,0", "close ≥ open"),
+        ("--shutter", "nan,1", "close ≥ open"),
+    ] {
+        let o = nimbus(&["render", s(&fog), "-o", s(&out), "--res", "8x6", flag, value]);
+        assert_eq!(o.status.code(), Some(2), "{flag} {value}: {}", stderr(&o));
+        assert!(stderr(&o).contains(needle), "{flag} {value}: {}", stderr(&o));
+        assert!(!out.exists());
+    }
 }

@@ -157,7 +157,7 @@ impl Camera {
         }
         let mut keys = Vec::with_capacity(poses.len());
         for (i, (t, m)) in poses.iter().enumerate() {
-            if !t.is_finite() || (i > 0 && !(*t > poses[i - 1].0)) {
+            if !t.is_finite() || (i > 0 && *t <= poses[i - 1].0) {
                 return Err(MappingError::BadCamera(format!("camera motion key {}: time {t} must be finite and later than the key before", i + 1)));
             }
             if !m.is_finite() {

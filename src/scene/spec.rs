@@ -480,7 +480,7 @@ impl ShutterSpec {
         if !(open.is_finite() && close.is_finite()) {
             return Err(SceneError::Invalid(format!("[shutter] open = {open}, close = {close}: times must be finite frames (e.g. open = 0, close = 0.5)")));
         }
-        if !(close >= open) {
+        if close < open {
             return Err(SceneError::Invalid(format!("[shutter] close = {close} is before open = {open}: need close ≥ open (e.g. close = {open})")));
         }
         let fps = self.fps.unwrap_or(DEFAULT_FPS);

@@ -869,7 +869,14 @@ impl VoxelVolume {
         let log2 = grids.iter().map(|g| g.block_size().log2()).max().unwrap_or(3) as i32;
         // Deformation reads the grids up to `reach` voxels away: the domain grows to hold the
         // dilated cells.
-        let grow = if reach == DVec3::ZERO { 0 } else { reach.max_element().ceil() as i32 + 1 };
+        let grow = if reach == DVec3::ZERO { 0 } else { reach.max_element().ceil() as i64 + 1 };
+        let fits = |c: i32, d: i64| (i32::MIN as i64 / 2..=i32::MAX as i64 / 2).contains(&(c as i64 + d));
+        if !(fits(window.min.min_element(), -grow) && fits(window.max.max_element(), grow)) {
+            // Beyond the index range the cells cannot hold the reach: march everything (exact).
+            self.occupancy = None;
+            return;
+        }
+        let grow = grow as i32;
         let mut occ = Occupancy::new(window.dilate(grow), log2);
         for g in grids {
             occ.mark_field(g, |v| match v {

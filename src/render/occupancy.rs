@@ -96,18 +96,18 @@ impl Occupancy {
     /// the undeformed medium is (drops flags from [`Occupancy::finish`]). Separable: one pass per
     /// axis, each linear in the cell count.
     pub(crate) fn dilate(&mut self, vs_r: DVec3) {
-        let edge = (1i64 << self.shift) as f64;
-        let k = (vs_r + DVec3::splat(EPS)) / edge;
-        if !(k.max_element() > 0.0) {
+        if !(vs_r.max_element() > 0.0) {
             return;
         }
+        let edge = (1i64 << self.shift) as f64;
+        let k = (vs_r + DVec3::splat(EPS)) / edge;
         self.flags.clear();
         let d = self.dims.as_i64vec3();
         let n = (d.x * d.y * d.z) as usize;
         let mut cur: Vec<bool> = (0..n).map(|i| (self.bits[i >> 6] >> (i & 63)) & 1 != 0).collect();
         let stride = [1i64, d.x, d.x * d.y];
         for a in 0..3 {
-            let r = k[a].ceil().min(d[a] as f64) as i64;
+            let r = if vs_r[a] > 0.0 { k[a].ceil().min(d[a] as f64) as i64 } else { 0 };
             if r == 0 {
                 continue;
             }

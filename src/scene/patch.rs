@@ -212,7 +212,7 @@ impl ScenePatch {
         }
         if let Some(f) = a.fps {
             if !(f > 0.0 && f <= 1e9) {
-                return Err(invalid(format!("--fps {f}: the frame rate must be positive and at most 1e9 frames per second (e.g. 24)")));
+                return Err(invalid(format!("--fps {f:?}: the frame rate must be positive and at most 1e9 frames per second (e.g. 24)")));
             }
             spec.shutter.fps = Some(f);
         }

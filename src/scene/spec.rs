@@ -485,7 +485,7 @@ impl ShutterSpec {
         }
         let fps = self.fps.unwrap_or(DEFAULT_FPS);
         if !(fps > 0.0 && fps <= 1e9) {
-            return Err(SceneError::Invalid(format!("[shutter] fps = {fps}: the frame rate must be positive and at most 1e9 frames per second (e.g. 24)")));
+            return Err(SceneError::Invalid(format!("[shutter] fps = {fps:?}: the frame rate must be positive and at most 1e9 frames per second (e.g. 24)")));
         }
         let c = if self.centered.unwrap_or(false) { 0.5 * open + 0.5 * close } else { 0.0 };
         Ok(([open - c, close - c], fps))

@@ -78,6 +78,29 @@ impl FrustumMapping {
         Ok(m)
     }
 
+    /// As [`FrustumMapping::new`], but local space spans the continuous voxel-space box
+    /// `vs_box = (min, max)` instead of the extents' box (frustum buffers pad the frame: their
+    /// extents reach beyond the box that local `[0,1]²` = the camera's screen spans). Errors as
+    /// `new`, and for a box with a non-finite or zero-size axis.
+    pub fn camera_in_box(
+        camera: &Camera,
+        extents: Box3i,
+        z_distribution: ZDistribution,
+        vs_box: (DVec3, DVec3),
+    ) -> Result<Self, MappingError> {
+        let mut m = Self::new(camera, extents, z_distribution)?;
+        let (lo, hi) = vs_box;
+        if !lo.is_finite() || !hi.is_finite() {
+            return Err(MappingError::NonFinite("voxel-space box"));
+        }
+        if (hi - lo).abs().min_element() == 0.0 {
+            return Err(MappingError::BadFrustum(format!("voxel-space box size {} has a zero axis", hi - lo)));
+        }
+        m.vs_box_min = lo;
+        m.vs_box_max = hi;
+        Ok(m)
+    }
+
     /// General frustum from its frustum-to-world affine `A`, taper (near/far face width, > 0) and
     /// z distribution, over the extents' local box. Errors for invalid taper or matrix.
     pub fn from_parts(
@@ -272,6 +295,60 @@ impl FrustumMapping {
         let jy = a * DVec3::new(0.0, s, 0.0) / size.y;
         let jz = a * DVec3::new((ls.x - 0.5) * self.k, (ls.y - 0.5) * self.k, 1.0) * (dt / size.z);
         DVec3::new(jx.length(), jy.length(), jz.length())
+    }
+
+    /// World volume of one voxel at `ws_p` (world units³): `|det J|` of the voxel-to-world
+    /// Jacobian there (the columns of [`FrustumMapping::voxel_size`]).
+    pub fn voxel_volume(&self, ws_p: DVec3) -> f64 {
+        let ls = self.world_to_local(ws_p);
+        let t = self.depth_fraction(ls.z);
+        let s = 1.0 + self.k * t;
+        let dt = self.depth_fraction_derivative(ls.z);
+        let size = self.vs_box_max - self.vs_box_min;
+        let a = self.frustum_to_world.matrix3;
+        let jx = a * DVec3::new(s, 0.0, 0.0) / size.x;
+        let jy = a * DVec3::new(0.0, s, 0.0) / size.y;
+        let jz = a * DVec3::new((ls.x - 0.5) * self.k, (ls.y - 0.5) * self.k, 1.0) * (dt / size.z);
+        jx.dot(jy.cross(jz)).abs()
+    }
+
+    /// The frustum's apex (world point where the lines of constant local x, y meet), `None` for a
+    /// box-shaped frustum (taper 1).
+    pub fn apex(&self) -> Option<DVec3> {
+        (!self.is_linear()).then(|| self.frustum_to_world.transform_point3(DVec3::new(0.0, 0.0, -1.0 / self.k)))
+    }
+
+    /// *Projective voxel space*: continuous voxel x, y and, for z, the voxel z the point would
+    /// have under `ZDistribution::Perspective` (identical to voxel space for that distribution).
+    /// A world line maps to a line in it. Returns `(numerator, s)` with the point = numerator / s
+    /// and `s > 0` in front of the apex plane; both are affine in `ws_p`.
+    pub fn world_to_projective(&self, ws_p: DVec3) -> (DVec3, f64) {
+        let fs = self.world_to_frustum.transform_point3(ws_p);
+        let s = 1.0 + self.k * fs.z;
+        let size = self.vs_box_max - self.vs_box_min;
+        let l = DVec3::new(fs.x + 0.5 * s, fs.y + 0.5 * s, fs.z * (1.0 + self.k));
+        (self.vs_box_min * s + l * size, s)
+    }
+
+    /// Depth fraction `t` (0 at the near face, 1 at the far face; affine in `ws_p`) of a world point.
+    pub fn depth_fraction_at(&self, ws_p: DVec3) -> f64 {
+        self.world_to_frustum.transform_point3(ws_p).z
+    }
+
+    /// Local z of depth fraction `t` (the inverse of the z distribution).
+    pub fn local_z_of_depth_fraction(&self, t: f64) -> f64 {
+        match self.z_distribution {
+            ZDistribution::Uniform => t,
+            ZDistribution::Perspective => t * (1.0 + self.k) / (1.0 + self.k * t),
+        }
+    }
+
+    /// The projective voxel z (see [`FrustumMapping::world_to_projective`]) of continuous voxel z
+    /// `vs_z`; increasing in `vs_z`.
+    pub fn projective_z(&self, vs_z: f64) -> f64 {
+        let (lo, hi) = (self.vs_box_min.z, self.vs_box_max.z);
+        let t = self.depth_fraction((vs_z - lo) / (hi - lo));
+        lo + (hi - lo) * t * (1.0 + self.k) / (1.0 + self.k * t)
     }
 
     /// True when voxel-to-world is affine (taper exactly 1).

@@ -6,6 +6,7 @@
 //! * [`primitive`]: the [`Primitive`] trait and the sphere, solid-noise point, pyroclastic point
 //!   (3D or 2D displacement), pyroclastic line and noise-displaced level set (any OBJ mesh);
 //! * [`modeler`]: domain, camera culling, memory estimate and refusal, parallel block fill;
+//! * [`frustum`]: frustum buffers tied to the render camera (spec, mapping, splats into them);
 //! * [`points`]: point clouds from PLY and CSV; [`instance`]: instancers that scatter points;
 //! * [`splat`]: mass-conserving nearest/trilinear splats with motion smear, and the weighted
 //!   average transfer;
@@ -14,6 +15,7 @@
 // Negated comparisons (`!(x > 0.0)`) are deliberate: they also reject NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
 
+pub mod frustum;
 pub mod modeler;
 pub mod instance;
 pub mod noise;
@@ -22,7 +24,8 @@ pub mod primitive;
 pub mod spec;
 pub mod splat;
 
-pub use modeler::{ModelReport, ModelSettings, Resolution, rasterize};
+pub use modeler::{ModelReport, ModelSettings, Resolution, rasterize, rasterize_frustum};
+pub use frustum::{FramePadding, FrustumBuffer, FrustumSpec};
 pub use noise::{Fractal, FractalParams, Perlin};
 pub use primitive::{LevelSetPrimitive, NoisePoint, Primitive, PyroclasticLine, PyroclasticPoint, Sphere};
 pub use instance::SphereInstancer;

@@ -13,13 +13,16 @@
 //! 4. **Fill.** Blocks are filled in parallel, each summing only the primitives binned to it; a
 //!    block whose voxels are all zero is never allocated. Values are computed per voxel centre
 //!    from the block's list in a fixed order, so the field is the same for any thread count.
+//!
+//! [`rasterize_frustum`] targets a frustum buffer (`model::frustum`) instead: the same steps with
+//! voxel centres and primitive bounds taken through the frustum mapping.
 
 use super::primitive::Primitive;
 use super::ModelError;
 use crate::camera::Camera;
 use crate::field::{Block, DenseBlock, SparseField};
 use crate::geom::{Box3i, box_corners, disc_to_cont3};
-use crate::mapping::{Mapping, MatrixMapping};
+use crate::mapping::{FrustumMapping, Mapping, MatrixMapping};
 use crate::progress::Observer;
 use glam::{DVec3, IVec3};
 use rayon::prelude::*;
@@ -141,6 +144,43 @@ fn index_box(lo: DVec3, hi: DVec3, h: f64) -> Result<Box3i, ModelError> {
     Ok(Box3i::new((a - 0.5).floor().as_ivec3(), (b - 0.5).ceil().as_ivec3()))
 }
 
+/// Where the modeler rasterizes to: a uniform grid of cubic voxels or a frustum buffer.
+enum Target<'a> {
+    /// Cubic voxels of edge `h`, voxel-space origin at the world origin.
+    Uniform(f64),
+    /// A frustum buffer (its extents are the buffer).
+    Frustum(&'a FrustumMapping),
+}
+
+impl Target<'_> {
+    /// Index box of the voxels whose centres can lie in the world box `[lo, hi]`.
+    fn index_box(&self, lo: DVec3, hi: DVec3) -> Result<Box3i, ModelError> {
+        match self {
+            Target::Uniform(h) => index_box(lo, hi, *h),
+            Target::Frustum(m) => Ok(super::frustum::frustum_index_box(m, lo, hi)),
+        }
+    }
+    /// World centre of voxel `ijk` and the voxel size the primitives filter with there (the
+    /// longest voxel edge on a frustum, so noise stays band-limited along every axis).
+    #[inline]
+    fn centre(&self, ijk: IVec3) -> (DVec3, f64) {
+        match self {
+            Target::Uniform(h) => (disc_to_cont3(ijk) * *h, *h),
+            Target::Frustum(m) => {
+                let ws = m.voxel_to_world(disc_to_cont3(ijk));
+                (ws, m.voxel_size(ws).max_element())
+            }
+        }
+    }
+}
+
+/// The longest voxel edge of a frustum buffer (at the corners of its extents: x, y sizes grow
+/// with depth, z sizes are largest at one end).
+pub fn frustum_max_voxel(m: &FrustumMapping) -> f64 {
+    let (lo, hi) = m.extents().cont_bounds();
+    box_corners(lo, hi).iter().map(|vs| m.voxel_size(m.voxel_to_world(*vs)).max_element()).fold(0.0, f64::max)
+}
+
 /// Rasterize `prims` (summed) into a sparse density field; see the module doc. `names` label the
 /// primitives in errors. Progress goes to `observer` (stage `model`, one unit per block).
 pub fn rasterize(
@@ -149,12 +189,42 @@ pub fn rasterize(
     settings: &ModelSettings,
     observer: &dyn Observer,
 ) -> Result<(SparseField<f32>, ModelReport), ModelError> {
+    let h = voxel_size(prims, settings.resolution)?;
+    rasterize_into(prims, names, settings, Target::Uniform(h), h, observer)
+}
+
+/// Rasterize `prims` (summed) into a frustum buffer on `map` (`settings.resolution` is unused):
+/// voxel centres through the mapping, primitive bounds binned through it
+/// ([`super::frustum::frustum_index_box`]), culling and the memory estimate as for
+/// [`rasterize`]. Primitives whose bounds miss the buffer count as culled. The report's
+/// `voxel_size` is the shortest voxel edge (at the near plane).
+pub fn rasterize_frustum(
+    prims: &[&dyn Primitive],
+    names: &[String],
+    settings: &ModelSettings,
+    map: &FrustumMapping,
+    observer: &dyn Observer,
+) -> Result<(SparseField<f32>, ModelReport), ModelError> {
+    let hmax = frustum_max_voxel(map);
+    if !(hmax > 0.0 && hmax.is_finite()) {
+        return Err(ModelError::Invalid(format!("frustum buffer: voxel size {hmax} at its corners is not positive and finite")));
+    }
+    rasterize_into(prims, names, settings, Target::Frustum(map), hmax, observer)
+}
+
+fn rasterize_into(
+    prims: &[&dyn Primitive],
+    names: &[String],
+    settings: &ModelSettings,
+    target: Target<'_>,
+    h: f64,
+    observer: &dyn Observer,
+) -> Result<(SparseField<f32>, ModelReport), ModelError> {
     if !(settings.cull_padding >= 0.0 && settings.cull_padding.is_finite()) {
         return Err(ModelError::Invalid(format!("cull padding {}: must be finite and ≥ 0", settings.cull_padding)));
     }
     let all = prims.len();
-    let h = voxel_size(prims, settings.resolution)?;
-    let kept: Vec<usize> = (0..all)
+    let mut kept: Vec<usize> = (0..all)
         .filter(|&i| {
             let (lo, hi) = prims[i].world_bounds(h);
             settings.camera.as_ref().is_none_or(|c| !outside_view(c, lo, hi, settings.cull_padding))
@@ -164,9 +234,14 @@ pub fn rasterize(
     let mut bins: FxHashMap<IVec3, Vec<u32>> = FxHashMap::default();
     let mut domain = Box3i::EMPTY;
     let (mut worst, mut worst_blocks) = (0usize, 0u64);
+    let mut missed = Vec::new();
     for &i in &kept {
         let (lo, hi) = prims[i].world_bounds(h);
-        let ib = index_box(lo, hi, h)?;
+        let ib = target.index_box(lo, hi)?;
+        if ib.is_empty() {
+            missed.push(i);
+            continue;
+        }
         domain = domain.union(&ib);
         let bb = Box3i::new(ib.min >> 3, ib.max >> 3);
         let n = bb.volume();
@@ -176,19 +251,31 @@ pub fn rasterize(
         // Refuse before binning what cannot fit: one primitive's blocks, or the distinct ones so far.
         let need = n.max(bins.len() as u64).saturating_mul(BLOCK_BYTES);
         if need > settings.max_memory {
-            return Err(too_much(names.get(worst).map_or("?", |s| s), h, need, settings.max_memory));
+            return Err(too_much_for(&target, names.get(worst).map_or("?", |s| s), h, need, settings.max_memory));
         }
         for bc in bb.iter() {
             bins.entry(bc).or_default().push(i as u32);
         }
     }
+    kept.retain(|i| !missed.contains(i));
     let candidate_bytes = bins.len() as u64 * BLOCK_BYTES;
     if candidate_bytes > settings.max_memory {
-        return Err(too_much(names.get(worst).map_or("?", |s| s), h, candidate_bytes, settings.max_memory));
+        return Err(too_much_for(&target, names.get(worst).map_or("?", |s| s), h, candidate_bytes, settings.max_memory));
     }
-    let extents = if domain.is_empty() { Box3i::from_res(IVec3::ONE) } else { domain };
-    let mut field = SparseField::new(extents, extents, 0.0f32);
-    field.set_mapping(Mapping::Matrix(MatrixMapping::uniform(h, DVec3::ZERO, extents)));
+    let (extents, mut field) = match &target {
+        Target::Uniform(h) => {
+            let extents = if domain.is_empty() { Box3i::from_res(IVec3::ONE) } else { domain };
+            let mut field = SparseField::new(extents, extents, 0.0f32);
+            field.set_mapping(Mapping::Matrix(MatrixMapping::uniform(*h, DVec3::ZERO, extents)));
+            (extents, field)
+        }
+        Target::Frustum(m) => {
+            let extents = m.extents();
+            let mut field = SparseField::new(extents, extents, 0.0f32);
+            field.set_mapping_exact(Mapping::Frustum((*m).clone()));
+            (extents, field)
+        }
+    };
     let mut blocks: Vec<(IVec3, Vec<u32>)> = bins.into_iter().collect();
     blocks.sort_unstable_by_key(|(bc, _)| (bc.z, bc.y, bc.x));
     observer.start("model", blocks.len() as u64);
@@ -202,8 +289,8 @@ pub fn rasterize(
                 if !extents.contains(ijk) {
                     continue;
                 }
-                let ws_p = disc_to_cont3(ijk) * h;
-                let d: f64 = list.iter().map(|&i| prims[i as usize].density(ws_p, h)).sum();
+                let (ws_p, hv) = target.centre(ijk);
+                let d: f64 = list.iter().map(|&i| prims[i as usize].density(ws_p, hv)).sum();
                 if d > 0.0 {
                     *v = d as f32;
                     any = true;
@@ -227,10 +314,17 @@ pub fn rasterize(
         field.set_block(bc, Block::Dense(b));
     }
     let d = extents.dims().as_dvec3();
+    let voxel_size = match &target {
+        Target::Uniform(h) => *h,
+        Target::Frustum(m) => {
+            let (lo, hi) = m.extents().cont_bounds();
+            box_corners(lo, hi).iter().map(|vs| m.voxel_size(m.voxel_to_world(*vs)).min_element()).fold(f64::INFINITY, f64::min)
+        }
+    };
     let report = ModelReport {
         primitives: all,
         culled: all - kept.len(),
-        voxel_size: h,
+        voxel_size,
         domain,
         candidate_blocks: blocks.len(),
         allocated_blocks: allocated,
@@ -238,6 +332,21 @@ pub fn rasterize(
         dense_bytes: (d.x * d.y * d.z * 4.0) as u64,
     };
     Ok((field, report))
+}
+
+fn too_much_for(target: &Target<'_>, name: &str, h: f64, need: u64, limit: u64) -> ModelError {
+    match target {
+        Target::Uniform(h) => too_much(name, *h, need, limit),
+        Target::Frustum(_) => {
+            let f = (need as f64 / limit as f64).cbrt() * 1.05;
+            let _ = h;
+            ModelError::Invalid(format!(
+                "{name}: the frustum buffer needs {:.0} MiB of voxel blocks, above the limit of {:.0} MiB; divide xy_multiplier and z_slices by at least {f:.2} (or raise max_memory_mib)",
+                need as f64 / (1 << 20) as f64,
+                limit as f64 / (1 << 20) as f64
+            ))
+        }
+    }
 }
 
 fn too_much(name: &str, h: f64, need: u64, limit: u64) -> ModelError {

@@ -137,6 +137,9 @@ pub struct ModelSpec {
     pub cull: Option<bool>,
     /// Padding of the culling view, fraction of the frame.
     pub cull_padding: Option<f64>,
+    /// Rasterize into a frustum buffer tied to the render camera (`[volume.model.frustum]`)
+    /// instead of a uniform one.
+    pub frustum: Option<super::frustum::FrustumSpec>,
     /// The primitives (`[[volume.model.primitive]]`).
     #[serde(rename = "primitive", default)]
     pub primitives: Vec<PrimitiveSpec>,

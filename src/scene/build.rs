@@ -55,7 +55,7 @@ pub fn prepare(spec: &SceneSpec, loader: &mut Loader, observer: &dyn Observer) -
     let mut loaded = Vec::new();
     for (i, v) in spec.volumes.iter().enumerate() {
         let modeled = match v.model {
-            Some(_) => model_volume(i, v, loader, &mut note, cull_camera.as_ref())?,
+            Some(_) => model_volume(i, v, loader, &mut note, cull_camera.as_ref(), [width, height])?,
             None => [None, None, None],
         };
         loaded.push(load_volume(v, modeled, loader, &mut note, shutter)?);
@@ -70,6 +70,7 @@ pub fn prepare(spec: &SceneSpec, loader: &mut Loader, observer: &dyn Observer) -
     scene.lights = lights;
     scene.lighting = lighting;
     let (mut lo, mut hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+    let apexes: Vec<(usize, DVec3)> = loaded.iter().enumerate().filter_map(|(i, l)| l.apex.map(|a| (i, a))).collect();
     for l in loaded {
         lo = lo.min(l.ws_lo);
         hi = hi.max(l.ws_hi);
@@ -94,6 +95,15 @@ pub fn prepare(spec: &SceneSpec, loader: &mut Loader, observer: &dyn Observer) -
     };
     settings.validate()?;
     let camera = build_camera(&spec.camera, aspect, lo, hi, any_voxel)?;
+    for (i, apex) in apexes {
+        let eye = camera.ws_position();
+        if camera.is_perspective() && (apex - eye).length() > 1e-6 * (1.0 + eye.length().max(apex.length())) {
+            note(format!(
+                "volume {}: its frustum buffer's apex {apex} is not the render camera's eye {eye}: the buffer was made for another camera, so its detail does not follow this view (rendered through the generic path, which is exact)",
+                i + 1
+            ));
+        }
+    }
     let estimate = Estimate::of(&scene, &settings, lo, hi);
     if !r.no_limits.unwrap_or(false) {
         estimate.check(&Limits::default(), &settings)?;
@@ -246,21 +256,22 @@ fn placed_camera(c: &CameraSpec, aspect: f64) -> Result<Option<Camera>, SceneErr
 }
 
 /// The loader key of volume `v`'s model (its whole spec: the same model is rasterized once).
-fn model_key(v: &VolumeSpec, camera: Option<&Camera>) -> String {
-    format!("{:?} {:?}", v.model, camera.map(|c| (c.camera_to_world(), c.projection(), c.aspect(), c.near(), c.far())))
+fn model_key(v: &VolumeSpec, camera: Option<&Camera>, res: [u32; 2]) -> String {
+    let frustum_res = v.model.as_ref().and_then(|m| m.frustum.as_ref()).map(|_| res);
+    format!("{:?} {:?} {frustum_res:?}", v.model, camera.map(|c| (c.camera_to_world(), c.projection(), c.aspect(), c.near(), c.far())))
 }
 
 /// Rasterize volume `i`'s model (once per loader) into an in-memory density grid, and report what
 /// it allocated as a note.
-fn model_volume(i: usize, v: &VolumeSpec, loader: &mut Loader, note: &mut dyn FnMut(String), camera: Option<&Camera>) -> Result<[Option<Arc<SharedGrid>>; 3], SceneError> {
+fn model_volume(i: usize, v: &VolumeSpec, loader: &mut Loader, note: &mut dyn FnMut(String), camera: Option<&Camera>, res: [u32; 2]) -> Result<[Option<Arc<SharedGrid>>; 3], SceneError> {
     if v.file.is_some() || !v.grids.is_empty() {
         return Err(invalid(format!("volume {}: give a file, in-memory grids or a model, not several", i + 1)));
     }
     let mut report = None;
-    let key = model_key(v, camera);
+    let key = model_key(v, camera, res);
     let mut channels = (None, None);
     let g = loader.built(key.clone(), || {
-        let m = rasterize_volume(i, v, camera, &crate::progress::Silent)?;
+        let m = rasterize_volume(i, v, camera, res, &crate::progress::Silent)?;
         report = Some(m.report);
         channels = (m.velocity, m.color);
         Ok(SharedGrid { name: v.grid.clone().unwrap_or_else(|| "density".into()), class: GridClass::FogVolume, data: crate::scene::SharedData::Float(Arc::new(m.density)) })
@@ -302,6 +313,7 @@ fn rasterize_volume(
     i: usize,
     v: &VolumeSpec,
     camera: Option<&Camera>,
+    res: [u32; 2],
     observer: &dyn Observer,
 ) -> Result<ModeledGrids, SceneError> {
     let m = v.model.as_ref().ok_or_else(|| invalid(format!("volume {} has no model", i + 1)))?;
@@ -320,6 +332,15 @@ fn rasterize_volume(
     let refs: Vec<&dyn crate::model::Primitive> = prims.iter().map(|b| b.as_ref()).collect();
     let raster_names: Vec<String> = rasters.iter().map(|&k| names[k].clone()).collect();
     let max_memory = m.max_memory().map_err(merr)?;
+    if let Some(fs) = &m.frustum {
+        let fb = fs.buffer().map_err(merr)?;
+        let cam = camera.ok_or_else(|| {
+            merr(crate::model::ModelError::Invalid(
+                "frustum buffer: it is tied to the render camera, so [camera] needs its translate (and frame for an orthographic camera)".into(),
+            ))
+        })?;
+        return rasterize_frustum_volume(m, &names, &splats, &refs, &raster_names, &fb, cam, res, max_memory, observer).map_err(merr);
+    }
     if !splats.is_empty() && !matches!(resolution, crate::model::Resolution::VoxelSize(_)) {
         return Err(merr(crate::model::ModelError::Invalid(format!("{}: a model with points needs voxel_size (not resolution)", names[splats[0]]))));
     }
@@ -363,6 +384,60 @@ fn rasterize_volume(
     Ok(ModeledGrids { density: field, velocity, color, report })
 }
 
+/// The frustum-buffer branch of [`rasterize_volume`]: near/far fitted to the primitives' and
+/// points' bounds, primitives rasterized and points splatted into the same buffer.
+#[allow(clippy::too_many_arguments)]
+fn rasterize_frustum_volume(
+    m: &crate::model::ModelSpec,
+    names: &[String],
+    splats: &[usize],
+    refs: &[&dyn crate::model::Primitive],
+    raster_names: &[String],
+    fb: &crate::model::FrustumBuffer,
+    cam: &Camera,
+    res: [u32; 2],
+    max_memory: u64,
+    observer: &dyn Observer,
+) -> Result<ModeledGrids, crate::model::ModelError> {
+    use crate::model::frustum::{splat_mass_frustum, transfer_average_vec3_frustum};
+    let clouds = splats.iter().map(|&k| m.primitives[k].points(&names[k], std::path::Path::new("."))).collect::<Result<Vec<_>, _>>()?;
+    let (mut lo, mut hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+    for p in refs {
+        let (a, b) = p.world_bounds(0.0);
+        (lo, hi) = (lo.min(a), hi.max(b));
+    }
+    for (pc, _, sh) in &clouds {
+        for (i, p) in pc.p.iter().enumerate() {
+            let q = pc.v.as_ref().map_or(*p, |v| *p + v[i] * *sh);
+            (lo, hi) = (lo.min(p.min(q)), hi.max(p.max(q)));
+        }
+    }
+    let map = fb.mapping(cam, res, Some((lo, hi)))?;
+    let settings = crate::model::ModelSettings { max_memory, camera: None, ..crate::model::ModelSettings::default() };
+    let (mut field, mut report) = crate::model::rasterize_frustum(refs, raster_names, &settings, &map, observer)?;
+    report.primitives = m.primitives.len();
+    let (mut velocity, mut color) = (None, None);
+    for (pc, filter, shutter_seconds) in &clouds {
+        let (g, _) = splat_mass_frustum(pc, &map, *filter, *shutter_seconds, max_memory.saturating_sub(report.allocated_bytes))?;
+        crate::model::modeler::add_scaled(&mut field, &g, 1.0);
+        if velocity.is_none()
+            && let Some(vv) = &pc.v
+        {
+            velocity = Some(transfer_average_vec3_frustum(pc, vv, &map, max_memory)?);
+        }
+        if color.is_none()
+            && let Some(cd) = &pc.cd
+        {
+            color = Some(transfer_average_vec3_frustum(pc, cd, &map, max_memory)?);
+        }
+    }
+    if !clouds.is_empty() {
+        report.allocated_blocks = field.blocks().filter(|(_, b)| matches!(b, crate::field::Block::Dense(_))).count();
+        report.allocated_bytes = report.allocated_blocks as u64 * crate::model::modeler::BLOCK_BYTES;
+    }
+    Ok(ModeledGrids { density: field, velocity, color, report })
+}
+
 /// Model every volume of `spec` that has a model, returning each grid (named `density`, or
 /// `density_N` for volume N when there are several) with what it allocated.
 pub fn model_volumes(spec: &SceneSpec, observer: &dyn Observer) -> Result<Vec<(crate::grid::Grid, crate::model::ModelReport)>, SceneError> {
@@ -375,7 +450,7 @@ pub fn model_volumes(spec: &SceneSpec, observer: &dyn Observer) -> Result<Vec<(c
     let mut out = Vec::new();
     for &i in &modeled {
         let v = &spec.volumes[i];
-        let g = rasterize_volume(i, v, camera.as_ref(), observer)?;
+        let g = rasterize_volume(i, v, camera.as_ref(), [w, h], observer)?;
         let suffix = if modeled.len() > 1 { format!("_{}", i + 1) } else { String::new() };
         let name = v.grid.clone().unwrap_or_else(|| format!("density{suffix}"));
         out.push((crate::grid::Grid::float(name, GridClass::FogVolume, g.density), g.report.clone()));
@@ -397,6 +472,8 @@ struct Loaded {
     ws_lo: DVec3,
     ws_hi: DVec3,
     voxel_size: f64,
+    /// World apex of a frustum-mapped (tapered) medium.
+    apex: Option<DVec3>,
 }
 
 /// Per-axis lengths of the linear part: the world size of one voxel along each voxel axis.
@@ -517,7 +594,7 @@ fn load_volume(
         let surface = LevelSetSurface::new(SparseField::clone(&field), m, v.isovalue.unwrap_or(0.0), shader)
             .and_then(|s| s.with_value_voxel(native_voxel))
             .map_err(|e| invalid(format!("volume {name}: {e}")))?;
-        return Ok(Loaded { volume: None, surface: Some(surface), ws_lo, ws_hi, voxel_size });
+        return Ok(Loaded { volume: None, surface: Some(surface), ws_lo, ws_hi, voxel_size, apex: None });
     }
     let field = if is_ls {
         note(format!("grid '{}' of {src} is a level set: rendering it as a fog volume (sdf_to_fog)", grid.name));
@@ -601,7 +678,11 @@ fn load_volume(
             grid.name, nf.nan, nf.neg_inf, nf.pos_inf
         ));
     }
-    Ok(Loaded { volume: Some(vol), surface: None, ws_lo, ws_hi, voxel_size })
+    let apex = match field.mapping() {
+        crate::mapping::Mapping::Frustum(f) => f.apex().map(|a| placement.transform_point3(a)),
+        _ => None,
+    };
+    Ok(Loaded { volume: Some(vol), surface: None, ws_lo, ws_hi, voxel_size, apex })
 }
 
 /// World-space axis-aligned box of the voxel box `(lo, hi)` under `to_world`.

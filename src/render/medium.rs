@@ -6,7 +6,7 @@
 //! radiance ([`MediumSample`]), so colour, albedo and emission may vary in space.
 
 use super::error::{RenderError, invalid};
-use super::occupancy::{BlockValues, Occupancy};
+use super::occupancy::{BlockValues, FrustumOccupancy, Occupancy};
 use super::phase::PhaseFunction;
 use super::rays::Ray;
 use crate::field::{Interpolation, Outside, SparseAccessor, SparseField};
@@ -334,9 +334,8 @@ fn clip_planes(ray: &Ray, planes: &[(DVec3, f64); 6]) -> Option<(f64, f64)> {
 /// a constant grid gives a medium that is exactly constant up to the box faces. Negative values read
 /// as zero.
 ///
-/// Empty-space skipping uses the grids' blocks on affine mappings; on frustum mappings (where rays
-/// curve in voxel space unless the depth distribution is projective) the whole clipped interval is
-/// marched, which is exact and slower.
+/// Empty-space skipping uses the grids' blocks on affine mappings and on frustum mappings (there
+/// in the frustum's projective voxel space, where rays are straight: `render::occupancy`).
 pub struct VoxelVolume {
     density: Arc<SparseField<f32>>,
     emission: Option<Arc<SparseField<f32>>>,
@@ -348,6 +347,8 @@ pub struct VoxelVolume {
     lo: DVec3,
     hi: DVec3,
     occupancy: Option<Occupancy>,
+    /// Empty-space skipping on a frustum mapping (`render::occupancy::FrustumOccupancy`).
+    frustum_occupancy: Option<FrustumOccupancy>,
     interpolation: Interpolation,
     non_finite: NonFinite,
 }
@@ -512,6 +513,7 @@ impl VoxelVolume {
             lo: DVec3::ZERO,
             hi: DVec3::ZERO,
             occupancy: None,
+            frustum_occupancy: None,
             interpolation: Interpolation::Trilinear,
             non_finite,
         };
@@ -619,10 +621,9 @@ impl VoxelVolume {
     pub fn world_to_voxel(&self, ws_p: DVec3) -> DVec3 {
         self.space.world_to_voxel(ws_p)
     }
-    /// True when empty-space skipping has an occupancy grid (false if a background is positive, or
-    /// on a frustum mapping).
+    /// True when empty-space skipping has an occupancy grid (false if a background is positive).
     pub fn has_occupancy(&self) -> bool {
-        self.occupancy.is_some()
+        self.occupancy.is_some() || self.frustum_occupancy.is_some()
     }
 
     /// Shortest world length of one voxel step anywhere in the volume (world units): the smallest
@@ -657,6 +658,7 @@ impl VoxelVolume {
             self.lo = DVec3::ONE;
             self.hi = DVec3::ZERO;
             self.occupancy = None;
+            self.frustum_occupancy = None;
             return;
         }
         (self.lo, self.hi) = window.cont_bounds();
@@ -665,6 +667,8 @@ impl VoxelVolume {
             let (m, p) = (f.map.clone(), f.placement);
             f.planes = face_planes(lo, hi, |vs| p.transform_point3(m.voxel_to_world(vs)));
             self.occupancy = None;
+            let grids: Vec<&SparseField<f32>> = std::iter::once(&*self.density).chain(self.emission.as_deref()).collect();
+            self.frustum_occupancy = FrustumOccupancy::build(&grids, window, &f.map, f.placement_inv);
             return;
         }
         let grids: Vec<&SparseField<f32>> = std::iter::once(&*self.density).chain(self.emission.as_deref()).collect();
@@ -740,6 +744,9 @@ impl Medium for VoxelVolume {
             (Some(occ), Space::Affine { world_to_voxel, .. }) => {
                 let (o, d) = Self::to_voxel(world_to_voxel, ray);
                 occ.live_intervals(o, d, t0, t1, out);
+            }
+            (_, Space::Frustum(_)) if self.frustum_occupancy.is_some() => {
+                self.frustum_occupancy.as_ref().expect("checked").live_intervals(ray.origin, ray.dir, t0, t1, out);
             }
             _ => out.push((t0, t1)),
         }

@@ -458,3 +458,86 @@ mod tests {
         }
     }
 }
+
+/// Empty-space skipping on a frustum mapping. Rays are straight in the frustum's *projective
+/// voxel space* (`FrustumMapping::world_to_projective`: voxel x, y and the voxel z a `Perspective`
+/// depth distribution would give; voxel space itself for that distribution), parametrised by
+/// `τ ∈ [0, 1]` between the clip points, and `t` is a monotone Möbius function of `τ`
+/// (`u = τ·s_a / (s_b − τ·(s_b − s_a))`, `s` the projective scale at the ends, both > 0 inside the
+/// frustum). Cells are marked in that space from every live block dilated by one voxel on each
+/// side (in voxel space, then z mapped monotonically), so a trilinear or cubic read anywhere
+/// outside the marked cells and the occupancy's own half-voxel margins sees no live voxel.
+#[derive(Clone, Debug)]
+pub(crate) struct FrustumOccupancy {
+    occ: Occupancy,
+    map: crate::mapping::FrustumMapping,
+    placement_inv: glam::DMat4,
+}
+
+impl FrustumOccupancy {
+    /// Skipping structure of `grids` (window `window`) on `map` placed by the inverse placement
+    /// `placement_inv` (world → the mapping's world); `None` when some grid's background is not
+    /// provably empty (positive or NaN).
+    pub(crate) fn build(grids: &[&SparseField<f32>], window: Box3i, map: &crate::mapping::FrustumMapping, placement_inv: glam::DMat4) -> Option<Self> {
+        if window.is_empty() || grids.iter().any(|g| g.background() > 0.0 || g.background().is_nan()) {
+            return None;
+        }
+        let log2 = grids.iter().map(|g| g.block_size().log2()).max().unwrap_or(3) as i32;
+        let dom = Box3i::new(window.min - IVec3::ONE, window.max + IVec3::ONE);
+        let mut occ = Occupancy::new(dom, log2);
+        let (zlo, zhi) = (map.vs_box().0.z, map.vs_box().1.z);
+        let mut mark = |b: Box3i| {
+            if b.is_empty() {
+                return;
+            }
+            let pz = |z: f64| map.projective_z(z.clamp(zlo, zhi));
+            let (a, c) = (pz(b.min.z as f64 - 1.0), pz(b.max.z as f64 + 2.0));
+            let z0 = (a.floor() as i32 - 1).max(dom.min.z);
+            let z1 = (c.floor() as i32 + 1).min(dom.max.z);
+            occ.mark_box(Box3i::new(IVec3::new(b.min.x - 1, b.min.y - 1, z0), IVec3::new(b.max.x + 1, b.max.y + 1, z1)));
+        };
+        for g in grids {
+            let dw = g.data_window();
+            for (bc, b) in g.blocks() {
+                let live = match b {
+                    Block::Uniform { value, .. } => *value > 0.0,
+                    Block::Dense(d) => d.values.iter().any(|x| *x > 0.0),
+                };
+                if live {
+                    mark(g.block_box(bc).intersect(&dw));
+                }
+            }
+            for (bx, v, _) in g.chunk_tiles() {
+                if v > 0.0 {
+                    mark(bx.intersect(&dw));
+                }
+            }
+        }
+        occ.finish();
+        Some(FrustumOccupancy { occ, map: map.clone(), placement_inv })
+    }
+
+    /// Append the live sub-intervals of `[t0, t1]` along the world ray `origin + t·dir` (the whole
+    /// interval when an end is not in front of the apex plane).
+    pub(crate) fn live_intervals(&self, origin: DVec3, dir: DVec3, t0: f64, t1: f64, out: &mut Vec<(f64, f64)>) {
+        let at = |t: f64| self.map.world_to_projective(self.placement_inv.transform_point3(origin + dir * t));
+        let ((na, sa), (nb, sb)) = (at(t0), at(t1));
+        if !(sa > 0.0 && sb > 0.0 && t1 > t0) || !(na.is_finite() && nb.is_finite()) {
+            out.push((t0, t1));
+            return;
+        }
+        let (pa, pb) = (na / sa, nb / sb);
+        let base = out.len();
+        self.occ.live_intervals(pa, pb - pa, 0.0, 1.0, out);
+        let len = t1 - t0;
+        let slack = 1e-9 * len;
+        let to_t = |tau: f64| {
+            let tau = tau.clamp(0.0, 1.0);
+            let u = tau * sa / (sb - tau * (sb - sa));
+            t0 + u.clamp(0.0, 1.0) * len
+        };
+        for iv in &mut out[base..] {
+            *iv = ((to_t(iv.0) - slack).max(t0), (to_t(iv.1) + slack).min(t1));
+        }
+    }
+}

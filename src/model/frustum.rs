@@ -124,8 +124,8 @@ impl FrustumBuffer {
             return Err(inv(format!("z_slices {}: must be 1 to {MAX_Z_SLICES} (e.g. 256)", self.z_slices)));
         }
         match self.padding {
-            FramePadding::Pixels(p) if !(p >= 0.0 && p <= 1e6) => return Err(inv(format!("padding_pixels {p}: must be 0 to 1e6 (e.g. 16)"))),
-            FramePadding::Percent(p) if !(p >= 0.0 && p <= 1000.0) => return Err(inv(format!("padding_percent {p}: must be 0 to 1000 (e.g. 5)"))),
+            FramePadding::Pixels(p) if !(0.0..=1e6).contains(&p) => return Err(inv(format!("padding_pixels {p}: must be 0 to 1e6 (e.g. 16)"))),
+            FramePadding::Percent(p) if !(0.0..=1000.0).contains(&p) => return Err(inv(format!("padding_percent {p}: must be 0 to 1000 (e.g. 5)"))),
             _ => {}
         }
         if let Some(n) = self.near

@@ -522,7 +522,7 @@ impl FrustumOccupancy {
     pub(crate) fn live_intervals(&self, origin: DVec3, dir: DVec3, t0: f64, t1: f64, out: &mut Vec<(f64, f64)>) {
         let at = |t: f64| self.map.world_to_projective(self.placement_inv.transform_point3(origin + dir * t));
         let ((na, sa), (nb, sb)) = (at(t0), at(t1));
-        if !(sa > 0.0 && sb > 0.0 && t1 > t0) || !(na.is_finite() && nb.is_finite()) {
+        if !(sa > 0.0 && sb > 0.0 && t1 > t0 && na.is_finite() && nb.is_finite()) {
             out.push((t0, t1));
             return;
         }

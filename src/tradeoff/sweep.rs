@@ -76,7 +76,7 @@ fn with(base: &SceneSpec, knob: &'static str, value: String, f: impl FnOnce(&mut
 /// cutoff. Interpolation is a model choice rather than a convergence knob: its rows measure the
 /// distance from the reference's interpolation (the scene's own). Scenes with modeled volumes
 /// also sweep the modeling knobs ([`model_settings`]): buffer voxel size, noise octaves and the
-/// splat filter.
+/// splat filter; frustum buffers their XY multiplier, Z slices and padding ([`frustum_settings`]).
 pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
     let base = &with_defaults(base);
     let mut out = vec![with(base, "baseline", "scene settings".into(), |_| {})];
@@ -150,6 +150,48 @@ pub fn settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
     }
     for s in model_settings(base, quick) {
         push(s);
+    }
+    for s in frustum_settings(base, quick) {
+        push(s);
+    }
+    out
+}
+
+/// The frustum-buffer knobs of a scene with a `[volume.model.frustum]`: XY multiplier (×½, ×2),
+/// Z slices (÷4, ÷2, ×2) and frame padding (none, half, double; a 5 % default when none is set).
+/// Steps stay as the scene gives them (in voxels of the finest voxel, the buffer's near voxels,
+/// unless the scene fixes world lengths). Empty for scenes without one.
+pub fn frustum_settings(base: &SceneSpec, quick: bool) -> Vec<Setting> {
+    let has = |s: &SceneSpec| s.volumes.iter().any(|v| v.model.as_ref().is_some_and(|m| m.frustum.is_some()));
+    if !has(base) {
+        return Vec::new();
+    }
+    let each = |s: &mut SceneSpec, f: &dyn Fn(&mut crate::model::FrustumSpec)| {
+        for fr in s.volumes.iter_mut().filter_map(|v| v.model.as_mut()?.frustum.as_mut()) {
+            f(fr);
+        }
+    };
+    let mut out = Vec::new();
+    let xy: &[f64] = if quick { &[0.5] } else { &[0.5, 2.0] };
+    for &k in xy {
+        out.push(with(base, "frustum xy", format!("×{}", fmt_num(k)), |s| each(s, &|f| f.xy_multiplier = Some(f.xy_multiplier.unwrap_or(1.0) * k))));
+    }
+    let z: &[f64] = if quick { &[0.5] } else { &[0.25, 0.5, 2.0] };
+    for &k in z {
+        out.push(with(base, "frustum z slices", format!("×{}", fmt_num(k)), |s| {
+            each(s, &|f| f.z_slices = Some(((f.z_slices.unwrap_or(256) as f64 * k).round() as i64).max(1)))
+        }));
+    }
+    let pads: &[f64] = if quick { &[0.0] } else { &[0.0, 0.5, 2.0] };
+    for &k in pads {
+        out.push(with(base, "frustum padding", format!("×{}", fmt_num(k)), |s| {
+            each(s, &|f| {
+                match (f.padding_pixels, f.padding_percent) {
+                    (Some(p), _) => f.padding_pixels = Some(p * k),
+                    (None, p) => f.padding_percent = Some(p.unwrap_or(5.0) * k),
+                }
+            })
+        }));
     }
     out
 }
@@ -236,6 +278,23 @@ mod tests {
 
     fn labels(spec: &SceneSpec) -> Vec<String> {
         settings(spec, false).iter().map(|s| format!("{} {}", s.knob, s.value)).collect()
+    }
+
+    #[test]
+    fn frustum_buffers_sweep_xy_multiplier_z_slices_and_padding() {
+        let text = "[camera]\ntranslate = [0.0, 0.0, 5.0]\n[[volume]]\n[volume.model]\n[volume.model.frustum]\nz_slices = 100\npadding_pixels = 8\n\
+                    [[volume.model.primitive]]\ntype = \"sphere\"\ncenter = [0.0, 0.0, 0.0]\nradius = 1.0\n";
+        let spec = SceneSpec::parse(text, std::path::Path::new("f.toml")).unwrap();
+        let rows = frustum_settings(&spec, false);
+        let labels: Vec<String> = rows.iter().map(|s| format!("{} {}", s.knob, s.value)).collect();
+        assert_eq!(labels, ["frustum xy ×0.5", "frustum xy ×2", "frustum z slices ×0.25", "frustum z slices ×0.5", "frustum z slices ×2", "frustum padding ×0", "frustum padding ×0.5", "frustum padding ×2"]);
+        let f = |k: usize| rows[k].spec.volumes[0].model.as_ref().unwrap().frustum.clone().unwrap();
+        assert_eq!((f(1).xy_multiplier, f(2).z_slices, f(7).padding_pixels, f(7).padding_percent), (Some(2.0), Some(25), Some(16.0), None));
+        // Every row is a valid buffer, and the whole sweep lists them.
+        assert!((0..rows.len()).all(|k| f(k).buffer().is_ok()));
+        assert!(labels.iter().all(|l| super::settings(&spec, false).iter().any(|s| &format!("{} {}", s.knob, s.value) == l)));
+        // A scene without a frustum buffer gets none.
+        assert!(frustum_settings(&SceneSpec::parse("[[volume]]\nfile = \"x.vdb\"\n", std::path::Path::new("x.toml")).unwrap(), false).is_empty());
     }
 
     #[test]

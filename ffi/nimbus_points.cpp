@@ -242,3 +242,47 @@ int nvdbp_frustum_accumulate(const char* in_path, const char* grid, const char* 
 }
 
 } // extern "C"
+
+extern "C" {
+
+int nvdbp_frustum_accumulate_into(const char* in_path, const char* grid, const char* attr,
+                                  const nvdb_transform* frustum, int scale_by_voxel_volume, int clip_to_frustum,
+                                  int motion_blur, float fps, float shutter_start, float shutter_end, int samples,
+                                  const char* out_path, const char* out_grid, nvdb_status* status) noexcept
+{
+    return pguard(status, "FrustumRasterizer", in_path ? in_path : "", [&] {
+        if (!in_path || !grid || !attr || !frustum || !out_path || !out_grid) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
+        if (frustum->kind != NVDB_MAP_FRUSTUM) fail(NVDB_ERR_INVALID_ARGUMENT, "the target transform is not a frustum");
+        if (motion_blur && (!(fps > 0.0f) || samples < 2 || !(shutter_end >= shutter_start)))
+            fail(NVDB_ERR_INVALID_ARGUMENT, "motion blur needs fps > 0, samples >= 2 and shutter_end >= shutter_start");
+        using namespace openvdb;
+        using namespace openvdb::points;
+        Mat4d m;
+        for (int r = 0; r < 4; ++r)
+            for (int c = 0; c < 4; ++c) m(r, c) = frustum->matrix[4 * r + c];
+        const BBoxd bb(Vec3d(frustum->bbox_min[0], frustum->bbox_min[1], frustum->bbox_min[2]),
+                       Vec3d(frustum->bbox_max[0], frustum->bbox_max[1], frustum->bbox_max[2]));
+        math::MapBase::Ptr second = std::make_shared<math::AffineMap>(m);
+        auto xf = std::make_shared<math::Transform>(
+            std::make_shared<math::NonlinearFrustumMap>(bb, frustum->taper, frustum->depth, second));
+        auto pg = read_point_grid(in_path, grid);
+        FrustumRasterizerSettings settings(*xf);
+        settings.scaleByVoxelVolume = scale_by_voxel_volume != 0;
+        settings.velocityMotionBlur = motion_blur != 0;
+        settings.framesPerSecond = fps;
+        settings.motionSamples = samples;
+        settings.threaded = true;
+        settings.camera.setShutter(shutter_start, shutter_end);
+        FrustumRasterizerMask mask(*xf, nullptr, BBoxd(), clip_to_frustum != 0);
+        FrustumRasterizer<PointDataGrid> raster(settings, mask);
+        PointDataGrid::ConstPtr cg = pg;
+        raster.addPoints(cg);
+        FloatGrid::Ptr out = std::strlen(attr) == 0
+            ? raster.rasterizeUniformDensity(RasterMode::ACCUMULATE)
+            : raster.rasterizeDensity(attr, RasterMode::ACCUMULATE);
+        out->setName(out_grid);
+        write_grid(out_path, out);
+    });
+}
+
+} // extern "C"

@@ -44,6 +44,19 @@ int nvdbp_frustum_accumulate(const char* in_path, const char* grid, const char* 
                              int motion_blur, float fps, float shutter_start, float shutter_end, int samples,
                              const char* out_path, const char* out_grid, nvdb_status* status) NVDB_NOEXCEPT;
 
+/** points::FrustumRasterizer in ACCUMULATE mode into the frustum transform `frustum` (kind
+ *  NVDB_MAP_FRUSTUM; any other kind is an error): attribute `attr` ("" for 1 per point) of
+ *  PointDataGrid `grid` of `in_path` summed per voxel of the frustum's index space (no radius:
+ *  each point or each DDA step of its motion path goes to one voxel), written as float grid
+ *  `out_grid` of `out_path` on that transform. `scale_by_voxel_volume` divides each contribution
+ *  by OpenVDB's voxelSize(ijk).product() (edge lengths at the voxel, not the Jacobian);
+ *  `clip_to_frustum` drops contributions outside the frustum's bbox. `motion_blur` smears along
+ *  `v` over [shutter_start, shutter_end] frames at `fps` with `samples` (≥ 2) positions. */
+int nvdbp_frustum_accumulate_into(const char* in_path, const char* grid, const char* attr,
+                                  const nvdb_transform* frustum, int scale_by_voxel_volume, int clip_to_frustum,
+                                  int motion_blur, float fps, float shutter_start, float shutter_end, int samples,
+                                  const char* out_path, const char* out_grid, nvdb_status* status) NVDB_NOEXCEPT;
+
 #ifdef __cplusplus
 }
 #endif

@@ -213,3 +213,73 @@ pub fn frustum_accumulate(input: &Path, grid: &str, attr: &str, use_radius: bool
     };
     check(code, &st, ctx(input, grid))
 }
+
+// Declaration of the frustum-target entry point of ffi/nimbus_points.h (issue 11).
+unsafe extern "C" {
+    fn nvdbp_frustum_accumulate_into(
+        in_path: *const c_char,
+        grid: *const c_char,
+        attr: *const c_char,
+        frustum: *const sys::nvdb_transform,
+        scale_by_voxel_volume: c_int,
+        clip_to_frustum: c_int,
+        motion_blur: c_int,
+        fps: f32,
+        shutter_start: f32,
+        shutter_end: f32,
+        samples: c_int,
+        out_path: *const c_char,
+        out_grid: *const c_char,
+        status: *mut sys::nvdb_status,
+    ) -> c_int;
+}
+
+/// Options of [`frustum_accumulate_into`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FrustumAccumulate {
+    /// Divide each contribution by OpenVDB's `voxelSize(ijk).product()` (a density, not a mass).
+    pub scale_by_voxel_volume: bool,
+    /// Drop contributions outside the frustum's index bbox.
+    pub clip_to_frustum: bool,
+    /// Velocity motion blur (`samples` ≥ 2).
+    pub blur: Option<PointBlur>,
+}
+
+/// OpenVDB's `points::FrustumRasterizer` in accumulate mode into the frustum transform `frustum`
+/// (not the points' own): attribute `attr` (`""`: 1 per point) of point grid `grid` of `input`
+/// summed per frustum voxel (each point, or each DDA step of its motion path, into one voxel),
+/// written as float grid `out_grid` to `output` on that frustum transform.
+pub fn frustum_accumulate_into(input: &Path, grid: &str, attr: &str, frustum: &super::VdbFrustum, opts: FrustumAccumulate, output: &Path, out_grid: &str) -> Result<()> {
+    init()?;
+    let (ci, cg, ca, co, cog) = (cpath(input)?, cs(grid)?, cs(attr)?, cpath(output)?, cs(out_grid)?);
+    let mut xf = sys::nvdb_transform { kind: sys::NVDB_MAP_FRUSTUM as i32, ..Default::default() };
+    xf.bbox_min = frustum.bbox_min.to_array();
+    xf.bbox_max = frustum.bbox_max.to_array();
+    xf.taper = frustum.taper;
+    xf.depth = frustum.depth;
+    // OpenVDB's row-major, row-vector matrix is glam's column-major, column-vector one element
+    // for element (as in `vdb::grid`).
+    xf.matrix = frustum.second_map.to_cols_array();
+    let b = opts.blur.unwrap_or(PointBlur { open: 0.0, close: 0.0, fps: 24.0, samples: 2 });
+    let mut st = new_status();
+    // SAFETY: valid C strings and a fully initialised transform that outlive the call.
+    let code = unsafe {
+        nvdbp_frustum_accumulate_into(
+            ci.as_ptr(),
+            cg.as_ptr(),
+            ca.as_ptr(),
+            &xf,
+            opts.scale_by_voxel_volume as c_int,
+            opts.clip_to_frustum as c_int,
+            opts.blur.is_some() as c_int,
+            b.fps,
+            b.open,
+            b.close,
+            b.samples,
+            co.as_ptr(),
+            cog.as_ptr(),
+            &mut st,
+        )
+    };
+    check(code, &st, ctx(input, grid))
+}

@@ -4,7 +4,12 @@
 //! padding (light leak at the frame's edge) and of the Z slices (slicing artefacts). Writes each
 //! image as `OUT/<row>.exr` for the pictures of docs/BENCHMARKS.md.
 //!
-//! `cargo run --release --example frustum_bench -- OUT_DIR [REFERENCE_VOXEL]`
+//! `cargo run --release --example frustum_bench -- OUT_DIR [REFERENCE_VOXEL] [SAMPLES] [all|memory]`
+//!
+//! `SAMPLES` is N for N×N samples per pixel (default 1) for every row and the reference: the
+//! error "in the image" is that of anti-aliased pixels, which a buffer with pixel-sized voxels
+//! can match, not of one point sample per pixel, which sees the reference's sub-pixel detail.
+//! `memory` runs only the frustum-against-uniform rows (equal-error points).
 
 use nimbus::model::ModelSpec;
 use nimbus::scene::{Loader, SceneSpec, prepare};
@@ -19,6 +24,7 @@ fn run(spec: &SceneSpec, out: &std::path::Path, name: &str) -> (Vec<[f32; 4]>, f
     let img = nimbus::render::render(&p.scene, &p.camera, &p.settings).expect("render");
     let t_render = t.elapsed().as_secs_f64();
     img.write_exr(out.join(format!("{name}.exr"))).expect("write");
+    img.write_png(out.join(format!("{}.png", name.replace([' ', '%'], "_")))).expect("write png");
     let note = p.notes.iter().find(|n| n.contains("modeled")).cloned().unwrap_or_default();
     (img.pixels.clone(), t_model, t_render, note)
 }
@@ -43,6 +49,8 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let out = std::path::PathBuf::from(args.next().unwrap_or_else(|| "frustum_bench".into()));
     let h_ref: f64 = args.next().map_or(0.03, |a| a.parse().expect("reference voxel"));
+    let samples: u32 = args.next().map_or(1, |a| a.parse().expect("samples"));
+    let memory_only = args.next().as_deref() == Some("memory");
     std::fs::create_dir_all(&out).unwrap();
     let base = SceneSpec::load(std::path::Path::new("data/scenes/receding_frustum.toml")).unwrap();
     let width = 96;
@@ -54,6 +62,7 @@ fn main() {
         s.render.step_voxels = None;
         s.render.shadow_step = Some(2.0 * h_ref);
         s.render.shadow_step_voxels = None;
+        s.render.samples = Some(samples);
         f(s.volumes[0].model.as_mut().unwrap());
         s
     };
@@ -72,11 +81,19 @@ fn main() {
         let blocks = note.split(": ").nth(1).and_then(|t| t.split(' ').next()).unwrap_or("?");
         println!("| {name} | {tm:.2} | {tr:.2} | {blocks} blocks, {mib} MiB | {:.2e} | {:.2e} |", rmse(&img, &reference), rmse_left(&img, &reference, width, 24));
     };
-    for h in [0.06, 0.12] {
-        row(&format!("uniform {h}"), uniform(h));
+    let hs: &[f64] = if memory_only { &[0.045, 0.06, 0.09, 0.12] } else { &[0.06, 0.12] };
+    for h in hs {
+        row(&format!("uniform {h}"), uniform(*h));
     }
     row("frustum xy 1 z 256 pad 25%", frustum(&|_| {}));
     row("frustum xy 2 z 256 pad 25%", frustum(&|f| f.xy_multiplier = Some(2.0)));
+    if memory_only {
+        row("frustum xy 1 z 512", frustum(&|f| f.z_slices = Some(512)));
+        row("frustum xy 1.5 z 384", frustum(&|f| (f.xy_multiplier, f.z_slices) = (Some(1.5), Some(384))));
+        row("frustum xy 2 z 512", frustum(&|f| (f.xy_multiplier, f.z_slices) = (Some(2.0), Some(512))));
+        row("frustum uniform-in-depth z 512", frustum(&|f| (f.distribution, f.z_slices) = (Some("uniform".into()), Some(512))));
+        return;
+    }
     for pad in [0.0, 10.0, 25.0] {
         row(&format!("frustum pad {pad}%"), frustum(&|f| f.padding_percent = Some(pad)));
     }

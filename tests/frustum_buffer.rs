@@ -345,3 +345,28 @@ fn bad_frustum_input_in_scenes_is_refused_and_another_camera_gets_a_note() {
     let o = nimbus(&["render", s(&vdb), "-o", s(&exr), "--res", "48x27", "--translate", "0,1,6", "--lookat", "0,0.6,0", "--fov", "45"]);
     assert!(o.status.success() && !stderr(&o).contains("render camera's eye"), "{}", stderr(&o));
 }
+
+#[test]
+fn primitives_filter_by_the_pixel_footprint_not_the_long_far_slices() {
+    // 1/depth slices far away are longer than a pixel is wide; the modeler band-limits each
+    // voxel by its footprint (the longer x, y edge), so far detail the camera resolves survives.
+    let c = cam(64.0 / 36.0);
+    let ball = Sphere { centre: DVec3::new(0.5, 0.8, -14.0), radius: 1.5, density: 2.0 };
+    let m = FrustumBuffer { near: Some(4.0), far: Some(30.0), ..buffer(256, ZDistribution::Perspective) }.mapping(&c, [64, 36], None).unwrap();
+    let (f, _) = rasterize_frustum(&[&ball as &dyn Primitive], &["ball".to_string()], &ModelSettings::default(), &m, &nimbus::progress::Silent).unwrap();
+    let (mut n, mut longer) = (0, 0);
+    for (bc, b) in f.blocks() {
+        let nimbus::field::Block::Dense(d) = b else { continue };
+        for (k, v) in d.values.iter().enumerate() {
+            let ijk = (bc << 3) + IVec3::new((k & 7) as i32, ((k >> 3) & 7) as i32, (k >> 6) as i32);
+            let ws = m.voxel_to_world(disc_to_cont3(ijk));
+            let s = m.voxel_size(ws);
+            let want = ball.density(ws, s.x.max(s.y)) as f32;
+            assert!((v - want).abs() <= 1e-6, "{ijk}: {v} vs {want}");
+            n += (*v > 0.0) as usize;
+            longer += (ball.density(ws, s.max_element()) as f32 != want) as usize;
+        }
+    }
+    eprintln!("{n} voxels, {longer} where the longest edge would differ");
+    assert!(n > 300 && longer > 50, "{n} voxels, {longer} where the longest edge would differ");
+}

@@ -160,15 +160,18 @@ impl Target<'_> {
             Target::Frustum(m) => Ok(super::frustum::frustum_index_box(m, lo, hi)),
         }
     }
-    /// World centre of voxel `ijk` and the voxel size the primitives filter with there (the
-    /// longest voxel edge on a frustum, so noise stays band-limited along every axis).
+    /// World centre of voxel `ijk` and the voxel size the primitives filter with there: on a
+    /// frustum the pixel footprint (the longer of the x, y edges), not the longest edge — far
+    /// slices are longer than a pixel is wide, and filtering by them blurred the detail the
+    /// camera resolves (docs/BENCHMARKS.md, frustum buffers).
     #[inline]
     fn centre(&self, ijk: IVec3) -> (DVec3, f64) {
         match self {
             Target::Uniform(h) => (disc_to_cont3(ijk) * *h, *h),
             Target::Frustum(m) => {
                 let ws = m.voxel_to_world(disc_to_cont3(ijk));
-                (ws, m.voxel_size(ws).max_element())
+                let s = m.voxel_size(ws);
+                (ws, s.x.max(s.y))
             }
         }
     }

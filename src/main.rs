@@ -149,6 +149,10 @@ enum Command {
         /// Refuse a model whose blocks would exceed this many MiB (default: half the memory).
         #[arg(long, value_name = "MIB")]
         max_memory: Option<f64>,
+        /// Splat points into frustum buffers with nimbus or OpenVDB's FrustumRasterizer
+        /// (openvdb: filter = "nearest", distribution = "uniform" only).
+        #[arg(long, value_enum, default_value_t = EngineArg::Native)]
+        engine: EngineArg,
     },
     /// Measure what each speed/accuracy setting of a scene costs and buys (docs/TRADEOFF.md).
     Tradeoff(cli::tradeoff::TradeoffArgs),
@@ -431,7 +435,7 @@ fn run(cli: Cli) -> Result<i32> {
             rep.written.push(png);
             print!("{}", nimbus::tradeoff::report::summary(&rep));
         }
-        Command::Model { scene, output, voxel_size, resolution, max_memory } => {
+        Command::Model { scene, output, voxel_size, resolution, max_memory, engine } => {
             let ctx = || format!("cannot model {}", scene.display());
             let mut spec = nimbus::scene::SceneSpec::load(&scene).with_context(ctx)?;
             for m in spec.volumes.iter_mut().filter_map(|v| v.model.as_mut()) {
@@ -442,7 +446,11 @@ fn run(cli: Cli) -> Result<i32> {
                     m.max_memory_mib = max_memory;
                 }
             }
-            let modeled = nimbus::scene::build::model_volumes(&spec, &cli::progress::Bars::default()).with_context(ctx)?;
+            let engine = match engine {
+                EngineArg::Native => nimbus::scene::build::SplatEngine::Native,
+                EngineArg::Openvdb => nimbus::scene::build::SplatEngine::OpenVdb,
+            };
+            let modeled = nimbus::scene::build::model_volumes_with(&spec, engine, &cli::progress::Bars::default()).with_context(ctx)?;
             let (grids, reports): (Vec<_>, Vec<_>) = modeled.into_iter().unzip();
             nimbus::vdb::write_file(&output, &grids, WriteOptions::default()).with_context(ctx)?;
             for (g, r) in grids.iter().zip(&reports) {

@@ -228,3 +228,74 @@ fn blurred_points_agree_with_openvdbs_velocity_motion_blur_per_voxel() {
     assert!(vdb_worst < 1e-3, "OpenVDB's blur is the exact chord smear: {vdb_worst:e}");
     assert!(ours_worst <= 1.0 && pair_worst <= 1.0, "nimbus within its sub-sampling bound: {ours_worst}, {pair_worst}");
 }
+
+fn model_scene(frustum: &str, filter: &str, shutter: f64) -> String {
+    format!(
+        "[camera]\ntranslate = [0.0, 1.0, 8.0]\nlookat = [0.0, 0.5, 0.0]\nfov = 50.0\n\
+         [[volume]]\n[volume.model]\n{frustum}\n\
+         [[volume.model.primitive]]\ntype = \"sphere_instancer\"\ncenter = [0.3, 0.6, -1.0]\nradius = 2.0\ncount = 20000\nmass = 50.0\nseed = 3\n\
+         filter = \"{filter}\"\nvelocity = [4.0, 1.0, -12.0]\nshutter_seconds = {shutter}\n\
+         [render]\nres = [64, 36]\n"
+    )
+}
+
+/// Density per stored voxel and the world mass of a `nimbus model` output.
+fn modeled(path: &std::path::Path) -> (HashMap<IVec3, f64>, f64) {
+    let f = nimbus::vdb::read_file(path, None).unwrap();
+    let g = f.grids[0].0.as_float().unwrap();
+    let nimbus::mapping::Mapping::Frustum(m) = g.mapping() else { panic!("not a frustum") };
+    let v = voxels(g);
+    let mass = v.iter().map(|(ijk, d)| d * m.voxel_volume(m.voxel_to_world(disc_to_cont3(*ijk)))).sum();
+    (v, mass)
+}
+
+#[test]
+fn nimbus_model_engine_openvdb_splats_points_like_the_native_engine() {
+    let dir = tempfile::tempdir().unwrap();
+    let fr = "[volume.model.frustum]\nz_slices = 64\ndistribution = \"uniform\"\npadding_pixels = 2";
+    for shutter in [0.0, 0.05] {
+        let scene = dir.path().join("s.toml");
+        std::fs::write(&scene, model_scene(fr, "nearest", shutter)).unwrap();
+        let mut out = Vec::new();
+        for engine in ["native", "openvdb"] {
+            let o = dir.path().join(format!("{engine}.vdb"));
+            let r = common::nimbus(&["model", common::s(&scene), "-o", common::s(&o), "--engine", engine]);
+            assert!(r.status.success(), "{engine}: {}", common::stderr(&r));
+            out.push(modeled(&o));
+        }
+        // The points' velocity (negative components) becomes the buffer's `v` channel.
+        let names: Vec<String> = nimbus::vdb::read_file(&dir.path().join("native.vdb"), None).unwrap().grids.iter().map(|(g, _)| g.name.clone()).collect();
+        assert!(names.contains(&"v".to_string()), "{names:?}");
+        let ((a, ma), (b, mb)) = (&out[0], &out[1]);
+        let (mut worst, mut l1) = (0.0f64, 0.0);
+        for k in a.keys().chain(b.keys()) {
+            let (x, y) = (a.get(k).copied().unwrap_or(0.0), b.get(k).copied().unwrap_or(0.0));
+            worst = worst.max((x - y).abs() / x.abs().max(y.abs()));
+            l1 += (x - y).abs();
+        }
+        let l1 = l1 / a.values().sum::<f64>();
+        eprintln!("shutter {shutter}: {} / {} voxels, mass {ma} vs {mb}, worst relative {worst:e}, L1 {l1:.4}", a.len(), b.len());
+        assert!(a.len() > 2000 && (ma / mb - 1.0).abs() < 1e-3, "mass {ma} vs {mb}");
+        if shutter == 0.0 {
+            // Same voxels, same densities (f32 sums in a different order).
+            assert!(a.len() == b.len() && worst < 1e-5, "worst {worst:e}");
+        } else {
+            // The smear: nimbus's half-voxel sub-samples against OpenVDB's exact DDA (per-voxel
+            // bound in blurred_points_agree_with_openvdbs_velocity_motion_blur_per_voxel).
+            assert!(l1 > 1e-3 && l1 < 0.35, "L1 {l1}");
+        }
+    }
+    // What the OpenVDB engine cannot do is refused, naming the setting to change.
+    for (frustum, filter, want) in [
+        (fr, "trilinear", "filter = \"nearest\""),
+        ("[volume.model.frustum]\nz_slices = 64\ndistribution = \"depth\"", "nearest", "distribution = \"uniform\""),
+        ("voxel_size = 0.1", "nearest", "frustum buffers only"),
+    ] {
+        let scene = dir.path().join("bad.toml");
+        std::fs::write(&scene, model_scene(frustum, filter, 0.0)).unwrap();
+        let r = common::nimbus(&["model", common::s(&scene), "-o", common::s(&dir.path().join("bad.vdb")), "--engine", "openvdb"]);
+        let e = common::stderr(&r);
+        assert!(r.status.code() == Some(2) && e.contains(want) && e.contains("primitive 1"), "{e}");
+        assert!(!dir.path().join("bad.vdb").exists());
+    }
+}

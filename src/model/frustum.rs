@@ -336,7 +336,10 @@ pub fn transfer_average_vec3_frustum(pc: &PointCloud, attr: &[DVec3], map: &Frus
     }
     let mut with = pc.clone();
     with.cd = Some(attr.to_vec());
-    let vs = to_voxel_space(&with, map, 0.0);
+    // The attribute rides along as `cd` through the transform only: a velocity is no colour
+    // (negative components), so it leaves the cloud before the transfer validates it.
+    let mut vs = to_voxel_space(&with, map, 0.0);
+    let attr_vs = vs.cd.take().unwrap_or_default();
     let e = map.extents();
     if vs.is_empty() {
         let mut f = SparseField::new(e, e, glam::Vec3::ZERO);
@@ -344,6 +347,53 @@ pub fn transfer_average_vec3_frustum(pc: &PointCloud, attr: &[DVec3], map: &Frus
         return Ok(f);
     }
     let s = SplatSettings { voxel_size: 1.0, filter: SplatFilter::Trilinear, shutter_seconds: 0.0, max_memory };
-    let g = transfer_average_vec3(&vs, vs.cd.as_deref().unwrap_or(&[]), &s)?;
+    let g = transfer_average_vec3(&vs, &attr_vs, &s)?;
     Ok(onto_frustum(&g, map, glam::Vec3::ZERO, |_, v| v))
+}
+
+/// The points (world space, all attributes kept) whose smear path reaches `map`'s buffer, by the
+/// test [`splat_mass_frustum`] applies: wholly in front of the apex, voxel box within the
+/// extents dilated by one voxel.
+pub fn points_reaching(pc: &PointCloud, map: &FrustumMapping, shutter: f64) -> PointCloud {
+    let e = map.extents();
+    let (elo, ehi) = (e.min.as_dvec3() - 1.0, e.max.as_dvec3() + 2.0);
+    let keep: Vec<usize> = (0..pc.len())
+        .filter(|&i| {
+            let p = pc.p[i];
+            let d = match &pc.v {
+                Some(v) if shutter > 0.0 => v[i] * shutter,
+                _ => DVec3::ZERO,
+            };
+            if !(map.world_to_projective(p).1 > 1e-12 && map.world_to_projective(p + d).1 > 1e-12) {
+                return false;
+            }
+            let (va, vb) = (map.world_to_voxel(p), map.world_to_voxel(p + d));
+            va.is_finite() && vb.is_finite() && !va.max(vb).cmplt(elo).any() && !va.min(vb).cmpgt(ehi).any()
+        })
+        .collect();
+    let pick = |a: &Option<Vec<DVec3>>| a.as_ref().map(|v| keep.iter().map(|&i| v[i]).collect());
+    PointCloud {
+        p: keep.iter().map(|&i| pc.p[i]).collect(),
+        v: pick(&pc.v),
+        density: pc.density.as_ref().map(|m| keep.iter().map(|&i| m[i]).collect()),
+        pscale: pc.pscale.as_ref().map(|m| keep.iter().map(|&i| m[i]).collect()),
+        cd: pick(&pc.cd),
+    }
+}
+
+/// A field of mass per voxel with `map`'s indices (OpenVDB's `FrustumRasterizer` output) as a
+/// frustum buffer: density = mass / world volume of the voxel, clipped to `map`'s extents. Dense
+/// and uniform blocks are both read (a rasterizer's output has no larger tiles).
+pub fn mass_to_density_frustum(src: &SparseField<f32>, map: &FrustumMapping) -> SparseField<f32> {
+    let mut dense = SparseField::new(src.extents(), src.data_window(), 0.0f32);
+    for (bc, b) in src.blocks() {
+        if let Block::Uniform { value, active: true } = b
+            && *value != 0.0
+        {
+            dense.set_block(bc, Block::Dense(DenseBlock { values: vec![*value; 512].into_boxed_slice(), active: vec![u64::MAX; 8].into_boxed_slice() }));
+        } else if let Block::Dense(_) = b {
+            dense.set_block(bc, b.clone());
+        }
+    }
+    onto_frustum(&dense, map, 0.0f32, |ws, m| (m as f64 / map.voxel_volume(ws)) as f32)
 }

@@ -271,7 +271,7 @@ fn model_volume(i: usize, v: &VolumeSpec, loader: &mut Loader, note: &mut dyn Fn
     let key = model_key(v, camera, res);
     let mut channels = (None, None);
     let g = loader.built(key.clone(), || {
-        let m = rasterize_volume(i, v, camera, res, &crate::progress::Silent)?;
+        let m = rasterize_volume(i, v, camera, res, SplatEngine::Native, &crate::progress::Silent)?;
         report = Some(m.report);
         channels = (m.velocity, m.color);
         Ok(SharedGrid { name: v.grid.clone().unwrap_or_else(|| "density".into()), class: GridClass::FogVolume, data: crate::scene::SharedData::Float(Arc::new(m.density)) })
@@ -314,6 +314,7 @@ fn rasterize_volume(
     v: &VolumeSpec,
     camera: Option<&Camera>,
     res: [u32; 2],
+    engine: SplatEngine,
     observer: &dyn Observer,
 ) -> Result<ModeledGrids, SceneError> {
     let m = v.model.as_ref().ok_or_else(|| invalid(format!("volume {} has no model", i + 1)))?;
@@ -339,7 +340,13 @@ fn rasterize_volume(
                 "frustum buffer: it is tied to the render camera, so [camera] needs its translate (and frame for an orthographic camera)".into(),
             ))
         })?;
-        return rasterize_frustum_volume(m, &names, &splats, &refs, &raster_names, &fb, cam, res, max_memory, observer).map_err(merr);
+        return rasterize_frustum_volume(m, &names, &splats, &refs, &raster_names, &fb, cam, res, max_memory, engine, observer).map_err(merr);
+    }
+    if engine == SplatEngine::OpenVdb && !splats.is_empty() {
+        return Err(merr(crate::model::ModelError::Invalid(format!(
+            "{}: --engine openvdb splats points into frustum buffers only ([volume.model.frustum]); this model has a uniform buffer (use --engine native)",
+            names[splats[0]]
+        ))));
     }
     if !splats.is_empty() && !matches!(resolution, crate::model::Resolution::VoxelSize(_)) {
         return Err(merr(crate::model::ModelError::Invalid(format!("{}: a model with points needs voxel_size (not resolution)", names[splats[0]]))));
@@ -397,6 +404,7 @@ fn rasterize_frustum_volume(
     cam: &Camera,
     res: [u32; 2],
     max_memory: u64,
+    engine: SplatEngine,
     observer: &dyn Observer,
 ) -> Result<ModeledGrids, crate::model::ModelError> {
     use crate::model::frustum::{splat_mass_frustum, transfer_average_vec3_frustum};
@@ -417,8 +425,11 @@ fn rasterize_frustum_volume(
     let (mut field, mut report) = crate::model::rasterize_frustum(refs, raster_names, &settings, &map, observer)?;
     report.primitives = m.primitives.len();
     let (mut velocity, mut color) = (None, None);
-    for (pc, filter, shutter_seconds) in &clouds {
-        let (g, _) = splat_mass_frustum(pc, &map, *filter, *shutter_seconds, max_memory.saturating_sub(report.allocated_bytes))?;
+    for (k, (pc, filter, shutter_seconds)) in clouds.iter().enumerate() {
+        let g = match engine {
+            SplatEngine::Native => splat_mass_frustum(pc, &map, *filter, *shutter_seconds, max_memory.saturating_sub(report.allocated_bytes))?.0,
+            SplatEngine::OpenVdb => splat_frustum_openvdb(pc, *filter, *shutter_seconds, &map, &names[splats[k]])?,
+        };
         crate::model::modeler::add_scaled(&mut field, &g, 1.0);
         if velocity.is_none()
             && let Some(vv) = &pc.v
@@ -438,9 +449,59 @@ fn rasterize_frustum_volume(
     Ok(ModeledGrids { density: field, velocity, color, report })
 }
 
+/// Which splatter puts points into frustum buffers (`nimbus model --engine`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SplatEngine {
+    /// nimbus's splat ([`crate::model::frustum::splat_mass_frustum`]).
+    #[default]
+    Native,
+    /// OpenVDB's `points::FrustumRasterizer` (accumulate, no radius) on the buffer's frustum
+    /// transform: `filter = "nearest"` and `distribution = "uniform"` only.
+    OpenVdb,
+}
+
+/// Points splatted into the frustum buffer on `map` by OpenVDB's `FrustumRasterizer` through a
+/// temporary PointDataGrid file: each point's mass into its voxel (or along the voxel-space
+/// chord of its smear, two motion samples), divided by the voxel's world volume as nimbus's
+/// splat does (docs/BENCHMARKS.md, cross-check). `what` names the primitive in errors.
+fn splat_frustum_openvdb(pc: &crate::model::PointCloud, filter: crate::model::SplatFilter, shutter: f64, map: &crate::mapping::FrustumMapping, what: &str) -> Result<SparseField<f32>, crate::model::ModelError> {
+    use crate::model::ModelError;
+    use crate::vdb::points::{FrustumAccumulate, PointBlur, VdbPoints, frustum_accumulate_into, write_points};
+    if filter != crate::model::SplatFilter::Nearest {
+        return Err(ModelError::Invalid(format!("{what}: --engine openvdb accumulates each point into one voxel (OpenVDB's FrustumRasterizer without radius): give filter = \"nearest\"")));
+    }
+    let f = crate::vdb::frustum_to_vdb(map).map_err(|e| ModelError::Invalid(format!("{what}: --engine openvdb needs distribution = \"uniform\" in [volume.model.frustum] ({e})")))?;
+    let pc = crate::model::frustum::points_reaching(pc, map, shutter);
+    let io = |e: String| ModelError::Invalid(format!("{what}: OpenVDB's frustum rasterizer: {e}"));
+    let dir = tempfile::tempdir().map_err(|e| io(format!("temporary directory: {e}")))?;
+    let blur = (shutter > 0.0 && pc.v.is_some()).then_some(PointBlur { open: 0.0, close: (shutter * 24.0) as f32, fps: 24.0, samples: 2 });
+    let pts = VdbPoints {
+        p: pc.p.iter().map(|p| p.to_array()).collect(),
+        density: pc.density.as_ref().map(|m| m.iter().map(|x| *x as f32).collect()),
+        v: pc.v.as_ref().filter(|_| blur.is_some()).map(|v| v.iter().map(|x| x.as_vec3().to_array()).collect()),
+        pscale: None,
+        cd: None,
+    };
+    // The points' own transform only stores positions: a voxel of the buffer's near-plane size.
+    let (lo, hi) = map.vs_box();
+    let h = map.voxel_size(map.voxel_to_world(DVec3::new(0.5 * (lo.x + hi.x), 0.5 * (lo.y + hi.y), lo.z))).min_element();
+    let (inp, out) = (dir.path().join("points.vdb"), dir.path().join("raster.vdb"));
+    write_points(&inp, "points", &pts, h).map_err(|e| io(e.to_string()))?;
+    let attr = if pts.density.is_some() { "density" } else { "" };
+    frustum_accumulate_into(&inp, "points", attr, &f, FrustumAccumulate { blur, ..Default::default() }, &out, "density").map_err(|e| io(e.to_string()))?;
+    let g = crate::vdb::read_file(&out, None).map_err(|e| io(e.to_string()))?;
+    let mass = g.grids.first().and_then(|(g, _)| g.as_float()).ok_or_else(|| io("no float grid came back".into()))?;
+    Ok(crate::model::frustum::mass_to_density_frustum(mass, map))
+}
+
 /// Model every volume of `spec` that has a model, returning each grid (named `density`, or
 /// `density_N` for volume N when there are several) with what it allocated.
 pub fn model_volumes(spec: &SceneSpec, observer: &dyn Observer) -> Result<Vec<(crate::grid::Grid, crate::model::ModelReport)>, SceneError> {
+    model_volumes_with(spec, SplatEngine::Native, observer)
+}
+
+/// [`model_volumes`] with points splatted into frustum buffers by `engine`.
+pub fn model_volumes_with(spec: &SceneSpec, engine: SplatEngine, observer: &dyn Observer) -> Result<Vec<(crate::grid::Grid, crate::model::ModelReport)>, SceneError> {
     let [w, h] = spec.render.res.unwrap_or([640, 360]);
     let camera = placed_camera(&spec.camera, w.max(1) as f64 / h.max(1) as f64)?;
     let modeled: Vec<usize> = (0..spec.volumes.len()).filter(|&i| spec.volumes[i].model.is_some()).collect();
@@ -450,7 +511,7 @@ pub fn model_volumes(spec: &SceneSpec, observer: &dyn Observer) -> Result<Vec<(c
     let mut out = Vec::new();
     for &i in &modeled {
         let v = &spec.volumes[i];
-        let g = rasterize_volume(i, v, camera.as_ref(), [w, h], observer)?;
+        let g = rasterize_volume(i, v, camera.as_ref(), [w, h], engine, observer)?;
         let suffix = if modeled.len() > 1 { format!("_{}", i + 1) } else { String::new() };
         let name = v.grid.clone().unwrap_or_else(|| format!("density{suffix}"));
         out.push((crate::grid::Grid::float(name, GridClass::FogVolume, g.density), g.report.clone()));

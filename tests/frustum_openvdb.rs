@@ -285,6 +285,20 @@ fn nimbus_model_engine_openvdb_splats_points_like_the_native_engine() {
             assert!(l1 > 1e-3 && l1 < 0.35, "L1 {l1}");
         }
     }
+    // Points that all miss the buffer (far beside the frame, a sphere sets near/far) splat nothing
+    // on either engine.
+    let side = model_scene(fr, "nearest", 0.0).replace("center = [0.3, 0.6, -1.0]", "center = [60.0, 0.6, -1.0]")
+        + "[[volume.model.primitive]]\ntype = \"sphere\"\ncenter = [0.0, 0.5, 0.0]\nradius = 1.0\n";
+    let scene = dir.path().join("side.toml");
+    std::fs::write(&scene, side).unwrap();
+    let mut masses = Vec::new();
+    for engine in ["native", "openvdb"] {
+        let o = dir.path().join(format!("side_{engine}.vdb"));
+        let r = common::nimbus(&["model", common::s(&scene), "-o", common::s(&o), "--engine", engine]);
+        assert!(r.status.success(), "{engine}: {}", common::stderr(&r));
+        masses.push(modeled(&o).1);
+    }
+    assert!(masses[0] > 1.0 && (masses[0] / masses[1] - 1.0).abs() < 1e-9, "{masses:?}");
     // What the OpenVDB engine cannot do is refused, naming the setting to change.
     for (frustum, filter, want) in [
         (fr, "trilinear", "filter = \"nearest\""),

@@ -472,6 +472,12 @@ fn splat_frustum_openvdb(pc: &crate::model::PointCloud, filter: crate::model::Sp
     }
     let f = crate::vdb::frustum_to_vdb(map).map_err(|e| ModelError::Invalid(format!("{what}: --engine openvdb needs distribution = \"uniform\" in [volume.model.frustum] ({e})")))?;
     let pc = crate::model::frustum::points_reaching(pc, map, shutter);
+    if pc.is_empty() {
+        let e = map.extents();
+        let mut f = SparseField::new(e, e, 0.0f32);
+        f.set_mapping_exact(crate::mapping::Mapping::Frustum(map.clone()));
+        return Ok(f);
+    }
     let io = |e: String| ModelError::Invalid(format!("{what}: OpenVDB's frustum rasterizer: {e}"));
     let dir = tempfile::tempdir().map_err(|e| io(format!("temporary directory: {e}")))?;
     let blur = (shutter > 0.0 && pc.v.is_some()).then_some(PointBlur { open: 0.0, close: (shutter * 24.0) as f32, fps: 24.0, samples: 2 });

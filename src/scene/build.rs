@@ -55,7 +55,7 @@ pub fn prepare(spec: &SceneSpec, loader: &mut Loader, observer: &dyn Observer) -
     let mut loaded = Vec::new();
     for (i, v) in spec.volumes.iter().enumerate() {
         let modeled = match v.model {
-            Some(_) => model_volume(i, v, loader, &mut note, cull_camera.as_ref())?,
+            Some(_) => model_volume(i, v, loader, &mut note, cull_camera.as_ref(), [width, height])?,
             None => [None, None, None],
         };
         loaded.push(load_volume(v, modeled, loader, &mut note, (shutter, fps))?);
@@ -70,6 +70,7 @@ pub fn prepare(spec: &SceneSpec, loader: &mut Loader, observer: &dyn Observer) -
     scene.lights = lights;
     scene.lighting = lighting;
     let (mut lo, mut hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+    let apexes: Vec<(usize, DVec3)> = loaded.iter().enumerate().filter_map(|(i, l)| l.apex.map(|a| (i, a))).collect();
     for l in loaded {
         lo = lo.min(l.ws_lo);
         hi = hi.max(l.ws_hi);
@@ -94,6 +95,15 @@ pub fn prepare(spec: &SceneSpec, loader: &mut Loader, observer: &dyn Observer) -
     };
     settings.validate()?;
     let camera = build_moving_camera(&spec.camera, aspect, lo, hi, any_voxel)?;
+    for (i, apex) in apexes {
+        let eye = camera.ws_position();
+        if camera.is_perspective() && (apex - eye).length() > 1e-6 * (1.0 + eye.length().max(apex.length())) {
+            note(format!(
+                "volume {}: its frustum buffer's apex {apex} is not the render camera's eye {eye}: the buffer was made for another camera, so its detail does not follow this view (rendered through the generic path, which is exact)",
+                i + 1
+            ));
+        }
+    }
     let estimate = Estimate::of(&scene, &settings, lo, hi);
     if !r.no_limits.unwrap_or(false) {
         estimate.check(&Limits::default(), &settings)?;
@@ -247,21 +257,22 @@ fn placed_camera(c: &CameraSpec, aspect: f64) -> Result<Option<Camera>, SceneErr
 }
 
 /// The loader key of volume `v`'s model (its whole spec: the same model is rasterized once).
-fn model_key(v: &VolumeSpec, camera: Option<&Camera>) -> String {
-    format!("{:?} {:?}", v.model, camera.map(|c| (c.camera_to_world(), c.projection(), c.aspect(), c.near(), c.far())))
+fn model_key(v: &VolumeSpec, camera: Option<&Camera>, res: [u32; 2]) -> String {
+    let frustum_res = v.model.as_ref().and_then(|m| m.frustum.as_ref()).map(|_| res);
+    format!("{:?} {:?} {frustum_res:?}", v.model, camera.map(|c| (c.camera_to_world(), c.projection(), c.aspect(), c.near(), c.far())))
 }
 
 /// Rasterize volume `i`'s model (once per loader) into an in-memory density grid, and report what
 /// it allocated as a note.
-fn model_volume(i: usize, v: &VolumeSpec, loader: &mut Loader, note: &mut dyn FnMut(String), camera: Option<&Camera>) -> Result<[Option<Arc<SharedGrid>>; 3], SceneError> {
+fn model_volume(i: usize, v: &VolumeSpec, loader: &mut Loader, note: &mut dyn FnMut(String), camera: Option<&Camera>, res: [u32; 2]) -> Result<[Option<Arc<SharedGrid>>; 3], SceneError> {
     if v.file.is_some() || !v.grids.is_empty() {
         return Err(invalid(format!("volume {}: give a file, in-memory grids or a model, not several", i + 1)));
     }
     let mut report = None;
-    let key = model_key(v, camera);
+    let key = model_key(v, camera, res);
     let mut channels = (None, None);
     let g = loader.built(key.clone(), || {
-        let m = rasterize_volume(i, v, camera, &crate::progress::Silent)?;
+        let m = rasterize_volume(i, v, camera, res, SplatEngine::Native, &crate::progress::Silent)?;
         report = Some(m.report);
         channels = (m.velocity, m.color);
         Ok(SharedGrid { name: v.grid.clone().unwrap_or_else(|| "density".into()), class: GridClass::FogVolume, data: crate::scene::SharedData::Float(Arc::new(m.density)) })
@@ -303,6 +314,8 @@ fn rasterize_volume(
     i: usize,
     v: &VolumeSpec,
     camera: Option<&Camera>,
+    res: [u32; 2],
+    engine: SplatEngine,
     observer: &dyn Observer,
 ) -> Result<ModeledGrids, SceneError> {
     let m = v.model.as_ref().ok_or_else(|| invalid(format!("volume {} has no model", i + 1)))?;
@@ -321,6 +334,21 @@ fn rasterize_volume(
     let refs: Vec<&dyn crate::model::Primitive> = prims.iter().map(|b| b.as_ref()).collect();
     let raster_names: Vec<String> = rasters.iter().map(|&k| names[k].clone()).collect();
     let max_memory = m.max_memory().map_err(merr)?;
+    if let Some(fs) = &m.frustum {
+        let fb = fs.buffer().map_err(merr)?;
+        let cam = camera.ok_or_else(|| {
+            merr(crate::model::ModelError::Invalid(
+                "frustum buffer: it is tied to the render camera, so [camera] needs its translate (and frame for an orthographic camera)".into(),
+            ))
+        })?;
+        return rasterize_frustum_volume(m, &names, &splats, &refs, &raster_names, &fb, cam, res, max_memory, engine, observer).map_err(merr);
+    }
+    if engine == SplatEngine::OpenVdb && !splats.is_empty() {
+        return Err(merr(crate::model::ModelError::Invalid(format!(
+            "{}: --engine openvdb splats points into frustum buffers only ([volume.model.frustum]); this model has a uniform buffer (use --engine native)",
+            names[splats[0]]
+        ))));
+    }
     if !splats.is_empty() && !matches!(resolution, crate::model::Resolution::VoxelSize(_)) {
         return Err(merr(crate::model::ModelError::Invalid(format!("{}: a model with points needs voxel_size (not resolution)", names[splats[0]]))));
     }
@@ -364,9 +392,123 @@ fn rasterize_volume(
     Ok(ModeledGrids { density: field, velocity, color, report })
 }
 
+/// The frustum-buffer branch of [`rasterize_volume`]: near/far fitted to the primitives' and
+/// points' bounds, primitives rasterized and points splatted into the same buffer.
+#[allow(clippy::too_many_arguments)]
+fn rasterize_frustum_volume(
+    m: &crate::model::ModelSpec,
+    names: &[String],
+    splats: &[usize],
+    refs: &[&dyn crate::model::Primitive],
+    raster_names: &[String],
+    fb: &crate::model::FrustumBuffer,
+    cam: &Camera,
+    res: [u32; 2],
+    max_memory: u64,
+    engine: SplatEngine,
+    observer: &dyn Observer,
+) -> Result<ModeledGrids, crate::model::ModelError> {
+    use crate::model::frustum::{splat_mass_frustum, transfer_average_vec3_frustum};
+    let clouds = splats.iter().map(|&k| m.primitives[k].points(&names[k], std::path::Path::new("."))).collect::<Result<Vec<_>, _>>()?;
+    let (mut lo, mut hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+    for p in refs {
+        let (a, b) = p.world_bounds(0.0);
+        (lo, hi) = (lo.min(a), hi.max(b));
+    }
+    for (pc, _, sh) in &clouds {
+        for (i, p) in pc.p.iter().enumerate() {
+            let q = pc.v.as_ref().map_or(*p, |v| *p + v[i] * *sh);
+            (lo, hi) = (lo.min(p.min(q)), hi.max(p.max(q)));
+        }
+    }
+    let map = fb.mapping(cam, res, Some((lo, hi)))?;
+    let settings = crate::model::ModelSettings { max_memory, camera: None, ..crate::model::ModelSettings::default() };
+    let (mut field, mut report) = crate::model::rasterize_frustum(refs, raster_names, &settings, &map, observer)?;
+    report.primitives = m.primitives.len();
+    let (mut velocity, mut color) = (None, None);
+    for (k, (pc, filter, shutter_seconds)) in clouds.iter().enumerate() {
+        let g = match engine {
+            SplatEngine::Native => splat_mass_frustum(pc, &map, *filter, *shutter_seconds, max_memory.saturating_sub(report.allocated_bytes))?.0,
+            SplatEngine::OpenVdb => splat_frustum_openvdb(pc, *filter, *shutter_seconds, &map, &names[splats[k]])?,
+        };
+        crate::model::modeler::add_scaled(&mut field, &g, 1.0);
+        if velocity.is_none()
+            && let Some(vv) = &pc.v
+        {
+            velocity = Some(transfer_average_vec3_frustum(pc, vv, &map, max_memory)?);
+        }
+        if color.is_none()
+            && let Some(cd) = &pc.cd
+        {
+            color = Some(transfer_average_vec3_frustum(pc, cd, &map, max_memory)?);
+        }
+    }
+    if !clouds.is_empty() {
+        report.allocated_blocks = field.blocks().filter(|(_, b)| matches!(b, crate::field::Block::Dense(_))).count();
+        report.allocated_bytes = report.allocated_blocks as u64 * crate::model::modeler::BLOCK_BYTES;
+    }
+    Ok(ModeledGrids { density: field, velocity, color, report })
+}
+
+/// Which splatter puts points into frustum buffers (`nimbus model --engine`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SplatEngine {
+    /// nimbus's splat ([`crate::model::frustum::splat_mass_frustum`]).
+    #[default]
+    Native,
+    /// OpenVDB's `points::FrustumRasterizer` (accumulate, no radius) on the buffer's frustum
+    /// transform: `filter = "nearest"` and `distribution = "uniform"` only.
+    OpenVdb,
+}
+
+/// Points splatted into the frustum buffer on `map` by OpenVDB's `FrustumRasterizer` through a
+/// temporary PointDataGrid file: each point's mass into its voxel (or along the voxel-space
+/// chord of its smear, two motion samples), divided by the voxel's world volume as nimbus's
+/// splat does (docs/BENCHMARKS.md, cross-check). `what` names the primitive in errors.
+fn splat_frustum_openvdb(pc: &crate::model::PointCloud, filter: crate::model::SplatFilter, shutter: f64, map: &crate::mapping::FrustumMapping, what: &str) -> Result<SparseField<f32>, crate::model::ModelError> {
+    use crate::model::ModelError;
+    use crate::vdb::points::{FrustumAccumulate, PointBlur, VdbPoints, frustum_accumulate_into, write_points};
+    if filter != crate::model::SplatFilter::Nearest {
+        return Err(ModelError::Invalid(format!("{what}: --engine openvdb accumulates each point into one voxel (OpenVDB's FrustumRasterizer without radius): give filter = \"nearest\"")));
+    }
+    let f = crate::vdb::frustum_to_vdb(map).map_err(|e| ModelError::Invalid(format!("{what}: --engine openvdb needs distribution = \"uniform\" in [volume.model.frustum] ({e})")))?;
+    let pc = crate::model::frustum::points_reaching(pc, map, shutter);
+    if pc.is_empty() {
+        let e = map.extents();
+        let mut f = SparseField::new(e, e, 0.0f32);
+        f.set_mapping_exact(crate::mapping::Mapping::Frustum(map.clone()));
+        return Ok(f);
+    }
+    let io = |e: String| ModelError::Invalid(format!("{what}: OpenVDB's frustum rasterizer: {e}"));
+    let dir = tempfile::tempdir().map_err(|e| io(format!("temporary directory: {e}")))?;
+    let blur = (shutter > 0.0 && pc.v.is_some()).then_some(PointBlur { open: 0.0, close: (shutter * 24.0) as f32, fps: 24.0, samples: 2 });
+    let pts = VdbPoints {
+        p: pc.p.iter().map(|p| p.to_array()).collect(),
+        density: pc.density.as_ref().map(|m| m.iter().map(|x| *x as f32).collect()),
+        v: pc.v.as_ref().filter(|_| blur.is_some()).map(|v| v.iter().map(|x| x.as_vec3().to_array()).collect()),
+        pscale: None,
+        cd: None,
+    };
+    // The points' own transform only stores positions: a voxel of the buffer's near-plane size.
+    let (lo, hi) = map.vs_box();
+    let h = map.voxel_size(map.voxel_to_world(DVec3::new(0.5 * (lo.x + hi.x), 0.5 * (lo.y + hi.y), lo.z))).min_element();
+    let (inp, out) = (dir.path().join("points.vdb"), dir.path().join("raster.vdb"));
+    write_points(&inp, "points", &pts, h).map_err(|e| io(e.to_string()))?;
+    let attr = if pts.density.is_some() { "density" } else { "" };
+    frustum_accumulate_into(&inp, "points", attr, &f, FrustumAccumulate { blur, ..Default::default() }, &out, "density").map_err(|e| io(e.to_string()))?;
+    let g = crate::vdb::read_file(&out, None).map_err(|e| io(e.to_string()))?;
+    let mass = g.grids.first().and_then(|(g, _)| g.as_float()).ok_or_else(|| io("no float grid came back".into()))?;
+    Ok(crate::model::frustum::mass_to_density_frustum(mass, map))
+}
+
 /// Model every volume of `spec` that has a model, returning each grid (named `density`, or
 /// `density_N` for volume N when there are several) with what it allocated.
 pub fn model_volumes(spec: &SceneSpec, observer: &dyn Observer) -> Result<Vec<(crate::grid::Grid, crate::model::ModelReport)>, SceneError> {
+    model_volumes_with(spec, SplatEngine::Native, observer)
+}
+
+/// [`model_volumes`] with points splatted into frustum buffers by `engine`.
+pub fn model_volumes_with(spec: &SceneSpec, engine: SplatEngine, observer: &dyn Observer) -> Result<Vec<(crate::grid::Grid, crate::model::ModelReport)>, SceneError> {
     let [w, h] = spec.render.res.unwrap_or([640, 360]);
     let camera = placed_camera(&spec.camera, w.max(1) as f64 / h.max(1) as f64)?;
     let modeled: Vec<usize> = (0..spec.volumes.len()).filter(|&i| spec.volumes[i].model.is_some()).collect();
@@ -376,7 +518,7 @@ pub fn model_volumes(spec: &SceneSpec, observer: &dyn Observer) -> Result<Vec<(c
     let mut out = Vec::new();
     for &i in &modeled {
         let v = &spec.volumes[i];
-        let g = rasterize_volume(i, v, camera.as_ref(), observer)?;
+        let g = rasterize_volume(i, v, camera.as_ref(), [w, h], engine, observer)?;
         let suffix = if modeled.len() > 1 { format!("_{}", i + 1) } else { String::new() };
         let name = v.grid.clone().unwrap_or_else(|| format!("density{suffix}"));
         out.push((crate::grid::Grid::float(name, GridClass::FogVolume, g.density), g.report.clone()));
@@ -399,6 +541,8 @@ struct Loaded {
     ws_lo: DVec3,
     ws_hi: DVec3,
     voxel_size: f64,
+    /// World apex of a frustum-mapped (tapered) medium.
+    apex: Option<DVec3>,
 }
 
 /// Per-axis lengths of the linear part: the world size of one voxel along each voxel axis.
@@ -583,7 +727,7 @@ fn load_volume(
         let surface = LevelSetSurface::new(SparseField::clone(&field), m, v.isovalue.unwrap_or(0.0), shader)
             .and_then(|s| s.with_value_voxel(native_voxel))
             .map_err(|e| invalid(format!("volume {name}: {e}")))?;
-        return Ok(Loaded { volume: None, surface: Some(surface), ws_lo, ws_hi, voxel_size });
+        return Ok(Loaded { volume: None, surface: Some(surface), ws_lo, ws_hi, voxel_size, apex: None });
     }
     let field = if is_ls {
         note(format!("grid '{}' of {src} is a level set: rendering it as a fog volume (sdf_to_fog)", grid.name));
@@ -694,7 +838,11 @@ fn load_volume(
             grid.name, nf.nan, nf.neg_inf, nf.pos_inf
         ));
     }
-    Ok(Loaded { volume: Some(vol), surface: None, ws_lo, ws_hi, voxel_size })
+    let apex = match field.mapping() {
+        crate::mapping::Mapping::Frustum(f) => f.apex().map(|a| placement.transform_point3(a)),
+        _ => None,
+    };
+    Ok(Loaded { volume: Some(vol), surface: None, ws_lo, ws_hi, voxel_size, apex })
 }
 
 /// World-space axis-aligned box of the voxel box `(lo, hi)` under `to_world`.

@@ -30,6 +30,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstdarg>
@@ -113,7 +114,7 @@ int guard(nvdb_status* status, nvdb_code io_code, const char* what, const char* 
 int report(nvdb_status* status, nvdb_code code, int32_t detail, const char* fmt, ...) noexcept;
 
 void check_vdb_file(const char* path);
-void check_structure(const char* path);
+void check_structure(const char* path, bool trees);
 openvdb::GridPtrVecPtr read_all_grids(const char* path);
 std::vector<openvdb::GridBase::Ptr> read_named_grids(const char* path, const char* const* names,
                                                      size_t name_count);
@@ -223,7 +224,7 @@ int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) n
         require(path && out, "path and out must not be NULL");
         *out = nullptr;
         check_vdb_file(path);
-        check_structure(path);
+        check_structure(path, /*trees=*/false);
         openvdb::io::File file(path);
         file.open(/*delayLoad=*/false);
         openvdb::GridPtrVecPtr grids = file.readAllGridMetadata();
@@ -244,7 +245,7 @@ int nvdb_file_read(const char* path, const char* const* names, size_t name_count
         check_vdb_file(path);
         auto set = std::make_unique<nvdb_grid_set>();
         if (!names) {
-            check_structure(path);
+            check_structure(path, /*trees=*/true);
             openvdb::GridPtrVecPtr grids = read_all_grids(path);
             for (const auto& g : *grids) push_handle(*set, g);
         } else {
@@ -303,7 +304,7 @@ int nvdb_file_read_meta(const char* path, nvdb_file_meta** out, nvdb_status* sta
         require(path && out, "path and out must not be NULL");
         *out = nullptr;
         check_vdb_file(path);
-        check_structure(path);
+        check_structure(path, /*trees=*/false);
         openvdb::io::File file(path);
         file.open(/*delayLoad=*/false);
         openvdb::MetaMap::Ptr map = file.getMetadata();
@@ -850,9 +851,12 @@ public:
         if (grids < 0) corrupt("a negative grid count (%d)", int(grids));
         if (!offsets) return;
         for (int32_t g = 0; g < grids; ++g) {
-            string("grid name");
-            string("grid type");
-            if (version >= openvdb::OPENVDB_FILE_VERSION_GRID_INSTANCING) string("instance name");
+            const std::string name = read_string("grid name");
+            const std::string type = read_string("grid type");
+            std::string instance;
+            if (version >= openvdb::OPENVDB_FILE_VERSION_GRID_INSTANCING) {
+                instance = read_string("instance name");
+            }
             const int64_t grid_pos = i64(), block_pos = i64(), end_pos = i64();
             const int64_t here = int64_t(is_.tellg());
             if (grid_pos < here || grid_pos > size_ || block_pos < grid_pos || block_pos > size_ ||
@@ -862,12 +866,24 @@ public:
                         (long long)size_);
             }
             is_.seekg(grid_pos, std::ios::beg);
+            uint32_t compression = 0;
             if (version >= openvdb::OPENVDB_FILE_VERSION_NODE_MASK_COMPRESSION) {
-                skip(4, "grid compression");
+                compression = u32();
             }
             meta_map("grid metadata");
+            if (trees_ && instance.empty() &&
+                version >= openvdb::OPENVDB_FILE_VERSION_NODE_MASK_COMPRESSION) {
+                tree(name, type, compression, version, block_pos, end_pos);
+            }
             is_.seekg(end_pos, std::ios::beg);
         }
+    }
+
+    /// Also walk every grid's tree (topology and leaf buffers) before OpenVDB reads it.
+    LengthCheck& with_trees()
+    {
+        trees_ = true;
+        return *this;
     }
 
 private:
@@ -884,9 +900,15 @@ private:
     void need(int64_t n, const char* what)
     {
         const int64_t at = int64_t(is_.tellg());
-        if (n < 0 || n > size_ - at) {
+        const int64_t end = limit_ >= 0 ? limit_ : size_;
+        if (n < 0 || n > end - at) {
+            if (limit_ >= 0) {
+                corrupt("grid '%s': %s needs %lld bytes at byte %lld but only %lld are left in "
+                        "the grid", grid_.c_str(), what, (long long)n, (long long)at,
+                        (long long)(end - at));
+            }
             corrupt("%s needs %lld bytes at byte %lld but only %lld are left", what,
-                    (long long)n, (long long)at, (long long)(size_ - at));
+                    (long long)n, (long long)at, (long long)(end - at));
         }
     }
     template<typename T> T read(const char* what)
@@ -911,6 +933,224 @@ private:
         need(int64_t(n), what);
         is_.seekg(int64_t(n), std::ios::cur);
     }
+    std::string read_string(const char* what)
+    {
+        const uint32_t n = u32();
+        need(int64_t(n), what);
+        std::string out(n, '\0');
+        if (n > 0) is_.read(&out[0], n);
+        return out;
+    }
+
+    /// How a tree type stores its values (only the standard 5-4-3 configuration is walked).
+    struct Layout {
+        enum Kind { Unknown, Plain, Bool, Mask } kind = Unknown;
+        int64_t value_bytes = 0; ///< sizeof(ValueType) (bool and mask: 1)
+        int64_t half_bytes = 0;  ///< bytes per value when saved as half (0: not a real type)
+        bool half = false;       ///< the descriptor's type ends in _HalfFloat
+    };
+
+    static Layout layout_of(std::string type)
+    {
+        Layout l;
+        const std::string half = "_HalfFloat", tail = "_5_4_3", head = "Tree_";
+        if (type.size() > half.size() && type.compare(type.size() - half.size(), half.size(), half) == 0) {
+            l.half = true;
+            type.resize(type.size() - half.size());
+        }
+        if (type.size() <= head.size() + tail.size() || type.compare(0, head.size(), head) != 0 ||
+            type.compare(type.size() - tail.size(), tail.size(), tail) != 0) {
+            return l;
+        }
+        const std::string v = type.substr(head.size(), type.size() - head.size() - tail.size());
+        struct Known { const char* name; Layout::Kind kind; int64_t bytes, half_bytes; };
+        static const Known known[] = {
+            {"float", Layout::Plain, 4, 2},  {"double", Layout::Plain, 8, 2},
+            {"int32", Layout::Plain, 4, 0},  {"int64", Layout::Plain, 8, 0},
+            {"vec3s", Layout::Plain, 12, 6}, {"vec3d", Layout::Plain, 24, 6},
+            {"vec3i", Layout::Plain, 12, 0}, {"bool", Layout::Bool, 1, 0},
+            {"mask", Layout::Mask, 1, 0},
+        };
+        for (const Known& k : known) {
+            if (v == k.name) {
+                l.kind = k.kind;
+                l.value_bytes = k.bytes;
+                l.half_bytes = k.half_bytes;
+            }
+        }
+        return l;
+    }
+
+    /// Walks a grid's tree as Tree::readTopology and Tree::readBuffers would read it (format
+    /// 222 and later), checking every compressed chunk before OpenVDB allocates or reads it:
+    /// an uncompressed chunk's (negative) size must be exactly the bytes expected (OpenVDB's
+    /// blosc reader copies it into the leaf before comparing: a heap overflow), a compressed
+    /// chunk must fit in the grid's bytes, and a blosc chunk's header must give the expected
+    /// uncompressed size and the chunk's own length. The topology must end at the grid's
+    /// block offset and the buffers at its end offset. Tree types other than the standard
+    /// 5-4-3 trees of float, double, int32, int64, vec3s/d/i, bool and mask (e.g. point data)
+    /// are left to OpenVDB.
+    void tree(const std::string& name, const std::string& type, uint32_t compression,
+              uint32_t version, int64_t block_pos, int64_t end_pos)
+    {
+        const Layout l = layout_of(type);
+        if (l.kind == Layout::Unknown) return;
+        grid_ = name;
+        limit_ = end_pos;
+        // Transform: its type name's length is checked first, then OpenVDB reads it.
+        {
+            const int64_t at = int64_t(is_.tellg());
+            read_string("transform type");
+            is_.seekg(at, std::ios::beg);
+            openvdb::io::setVersion(is_, openvdb::VersionId(openvdb::OPENVDB_LIBRARY_MAJOR_VERSION,
+                                                             openvdb::OPENVDB_LIBRARY_MINOR_VERSION),
+                                    version);
+            openvdb::math::Transform xf;
+            try {
+                xf.read(is_);
+            } catch (const std::exception& e) {
+                corrupt("grid '%s' has an unreadable transform (%s)", name.c_str(), e.what());
+            }
+        }
+        leaves_ = 0;
+        leaf_masks_.clear();
+        skip(4, "the tree's buffer count");
+        skip(l.value_bytes, "the background");
+        const uint32_t tiles = u32(), children = u32();
+        if (tiles != 0 || children != 0) {
+            const int64_t tile_bytes = int64_t(tiles) * (12 + l.value_bytes + 1);
+            skip(tile_bytes, "the root's tiles");
+            for (uint32_t c = 0; c < children; ++c) {
+                skip(12, "a root child's origin");
+                internal(l, compression, 5);
+            }
+        }
+        if (int64_t(is_.tellg()) != block_pos) {
+            corrupt("grid '%s': its topology ends at byte %lld, not at its data (byte %lld)",
+                    name.c_str(), (long long)int64_t(is_.tellg()), (long long)block_pos);
+        }
+        for (uint64_t n = 0; n < leaves_; ++n) {
+            switch (l.kind) {
+            case Layout::Bool: skip(64 + 12 + 64, "a bool leaf"); break; // mask, origin, values
+            case Layout::Mask: skip(64 + 12, "a mask leaf"); break; // values, origin
+            default: {
+                // io::File seeks over this copy of the mask and uses the topology's, io::Stream
+                // reads it: they must agree.
+                std::vector<uint64_t> m;
+                const uint64_t on = mask_count(64, &m);
+                if (!std::equal(m.begin(), m.end(), leaf_masks_.begin() + 8 * n)) {
+                    corrupt("grid '%s': leaf %llu's value mask differs from its topology",
+                            name.c_str(), (unsigned long long)n);
+                }
+                values(l, compression, 512, on, 64);
+            }
+            }
+        }
+        if (int64_t(is_.tellg()) != end_pos) {
+            corrupt("grid '%s': its voxel data ends at byte %lld, not at its end (byte %lld)",
+                    name.c_str(), (long long)int64_t(is_.tellg()), (long long)end_pos);
+        }
+        limit_ = -1;
+    }
+
+    /// Reads a node mask of `bytes` bytes and returns its number of set bits (the mask itself
+    /// into `bits` when given).
+    uint64_t mask_count(int64_t bytes, std::vector<uint64_t>* bits)
+    {
+        need(bytes, "a node mask");
+        std::vector<uint64_t> words(size_t(bytes / 8));
+        is_.read(reinterpret_cast<char*>(words.data()), bytes);
+        uint64_t on = 0;
+        for (uint64_t w : words) on += uint64_t(__builtin_popcountll(w));
+        if (bits) *bits = std::move(words);
+        return on;
+    }
+
+    /// An internal node of level `log2dim` (5: children are level 4; 4: children are leaves).
+    void internal(const Layout& l, uint32_t compression, int log2dim)
+    {
+        const int64_t n = int64_t(1) << (3 * log2dim);
+        std::vector<uint64_t> child;
+        mask_count(n / 8, &child);
+        const uint64_t on = mask_count(n / 8, nullptr);
+        values(l, compression, uint64_t(n), on, n / 8);
+        for (size_t w = 0; w < child.size(); ++w) {
+            for (uint64_t bits = child[w]; bits; bits &= bits - 1) {
+                if (log2dim == 5) {
+                    internal(l, compression, 4);
+                } else {
+                    std::vector<uint64_t> m;
+                    mask_count(64, &m);
+                    leaf_masks_.insert(leaf_masks_.end(), m.begin(), m.end());
+                    ++leaves_;
+                }
+            }
+        }
+    }
+
+    /// io::readCompressedValues: `count` values of which `on` are active, with a selection
+    /// mask of `mask_bytes`.
+    void values(const Layout& l, uint32_t compression, uint64_t count, uint64_t on,
+                int64_t mask_bytes)
+    {
+        const int8_t meta = read<int8_t>("a node's compression flag");
+        if (meta == 2 || meta == 4 || meta == 5) {
+            skip(meta == 5 ? 2 * l.value_bytes : l.value_bytes, "a node's inactive values");
+        }
+        if (meta == 3 || meta == 4 || meta == 5) skip(mask_bytes, "a node's selection mask");
+        uint64_t n = count;
+        if ((compression & openvdb::io::COMPRESS_ACTIVE_MASK) && meta != 6) n = on;
+        const bool half = l.half && l.half_bytes > 0;
+        if (half && n < 1) return;
+        chunk(compression, int64_t(n) * (half ? l.half_bytes : l.value_bytes));
+    }
+
+    /// One io::readData chunk of `bytes` uncompressed bytes.
+    void chunk(uint32_t compression, int64_t bytes)
+    {
+        const bool blosc = compression & openvdb::io::COMPRESS_BLOSC;
+        if (!blosc && !(compression & openvdb::io::COMPRESS_ZIP)) {
+            skip(bytes, "uncompressed voxel data");
+            return;
+        }
+        const char* codec = blosc ? "blosc" : "zip";
+        const int64_t at = int64_t(is_.tellg());
+        const int64_t size = i64();
+        if (size <= 0) {
+            if (size == INT64_MIN || -size != bytes) {
+                corrupt("grid '%s': the %s chunk at byte %lld claims %lld uncompressed bytes where "
+                        "%lld are expected", grid_.c_str(), codec, (long long)at,
+                        (long long)(size == INT64_MIN ? size : -size), (long long)bytes);
+            }
+            skip(bytes, "uncompressed voxel data");
+            return;
+        }
+        need(size, blosc ? "a blosc chunk" : "a zip chunk");
+        if (blosc) {
+            // c-blosc 1.x header: version, versionlz, flags, typesize, nbytes, blocksize, cbytes.
+            if (size < 16) {
+                corrupt("grid '%s': the blosc chunk at byte %lld has %lld bytes, less than its "
+                        "16-byte header", grid_.c_str(), (long long)at, (long long)size);
+            }
+            uint8_t h[4];
+            int32_t nbytes = 0, blocksize = 0, cbytes = 0;
+            is_.read(reinterpret_cast<char*>(h), 4);
+            is_.read(reinterpret_cast<char*>(&nbytes), 4);
+            is_.read(reinterpret_cast<char*>(&blocksize), 4);
+            is_.read(reinterpret_cast<char*>(&cbytes), 4);
+            if (int64_t(nbytes) != bytes || int64_t(cbytes) != size || h[3] == 0 ||
+                (nbytes > 0 && blocksize <= 0)) {
+                corrupt("grid '%s': the blosc chunk at byte %lld has a damaged header (%d bytes "
+                        "of %d compressed, block %d, type size %d; expected %lld of %lld)",
+                        grid_.c_str(), (long long)at, int(nbytes), int(cbytes), int(blocksize),
+                        int(h[3]), (long long)bytes, (long long)size);
+            }
+            is_.seekg(size - 16, std::ios::cur);
+        } else {
+            is_.seekg(size, std::ios::cur);
+        }
+    }
+
     void meta_map(const char* what)
     {
         const int32_t count = i32();
@@ -929,11 +1169,18 @@ private:
     const char* path_;
     std::ifstream is_;
     int64_t size_ = 0;
+    bool trees_ = false;
+    int64_t limit_ = -1;    ///< end of the grid being walked (-1: the file's end)
+    std::string grid_;      ///< name of the grid being walked
+    uint64_t leaves_ = 0;   ///< leaves counted by the topology walk
+    std::vector<uint64_t> leaf_masks_; ///< their value masks, 8 words each
 };
 
-void check_structure(const char* path)
+void check_structure(const char* path, bool trees)
 {
-    LengthCheck(path).run();
+    LengthCheck check(path);
+    if (trees) check.with_trees();
+    check.run();
     StructureCheck().run(path);
 }
 
@@ -957,7 +1204,7 @@ openvdb::GridPtrVecPtr read_all_grids(const char* path)
 std::vector<openvdb::GridBase::Ptr> read_named_grids(const char* path, const char* const* names,
                                                      size_t name_count)
 {
-    check_structure(path);
+    check_structure(path, /*trees=*/true);
     openvdb::io::File file(path);
     // Without delayed loading: the grid's data is read now, not on first access from a
     // mapping of the file, so errors in it surface here.

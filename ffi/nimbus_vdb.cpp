@@ -31,6 +31,9 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <thread>
 #include <cerrno>
 #include <cmath>
 #include <cstdarg>
@@ -206,6 +209,38 @@ int nvdb_set_max_threads(int32_t n, nvdb_status* status) noexcept
         tbb::global_control* old = control;
         control = next.release();
         delete old;
+    });
+}
+
+int nvdb_check_worker_exceptions(int32_t kind, int32_t* on_worker, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "worker exception check", "", [&] {
+        require(on_worker != nullptr, "on_worker must not be NULL");
+        require(kind >= 0 && kind <= 3, "kind must be 0, 1, 2 or 3");
+        *on_worker = 0;
+        const std::thread::id caller = std::this_thread::get_id();
+        std::atomic<int> seen_other{0};
+        std::atomic<int> thrown{0};
+        std::atomic<int> waited{0};
+        tbb::parallel_for(tbb::blocked_range<int>(0, 256, 1), [&](const tbb::blocked_range<int>&) {
+            const bool other = std::this_thread::get_id() != caller;
+            if (other) seen_other.store(1);
+            // Let a worker join in: the first iteration on the caller waits (once, at most a
+            // second; never a correctness condition).
+            if (!other && !waited.exchange(1)) {
+                const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(1);
+                while (!seen_other.load() && std::chrono::steady_clock::now() < until) {
+                    std::this_thread::yield();
+                }
+            }
+            if (!other || kind == 3 || thrown.exchange(1)) return;
+            *on_worker = 1;
+            switch (kind) {
+            case 0: OPENVDB_THROW(openvdb::ValueError, "thrown on a TBB worker thread");
+            case 1: throw std::bad_alloc();
+            default: throw 15;
+            }
+        });
     });
 }
 

@@ -203,6 +203,17 @@ int nvdb_has_blosc(void) NVDB_NOEXCEPT;
  *  leaves the current bound in place. Thread safe. */
 int nvdb_set_max_threads(int32_t n, nvdb_status* status) NVDB_NOEXCEPT;
 
+/** Self-check of exception transport from TBB worker threads: runs a tbb::parallel_for whose
+ *  first iteration on the caller waits (once, up to one second) for a worker to join, then one
+ *  iteration throws on a thread
+ *  other than the caller's: `kind` 0 an openvdb::ValueError, 1 std::bad_alloc, 2 an int (not a
+ *  std::exception), 3 nothing. The exception reaches the caller's guard() (oneTBB re-throws it
+ *  there), so the status is NVDB_ERR_OPENVDB, NVDB_ERR_STD, NVDB_ERR_UNKNOWN or NVDB_OK.
+ *  `*on_worker` is set to 1 when the throw happened on a worker thread (0 when TBB ran every
+ *  iteration on the caller, e.g. under a one-thread bound). */
+int nvdb_check_worker_exceptions(int32_t kind, int32_t* on_worker,
+                                 nvdb_status* status) NVDB_NOEXCEPT;
+
 /** The number of threads OpenVDB (TBB) may use now: tbb::global_control::active_value(
  *  max_allowed_parallelism), i.e. the smallest bound of all live controls in the process (TBB's
  *  default, the hardware concurrency, when there is none). */

@@ -33,7 +33,7 @@ pub use file::{
 };
 pub use frustum::{UnsupportedForOpenVdb, VdbFrustum, frustum_from_vdb, frustum_to_vdb};
 pub use grid::VdbGrid;
-pub use threads::{max_threads, set_max_threads};
+pub use threads::{WorkerThrow, check_worker_exceptions, max_threads, set_max_threads};
 pub use raw::{
     Compression, GridClass, GridDesc, GridStats, LEAF_DIM, LEAF_MASK_WORDS, LEAF_VOXELS, MetaValue,
     RawGrid, RawTile, VdbTransform, WriteOptions, leaf_offset,

@@ -32,3 +32,36 @@ pub fn max_threads() -> Result<usize> {
     check(code, &st, Context::default())?;
     Ok(n)
 }
+
+/// What a self-check of exception transport from OpenVDB's TBB worker threads throws.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WorkerThrow {
+    /// An `openvdb::ValueError`.
+    OpenVdb,
+    /// `std::bad_alloc`.
+    BadAlloc,
+    /// An `int`: not a `std::exception`.
+    NonStd,
+    /// Nothing.
+    Nothing,
+}
+
+/// Throw `what` from a TBB worker thread inside the shim (a `tbb::parallel_for` body) and
+/// return what the shim's guard made of it, plus whether the throw happened on a worker thread
+/// (false when TBB ran every iteration on the caller, e.g. under a one-thread bound). Shows that
+/// an exception on any OpenVDB thread reaches the calling entry point's guard (oneTBB re-throws
+/// it in the caller) instead of `std::terminate`.
+pub fn check_worker_exceptions(what: WorkerThrow) -> (Result<()>, bool) {
+    let kind = match what {
+        WorkerThrow::OpenVdb => 0,
+        WorkerThrow::BadAlloc => 1,
+        WorkerThrow::NonStd => 2,
+        WorkerThrow::Nothing => 3,
+    };
+    let mut on_worker = 0i32;
+    let mut st = new_status();
+    // SAFETY: valid out-pointer and status pointer; the entry point is noexcept and catches
+    // everything its parallel body throws.
+    let code = unsafe { sys::nvdb_check_worker_exceptions(kind, &mut on_worker, &mut st) };
+    (check(code, &st, Context::default()), on_worker != 0)
+}

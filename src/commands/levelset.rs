@@ -2,7 +2,7 @@
 
 use super::CommandError;
 use crate::grid::{Grid, GridClass};
-use crate::levelset::{self, CsgOp, LevelSet, LevelSetError, LevelSetParams, VoxelSizing};
+use crate::levelset::{self, CsgOp, LevelSetError, LevelSetParams, VoxelSizing};
 use crate::mesh::{ObjOptions, TriMesh, load_obj};
 use crate::vdb::{self, Compression, WriteOptions};
 use std::path::Path;
@@ -157,22 +157,15 @@ pub fn pick_grid(file: &Path, name: Option<&str>) -> Result<Grid, CommandError> 
     Ok(floats.swap_remove(pos))
 }
 
-/// Level set of a grid read from `file` (errors name the file and grid).
-fn as_level_set(g: &Grid, file: &str) -> Result<LevelSet, CommandError> {
-    LevelSet::from_grid(g).map_err(|error| CommandError::LevelSet {
-        what: file.to_string(),
-        error,
-    })
-}
-
-/// CSG of two level-set grids by `engine`; the result is named after `a`.
+/// CSG of two level-set grids by `engine` (any affine transforms: the native engine samples
+/// one operand onto the other's transform, OpenVDB's `resampleToMatch` rebuilds it); the result
+/// is named after `a`.
 pub fn csg_grids(a: &Grid, b: &Grid, op: CsgOp, engine: Engine) -> Result<Grid, CommandError> {
     match engine {
-        Engine::Native => {
-            let la = as_level_set(a, &format!("grid {:?}", a.name))?;
-            let lb = as_level_set(b, &format!("grid {:?}", b.name))?;
-            Ok(levelset::csg(&la, &lb, op).into_grid(a.name.clone()))
-        }
+        Engine::Native => levelset::csg_grids(a, b, op).map_err(|error| CommandError::LevelSet {
+            what: "csg".into(),
+            error,
+        }),
         Engine::OpenVdb => Ok(vdb::csg(a, b, op)?),
     }
 }
@@ -201,8 +194,12 @@ pub fn csg_files(
     let ga = pick_grid(a, grid)?;
     let gb = pick_grid(b, grid)?;
     for (g, f) in [(&ga, a), (&gb, b)] {
-        // Also checks the mapping, with the file named.
-        as_level_set(g, &format!("{} grid {:?}", f.display(), g.name))?;
+        // Float values, an affine mapping (any rotation or scale) and finite values; the error
+        // names the file, the level-set error the grid (once).
+        levelset::check_affine_operand(g).map_err(|error| CommandError::LevelSet {
+            what: f.display().to_string(),
+            error,
+        })?;
         if g.class != GridClass::LevelSet {
             return Err(CommandError::Incompatible(format!(
                 "{}: grid {:?} is a {}, not a level set",
@@ -213,9 +210,10 @@ pub fn csg_files(
         }
     }
     let r = csg_grids(&ga, &gb, op, engine)?;
-    let voxel_size = LevelSet::from_grid(&r)
-        .map(|l| l.voxel_size())
-        .unwrap_or(f64::NAN);
+    let voxel_size = match r.as_float().map(|f| f.mapping()) {
+        Some(crate::mapping::Mapping::Matrix(m)) => m.voxel_size().min_element(),
+        _ => f64::NAN,
+    };
     let report = CsgReport {
         grid: r.name.clone(),
         voxel_size,

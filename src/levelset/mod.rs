@@ -42,7 +42,7 @@ mod fog;
 mod scatter;
 
 pub use bvh::{Bvh, closest_point_on_triangle, solid_angle};
-pub use csg::{CsgOp, csg, difference, intersection, resample, union};
+pub use csg::{CsgOp, check_affine_operand, csg, csg_grids, difference, intersection, resample, union};
 pub use fog::sdf_to_fog;
 
 use crate::field::sparse::{Block, DenseBlock};

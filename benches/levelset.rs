@@ -55,6 +55,7 @@ fn opts(n: u32, engine: Engine) -> Mesh2LsOptions {
         ext_band: 3.0,
         int_band: 3.0,
         engine,
+        sign: None,
         name: "ls".into(),
     }
 }

@@ -78,6 +78,10 @@ enum Command {
         /// Implementation to use.
         #[arg(long, value_enum, default_value_t = EngineArg::Native)]
         engine: EngineArg,
+        /// Inside/outside rule: `winding` (winding number > 1/2; native's default) or `flood`
+        /// (flood fill from outside: open rooms are outside; OpenVDB's only rule).
+        #[arg(long, value_enum)]
+        sign: Option<SignArg>,
         /// Name of the output grid.
         #[arg(long, default_value = "ls")]
         name: String,
@@ -158,6 +162,21 @@ enum Command {
         #[arg(long, default_value = "out")]
         out: PathBuf,
     },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum SignArg {
+    Winding,
+    Flood,
+}
+
+impl From<SignArg> for nimbus::levelset::Sign {
+    fn from(s: SignArg) -> nimbus::levelset::Sign {
+        match s {
+            SignArg::Winding => nimbus::levelset::Sign::Winding,
+            SignArg::Flood => nimbus::levelset::Sign::Flood,
+        }
+    }
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -320,6 +339,7 @@ fn run(cli: Cli) -> Result<i32> {
             ext_band,
             int_band,
             engine,
+            sign,
             name,
         } => {
             let voxel = match (voxel_size, dim) {
@@ -332,6 +352,7 @@ fn run(cli: Cli) -> Result<i32> {
                 ext_band,
                 int_band,
                 engine: engine.into(),
+                sign: sign.map(Into::into),
                 name,
             };
             let r = commands::mesh2ls(&input, &output, &opts)

@@ -33,6 +33,7 @@ fn opts(voxel_size: f64, engine: Engine) -> Mesh2LsOptions {
         ext_band: 3.0,
         int_band: 3.0,
         engine,
+        sign: None,
         name: "ls".into(),
     }
 }

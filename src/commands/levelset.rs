@@ -2,7 +2,7 @@
 
 use super::CommandError;
 use crate::grid::{Grid, GridClass};
-use crate::levelset::{self, CsgOp, LevelSetError, LevelSetParams, VoxelSizing};
+use crate::levelset::{self, CsgOp, LevelSetError, LevelSetParams, Sign, VoxelSizing};
 use crate::mesh::{ObjOptions, TriMesh, load_obj};
 use crate::vdb::{self, Compression, WriteOptions};
 use std::path::Path;
@@ -27,6 +27,9 @@ pub struct Mesh2LsOptions {
     pub int_band: f64,
     /// Engine that builds the level set.
     pub engine: Engine,
+    /// Sign rule (`None`: the engine's own, winding number for native, flood fill for OpenVDB,
+    /// which has no other).
+    pub sign: Option<Sign>,
     /// Name of the output grid.
     pub name: String,
 }
@@ -79,11 +82,18 @@ pub fn mesh_to_level_set_grid(mesh: &TriMesh, opts: &Mesh2LsOptions) -> Result<G
     levelset::check_mesh_extent(lo, hi, h, opts.ext_band, opts.int_band).map_err(ls_err)?;
     match opts.engine {
         Engine::Native => {
-            let params = LevelSetParams::with_voxel_size(h).bands(opts.ext_band, opts.int_band);
+            let params = LevelSetParams::with_voxel_size(h)
+                .bands(opts.ext_band, opts.int_band)
+                .sign(opts.sign.unwrap_or_default());
             let ls = levelset::mesh_to_level_set(mesh, &params).map_err(ls_err)?;
             Ok(ls.into_grid(opts.name.clone()))
         }
         Engine::OpenVdb => {
+            if opts.sign == Some(Sign::Winding) {
+                return Err(ls_err(LevelSetError::InvalidParams(
+                    "OpenVDB's meshToVolume always flood-fills: use --sign flood with --engine openvdb, or --engine native for --sign winding".into(),
+                )));
+            }
             if !(opts.ext_band > 0.0 && opts.int_band > 0.0) {
                 return Err(ls_err(LevelSetError::InvalidParams(format!(
                     "bands must be positive (ext {}, int {})",

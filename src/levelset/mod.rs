@@ -126,6 +126,20 @@ pub enum VoxelSizing {
     LongestAxis(u32),
 }
 
+/// How `mesh_to_level_set` decides inside from outside.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Sign {
+    /// Inside where the generalized winding number exceeds 1/2: exact for closed meshes; an
+    /// open room counts as inside where its walls wrap more than half the directions around a
+    /// point (holes closed by the `w = 1/2` surface spanning them).
+    #[default]
+    Winding,
+    /// Outside wherever a path of voxel steps that crosses no triangle reaches the border of
+    /// the grid (a flood fill from outside, as OpenVDB does): an open room is outside,
+    /// inside and out, so its band is positive on both sides of its walls.
+    Flood,
+}
+
 /// Parameters of `mesh_to_level_set`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LevelSetParams {
@@ -135,6 +149,8 @@ pub struct LevelSetParams {
     pub ext_band: f64,
     /// Interior narrow-band half width (voxels); interior value = `-int_band × voxel_size`.
     pub int_band: f64,
+    /// How inside is told from outside.
+    pub sign: Sign,
 }
 
 impl LevelSetParams {
@@ -144,6 +160,7 @@ impl LevelSetParams {
             voxel: VoxelSizing::Size(voxel_size),
             ext_band: 3.0,
             int_band: 3.0,
+            sign: Sign::Winding,
         }
     }
     /// Parameters with `n` voxels along the longest axis and 3-voxel half bands.
@@ -152,7 +169,13 @@ impl LevelSetParams {
             voxel: VoxelSizing::LongestAxis(n),
             ext_band: 3.0,
             int_band: 3.0,
+            sign: Sign::Winding,
         }
+    }
+    /// The same parameters with another sign rule.
+    pub fn sign(mut self, sign: Sign) -> Self {
+        self.sign = sign;
+        self
     }
     /// The same parameters with other half bands (voxels).
     pub fn bands(mut self, ext_band: f64, int_band: f64) -> Self {
@@ -610,6 +633,27 @@ pub fn mesh_to_level_set(
     let closed = band > 1.0 && mesh.boundary_edge_count() == 0;
     let far2 = (band + BLOCK_RADIUS) * (band + BLOCK_RADIUS);
     let winding_inside = |p: DVec3| bvh.winding_number(p) > 0.5;
+    if params.sign == Sign::Flood {
+        if band <= 1.0 {
+            return Err(LevelSetError::InvalidParams(format!(
+                "--sign flood needs a band above one voxel (got {band}); use bands of at least 1.5"
+            )));
+        }
+        let flood = Flood::new(&bins, all_blocks);
+        return Ok(assemble(grid, ext_w as f32, -(int_w as f32), window, &coords, |bc| {
+            match bins.candidate_index(bc) {
+                None => BlockSdf::Far { inside: !flood.far_outside[bins.index(bc)] },
+                Some(c) => {
+                    let dist = &flood.dist[c * BVOX..(c + 1) * BVOX];
+                    BlockSdf::Values(
+                        (0..BVOX)
+                            .map(|n| if flood.outside(c, n) { dist[n] * h } else { -dist[n] * h })
+                            .collect(),
+                    )
+                }
+            }
+        }));
+    }
     let far_inside = closed.then(|| far_block_signs(&bins, all_blocks, winding_inside));
     Ok(assemble(
         grid,
@@ -652,18 +696,9 @@ pub fn mesh_to_level_set(
     ))
 }
 
-/// Inside/outside of every block of `blocks` that is not a candidate of `bins` (x fastest; the
-/// entries of candidate blocks are unspecified), for a closed mesh and a band above one voxel.
-///
-/// No surface passes between the centres of two face-adjacent non-candidate blocks (a surface
-/// point there would be within one voxel, per axis, of a voxel centre of one of them), so the
-/// winding number is constant over each face-connected group of them and is evaluated once per
-/// group.
-fn far_block_signs(
-    bins: &scatter::Bins,
-    blocks: Box3i,
-    inside_at: impl Fn(DVec3) -> bool + Sync,
-) -> Vec<bool> {
+/// Face-connected groups of the blocks of `blocks` that are not candidates of `bins`: a label
+/// per block (x fastest; `u32::MAX` for candidates) and one seed block per group.
+fn far_groups(bins: &scatter::Bins, blocks: Box3i) -> (Vec<u32>, Vec<IVec3>) {
     let d = blocks.dims();
     let (nx, ny) = (d.x as usize, d.y as usize);
     let total = blocks.volume() as usize;
@@ -704,6 +739,185 @@ fn far_block_signs(
             }
         }
     }
+    (label, seeds)
+}
+
+/// The flood fill of `Sign::Flood`: what a path of voxel steps crossing no triangle reaches from
+/// the border of the block box. Nodes are the voxels of candidate blocks and the face-connected
+/// groups of the other blocks (no surface comes within a voxel of those, so a step into or
+/// out of them never crosses one). Steps between candidate voxels are tested against the
+/// triangles binned to the block (every triangle meeting a unit step is, with bands above one
+/// voxel), skipped when the two distances add up to more than a voxel.
+struct Flood {
+    /// Unsigned distances (voxel units, infinite beyond the band) of every candidate block.
+    dist: Vec<f64>,
+    /// Per block of the box (x fastest): reached from outside (non-candidate blocks only).
+    far_outside: Vec<bool>,
+    /// Per candidate voxel (block index × 512 + voxel): reached from outside.
+    voxel_outside: Vec<u64>,
+}
+
+impl Flood {
+    fn new(bins: &scatter::Bins, blocks: Box3i) -> Flood {
+        let cands: Vec<IVec3> = blocks.iter().filter(|&bc| bins.is_candidate(bc)).collect();
+        let mut dist = vec![f64::INFINITY; cands.len() * BVOX];
+        dist.par_chunks_mut(BVOX).zip(cands.par_iter()).for_each(|(d, &bc)| {
+            if let Some(v) = bins.block_distances(bc) {
+                d.copy_from_slice(&v);
+            }
+        });
+        debug_assert_eq!(cands.len(), bins.candidate_count());
+        debug_assert!(cands.iter().enumerate().all(|(i, &bc)| bins.candidate_index(bc) == Some(i)));
+        let (label, seeds) = far_groups(bins, blocks);
+        let mut group_blocks: Vec<Vec<IVec3>> = vec![Vec::new(); seeds.len()];
+        for (k, bc) in blocks.iter().enumerate() {
+            if label[k] != u32::MAX {
+                group_blocks[label[k] as usize].push(bc);
+            }
+        }
+        let mut group_out = vec![false; seeds.len()];
+        let mut vox = vec![0u64; cands.len() * BVOX / 64];
+        let window = Box3i::new(blocks.min << BLOG2 as i32, (blocks.max << BLOG2 as i32) + IVec3::splat(7));
+        enum Node {
+            Group(u32),
+            Voxel(usize, IVec3),
+        }
+        let mut queue: Vec<Node> = Vec::new();
+        let bidx = |bc: IVec3| -> usize {
+            let d = blocks.dims();
+            let r = bc - blocks.min;
+            ((r.z as usize * d.y as usize) + r.y as usize) * d.x as usize + r.x as usize
+        };
+        let local = |v: IVec3| -> usize {
+            let l = v & IVec3::splat(7);
+            (l.x + 8 * l.y + 64 * l.z) as usize
+        };
+        // Visit voxel `v` of candidate block `c` (false when already reached).
+        let mark = |vox: &mut Vec<u64>, c: usize, v: IVec3| -> bool {
+            let k = c * BVOX + local(v);
+            let (w, b) = (k / 64, 1u64 << (k % 64));
+            if vox[w] & b != 0 {
+                return false;
+            }
+            vox[w] |= b;
+            true
+        };
+        // Seeds: every block on the border of the box.
+        for bc in blocks.iter() {
+            let border = (0..3).any(|a| bc[a] == blocks.min[a] || bc[a] == blocks.max[a]);
+            if !border {
+                continue;
+            }
+            match bins.candidate_index(bc) {
+                None => {
+                    let g = label[bidx(bc)];
+                    if !group_out[g as usize] {
+                        group_out[g as usize] = true;
+                        queue.push(Node::Group(g));
+                    }
+                }
+                Some(c) => {
+                    for n in 0..BVOX {
+                        let v = block_voxel(bc, n);
+                        let on_border = (0..3).any(|a| v[a] == window.min[a] || v[a] == window.max[a]);
+                        if on_border && mark(&mut vox, c, v) {
+                            queue.push(Node::Voxel(c, v));
+                        }
+                    }
+                }
+            }
+        }
+        let centre = |v: IVec3| v.as_dvec3() + DVec3::splat(0.5);
+        while let Some(node) = queue.pop() {
+            match node {
+                Node::Group(g) => {
+                    for &bc in &group_blocks[g as usize] {
+                        for axis in 0..3 {
+                            for dir in [-1i32, 1] {
+                                let nb = bc + IVec3::AXES[axis] * dir;
+                                if !blocks.contains(nb) {
+                                    continue;
+                                }
+                                let Some(c) = bins.candidate_index(nb) else { continue };
+                                // The face of `nb` that touches `bc`.
+                                let o = nb << BLOG2 as i32;
+                                let fixed = if dir > 0 { 0 } else { 7 };
+                                let (u, w) = ((axis + 1) % 3, (axis + 2) % 3);
+                                for i in 0..8 {
+                                    for j in 0..8 {
+                                        let mut v = o;
+                                        v[axis] += fixed;
+                                        v[u] += i;
+                                        v[w] += j;
+                                        if mark(&mut vox, c, v) {
+                                            queue.push(Node::Voxel(c, v));
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+                Node::Voxel(c, v) => {
+                    let bc = v >> BLOG2 as i32;
+                    let dv = dist[c * BVOX + local(v)];
+                    for axis in 0..3 {
+                        for dir in [-1i32, 1] {
+                            let q = v + IVec3::AXES[axis] * dir;
+                            if !window.contains(q) {
+                                continue;
+                            }
+                            let qb = q >> BLOG2 as i32;
+                            match bins.candidate_index(qb) {
+                                None => {
+                                    let g = label[bidx(qb)];
+                                    if !group_out[g as usize] {
+                                        group_out[g as usize] = true;
+                                        queue.push(Node::Group(g));
+                                    }
+                                }
+                                Some(cq) => {
+                                    let k = cq * BVOX + local(q);
+                                    if vox[k / 64] & (1u64 << (k % 64)) != 0 {
+                                        continue;
+                                    }
+                                    let far = dv + dist[k] > 1.0 + 1e-9;
+                                    let start = if dir > 0 { v } else { q };
+                                    if far || !bins.blocked(bc, centre(start), axis) {
+                                        mark(&mut vox, cq, q);
+                                        queue.push(Node::Voxel(cq, q));
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let far_outside = label.iter().map(|&g| g != u32::MAX && group_out[g as usize]).collect();
+        Flood { dist, far_outside, voxel_outside: vox }
+    }
+
+    /// Whether voxel `n` of candidate block `c` was reached from outside.
+    fn outside(&self, c: usize, n: usize) -> bool {
+        let k = c * BVOX + n;
+        self.voxel_outside[k / 64] & (1u64 << (k % 64)) != 0
+    }
+}
+
+/// Inside/outside of every block of `blocks` that is not a candidate of `bins` (x fastest; the
+/// entries of candidate blocks are unspecified), for a closed mesh and a band above one voxel.
+///
+/// No surface passes between the centres of two face-adjacent non-candidate blocks (a surface
+/// point there would be within one voxel, per axis, of a voxel centre of one of them), so the
+/// winding number is constant over each face-connected group of them and is evaluated once per
+/// group.
+fn far_block_signs(
+    bins: &scatter::Bins,
+    blocks: Box3i,
+    inside_at: impl Fn(DVec3) -> bool + Sync,
+) -> Vec<bool> {
+    let (label, seeds) = far_groups(bins, blocks);
     let group_inside: Vec<bool> = seeds
         .par_iter()
         .map(|&bc| inside_at((bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0)))

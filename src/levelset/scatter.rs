@@ -227,10 +227,42 @@ impl Bins {
     /// (every triangle that meets such a segment is, when the band exceeds one voxel). Crossing a
     /// triangle's interior along its right-hand normal lowers the winding number by one.
     pub(crate) fn crossing(&self, bc: IVec3, p: DVec3, axis: usize, forward: bool) -> Crossing {
+        match self.crossings(bc, p, axis, forward) {
+            (_, _, true) => Crossing::Unsure,
+            (step, _, false) => Crossing::Step(step),
+        }
+    }
+
+    /// Index of candidate block `bc` among the candidate blocks (0..`candidate_count`).
+    #[inline]
+    pub(crate) fn candidate_index(&self, bc: IVec3) -> Option<usize> {
+        if !self.blocks.contains(bc) {
+            return None;
+        }
+        let s = self.slot[self.index(bc)];
+        (s != u32::MAX).then_some(s as usize)
+    }
+
+    /// Number of candidate blocks.
+    pub(crate) fn candidate_count(&self) -> usize {
+        self.starts.len() - 1
+    }
+
+    /// True when some triangle binned to `bc` meets the unit segment from `p` to `p + e_axis`
+    /// (interior, edge, vertex or plane).
+    pub(crate) fn blocked(&self, bc: IVec3, p: DVec3, axis: usize) -> bool {
+        let (_, hits, unsure) = self.crossings(bc, p, axis, true);
+        unsure || hits > 0
+    }
+
+    /// (net winding change, triangle interiors crossed, whether some contact was undecidable)
+    /// along the unit segment from `p` (see `crossing`).
+    fn crossings(&self, bc: IVec3, p: DVec3, axis: usize, forward: bool) -> (i32, u32, bool) {
         let s = self.slot[self.index(bc)];
         if s == u32::MAX {
-            return Crossing::Step(0);
+            return (0, 0, false);
         }
+        let mut hits = 0u32;
         let ids = &self.ids[self.starts[s as usize] as usize..self.starts[s as usize + 1] as usize];
         let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
         let (s0, s1) = if forward {
@@ -268,21 +300,22 @@ impl Bins {
                 continue; // the line misses the triangle
             }
             if pos + neg < 3 {
-                return Crossing::Unsure; // through an edge or vertex, or in the plane
+                return (step, hits, true); // through an edge or vertex, or in the plane
             }
             let sum = w0 + w1 + w2;
             let x = (w0 * t.a[axis] + w1 * t.b[axis] + w2 * t.c[axis]) / sum;
             let tol = 1e-9 * (1.0 + x.abs());
             if (x - s0).abs() <= tol || (x - s1).abs() <= tol {
-                return Crossing::Unsure;
+                return (step, hits, true);
             }
             if x > s0 && x < s1 {
                 // sum has the sign of the normal's `axis` component.
                 let up = (sum > 0.0) == forward;
                 step += if up { -1 } else { 1 };
+                hits += 1;
             }
         }
-        Crossing::Step(step)
+        (step, hits, false)
     }
 
     /// Lower the squared distances `best` of the voxels of the block at voxel origin `o` (box

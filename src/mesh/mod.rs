@@ -221,6 +221,11 @@ impl TriMesh {
     /// Number of edges not shared by exactly two triangles of opposite direction (0 for a closed,
     /// consistently oriented manifold mesh).
     pub fn boundary_edge_count(&self) -> usize {
+        self.boundary_edges().len()
+    }
+    /// The edges whose uses do not cancel: `(a, b, k)` with `a < b` and `k` the number of
+    /// triangles using `a → b` minus those using `b → a` (never 0), sorted by `(a, b)`.
+    pub fn boundary_edges(&self) -> Vec<(u32, u32, i32)> {
         let mut edges: FxHashMap<(u32, u32), i32> = FxHashMap::default();
         for t in &self.triangles {
             for k in 0..3 {
@@ -229,7 +234,10 @@ impl TriMesh {
                 *edges.entry(key).or_insert(0) += s;
             }
         }
-        edges.values().filter(|&&v| v != 0).count()
+        let mut out: Vec<(u32, u32, i32)> =
+            edges.into_iter().filter(|&(_, k)| k != 0).map(|((a, b), k)| (a, b, k)).collect();
+        out.sort_unstable();
+        out
     }
 }
 

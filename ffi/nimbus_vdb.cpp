@@ -117,7 +117,8 @@ int guard(nvdb_status* status, nvdb_code io_code, const char* what, const char* 
 int report(nvdb_status* status, nvdb_code code, int32_t detail, const char* fmt, ...) noexcept;
 
 void check_vdb_file(const char* path);
-void check_structure(const char* path, bool trees);
+void check_structure(const char* path, bool trees, const char* const* names = nullptr,
+                     size_t name_count = 0);
 openvdb::GridPtrVecPtr read_all_grids(const char* path);
 std::vector<openvdb::GridBase::Ptr> read_named_grids(const char* path, const char* const* names,
                                                      size_t name_count);
@@ -906,7 +907,7 @@ public:
                 compression = u32();
             }
             meta_map("grid metadata");
-            if (trees_ && instance.empty() &&
+            if (trees_ && instance.empty() && wanted(name) &&
                 version >= openvdb::OPENVDB_FILE_VERSION_NODE_MASK_COMPRESSION) {
                 tree(name, type, compression, version, block_pos, end_pos);
             }
@@ -914,10 +915,21 @@ public:
         }
     }
 
-    /// Also walk every grid's tree (topology and leaf buffers) before OpenVDB reads it.
-    LengthCheck& with_trees()
+    /// Also walk the trees (topology and leaf buffers) of the grids OpenVDB will read: all of
+    /// them, or those of the given names (`name` or OpenVDB's `name[N]`; every grid of that
+    /// name is walked), so that damage in another grid does not stop a named read.
+    LengthCheck& with_trees(const char* const* names, size_t name_count)
     {
         trees_ = true;
+        for (size_t i = 0; names && i < name_count; ++i) {
+            std::string n = safe(names[i]);
+            const size_t open = n.rfind('[');
+            if (open != std::string::npos && n.back() == ']' && open + 2 < n.size() &&
+                n.find_first_not_of("0123456789", open + 1) == n.size() - 1) {
+                n.resize(open);
+            }
+            names_.push_back(n);
+        }
         return *this;
     }
 
@@ -968,6 +980,13 @@ private:
         need(int64_t(n), what);
         is_.seekg(int64_t(n), std::ios::cur);
     }
+    bool wanted(const std::string& unique_name) const
+    {
+        if (names_.empty()) return true;
+        const std::string base = openvdb::io::GridDescriptor::stripSuffix(unique_name);
+        return std::find(names_.begin(), names_.end(), base) != names_.end();
+    }
+
     std::string read_string(const char* what)
     {
         const uint32_t n = u32();
@@ -1205,16 +1224,17 @@ private:
     std::ifstream is_;
     int64_t size_ = 0;
     bool trees_ = false;
+    std::vector<std::string> names_; ///< grids whose trees are walked (empty: all)
     int64_t limit_ = -1;    ///< end of the grid being walked (-1: the file's end)
     std::string grid_;      ///< name of the grid being walked
     uint64_t leaves_ = 0;   ///< leaves counted by the topology walk
     std::vector<uint64_t> leaf_masks_; ///< their value masks, 8 words each
 };
 
-void check_structure(const char* path, bool trees)
+void check_structure(const char* path, bool trees, const char* const* names, size_t name_count)
 {
     LengthCheck check(path);
-    if (trees) check.with_trees();
+    if (trees) check.with_trees(names, name_count);
     check.run();
     StructureCheck().run(path);
 }
@@ -1239,7 +1259,7 @@ openvdb::GridPtrVecPtr read_all_grids(const char* path)
 std::vector<openvdb::GridBase::Ptr> read_named_grids(const char* path, const char* const* names,
                                                      size_t name_count)
 {
-    check_structure(path, /*trees=*/true);
+    check_structure(path, /*trees=*/true, names, name_count);
     openvdb::io::File file(path);
     // Without delayed loading: the grid's data is read now, not on first access from a
     // mapping of the file, so errors in it surface here.

@@ -42,7 +42,7 @@ mod fog;
 mod scatter;
 
 pub use bvh::{Bvh, closest_point_on_triangle, solid_angle};
-pub use csg::{CsgOp, csg, difference, intersection, resample, union};
+pub use csg::{CsgOp, check_affine_operand, csg, csg_grids, difference, intersection, resample, union};
 pub use fog::sdf_to_fog;
 
 use crate::field::sparse::{Block, DenseBlock};
@@ -126,6 +126,20 @@ pub enum VoxelSizing {
     LongestAxis(u32),
 }
 
+/// How `mesh_to_level_set` decides inside from outside.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Sign {
+    /// Inside where the generalized winding number exceeds 1/2: exact for closed meshes; an
+    /// open room counts as inside where its walls wrap more than half the directions around a
+    /// point (holes closed by the `w = 1/2` surface spanning them).
+    #[default]
+    Winding,
+    /// Outside wherever a path of voxel steps that crosses no triangle reaches the border of
+    /// the grid (a flood fill from outside, as OpenVDB does): an open room is outside,
+    /// inside and out, so its band is positive on both sides of its walls.
+    Flood,
+}
+
 /// Parameters of `mesh_to_level_set`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LevelSetParams {
@@ -135,6 +149,8 @@ pub struct LevelSetParams {
     pub ext_band: f64,
     /// Interior narrow-band half width (voxels); interior value = `-int_band × voxel_size`.
     pub int_band: f64,
+    /// How inside is told from outside.
+    pub sign: Sign,
 }
 
 impl LevelSetParams {
@@ -144,6 +160,7 @@ impl LevelSetParams {
             voxel: VoxelSizing::Size(voxel_size),
             ext_band: 3.0,
             int_band: 3.0,
+            sign: Sign::Winding,
         }
     }
     /// Parameters with `n` voxels along the longest axis and 3-voxel half bands.
@@ -152,7 +169,13 @@ impl LevelSetParams {
             voxel: VoxelSizing::LongestAxis(n),
             ext_band: 3.0,
             int_band: 3.0,
+            sign: Sign::Winding,
         }
+    }
+    /// The same parameters with another sign rule.
+    pub fn sign(mut self, sign: Sign) -> Self {
+        self.sign = sign;
+        self
     }
     /// The same parameters with other half bands (voxels).
     pub fn bands(mut self, ext_band: f64, int_band: f64) -> Self {
@@ -610,7 +633,32 @@ pub fn mesh_to_level_set(
     let closed = band > 1.0 && mesh.boundary_edge_count() == 0;
     let far2 = (band + BLOCK_RADIUS) * (band + BLOCK_RADIUS);
     let winding_inside = |p: DVec3| bvh.winding_number(p) > 0.5;
+    if params.sign == Sign::Flood {
+        if band <= 1.0 {
+            return Err(LevelSetError::InvalidParams(format!(
+                "--sign flood needs a band above one voxel (got {band}); use bands of at least 1.5"
+            )));
+        }
+        let flood = Flood::new(&bins, all_blocks);
+        return Ok(assemble(grid, ext_w as f32, -(int_w as f32), window, &coords, |bc| {
+            match bins.candidate_index(bc) {
+                None => BlockSdf::Far { inside: !flood.far_outside[bins.index(bc)] },
+                Some(c) => {
+                    let dist = &flood.dist[c * BVOX..(c + 1) * BVOX];
+                    BlockSdf::Values(
+                        (0..BVOX)
+                            .map(|n| if flood.outside(c, n) { dist[n] * h } else { -dist[n] * h })
+                            .collect(),
+                    )
+                }
+            }
+        }));
+    }
     let far_inside = closed.then(|| far_block_signs(&bins, all_blocks, winding_inside));
+    // Open meshes: the winding number is carried as for closed ones, plus a bound on how much
+    // it can drift smoothly inside a block (from the mesh's boundary edges); voxels whose
+    // carried value is not farther than that from 1/2 are evaluated.
+    let rims = (!closed && band > 1.0).then(|| Rims::new(mesh, &grid));
     Ok(assemble(
         grid,
         ext_w as f32,
@@ -636,10 +684,15 @@ pub fn mesh_to_level_set(
                 }
                 None => [f64::INFINITY; BVOX],
             };
+            let slack = match (&rims, closed) {
+                (_, true) => 0.0,
+                (Some(r), false) => r.slack(bc),
+                (None, false) => f64::INFINITY,
+            };
             let inside = block_signs(
                 bc,
                 &dist,
-                closed,
+                slack,
                 |p| bvh.winding_number(p),
                 |p, axis, forward| bins.crossing(bc, p, axis, forward),
             );
@@ -652,18 +705,9 @@ pub fn mesh_to_level_set(
     ))
 }
 
-/// Inside/outside of every block of `blocks` that is not a candidate of `bins` (x fastest; the
-/// entries of candidate blocks are unspecified), for a closed mesh and a band above one voxel.
-///
-/// No surface passes between the centres of two face-adjacent non-candidate blocks (a surface
-/// point there would be within one voxel, per axis, of a voxel centre of one of them), so the
-/// winding number is constant over each face-connected group of them and is evaluated once per
-/// group.
-fn far_block_signs(
-    bins: &scatter::Bins,
-    blocks: Box3i,
-    inside_at: impl Fn(DVec3) -> bool + Sync,
-) -> Vec<bool> {
+/// Face-connected groups of the blocks of `blocks` that are not candidates of `bins`: a label
+/// per block (x fastest; `u32::MAX` for candidates) and one seed block per group.
+fn far_groups(bins: &scatter::Bins, blocks: Box3i) -> (Vec<u32>, Vec<IVec3>) {
     let d = blocks.dims();
     let (nx, ny) = (d.x as usize, d.y as usize);
     let total = blocks.volume() as usize;
@@ -704,6 +748,185 @@ fn far_block_signs(
             }
         }
     }
+    (label, seeds)
+}
+
+/// The flood fill of `Sign::Flood`: what a path of voxel steps crossing no triangle reaches from
+/// the border of the block box. Nodes are the voxels of candidate blocks and the face-connected
+/// groups of the other blocks (no surface comes within a voxel of those, so a step into or
+/// out of them never crosses one). Steps between candidate voxels are tested against the
+/// triangles binned to the block (every triangle meeting a unit step is, with bands above one
+/// voxel), skipped when the two distances add up to more than a voxel.
+struct Flood {
+    /// Unsigned distances (voxel units, infinite beyond the band) of every candidate block.
+    dist: Vec<f64>,
+    /// Per block of the box (x fastest): reached from outside (non-candidate blocks only).
+    far_outside: Vec<bool>,
+    /// Per candidate voxel (block index × 512 + voxel): reached from outside.
+    voxel_outside: Vec<u64>,
+}
+
+impl Flood {
+    fn new(bins: &scatter::Bins, blocks: Box3i) -> Flood {
+        let cands: Vec<IVec3> = blocks.iter().filter(|&bc| bins.is_candidate(bc)).collect();
+        let mut dist = vec![f64::INFINITY; cands.len() * BVOX];
+        dist.par_chunks_mut(BVOX).zip(cands.par_iter()).for_each(|(d, &bc)| {
+            if let Some(v) = bins.block_distances(bc) {
+                d.copy_from_slice(&v);
+            }
+        });
+        debug_assert_eq!(cands.len(), bins.candidate_count());
+        debug_assert!(cands.iter().enumerate().all(|(i, &bc)| bins.candidate_index(bc) == Some(i)));
+        let (label, seeds) = far_groups(bins, blocks);
+        let mut group_blocks: Vec<Vec<IVec3>> = vec![Vec::new(); seeds.len()];
+        for (k, bc) in blocks.iter().enumerate() {
+            if label[k] != u32::MAX {
+                group_blocks[label[k] as usize].push(bc);
+            }
+        }
+        let mut group_out = vec![false; seeds.len()];
+        let mut vox = vec![0u64; cands.len() * BVOX / 64];
+        let window = Box3i::new(blocks.min << BLOG2 as i32, (blocks.max << BLOG2 as i32) + IVec3::splat(7));
+        enum Node {
+            Group(u32),
+            Voxel(usize, IVec3),
+        }
+        let mut queue: Vec<Node> = Vec::new();
+        let bidx = |bc: IVec3| -> usize {
+            let d = blocks.dims();
+            let r = bc - blocks.min;
+            ((r.z as usize * d.y as usize) + r.y as usize) * d.x as usize + r.x as usize
+        };
+        let local = |v: IVec3| -> usize {
+            let l = v & IVec3::splat(7);
+            (l.x + 8 * l.y + 64 * l.z) as usize
+        };
+        // Visit voxel `v` of candidate block `c` (false when already reached).
+        let mark = |vox: &mut Vec<u64>, c: usize, v: IVec3| -> bool {
+            let k = c * BVOX + local(v);
+            let (w, b) = (k / 64, 1u64 << (k % 64));
+            if vox[w] & b != 0 {
+                return false;
+            }
+            vox[w] |= b;
+            true
+        };
+        // Seeds: every block on the border of the box.
+        for bc in blocks.iter() {
+            let border = (0..3).any(|a| bc[a] == blocks.min[a] || bc[a] == blocks.max[a]);
+            if !border {
+                continue;
+            }
+            match bins.candidate_index(bc) {
+                None => {
+                    let g = label[bidx(bc)];
+                    if !group_out[g as usize] {
+                        group_out[g as usize] = true;
+                        queue.push(Node::Group(g));
+                    }
+                }
+                Some(c) => {
+                    for n in 0..BVOX {
+                        let v = block_voxel(bc, n);
+                        let on_border = (0..3).any(|a| v[a] == window.min[a] || v[a] == window.max[a]);
+                        if on_border && mark(&mut vox, c, v) {
+                            queue.push(Node::Voxel(c, v));
+                        }
+                    }
+                }
+            }
+        }
+        let centre = |v: IVec3| v.as_dvec3() + DVec3::splat(0.5);
+        while let Some(node) = queue.pop() {
+            match node {
+                Node::Group(g) => {
+                    for &bc in &group_blocks[g as usize] {
+                        for axis in 0..3 {
+                            for dir in [-1i32, 1] {
+                                let nb = bc + IVec3::AXES[axis] * dir;
+                                if !blocks.contains(nb) {
+                                    continue;
+                                }
+                                let Some(c) = bins.candidate_index(nb) else { continue };
+                                // The face of `nb` that touches `bc`.
+                                let o = nb << BLOG2 as i32;
+                                let fixed = if dir > 0 { 0 } else { 7 };
+                                let (u, w) = ((axis + 1) % 3, (axis + 2) % 3);
+                                for i in 0..8 {
+                                    for j in 0..8 {
+                                        let mut v = o;
+                                        v[axis] += fixed;
+                                        v[u] += i;
+                                        v[w] += j;
+                                        if mark(&mut vox, c, v) {
+                                            queue.push(Node::Voxel(c, v));
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+                Node::Voxel(c, v) => {
+                    let bc = v >> BLOG2 as i32;
+                    let dv = dist[c * BVOX + local(v)];
+                    for axis in 0..3 {
+                        for dir in [-1i32, 1] {
+                            let q = v + IVec3::AXES[axis] * dir;
+                            if !window.contains(q) {
+                                continue;
+                            }
+                            let qb = q >> BLOG2 as i32;
+                            match bins.candidate_index(qb) {
+                                None => {
+                                    let g = label[bidx(qb)];
+                                    if !group_out[g as usize] {
+                                        group_out[g as usize] = true;
+                                        queue.push(Node::Group(g));
+                                    }
+                                }
+                                Some(cq) => {
+                                    let k = cq * BVOX + local(q);
+                                    if vox[k / 64] & (1u64 << (k % 64)) != 0 {
+                                        continue;
+                                    }
+                                    let far = dv + dist[k] > 1.0 + 1e-9;
+                                    let start = if dir > 0 { v } else { q };
+                                    if far || !bins.blocked(bc, centre(start), axis) {
+                                        mark(&mut vox, cq, q);
+                                        queue.push(Node::Voxel(cq, q));
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let far_outside = label.iter().map(|&g| g != u32::MAX && group_out[g as usize]).collect();
+        Flood { dist, far_outside, voxel_outside: vox }
+    }
+
+    /// Whether voxel `n` of candidate block `c` was reached from outside.
+    fn outside(&self, c: usize, n: usize) -> bool {
+        let k = c * BVOX + n;
+        self.voxel_outside[k / 64] & (1u64 << (k % 64)) != 0
+    }
+}
+
+/// Inside/outside of every block of `blocks` that is not a candidate of `bins` (x fastest; the
+/// entries of candidate blocks are unspecified), for a closed mesh and a band above one voxel.
+///
+/// No surface passes between the centres of two face-adjacent non-candidate blocks (a surface
+/// point there would be within one voxel, per axis, of a voxel centre of one of them), so the
+/// winding number is constant over each face-connected group of them and is evaluated once per
+/// group.
+fn far_block_signs(
+    bins: &scatter::Bins,
+    blocks: Box3i,
+    inside_at: impl Fn(DVec3) -> bool + Sync,
+) -> Vec<bool> {
+    let (label, seeds) = far_groups(bins, blocks);
     let group_inside: Vec<bool> = seeds
         .par_iter()
         .map(|&bc| inside_at((bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0)))
@@ -726,13 +949,13 @@ fn far_block_signs(
 fn block_signs(
     bc: IVec3,
     dist: &[f64; BVOX],
-    closed: bool,
+    slack: f64,
     winding_at: impl Fn(DVec3) -> f64,
     crossing: impl Fn(DVec3, usize, bool) -> scatter::Crossing,
 ) -> [bool; BVOX] {
     let centre = |n: usize| block_voxel(bc, n).as_dvec3() + DVec3::splat(0.5);
     let mut inside = [false; BVOX];
-    if !closed {
+    if !slack.is_finite() || slack >= 0.5 {
         for (n, s) in inside.iter_mut().enumerate() {
             *s = winding_at(centre(n)) > 0.5;
         }
@@ -787,9 +1010,90 @@ fn block_signs(
         .map(|&n| winding_at(centre(n)) - off[n] as f64)
         .collect();
     for n in 0..BVOX {
-        inside[n] = base[anchor[n] as usize] + off[n] as f64 > 0.5;
+        let w = base[anchor[n] as usize] + off[n] as f64;
+        inside[n] = if slack == 0.0 || (w - 0.5).abs() > slack {
+            w > 0.5
+        } else {
+            winding_at(centre(n)) > 0.5
+        };
     }
     inside
+}
+
+/// The boundary edges ("rims") of an open mesh in voxel space, in chunks of 32 with their
+/// boxes, for bounding the smooth change of the winding number inside a block.
+///
+/// Off the surface, the gradient of a triangulated surface's winding number is the
+/// Biot–Savart integral over its boundary edges, `∇w(x) = (1/4π) Σ_e k_e ∮_e (y − x) × dy /
+/// |y − x|³` (interior edges cancel), so `|∇w(x)| ≤ (1/4π) Σ_e |k_e| len_e / d(x, e)²`.
+/// Along the voxel spanning tree of a block (at most 42 unit steps between two voxels), the
+/// carried winding number (crossings counted exactly) then differs from the true one by at
+/// most 42 times that bound over the block's box.
+struct Rims {
+    /// Per chunk: box corners and Σ |k| · length (voxel units).
+    chunks: Vec<(DVec3, DVec3, f64)>,
+    /// Per chunk: its edges (endpoints, |k|).
+    edges: Vec<Vec<(DVec3, DVec3, f64)>>,
+}
+
+impl Rims {
+    fn new(mesh: &TriMesh, grid: &LevelSetGrid) -> Rims {
+        let p = |v: u32| grid.world_to_voxel(mesh.positions[v as usize]);
+        let mut all: Vec<(DVec3, DVec3, f64)> = mesh
+            .boundary_edges()
+            .into_iter()
+            .map(|(a, b, k)| (p(a), p(b), k.unsigned_abs() as f64))
+            .collect();
+        // Spatially coherent chunks: sort by the midpoint along the longest axis of the set.
+        let (lo, hi) = all.iter().fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(l, h), e| {
+            (l.min(e.0).min(e.1), h.max(e.0).max(e.1))
+        });
+        let axis = (hi - lo).max_position();
+        all.sort_by(|x, y| (x.0[axis] + x.1[axis]).total_cmp(&(y.0[axis] + y.1[axis])));
+        let edges: Vec<Vec<(DVec3, DVec3, f64)>> = all.chunks(32).map(|c| c.to_vec()).collect();
+        let chunks = edges
+            .iter()
+            .map(|c| {
+                c.iter().fold((DVec3::INFINITY, DVec3::NEG_INFINITY, 0.0), |(l, h, s), e| {
+                    (l.min(e.0).min(e.1), h.max(e.0).max(e.1), s + e.2 * (e.1 - e.0).length())
+                })
+            })
+            .collect();
+        Rims { chunks, edges }
+    }
+
+    /// How far (in winding number) a value carried inside block `bc` can be from the truth:
+    /// 42 × the gradient bound over the block's box, plus 1e-3 for the hierarchical
+    /// evaluation's own approximation; infinite when a rim passes through the box.
+    fn slack(&self, bc: IVec3) -> f64 {
+        let lo = (bc << BLOG2 as i32).as_dvec3();
+        let hi = lo + DVec3::splat(8.0);
+        let box_dist2 = |a: DVec3, b: DVec3| {
+            let gap = (lo - b).max(a - hi).max(DVec3::ZERO);
+            gap.length_squared()
+        };
+        // Beyond this the bound is useless: every voxel is evaluated anyway.
+        let give_up = 0.5 * 4.0 * std::f64::consts::PI / 42.0;
+        let mut g = 0.0;
+        for (k, &(a, b, len)) in self.chunks.iter().enumerate() {
+            let d2 = box_dist2(a, b);
+            if d2 > 0.0 && len / d2 < give_up {
+                g += len / d2;
+            } else {
+                for &(p, q, m) in &self.edges[k] {
+                    let d2 = box_dist2(p.min(q), p.max(q));
+                    if d2 == 0.0 {
+                        return f64::INFINITY;
+                    }
+                    g += m * (q - p).length() / d2;
+                }
+            }
+            if g >= give_up {
+                return f64::INFINITY;
+            }
+        }
+        42.0 * g / (4.0 * std::f64::consts::PI) + 1e-3
+    }
 }
 
 /// Narrow-band level set of an analytic signed distance function `sdf` (world → world units,

@@ -342,3 +342,27 @@ fn both_mesh2ls_engines_refuse_what_would_exhaust_the_machine() {
         std::fs::remove_file(&out).unwrap();
     }
 }
+
+/// A 1e-12-sized mesh converts natively but its voxels are below what OpenVDB's transforms accept
+/// ("Non-zero scale values required"): the write is refused naming the limit and a voxel size that
+/// works, and nothing is written.
+#[test]
+fn voxels_too_small_for_openvdb_are_refused_with_the_limit_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let tiny = dir.path().join("tiny.obj");
+    let mut t = String::new();
+    for k in 0..8 {
+        let c = |b: usize| if k & b != 0 { 1e-12 } else { 0.0 };
+        t += &format!("v {} {} {}\n", c(1), c(2), c(4));
+    }
+    for f in ["1 3 4 2", "5 6 8 7", "1 2 6 5", "3 7 8 4", "1 5 7 3", "2 4 8 6"] {
+        t += &format!("f {f}\n");
+    }
+    std::fs::write(&tiny, t).unwrap();
+    let out = dir.path().join("tiny.vdb");
+    let o = nimbus(&["mesh2ls", s(&tiny), "-o", s(&out), "--dim", "32"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("too small for OpenVDB") && e.contains("1.45e-5"), "{e}");
+    assert!(!out.exists(), "nothing written");
+}

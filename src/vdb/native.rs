@@ -46,13 +46,24 @@ pub fn mapping_from_vdb(
     })
 }
 
-/// OpenVDB transform for a native mapping.
+/// Smallest |determinant| of a linear index-to-world map that OpenVDB's maps accept (`ScaleMap`
+/// and `AffineMap` throw "Non-zero scale values required" below 3 × its double tolerance, 1e-15).
+pub const MIN_VOXEL_VOLUME: f64 = 3e-15;
+
+/// OpenVDB transform for a native mapping; refuses voxels too small for OpenVDB's maps
+/// ([`MIN_VOXEL_VOLUME`], cubic voxels of about 1.45e-5 world units).
 pub fn mapping_to_vdb(m: &Mapping) -> Result<VdbTransform, UnsupportedForOpenVdb> {
     Ok(match m {
-        Mapping::Matrix(mm) => VdbTransform::Linear {
-            map_type: String::new(),
-            index_to_world: mm.index_to_world_matrix(),
-        },
+        Mapping::Matrix(mm) => {
+            let index_to_world = mm.index_to_world_matrix();
+            let det = glam::DMat3::from_mat4(index_to_world).determinant();
+            if !(det.abs() >= MIN_VOXEL_VOLUME) {
+                return Err(UnsupportedForOpenVdb(
+                    "the voxels are too small for OpenVDB's transforms, which need a voxel volume of at least 3e-15 cubic world units: use a voxel size of at least 1.45e-5 (or scale the scene up)",
+                ));
+            }
+            VdbTransform::Linear { map_type: String::new(), index_to_world }
+        }
         Mapping::Frustum(f) => VdbTransform::Frustum(frustum_to_vdb(f)?),
     })
 }

@@ -282,33 +282,33 @@ impl FrustumMapping {
         self.local_to_world(self.voxel_to_local(vs_p))
     }
 
-    /// World length of one voxel step along each voxel axis at `ws_p` (world units): the column
-    /// lengths of the voxel-to-world Jacobian there. x, y sizes grow linearly with the taper scale.
-    pub fn voxel_size(&self, ws_p: DVec3) -> DVec3 {
+    /// Columns of the voxel-to-world Jacobian at `ws_p`: the world vectors of one voxel step
+    /// along each voxel axis there (x, y grow linearly with the taper scale).
+    fn jacobian(&self, ws_p: DVec3) -> [DVec3; 3] {
         let ls = self.world_to_local(ws_p);
         let t = self.depth_fraction(ls.z);
         let s = 1.0 + self.k * t;
         let dt = self.depth_fraction_derivative(ls.z);
         let size = self.vs_box_max - self.vs_box_min;
         let a = self.frustum_to_world.matrix3;
-        let jx = a * DVec3::new(s, 0.0, 0.0) / size.x;
-        let jy = a * DVec3::new(0.0, s, 0.0) / size.y;
-        let jz = a * DVec3::new((ls.x - 0.5) * self.k, (ls.y - 0.5) * self.k, 1.0) * (dt / size.z);
+        [
+            a * DVec3::new(s, 0.0, 0.0) / size.x,
+            a * DVec3::new(0.0, s, 0.0) / size.y,
+            a * DVec3::new((ls.x - 0.5) * self.k, (ls.y - 0.5) * self.k, 1.0) * (dt / size.z),
+        ]
+    }
+
+    /// World length of one voxel step along each voxel axis at `ws_p` (world units): the column
+    /// lengths of the voxel-to-world Jacobian there. x, y sizes grow linearly with the taper scale.
+    pub fn voxel_size(&self, ws_p: DVec3) -> DVec3 {
+        let [jx, jy, jz] = self.jacobian(ws_p);
         DVec3::new(jx.length(), jy.length(), jz.length())
     }
 
     /// World volume of one voxel at `ws_p` (world units³): `|det J|` of the voxel-to-world
     /// Jacobian there (the columns of [`FrustumMapping::voxel_size`]).
     pub fn voxel_volume(&self, ws_p: DVec3) -> f64 {
-        let ls = self.world_to_local(ws_p);
-        let t = self.depth_fraction(ls.z);
-        let s = 1.0 + self.k * t;
-        let dt = self.depth_fraction_derivative(ls.z);
-        let size = self.vs_box_max - self.vs_box_min;
-        let a = self.frustum_to_world.matrix3;
-        let jx = a * DVec3::new(s, 0.0, 0.0) / size.x;
-        let jy = a * DVec3::new(0.0, s, 0.0) / size.y;
-        let jz = a * DVec3::new((ls.x - 0.5) * self.k, (ls.y - 0.5) * self.k, 1.0) * (dt / size.z);
+        let [jx, jy, jz] = self.jacobian(ws_p);
         jx.dot(jy.cross(jz)).abs()
     }
 

@@ -9,6 +9,7 @@
 #include <openvdb/points/PointDataGrid.h>
 #include <openvdb/points/PointRasterizeFrustum.h>
 #include <openvdb/points/PointRasterizeTrilinear.h>
+#include <openvdb/tools/ParticlesToLevelSet.h>
 
 #include <cstdio>
 #include <cstring>
@@ -71,6 +72,17 @@ struct Positions {
     size_t n;
     size_t size() const { return n; }
     void getPos(size_t i, openvdb::Vec3R& xyz) const { xyz = openvdb::Vec3R(p[3 * i], p[3 * i + 1], p[3 * i + 2]); }
+};
+
+/// Spheres for tools::ParticlesToLevelSet.
+struct Spheres {
+    using PosType = openvdb::Vec3R;
+    const double* p;
+    const double* r;
+    size_t n;
+    size_t size() const { return n; }
+    void getPos(size_t i, openvdb::Vec3R& xyz) const { xyz = openvdb::Vec3R(p[3 * i], p[3 * i + 1], p[3 * i + 2]); }
+    void getPosRad(size_t i, openvdb::Vec3R& xyz, openvdb::Real& rad) const { getPos(i, xyz); rad = r[i]; }
 };
 
 /// One attribute value per point, for points::populateAttribute.
@@ -238,6 +250,24 @@ int nvdbp_frustum_accumulate(const char* in_path, const char* grid, const char* 
             : raster.rasterizeDensity(attr, RasterMode::ACCUMULATE);
         out->setName(out_grid);
         write_grid(out_path, out);
+    });
+}
+
+int nvdbp_particles_to_level_set(const double* p, const double* r, size_t n, double voxel_size, double half_width,
+                                 const char* out_path, const char* out_grid, nvdb_status* status) noexcept
+{
+    return pguard(status, "ParticlesToLevelSet", out_path ? out_path : "", [&] {
+        if (!out_path || !out_grid || ((!p || !r) && n)) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
+        if (!(voxel_size > 0.0)) fail(NVDB_ERR_INVALID_ARGUMENT, "voxel size must be positive");
+        if (!(half_width >= 1.0)) fail(NVDB_ERR_INVALID_ARGUMENT, "half width must be at least 1 voxel");
+        auto grid = openvdb::createLevelSet<openvdb::FloatGrid>(voxel_size, half_width);
+        openvdb::tools::ParticlesToLevelSet<openvdb::FloatGrid> raster(*grid);
+        raster.setRmin(0.0);
+        Spheres sp{p, r, n};
+        raster.rasterizeSpheres(sp);
+        raster.finalize(false);
+        grid->setName(out_grid);
+        write_grid(out_path, grid);
     });
 }
 

@@ -44,6 +44,13 @@ int nvdbp_frustum_accumulate(const char* in_path, const char* grid, const char* 
                              int motion_blur, float fps, float shutter_start, float shutter_end, int samples,
                              const char* out_path, const char* out_grid, nvdb_status* status) NVDB_NOEXCEPT;
 
+/** tools::ParticlesToLevelSet (no attribute transfer, minimum radius 0 so every sphere is kept):
+ *  `n` spheres (world centres `p`, 3 doubles each; world radii `r`) as a narrow-band level set of
+ *  voxel size `voxel_size` and half width `half_width` voxels (background half_width·voxel_size),
+ *  finalized, written as float grid `out_grid` to `out_path`. */
+int nvdbp_particles_to_level_set(const double* p, const double* r, size_t n, double voxel_size, double half_width,
+                                 const char* out_path, const char* out_grid, nvdb_status* status) NVDB_NOEXCEPT;
+
 #ifdef __cplusplus
 }
 #endif

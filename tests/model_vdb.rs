@@ -148,3 +148,191 @@ fn velocity_smear_agrees_with_openvdbs_motion_blur_in_mass_and_centroid() {
     assert!((mb - ma).abs() < 1e-3 * total, "OpenVDB's mass {mb} vs {ma}");
     assert!((ca - cb).length() < 0.5 * h, "centroids {ca} vs {cb}");
 }
+
+/// A cloud whose radii lie between 2 and 4 voxels (OpenVDB rasterizes spheres from √3 voxels on).
+fn sphere_cloud(n: usize, seed: u64, h: f64) -> PointCloud {
+    let mut pc = cloud(n, seed);
+    let mut r = common::Lcg(seed ^ 0xABCD);
+    pc.pscale = Some((0..n).map(|_| (2.0 + 2.0 * r.next_f64()) * h).collect());
+    pc
+}
+
+/// Cone weight sum over the voxel centres within `r` voxels of voxel-space `vs` (brute force).
+fn cone_sum(vs: DVec3, r: f64) -> f64 {
+    let c = vs.floor().as_ivec3();
+    let k = r.ceil() as i32 + 1;
+    nimbus::geom::Box3i::new(c - glam::IVec3::splat(k), c + glam::IVec3::splat(k))
+        .iter()
+        .map(|ijk| {
+            let d = (ijk.as_dvec3() + 0.5 - vs).length();
+            if d < r { 1.0 - d / r } else { 0.0 }
+        })
+        .sum()
+}
+
+fn with_pscale(pc: &PointCloud, h: f64, density: Vec<f32>) -> VdbPoints {
+    let mut vp = to_vdb(pc, h);
+    vp.pscale = pc.pscale.as_ref().map(|r| r.iter().map(|x| *x as f32).collect());
+    vp.density = Some(density);
+    vp
+}
+
+#[test]
+fn sphere_splats_equal_openvdbs_frustum_rasterizer_divided_by_its_kernel_sum() {
+    // OpenVDB (PointRasterizeFrustumImpl.h, rasterVoxelSphere + doModifyVoxelByDistanceOp) adds
+    // density·(1 − d/r) to every voxel whose centre is closer than r, and does not normalise:
+    // a point's total is density·Σ(1 − d/r) ≈ density·π r³/3 (r in voxels). nimbus divides by
+    // that sum so mass is conserved. Giving OpenVDB density m/Σ must give nimbus's grid.
+    let dir = tempfile::tempdir().unwrap();
+    let h = 0.04;
+    let pc = sphere_cloud(3000, 5, h);
+    let m = pc.density.clone().unwrap();
+    let ps = pc.pscale.clone().unwrap();
+    let sums: Vec<f64> = (0..pc.len()).map(|i| cone_sum(pc.p[i] / h, ps[i] / h)).collect();
+    let pts = dir.path().join("pts.vdb");
+    write_points(&pts, "points", &with_pscale(&pc, h, (0..pc.len()).map(|i| (m[i] / sums[i]) as f32).collect()), h).unwrap();
+    let out = dir.path().join("acc.vdb");
+    frustum_accumulate(&pts, "points", "density", true, None, &out, "density").unwrap();
+    let theirs = read_float(&out);
+    let ours = splat_mass(&pc, &SplatSettings { voxel_size: h, filter: SplatFilter::Trilinear, shutter_seconds: 0.0, max_memory: 1 << 30 }).unwrap().0;
+    let (mut worst, mut n, mut peak) = (0.0f64, 0, 0.0f64);
+    for ijk in theirs.data_window().union(&ours.data_window()).iter() {
+        let (a, b) = (ours.value(ijk) as f64, theirs.value(ijk) as f64);
+        if a != 0.0 || b != 0.0 {
+            n += 1;
+            worst = worst.max((a - b).abs());
+            peak = peak.max(a);
+        }
+    }
+    eprintln!("{n} voxels, largest difference {worst:e} of a peak {peak}");
+    // f32 positions and weights in OpenVDB, and its threshold (contributions below 1e-6 dropped).
+    assert!(n > 50_000 && worst < 1e-5 * peak + 2e-6, "{n} voxels, worst {worst:e}");
+    // With the raw masses OpenVDB's total is Σ mᵢ Σᵢ: about π r³/3 per unit mass, not 1.
+    write_points(&pts, "points", &with_pscale(&pc, h, m.iter().map(|x| *x as f32).collect()), h).unwrap();
+    frustum_accumulate(&pts, "points", "density", true, None, &out, "density").unwrap();
+    let raw = read_float(&out);
+    let total_raw: f64 = raw.data_window().iter().map(|ijk| raw.value(ijk) as f64).sum();
+    let want: f64 = (0..pc.len()).map(|i| m[i] * sums[i]).sum();
+    let cone: f64 = (0..pc.len()).map(|i| m[i] * std::f64::consts::PI * (ps[i] / h).powi(3) / 3.0).sum();
+    eprintln!("OpenVDB's total {total_raw}, Σ mΣ {want}, Σ m π r³/3 {cone}, Σ m {}", m.iter().sum::<f64>());
+    assert!((total_raw - want).abs() < 1e-4 * want && (want - cone).abs() < 0.05 * cone);
+}
+
+#[test]
+fn smeared_spheres_agree_with_openvdbs_motion_blur_in_centroid_and_spread() {
+    // OpenVDB's radius motion blur (PointRasterizeFrustumImpl.h) takes, per voxel, the *maximum*
+    // of (1 − d/r)·m/L over sphere samples along the path (L the path length in voxels), then sums
+    // points: a capsule whose weight is the cone of the distance to the path, not
+    // mass-conserving. nimbus sums mass-normalised spheres along the path: the path convolved with
+    // the cone kernel. Both have the same centroid (tolerance a quarter voxel); their spreads along
+    // the velocity differ systematically, and each matches its own closed form within 5 %:
+    //   nimbus   σ² = L²/12 + (2/15) r²                                   (uniform ⊛ cone)
+    //   OpenVDB  σ² = [M L³/12 + 2 (π r³/6)(L²/4 + 0.3 r L + (2/15) r²)] / (M L + π r³/3),
+    //            M = π r²/3 (the cone's cross-section), caps = half balls of the cone.
+    // OpenVDB's mass is (M L + π r³/3)/L in voxel units instead of 1.
+    let dir = tempfile::tempdir().unwrap();
+    let h = 0.04;
+    let mut pc = sphere_cloud(1, 6, h);
+    pc.p = vec![DVec3::new(0.31, 0.22, 0.93)];
+    pc.v = Some(vec![DVec3::new(9.6, 2.4, 0.0)]);
+    pc.density = Some(vec![1.0]);
+    pc.pscale = Some(vec![3.0 * h]);
+    let pts = dir.path().join("pts.vdb");
+    write_points(&pts, "points", &with_pscale(&pc, h, vec![1.0]), h).unwrap();
+    let out = dir.path().join("blur.vdb");
+    // Shutter [0, 1] frame at 24 fps: the point moves v/24 = (0.4, 0.1, 0) = 10.3 voxels.
+    frustum_accumulate(&pts, "points", "density", true, Some(PointBlur { open: 0.0, close: 1.0, fps: 24.0, samples: 2 }), &out, "density").unwrap();
+    let theirs = read_float(&out);
+    let ours = splat_mass(&pc, &SplatSettings { voxel_size: h, filter: SplatFilter::Trilinear, shutter_seconds: 1.0 / 24.0, max_memory: 1 << 30 }).unwrap().0;
+    let dirn = DVec3::new(0.4, 0.1, 0.0).normalize();
+    let stats = |f: &nimbus::field::SparseField<f32>| {
+        let (mut m, mut c) = (0.0, DVec3::ZERO);
+        for ijk in f.data_window().iter() {
+            let v = f.value(ijk) as f64;
+            m += v;
+            c += (ijk.as_dvec3() + 0.5) * h * v;
+        }
+        let c = c / m;
+        let var: f64 = f.data_window().iter().map(|ijk| f.value(ijk) as f64 * ((ijk.as_dvec3() + 0.5) * h - c).dot(dirn).powi(2)).sum::<f64>() / m;
+        (m, c, var.sqrt())
+    };
+    let ((ma, ca, sa), (mb, cb, sb)) = (stats(&ours), stats(&theirs));
+    eprintln!("nimbus mass {ma} centroid {ca} spread {sa}; OpenVDB mass {mb} centroid {cb} spread {sb}");
+    assert!((ma - 1.0).abs() < 1e-6, "nimbus conserves mass");
+    assert!((ca - cb).length() < 0.25 * h, "centroids {ca} vs {cb}");
+    let (l, rr) = (DVec3::new(0.4, 0.1, 0.0).length(), 3.0 * h);
+    let pi = std::f64::consts::PI;
+    let conv = (l * l / 12.0 + 2.0 / 15.0 * rr * rr).sqrt();
+    let m1 = pi * rr * rr / 3.0;
+    let caps = 2.0 * pi * rr.powi(3) / 6.0 * (l * l / 4.0 + 0.3 * rr * l + 2.0 / 15.0 * rr * rr);
+    let capsule = ((m1 * l.powi(3) / 12.0 + caps) / (m1 * l + pi * rr.powi(3) / 3.0)).sqrt();
+    eprintln!("closed forms: nimbus {conv}, OpenVDB {capsule}");
+    assert!((sa - conv).abs() < 0.05 * conv, "nimbus spread {sa} vs {conv}");
+    assert!((sb - capsule).abs() < 0.05 * capsule, "OpenVDB spread {sb} vs {capsule}");
+    let (lv, rv) = (l / h, 3.0);
+    let mass_vdb = (pi * rv * rv / 3.0 * lv + pi * rv.powi(3) / 3.0) / lv;
+    assert!((mb - mass_vdb).abs() < 0.1 * mass_vdb, "OpenVDB's mass {mb} vs {mass_vdb}");
+}
+
+#[test]
+fn spheres_as_a_level_set_equal_openvdbs_particles_to_level_set_in_the_band() {
+    let dir = tempfile::tempdir().unwrap();
+    let h = 0.05;
+    let mut r = common::Lcg(8);
+    let n = 400;
+    let centres: Vec<DVec3> = (0..n).map(|_| DVec3::new(r.next_f64(), r.next_f64(), r.next_f64()) * 2.0 - 1.0).collect();
+    let radii: Vec<f64> = (0..n).map(|_| (1.5 + 4.0 * r.next_f64()) * h).collect();
+    let ours = nimbus::model::spheres_to_level_set(&centres, &radii, h, 3.0, 1 << 30).unwrap();
+    let out = dir.path().join("ls.vdb");
+    // OpenVDB centres voxel i at i·h: shift the spheres by −h/2 for the same indices.
+    let shifted: Vec<[f64; 3]> = centres.iter().map(|c| (*c - 0.5 * h).to_array()).collect();
+    nimbus::vdb::points::particles_to_level_set(&shifted, &radii, h, 3.0, &out, "surface").unwrap();
+    let theirs = read_float(&out);
+    assert_eq!(theirs.background(), ours.background());
+    let (mut band, mut worst, mut mismatched) = (0usize, 0.0f64, 0usize);
+    for ijk in theirs.data_window().union(&ours.field.data_window()).iter() {
+        let (a, b) = (ours.value(ijk) as f64, theirs.value(ijk) as f64);
+        let (aa, ab) = (ours.field.is_active(ijk), theirs.is_active(ijk));
+        if aa != ab {
+            // Only at the band's edge, where the two round |c − P| − R differently.
+            assert!((a.abs() - 3.0 * h).abs() < 1e-5 * h || (b.abs() - 3.0 * h).abs() < 1e-5 * h, "{ijk}: {a} ({aa}) vs {b} ({ab})");
+            mismatched += 1;
+        } else if aa {
+            band += 1;
+            worst = worst.max((a - b).abs());
+        } else {
+            assert_eq!(a.signum(), b.signum(), "{ijk}: inactive {a} vs {b}");
+        }
+    }
+    eprintln!("{band} band voxels, largest difference {worst:e}, {mismatched} differ in activity at the band edge");
+    assert!(band > 50_000 && worst < 1e-5 * h, "{band} voxels, worst {worst:e}");
+    assert!(mismatched * 10_000 < band);
+    // Bad input is refused before OpenVDB sees it.
+    assert!(nimbus::vdb::points::particles_to_level_set(&shifted[..1], &[f64::NAN], h, 3.0, &out, "s").is_err());
+    assert!(nimbus::vdb::points::particles_to_level_set(&shifted[..1], &[1.0], h, 0.5, &out, "s").is_err());
+}
+
+#[test]
+fn a_vdb_point_file_models_with_its_pscale() {
+    let dir = tempfile::tempdir().unwrap();
+    let h = 0.04;
+    let pc = sphere_cloud(2000, 9, h);
+    let pts = dir.path().join("pts.vdb");
+    write_points(&pts, "points", &with_pscale(&pc, h, pc.density.as_ref().unwrap().iter().map(|x| *x as f32).collect()), h).unwrap();
+    let scene = dir.path().join("s.toml");
+    std::fs::write(&scene, "[[volume]]\n[volume.model]\nvoxel_size = 0.04\n[[volume.model.primitive]]\ntype = \"points\"\nfile = \"pts.vdb\"\n").unwrap();
+    let out = dir.path().join("m.vdb");
+    let o = common::nimbus(&["model", common::s(&scene), "-o", common::s(&out)]);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let f = read_float(&out);
+    let mass: f64 = f.data_window().iter().map(|ijk| f.value(ijk) as f64).sum::<f64>() * h * h * h;
+    let total: f64 = pc.density.as_ref().unwrap().iter().map(|x| *x as f32 as f64).sum();
+    assert!((mass - total).abs() < 1e-5 * total, "{mass} vs {total}");
+    // Spheres of 2–4 voxels: far more voxels than 8 per point would reach... and no more than the balls.
+    let active = f.data_window().iter().filter(|ijk| f.value(*ijk) > 0.0).count();
+    assert!(active > 2000 * 8, "{active}");
+    // A wrong grid name is an error naming it; grid on a non-VDB file is refused.
+    std::fs::write(&scene, "[[volume]]\n[volume.model]\nvoxel_size = 0.04\n[[volume.model.primitive]]\ntype = \"points\"\nfile = \"pts.vdb\"\ngrid = \"nope\"\n").unwrap();
+    let o = common::nimbus(&["model", common::s(&scene), "-o", common::s(&out)]);
+    assert!(!o.status.success() && common::stderr(&o).contains("nope"), "{}", common::stderr(&o));
+}

@@ -6,9 +6,11 @@
 //! * [`primitive`]: the [`Primitive`] trait and the sphere, solid-noise point, pyroclastic point
 //!   (3D or 2D displacement), pyroclastic line and noise-displaced level set (any OBJ mesh);
 //! * [`modeler`]: domain, camera culling, memory estimate and refusal, parallel block fill;
-//! * [`points`]: point clouds from PLY and CSV; [`instance`]: instancers that scatter points;
+//! * [`points`]: point clouds from PLY and CSV; [`instance`]: the sphere, curve and surface
+//!   instancers that scatter points;
 //! * [`splat`]: mass-conserving nearest/trilinear splats with motion smear, and the weighted
 //!   average transfer;
+//! * [`particles`]: spheres as a narrow-band level set (OpenVDB's `ParticlesToLevelSet` rule);
 //! * [`spec`]: primitives as scene data (`[[volume]] model = …`, `docs/SCENE.md`).
 
 // Negated comparisons (`!(x > 0.0)`) are deliberate: they also reject NaN.
@@ -17,6 +19,7 @@
 pub mod modeler;
 pub mod instance;
 pub mod noise;
+pub mod particles;
 pub mod points;
 pub mod primitive;
 pub mod spec;
@@ -25,7 +28,8 @@ pub mod splat;
 pub use modeler::{ModelReport, ModelSettings, Resolution, rasterize};
 pub use noise::{Fractal, FractalParams, Perlin};
 pub use primitive::{LevelSetPrimitive, NoisePoint, Primitive, PyroclasticLine, PyroclasticPoint, Sphere};
-pub use instance::SphereInstancer;
+pub use instance::{CurveInstancer, SphereInstancer, SurfaceInstancer};
+pub use particles::spheres_to_level_set;
 pub use points::{PointCloud, PointsError, load_points};
 pub use spec::{ModelSpec, PrimitiveSpec};
 pub use splat::{SplatFilter, SplatReport, SplatSettings, splat_mass, transfer_average, transfer_average_vec3};

@@ -49,8 +49,13 @@ pub enum PrimitiveSpec {
     /// Points from a PLY or CSV file, splatted (mass per point = its `density`, default 1, times
     /// `mass`; density in the buffer = mass / voxel volume).
     Points {
-        /// The point file (relative paths are relative to the scene file).
+        /// The point file: `.ply`, `.csv` or an OpenVDB `.vdb` PointDataGrid (relative paths are
+        /// relative to the scene file).
         file: std::path::PathBuf,
+        /// The PointDataGrid to read from a `.vdb` file (default `points`).
+        grid: Option<String>,
+        /// Radius, world units, of points without a `pscale` (default 0: no sphere).
+        point_radius: Option<f64>,
         /// `nearest` or `trilinear` (default).
         filter: Option<String>,
         /// Motion smear over this shutter duration in seconds along each point's `v` (default 0).
@@ -85,6 +90,62 @@ pub enum PrimitiveSpec {
         velocity: Option<DVec3>,
         /// Motion smear over this shutter duration in seconds along the velocity (default 0).
         shutter_seconds: Option<f64>,
+        /// Radius of every point, world units: splatted as a sphere (default 0: the filter).
+        point_radius: Option<f64>,
+    },
+    /// Points scattered along a polyline with a radius per vertex, displaced by vector noise (in
+    /// local radii), mass modulated by scalar noise, splatted.
+    CurveInstancer {
+        /// Vertex positions (at least 2).
+        points: Vec<DVec3>,
+        /// Radius per vertex, or one for all.
+        radius: Vec<f64>,
+        /// Number of points.
+        count: u64,
+        /// Total mass of the points (default 1); each point gets total / count before modulation.
+        mass: Option<f64>,
+        /// Scatter seed (default 0).
+        #[serde(default)]
+        seed: u64,
+        /// Vector displacement noise (amplitude in local radii); none by default.
+        displacement: Option<FractalParams>,
+        /// Mass modulation noise: mass × max(0, 1 + noise); none by default.
+        modulation: Option<FractalParams>,
+        /// `nearest` or `trilinear` (default).
+        filter: Option<String>,
+        /// Velocity of every point, world units per second (default 0).
+        velocity: Option<DVec3>,
+        /// Motion smear over this shutter duration in seconds along the velocity (default 0).
+        shutter_seconds: Option<f64>,
+        /// Radius of every point, world units: splatted as a sphere (default 0: the filter).
+        point_radius: Option<f64>,
+    },
+    /// Points scattered on a triangle mesh (OBJ), area-weighted, in a shell of `thickness` along
+    /// the normals, displaced by vector noise (world units), mass modulated by scalar noise.
+    SurfaceInstancer {
+        /// The OBJ mesh (relative paths are relative to the scene file).
+        mesh: std::path::PathBuf,
+        /// Thickness of the shell, world units (default 0: on the surface).
+        thickness: Option<f64>,
+        /// Number of points.
+        count: u64,
+        /// Total mass of the points (default 1); each point gets total / count before modulation.
+        mass: Option<f64>,
+        /// Scatter seed (default 0).
+        #[serde(default)]
+        seed: u64,
+        /// Vector displacement noise (amplitude in world units); none by default.
+        displacement: Option<FractalParams>,
+        /// Mass modulation noise: mass × max(0, 1 + noise); none by default.
+        modulation: Option<FractalParams>,
+        /// `nearest` or `trilinear` (default).
+        filter: Option<String>,
+        /// Velocity of every point, world units per second (default 0).
+        velocity: Option<DVec3>,
+        /// Motion smear over this shutter duration in seconds along the velocity (default 0).
+        shutter_seconds: Option<f64>,
+        /// Radius of every point, world units: splatted as a sphere (default 0: the filter).
+        point_radius: Option<f64>,
     },
     /// A triangle mesh (OBJ) converted to a level set at the model's voxel size, its surface
     /// displaced by `|fbm|` (amplitude in world units), as fog.
@@ -177,6 +238,16 @@ impl PrimitiveSpec {
             PrimitiveSpec::Points { .. } => "points",
             PrimitiveSpec::LevelSet { .. } => "level_set",
             PrimitiveSpec::SphereInstancer { .. } => "sphere_instancer",
+            PrimitiveSpec::CurveInstancer { .. } => "curve_instancer",
+            PrimitiveSpec::SurfaceInstancer { .. } => "surface_instancer",
+        }
+    }
+
+    /// The file the primitive reads (point file or mesh), for resolving relative paths.
+    pub fn file_mut(&mut self) -> Option<&mut std::path::PathBuf> {
+        match self {
+            PrimitiveSpec::Points { file, .. } | PrimitiveSpec::LevelSet { mesh: file, .. } | PrimitiveSpec::SurfaceInstancer { mesh: file, .. } => Some(file),
+            _ => None,
         }
     }
 
@@ -188,21 +259,29 @@ impl PrimitiveSpec {
             | PrimitiveSpec::Pyroclastic { noise, .. }
             | PrimitiveSpec::PyroclasticLine { noise, .. }
             | PrimitiveSpec::LevelSet { noise, .. } => vec![noise],
-            PrimitiveSpec::SphereInstancer { displacement, modulation, .. } => displacement.iter_mut().chain(modulation.iter_mut()).collect(),
+            PrimitiveSpec::SphereInstancer { displacement, modulation, .. }
+            | PrimitiveSpec::CurveInstancer { displacement, modulation, .. }
+            | PrimitiveSpec::SurfaceInstancer { displacement, modulation, .. } => displacement.iter_mut().chain(modulation.iter_mut()).collect(),
         }
     }
 
     /// The splat filter of a point primitive (`None` for the others).
     pub fn filter_mut(&mut self) -> Option<&mut Option<String>> {
         match self {
-            PrimitiveSpec::Points { filter, .. } | PrimitiveSpec::SphereInstancer { filter, .. } => Some(filter),
+            PrimitiveSpec::Points { filter, .. }
+            | PrimitiveSpec::SphereInstancer { filter, .. }
+            | PrimitiveSpec::CurveInstancer { filter, .. }
+            | PrimitiveSpec::SurfaceInstancer { filter, .. } => Some(filter),
             _ => None,
         }
     }
 
     /// True for primitives that make points to splat rather than a density function.
     pub fn is_points(&self) -> bool {
-        matches!(self, PrimitiveSpec::Points { .. } | PrimitiveSpec::SphereInstancer { .. })
+        matches!(
+            self,
+            PrimitiveSpec::Points { .. } | PrimitiveSpec::SphereInstancer { .. } | PrimitiveSpec::CurveInstancer { .. } | PrimitiveSpec::SurfaceInstancer { .. }
+        )
     }
 
     /// The points of a point primitive (read or scattered), the filter and the smear, checked;
@@ -210,10 +289,37 @@ impl PrimitiveSpec {
     pub fn points(&self, what: &str, base: &std::path::Path) -> Result<(super::PointCloud, super::SplatFilter, f64), ModelError> {
         let inv = |m: String| ModelError::Invalid(format!("{what}: {m}"));
         let filter = |f: &Option<String>| f.as_deref().unwrap_or("trilinear").parse::<super::SplatFilter>().map_err(inv);
+        // A default radius fills `pscale` where the points have none.
+        let radius = |pc: &mut super::PointCloud, r: &Option<f64>| -> Result<(), ModelError> {
+            if let Some(r) = *r {
+                check_nonneg(what, "point_radius", r)?;
+                if pc.pscale.is_none() && r > 0.0 {
+                    pc.pscale = Some(vec![r; pc.p.len()]);
+                }
+            }
+            Ok(())
+        };
+        let common = |sh: &Option<f64>, v: &Option<DVec3>, mass: &Option<f64>, count: u64| -> Result<(f64, DVec3, f64), ModelError> {
+            let sh = sh.unwrap_or(0.0);
+            check_nonneg(what, "shutter_seconds", sh)?;
+            let velocity = v.unwrap_or(DVec3::ZERO);
+            check_point(what, "velocity", velocity)?;
+            let total = mass.unwrap_or(1.0);
+            check_nonneg(what, "mass", total)?;
+            if count == 0 || count > super::instance::MAX_POINTS {
+                return Err(inv(format!("count {count}: must be 1 to {}", super::instance::MAX_POINTS)));
+            }
+            Ok((sh, velocity, total / count as f64))
+        };
+        let noise = |p: &Option<FractalParams>| p.map(|p| fractal(what, p)).transpose();
         match self {
-            PrimitiveSpec::Points { file, filter: fl, shutter_seconds, mass } => {
+            PrimitiveSpec::Points { file, grid, point_radius, filter: fl, shutter_seconds, mass } => {
                 let path = if file.is_relative() { base.join(file) } else { file.clone() };
-                let mut pc = super::load_points(&path).map_err(|e| inv(e.to_string()))?;
+                let is_vdb = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("vdb"));
+                if grid.is_some() && !is_vdb {
+                    return Err(inv(format!("grid = {grid:?} applies to .vdb point files only, not {}", path.display())));
+                }
+                let mut pc = if is_vdb { read_vdb_points(&path, grid.as_deref().unwrap_or("points")).map_err(inv)? } else { super::load_points(&path).map_err(|e| inv(e.to_string()))? };
                 let k = mass.unwrap_or(1.0);
                 check_nonneg(what, "mass", k)?;
                 let sh = shutter_seconds.unwrap_or(0.0);
@@ -223,32 +329,70 @@ impl PrimitiveSpec {
                     let m = pc.density.get_or_insert_with(|| vec![1.0; pc.p.len()]);
                     m.iter_mut().for_each(|x| *x *= k);
                 }
+                radius(&mut pc, point_radius)?;
                 Ok((pc, filter(fl)?, sh))
             }
-            PrimitiveSpec::SphereInstancer { center, radius, count, surface, mass, seed, displacement, modulation, filter: fl, velocity, shutter_seconds } => {
-                let sh = shutter_seconds.unwrap_or(0.0);
-                check_nonneg(what, "shutter_seconds", sh)?;
-                let velocity = velocity.unwrap_or(DVec3::ZERO);
-                check_point(what, "velocity", velocity)?;
+            PrimitiveSpec::SphereInstancer { center, radius: r, count, surface, mass, seed, displacement, modulation, filter: fl, velocity, shutter_seconds, point_radius } => {
                 check_point(what, "center", *center)?;
-                check_pos(what, "radius", *radius)?;
-                let total = mass.unwrap_or(1.0);
-                check_nonneg(what, "mass", total)?;
-                if *count == 0 || *count > super::instance::MAX_POINTS {
-                    return Err(inv(format!("count {count}: must be 1 to {}", super::instance::MAX_POINTS)));
-                }
+                check_pos(what, "radius", *r)?;
+                let (sh, velocity, m) = common(shutter_seconds, velocity, mass, *count)?;
                 let inst = super::SphereInstancer {
                     centre: *center,
-                    radius: *radius,
+                    radius: *r,
                     count: *count,
                     surface: *surface,
-                    mass: total / *count as f64,
+                    mass: m,
                     seed: *seed,
-                    displacement: displacement.map(|p| fractal(what, p)).transpose()?,
-                    modulation: modulation.map(|p| fractal(what, p)).transpose()?,
+                    displacement: noise(displacement)?,
+                    modulation: noise(modulation)?,
                     velocity,
                 };
-                Ok((inst.points().map_err(inv)?, filter(fl)?, sh))
+                let mut pc = inst.points().map_err(inv)?;
+                radius(&mut pc, point_radius)?;
+                Ok((pc, filter(fl)?, sh))
+            }
+            PrimitiveSpec::CurveInstancer { points, radius: r, count, mass, seed, displacement, modulation, filter: fl, velocity, shutter_seconds, point_radius } => {
+                let (sh, velocity, m) = common(shutter_seconds, velocity, mass, *count)?;
+                let n = points.len();
+                let radii = match r.len() {
+                    0 => return Err(inv("radius is missing".into())),
+                    1 => vec![r[0]; n],
+                    k if k == n => r.clone(),
+                    k => return Err(inv(format!("radius has {k} values for {n} points (give 1 or {n})"))),
+                };
+                let inst = super::CurveInstancer {
+                    vertices: points.clone(),
+                    radius: radii,
+                    count: *count,
+                    mass: m,
+                    seed: *seed,
+                    displacement: noise(displacement)?,
+                    modulation: noise(modulation)?,
+                    velocity,
+                };
+                let mut pc = inst.points().map_err(inv)?;
+                radius(&mut pc, point_radius)?;
+                Ok((pc, filter(fl)?, sh))
+            }
+            PrimitiveSpec::SurfaceInstancer { mesh, thickness, count, mass, seed, displacement, modulation, filter: fl, velocity, shutter_seconds, point_radius } => {
+                let (sh, velocity, m) = common(shutter_seconds, velocity, mass, *count)?;
+                let thickness = thickness.unwrap_or(0.0);
+                check_nonneg(what, "thickness", thickness)?;
+                let path = if mesh.is_relative() { base.join(mesh) } else { mesh.clone() };
+                let obj = crate::mesh::load_obj(&path, &crate::mesh::ObjOptions::default()).map_err(|e| inv(e.to_string()))?;
+                let inst = super::SurfaceInstancer {
+                    mesh: obj.mesh,
+                    thickness,
+                    count: *count,
+                    mass: m,
+                    seed: *seed,
+                    displacement: noise(displacement)?,
+                    modulation: noise(modulation)?,
+                    velocity,
+                };
+                let mut pc = inst.points().map_err(|e| inv(format!("{}: {e}", path.display())))?;
+                radius(&mut pc, point_radius)?;
+                Ok((pc, filter(fl)?, sh))
             }
             _ => Err(inv("not a point primitive".into())),
         }
@@ -274,7 +418,7 @@ impl PrimitiveSpec {
                     .map_err(|e| inv(e.to_string()))?;
                 Box::new(super::primitive::LevelSetPrimitive::new(ls.into_field(), density, noise, scale).map_err(inv)?)
             }
-            PrimitiveSpec::Points { .. } | PrimitiveSpec::SphereInstancer { .. } => {
+            PrimitiveSpec::Points { .. } | PrimitiveSpec::SphereInstancer { .. } | PrimitiveSpec::CurveInstancer { .. } | PrimitiveSpec::SurfaceInstancer { .. } => {
                 return Err(ModelError::Invalid(format!("{what}: a point primitive is splatted, not rasterized")));
             }
             PrimitiveSpec::Sphere { center, radius, density } => {
@@ -338,6 +482,19 @@ impl ModelSpec {
             None => Ok(default_max_memory()),
         }
     }
+}
+
+/// A PointDataGrid's points through the OpenVDB bridge, with `v`, `pscale`, `density`, `Cd`.
+fn read_vdb_points(path: &std::path::Path, grid: &str) -> Result<super::PointCloud, String> {
+    let vp = crate::vdb::points::read_points(path, grid).map_err(|e| e.to_string())?;
+    let v3 = |v: &[f32; 3]| DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64);
+    Ok(super::PointCloud {
+        p: vp.p.iter().map(|p| DVec3::from_array(*p)).collect(),
+        v: vp.v.as_ref().map(|v| v.iter().map(v3).collect()),
+        pscale: vp.pscale.as_ref().map(|v| v.iter().map(|x| *x as f64).collect()),
+        density: vp.density.as_ref().map(|v| v.iter().map(|x| *x as f64).collect()),
+        cd: vp.cd.as_ref().map(|v| v.iter().map(v3).collect()),
+    })
 }
 
 /// Half of `MemTotal` from `/proc/meminfo`, or 8 GiB.

@@ -8,6 +8,11 @@
 //! * Motion smear: with a shutter duration `dt` (seconds), a point with velocity `v` becomes `N`
 //!   sub-samples evenly spread along `[p, p + v·dt]` (centred samples), each of mass `m/N`, with
 //!   `N = ceil(|v|·dt / (h/2))` so sub-samples are at most half a voxel apart.
+//! * Spheres: a point with a radius (`pscale`, world units) of at least [`MIN_SPHERE_VOXELS`]
+//!   voxels spreads its mass over the voxels whose centres lie inside the sphere, with cone weights
+//!   `1 − d/r` (OpenVDB's `FrustumRasterizer` kernel) divided by their sum over the sphere, so the
+//!   mass is conserved exactly; smaller radii use the filter. With a smear each sub-sample is such
+//!   a sphere.
 //! * [`transfer_average`]: OpenVDB's `rasterizeTrilinear` transfer (PIC/FLIP): per voxel
 //!   `Σ wᵢ aᵢ / Σ wᵢ` of a point attribute with trilinear weights, not mass-conserving.
 //!
@@ -71,6 +76,59 @@ pub struct SplatReport {
     pub allocated_bytes: u64,
 }
 
+/// Smallest radius, in voxels, splatted as a sphere: from one voxel on the voxel centre nearest to
+/// the point lies inside, so the normalising sum is positive. Smaller points use the filter.
+pub const MIN_SPHERE_VOXELS: f64 = 1.0;
+
+/// Voxel-space radius of point `i` (0 when it has none or it is below [`MIN_SPHERE_VOXELS`]).
+#[inline]
+fn sphere_radius(pc: &PointCloud, i: usize, inv_h: f64) -> f64 {
+    let r = pc.pscale.as_ref().map_or(0.0, |s| s[i] * inv_h);
+    if r >= MIN_SPHERE_VOXELS { r } else { 0.0 }
+}
+
+/// The voxels whose centres can lie within `r` of voxel-space `vs` (conservative).
+#[inline]
+pub(crate) fn sphere_box(vs: DVec3, r: f64) -> Box3i {
+    Box3i::new((vs - r - 0.5).floor().as_ivec3(), (vs + r - 0.5).ceil().as_ivec3())
+}
+
+/// Cone weights `1 − d/r` of the voxels of `within` whose centres lie closer than `r` to `vs`
+/// (voxel space, centres at `i + ½`), unnormalised; OpenVDB's `rasterVoxelSphere` kernel.
+#[inline]
+pub(crate) fn sphere_footprint(vs: DVec3, r: f64, within: Box3i, mut f: impl FnMut(IVec3, f64)) {
+    let b = sphere_box(vs, r).intersect(&within);
+    if b.is_empty() {
+        return;
+    }
+    let r2 = r * r;
+    for z in b.min.z..=b.max.z {
+        let dz = z as f64 + 0.5 - vs.z;
+        for y in b.min.y..=b.max.y {
+            let dy = y as f64 + 0.5 - vs.y;
+            let d2yz = dy * dy + dz * dz;
+            if d2yz >= r2 {
+                continue;
+            }
+            for x in b.min.x..=b.max.x {
+                let dx = x as f64 + 0.5 - vs.x;
+                let d2 = dx * dx + d2yz;
+                if d2 < r2 {
+                    f(IVec3::new(x, y, z), 1.0 - d2.sqrt() / r);
+                }
+            }
+        }
+    }
+}
+
+/// The sum of [`sphere_footprint`]'s weights over the whole sphere (positive for `r ≥ 1`).
+#[inline]
+pub(crate) fn sphere_weight_sum(vs: DVec3, r: f64) -> f64 {
+    let mut s = 0.0;
+    sphere_footprint(vs, r, sphere_box(vs, r), |_, w| s += w);
+    s
+}
+
 /// Sub-samples of point `i`: `(position, weight)` with the weights summing to 1.
 #[inline]
 fn sub_samples(pc: &PointCloud, i: usize, s: &SplatSettings) -> (usize, DVec3, DVec3) {
@@ -97,7 +155,7 @@ type BlockSums = Vec<(IVec3, Vec<f64>, Vec<f64>)>;
 
 /// Voxels and weights a sample at voxel-space `vs` reaches.
 #[inline]
-fn footprint(vs: DVec3, filter: SplatFilter, mut f: impl FnMut(IVec3, f64)) {
+pub(crate) fn footprint(vs: DVec3, filter: SplatFilter, mut f: impl FnMut(IVec3, f64)) {
     match filter {
         SplatFilter::Nearest => f(vs.floor().as_ivec3(), 1.0),
         SplatFilter::Trilinear => {
@@ -118,6 +176,10 @@ fn point_box(pc: &PointCloud, i: usize, s: &SplatSettings) -> Box3i {
     let (_, p, d) = sub_samples(pc, i, s);
     let (a, b) = (p / s.voxel_size, (p + d) / s.voxel_size);
     let (lo, hi) = (a.min(b), a.max(b));
+    let r = sphere_radius(pc, i, 1.0 / s.voxel_size);
+    if r > 0.0 {
+        return sphere_box(lo, r).union(&sphere_box(hi, r));
+    }
     match s.filter {
         SplatFilter::Nearest => Box3i::new(lo.floor().as_ivec3(), hi.floor().as_ivec3()),
         SplatFilter::Trilinear => Box3i::new((lo - 0.5).floor().as_ivec3(), (hi - 0.5).floor().as_ivec3() + IVec3::ONE),
@@ -132,7 +194,10 @@ fn check(pc: &PointCloud, s: &SplatSettings) -> Result<(), ModelError> {
     if !(s.shutter_seconds >= 0.0 && s.shutter_seconds.is_finite()) {
         return Err(ModelError::Invalid(format!("shutter {} s: must be finite and ≥ 0", s.shutter_seconds)));
     }
-    let reach = pc.p.iter().fold(0.0f64, |a, p| a.max(p.abs().max_element())) / s.voxel_size;
+    let reach = pc.p.iter().enumerate().fold(0.0f64, |a, (i, p)| {
+        let d = pc.v.as_ref().map_or(0.0, |v| (v[i] * s.shutter_seconds).abs().max_element());
+        a.max(p.abs().max_element() + d + pc.pscale.as_ref().map_or(0.0, |r| r[i]))
+    }) / s.voxel_size;
     if reach > (1u64 << 29) as f64 {
         return Err(ModelError::Invalid(format!(
             "points reach {reach:.3e} voxels from the origin at voxel size {}: use a larger voxel size",
@@ -151,8 +216,8 @@ fn bin(pc: &PointCloud, s: &SplatSettings) -> Result<(Bins, Box3i, u64), ModelEr
     // index order whatever the scheduling.
     let per_point: Vec<(Box3i, u64)> = (0..pc.len()).into_par_iter().map(|i| (point_box(pc, i, s), sub_samples(pc, i, s).0 as u64)).collect();
     let (dom, samples) = per_point.iter().fold((Box3i::EMPTY, 0u64), |(d, n), (b, k)| (d.union(b), n + k));
-    let entries: u64 = per_point.iter().map(|(b, _)| Box3i::new(b.min >> 3, b.max >> 3).volume()).sum();
-    let need = entries * 16;
+    let entries: u64 = per_point.iter().fold(0u64, |a, (b, _)| a.saturating_add(Box3i::new(b.min >> 3, b.max >> 3).volume()));
+    let need = entries.saturating_mul(16);
     if need > s.max_memory {
         return Err(ModelError::Invalid(format!(
             "splatting needs {:.0} MiB for binning {} points at voxel size {}, above the limit of {:.0} MiB: use a larger voxel size",
@@ -189,6 +254,32 @@ fn bin(pc: &PointCloud, s: &SplatSettings) -> Result<(Bins, Box3i, u64), ModelEr
     Ok((v, dom, samples))
 }
 
+/// Per sub-sample of every sphere point, the sum of its cone weights (index: `offsets[i] + k`),
+/// computed once so that blocks sharing a sphere do not recompute it; empty without spheres.
+fn sphere_sums(pc: &PointCloud, s: &SplatSettings) -> (Vec<u64>, Vec<f64>) {
+    if pc.pscale.is_none() {
+        return (Vec::new(), Vec::new());
+    }
+    let inv_h = 1.0 / s.voxel_size;
+    let counts: Vec<u64> = (0..pc.len()).into_par_iter().map(|i| if sphere_radius(pc, i, inv_h) > 0.0 { sub_samples(pc, i, s).0 as u64 } else { 0 }).collect();
+    let mut offsets = Vec::with_capacity(counts.len());
+    let mut acc = 0u64;
+    for c in &counts {
+        offsets.push(acc);
+        acc += c;
+    }
+    let sums = (0..pc.len())
+        .into_par_iter()
+        .flat_map_iter(|i| {
+            let r = sphere_radius(pc, i, inv_h);
+            let (n, p, d) = sub_samples(pc, i, s);
+            let n = if r > 0.0 { n } else { 0 };
+            (0..n).map(move |k| sphere_weight_sum(sub_position(p, d, k, n) * inv_h, r))
+        })
+        .collect();
+    (offsets, sums)
+}
+
 /// Per block, `num` and (for averages) `den` sums over its points.
 fn accumulate(
     pc: &PointCloud,
@@ -198,18 +289,21 @@ fn accumulate(
     average: bool,
 ) -> BlockSums {
     let inv_h = 1.0 / s.voxel_size;
+    let (offsets, sums) = sphere_sums(pc, s);
     bins.par_iter()
         .map(|(bc, list)| {
             let (mut num, mut den) = (vec![0.0f64; 512], if average { vec![0.0f64; 512] } else { Vec::new() });
             let base: IVec3 = *bc << 3i32;
+            let block = Box3i::new(base, base + IVec3::splat(7));
             for &i in list {
                 let i = i as usize;
                 let (n, p, d) = sub_samples(pc, i, s);
                 let a = value(i);
                 let w_sub = 1.0 / n as f64;
+                let r = sphere_radius(pc, i, inv_h);
                 for k in 0..n {
                     let vs = sub_position(p, d, k, n) * inv_h;
-                    footprint(vs, s.filter, |ijk: IVec3, w: f64| {
+                    let mut add = |ijk: IVec3, w: f64| {
                         let l = ijk - base;
                         if l.cmpge(IVec3::ZERO).all() && l.cmplt(IVec3::splat(8)).all() {
                             let o = (l.x + 8 * (l.y + 8 * l.z)) as usize;
@@ -218,7 +312,13 @@ fn accumulate(
                                 den[o] += w * w_sub;
                             }
                         }
-                    });
+                    };
+                    if r > 0.0 {
+                        let inv_sum = 1.0 / sums[offsets[i] as usize + k];
+                        sphere_footprint(vs, r, block, |ijk, w| add(ijk, w * inv_sum));
+                    } else {
+                        footprint(vs, s.filter, add);
+                    }
                 }
             }
             (*bc, num, den)

@@ -507,9 +507,8 @@ impl SceneSpec {
                 rebase(f);
             }
             for p in v.model.iter_mut().flat_map(|m| m.primitives.iter_mut()) {
-                match p {
-                    crate::model::PrimitiveSpec::Points { file, .. } | crate::model::PrimitiveSpec::LevelSet { mesh: file, .. } => rebase(file),
-                    _ => {}
+                if let Some(file) = p.file_mut() {
+                    rebase(file);
                 }
             }
             for c in [&mut v.channels.emission, &mut v.channels.color, &mut v.channels.velocity].into_iter().flatten() {

@@ -7,7 +7,7 @@ use super::{init, sys};
 use std::ffi::{CString, c_char, c_int};
 use std::path::Path;
 
-// Declarations of ffi/nimbus_points.h (written by hand: five plain C functions over the
+// Declarations of ffi/nimbus_points.h (written by hand: six plain C functions over the
 // bindgen-generated nvdb_status).
 unsafe extern "C" {
     fn nvdbp_write_points(
@@ -51,6 +51,16 @@ unsafe extern "C" {
         shutter_start: f32,
         shutter_end: f32,
         samples: c_int,
+        out_path: *const c_char,
+        out_grid: *const c_char,
+        status: *mut sys::nvdb_status,
+    ) -> c_int;
+    fn nvdbp_particles_to_level_set(
+        p: *const f64,
+        r: *const f64,
+        n: usize,
+        voxel_size: f64,
+        half_width: f64,
         out_path: *const c_char,
         out_grid: *const c_char,
         status: *mut sys::nvdb_status,
@@ -212,4 +222,26 @@ pub fn frustum_accumulate(input: &Path, grid: &str, attr: &str, use_radius: bool
         )
     };
     check(code, &st, ctx(input, grid))
+}
+
+/// OpenVDB's `tools::ParticlesToLevelSet` (minimum radius 0: every sphere is kept): spheres of
+/// world centres `p` and radii `r` as a narrow-band level set of `voxel_size` and `half_width`
+/// voxels, written as float grid `out_grid` to `output`.
+pub fn particles_to_level_set(p: &[[f64; 3]], r: &[f64], voxel_size: f64, half_width: f64, output: &Path, out_grid: &str) -> Result<()> {
+    init()?;
+    if p.len() != r.len() {
+        return Err(VdbError::InvalidArgument { message: format!("{} radii for {} spheres", r.len(), p.len()) });
+    }
+    if !(voxel_size > 0.0 && voxel_size.is_finite()) || !(half_width >= 1.0 && half_width.is_finite()) {
+        return Err(VdbError::InvalidArgument { message: format!("voxel size {voxel_size} and half width {half_width}: need > 0 and ≥ 1") });
+    }
+    if let Some(k) = (0..p.len()).find(|&k| !(p[k].iter().all(|x| x.is_finite()) && r[k] >= 0.0 && r[k].is_finite())) {
+        return Err(VdbError::InvalidArgument { message: format!("sphere {} has centre {:?} and radius {}: need finite, radius ≥ 0", k + 1, p[k], r[k]) });
+    }
+    let (co, cog) = (cpath(output)?, cs(out_grid)?);
+    let mut st = new_status();
+    // SAFETY: `p` holds `n` triples and `r` `n` values (lengths checked above), both outlive the
+    // call; the strings are valid C strings.
+    let code = unsafe { nvdbp_particles_to_level_set(p.as_ptr().cast(), r.as_ptr(), p.len(), voxel_size, half_width, co.as_ptr(), cog.as_ptr(), &mut st) };
+    check(code, &st, ctx(output, out_grid))
 }

@@ -1,7 +1,9 @@
 //! Modeling throughput: noise samples per second (nimbus's band-limited fBm against the `noise`
 //! crate's `Fbm<Perlin>` on the same points, same run), splat points per second, and an
-//! instancing run. `cargo bench --bench model`; `NIMBUS_BENCH_POINTS` sets the instancer's point
-//! count (default 10⁷).
+//! instancing run, and splat throughput against OpenVDB's `points::rasterizeTrilinear` and
+//! `points::FrustumRasterizer` on the same points, interleaved in the same run.
+//! `cargo bench --bench model [-- noise|instance|splat]` (default all); `NIMBUS_BENCH_POINTS` sets
+//! the instancer's point count (default 10⁷), `NIMBUS_BENCH_SPLAT_POINTS` the comparison's (4·10⁶).
 
 use glam::DVec3;
 use nimbus::model::{Fractal, FractalParams, SphereInstancer, SplatFilter, SplatSettings, splat_mass};
@@ -21,6 +23,20 @@ fn best<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, T) {
 }
 
 fn main() {
+    let which: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
+    let on = |w: &str| which.is_empty() || which.iter().any(|a| a == w);
+    if on("noise") {
+        noise_bench();
+    }
+    if on("instance") {
+        instance_bench();
+    }
+    if on("splat") {
+        splat_bench();
+    }
+}
+
+fn noise_bench() {
     let n = 2_000_000usize;
     let pts: Vec<DVec3> = (0..n).map(|i| DVec3::new(i as f64 * 0.0137, (i % 997) as f64 * 0.031, (i % 113) as f64 * 0.17)).collect();
     let ours = Fractal::new(FractalParams { octaves: 6, ..FractalParams::default() }).unwrap();
@@ -35,6 +51,9 @@ fn main() {
     let (t4, s4) = best(3, || pts.iter().map(|p| theirs.get([p.x, p.y, p.z]) + theirs.get([p.y, p.z, p.x]) + theirs.get([p.z, p.x, p.y])).sum::<f64>());
     println!("  noise crate, 3 channels        {:8.2} M samples/s   (nimbus / crate: {:.2}x)", n as f64 / t4 / 1e6, t4 / t3);
     let _ = (s1, s2, s3, s4);
+}
+
+fn instance_bench() {
 
     let count: u64 = std::env::var("NIMBUS_BENCH_POINTS").ok().and_then(|v| v.parse().ok()).unwrap_or(10_000_000);
     let inst = SphereInstancer {
@@ -67,4 +86,81 @@ fn main() {
         );
         drop(f);
     }
+}
+
+/// nimbus's splats against OpenVDB's rasterizers on the same points: OpenVDB reads its
+/// PointDataGrid before the clock starts; each round runs every pair back to back.
+fn splat_bench() {
+    use nimbus::model::transfer_average;
+    use nimbus::vdb::points::{TimedRaster, VdbPoints, time_rasterize, write_points};
+    let count: u64 = std::env::var("NIMBUS_BENCH_SPLAT_POINTS").ok().and_then(|v| v.parse().ok()).unwrap_or(4_000_000);
+    let h = 0.01;
+    let inst = SphereInstancer {
+        centre: DVec3::ZERO,
+        radius: 1.0,
+        count,
+        surface: false,
+        mass: 1.0,
+        seed: 3,
+        displacement: Some(Fractal::new(FractalParams { octaves: 3, amplitude: 0.3, ..FractalParams::default() }).unwrap()),
+        modulation: None,
+        velocity: DVec3::new(0.0, 2.0, 0.0),
+    };
+    let mut pc = inst.points().unwrap();
+    let fps = 24.0f32;
+    let radius = 2.5 * h;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("pts.vdb");
+    // OpenVDB centres voxel i at i·h: shift by −h/2 for the same voxels.
+    let vp = VdbPoints {
+        p: pc.p.iter().map(|p| (*p - 0.5 * h).to_array()).collect(),
+        density: Some(vec![1.0; pc.len()]),
+        v: pc.v.as_ref().map(|v| v.iter().map(|x| x.as_vec3().to_array()).collect()),
+        pscale: Some(vec![radius as f32; pc.len()]),
+        cd: None,
+    };
+    write_points(&path, "points", &vp, h).unwrap();
+    drop(vp);
+    pc.density = Some(vec![1.0; pc.len()]);
+    let mut spheres = pc.clone();
+    spheres.pscale = Some(vec![radius; pc.len()]);
+    let still = nimbus::model::PointCloud { v: None, ..pc.clone() };
+    let attr = vec![1.0; pc.len()];
+    let set = |filter, shutter| SplatSettings { voxel_size: h, filter, shutter_seconds: shutter, max_memory: 16 << 30 };
+    let threads = rayon::current_num_threads();
+    println!("Splats against OpenVDB, {count} points in a unit ball, voxel {h}, {threads} threads (both), best of 3 interleaved rounds:");
+    let names = ["weighted average (rasterizeTrilinear)", "nearest accumulate (FrustumRasterizer)", "spheres r = 2.5 voxels (FrustumRasterizer, useRadius)", "nearest + motion blur 1 frame (FrustumRasterizer)"];
+    let modes = [TimedRaster::Trilinear, TimedRaster::Accumulate, TimedRaster::AccumulateRadius, TimedRaster::AccumulateBlur];
+    let mut best = [[f64::INFINITY; 2]; 4];
+    for _round in 0..3 {
+        for k in 0..4 {
+            let t = Instant::now();
+            let sum: f64 = match k {
+                0 => {
+                    let f = transfer_average(&still, &attr, &set(SplatFilter::Trilinear, 0.0)).unwrap();
+                    f.data_window().iter().filter(|ijk| f.is_active(*ijk)).count() as f64
+                }
+                1 => splat_sum(&still, &set(SplatFilter::Nearest, 0.0)),
+                2 => splat_sum(&spheres, &set(SplatFilter::Trilinear, 0.0)),
+                _ => splat_sum(&pc, &set(SplatFilter::Nearest, 1.0 / fps as f64)),
+            };
+            best[k][0] = best[k][0].min(t.elapsed().as_secs_f64());
+            let (tv, sv) = time_rasterize(&path, "points", "density", modes[k], fps).unwrap();
+            best[k][1] = best[k][1].min(tv);
+            let _ = (sum, sv);
+        }
+    }
+    println!("| transfer | nimbus | OpenVDB | nimbus points/s | OpenVDB points/s | OpenVDB / nimbus time |");
+    println!("|---|---:|---:|---:|---:|---:|");
+    for k in 0..4 {
+        let [a, b] = best[k];
+        println!("| {} | {:.2} s | {:.2} s | {:.2} M | {:.2} M | {:.2}× |", names[k], a, b, count as f64 / a / 1e6, count as f64 / b / 1e6, b / a);
+    }
+}
+
+/// Splat and drop the grid (the timing includes building the sparse field), returning its block count.
+fn splat_sum(pc: &nimbus::model::PointCloud, s: &SplatSettings) -> f64 {
+    let (f, r) = splat_mass(pc, s).unwrap();
+    drop(f);
+    r.allocated_blocks as f64
 }

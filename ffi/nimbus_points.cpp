@@ -11,6 +11,7 @@
 #include <openvdb/points/PointRasterizeTrilinear.h>
 #include <openvdb/tools/ParticlesToLevelSet.h>
 
+#include <chrono>
 #include <cstdio>
 #include <cstring>
 #include <exception>
@@ -268,6 +269,39 @@ int nvdbp_particles_to_level_set(const double* p, const double* r, size_t n, dou
         raster.finalize(false);
         grid->setName(out_grid);
         write_grid(out_path, grid);
+    });
+}
+
+int nvdbp_time_rasterize(const char* in_path, const char* grid, const char* attr, int mode, float fps,
+                         double* seconds, double* sum, nvdb_status* status) noexcept
+{
+    return pguard(status, "time rasterize", in_path ? in_path : "", [&] {
+        if (!in_path || !grid || !attr || !seconds || !sum) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
+        if (mode < 0 || mode > 3) fail(NVDB_ERR_INVALID_ARGUMENT, "mode must be 0 to 3");
+        using namespace openvdb::points;
+        auto pg = read_point_grid(in_path, grid);
+        PointDataGrid::ConstPtr cg = pg;
+        openvdb::FloatGrid::Ptr out;
+        const auto t0 = std::chrono::steady_clock::now();
+        if (mode == 0) {
+            out = openvdb::FloatGrid::create(openvdb::points::rasterizeTrilinear<false, float>(pg->tree(), attr));
+        } else {
+            FrustumRasterizerSettings settings(pg->transform());
+            settings.useRadius = mode == 2;
+            settings.velocityMotionBlur = mode == 3;
+            settings.framesPerSecond = fps;
+            settings.motionSamples = 2;
+            settings.threaded = true;
+            settings.camera.setShutter(0.0f, 1.0f);
+            FrustumRasterizer<PointDataGrid> raster(settings);
+            raster.addPoints(cg);
+            out = raster.rasterizeDensity(attr, RasterMode::ACCUMULATE);
+        }
+        const auto t1 = std::chrono::steady_clock::now();
+        *seconds = std::chrono::duration<double>(t1 - t0).count();
+        double s = 0.0;
+        for (auto it = out->cbeginValueOn(); it; ++it) s += double(*it) * double(it.getVoxelCount());
+        *sum = s;
     });
 }
 

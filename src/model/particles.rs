@@ -33,7 +33,7 @@ pub fn spheres_to_level_set(centres: &[DVec3], radii: &[f64], voxel_size: f64, h
     if !(voxel_size > 0.0 && voxel_size.is_finite()) {
         return Err(inv(format!("voxel size {voxel_size} must be positive and finite (e.g. 0.05)")));
     }
-    if !(half_width >= 1.0 && half_width <= 64.0) {
+    if !(1.0..=64.0).contains(&half_width) {
         return Err(inv(format!("half width {half_width} voxels must be 1 to 64 (OpenVDB's default is 3)")));
     }
     if centres.len() > u32::MAX as usize {

@@ -7,7 +7,7 @@ use super::{init, sys};
 use std::ffi::{CString, c_char, c_int};
 use std::path::Path;
 
-// Declarations of ffi/nimbus_points.h (written by hand: six plain C functions over the
+// Declarations of ffi/nimbus_points.h (written by hand: seven plain C functions over the
 // bindgen-generated nvdb_status).
 unsafe extern "C" {
     fn nvdbp_write_points(
@@ -53,6 +53,16 @@ unsafe extern "C" {
         samples: c_int,
         out_path: *const c_char,
         out_grid: *const c_char,
+        status: *mut sys::nvdb_status,
+    ) -> c_int;
+    fn nvdbp_time_rasterize(
+        in_path: *const c_char,
+        grid: *const c_char,
+        attr: *const c_char,
+        mode: c_int,
+        fps: f32,
+        seconds: *mut f64,
+        sum: *mut f64,
         status: *mut sys::nvdb_status,
     ) -> c_int;
     fn nvdbp_particles_to_level_set(
@@ -232,7 +242,7 @@ pub fn particles_to_level_set(p: &[[f64; 3]], r: &[f64], voxel_size: f64, half_w
     if p.len() != r.len() {
         return Err(VdbError::InvalidArgument { message: format!("{} radii for {} spheres", r.len(), p.len()) });
     }
-    if !(voxel_size > 0.0 && voxel_size.is_finite()) || !(half_width >= 1.0 && half_width.is_finite()) {
+    if !(voxel_size > 0.0 && voxel_size.is_finite() && half_width >= 1.0 && half_width.is_finite()) {
         return Err(VdbError::InvalidArgument { message: format!("voxel size {voxel_size} and half width {half_width}: need > 0 and ≥ 1") });
     }
     if let Some(k) = (0..p.len()).find(|&k| !(p[k].iter().all(|x| x.is_finite()) && r[k] >= 0.0 && r[k].is_finite())) {
@@ -244,4 +254,31 @@ pub fn particles_to_level_set(p: &[[f64; 3]], r: &[f64], voxel_size: f64, half_w
     // call; the strings are valid C strings.
     let code = unsafe { nvdbp_particles_to_level_set(p.as_ptr().cast(), r.as_ptr(), p.len(), voxel_size, half_width, co.as_ptr(), cog.as_ptr(), &mut st) };
     check(code, &st, ctx(output, out_grid))
+}
+
+/// Which OpenVDB rasterizer [`time_rasterize`] runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TimedRaster {
+    /// `points::rasterizeTrilinear` (weighted average).
+    Trilinear = 0,
+    /// `FrustumRasterizer`, accumulate, nearest voxel.
+    Accumulate = 1,
+    /// `FrustumRasterizer`, accumulate, spheres of `pscale`.
+    AccumulateRadius = 2,
+    /// `FrustumRasterizer`, accumulate, velocity motion blur over one frame.
+    AccumulateBlur = 3,
+}
+
+/// For benchmarks: wall seconds of one OpenVDB rasterization of attribute `attr` of point grid
+/// `grid` of `input` (the read is not timed; `fps` sets the blur's shutter of one frame), and the
+/// sum of the result.
+pub fn time_rasterize(input: &Path, grid: &str, attr: &str, mode: TimedRaster, fps: f32) -> Result<(f64, f64)> {
+    init()?;
+    let (ci, cg, ca) = (cpath(input)?, cs(grid)?, cs(attr)?);
+    let (mut secs, mut sum) = (0.0, 0.0);
+    let mut st = new_status();
+    // SAFETY: valid C strings and out-pointers.
+    let code = unsafe { nvdbp_time_rasterize(ci.as_ptr(), cg.as_ptr(), ca.as_ptr(), mode as c_int, fps, &mut secs, &mut sum, &mut st) };
+    check(code, &st, ctx(input, grid))?;
+    Ok((secs, sum))
 }

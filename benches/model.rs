@@ -88,11 +88,12 @@ fn instance_bench() {
     }
 }
 
-/// nimbus's splats against OpenVDB's rasterizers on the same points: OpenVDB reads its
-/// PointDataGrid before the clock starts; each round runs every pair back to back.
+/// nimbus's splats against OpenVDB's rasterizers on the same points: OpenVDB timed twice, its
+/// rasterize call alone (PointDataGrid read before the clock starts) and building the
+/// PointDataGrid from the same arrays plus rasterizing; each round runs every transfer back to back.
 fn splat_bench() {
     use nimbus::model::transfer_average;
-    use nimbus::vdb::points::{TimedRaster, VdbPoints, time_rasterize, write_points};
+    use nimbus::vdb::points::{TimedRaster, VdbPoints, time_build_rasterize, time_rasterize, write_points};
     let count: u64 = std::env::var("NIMBUS_BENCH_SPLAT_POINTS").ok().and_then(|v| v.parse().ok()).unwrap_or(4_000_000);
     let h = 0.01;
     let inst = SphereInstancer {
@@ -120,7 +121,6 @@ fn splat_bench() {
         cd: None,
     };
     write_points(&path, "points", &vp, h).unwrap();
-    drop(vp);
     pc.density = Some(vec![1.0; pc.len()]);
     let mut spheres = pc.clone();
     spheres.pscale = Some(vec![radius; pc.len()]);
@@ -131,7 +131,9 @@ fn splat_bench() {
     println!("Splats against OpenVDB, {count} points in a unit ball, voxel {h}, {threads} threads (both), best of 3 interleaved rounds:");
     let names = ["weighted average (rasterizeTrilinear)", "nearest accumulate (FrustumRasterizer)", "spheres r = 2.5 voxels (FrustumRasterizer, useRadius)", "nearest + motion blur 1 frame (FrustumRasterizer)"];
     let modes = [TimedRaster::Trilinear, TimedRaster::Accumulate, TimedRaster::AccumulateRadius, TimedRaster::AccumulateBlur];
-    let mut best = [[f64::INFINITY; 2]; 4];
+    // nimbus; OpenVDB's rasterize alone (grid read from the file first); OpenVDB building its
+    // PointDataGrid from the same arrays, then rasterizing (build + rasterize).
+    let mut best = [[f64::INFINITY; 3]; 4];
     for _round in 0..3 {
         for k in 0..4 {
             let t = Instant::now();
@@ -147,14 +149,26 @@ fn splat_bench() {
             best[k][0] = best[k][0].min(t.elapsed().as_secs_f64());
             let (tv, sv) = time_rasterize(&path, "points", "density", modes[k], fps).unwrap();
             best[k][1] = best[k][1].min(tv);
-            let _ = (sum, sv);
+            let tb = time_build_rasterize(&vp, h, "density", modes[k], fps).unwrap();
+            best[k][2] = best[k][2].min(tb.build + tb.raster);
+            let _ = (sum, sv, tb.sum);
         }
     }
-    println!("| transfer | nimbus | OpenVDB | nimbus points/s | OpenVDB points/s | OpenVDB / nimbus time |");
-    println!("|---|---:|---:|---:|---:|---:|");
+    println!("| transfer | nimbus | OpenVDB rasterize | OpenVDB build + rasterize | nimbus points/s | OpenVDB points/s (rasterize) | nimbus speed / OpenVDB rasterize | / OpenVDB build + rasterize |");
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
     for k in 0..4 {
-        let [a, b] = best[k];
-        println!("| {} | {:.2} s | {:.2} s | {:.2} M | {:.2} M | {:.2}× |", names[k], a, b, count as f64 / a / 1e6, count as f64 / b / 1e6, b / a);
+        let [a, b, c] = best[k];
+        println!(
+            "| {} | {:.2} s | {:.2} s | {:.2} s | {:.2} M | {:.2} M | {:.2}× | {:.2}× |",
+            names[k],
+            a,
+            b,
+            c,
+            count as f64 / a / 1e6,
+            count as f64 / b / 1e6,
+            b / a,
+            c / a
+        );
     }
 }
 

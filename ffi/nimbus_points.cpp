@@ -120,6 +120,57 @@ void write_grid(const char* path, openvdb::GridBase::Ptr g)
     out.close();
 }
 
+/// A PointDataGrid of `n` points (world positions `p`, triples) in a linear transform of
+/// `voxel_size`, with the optional float attributes (`v` holds triples).
+openvdb::points::PointDataGrid::Ptr build_point_grid(const double* p, size_t n, double voxel_size, const float* density,
+                                                     const float* v, const float* pscale)
+{
+    using namespace openvdb::points;
+    auto xf = openvdb::math::Transform::createLinearTransform(voxel_size);
+    Positions pos{p, n};
+    auto index = openvdb::tools::createPointIndexGrid<openvdb::tools::PointIndexGrid>(pos, *xf);
+    auto pg = createPointDataGrid<NullCodec, PointDataGrid>(*index, pos, *xf);
+    auto& tree = pg->tree();
+    if (density) {
+        appendAttribute<float>(tree, "density");
+        populateAttribute<PointDataTree, openvdb::tools::PointIndexTree, Values<float>>(tree, index->tree(), "density", Values<float>{density, n});
+    }
+    if (v) {
+        appendAttribute<openvdb::Vec3f>(tree, "v");
+        populateAttribute<PointDataTree, openvdb::tools::PointIndexTree, Values<openvdb::Vec3f>>(tree, index->tree(), "v", Values<openvdb::Vec3f>{v, n});
+    }
+    if (pscale) {
+        appendAttribute<float>(tree, "pscale");
+        populateAttribute<PointDataTree, openvdb::tools::PointIndexTree, Values<float>>(tree, index->tree(), "pscale", Values<float>{pscale, n});
+    }
+    return pg;
+}
+
+/// One timed rasterization (the modes of nvdbp_time_rasterize).
+openvdb::FloatGrid::Ptr rasterize_mode(openvdb::points::PointDataGrid::Ptr pg, const char* attr, int mode, float fps)
+{
+    using namespace openvdb::points;
+    if (mode == 0) return openvdb::FloatGrid::create(rasterizeTrilinear<false, float>(pg->tree(), attr));
+    PointDataGrid::ConstPtr cg = pg;
+    FrustumRasterizerSettings settings(pg->transform());
+    settings.useRadius = mode == 2;
+    settings.velocityMotionBlur = mode == 3;
+    settings.framesPerSecond = fps;
+    settings.motionSamples = 2;
+    settings.threaded = true;
+    settings.camera.setShutter(0.0f, 1.0f);
+    FrustumRasterizer<PointDataGrid> raster(settings);
+    raster.addPoints(cg);
+    return raster.rasterizeDensity(attr, RasterMode::ACCUMULATE);
+}
+
+double active_sum(const openvdb::FloatGrid& g)
+{
+    double s = 0.0;
+    for (auto it = g.cbeginValueOn(); it; ++it) s += double(*it) * double(it.getVoxelCount());
+    return s;
+}
+
 } // namespace
 
 extern "C" {
@@ -130,25 +181,8 @@ int nvdbp_write_points(const char* path, const char* grid, const double* p, size
     return pguard(status, "cannot write points", path ? path : "", [&] {
         if (!path || !grid || (!p && n)) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
         if (!(voxel_size > 0.0)) fail(NVDB_ERR_INVALID_ARGUMENT, "voxel size must be positive");
-        using namespace openvdb::points;
-        auto xf = openvdb::math::Transform::createLinearTransform(voxel_size);
-        Positions pos{p, n};
-        auto index = openvdb::tools::createPointIndexGrid<openvdb::tools::PointIndexGrid>(pos, *xf);
-        auto pg = createPointDataGrid<NullCodec, PointDataGrid>(*index, pos, *xf);
+        auto pg = build_point_grid(p, n, voxel_size, density, v, pscale);
         pg->setName(grid);
-        auto& tree = pg->tree();
-        if (density) {
-            appendAttribute<float>(tree, "density");
-            populateAttribute<PointDataTree, openvdb::tools::PointIndexTree, Values<float>>(tree, index->tree(), "density", Values<float>{density, n});
-        }
-        if (v) {
-            appendAttribute<openvdb::Vec3f>(tree, "v");
-            populateAttribute<PointDataTree, openvdb::tools::PointIndexTree, Values<openvdb::Vec3f>>(tree, index->tree(), "v", Values<openvdb::Vec3f>{v, n});
-        }
-        if (pscale) {
-            appendAttribute<float>(tree, "pscale");
-            populateAttribute<PointDataTree, openvdb::tools::PointIndexTree, Values<float>>(tree, index->tree(), "pscale", Values<float>{pscale, n});
-        }
         write_grid(path, pg);
     });
 }
@@ -278,30 +312,31 @@ int nvdbp_time_rasterize(const char* in_path, const char* grid, const char* attr
     return pguard(status, "time rasterize", in_path ? in_path : "", [&] {
         if (!in_path || !grid || !attr || !seconds || !sum) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
         if (mode < 0 || mode > 3) fail(NVDB_ERR_INVALID_ARGUMENT, "mode must be 0 to 3");
-        using namespace openvdb::points;
         auto pg = read_point_grid(in_path, grid);
-        PointDataGrid::ConstPtr cg = pg;
-        openvdb::FloatGrid::Ptr out;
         const auto t0 = std::chrono::steady_clock::now();
-        if (mode == 0) {
-            out = openvdb::FloatGrid::create(openvdb::points::rasterizeTrilinear<false, float>(pg->tree(), attr));
-        } else {
-            FrustumRasterizerSettings settings(pg->transform());
-            settings.useRadius = mode == 2;
-            settings.velocityMotionBlur = mode == 3;
-            settings.framesPerSecond = fps;
-            settings.motionSamples = 2;
-            settings.threaded = true;
-            settings.camera.setShutter(0.0f, 1.0f);
-            FrustumRasterizer<PointDataGrid> raster(settings);
-            raster.addPoints(cg);
-            out = raster.rasterizeDensity(attr, RasterMode::ACCUMULATE);
-        }
+        auto out = rasterize_mode(pg, attr, mode, fps);
         const auto t1 = std::chrono::steady_clock::now();
         *seconds = std::chrono::duration<double>(t1 - t0).count();
-        double s = 0.0;
-        for (auto it = out->cbeginValueOn(); it; ++it) s += double(*it) * double(it.getVoxelCount());
-        *sum = s;
+        *sum = active_sum(*out);
+    });
+}
+
+int nvdbp_time_build_rasterize(const double* p, size_t n, double voxel_size, const float* density, const float* v,
+                               const float* pscale, const char* attr, int mode, float fps, double* build_seconds,
+                               double* raster_seconds, double* sum, nvdb_status* status) noexcept
+{
+    return pguard(status, "time build + rasterize", attr ? attr : "", [&] {
+        if ((!p && n) || !attr || !build_seconds || !raster_seconds || !sum) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
+        if (mode < 0 || mode > 3) fail(NVDB_ERR_INVALID_ARGUMENT, "mode must be 0 to 3");
+        if (!(voxel_size > 0.0)) fail(NVDB_ERR_INVALID_ARGUMENT, "voxel size must be positive");
+        const auto t0 = std::chrono::steady_clock::now();
+        auto pg = build_point_grid(p, n, voxel_size, density, v, pscale);
+        const auto t1 = std::chrono::steady_clock::now();
+        auto out = rasterize_mode(pg, attr, mode, fps);
+        const auto t2 = std::chrono::steady_clock::now();
+        *build_seconds = std::chrono::duration<double>(t1 - t0).count();
+        *raster_seconds = std::chrono::duration<double>(t2 - t1).count();
+        *sum = active_sum(*out);
     });
 }
 

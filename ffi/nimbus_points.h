@@ -59,6 +59,14 @@ int nvdbp_particles_to_level_set(const double* p, const double* r, size_t n, dou
 int nvdbp_time_rasterize(const char* in_path, const char* grid, const char* attr, int mode, float fps,
                          double* seconds, double* sum, nvdb_status* status) NVDB_NOEXCEPT;
 
+/** Like nvdbp_time_rasterize, from `n` points in memory (world positions `p`, triples; optional
+ *  float `density`, `v` triples and `pscale`): builds the PointDataGrid (point index grid,
+ *  createPointDataGrid, the attributes) in a linear transform of `voxel_size`, then rasterizes.
+ *  Wall seconds of the build into `build_seconds`, of the rasterization into `raster_seconds`. */
+int nvdbp_time_build_rasterize(const double* p, size_t n, double voxel_size, const float* density, const float* v,
+                               const float* pscale, const char* attr, int mode, float fps, double* build_seconds,
+                               double* raster_seconds, double* sum, nvdb_status* status) NVDB_NOEXCEPT;
+
 #ifdef __cplusplus
 }
 #endif

@@ -16,9 +16,14 @@
 //! * [`transfer_average`]: OpenVDB's `rasterizeTrilinear` transfer (PIC/FLIP): per voxel
 //!   `Σ wᵢ aᵢ / Σ wᵢ` of a point attribute with trilinear weights, not mass-conserving.
 //!
-//! Points are binned to the 8³ blocks their footprints touch; each block then sums its own
-//! points in point order, so the result never depends on scheduling. Only touched blocks are
-//! allocated; the bins' and blocks' memory is estimated first and refused over the limit.
+//! Binning: every point gets a *home* block (the lowest block its footprint reaches); a stable
+//! counting sort by home block (a dense block index over the footprints' block box, or the sorted
+//! list of touched blocks when that box is too sparse) makes a contiguous copy of the points in
+//! home order, and a point whose footprint reaches further is also listed in those other blocks.
+//! Each block then sums its home points and then its listed neighbours, both in sorted order
+//! (which depends only on the points, never on scheduling), so results are bit-identical for any
+//! thread count. Only touched blocks are allocated; the bins' and blocks' memory is estimated
+//! first and refused over the limit.
 
 use super::ModelError;
 use super::points::PointCloud;
@@ -27,6 +32,7 @@ use crate::geom::Box3i;
 use crate::mapping::{Mapping, MatrixMapping};
 use glam::{DVec3, IVec3};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU32, Ordering::Relaxed};
 
 /// How a point spreads over voxels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -80,6 +86,31 @@ pub struct SplatReport {
 /// the point lies inside, so the normalising sum is positive. Smaller points use the filter.
 pub const MIN_SPHERE_VOXELS: f64 = 1.0;
 
+/// `floor(x)` as an integer without libm (baseline x86-64 has no rounding instruction); exact for
+/// `|x| < 2³¹` (the splat's reach check keeps voxel coordinates below 2²⁹).
+#[inline(always)]
+fn ifloor(x: f64) -> i32 {
+    let i = x as i32;
+    i - ((i as f64) > x) as i32
+}
+
+/// `ceil(x)` as an integer, like [`ifloor`].
+#[inline(always)]
+fn iceil(x: f64) -> i32 {
+    let i = x as i32;
+    i + ((i as f64) < x) as i32
+}
+
+#[inline(always)]
+fn floor3(v: DVec3) -> IVec3 {
+    IVec3::new(ifloor(v.x), ifloor(v.y), ifloor(v.z))
+}
+
+#[inline(always)]
+fn ceil3(v: DVec3) -> IVec3 {
+    IVec3::new(iceil(v.x), iceil(v.y), iceil(v.z))
+}
+
 /// Voxel-space radius of point `i` (0 when it has none or it is below [`MIN_SPHERE_VOXELS`]).
 #[inline]
 fn sphere_radius(pc: &PointCloud, i: usize, inv_h: f64) -> f64 {
@@ -90,7 +121,7 @@ fn sphere_radius(pc: &PointCloud, i: usize, inv_h: f64) -> f64 {
 /// The voxels whose centres can lie within `r` of voxel-space `vs` (conservative).
 #[inline]
 pub(crate) fn sphere_box(vs: DVec3, r: f64) -> Box3i {
-    Box3i::new((vs - r - 0.5).floor().as_ivec3(), (vs + r - 0.5).ceil().as_ivec3())
+    Box3i::new(floor3(vs - r - 0.5), ceil3(vs + r - 0.5))
 }
 
 /// Cone weights `1 − d/r` of the voxels of `within` whose centres lie closer than `r` to `vs`
@@ -129,39 +160,14 @@ pub(crate) fn sphere_weight_sum(vs: DVec3, r: f64) -> f64 {
     s
 }
 
-/// Sub-samples of point `i`: `(position, weight)` with the weights summing to 1.
-#[inline]
-fn sub_samples(pc: &PointCloud, i: usize, s: &SplatSettings) -> (usize, DVec3, DVec3) {
-    let p = pc.p[i];
-    let d = match &pc.v {
-        Some(v) if s.shutter_seconds > 0.0 => v[i] * s.shutter_seconds,
-        _ => DVec3::ZERO,
-    };
-    let n = (d.length() / (0.5 * s.voxel_size)).ceil().max(1.0) as usize;
-    (n, p, d)
-}
-
-/// The `k`-th of `n` centred sub-sample positions along `p + d·t`, `t ∈ [0, 1]`.
-#[inline]
-fn sub_position(p: DVec3, d: DVec3, k: usize, n: usize) -> DVec3 {
-    p + d * ((k as f64 + 0.5) / n as f64)
-}
-
-/// Points binned per 8³ block: block coordinates and the indices of the points whose footprint
-/// reaches the block, in index order.
-type Bins = Vec<(IVec3, Vec<u32>)>;
-/// Per block, the weighted sums of an attribute and of the weights (empty unless averaging).
-type BlockSums = Vec<(IVec3, Vec<f64>, Vec<f64>)>;
-
 /// Voxels and weights a sample at voxel-space `vs` reaches.
 #[inline]
 pub(crate) fn footprint(vs: DVec3, filter: SplatFilter, mut f: impl FnMut(IVec3, f64)) {
     match filter {
-        SplatFilter::Nearest => f(vs.floor().as_ivec3(), 1.0),
+        SplatFilter::Nearest => f(floor3(vs), 1.0),
         SplatFilter::Trilinear => {
-            let b = (vs - 0.5).floor();
-            let t = vs - 0.5 - b;
-            let b = b.as_ivec3();
+            let b = floor3(vs - 0.5);
+            let t = vs - 0.5 - b.as_dvec3();
             for k in 0..8 {
                 let o = IVec3::new(k & 1, (k >> 1) & 1, (k >> 2) & 1);
                 let w = (if o.x == 1 { t.x } else { 1.0 - t.x }) * (if o.y == 1 { t.y } else { 1.0 - t.y }) * (if o.z == 1 { t.z } else { 1.0 - t.z });
@@ -171,18 +177,70 @@ pub(crate) fn footprint(vs: DVec3, filter: SplatFilter, mut f: impl FnMut(IVec3,
     }
 }
 
-/// The voxel box a point's sub-samples reach.
-fn point_box(pc: &PointCloud, i: usize, s: &SplatSettings) -> Box3i {
-    let (_, p, d) = sub_samples(pc, i, s);
-    let (a, b) = (p / s.voxel_size, (p + d) / s.voxel_size);
-    let (lo, hi) = (a.min(b), a.max(b));
-    let r = sphere_radius(pc, i, 1.0 / s.voxel_size);
-    if r > 0.0 {
-        return sphere_box(lo, r).union(&sphere_box(hi, r));
+/// Number of smear sub-samples of a point moving `d` (world units) during the shutter: at most
+/// half a voxel apart.
+#[inline]
+fn sample_count(d: DVec3, h: f64) -> usize {
+    (d.length() / (0.5 * h)).ceil().max(1.0) as usize
+}
+
+/// The `k`-th of `n` centred sub-sample positions along `p + d·t`, `t ∈ [0, 1]`, in voxel space.
+#[inline(always)]
+fn sub_position(p: DVec3, d: DVec3, k: usize, n: usize, inv_h: f64) -> DVec3 {
+    (p + d * ((k as f64 + 0.5) / n as f64)) * inv_h
+}
+
+/// What the splat reads of each point, with the settings.
+struct Src<'a> {
+    pc: &'a PointCloud,
+    s: &'a SplatSettings,
+    inv_h: f64,
+    /// Velocity and a positive shutter.
+    smear: bool,
+}
+
+impl Src<'_> {
+    /// World-space smear vector of point `i` (velocity × shutter, zero without a smear).
+    #[inline]
+    fn smear_of(&self, i: usize) -> DVec3 {
+        match &self.pc.v {
+            Some(v) if self.smear => v[i] * self.s.shutter_seconds,
+            _ => DVec3::ZERO,
+        }
     }
-    match s.filter {
-        SplatFilter::Nearest => Box3i::new(lo.floor().as_ivec3(), hi.floor().as_ivec3()),
-        SplatFilter::Trilinear => Box3i::new((lo - 0.5).floor().as_ivec3(), (hi - 0.5).floor().as_ivec3() + IVec3::ONE),
+
+    /// The voxel box point `i`'s sub-samples reach, and their count. The sub-samples lie between
+    /// `p·(1/h)` and `(p + d)·(1/h)` (floating-point rounding is monotone), and every footprint
+    /// grows monotonically with the position, so the box is exact at its ends.
+    #[inline]
+    fn point_box(&self, i: usize) -> (Box3i, usize) {
+        let p = self.pc.p[i];
+        let d = self.smear_of(i);
+        let n = if self.smear { sample_count(d, self.s.voxel_size) } else { 1 };
+        let a = p * self.inv_h;
+        let (lo, hi) = if self.smear {
+            let b = (p + d) * self.inv_h;
+            (a.min(b), a.max(b))
+        } else {
+            (a, a)
+        };
+        let r = sphere_radius(self.pc, i, self.inv_h);
+        let b = if r > 0.0 {
+            sphere_box(lo, r).union(&sphere_box(hi, r))
+        } else {
+            match self.s.filter {
+                SplatFilter::Nearest => Box3i::new(floor3(lo), floor3(hi)),
+                SplatFilter::Trilinear => Box3i::new(floor3(lo - 0.5), floor3(hi - 0.5) + IVec3::ONE),
+            }
+        };
+        (b, n)
+    }
+
+    /// The 8³ blocks point `i` reaches.
+    #[inline]
+    fn block_box(&self, i: usize) -> Box3i {
+        let b = self.point_box(i).0;
+        Box3i::new(b.min >> 3, b.max >> 3)
     }
 }
 
@@ -194,158 +252,402 @@ fn check(pc: &PointCloud, s: &SplatSettings) -> Result<(), ModelError> {
     if !(s.shutter_seconds >= 0.0 && s.shutter_seconds.is_finite()) {
         return Err(ModelError::Invalid(format!("shutter {} s: must be finite and ≥ 0", s.shutter_seconds)));
     }
-    let reach = pc.p.iter().enumerate().fold(0.0f64, |a, (i, p)| {
-        let d = pc.v.as_ref().map_or(0.0, |v| (v[i] * s.shutter_seconds).abs().max_element());
-        a.max(p.abs().max_element() + d + pc.pscale.as_ref().map_or(0.0, |r| r[i]))
-    }) / s.voxel_size;
+    let reach = (0..pc.len())
+        .into_par_iter()
+        .map(|i| {
+            let d = pc.v.as_ref().map_or(0.0, |v| (v[i] * s.shutter_seconds).abs().max_element());
+            pc.p[i].abs().max_element() + d + pc.pscale.as_ref().map_or(0.0, |r| r[i])
+        })
+        .reduce(|| 0.0f64, f64::max)
+        / s.voxel_size;
     if reach > (1u64 << 29) as f64 {
         return Err(ModelError::Invalid(format!(
             "points reach {reach:.3e} voxels from the origin at voxel size {}: use a larger voxel size",
             s.voxel_size
         )));
     }
-    Ok(())
-}
-
-/// Bin every point to the blocks its footprint touches (points in index order within a bin).
-fn bin(pc: &PointCloud, s: &SplatSettings) -> Result<(Bins, Box3i, u64), ModelError> {
     if pc.len() > u32::MAX as usize {
         return Err(ModelError::Invalid(format!("{} points: at most {} per splat", pc.len(), u32::MAX)));
     }
-    // Every (block, point) pair, made in parallel, then sorted: each block's points end up in
-    // index order whatever the scheduling.
-    let per_point: Vec<(Box3i, u64)> = (0..pc.len()).into_par_iter().map(|i| (point_box(pc, i, s), sub_samples(pc, i, s).0 as u64)).collect();
-    let (dom, samples) = per_point.iter().fold((Box3i::EMPTY, 0u64), |(d, n), (b, k)| (d.union(b), n + k));
-    let entries: u64 = per_point.iter().fold(0u64, |a, (b, _)| a.saturating_add(Box3i::new(b.min >> 3, b.max >> 3).volume()));
-    let need = entries.saturating_mul(16);
+    Ok(())
+}
+
+/// Block coordinates → a dense id: linear in the blocks' box when it is small enough, otherwise
+/// the position in the sorted list of the touched blocks.
+enum BlockIndex {
+    /// Every block of the box `min .. min + dims`, x fastest.
+    Dense { min: IVec3, dims: IVec3 },
+    /// The touched blocks as `(z, y, x)`, sorted.
+    Sorted(Vec<(i32, i32, i32)>),
+}
+
+impl BlockIndex {
+    fn len(&self) -> usize {
+        match self {
+            BlockIndex::Dense { dims, .. } => dims.x as usize * dims.y as usize * dims.z as usize,
+            BlockIndex::Sorted(v) => v.len(),
+        }
+    }
+    #[inline]
+    fn id(&self, bc: IVec3) -> usize {
+        match self {
+            BlockIndex::Dense { min, dims } => {
+                let l = bc - *min;
+                l.x as usize + dims.x as usize * (l.y as usize + dims.y as usize * l.z as usize)
+            }
+            // Every block asked for was collected into the list.
+            BlockIndex::Sorted(v) => v.binary_search(&(bc.z, bc.y, bc.x)).unwrap_or_else(|k| k.min(v.len() - 1)),
+        }
+    }
+    fn coord(&self, id: usize) -> IVec3 {
+        match self {
+            BlockIndex::Dense { min, dims } => {
+                let (dx, dy) = (dims.x as usize, dims.y as usize);
+                *min + IVec3::new((id % dx) as i32, ((id / dx) % dy) as i32, (id / (dx * dy)) as i32)
+            }
+            BlockIndex::Sorted(v) => IVec3::new(v[id].2, v[id].1, v[id].0),
+        }
+    }
+}
+
+/// The points in home-block order with what the blocks need of them.
+struct Binned {
+    /// Block ids → coordinates.
+    index: BlockIndex,
+    /// Per block id, the range of its home points in the sorted arrays (`home[b]..home[b + 1]`).
+    home: Vec<usize>,
+    /// Per block id, the range of its neighbour list in `others`.
+    other_start: Vec<usize>,
+    /// Sorted indices of points reaching a block that is not their home, per block, ascending.
+    others: Vec<u32>,
+    /// Original index of each sorted point.
+    perm: Vec<u32>,
+    /// Voxel box of all footprints.
+    domain: Box3i,
+    /// Sub-samples in all.
+    samples: u64,
+}
+
+fn mib(b: u64) -> f64 {
+    b as f64 / (1 << 20) as f64
+}
+
+/// Bin the points (see the module doc), refusing over the memory limit before allocating.
+fn bin(src: &Src, bytes_per_point: u64) -> Result<Binned, ModelError> {
+    let (pc, s) = (src.pc, src.s);
+    let n = pc.len();
+    let nchunks = (rayon::current_num_threads() * 2).min(n.div_ceil(1 << 14)).max(1);
+    let csize = n.div_ceil(nchunks);
+    let chunk = |c: usize| c * csize..((c + 1) * csize).min(n);
+    // Pass 1: domain, sub-samples, block boxes and (block, point) pairs.
+    let (domain, blocks_box, samples, pairs) = (0..nchunks)
+        .into_par_iter()
+        .map(|c| {
+            let (mut d, mut bb, mut k, mut e) = (Box3i::EMPTY, Box3i::EMPTY, 0u64, 0u64);
+            for i in chunk(c) {
+                let (b, ns) = src.point_box(i);
+                d = d.union(&b);
+                let bl = Box3i::new(b.min >> 3, b.max >> 3);
+                bb = bb.union(&bl);
+                k += ns as u64;
+                e = e.saturating_add(bl.volume());
+            }
+            (d, bb, k, e)
+        })
+        .reduce(|| (Box3i::EMPTY, Box3i::EMPTY, 0, 0), |a, b| (a.0.union(&b.0), a.1.union(&b.1), a.2 + b.2, a.3.saturating_add(b.3)));
+    let need = pairs.saturating_mul(4).saturating_add((n as u64).saturating_mul(bytes_per_point + 4));
     if need > s.max_memory {
         return Err(ModelError::Invalid(format!(
             "splatting needs {:.0} MiB for binning {} points at voxel size {}, above the limit of {:.0} MiB: use a larger voxel size",
-            need as f64 / (1 << 20) as f64,
-            pc.len(),
+            mib(need),
+            n,
             s.voxel_size,
-            s.max_memory as f64 / (1 << 20) as f64
+            mib(s.max_memory)
         )));
     }
-    let mut pairs: Vec<(i32, i32, i32, u32)> = per_point
-        .par_iter()
-        .enumerate()
-        .flat_map_iter(|(i, (b, _))| Box3i::new(b.min >> 3, b.max >> 3).iter().map(move |bc| (bc.z, bc.y, bc.x, i as u32)))
-        .collect();
-    drop(per_point);
-    pairs.par_sort_unstable();
-    let mut v: Vec<(IVec3, Vec<u32>)> = Vec::new();
-    for (z, y, x, i) in pairs {
-        let bc = IVec3::new(x, y, z);
-        match v.last_mut() {
-            Some((last, list)) if *last == bc => list.push(i),
-            _ => v.push((bc, vec![i])),
-        }
-    }
-    let blocks = v.len() as u64 * super::modeler::BLOCK_BYTES;
-    if blocks > s.max_memory {
-        return Err(ModelError::Invalid(format!(
-            "splatting needs {:.0} MiB of blocks at voxel size {}, above the limit of {:.0} MiB: use a larger voxel size",
-            blocks as f64 / (1 << 20) as f64,
-            s.voxel_size,
-            s.max_memory as f64 / (1 << 20) as f64
-        )));
-    }
-    Ok((v, dom, samples))
-}
-
-/// Per sub-sample of every sphere point, the sum of its cone weights (index: `offsets[i] + k`),
-/// computed once so that blocks sharing a sphere do not recompute it; empty without spheres.
-fn sphere_sums(pc: &PointCloud, s: &SplatSettings) -> (Vec<u64>, Vec<f64>) {
-    if pc.pscale.is_none() {
-        return (Vec::new(), Vec::new());
-    }
-    let inv_h = 1.0 / s.voxel_size;
-    let counts: Vec<u64> = (0..pc.len()).into_par_iter().map(|i| if sphere_radius(pc, i, inv_h) > 0.0 { sub_samples(pc, i, s).0 as u64 } else { 0 }).collect();
-    let mut offsets = Vec::with_capacity(counts.len());
-    let mut acc = 0u64;
-    for c in &counts {
-        offsets.push(acc);
-        acc += c;
-    }
-    let sums = (0..pc.len())
+    // A dense index while the blocks' box is not much larger than the pairs (4 counters per
+    // block and chunk), else the sorted list of touched blocks.
+    let dense_limit = (pairs / nchunks as u64).max(1 << 16);
+    let index = if blocks_box.volume() <= dense_limit {
+        BlockIndex::Dense { min: blocks_box.min, dims: blocks_box.dims() }
+    } else {
+        let mut v: Vec<(i32, i32, i32)> =
+            (0..n).into_par_iter().flat_map_iter(|i| src.block_box(i).iter().map(|b| (b.z, b.y, b.x))).collect();
+        v.par_sort_unstable();
+        v.dedup();
+        BlockIndex::Sorted(v)
+    };
+    let nb = index.len();
+    // Pass 2: per chunk and block, home points and neighbour entries.
+    let mut hist: Vec<(Vec<usize>, Vec<usize>)> = (0..nchunks)
         .into_par_iter()
-        .flat_map_iter(|i| {
-            let r = sphere_radius(pc, i, inv_h);
-            let (n, p, d) = sub_samples(pc, i, s);
-            let n = if r > 0.0 { n } else { 0 };
-            (0..n).map(move |k| sphere_weight_sum(sub_position(p, d, k, n) * inv_h, r))
-        })
-        .collect();
-    (offsets, sums)
-}
-
-/// Per block, `num` and (for averages) `den` sums over its points.
-fn accumulate(
-    pc: &PointCloud,
-    s: &SplatSettings,
-    bins: &[(IVec3, Vec<u32>)],
-    value: impl Fn(usize) -> f64 + Sync,
-    average: bool,
-) -> BlockSums {
-    let inv_h = 1.0 / s.voxel_size;
-    let (offsets, sums) = sphere_sums(pc, s);
-    bins.par_iter()
-        .map(|(bc, list)| {
-            let (mut num, mut den) = (vec![0.0f64; 512], if average { vec![0.0f64; 512] } else { Vec::new() });
-            let base: IVec3 = *bc << 3i32;
-            let block = Box3i::new(base, base + IVec3::splat(7));
-            for &i in list {
-                let i = i as usize;
-                let (n, p, d) = sub_samples(pc, i, s);
-                let a = value(i);
-                let w_sub = 1.0 / n as f64;
-                let r = sphere_radius(pc, i, inv_h);
-                for k in 0..n {
-                    let vs = sub_position(p, d, k, n) * inv_h;
-                    let mut add = |ijk: IVec3, w: f64| {
-                        let l = ijk - base;
-                        if l.cmpge(IVec3::ZERO).all() && l.cmplt(IVec3::splat(8)).all() {
-                            let o = (l.x + 8 * (l.y + 8 * l.z)) as usize;
-                            num[o] += w * w_sub * a;
-                            if average {
-                                den[o] += w * w_sub;
-                            }
-                        }
-                    };
-                    if r > 0.0 {
-                        let inv_sum = 1.0 / sums[offsets[i] as usize + k];
-                        sphere_footprint(vs, r, block, |ijk, w| add(ijk, w * inv_sum));
-                    } else {
-                        footprint(vs, s.filter, add);
+        .map(|c| {
+            let (mut h, mut o) = (vec![0usize; nb], vec![0usize; nb]);
+            for i in chunk(c) {
+                let bl = src.block_box(i);
+                h[index.id(bl.min)] += 1;
+                if bl.min != bl.max {
+                    for b in bl.iter().skip(1) {
+                        o[index.id(b)] += 1;
                     }
                 }
             }
-            (*bc, num, den)
+            (h, o)
         })
-        .collect()
+        .collect();
+    let (mut home, mut other_start) = (Vec::with_capacity(nb + 1), Vec::with_capacity(nb + 1));
+    let (mut ah, mut ao) = (0usize, 0usize);
+    let mut touched = 0u64;
+    for b in 0..nb {
+        home.push(ah);
+        other_start.push(ao);
+        let (h0, o0) = (ah, ao);
+        // Counts become each chunk's first slot (chunks in index order: a stable sort).
+        for (h, o) in hist.iter_mut() {
+            let (ch, co) = (h[b], o[b]);
+            h[b] = ah;
+            o[b] = ao;
+            ah += ch;
+            ao += co;
+        }
+        touched += (ah > h0 || ao > o0) as u64;
+    }
+    home.push(ah);
+    other_start.push(ao);
+    let blocks = touched * super::modeler::BLOCK_BYTES;
+    if blocks > s.max_memory {
+        return Err(ModelError::Invalid(format!(
+            "splatting needs {:.0} MiB of blocks at voxel size {}, above the limit of {:.0} MiB: use a larger voxel size",
+            mib(blocks),
+            s.voxel_size,
+            mib(s.max_memory)
+        )));
+    }
+    // Pass 3: scatter. Slots are disjoint by construction; relaxed atomic stores are plain stores.
+    let perm: Vec<AtomicU32> = (0..n).map(|_| AtomicU32::new(0)).collect();
+    let others: Vec<AtomicU32> = (0..ao).map(|_| AtomicU32::new(0)).collect();
+    hist.into_par_iter().enumerate().for_each(|(c, (mut h, mut o))| {
+        for i in chunk(c) {
+            let bl = src.block_box(i);
+            let b = index.id(bl.min);
+            let j = h[b];
+            h[b] += 1;
+            perm[j].store(i as u32, Relaxed);
+            if bl.min != bl.max {
+                for bc in bl.iter().skip(1) {
+                    let b = index.id(bc);
+                    others[o[b]].store(j as u32, Relaxed);
+                    o[b] += 1;
+                }
+            }
+        }
+    });
+    let perm: Vec<u32> = perm.into_iter().map(AtomicU32::into_inner).collect();
+    let mut others: Vec<u32> = others.into_iter().map(AtomicU32::into_inner).collect();
+    // Each neighbour list in sorted-index order (memory order of the sorted copy).
+    let mut lists = Vec::with_capacity(nb);
+    let mut rest: &mut [u32] = &mut others;
+    for b in 0..nb {
+        let (l, r) = rest.split_at_mut(other_start[b + 1] - other_start[b]);
+        lists.push(l);
+        rest = r;
+    }
+    lists.into_par_iter().for_each(|l| l.sort_unstable());
+    Ok(Binned { index, home, other_start, others, perm, domain, samples })
 }
 
-fn field_from(blocks: BlockSums, dom: Box3i, s: &SplatSettings, average: bool) -> (SparseField<f32>, usize) {
-    let extents = if dom.is_empty() { Box3i::from_res(IVec3::ONE) } else { dom };
-    let mut field = SparseField::new(extents, extents, 0.0f32);
-    field.set_mapping(Mapping::Matrix(MatrixMapping::uniform(s.voxel_size, DVec3::ZERO, extents)));
-    let mut n = 0;
-    for (bc, num, den) in blocks {
-        let mut active = vec![0u64; 8];
-        let values: Vec<f32> = (0..512)
-            .map(|o| {
-                let touched = if average { den[o] > 0.0 } else { num[o] != 0.0 };
-                if touched {
-                    active[o / 64] |= 1 << (o % 64);
-                }
-                if average { if den[o] > 0.0 { (num[o] / den[o]) as f32 } else { 0.0 } } else { num[o] as f32 }
+/// The points' data in sorted order, in what the block loop reads.
+struct Sorted<const C: usize> {
+    p: Vec<DVec3>,
+    /// Smear vectors (world units), when smearing.
+    d: Option<Vec<DVec3>>,
+    /// Voxel radii, when some point is a sphere.
+    r: Option<Vec<f64>>,
+    /// Per sorted sphere point, the index of its first sub-sample's cone-weight sum in `sums`.
+    sum_at: Vec<u64>,
+    /// Per sub-sample of the sphere points, the sum of its cone weights.
+    sums: Vec<f64>,
+    /// The attribute values (per channel).
+    a: [Vec<f64>; C],
+}
+
+fn sort_points<const C: usize>(src: &Src, perm: &[u32], value: impl Fn(usize, usize) -> f64 + Sync) -> Sorted<C> {
+    let pc = src.pc;
+    let p: Vec<DVec3> = perm.par_iter().map(|&i| pc.p[i as usize]).collect();
+    let d = src.smear.then(|| perm.par_iter().map(|&i| src.smear_of(i as usize)).collect::<Vec<_>>());
+    let spheres = (0..pc.len()).into_par_iter().any(|i| sphere_radius(pc, i, src.inv_h) > 0.0);
+    let r = spheres.then(|| perm.par_iter().map(|&i| sphere_radius(pc, i as usize, src.inv_h)).collect::<Vec<f64>>());
+    let a = std::array::from_fn(|c| perm.par_iter().map(|&i| value(i as usize, c)).collect());
+    let (mut sum_at, mut sums) = (Vec::new(), Vec::new());
+    if let Some(r) = &r {
+        let h = src.s.voxel_size;
+        let count = |j: usize| if r[j] > 0.0 { d.as_ref().map_or(1, |d| sample_count(d[j], h)) as u64 } else { 0 };
+        let mut acc = 0u64;
+        sum_at = (0..p.len())
+            .map(|j| {
+                let o = acc;
+                acc += count(j);
+                o
             })
             .collect();
-        if active.iter().any(|w| *w != 0) {
-            field.set_block(bc, Block::Dense(DenseBlock { values: values.into_boxed_slice(), active: active.into_boxed_slice() }));
-            n += 1;
+        sums = (0..p.len())
+            .into_par_iter()
+            .flat_map_iter(|j| {
+                let (pj, dj, rj) = (p[j], d.as_ref().map_or(DVec3::ZERO, |d| d[j]), r[j]);
+                let n = d.as_ref().map_or(1, |d| sample_count(d[j], h));
+                let n = if rj > 0.0 { n } else { 0 };
+                (0..n).map(move |k| sphere_weight_sum(sub_position(pj, dj, k, n, src.inv_h), rj))
+            })
+            .collect();
+    }
+    Sorted { p, d, r, sum_at, sums, a }
+}
+
+/// The sub-samples `k0..k1` of a smeared point (voxel-space start `a`, displacement `dv`, `n`
+/// samples) that can reach the voxels `lo..=hi` with a footprint of radius `reach`; conservative
+/// by a sample on each side (each sample's voxels are still checked).
+#[inline]
+fn sample_range(a: DVec3, dv: DVec3, n: usize, lo: IVec3, hi: IVec3, reach: f64) -> (usize, usize) {
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for ax in 0..3 {
+        if dv[ax].abs() > 1e-9 {
+            let u = (lo[ax] as f64 - reach - a[ax]) / dv[ax];
+            let v = (hi[ax] as f64 + 1.0 + reach - a[ax]) / dv[ax];
+            t0 = t0.max(u.min(v));
+            t1 = t1.min(u.max(v));
         }
+    }
+    if t0 > t1 {
+        return (0, 0);
+    }
+    let k0 = (t0 * n as f64 - 1.5).max(0.0) as usize;
+    let k1 = ((t1 * n as f64 + 1.5).max(0.0) as usize).min(n);
+    (k0, k1)
+}
+
+/// One block's splat: home points, then neighbours, each in sorted order. Returns the block's
+/// values (`C` channels, channel-major) and active bits when a voxel is touched.
+fn splat_block<const C: usize>(src: &Src, st: &Sorted<C>, bc: IVec3, points: impl Iterator<Item = usize>, average: bool) -> Option<(IVec3, Vec<f32>, Box<[u64]>)> {
+    let inv_h = src.inv_h;
+    let h = src.s.voxel_size;
+    let mut num = [[0.0f64; C]; 512];
+    let mut den = [0.0f64; 512];
+    let base: IVec3 = bc << 3i32;
+    let block = Box3i::new(base, base + IVec3::splat(7));
+    for j in points {
+        let p = st.p[j];
+        let a: [f64; C] = std::array::from_fn(|c| st.a[c][j]);
+        let (n, d) = match &st.d {
+            Some(d) => (sample_count(d[j], h), d[j]),
+            None => (1, DVec3::ZERO),
+        };
+        let w_sub = 1.0 / n as f64;
+        let r = st.r.as_ref().map_or(0.0, |r| r[j]);
+        let mut add = |o: usize, w: f64| {
+            let ws = w * w_sub;
+            for c in 0..C {
+                num[o][c] += ws * a[c];
+            }
+            if average {
+                den[o] += ws;
+            }
+        };
+        let (k0, k1) = if n > 1 { sample_range(p * inv_h, d * inv_h, n, block.min, block.max, r + 1.5) } else { (0, 1) };
+        for k in k0..k1 {
+            let vs = if st.d.is_some() { sub_position(p, d, k, n, inv_h) } else { p * inv_h };
+            if r > 0.0 {
+                let inv_sum = 1.0 / st.sums[st.sum_at[j] as usize + k];
+                sphere_footprint(vs, r, block, |ijk, w| {
+                    let l = ijk - base;
+                    add((l.x + 8 * (l.y + 8 * l.z)) as usize, w * inv_sum)
+                });
+                continue;
+            }
+            match src.s.filter {
+                SplatFilter::Nearest => {
+                    let l = floor3(vs) - base;
+                    if (l.x as u32) < 8 && (l.y as u32) < 8 && (l.z as u32) < 8 {
+                        add((l.x + 8 * (l.y + 8 * l.z)) as usize, 1.0);
+                    }
+                }
+                SplatFilter::Trilinear => {
+                    let b = floor3(vs - 0.5);
+                    let t = vs - 0.5 - b.as_dvec3();
+                    let l = b - base;
+                    let (wx, wy, wz) = ([1.0 - t.x, t.x], [1.0 - t.y, t.y], [1.0 - t.z, t.z]);
+                    if (l.x as u32) < 7 && (l.y as u32) < 7 && (l.z as u32) < 7 {
+                        // The whole stencil inside the block: no per-corner test.
+                        let o = (l.x + 8 * (l.y + 8 * l.z)) as usize;
+                        for k in 0..8 {
+                            let (x, y, z) = (k & 1, (k >> 1) & 1, k >> 2);
+                            add(o + x + 8 * y + 64 * z, wx[x] * wy[y] * wz[z]);
+                        }
+                    } else {
+                        footprint(vs, SplatFilter::Trilinear, |ijk, w| {
+                            let c = ijk - base;
+                            if (c.x as u32) < 8 && (c.y as u32) < 8 && (c.z as u32) < 8 {
+                                add((c.x + 8 * (c.y + 8 * c.z)) as usize, w);
+                            }
+                        });
+                    }
+                }
+            }
+        }
+    }
+    let mut active = vec![0u64; 8].into_boxed_slice();
+    let mut values = vec![0.0f32; 512 * C];
+    for o in 0..512 {
+        let touched = if average { den[o] > 0.0 } else { num[o].iter().any(|v| *v != 0.0) };
+        if touched {
+            active[o / 64] |= 1 << (o % 64);
+            for c in 0..C {
+                values[c * 512 + o] = if average { (num[o][c] / den[o]) as f32 } else { num[o][c] as f32 };
+            }
+        }
+    }
+    active.iter().any(|w| *w != 0).then_some((bc, values, active))
+}
+
+/// Bin, sort and splat every block: `(block, values, active)` of the touched blocks, the domain
+/// and the sub-sample count.
+#[allow(clippy::type_complexity)]
+fn splat_all<const C: usize>(
+    pc: &PointCloud,
+    s: &SplatSettings,
+    value: impl Fn(usize, usize) -> f64 + Sync,
+    average: bool,
+) -> Result<(Vec<(IVec3, Vec<f32>, Box<[u64]>)>, Box3i, u64), ModelError> {
+    let smear = pc.v.is_some() && s.shutter_seconds > 0.0;
+    let src = Src { pc, s, inv_h: 1.0 / s.voxel_size, smear };
+    let per_point = 24 + 8 * C as u64 + if smear { 24 } else { 0 } + if pc.pscale.is_some() { 24 } else { 0 };
+    let bins = bin(&src, per_point)?;
+    let st = sort_points::<C>(&src, &bins.perm, value);
+    drop(bins.perm);
+    let (home, os, others) = (&bins.home, &bins.other_start, &bins.others);
+    let ids: Vec<usize> = (0..bins.index.len()).filter(|&b| home[b + 1] > home[b] || os[b + 1] > os[b]).collect();
+    let blocks = ids
+        .into_par_iter()
+        .with_max_len(4)
+        .filter_map(|b| {
+            let pts = (home[b]..home[b + 1]).chain(others[os[b]..os[b + 1]].iter().map(|&j| j as usize));
+            splat_block::<C>(&src, &st, bins.index.coord(b), pts, average)
+        })
+        .collect();
+    Ok((blocks, bins.domain, bins.samples))
+}
+
+fn new_field<T: crate::value::Value>(dom: Box3i, s: &SplatSettings, background: T) -> SparseField<T> {
+    let extents = if dom.is_empty() { Box3i::from_res(IVec3::ONE) } else { dom };
+    let mut field = SparseField::new(extents, extents, background);
+    field.set_mapping(Mapping::Matrix(MatrixMapping::uniform(s.voxel_size, DVec3::ZERO, extents)));
+    field
+}
+
+fn scalar_field(blocks: Vec<(IVec3, Vec<f32>, Box<[u64]>)>, dom: Box3i, s: &SplatSettings) -> (SparseField<f32>, usize) {
+    let mut field = new_field(dom, s, 0.0f32);
+    let n = blocks.len();
+    for (bc, values, active) in blocks {
+        field.set_block(bc, Block::Dense(DenseBlock { values: values.into_boxed_slice(), active }));
     }
     (field, n)
 }
@@ -353,10 +655,9 @@ fn field_from(blocks: BlockSums, dom: Box3i, s: &SplatSettings, average: bool) -
 /// Splat the points' mass (`density`, default 1 per point); see the module doc.
 pub fn splat_mass(pc: &PointCloud, s: &SplatSettings) -> Result<(SparseField<f32>, SplatReport), ModelError> {
     check(pc, s)?;
-    let (bins, dom, samples) = bin(pc, s)?;
-    let mass = |i: usize| pc.density.as_ref().map_or(1.0, |d| d[i]);
-    let blocks = accumulate(pc, s, &bins, mass, false);
-    let (field, n) = field_from(blocks, dom, s, false);
+    let mass = |i: usize, _| pc.density.as_ref().map_or(1.0, |d| d[i]);
+    let (blocks, dom, samples) = splat_all::<1>(pc, s, mass, false)?;
+    let (field, n) = scalar_field(blocks, dom, s);
     let report = SplatReport { points: pc.len(), samples, domain: dom, allocated_blocks: n, allocated_bytes: n as u64 * super::modeler::BLOCK_BYTES };
     Ok((field, report))
 }
@@ -369,9 +670,8 @@ pub fn transfer_average(pc: &PointCloud, attr: &[f64], s: &SplatSettings) -> Res
     if attr.len() != pc.len() {
         return Err(ModelError::Invalid(format!("attribute has {} values for {} points", attr.len(), pc.len())));
     }
-    let (bins, dom, _) = bin(pc, s)?;
-    let blocks = accumulate(pc, s, &bins, |i| attr[i], true);
-    Ok(field_from(blocks, dom, s, true).0)
+    let (blocks, dom, _) = splat_all::<1>(pc, s, |i, _| attr[i], true)?;
+    Ok(scalar_field(blocks, dom, s).0)
 }
 
 /// [`transfer_average`] of a vector attribute (e.g. velocity `v` or colour `Cd`), per component
@@ -381,27 +681,11 @@ pub fn transfer_average_vec3(pc: &PointCloud, attr: &[DVec3], s: &SplatSettings)
     if attr.len() != pc.len() {
         return Err(ModelError::Invalid(format!("attribute has {} values for {} points", attr.len(), pc.len())));
     }
-    let (bins, dom, _) = bin(pc, s)?;
-    let comps: Vec<BlockSums> = (0..3).map(|c| accumulate(pc, s, &bins, |i| attr[i][c], true)).collect();
-    let extents = if dom.is_empty() { Box3i::from_res(IVec3::ONE) } else { dom };
-    let mut field = SparseField::new(extents, extents, glam::Vec3::ZERO);
-    field.set_mapping(Mapping::Matrix(MatrixMapping::uniform(s.voxel_size, DVec3::ZERO, extents)));
-    for (k, (bc, nx, den)) in comps[0].iter().enumerate() {
-        let (ny, nz) = (&comps[1][k].1, &comps[2][k].1);
-        let mut active = vec![0u64; 8];
-        let values: Vec<glam::Vec3> = (0..512)
-            .map(|o| {
-                if den[o] > 0.0 {
-                    active[o / 64] |= 1 << (o % 64);
-                    glam::Vec3::new((nx[o] / den[o]) as f32, (ny[o] / den[o]) as f32, (nz[o] / den[o]) as f32)
-                } else {
-                    glam::Vec3::ZERO
-                }
-            })
-            .collect();
-        if active.iter().any(|w| *w != 0) {
-            field.set_block(*bc, Block::Dense(DenseBlock { values: values.into_boxed_slice(), active: active.into_boxed_slice() }));
-        }
+    let (blocks, dom, _) = splat_all::<3>(pc, s, |i, c| attr[i][c], true)?;
+    let mut field = new_field(dom, s, glam::Vec3::ZERO);
+    for (bc, v, active) in blocks {
+        let values: Vec<glam::Vec3> = (0..512).map(|o| glam::Vec3::new(v[o], v[512 + o], v[1024 + o])).collect();
+        field.set_block(bc, Block::Dense(DenseBlock { values: values.into_boxed_slice(), active }));
     }
     Ok(field)
 }

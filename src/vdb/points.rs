@@ -65,6 +65,21 @@ unsafe extern "C" {
         sum: *mut f64,
         status: *mut sys::nvdb_status,
     ) -> c_int;
+    fn nvdbp_time_build_rasterize(
+        p: *const f64,
+        n: usize,
+        voxel_size: f64,
+        density: *const f32,
+        v: *const f32,
+        pscale: *const f32,
+        attr: *const c_char,
+        mode: c_int,
+        fps: f32,
+        build_seconds: *mut f64,
+        raster_seconds: *mut f64,
+        sum: *mut f64,
+        status: *mut sys::nvdb_status,
+    ) -> c_int;
     fn nvdbp_particles_to_level_set(
         p: *const f64,
         r: *const f64,
@@ -281,4 +296,55 @@ pub fn time_rasterize(input: &Path, grid: &str, attr: &str, mode: TimedRaster, f
     let code = unsafe { nvdbp_time_rasterize(ci.as_ptr(), cg.as_ptr(), ca.as_ptr(), mode as c_int, fps, &mut secs, &mut sum, &mut st) };
     check(code, &st, ctx(input, grid))?;
     Ok((secs, sum))
+}
+
+/// What [`time_build_rasterize`] measured.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BuildRasterTimes {
+    /// Wall seconds building the PointDataGrid from the arrays (index grid, grid, attributes).
+    pub build: f64,
+    /// Wall seconds of the rasterization alone.
+    pub raster: f64,
+    /// The sum of the result's active values.
+    pub sum: f64,
+}
+
+/// For benchmarks: build OpenVDB's PointDataGrid from `pts` in memory (linear transform of
+/// `voxel_size`; `Cd` is not used), then rasterize attribute `attr` as [`time_rasterize`] does,
+/// timing both steps.
+pub fn time_build_rasterize(pts: &VdbPoints, voxel_size: f64, attr: &str, mode: TimedRaster, fps: f32) -> Result<BuildRasterTimes> {
+    init()?;
+    let n = pts.p.len();
+    let short = |what: &str, len: usize| VdbError::InvalidArgument { message: format!("{what} has {len} values for {n} points") };
+    for (what, len) in [("density", pts.density.as_ref().map(Vec::len)), ("v", pts.v.as_ref().map(Vec::len)), ("pscale", pts.pscale.as_ref().map(Vec::len))] {
+        if let Some(l) = len
+            && l != n
+        {
+            return Err(short(what, l));
+        }
+    }
+    let ca = cs(attr)?;
+    let (mut t, mut st) = (BuildRasterTimes { build: 0.0, raster: 0.0, sum: 0.0 }, new_status());
+    let opt = |o: Option<*const f32>| o.unwrap_or(std::ptr::null());
+    // SAFETY: every buffer holds `n` records of the documented width (checked above) and
+    // outlives the call; optional ones are NULL when absent; the out-pointers are valid.
+    let code = unsafe {
+        nvdbp_time_build_rasterize(
+            pts.p.as_ptr().cast(),
+            n,
+            voxel_size,
+            opt(pts.density.as_ref().map(|d| d.as_ptr())),
+            opt(pts.v.as_ref().map(|v| v.as_ptr().cast())),
+            opt(pts.pscale.as_ref().map(|d| d.as_ptr())),
+            ca.as_ptr(),
+            mode as c_int,
+            fps,
+            &mut t.build,
+            &mut t.raster,
+            &mut t.sum,
+            &mut st,
+        )
+    };
+    check(code, &st, Context { file: None, names: None, grid: Some(attr), value_type: None })?;
+    Ok(t)
 }

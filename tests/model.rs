@@ -368,6 +368,47 @@ fn splats_are_the_same_for_any_thread_count() {
 }
 
 #[test]
+fn far_apart_clusters_splat_as_each_cluster_alone() {
+    // Two clusters 400 units apart at voxel 0.02: the blocks' box is far too sparse for a dense
+    // block index, so the splat takes its sorted block list; each cluster's voxels must still be
+    // bit-identical to splatting that cluster alone (a small, dense-index splat), with and without
+    // a smear, for both filters.
+    let a = cloud(3000, 21, true);
+    let mut b = cloud(2000, 22, true);
+    b.p.iter_mut().for_each(|p| *p += DVec3::new(400.0, -300.0, 250.0));
+    let join = |x: &Option<Vec<f64>>, y: &Option<Vec<f64>>| Some([x.clone().unwrap(), y.clone().unwrap()].concat());
+    let both = PointCloud {
+        p: [a.p.clone(), b.p.clone()].concat(),
+        v: Some([a.v.clone().unwrap(), b.v.clone().unwrap()].concat()),
+        density: join(&a.density, &b.density),
+        ..PointCloud::default()
+    };
+    for filter in [SplatFilter::Nearest, SplatFilter::Trilinear] {
+        for shutter in [0.0, 0.03] {
+            let s = splat_settings(0.02, filter, shutter);
+            let (fb, rb) = splat_mass(&both, &s).unwrap();
+            let mut blocks = 0;
+            for part in [&a, &b] {
+                let (f, r) = splat_mass(part, &s).unwrap();
+                blocks += r.allocated_blocks;
+                let bb = f.active_bbox();
+                assert!(bb.iter().all(|ijk| f.value(ijk).to_bits() == fb.value(ijk).to_bits()), "{filter:?} shutter {shutter}");
+            }
+            assert_eq!(rb.allocated_blocks, blocks, "{filter:?} shutter {shutter}");
+            let total: f64 = both.density.as_ref().unwrap().iter().sum();
+            assert!((grid_sum_active(&fb) - total).abs() < 1e-6 * total, "{filter:?} shutter {shutter}");
+        }
+    }
+}
+
+/// Sum over the active voxels only (the far-apart domain is too large to walk densely).
+fn grid_sum_active(f: &nimbus::field::SparseField<f32>) -> f64 {
+    let mut s = 0.0;
+    f.for_each_active(|_, v| s += v as f64);
+    s
+}
+
+#[test]
 fn point_files_read_back_every_attribute() {
     let dir = tempfile::tempdir().unwrap();
     let csv = write(dir.path(), "p.csv", "x,y,z,vx,vy,vz,pscale,density,r,g,b\n0.5,1,2,0,1,0,0.1,2,1,0.5,0.25\n-1,0,3.5,1,0,0,0.2,1,0,0,1\n");

@@ -9,7 +9,9 @@
 #include <openvdb/points/PointDataGrid.h>
 #include <openvdb/points/PointRasterizeFrustum.h>
 #include <openvdb/points/PointRasterizeTrilinear.h>
+#include <openvdb/tools/ParticlesToLevelSet.h>
 
+#include <chrono>
 #include <cstdio>
 #include <cstring>
 #include <exception>
@@ -73,6 +75,17 @@ struct Positions {
     void getPos(size_t i, openvdb::Vec3R& xyz) const { xyz = openvdb::Vec3R(p[3 * i], p[3 * i + 1], p[3 * i + 2]); }
 };
 
+/// Spheres for tools::ParticlesToLevelSet.
+struct Spheres {
+    using PosType = openvdb::Vec3R;
+    const double* p;
+    const double* r;
+    size_t n;
+    size_t size() const { return n; }
+    void getPos(size_t i, openvdb::Vec3R& xyz) const { xyz = openvdb::Vec3R(p[3 * i], p[3 * i + 1], p[3 * i + 2]); }
+    void getPosRad(size_t i, openvdb::Vec3R& xyz, openvdb::Real& rad) const { getPos(i, xyz); rad = r[i]; }
+};
+
 /// One attribute value per point, for points::populateAttribute.
 template<typename T>
 struct Values {
@@ -107,6 +120,57 @@ void write_grid(const char* path, openvdb::GridBase::Ptr g)
     out.close();
 }
 
+/// A PointDataGrid of `n` points (world positions `p`, triples) in a linear transform of
+/// `voxel_size`, with the optional float attributes (`v` holds triples).
+openvdb::points::PointDataGrid::Ptr build_point_grid(const double* p, size_t n, double voxel_size, const float* density,
+                                                     const float* v, const float* pscale)
+{
+    using namespace openvdb::points;
+    auto xf = openvdb::math::Transform::createLinearTransform(voxel_size);
+    Positions pos{p, n};
+    auto index = openvdb::tools::createPointIndexGrid<openvdb::tools::PointIndexGrid>(pos, *xf);
+    auto pg = createPointDataGrid<NullCodec, PointDataGrid>(*index, pos, *xf);
+    auto& tree = pg->tree();
+    if (density) {
+        appendAttribute<float>(tree, "density");
+        populateAttribute<PointDataTree, openvdb::tools::PointIndexTree, Values<float>>(tree, index->tree(), "density", Values<float>{density, n});
+    }
+    if (v) {
+        appendAttribute<openvdb::Vec3f>(tree, "v");
+        populateAttribute<PointDataTree, openvdb::tools::PointIndexTree, Values<openvdb::Vec3f>>(tree, index->tree(), "v", Values<openvdb::Vec3f>{v, n});
+    }
+    if (pscale) {
+        appendAttribute<float>(tree, "pscale");
+        populateAttribute<PointDataTree, openvdb::tools::PointIndexTree, Values<float>>(tree, index->tree(), "pscale", Values<float>{pscale, n});
+    }
+    return pg;
+}
+
+/// One timed rasterization (the modes of nvdbp_time_rasterize).
+openvdb::FloatGrid::Ptr rasterize_mode(openvdb::points::PointDataGrid::Ptr pg, const char* attr, int mode, float fps)
+{
+    using namespace openvdb::points;
+    if (mode == 0) return openvdb::FloatGrid::create(rasterizeTrilinear<false, float>(pg->tree(), attr));
+    PointDataGrid::ConstPtr cg = pg;
+    FrustumRasterizerSettings settings(pg->transform());
+    settings.useRadius = mode == 2;
+    settings.velocityMotionBlur = mode == 3;
+    settings.framesPerSecond = fps;
+    settings.motionSamples = 2;
+    settings.threaded = true;
+    settings.camera.setShutter(0.0f, 1.0f);
+    FrustumRasterizer<PointDataGrid> raster(settings);
+    raster.addPoints(cg);
+    return raster.rasterizeDensity(attr, RasterMode::ACCUMULATE);
+}
+
+double active_sum(const openvdb::FloatGrid& g)
+{
+    double s = 0.0;
+    for (auto it = g.cbeginValueOn(); it; ++it) s += double(*it) * double(it.getVoxelCount());
+    return s;
+}
+
 } // namespace
 
 extern "C" {
@@ -117,25 +181,8 @@ int nvdbp_write_points(const char* path, const char* grid, const double* p, size
     return pguard(status, "cannot write points", path ? path : "", [&] {
         if (!path || !grid || (!p && n)) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
         if (!(voxel_size > 0.0)) fail(NVDB_ERR_INVALID_ARGUMENT, "voxel size must be positive");
-        using namespace openvdb::points;
-        auto xf = openvdb::math::Transform::createLinearTransform(voxel_size);
-        Positions pos{p, n};
-        auto index = openvdb::tools::createPointIndexGrid<openvdb::tools::PointIndexGrid>(pos, *xf);
-        auto pg = createPointDataGrid<NullCodec, PointDataGrid>(*index, pos, *xf);
+        auto pg = build_point_grid(p, n, voxel_size, density, v, pscale);
         pg->setName(grid);
-        auto& tree = pg->tree();
-        if (density) {
-            appendAttribute<float>(tree, "density");
-            populateAttribute<PointDataTree, openvdb::tools::PointIndexTree, Values<float>>(tree, index->tree(), "density", Values<float>{density, n});
-        }
-        if (v) {
-            appendAttribute<openvdb::Vec3f>(tree, "v");
-            populateAttribute<PointDataTree, openvdb::tools::PointIndexTree, Values<openvdb::Vec3f>>(tree, index->tree(), "v", Values<openvdb::Vec3f>{v, n});
-        }
-        if (pscale) {
-            appendAttribute<float>(tree, "pscale");
-            populateAttribute<PointDataTree, openvdb::tools::PointIndexTree, Values<float>>(tree, index->tree(), "pscale", Values<float>{pscale, n});
-        }
         write_grid(path, pg);
     });
 }
@@ -238,6 +285,58 @@ int nvdbp_frustum_accumulate(const char* in_path, const char* grid, const char* 
             : raster.rasterizeDensity(attr, RasterMode::ACCUMULATE);
         out->setName(out_grid);
         write_grid(out_path, out);
+    });
+}
+
+int nvdbp_particles_to_level_set(const double* p, const double* r, size_t n, double voxel_size, double half_width,
+                                 const char* out_path, const char* out_grid, nvdb_status* status) noexcept
+{
+    return pguard(status, "ParticlesToLevelSet", out_path ? out_path : "", [&] {
+        if (!out_path || !out_grid || ((!p || !r) && n)) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
+        if (!(voxel_size > 0.0)) fail(NVDB_ERR_INVALID_ARGUMENT, "voxel size must be positive");
+        if (!(half_width >= 1.0)) fail(NVDB_ERR_INVALID_ARGUMENT, "half width must be at least 1 voxel");
+        auto grid = openvdb::createLevelSet<openvdb::FloatGrid>(voxel_size, half_width);
+        openvdb::tools::ParticlesToLevelSet<openvdb::FloatGrid> raster(*grid);
+        raster.setRmin(0.0);
+        Spheres sp{p, r, n};
+        raster.rasterizeSpheres(sp);
+        raster.finalize(false);
+        grid->setName(out_grid);
+        write_grid(out_path, grid);
+    });
+}
+
+int nvdbp_time_rasterize(const char* in_path, const char* grid, const char* attr, int mode, float fps,
+                         double* seconds, double* sum, nvdb_status* status) noexcept
+{
+    return pguard(status, "time rasterize", in_path ? in_path : "", [&] {
+        if (!in_path || !grid || !attr || !seconds || !sum) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
+        if (mode < 0 || mode > 3) fail(NVDB_ERR_INVALID_ARGUMENT, "mode must be 0 to 3");
+        auto pg = read_point_grid(in_path, grid);
+        const auto t0 = std::chrono::steady_clock::now();
+        auto out = rasterize_mode(pg, attr, mode, fps);
+        const auto t1 = std::chrono::steady_clock::now();
+        *seconds = std::chrono::duration<double>(t1 - t0).count();
+        *sum = active_sum(*out);
+    });
+}
+
+int nvdbp_time_build_rasterize(const double* p, size_t n, double voxel_size, const float* density, const float* v,
+                               const float* pscale, const char* attr, int mode, float fps, double* build_seconds,
+                               double* raster_seconds, double* sum, nvdb_status* status) noexcept
+{
+    return pguard(status, "time build + rasterize", attr ? attr : "", [&] {
+        if ((!p && n) || !attr || !build_seconds || !raster_seconds || !sum) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
+        if (mode < 0 || mode > 3) fail(NVDB_ERR_INVALID_ARGUMENT, "mode must be 0 to 3");
+        if (!(voxel_size > 0.0)) fail(NVDB_ERR_INVALID_ARGUMENT, "voxel size must be positive");
+        const auto t0 = std::chrono::steady_clock::now();
+        auto pg = build_point_grid(p, n, voxel_size, density, v, pscale);
+        const auto t1 = std::chrono::steady_clock::now();
+        auto out = rasterize_mode(pg, attr, mode, fps);
+        const auto t2 = std::chrono::steady_clock::now();
+        *build_seconds = std::chrono::duration<double>(t1 - t0).count();
+        *raster_seconds = std::chrono::duration<double>(t2 - t1).count();
+        *sum = active_sum(*out);
     });
 }
 

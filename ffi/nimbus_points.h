@@ -57,6 +57,29 @@ int nvdbp_frustum_accumulate_into(const char* in_path, const char* grid, const c
                                   int motion_blur, float fps, float shutter_start, float shutter_end, int samples,
                                   const char* out_path, const char* out_grid, nvdb_status* status) NVDB_NOEXCEPT;
 
+/** tools::ParticlesToLevelSet (no attribute transfer, minimum radius 0 so every sphere is kept):
+ *  `n` spheres (world centres `p`, 3 doubles each; world radii `r`) as a narrow-band level set of
+ *  voxel size `voxel_size` and half width `half_width` voxels (background half_width·voxel_size),
+ *  finalized, written as float grid `out_grid` to `out_path`. */
+int nvdbp_particles_to_level_set(const double* p, const double* r, size_t n, double voxel_size, double half_width,
+                                 const char* out_path, const char* out_grid, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Time one OpenVDB rasterization of PointDataGrid `grid` of `in_path` (read first, not timed),
+ *  for benchmarks: `mode` 0 rasterizeTrilinear of `attr`; 1 FrustumRasterizer accumulate of `attr`
+ *  (nearest voxel); 2 the same with spheres of `pscale`; 3 the same as 1 with velocity motion blur
+ *  over [0, 1] frame at `fps` with 2 samples. Wall seconds of the rasterize call into `seconds`,
+ *  the sum of the result's active values into `sum`. */
+int nvdbp_time_rasterize(const char* in_path, const char* grid, const char* attr, int mode, float fps,
+                         double* seconds, double* sum, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Like nvdbp_time_rasterize, from `n` points in memory (world positions `p`, triples; optional
+ *  float `density`, `v` triples and `pscale`): builds the PointDataGrid (point index grid,
+ *  createPointDataGrid, the attributes) in a linear transform of `voxel_size`, then rasterizes.
+ *  Wall seconds of the build into `build_seconds`, of the rasterization into `raster_seconds`. */
+int nvdbp_time_build_rasterize(const double* p, size_t n, double voxel_size, const float* density, const float* v,
+                               const float* pscale, const char* attr, int mode, float fps, double* build_seconds,
+                               double* raster_seconds, double* sum, nvdb_status* status) NVDB_NOEXCEPT;
+
 #ifdef __cplusplus
 }
 #endif

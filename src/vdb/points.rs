@@ -7,7 +7,7 @@ use super::{init, sys};
 use std::ffi::{CString, c_char, c_int};
 use std::path::Path;
 
-// Declarations of ffi/nimbus_points.h (written by hand: five plain C functions over the
+// Declarations of ffi/nimbus_points.h (written by hand: seven plain C functions over the
 // bindgen-generated nvdb_status).
 unsafe extern "C" {
     fn nvdbp_write_points(
@@ -51,6 +51,41 @@ unsafe extern "C" {
         shutter_start: f32,
         shutter_end: f32,
         samples: c_int,
+        out_path: *const c_char,
+        out_grid: *const c_char,
+        status: *mut sys::nvdb_status,
+    ) -> c_int;
+    fn nvdbp_time_rasterize(
+        in_path: *const c_char,
+        grid: *const c_char,
+        attr: *const c_char,
+        mode: c_int,
+        fps: f32,
+        seconds: *mut f64,
+        sum: *mut f64,
+        status: *mut sys::nvdb_status,
+    ) -> c_int;
+    fn nvdbp_time_build_rasterize(
+        p: *const f64,
+        n: usize,
+        voxel_size: f64,
+        density: *const f32,
+        v: *const f32,
+        pscale: *const f32,
+        attr: *const c_char,
+        mode: c_int,
+        fps: f32,
+        build_seconds: *mut f64,
+        raster_seconds: *mut f64,
+        sum: *mut f64,
+        status: *mut sys::nvdb_status,
+    ) -> c_int;
+    fn nvdbp_particles_to_level_set(
+        p: *const f64,
+        r: *const f64,
+        n: usize,
+        voxel_size: f64,
+        half_width: f64,
         out_path: *const c_char,
         out_grid: *const c_char,
         status: *mut sys::nvdb_status,
@@ -282,4 +317,104 @@ pub fn frustum_accumulate_into(input: &Path, grid: &str, attr: &str, frustum: &s
         )
     };
     check(code, &st, ctx(input, grid))
+}
+
+/// OpenVDB's `tools::ParticlesToLevelSet` (minimum radius 0: every sphere is kept): spheres of
+/// world centres `p` and radii `r` as a narrow-band level set of `voxel_size` and `half_width`
+/// voxels, written as float grid `out_grid` to `output`.
+pub fn particles_to_level_set(p: &[[f64; 3]], r: &[f64], voxel_size: f64, half_width: f64, output: &Path, out_grid: &str) -> Result<()> {
+    init()?;
+    if p.len() != r.len() {
+        return Err(VdbError::InvalidArgument { message: format!("{} radii for {} spheres", r.len(), p.len()) });
+    }
+    if !(voxel_size > 0.0 && voxel_size.is_finite() && half_width >= 1.0 && half_width.is_finite()) {
+        return Err(VdbError::InvalidArgument { message: format!("voxel size {voxel_size} and half width {half_width}: need > 0 and ≥ 1") });
+    }
+    if let Some(k) = (0..p.len()).find(|&k| !(p[k].iter().all(|x| x.is_finite()) && r[k] >= 0.0 && r[k].is_finite())) {
+        return Err(VdbError::InvalidArgument { message: format!("sphere {} has centre {:?} and radius {}: need finite, radius ≥ 0", k + 1, p[k], r[k]) });
+    }
+    let (co, cog) = (cpath(output)?, cs(out_grid)?);
+    let mut st = new_status();
+    // SAFETY: `p` holds `n` triples and `r` `n` values (lengths checked above), both outlive the
+    // call; the strings are valid C strings.
+    let code = unsafe { nvdbp_particles_to_level_set(p.as_ptr().cast(), r.as_ptr(), p.len(), voxel_size, half_width, co.as_ptr(), cog.as_ptr(), &mut st) };
+    check(code, &st, ctx(output, out_grid))
+}
+
+/// Which OpenVDB rasterizer [`time_rasterize`] runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TimedRaster {
+    /// `points::rasterizeTrilinear` (weighted average).
+    Trilinear = 0,
+    /// `FrustumRasterizer`, accumulate, nearest voxel.
+    Accumulate = 1,
+    /// `FrustumRasterizer`, accumulate, spheres of `pscale`.
+    AccumulateRadius = 2,
+    /// `FrustumRasterizer`, accumulate, velocity motion blur over one frame.
+    AccumulateBlur = 3,
+}
+
+/// For benchmarks: wall seconds of one OpenVDB rasterization of attribute `attr` of point grid
+/// `grid` of `input` (the read is not timed; `fps` sets the blur's shutter of one frame), and the
+/// sum of the result.
+pub fn time_rasterize(input: &Path, grid: &str, attr: &str, mode: TimedRaster, fps: f32) -> Result<(f64, f64)> {
+    init()?;
+    let (ci, cg, ca) = (cpath(input)?, cs(grid)?, cs(attr)?);
+    let (mut secs, mut sum) = (0.0, 0.0);
+    let mut st = new_status();
+    // SAFETY: valid C strings and out-pointers.
+    let code = unsafe { nvdbp_time_rasterize(ci.as_ptr(), cg.as_ptr(), ca.as_ptr(), mode as c_int, fps, &mut secs, &mut sum, &mut st) };
+    check(code, &st, ctx(input, grid))?;
+    Ok((secs, sum))
+}
+
+/// What [`time_build_rasterize`] measured.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BuildRasterTimes {
+    /// Wall seconds building the PointDataGrid from the arrays (index grid, grid, attributes).
+    pub build: f64,
+    /// Wall seconds of the rasterization alone.
+    pub raster: f64,
+    /// The sum of the result's active values.
+    pub sum: f64,
+}
+
+/// For benchmarks: build OpenVDB's PointDataGrid from `pts` in memory (linear transform of
+/// `voxel_size`; `Cd` is not used), then rasterize attribute `attr` as [`time_rasterize`] does,
+/// timing both steps.
+pub fn time_build_rasterize(pts: &VdbPoints, voxel_size: f64, attr: &str, mode: TimedRaster, fps: f32) -> Result<BuildRasterTimes> {
+    init()?;
+    let n = pts.p.len();
+    let short = |what: &str, len: usize| VdbError::InvalidArgument { message: format!("{what} has {len} values for {n} points") };
+    for (what, len) in [("density", pts.density.as_ref().map(Vec::len)), ("v", pts.v.as_ref().map(Vec::len)), ("pscale", pts.pscale.as_ref().map(Vec::len))] {
+        if let Some(l) = len
+            && l != n
+        {
+            return Err(short(what, l));
+        }
+    }
+    let ca = cs(attr)?;
+    let (mut t, mut st) = (BuildRasterTimes { build: 0.0, raster: 0.0, sum: 0.0 }, new_status());
+    let opt = |o: Option<*const f32>| o.unwrap_or(std::ptr::null());
+    // SAFETY: every buffer holds `n` records of the documented width (checked above) and
+    // outlives the call; optional ones are NULL when absent; the out-pointers are valid.
+    let code = unsafe {
+        nvdbp_time_build_rasterize(
+            pts.p.as_ptr().cast(),
+            n,
+            voxel_size,
+            opt(pts.density.as_ref().map(|d| d.as_ptr())),
+            opt(pts.v.as_ref().map(|v| v.as_ptr().cast())),
+            opt(pts.pscale.as_ref().map(|d| d.as_ptr())),
+            ca.as_ptr(),
+            mode as c_int,
+            fps,
+            &mut t.build,
+            &mut t.raster,
+            &mut t.sum,
+            &mut st,
+        )
+    };
+    check(code, &st, Context { file: None, names: None, grid: Some(attr), value_type: None })?;
+    Ok(t)
 }

@@ -117,3 +117,31 @@ fn mesh2ls_prints_the_loaders_warnings() {
     // Its material library does not exist: the geometry loads, the user is told.
     assert!(e.contains("nimbus: warning:") && e.contains("missing_library.mtl"), "{e}");
 }
+
+/// Real exports, kept as they were written (tests/data/obj/README.md names their source and
+/// licence): a Blender 2.79 box and an assimp 3.0 STL→OBJ collision mesh (unwelded corners), both
+/// with a missing material library. They load with a warning, are closed, and their level sets
+/// enclose the mesh's own volume (divergence theorem) within 2 % at 40 voxels across.
+#[test]
+fn real_exporter_files_convert_to_level_sets_of_their_volume() {
+    for (f, want_volume) in [("blender_domino.obj", Some(0.0254 * 0.00635 * 0.0508)), ("assimp_panda_finger.obj", None)] {
+        let m = load_obj(data(f), &ObjOptions::default()).unwrap_or_else(|e| panic!("{f}: {e}"));
+        assert!(m.warnings.iter().any(|w| w.contains("not found")), "{f}: missing .mtl must warn: {:?}", m.warnings);
+        assert_eq!(m.mesh.boundary_edge_count(), 0, "{f}: closed after welding");
+        let v = m.mesh.signed_volume();
+        if let Some(w) = want_volume {
+            assert!((v - w).abs() < 1e-9 * w, "{f}: volume {v} vs {w}");
+        }
+        assert!(v > 0.0, "{f}: outward faces");
+        let (lo, hi) = m.mesh.bounds().unwrap();
+        let h = (hi - lo).max_element() / 40.0;
+        let ls = mesh_to_level_set(&m.mesh, &LevelSetParams::with_voxel_size(h)).unwrap();
+        let w = ls.field.data_window();
+        // Each voxel counts the share of it inside, clamp(1/2 − φ/h, 0, 1): exact for a plane
+        // through the voxel along an axis, so faces cost no half-voxel rounding.
+        let inside: f64 = w.iter().map(|ijk| (0.5 - ls.field.value(ijk) as f64 / h).clamp(0.0, 1.0)).sum();
+        let got = inside * h * h * h;
+        eprintln!("{f}: level-set interior {got:.4e}, mesh volume {v:.4e}");
+        assert!((got - v).abs() < 0.02 * v, "{f}: level-set interior {got} vs mesh volume {v}");
+    }
+}

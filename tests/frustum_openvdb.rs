@@ -185,8 +185,9 @@ fn blurred_points_agree_with_openvdbs_velocity_motion_blur_per_voxel() {
     let blur = PointBlur { open: 0.0, close: 1.0, fps: FPS, samples: 2 };
     let (theirs, _) = openvdb(dir.path(), &pts, &m, FrustumAccumulate { blur: Some(blur), ..Default::default() }, "blur");
     // The exact smear: each point's mass shared by the length of its voxel-space chord in each
-    // voxel; nimbus's N centred sub-samples (N = ⌈chord / ½ voxel⌉) miss that share by at most
-    // 1/N of the point's mass in any voxel, which is the per-voxel tolerance.
+    // voxel, which nimbus's nearest smear (a DDA) now is too, to f32 rounding. `tol` is the old
+    // sub-sampling bound (1/N of the point's mass per voxel, N = ⌈chord / ½ voxel⌉), kept to show
+    // the count of smeared points.
     let e = m.extents();
     let (mut exact, mut tol) = (HashMap::<IVec3, f64>::new(), HashMap::<IVec3, f64>::new());
     let (v, mass) = (pc.v.as_ref().unwrap(), pc.density.as_ref().unwrap());
@@ -211,8 +212,8 @@ fn blurred_points_agree_with_openvdbs_velocity_motion_blur_per_voxel() {
         let (a, b) = (ours.get(ijk).copied().unwrap_or(0.0), theirs.get(ijk).copied().unwrap_or(0.0));
         // OpenVDB is the exact smear to f32 and its 1e-6 threshold on each contribution.
         vdb_worst = vdb_worst.max((b - x).abs() / x.max(1e-2));
-        ours_worst = ours_worst.max((a - x).abs() / (tol[ijk] + 1e-5));
-        pair_worst = pair_worst.max((a - b).abs() / (tol[ijk] + 1e-3 * x + 1e-5));
+        ours_worst = ours_worst.max((a - x).abs() / x.max(1e-2));
+        pair_worst = pair_worst.max((a - b).abs() / x.max(1e-2));
         l1 += (a - b).abs();
         total += b;
     }
@@ -220,13 +221,14 @@ fn blurred_points_agree_with_openvdbs_velocity_motion_blur_per_voxel() {
     assert!(ours.keys().all(|k| exact.contains_key(k)));
     assert!(theirs.iter().filter(|(k, _)| e.contains(**k)).all(|(k, v)| exact.contains_key(k) || *v < 1e-5));
     eprintln!(
-        "{} voxels, {blurred} points smeared over > 2 voxels; OpenVDB vs exact {vdb_worst:e} (relative), nimbus vs exact {ours_worst:.3} of its bound, nimbus vs OpenVDB {pair_worst:.3} of the bound, L1 difference {:.4} of the mass",
+        "{} voxels, {blurred} points smeared over > 2 voxels; OpenVDB vs exact {vdb_worst:e}, nimbus vs exact {ours_worst:e}, nimbus vs OpenVDB {pair_worst:e} (relative, floor 1e-2), L1 difference {:.4} of the mass",
         exact.len(),
         l1 / total
     );
     assert!(exact.len() > 10000 && blurred > 2000, "{} voxels, {blurred} smeared", exact.len());
     assert!(vdb_worst < 1e-3, "OpenVDB's blur is the exact chord smear: {vdb_worst:e}");
-    assert!(ours_worst <= 1.0 && pair_worst <= 1.0, "nimbus within its sub-sampling bound: {ours_worst}, {pair_worst}");
+    assert!(ours_worst < 1e-5 && pair_worst < 1e-3 && l1 / total < 1e-3, "nimbus is the exact chord smear: {ours_worst:e}, {pair_worst:e}, L1 {:e}", l1 / total);
+    assert!(tol.len() == exact.len());
 }
 
 fn model_scene(frustum: &str, filter: &str, shutter: f64) -> String {
@@ -280,9 +282,9 @@ fn nimbus_model_engine_openvdb_splats_points_like_the_native_engine() {
             // Same voxels, same densities (f32 sums in a different order).
             assert!(a.len() == b.len() && worst < 1e-5, "worst {worst:e}");
         } else {
-            // The smear: nimbus's half-voxel sub-samples against OpenVDB's exact DDA (per-voxel
-            // bound in blurred_points_agree_with_openvdbs_velocity_motion_blur_per_voxel).
-            assert!(l1 > 1e-3 && l1 < 0.35, "L1 {l1}");
+            // The smear: both engines are the exact chord smear (per voxel in
+            // blurred_points_agree_with_openvdbs_velocity_motion_blur_per_voxel).
+            assert!(l1 < 1e-2, "L1 {l1}");
         }
     }
     // Points that all miss the buffer (far beside the frame, a sphere sets near/far) splat nothing

@@ -293,6 +293,77 @@ fn the_smear_has_the_length_of_velocity_times_shutter() {
     assert!((m - 3.0).abs() < 1e-6 && (mx / m - (0.105 + 0.1)).abs() < 0.5 * h, "mass {m}, centroid {}", mx / m);
 }
 
+/// The exact chord shares of the voxel-space segment `[a, b]` (brute force: every plane crossing,
+/// sorted; each piece to the voxel containing its middle).
+fn segment_shares(a: DVec3, b: DVec3, mut f: impl FnMut(glam::IVec3, f64)) {
+    let d = b - a;
+    let mut ts = vec![0.0, 1.0];
+    for k in 0..3 {
+        if d[k] != 0.0 {
+            let (lo, hi) = (a[k].min(b[k]), a[k].max(b[k]));
+            let mut x = lo.floor() + 1.0;
+            while x < hi {
+                ts.push((x - a[k]) / d[k]);
+                x += 1.0;
+            }
+        }
+    }
+    ts.sort_by(f64::total_cmp);
+    for w in ts.windows(2) {
+        if w[1] > w[0] {
+            f((a + d * (0.5 * (w[0] + w[1]))).floor().as_ivec3(), w[1] - w[0]);
+        }
+    }
+}
+
+#[test]
+fn nearest_smear_is_the_exact_chord_smear() {
+    // Random segments (some several blocks long, crossing block edges in every direction), plus
+    // segments along an axis, starting and ending on voxel planes and diagonal through corners,
+    // and a zero velocity (the nearest splat).
+    let h = 0.02;
+    let mut pc = cloud(3000, 11, true);
+    let v = pc.v.as_mut().unwrap();
+    for (i, vi) in v.iter_mut().enumerate() {
+        vi.z = [0.0, -4.0, 7.0][i % 3];
+    }
+    let special = [
+        (DVec3::new(0.1, 0.2, 2.5), DVec3::new(3.0, 0.0, 0.0)),
+        (DVec3::new(0.1, 0.2, 2.5), DVec3::new(-3.0, 0.0, 0.0)),
+        (DVec3::new(0.1, 0.2, 2.5), DVec3::new(2.0, 2.0, 2.0)),
+        (DVec3::new(0.1, 0.2, 2.5), DVec3::new(-2.0, 2.0, -2.0)),
+        (DVec3::new(0.13, -0.07, 2.21), DVec3::ZERO),
+        (DVec3::new(0.13, -0.07, 2.21), DVec3::new(1e-9, 0.0, 0.0)),
+    ];
+    for (p, vi) in special {
+        pc.p.push(p);
+        v.push(vi);
+        pc.density.as_mut().unwrap().push(1.5);
+    }
+    let shutter = 0.05;
+    let (f, _) = splat_mass(&pc, &splat_settings(h, SplatFilter::Nearest, shutter)).unwrap();
+    let mut exact = std::collections::HashMap::<glam::IVec3, f64>::new();
+    let (v, m) = (pc.v.as_ref().unwrap(), pc.density.as_ref().unwrap());
+    for i in 0..pc.len() {
+        let (a, b) = (pc.p[i] / h, (pc.p[i] + v[i] * shutter) / h);
+        if a == b {
+            *exact.entry(a.floor().as_ivec3()).or_default() += m[i];
+        } else {
+            segment_shares(a, b, |ijk, w| *exact.entry(ijk).or_default() += m[i] * w);
+        }
+    }
+    let mut worst = 0.0f64;
+    for ijk in f.active_bbox().iter() {
+        let (x, y) = (exact.get(&ijk).copied().unwrap_or(0.0), f.value(ijk) as f64);
+        worst = worst.max((x - y).abs() / x.max(1e-3));
+    }
+    // Every exact voxel of non-negligible share is in the grid.
+    assert!(exact.iter().all(|(k, x)| *x < 1e-9 || f.active_bbox().contains(*k)));
+    assert!(worst < 1e-5, "{} voxels, worst relative {worst:e}", exact.len());
+    let total: f64 = m.iter().sum();
+    assert!((grid_sum(&f) - total).abs() < 1e-6 * total);
+}
+
 #[test]
 fn trilinear_splat_equals_the_brute_force_sum() {
     let pc = cloud(300, 5, false);

@@ -147,6 +147,18 @@ fn velocity_smear_agrees_with_openvdbs_motion_blur_in_mass_and_centroid() {
     assert!((ma - total).abs() < 1e-6 * total, "nimbus conserves mass");
     assert!((mb - ma).abs() < 1e-3 * total, "OpenVDB's mass {mb} vs {ma}");
     assert!((ca - cb).length() < 0.5 * h, "centroids {ca} vs {cb}");
+    // Per voxel: nimbus's nearest smear is the exact chord smear, as OpenVDB's DDA (f32 sums and
+    // OpenVDB's 1e-6 threshold on each contribution).
+    let (mut worst, mut n) = (0.0f64, 0);
+    for ijk in ours.data_window().union(&theirs.data_window()).iter() {
+        let (a, b) = (ours.value(ijk) as f64, theirs.value(ijk) as f64);
+        if a != 0.0 || b != 0.0 {
+            n += 1;
+            worst = worst.max((a - b).abs() / a.abs().max(b.abs()).max(1e-2));
+        }
+    }
+    eprintln!("{n} voxels, worst per-voxel difference {worst:e} (relative, floor 1e-2)");
+    assert!(n > 10000 && worst < 1e-3, "{n} voxels, worst {worst:e}");
 }
 
 /// A cloud whose radii lie between 2 and 4 voxels (OpenVDB rasterizes spheres from √3 voxels on).

@@ -5,9 +5,13 @@
 //!   voxels around it with weights that sum to 1 — nearest (the containing voxel) or trilinear
 //!   (the 8 voxels whose centres surround it, tent weights) — so the grid's sum equals the
 //!   points' total mass. Values are mass per voxel.
-//! * Motion smear: with a shutter duration `dt` (seconds), a point with velocity `v` becomes `N`
-//!   sub-samples evenly spread along `[p, p + v·dt]` (centred samples), each of mass `m/N`, with
-//!   `N = ceil(|v|·dt / (h/2))` so sub-samples are at most half a voxel apart.
+//! * Motion smear: with a shutter duration `dt` (seconds), a point with velocity `v` is smeared
+//!   along its segment `[p, p + v·dt]`. With the nearest filter this is the exact chord smear
+//!   (OpenVDB's `FrustumRasterizer` motion blur): a 3D DDA (Amanatides–Woo) walks the voxels the
+//!   segment crosses and gives each `m × (length inside it) / (segment length)`; a zero-length
+//!   segment is the nearest splat. With the trilinear filter (and for spheres) the point becomes
+//!   `N = ceil(|v|·dt / (h/2))` sub-samples evenly spread along the segment (centred samples),
+//!   each of mass `m/N`, at most half a voxel apart.
 //! * Spheres: a point with a radius (`pscale`, world units) of at least [`MIN_SPHERE_VOXELS`]
 //!   voxels spreads its mass over the voxels whose centres lie inside the sphere, with cone weights
 //!   `1 − d/r` (OpenVDB's `FrustumRasterizer` kernel) divided by their sum over the sphere, so the
@@ -72,7 +76,9 @@ pub struct SplatSettings {
 pub struct SplatReport {
     /// Points splatted.
     pub points: usize,
-    /// Sub-samples splatted (points × their smear samples).
+    /// Smear samples (points × `N = ceil(|v|·dt / (h/2))`, 1 without a smear): the sub-samples
+    /// splatted for trilinear and spheres; for the nearest filter's exact chord smear, the same
+    /// count as a measure of the smear's resolution.
     pub samples: u64,
     /// The voxel box the footprints cover.
     pub domain: Box3i,
@@ -503,6 +509,82 @@ fn sort_points<const C: usize>(src: &Src, perm: &[u32], value: impl Fn(usize, us
     Sorted { p, d, r, sum_at, sums, a }
 }
 
+/// The exact chord smear of the voxel-space segment `a + dv·t`, `t ∈ [0, 1]`, clipped to the
+/// voxels `lo..=hi`: calls `f(voxel, t_out − t_in)` for each voxel the clipped segment crosses (a
+/// 3D DDA, Amanatides–Woo). Every parameter is a plane crossing `(plane − a)/dv` (or 0, 1), the
+/// same expression in every block, so the shares of neighbouring blocks meet exactly and sum to 1
+/// over the whole segment (to rounding). `dv` must be non-zero.
+#[inline]
+fn chord_shares(a: DVec3, dv: DVec3, lo: IVec3, hi: IVec3, mut f: impl FnMut(IVec3, f64)) {
+    // Parameter of the crossing of plane `x = c` along axis `k`.
+    let tp = |k: usize, c: i32| (c as f64 - a[k]) / dv[k];
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for k in 0..3 {
+        if dv[k] == 0.0 {
+            let c = ifloor(a[k]);
+            if c < lo[k] || c > hi[k] {
+                return;
+            }
+        } else if dv[k] > 0.0 {
+            t0 = t0.max(tp(k, lo[k]));
+            t1 = t1.min(tp(k, hi[k] + 1));
+        } else {
+            t0 = t0.max(tp(k, hi[k] + 1));
+            t1 = t1.min(tp(k, lo[k]));
+        }
+    }
+    if !(t0 < t1) {
+        return;
+    }
+    // The voxel containing the parameter t0 (entered at or before t0, left after it), found from
+    // the same plane crossings as the steps, then the next crossing on each axis.
+    let mut c = IVec3::ZERO;
+    let mut tn = DVec3::splat(f64::INFINITY);
+    let mut step = IVec3::ZERO;
+    for k in 0..3 {
+        let mut ck = ifloor(a[k] + dv[k] * t0).clamp(lo[k], hi[k]);
+        if dv[k] > 0.0 {
+            while ck < hi[k] && tp(k, ck + 1) <= t0 {
+                ck += 1;
+            }
+            while ck > lo[k] && tp(k, ck) > t0 {
+                ck -= 1;
+            }
+            tn[k] = tp(k, ck + 1);
+            step[k] = 1;
+        } else if dv[k] < 0.0 {
+            while ck > lo[k] && tp(k, ck) <= t0 {
+                ck -= 1;
+            }
+            while ck < hi[k] && tp(k, ck + 1) > t0 {
+                ck += 1;
+            }
+            tn[k] = tp(k, ck);
+            step[k] = -1;
+        } else {
+            ck = ifloor(a[k]);
+        }
+        c[k] = ck;
+    }
+    let mut t = t0;
+    loop {
+        let k = if tn.x <= tn.y && tn.x <= tn.z { 0 } else if tn.y <= tn.z { 1 } else { 2 };
+        let end = tn[k].min(t1);
+        if end > t {
+            f(c, end - t);
+            t = end;
+        }
+        if tn[k] >= t1 {
+            return;
+        }
+        c[k] += step[k];
+        if c[k] < lo[k] || c[k] > hi[k] {
+            return;
+        }
+        tn[k] = if step[k] > 0 { tp(k, c[k] + 1) } else { tp(k, c[k]) };
+    }
+}
+
 /// The sub-samples `k0..k1` of a smeared point (voxel-space start `a`, displacement `dv`, `n`
 /// samples) that can reach the voxels `lo..=hi` with a footprint of radius `reach`; conservative
 /// by a sample on each side (each sample's voxels are still checked).
@@ -541,8 +623,10 @@ fn splat_block<const C: usize>(src: &Src, st: &Sorted<C>, bc: IVec3, points: imp
             Some(d) => (sample_count(d[j], h), d[j]),
             None => (1, DVec3::ZERO),
         };
-        let w_sub = 1.0 / n as f64;
         let r = st.r.as_ref().map_or(0.0, |r| r[j]);
+        // The nearest filter's exact chord smear (see the module docs) weighs by chord shares.
+        let chord = r == 0.0 && src.s.filter == SplatFilter::Nearest && d != DVec3::ZERO;
+        let w_sub = if chord { 1.0 } else { 1.0 / n as f64 };
         let mut add = |o: usize, w: f64| {
             let ws = w * w_sub;
             for c in 0..C {
@@ -552,6 +636,13 @@ fn splat_block<const C: usize>(src: &Src, st: &Sorted<C>, bc: IVec3, points: imp
                 den[o] += ws;
             }
         };
+        if chord {
+            chord_shares(p * inv_h, d * inv_h, block.min, block.max, |ijk, share| {
+                let l = ijk - base;
+                add((l.x + 8 * (l.y + 8 * l.z)) as usize, share)
+            });
+            continue;
+        }
         let (k0, k1) = if n > 1 { sample_range(p * inv_h, d * inv_h, n, block.min, block.max, r + 1.5) } else { (0, 1) };
         for k in k0..k1 {
             let vs = if st.d.is_some() { sub_position(p, d, k, n, inv_h) } else { p * inv_h };

@@ -284,7 +284,7 @@ fn nimbus_model_engine_openvdb_splats_points_like_the_native_engine() {
         } else {
             // The smear: both engines are the exact chord smear (per voxel in
             // blurred_points_agree_with_openvdbs_velocity_motion_blur_per_voxel).
-            assert!(l1 < 1e-2, "L1 {l1}");
+            assert!(l1 < 1e-3, "L1 {l1}");
         }
     }
     // Points that all miss the buffer (far beside the frame, a sphere sets near/far) splat nothing

@@ -57,7 +57,7 @@ pub fn mapping_to_vdb(m: &Mapping) -> Result<VdbTransform, UnsupportedForOpenVdb
         Mapping::Matrix(mm) => {
             let index_to_world = mm.index_to_world_matrix();
             let det = glam::DMat3::from_mat4(index_to_world).determinant();
-            if !(det.abs() >= MIN_VOXEL_VOLUME) {
+            if det.is_nan() || det.abs() < MIN_VOXEL_VOLUME {
                 return Err(UnsupportedForOpenVdb(
                     "the voxels are too small for OpenVDB's transforms, which need a voxel volume of at least 3e-15 cubic world units: use a voxel size of at least 1.45e-5 (or scale the scene up)",
                 ));

@@ -4,6 +4,7 @@
 //! Positions are kept in f64 in the mesh's own (world) units. Triangles are counter-clockwise seen
 //! from outside, i.e. their right-hand normal points out of the enclosed volume.
 
+pub mod polygon;
 pub mod shapes;
 
 use glam::DVec3;
@@ -267,7 +268,9 @@ pub struct ObjMesh {
     pub warnings: Vec<String>,
 }
 
-/// Load an OBJ file: polygons are triangulated (fans), all objects/groups are merged or one is picked.
+/// Load an OBJ file: polygons are triangulated ([`polygon::triangulate`]: small convex ones as
+/// fans, others by ear clipping into well-shaped triangles), all objects/groups are merged or one
+/// is picked.
 ///
 /// Files as exporters write them load: a UTF-8 byte-order mark is skipped, bytes that are not
 /// UTF-8 (Latin-1 names and comments) are read as U+FFFD, and materials are never needed — a
@@ -333,7 +336,8 @@ pub fn load_obj_str(text: &str, path: &Path, opts: &ObjOptions) -> Result<ObjMes
         .collect();
     let text = cleaned.as_str();
     let load = tobj::LoadOptions {
-        triangulate: true,
+        // Polygons are triangulated here (`polygon::triangulate`), not by tobj's fan.
+        triangulate: false,
         single_index: true,
         ignore_points: true,
         ignore_lines: true,
@@ -369,19 +373,25 @@ pub fn load_obj_str(text: &str, path: &Path, opts: &ObjOptions) -> Result<ObjMes
     let mut mesh = TriMesh::default();
     for m in selected {
         let p = &m.mesh.positions;
-        let part = TriMesh {
-            positions: p
-                .chunks_exact(3)
-                .map(|c| DVec3::new(c[0], c[1], c[2]))
-                .collect(),
-            triangles: m
-                .mesh
-                .indices
-                .chunks_exact(3)
-                .map(|c| [c[0], c[1], c[2]])
-                .collect(),
+        let mut positions: Vec<DVec3> = p
+            .chunks_exact(3)
+            .map(|c| DVec3::new(c[0], c[1], c[2]))
+            .collect();
+        let idx = &m.mesh.indices;
+        // Without arities every face is a triangle.
+        let triangles = if m.mesh.face_arities.is_empty() {
+            idx.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+        } else {
+            let mut tris = Vec::with_capacity(idx.len());
+            let mut start = 0usize;
+            for &k in &m.mesh.face_arities {
+                let end = (start + k as usize).min(idx.len());
+                tris.extend(polygon::triangulate(&mut positions, &idx[start..end]));
+                start = end;
+            }
+            tris
         };
-        mesh.append(&part);
+        mesh.append(&TriMesh { positions, triangles });
     }
     let vertices_welded = mesh.weld();
     let degenerate_dropped = mesh.remove_degenerate();

@@ -88,6 +88,37 @@ impl Tri {
     }
 }
 
+/// Separating-axis test (Akenine-Möller 2001): does triangle `t` meet the box `centre ± half`?
+/// Conservative on ties (touching counts as meeting).
+fn tri_box_overlap(t: &Tri, centre: DVec3, half: DVec3) -> bool {
+    let v = [t.a - centre, t.b - centre, t.c - centre];
+    // Box face normals: the bounding boxes overlap.
+    if (t.lo - centre).cmpgt(half).any() || (centre - t.hi).cmpgt(half).any() {
+        return false;
+    }
+    let e = [v[1] - v[0], v[2] - v[1], v[0] - v[2]];
+    // The nine edge × axis directions.
+    for ed in e {
+        for k in 0..3 {
+            let mut axis = DVec3::ZERO;
+            axis[k] = 1.0;
+            let a = ed.cross(axis);
+            let p = [a.dot(v[0]), a.dot(v[1]), a.dot(v[2])];
+            let r = half.dot(a.abs());
+            let (lo, hi) = (p[0].min(p[1]).min(p[2]), p[0].max(p[1]).max(p[2]));
+            let tol = 1e-9 * (r + hi.abs().max(lo.abs()));
+            if lo > r + tol || hi < -r - tol {
+                return false;
+            }
+        }
+    }
+    // The triangle's plane.
+    let n = e[0].cross(e[1]);
+    let d = n.dot(v[0]);
+    let r = half.dot(n.abs());
+    d.abs() <= r * (1.0 + 1e-9) + 1e-12 * n.length()
+}
+
 /// Triangles binned into 8³ blocks: for each candidate block, the triangles that can come within
 /// the band of one of its voxels.
 pub(crate) struct Bins {
@@ -151,7 +182,15 @@ impl Bins {
                 } else {
                     Box3i::new(t.vox.min >> BLOG2 as i32, t.vox.max >> BLOG2 as i32)
                 };
-                bb.iter().map(move |bc| (key(bc) << 32) | i as u64)
+                // Only the blocks whose band-dilated voxel-centre box the triangle meets (a
+                // sliver's bounding box covers many blocks it never comes near).
+                let half = DVec3::splat(3.5 + band + 1e-6);
+                let many = bb.volume() > 1;
+                bb.iter()
+                    .filter(move |&bc| {
+                        !many || tri_box_overlap(t, (bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0), half)
+                    })
+                    .map(move |bc| (key(bc) << 32) | i as u64)
             })
             .collect();
         pairs.par_sort_unstable();

@@ -1,7 +1,8 @@
 //! Exact narrow-band distances by scattering triangles into 8³ blocks (voxel space).
 //!
 //! Every triangle is binned into the blocks whose voxel centres its band-dilated bounding box
-//! touches; a block then takes, for each of its voxels, the minimum exact point–triangle distance
+//! touches and whose voxel-centre box, grown by the band, the triangle itself meets (separating
+//! axes: a sliver's bounding box covers many blocks it never comes near); a block then takes, for each of its voxels, the minimum exact point–triangle distance
 //! over its own triangle list. A voxel closer than the band to some triangle lies in that
 //! triangle's dilated box, so the minimum equals the true nearest-triangle distance for every band
 //! voxel. Per triangle, only the voxels within the band of its plane are visited (the loop runs

@@ -1,7 +1,7 @@
 //! Big OBJ polygons (8 000 corners, convex and a non-convex star): triangulated into a closed
 //! mesh with well-shaped triangles, and converted to the level set of the analytic prism.
 
-use glam::{DVec2, DVec3, IVec3};
+use glam::{DVec2, DVec3};
 use nimbus::levelset::{LevelSetParams, mesh_to_level_set};
 use nimbus::mesh::polygon::triangulate;
 use nimbus::mesh::{ObjMesh, ObjOptions, load_obj_str};

@@ -101,11 +101,25 @@ pub trait VoxelRead<T: Value> {
     fn read(&mut self, ijk: IVec3) -> T;
 }
 
+/// `x.floor()`, bit for bit (sign of zero included), without the library call that `floor` is on
+/// the baseline x86-64 target (no SSE4.1 rounding instruction): for |x| < 2³¹ the cast truncates
+/// toward zero and one is taken off below zero; anything else (huge, ±∞, NaN) goes to `floor`.
+#[inline(always)]
+pub fn fast_floor(x: f64) -> f64 {
+    if x.abs() < 2_147_483_648.0 {
+        let i = x as i32 as f64;
+        let f = if i > x { i - 1.0 } else { i };
+        f.copysign(x)
+    } else {
+        x.floor()
+    }
+}
+
 /// Split a continuous voxel-space point into the lower corner voxel and the blend weights.
 #[inline]
 pub fn trilinear_corner(vs_p: DVec3) -> (IVec3, glam::Vec3) {
     let p = vs_p - DVec3::splat(0.5);
-    let f = p.floor();
+    let f = DVec3::new(fast_floor(p.x), fast_floor(p.y), fast_floor(p.z));
     (f.as_ivec3(), (p - f).as_vec3())
 }
 

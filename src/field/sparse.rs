@@ -926,11 +926,11 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
     pub fn trilinear(&mut self, vs_p: DVec3) -> T {
         let (i, t) = trilinear_corner(vs_p);
         let o = i & IVec3::splat(self.mask);
+        let b0 = i >> self.log2;
         // Fast path: all 8 corners inside one block.
         if o.cmplt(IVec3::splat(self.mask)).all() {
-            let bc = i >> self.log2;
-            if bc != self.bc {
-                self.load(bc);
+            if b0 != self.bc {
+                self.load_via_neighbours(b0);
             }
             return match self.cached {
                 Cached::Const(v) => v,
@@ -952,7 +952,44 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
                 }
             };
         }
-        crate::field::interp::sample(self, vs_p, Interpolation::Trilinear)
+        // The corners straddle a block face: they lie in the 2×2×2 blocks from `b0`, read through
+        // the neighbourhood cache (no index lookup while `b0` stays the same). Same corner values,
+        // same blend as the fast path.
+        if b0 != self.nb_origin {
+            self.nb_origin = b0;
+            self.nb_loaded = 0;
+            if b0 == self.bc {
+                self.nb[0] = self.cached;
+                self.nb_loaded = 1;
+            }
+        }
+        let e = o.cmpeq(IVec3::splat(self.mask));
+        let (ex, ey, ez) = (e.x as usize, e.y as usize, e.z as usize);
+        let mut c = [T::default(); 8];
+        for (k, ck) in c.iter_mut().enumerate() {
+            let (dx, dy, dz) = (k & 1, (k >> 1) & 1, k >> 2);
+            let blk = (dx & ex) | (dy & ey) << 1 | (dz & ez) << 2;
+            *ck = match self.neighbour(blk) {
+                Cached::Const(v) => v,
+                Cached::Dense(d) => d[self.offset(i + IVec3::new(dx as i32, dy as i32, dz as i32))],
+            };
+        }
+        blend8(&c, t)
+    }
+
+    /// Make `bc` the cached block, taking it from the neighbourhood cache when it holds it.
+    #[inline]
+    fn load_via_neighbours(&mut self, bc: IVec3) {
+        let d = bc.wrapping_sub(self.nb_origin);
+        if d.cmpge(IVec3::ZERO).all() && d.cmple(IVec3::ONE).all() {
+            let k = (d.x | d.y << 1 | d.z << 2) as usize;
+            if self.nb_loaded & (1 << k) != 0 {
+                self.bc = bc;
+                self.cached = self.nb[k];
+                return;
+            }
+        }
+        self.load(bc);
     }
 
     /// Monotonic cubic sample at `vs_p` (see `field::interp`), reading the background outside the

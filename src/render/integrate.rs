@@ -335,7 +335,7 @@ struct Piece {
 
 /// Visit, in order, the pieces whose midpoint lies in one of the sorted disjoint `live` intervals;
 /// pieces are lattice cells `(k+jitter)·step` split at the sorted `ends`. `f` returns false to stop.
-fn for_each_piece(live: &[(f64, f64)], ends: &[f64], step: f64, jitter: f64, mut f: impl FnMut(&Piece) -> bool) {
+fn for_each_piece(live: &[(f64, f64)], ends: &[f64], step: f64, jitter: f64, mut f: impl FnMut(&Piece) -> bool) -> bool {
     for &(p, q) in live {
         let k0 = (p / step - jitter).floor() as i64 - 1;
         let k1 = (q / step - jitter).floor() as i64 + 1;
@@ -350,7 +350,7 @@ fn for_each_piece(live: &[(f64, f64)], ends: &[f64], step: f64, jitter: f64, mut
                 if v > u {
                     let mid = 0.5 * (u + v);
                     if mid >= p && mid <= q && !f(&Piece { t0: u, t1: v, mid, cell: k, sub }) {
-                        return;
+                        return false;
                     }
                 }
                 sub += 1;
@@ -362,6 +362,7 @@ fn for_each_piece(live: &[(f64, f64)], ends: &[f64], step: f64, jitter: f64, mut
             }
         }
     }
+    true
 }
 
 /// Sort intervals by start and merge overlapping or touching ones.
@@ -990,20 +991,41 @@ impl Tracer<'_> {
         let mut clips = std::mem::take(&mut self.s_clips);
         let mut ends = std::mem::take(&mut self.s_ends);
         let mut live = std::mem::take(&mut self.s_live);
-        prepare(self.scene, &ray, st.empty_space_skipping, &mut clips, &mut ends, &mut live);
+        let scene = self.scene;
+        // One medium on the ray with empty-space skipping: walk its occupancy lazily, merging
+        // touching pieces as `prepare` would, so the march stops at the cutoff without first
+        // collecting the live intervals of the whole ray. Same intervals, same pieces.
+        clips.clear();
+        ends.clear();
+        live.clear();
+        for m in &scene.media {
+            let c = m.clip(&ray);
+            if let Some((a, b)) = c {
+                ends.push(a);
+                ends.push(b);
+            }
+            clips.push(c);
+        }
+        ends.sort_by(f64::total_cmp);
+        let mut only = None;
+        if st.empty_space_skipping && clips.iter().filter(|c| c.is_some()).count() == 1 {
+            only = clips.iter().position(Option::is_some);
+        }
         let jitter = rng::unit(rng::hash(&[key[0], key[1], key[2], key[3], TAG_SHADOW_JITTER]));
         let mut t = DVec3::ONE;
         let mut n = 0u64;
-        for_each_piece(&live, &ends, st.shadow_step, jitter, |pc| {
+        let samplers = &mut self.samplers;
+        let clips_ref = &clips;
+        let mut piece = |pc: &Piece| -> bool {
             n += 1;
             let x = ray.at(pc.mid);
             let mut sig = DVec3::ZERO;
-            for (i, clip) in clips.iter().enumerate() {
+            for (i, clip) in clips_ref.iter().enumerate() {
                 match *clip {
                     Some((ta, tb)) if ta <= pc.mid && pc.mid <= tb => {}
                     _ => continue,
                 }
-                let s = self.samplers[i].sample(x, ray.time);
+                let s = samplers[i].sample(x, ray.time);
                 if s.density > 0.0 {
                     sig += s.sigma_t;
                 }
@@ -1028,7 +1050,43 @@ impl Tracer<'_> {
                 }
             }
             true
+        };
+        let lazy = only.and_then(|i| {
+            let (a, b) = clips[i].expect("the one clipped medium");
+            let mut pending: Option<(f64, f64)> = None;
+            let mut go = true;
+            let walked = scene.media[i].walk_occupied(&ray, a, b, &mut |x, y| {
+                if !(y > x) {
+                    return true;
+                }
+                match pending {
+                    Some((p, q)) if x <= q => pending = Some((p, q.max(y))),
+                    _ => {
+                        if let Some(iv) = pending.replace((x, y)) {
+                            go = for_each_piece(&[iv], &ends, st.shadow_step, jitter, &mut piece);
+                        }
+                    }
+                }
+                go
+            })?;
+            if walked && let Some(iv) = pending {
+                for_each_piece(&[iv], &ends, st.shadow_step, jitter, &mut piece);
+            }
+            Some(())
         });
+        if lazy.is_none() {
+            for (m, c) in scene.media.iter().zip(&clips) {
+                if let Some((a, b)) = *c {
+                    if st.empty_space_skipping {
+                        m.occupied_intervals(&ray, a, b, &mut live);
+                    } else {
+                        live.push((a, b));
+                    }
+                }
+            }
+            merge(&mut live);
+            for_each_piece(&live, &ends, st.shadow_step, jitter, &mut piece);
+        }
         self.s_clips = clips;
         self.s_ends = ends;
         self.s_live = live;

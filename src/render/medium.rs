@@ -137,6 +137,14 @@ pub trait Medium: Send + Sync {
         let _ = ray;
         out.push((t0, t1));
     }
+    /// Lazily visit, in increasing order, intervals whose union is what
+    /// [`Medium::occupied_intervals`] appends (they may touch; the caller merges), stopping as soon
+    /// as `f` returns false. `Some(false)` if `f` stopped the walk, `Some(true)` if it ran to the
+    /// end, `None` if this medium has no lazy walk (the caller uses `occupied_intervals`).
+    fn walk_occupied(&self, ray: &Ray, t0: f64, t1: f64, f: &mut dyn FnMut(f64, f64) -> bool) -> Option<bool> {
+        let _ = (ray, t0, t1, f);
+        None
+    }
     /// A reader for one thread.
     fn sampler(&self) -> Box<dyn MediumSampler + '_>;
     /// Density ρ at world-space point `ws_p`, time 0 (convenience; use a sampler in loops).
@@ -966,6 +974,17 @@ impl Medium for VoxelVolume {
                 self.frustum_occupancy.as_ref().expect("checked").live_intervals(ray.origin, ray.dir, t0, t1, out);
             }
             _ => out.push((t0, t1)),
+        }
+    }
+
+    fn walk_occupied(&self, ray: &Ray, t0: f64, t1: f64, f: &mut dyn FnMut(f64, f64) -> bool) -> Option<bool> {
+        let local = self.local_ray(ray);
+        match (&self.occupancy, &self.space) {
+            (Some(occ), Space::Affine { world_to_voxel, .. }) => {
+                let (o, d) = Self::to_voxel(world_to_voxel, &local);
+                Some(occ.walk(o, d, t0, t1).all(|(a, b)| f(a, b)))
+            }
+            _ => None,
         }
     }
 

@@ -285,3 +285,60 @@ fn cubic_constant_box_is_constant_inside_and_stays_in_range_at_the_faces() {
         }
     }
 }
+
+#[test]
+fn trilinear_fast_paths_match_generic_reads_across_blocks() {
+    // The accessor's trilinear (one-block fast path, block-face corners through the neighbourhood
+    // cache) against the dense field's generic voxel-by-voxel reader: bit-identical, for random
+    // points and for marches along rays (consecutive reads crossing faces, edges and corners).
+    let dw = Box3i::new(IVec3::new(-9, -3, 2), IVec3::new(22, 18, 29));
+    for bs in [BlockSize::B8, BlockSize::B16] {
+        let rough = rough_field(dw, 9, true);
+        let mut f = SparseField::with_block_size(dw, dw, 0.0f32, bs);
+        rough.for_each_active(|p, v| {
+            f.set(p, v);
+        });
+        f.fill_box(Box3i::new(IVec3::new(0, 0, 8), IVec3::new(7, 7, 15)), 2.0, true);
+        let dense = DenseField::from_fn_par(dw, dw, 0.0f32, |p| f.value(p)).unwrap();
+        let mut a = f.accessor();
+        let mut rng = Lcg(29);
+        let mut straddling = 0;
+        for r in 0..600 {
+            let o = DVec3::new(-11.0, -5.0, 0.0)
+                + DVec3::new(rng.next_f64() * 36.0, rng.next_f64() * 26.0, rng.next_f64() * 32.0);
+            let d = rand_point(&mut rng, -1.0, 1.0);
+            // Steps below one voxel along a ray, and one random point in between.
+            let pts: Vec<DVec3> = if r % 2 == 0 { (0..60).map(|k| o + d * (0.37 * k as f64)).collect() } else { vec![o] };
+            for p in pts {
+                let s = a.trilinear(p);
+                let g = a.sample(p, Interpolation::Trilinear, Outside::Background);
+                let e = dense.sample(p, Interpolation::Trilinear, Outside::Background);
+                assert_eq!(s.to_bits(), e.to_bits(), "{bs:?} at {p}: {s} vs {e}");
+                assert_eq!(g.to_bits(), e.to_bits(), "{bs:?} at {p}: {g} vs {e}");
+                let i = (p - DVec3::splat(0.5)).floor().as_ivec3() & IVec3::splat(bs.edge() - 1);
+                straddling += usize::from(i.cmpeq(IVec3::splat(bs.edge() - 1)).any());
+            }
+        }
+        assert!(straddling > 1000, "{bs:?}: reads across block faces must be exercised: {straddling}");
+    }
+}
+
+#[test]
+fn fast_floor_is_floor_bit_for_bit() {
+    use nimbus::field::interp::fast_floor;
+    let mut xs = vec![
+        0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 0.999_999_999_999, -0.999_999_999_999, 1e-300, -1e-300,
+        2_147_483_647.5, -2_147_483_647.5, 2_147_483_648.0, -2_147_483_648.0, -2_147_483_649.5,
+        1e300, -1e300, f64::MAX, f64::MIN, f64::INFINITY, f64::NEG_INFINITY, f64::MIN_POSITIVE,
+        4503599627370495.5, -4503599627370495.5,
+    ];
+    let mut rng = Lcg(5);
+    for _ in 0..100_000 {
+        let e = (rng.next_f64() * 70.0 - 35.0).exp2();
+        xs.push((rng.next_f64() - 0.5) * e);
+    }
+    for x in xs {
+        assert_eq!(fast_floor(x).to_bits(), x.floor().to_bits(), "floor({x:e})");
+    }
+    assert!(fast_floor(f64::NAN).is_nan());
+}

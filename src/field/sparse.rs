@@ -878,7 +878,7 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
     }
 
     /// Block `nb_origin + d` (`d` in {0,1}³, `k = dx + 2dy + 4dz`) from the neighbourhood cache.
-    #[inline]
+    #[inline(always)]
     fn neighbour(&mut self, k: usize) -> Cached<'a, T> {
         if self.nb_loaded & (1 << k) == 0 {
             let d = IVec3::new((k & 1) as i32, ((k >> 1) & 1) as i32, (k >> 2) as i32);

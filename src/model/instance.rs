@@ -62,11 +62,7 @@ impl SphereInstancer {
         if let Some(d) = &self.displacement {
             ls += d.eval_vec(ls, 0.0);
         }
-        let m = match &self.modulation {
-            Some(n) => self.mass * (1.0 + n.eval(ls, 0.0)).max(0.0),
-            None => self.mass,
-        };
-        (self.centre + ls * self.radius, m)
+        (self.centre + ls * self.radius, modulated(self.mass, &self.modulation, ls))
     }
 
     /// All points, made in parallel (the same for any thread count).
@@ -99,6 +95,15 @@ fn pick(cum: &[f64], x: f64) -> usize {
 }
 
 /// The shared checks of the instancers.
+/// `mass · max(0, 1 + noise(p))` with a modulation noise, `mass` without.
+#[inline]
+fn modulated(mass: f64, modulation: &Option<Fractal>, p: DVec3) -> f64 {
+    match modulation {
+        Some(n) => mass * (1.0 + n.eval(p, 0.0)).max(0.0),
+        None => mass,
+    }
+}
+
 fn check_common(what: &str, count: u64, mass: f64, velocity: DVec3) -> Result<(), String> {
     if count == 0 || count > MAX_POINTS {
         return Err(format!("{what}: count {count} must be 1 to {MAX_POINTS}"));
@@ -185,11 +190,7 @@ impl CurveInstancer {
         if let Some(d) = &self.displacement {
             ws += d.eval_vec(ws, 0.0) * r;
         }
-        let m = match &self.modulation {
-            Some(n) => self.mass * (1.0 + n.eval(ws, 0.0)).max(0.0),
-            None => self.mass,
-        };
-        (ws, m)
+        (ws, modulated(self.mass, &self.modulation, ws))
     }
 
     /// The `i`-th point: position and mass.
@@ -272,11 +273,7 @@ impl SurfaceInstancer {
         if let Some(d) = &self.displacement {
             ws += d.eval_vec(ws, 0.0);
         }
-        let m = match &self.modulation {
-            Some(nz) => self.mass * (1.0 + nz.eval(ws, 0.0)).max(0.0),
-            None => self.mass,
-        };
-        (ws, m)
+        (ws, modulated(self.mass, &self.modulation, ws))
     }
 
     /// The `i`-th point: position and mass.

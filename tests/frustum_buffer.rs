@@ -370,3 +370,106 @@ fn primitives_filter_by_the_pixel_footprint_not_the_long_far_slices() {
     eprintln!("{n} voxels, {longer} where the longest edge would differ");
     assert!(n > 300 && longer > 50, "{n} voxels, {longer} where the longest edge would differ");
 }
+
+/// A noisy frustum buffer of `c` (two noise puffs) with `zd` slices, read with `interp`.
+fn column_volume(c: &Camera, zd: ZDistribution, interp: nimbus::field::Interpolation) -> VoxelVolume {
+    use nimbus::model::{Fractal, FractalParams, NoisePoint};
+    let fractal = |seed| Fractal::new(FractalParams { octaves: 4, frequency: 1.5, amplitude: 0.5, seed, ..FractalParams::default() }).unwrap();
+    let puffs = [
+        NoisePoint { centre: DVec3::new(-0.8, 0.6, 2.0), radius: 0.8, density: 3.0, noise: fractal(1) },
+        NoisePoint { centre: DVec3::new(1.2, 1.0, -4.0), radius: 1.4, density: 2.0, noise: fractal(2) },
+    ];
+    let prims: Vec<&dyn Primitive> = puffs.iter().map(|b| b as &dyn Primitive).collect();
+    let names = vec!["a".to_string(), "b".to_string()];
+    let m = FrustumBuffer { near: Some(3.0), far: Some(16.0), ..buffer(96, zd) }.mapping(c, [48, 27], None).unwrap();
+    let (f, _) = rasterize_frustum(&prims, &names, &ModelSettings::default(), &m, &nimbus::progress::Silent).unwrap();
+    let mat = Material { scattering: DVec3::splat(4.0), absorption: DVec3::splat(0.5), ..Material::default() };
+    VoxelVolume::from_mapping(f, glam::DMat4::IDENTITY, mat).unwrap().with_interpolation(interp)
+}
+
+/// `vol` lit by one distant light.
+fn lit(vol: VoxelVolume) -> nimbus::render::Scene {
+    nimbus::render::Scene::new().with_medium(vol).with_light(nimbus::render::Light::distant(DVec3::new(-0.5, 0.8, 0.3), DVec3::splat(5.0)).unwrap())
+}
+
+fn column_settings(column_walk: bool) -> nimbus::render::RenderSettings {
+    nimbus::render::RenderSettings { width: 48, height: 27, samples_per_axis: 2, step: 0.02, shadow_step: 0.06, column_walk, ..Default::default() }
+}
+
+/// Mean alpha of an image (the puffs are in view when it is well above 0).
+fn mean_alpha(img: &nimbus::render::Image) -> f64 {
+    img.pixels.iter().map(|p| p[3] as f64).sum::<f64>() / img.pixels.len() as f64
+}
+
+#[test]
+fn primary_rays_of_the_buffers_camera_walk_columns_and_match_the_generic_path() {
+    use nimbus::field::Interpolation;
+    use nimbus::render::{CameraSample, RayGenerator, render};
+    let c = cam(48.0 / 27.0);
+    for (zd, interp) in [
+        (ZDistribution::Perspective, Interpolation::Trilinear),
+        (ZDistribution::Uniform, Interpolation::Trilinear),
+        (ZDistribution::Perspective, Interpolation::Nearest),
+    ] {
+        let vol = column_volume(&c, zd, interp);
+        // The camera's own rays (any film point) take the column walk; a shadow-like ray from a
+        // point inside the buffer does not.
+        let mut r = common::Lcg(3);
+        for _ in 0..50 {
+            let ray = RayGenerator::ray(&c, &CameraSample::at_screen(uni(&mut r, 0.0, 1.0), uni(&mut r, 0.0, 1.0)));
+            assert!(vol.column_walk_applies(&ray), "{zd:?} {interp:?}: {ray:?} is the buffer's own camera's");
+            assert!(!vol.column_walk_applies(&Ray::new(ray.at(8.0), DVec3::new(-0.5, 0.8, 0.3))));
+        }
+        let scene = lit(vol);
+        let fast = render(&scene, &c, &column_settings(true)).unwrap();
+        let generic = render(&scene, &c, &column_settings(false)).unwrap();
+        // Stated bound: 1e-5 relative per pixel and channel (1e-7 absolute near zero). Both read
+        // the same voxels with the same f32 weights and blend order; they differ only where the
+        // generic path's rounding of world → voxel at a sample moves a weight by one f32 ulp
+        // (~6e-8 relative to the values it blends).
+        let (mut same, mut worst) = (0, 0.0f64);
+        for (p, q) in fast.pixels.iter().zip(&generic.pixels) {
+            same += (p == q) as usize;
+            for ch in 0..4 {
+                let (a, b) = (p[ch] as f64, q[ch] as f64);
+                worst = worst.max((a - b).abs() / a.abs().max(b.abs()).max(1e-30));
+                assert!((a - b).abs() <= 1e-5 * a.abs().max(b.abs()) + 1e-7, "{zd:?} {interp:?}: {p:?} vs {q:?}");
+            }
+        }
+        eprintln!("{zd:?} {interp:?}: {same} of {} pixels bit-identical, largest relative difference {worst:.1e}", fast.pixels.len());
+        assert!(mean_alpha(&generic) > 0.05, "the puffs are in view ({})", mean_alpha(&generic));
+    }
+}
+
+#[test]
+fn other_cameras_and_lens_points_take_the_generic_path_and_render_as_before() {
+    use nimbus::field::Interpolation;
+    use nimbus::render::{CameraSample, FnRays, RayGenerator, render};
+    let c = cam(48.0 / 27.0);
+    // Another camera (moved by 0.3 and turned), and the buffer's camera with its rays leaving a
+    // 0.05-radius lens (depth of field: rays from lens points, not the eye).
+    let other = Camera::look_at(DVec3::new(0.3, 1.2, 8.0), DVec3::new(0.2, 0.5, 0.0), DVec3::Y, Projection::Perspective { fov_x_deg: 45.0 }, 48.0 / 27.0, 0.1, 100.0).unwrap();
+    let c2 = c.clone();
+    let lens = FnRays(move |sx: f64, sy: f64| {
+        let (o, d) = c2.ray(sx, sy);
+        let (u, v) = ((sx * 7919.0).fract() - 0.5, (sy * 104729.0).fract() - 0.5);
+        let o2 = o + DVec3::new(u, v, 0.0) * 0.1;
+        let focus = o + d * 8.0;
+        (o2, (focus - o2).normalize())
+    });
+    let vol = column_volume(&c, ZDistribution::Perspective, Interpolation::Trilinear);
+    for (name, rays) in [("other camera", &other as &dyn RayGenerator), ("lens", &lens as &dyn RayGenerator)] {
+        let mut r = common::Lcg(4);
+        for _ in 0..50 {
+            let ray = rays.ray(&CameraSample::at_screen(uni(&mut r, 0.0, 1.0), uni(&mut r, 0.0, 1.0)));
+            assert!(!vol.column_walk_applies(&ray), "{name}: {ray:?} does not start at the apex");
+        }
+    }
+    let scene = lit(vol);
+    for (name, rays) in [("other camera", &other as &dyn RayGenerator), ("lens", &lens as &dyn RayGenerator)] {
+        let on = render(&scene, rays, &column_settings(true)).unwrap();
+        let off = render(&scene, rays, &column_settings(false)).unwrap();
+        assert!(on.pixels == off.pixels, "{name}: the generic path renders as before, bit for bit");
+        assert!(mean_alpha(&off) > 0.05, "{name}: the puffs are in view ({})", mean_alpha(&off));
+    }
+}

@@ -170,6 +170,10 @@ pub struct RenderSettings {
     pub crop: Option<PixelWindow>,
     /// Extra passes to render besides RGBA (see [`crate::render::film`]).
     pub passes: Vec<Pass>,
+    /// Camera rays through a frustum buffer's apex read it along voxel columns
+    /// (`render::column`; the image agrees with the generic path to rounding). False forces the
+    /// generic path everywhere, for comparisons.
+    pub column_walk: bool,
     /// Shutter `[open, close]` in frames: each camera sample's time is uniform in it (exactly
     /// `open` when `close == open`).
     pub shutter: [f64; 2],
@@ -192,6 +196,7 @@ impl Default for RenderSettings {
             crop: None,
             passes: Vec::new(),
             shutter: [0.0, 0.0],
+            column_walk: true,
         }
     }
 }
@@ -653,6 +658,9 @@ impl Tracer<'_> {
             }
             None => ray,
         };
+        for s in self.samplers.iter_mut() {
+            s.begin_ray(ray, st.column_walk);
+        }
         let mut clips = std::mem::take(&mut self.clips);
         let mut ends = std::mem::take(&mut self.ends);
         let mut live = std::mem::take(&mut self.live);
@@ -760,7 +768,7 @@ impl Tracer<'_> {
                 Some((ta, tb)) if ta <= x && x <= tb => {}
                 _ => continue,
             }
-            let s = self.samplers[i].sample(p, ctx.ray.time);
+            let s = self.samplers[i].sample_along(x, p, ctx.ray.time);
             if s.is_empty() {
                 continue;
             }

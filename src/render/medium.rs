@@ -5,6 +5,7 @@
 //! A medium answers, at a world point and a time, with RGB extinction σt, scattering σs and emitted
 //! radiance ([`MediumSample`]), so colour, albedo and emission may vary in space.
 
+use super::column::{ColumnFrustum, ColumnSampler};
 use super::error::{RenderError, invalid};
 use super::motion::MotionKeys;
 use super::occupancy::{BlockValues, FrustumOccupancy, Occupancy};
@@ -120,6 +121,18 @@ impl MediumSample {
 pub trait MediumSampler {
     /// Coefficients and emission at world-space point `ws_p` and time `time` (frames).
     fn sample(&mut self, ws_p: DVec3, time: f64) -> MediumSample;
+    /// Start the samples of camera ray `ray`, read next by [`MediumSampler::sample_along`];
+    /// `column_walk` allows a per-ray fast path (`render::column`). Default: nothing.
+    fn begin_ray(&mut self, ray: &Ray, column_walk: bool) {
+        let _ = (ray, column_walk);
+    }
+    /// [`MediumSampler::sample`] at parameter `t` (world units) of the ray given to the last
+    /// `begin_ray`, `ws_p` being its point there. Default: `sample(ws_p, time)`.
+    #[inline]
+    fn sample_along(&mut self, t: f64, ws_p: DVec3, time: f64) -> MediumSample {
+        let _ = t;
+        self.sample(ws_p, time)
+    }
 }
 
 /// A participating medium the integrator can march.
@@ -512,6 +525,8 @@ struct VoxelSampler<'a> {
     /// Object motion and the inverse placement of the last time asked for (rays keep one time).
     motion: Option<(&'a MotionKeys, f64, DMat4)>,
     deform: Option<(GridRead<'a, Vec3>, &'a Deform)>,
+    /// Camera rays through a frustum's apex read voxel columns (`render::column`).
+    column: Option<ColumnSampler<'a>>,
 }
 
 impl VoxelSampler<'_> {
@@ -548,6 +563,22 @@ impl VoxelSampler<'_> {
 }
 
 impl MediumSampler for VoxelSampler<'_> {
+    fn begin_ray(&mut self, ray: &Ray, column_walk: bool) {
+        if let Some(c) = &mut self.column {
+            c.begin_ray(ray, column_walk);
+        }
+    }
+
+    #[inline]
+    fn sample_along(&mut self, t: f64, ws_p: DVec3, time: f64) -> MediumSample {
+        if let Some(c) = &mut self.column
+            && let Some(s) = c.sample(t)
+        {
+            return s;
+        }
+        self.sample(ws_p, time)
+    }
+
     #[inline]
     fn sample(&mut self, ws_p: DVec3, time: f64) -> MediumSample {
         let vs = if self.motion.is_none() && self.deform.is_none() { self.space.world_to_voxel(ws_p) } else { self.source_point(ws_p, time) };
@@ -1046,6 +1077,27 @@ impl Medium for VoxelVolume {
             color: self.color.as_ref().map(|c| (GridRead::new(c, self.interpolation), c.background())),
             motion: self.motion.as_ref().map(|k| (k, f64::NAN, DMat4::IDENTITY)),
             deform: self.deform.as_ref().map(|d| (GridRead::new(&d.grid, Interpolation::Trilinear), d)),
+            column: self.column_sampler(),
         })
+    }
+}
+
+impl VoxelVolume {
+    /// The column-walk reader of a static, undeformed frustum volume without a colour grid,
+    /// read trilinearly or nearest (`render::column`); `None` otherwise.
+    fn column_sampler(&self) -> Option<ColumnSampler<'_>> {
+        let Space::Frustum(f) = &self.space else { return None };
+        if self.motion.is_some() || self.deform.is_some() || self.color.is_some() {
+            return None;
+        }
+        let frustum = ColumnFrustum::new(&f.map, f.placement, f.placement_inv)?;
+        ColumnSampler::new(frustum, &self.material, &self.density, self.emission.as_deref(), self.interpolation, support_margin(self.interpolation))
+    }
+
+    /// True when camera ray `ray` takes the column walk (`render::column`): the volume is a
+    /// static frustum buffer read trilinearly or nearest, without a colour grid, and the ray
+    /// starts at the frustum's apex (a primary ray of its own camera, without depth of field).
+    pub fn column_walk_applies(&self, ray: &Ray) -> bool {
+        self.column_sampler().is_some_and(|c| c.applies(ray))
     }
 }

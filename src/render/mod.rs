@@ -25,6 +25,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod deep;
+mod column;
 mod error;
 pub mod film;
 pub mod holdout;

@@ -9,7 +9,11 @@
 //! `SAMPLES` is N for N×N samples per pixel (default 1) for every row and the reference: the
 //! error "in the image" is that of anti-aliased pixels, which a buffer with pixel-sized voxels
 //! can match, not of one point sample per pixel, which sees the reference's sub-pixel detail.
-//! `memory` runs only the frustum-against-uniform rows (equal-error points).
+//! `memory` runs only the frustum-against-uniform rows (equal-error points). `time` renders the
+//! default frustum buffer `ROUNDS` times (5th argument, default 5) with the column walk and with
+//! the generic path forced, interleaved (A B A B …), and prints each render time, the best of
+//! each and their ratio (the image is the same: the two are compared too); a 6th argument `dsm`
+//! looks the shadows up in deep shadow maps, so the camera rays' own samples dominate.
 
 use nimbus::model::ModelSpec;
 use nimbus::scene::{Loader, SceneSpec, prepare};
@@ -50,7 +54,11 @@ fn main() {
     let out = std::path::PathBuf::from(args.next().unwrap_or_else(|| "frustum_bench".into()));
     let h_ref: f64 = args.next().map_or(0.03, |a| a.parse().expect("reference voxel"));
     let samples: u32 = args.next().map_or(1, |a| a.parse().expect("samples"));
-    let memory_only = args.next().as_deref() == Some("memory");
+    let mode = args.next();
+    let memory_only = mode.as_deref() == Some("memory");
+    let time_only = mode.as_deref() == Some("time");
+    let rounds: usize = args.next().map_or(5, |a| a.parse().expect("rounds"));
+    let dsm = args.next().as_deref() == Some("dsm");
     std::fs::create_dir_all(&out).unwrap();
     let base = SceneSpec::load(std::path::Path::new("data/scenes/receding_frustum.toml")).unwrap();
     let width = 96;
@@ -71,6 +79,14 @@ fn main() {
         m.voxel_size = Some(h);
     });
     let frustum = |f: &dyn Fn(&mut nimbus::model::FrustumSpec)| with_model(&|m: &mut ModelSpec| f(m.frustum.as_mut().unwrap()));
+    if time_only {
+        let mut spec = frustum(&|_| {});
+        if dsm {
+            spec.render.lighting = Some(nimbus::scene::spec::LightingKind::Dsm);
+        }
+        time_column_walk(&spec, rounds);
+        return;
+    }
     let (reference, tm, tr, note) = run(&uniform(h_ref), &out, "reference");
     println!("reference uniform {h_ref}: model {tm:.2} s, render {tr:.2} s; {note}");
     println!("| buffer | model s | render s | note | RMSE | RMSE left 24 px |");
@@ -101,4 +117,25 @@ fn main() {
         row(&format!("frustum z {z}"), frustum(&|f| f.z_slices = Some(z)));
     }
     row("frustum uniform-in-depth z 256", frustum(&|f| f.distribution = Some("uniform".into())));
+}
+
+/// Render `spec` `rounds` times with the column walk and with the generic path, interleaved;
+/// print the times, the best of each and generic / column.
+fn time_column_walk(spec: &SceneSpec, rounds: usize) {
+    let mut loader = Loader::new();
+    let p = prepare(spec, &mut loader, &nimbus::progress::Silent).expect("prepare");
+    let (mut best, mut images) = ([f64::INFINITY; 2], [None, None]);
+    for r in 0..rounds {
+        for (k, walk) in [true, false].into_iter().enumerate() {
+            let settings = nimbus::render::RenderSettings { column_walk: walk, ..p.settings.clone() };
+            let t = Instant::now();
+            let img = nimbus::render::render(&p.scene, &p.camera, &settings).expect("render");
+            let s = t.elapsed().as_secs_f64();
+            best[k] = best[k].min(s);
+            println!("round {r}: {} {s:.3} s", if walk { "column walk " } else { "generic path" });
+            images[k] = Some(img.pixels);
+        }
+    }
+    let same = images[0] == images[1];
+    println!("best: column walk {:.3} s, generic path {:.3} s, generic / column {:.2}; images bit-identical: {same}", best[0], best[1], best[1] / best[0]);
 }

@@ -9,7 +9,8 @@
 //! `cargo run --release --example frustum_deep -- OUT_DIR [SAMPLES] [ROWS]`
 //!
 //! `SAMPLES` is N for N×N samples per pixel (default 2) for every row and the reference (the
-//! error of anti-aliased pixels). `ROWS` is `all` (default), `reference`, `frustum`, `slices` or `uniform`. Steps are the
+//! error of anti-aliased pixels). `ROWS` is `all` (default), `reference`, `frustum`, `slices`, `linear` (uniform-in-depth
+//! frustums) or `uniform`. Steps are the
 //! scene's (0.02 / 0.06 world units) for every row, so only the buffer differs.
 
 use nimbus::model::{ModelSpec, PrimitiveSpec};
@@ -110,6 +111,10 @@ fn main() {
         row("frustum xy 1, z 256", frustum(1.0, 256, "depth"));
         row("frustum xy 1.5, z 512", frustum(1.5, 512, "depth"));
         row("frustum xy 2, z 512", frustum(2.0, 512, "depth"));
+    }
+    if rows == "all" || rows == "linear" {
+        row("frustum xy 1.5, uniform in depth, z 1024", frustum(1.5, 1024, "uniform"));
+        row("frustum xy 2, uniform in depth, z 1024", frustum(2.0, 1024, "uniform"));
     }
     if rows == "all" || rows == "uniform" {
         for h in [0.135, 0.09, 0.06, 0.045, 0.03] {

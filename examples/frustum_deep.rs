@@ -10,12 +10,16 @@
 //!
 //! `SAMPLES` is N for N×N samples per pixel (default 2) for every row and the reference (the
 //! error of anti-aliased pixels). `ROWS` is `all` (default), `reference`, `frustum`, `slices`, `linear` (uniform-in-depth
-//! frustums) or `uniform`. Steps are the
+//! frustums) or `uniform`; `time` / `time-dsm` instead render the xy 1, uniform-in-depth z 1024
+//! buffer three times with the column walk and three with the generic path, interleaved. Steps are the
 //! scene's (0.02 / 0.06 world units) for every row, so only the buffer differs.
 
 use nimbus::model::{ModelSpec, PrimitiveSpec};
 use nimbus::scene::{Loader, SceneSpec, prepare};
 use std::time::Instant;
+
+#[path = "common/column_timing.rs"]
+mod column_timing;
 
 fn run(spec: &SceneSpec, out: &std::path::Path, name: &str) -> (Vec<[f32; 4]>, f64, f64, f64) {
     let t = Instant::now();
@@ -89,6 +93,15 @@ fn main() {
             (f.xy_multiplier, f.z_slices, f.distribution) = (Some(xy), Some(z), Some(dist.clone()));
         })
     };
+    if let Some(rest) = rows.strip_prefix("time") {
+        // `time[-dsm]`: the xy 1, uniform-in-depth z 1024 buffer, column walk against generic.
+        let mut spec = frustum(1.0, 1024, "uniform");
+        if rest == "-dsm" {
+            spec.render.lighting = Some(nimbus::scene::spec::LightingKind::Dsm);
+        }
+        column_timing::time_column_walk(&spec, 3);
+        return;
+    }
     let (reference, tm, tr, mib) = run(&per_puff(3.0), &out, "reference");
     println!("reference (per puff, 1/3 pixel): model {tm:.2} s, render {tr:.2} s, {mib:.1} MiB; {width} px wide, {samples}x{samples} samples");
     println!("| buffer | model s | render s | blocks MiB | RMSE |");

@@ -822,11 +822,7 @@ impl Tracer<'_> {
             return true;
         }
         let delta = v - u;
-        let (tx, fx) = segment_weights(sig.x, delta);
-        let (ty, fy) = segment_weights(sig.y, delta);
-        let (tz, fz) = segment_weights(sig.z, delta);
-        let tseg = DVec3::new(tx, ty, tz);
-        let f = DVec3::new(fx, fy, fz);
+        let (tseg, f) = segment_weights_rgb(sig, delta);
         // Holdouts scale what the piece adds (radiance, opacity), never its transmittance.
         let f = match &rec.holdout { Some(h) => f * h.piece(u, v, tseg), None => f };
         // Thick pieces: the shadow transmittance is an exponential through its values at the ends.
@@ -844,11 +840,7 @@ impl Tracer<'_> {
                     let a = self.end_shadow(ctx, li, u, scat, &mut n);
                     let b = self.end_shadow(ctx, li, v, scat, &mut n);
                     acc.shadow_pieces += n;
-                    DVec3::new(
-                        exp_shadow_mean(a.x, b.x, sig.x * delta),
-                        exp_shadow_mean(a.y, b.y, sig.y * delta),
-                        exp_shadow_mean(a.z, b.z, sig.z * delta),
-                    )
+                    exp_shadow_mean_rgb(a, b, sig * delta)
                 } else {
                     let k = [ctx.seed, key.0 as u64, key.1, li as u64];
                     match self.light_reads[li].transmittance(p, scat) {
@@ -1034,11 +1026,7 @@ impl Tracer<'_> {
                 return true;
             }
             let delta = pc.t1 - pc.t0;
-            t *= DVec3::new(
-                segment_weights(sig.x, delta).0,
-                segment_weights(sig.y, delta).0,
-                segment_weights(sig.z, delta).0,
-            );
+            t *= segment_transmittance(sig, delta);
             if t.max_element() < st.min_transmittance {
                 let h = rng::hash(&[key[0], key[1], key[2], key[3], pc.cell as u64, pc.sub, TAG_SHADOW_ROULETTE]);
                 match st.roulette {
@@ -1092,4 +1080,53 @@ impl Tracer<'_> {
         self.s_live = live;
         (t, n)
     }
+}
+
+/// True when the three channels hold the same bits (a grey coefficient): per-channel work is then
+/// done once and splatted, which gives the same bits as doing it three times.
+#[inline(always)]
+fn grey(v: DVec3) -> bool {
+    v.x.to_bits() == v.y.to_bits() && v.y.to_bits() == v.z.to_bits()
+}
+
+/// [`segment_weights`] per RGB channel: `(T_seg, (1 − T_seg)/σ)`, bit for bit, computed once for
+/// a grey `sigma` (1/world unit) over `delta` world units.
+#[inline]
+fn segment_weights_rgb(sigma: DVec3, delta: f64) -> (DVec3, DVec3) {
+    if grey(sigma) {
+        let (t, f) = segment_weights(sigma.x, delta);
+        return (DVec3::splat(t), DVec3::splat(f));
+    }
+    let (tx, fx) = segment_weights(sigma.x, delta);
+    let (ty, fy) = segment_weights(sigma.y, delta);
+    let (tz, fz) = segment_weights(sigma.z, delta);
+    (DVec3::new(tx, ty, tz), DVec3::new(fx, fy, fz))
+}
+
+/// `T_seg = exp(−σ·δ)` per RGB channel, the first half of [`segment_weights`] bit for bit without
+/// the `(1 − T_seg)/σ` it also forms (shadow rays need only the transmittance); once for a grey
+/// `sigma` (1/world unit) over `delta` world units.
+#[inline]
+fn segment_transmittance(sigma: DVec3, delta: f64) -> DVec3 {
+    let one = |s: f64| {
+        let tau = s * delta;
+        if !(tau > 0.0) {
+            1.0
+        } else if tau == f64::INFINITY {
+            0.0
+        } else {
+            (-tau).exp()
+        }
+    };
+    if grey(sigma) { DVec3::splat(one(sigma.x)) } else { DVec3::new(one(sigma.x), one(sigma.y), one(sigma.z)) }
+}
+
+/// [`exp_shadow_mean`] per RGB channel (ends `a`, `b`, optical depths `tau`), computed once when
+/// all three are grey; the same bits either way.
+#[inline]
+fn exp_shadow_mean_rgb(a: DVec3, b: DVec3, tau: DVec3) -> DVec3 {
+    if grey(a) && grey(b) && grey(tau) {
+        return DVec3::splat(exp_shadow_mean(a.x, b.x, tau.x));
+    }
+    DVec3::new(exp_shadow_mean(a.x, b.x, tau.x), exp_shadow_mean(a.y, b.y, tau.y), exp_shadow_mean(a.z, b.z, tau.z))
 }

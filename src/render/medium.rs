@@ -343,7 +343,8 @@ struct FrustumSpace {
 }
 
 impl Space {
-    #[inline]
+    // Always inlined: it is on every sample's path (a call per sample was 5 % of a fog render).
+    #[inline(always)]
     fn world_to_voxel(&self, ws_p: DVec3) -> DVec3 {
         match self {
             Space::Affine { world_to_voxel, .. } => world_to_voxel.transform_point3(ws_p),
@@ -473,7 +474,7 @@ impl<'a, T: crate::value::Value> GridRead<'a, T> {
     }
     /// Interpolated value at voxel-space `vs` (voxels outside the data window read the
     /// background, as OpenVDB's samplers read it), `None` beyond the window's support margin.
-    #[inline]
+    #[inline(always)]
     fn read(&mut self, vs: DVec3) -> Option<T> {
         if vs.cmplt(self.lo).any() || vs.cmpgt(self.hi).any() {
             return None;

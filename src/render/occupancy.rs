@@ -205,6 +205,9 @@ impl Occupancy {
             t: t0,
             done: !(t0 < t1),
             queue: Pieces::default(),
+            inv: DVec3::ONE / d,
+            idx: 0,
+            stride: [1, self.dims.x as isize, self.dims.x as isize * self.dims.y as isize],
         };
         if w.done {
             return w;
@@ -213,6 +216,7 @@ impl Occupancy {
         // empty step of the DDA (or a sliver assigned to a neighbour, handled geometrically).
         let start = o + d * (t0 + 0.5 * (t1 - t0).min(1e-6));
         w.c = (start / edge).floor().as_ivec3().clamp(self.cmin, self.cmin + self.dims - IVec3::ONE);
+        w.idx = self.index(w.c).expect("clamped into the grid");
         for a in 0..3 {
             if d[a] > 0.0 {
                 w.step[a] = 1;
@@ -267,13 +271,10 @@ impl Occupancy {
         f
     }
 
-    /// Live part of the ray inside cell `c` over `[ta, tb]`.
+    /// Live part of the ray inside cell `c` (flags `f`) over `[ta, tb]`; `inv` is `1/d` per axis.
     #[allow(clippy::too_many_arguments)]
-    fn cell_live(&self, c: IVec3, o: DVec3, d: DVec3, ta: f64, tb: f64, edge: f64, out: &mut Pieces) {
-        let f = match self.index(c) {
-            Some(i) if !self.flags.is_empty() => self.flags[i],
-            _ => self.compute_flags(c),
-        };
+    #[inline]
+    fn cell_live(&self, c: IVec3, f: u8, o: DVec3, d: DVec3, inv: DVec3, ta: f64, tb: f64, edge: f64, out: &mut Pieces) {
         if f & OCCUPIED != 0 {
             out.push(ta, tb);
             return;
@@ -288,7 +289,7 @@ impl Occupancy {
         let shrink_hi = DVec3::new(bit(8), bit(16), bit(32));
         let lo = c.as_dvec3() * edge + shrink_lo * (0.5 + EPS);
         let hi = (c + IVec3::ONE).as_dvec3() * edge - shrink_hi * (0.5 + EPS);
-        match super::medium::slab(o, d, lo, hi) {
+        match slab_inv(o, d, inv, lo, hi) {
             Some((da, db)) if da < tb && db > ta => {
                 if da > ta {
                     out.push(ta, da);
@@ -330,6 +331,12 @@ pub(crate) struct Walk<'a> {
     done: bool,
     /// Pieces of the last visited cell not yet handed out.
     queue: Pieces,
+    /// `1/d` per axis, formed once per ray for the dead-core slab tests (as `slab` forms it).
+    inv: DVec3,
+    /// Linear index of the current cell and the index stride of a step along each axis, so a step
+    /// costs one add instead of a bounds-checked index computation.
+    idx: usize,
+    stride: [isize; 3],
 }
 
 impl Iterator for Walk<'_> {
@@ -355,7 +362,8 @@ impl Walk<'_> {
         let occ = self.occ;
         let t_exit = self.t_next.min_element().min(self.t1);
         if t_exit > self.t {
-            occ.cell_live(self.c, self.o, self.d, self.t, t_exit, self.edge, &mut self.queue);
+            let f = if occ.flags.is_empty() { occ.compute_flags(self.c) } else { occ.flags[self.idx] };
+            occ.cell_live(self.c, f, self.o, self.d, self.inv, self.t, t_exit, self.edge, &mut self.queue);
         }
         if t_exit >= self.t1 {
             self.done = true;
@@ -378,9 +386,33 @@ impl Walk<'_> {
             self.done = true;
             return;
         }
+        self.idx = (self.idx as isize + self.step[a] as isize * self.stride[a]) as usize;
         self.t = t_exit;
         self.t_next[a] += self.t_delta[a];
     }
+}
+
+/// [`super::medium::slab`] with the inverse direction `inv` (`1/d` per axis, formed once per ray;
+/// unused where `d` is 0): the same interval bit for bit, without three divisions per cell.
+#[inline]
+fn slab_inv(o: DVec3, d: DVec3, inv: DVec3, lo: DVec3, hi: DVec3) -> Option<(f64, f64)> {
+    let mut t0 = f64::NEG_INFINITY;
+    let mut t1 = f64::INFINITY;
+    for a in 0..3 {
+        if d[a] == 0.0 {
+            if o[a] < lo[a] || o[a] > hi[a] {
+                return None;
+            }
+        } else {
+            let (mut ta, mut tb) = ((lo[a] - o[a]) * inv[a], (hi[a] - o[a]) * inv[a]);
+            if ta > tb {
+                std::mem::swap(&mut ta, &mut tb);
+            }
+            t0 = t0.max(ta);
+            t1 = t1.min(tb);
+        }
+    }
+    if t0 <= t1 { Some((t0, t1)) } else { None }
 }
 
 /// The non-empty live pieces of one DDA step, in order (at most two in a cell, plus the rest of the

@@ -339,10 +339,23 @@ fn for_each_piece(live: &[(f64, f64)], ends: &[f64], step: f64, jitter: f64, mut
     for &(p, q) in live {
         let k0 = (p / step - jitter).floor() as i64 - 1;
         let k1 = (q / step - jitter).floor() as i64 + 1;
+        // First end after the cell's start, advanced cell by cell (ends are sorted and a cell starts
+        // where the previous one ended, bit for bit): what a binary search per cell would find.
+        let mut idx = 0;
         for k in k0..=k1 {
             let c0 = (k as f64 + jitter) * step;
             let c1 = ((k + 1) as f64 + jitter) * step;
-            let mut idx = ends.partition_point(|&e| e <= c0);
+            while idx < ends.len() && ends[idx] <= c0 {
+                idx += 1;
+            }
+            // Every midpoint of the cell lies in [c0, c1]: cells wholly before or after the
+            // interval (the rounding margin of k0 and k1) hold no piece to visit.
+            if c1 < p {
+                continue;
+            }
+            if c0 > q {
+                break;
+            }
             let mut u = c0;
             let mut sub = 0u64;
             loop {
@@ -363,6 +376,69 @@ fn for_each_piece(live: &[(f64, f64)], ends: &[f64], step: f64, jitter: f64, mut
         }
     }
     true
+}
+
+/// Visit the pieces of `medium`'s live intervals within its clip `[a, b]` along `ray`, walking its
+/// occupancy lazily ([`Medium::walk_occupied`]) and merging touching intervals as [`merge`] does,
+/// so the pieces are those of [`for_each_piece`] over the merged `occupied_intervals`, in the same
+/// order, and the walk stops with `f`. `Some(false)` when `f` stopped, `Some(true)` at the end,
+/// `None` when the medium has no lazy walk (nothing was visited).
+fn for_each_piece_lazy(
+    medium: &dyn Medium,
+    ray: &Ray,
+    (a, b): (f64, f64),
+    ends: &[f64],
+    step: f64,
+    jitter: f64,
+    f: &mut impl FnMut(&Piece) -> bool,
+) -> Option<bool> {
+    let mut pending: Option<(f64, f64)> = None;
+    let mut go = true;
+    let walked = medium.walk_occupied(ray, a, b, &mut |x, y| {
+        if !(y > x) {
+            return true;
+        }
+        match pending {
+            Some((p, q)) if x <= q => pending = Some((p, q.max(y))),
+            _ => {
+                if let Some(iv) = pending.replace((x, y)) {
+                    go = for_each_piece(&[iv], ends, step, jitter, &mut *f);
+                }
+            }
+        }
+        go
+    })?;
+    if walked && let Some(iv) = pending {
+        go = for_each_piece(&[iv], ends, step, jitter, &mut *f);
+    }
+    Some(walked && go)
+}
+
+/// March a camera ray's pieces: with `lazy` (one medium, skipping on; `prepare` collected no live
+/// intervals) its occupancy is walked lazily, so the walk stops where the ray does, falling back to
+/// collecting `occupied_intervals` into `live` when the medium has no lazy walk; otherwise the
+/// collected `live` intervals. The same pieces in the same order either way.
+#[allow(clippy::too_many_arguments)]
+fn march_live(
+    scene: &Scene,
+    ray: &Ray,
+    lazy: bool,
+    clips: &[Option<(f64, f64)>],
+    live: &mut Vec<(f64, f64)>,
+    ends: &[f64],
+    step: f64,
+    jitter: f64,
+    f: &mut impl FnMut(&Piece) -> bool,
+) {
+    if lazy && let Some(Some(clip)) = clips.first() {
+        if for_each_piece_lazy(&*scene.media[0], ray, *clip, ends, step, jitter, f).is_some() {
+            return;
+        }
+        live.clear();
+        scene.media[0].occupied_intervals(ray, clip.0, clip.1, live);
+        merge(live);
+    }
+    for_each_piece(live, ends, step, jitter, f);
 }
 
 /// Sort intervals by start and merge overlapping or touching ones.
@@ -657,12 +733,15 @@ impl Tracer<'_> {
         let mut ends = std::mem::take(&mut self.ends);
         let mut live = std::mem::take(&mut self.live);
         let mut scat = std::mem::take(&mut self.scat);
-        prepare(self.scene, ray, st.empty_space_skipping, &mut clips, &mut ends, &mut live);
+        // One medium with skipping: its occupancy is walked lazily (`march_live`), not collected here.
+        let lazy = st.empty_space_skipping && self.scene.media.len() == 1;
+        prepare(self.scene, ray, st.empty_space_skipping && !lazy, &mut clips, &mut ends, &mut live);
+        let scene = self.scene;
 
         let mut acc = Acc { t: DVec3::ONE, l: DVec3::ZERO, a: DVec3::ZERO, pieces: 0, shadow_pieces: 0 };
         self.end_shadow.iter_mut().for_each(|e| e.0 = f64::NAN);
         let ctx = PieceCtx { ray, clips: &clips, seed, want_lights };
-        for_each_piece(&live, &ends, st.step, jitter, |pc| {
+        let mut visit = |pc: &Piece| {
             acc.pieces += 1;
             let med = self.sample_media(&ctx, pc.mid, &mut scat);
             let tau = (med.sig_vis + med.sig_hold).max_element() * (pc.t1 - pc.t0);
@@ -704,7 +783,8 @@ impl Tracer<'_> {
                 j += 1.0;
             }
             true
-        });
+        };
+        march_live(scene, ray, lazy, &clips, &mut live, &ends, st.step, jitter, &mut visit);
         let Acc { t, mut l, mut a, pieces, mut shadow_pieces } = acc;
 
         self.clips = clips;
@@ -1040,27 +1120,8 @@ impl Tracer<'_> {
             true
         };
         let lazy = only.and_then(|i| {
-            let (a, b) = clips[i].expect("the one clipped medium");
-            let mut pending: Option<(f64, f64)> = None;
-            let mut go = true;
-            let walked = scene.media[i].walk_occupied(&ray, a, b, &mut |x, y| {
-                if !(y > x) {
-                    return true;
-                }
-                match pending {
-                    Some((p, q)) if x <= q => pending = Some((p, q.max(y))),
-                    _ => {
-                        if let Some(iv) = pending.replace((x, y)) {
-                            go = for_each_piece(&[iv], &ends, st.shadow_step, jitter, &mut piece);
-                        }
-                    }
-                }
-                go
-            })?;
-            if walked && let Some(iv) = pending {
-                for_each_piece(&[iv], &ends, st.shadow_step, jitter, &mut piece);
-            }
-            Some(())
+            let clip = clips[i].expect("the one clipped medium");
+            for_each_piece_lazy(&*scene.media[i], &ray, clip, &ends, st.shadow_step, jitter, &mut piece)
         });
         if lazy.is_none() {
             for (m, c) in scene.media.iter().zip(&clips) {

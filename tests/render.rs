@@ -400,6 +400,23 @@ fn empty_space_skipping_does_not_change_the_image() {
 }
 
 #[test]
+fn one_medium_walked_lazily_renders_bit_identically_to_no_skipping() {
+    // With one medium, camera and shadow rays walk its occupancy lazily and stop at the cutoff;
+    // the pieces, and so every pixel, must be those of the unskipped march bit for bit. A low
+    // cutoff and a dense material make rays stop inside the medium.
+    let mut scene = sparse_scene();
+    scene.media.truncate(1);
+    for cutoff in [1e-4, 0.3] {
+        let s = |skip| RenderSettings { min_transmittance: cutoff, ..sparse_settings(skip) };
+        let with = render(&scene, &sparse_view(), &s(true)).unwrap();
+        let without = render(&scene, &sparse_view(), &s(false)).unwrap();
+        let same = with.pixels.iter().zip(&without.pixels).all(|(p, q)| (0..4).all(|c| p[c].to_bits() == q[c].to_bits()));
+        assert!(same, "cutoff {cutoff}: skipping changed the image");
+        assert!(with.pixels.iter().any(|p| p[3] > 0.05), "scene should be visible");
+    }
+}
+
+#[test]
 fn skipping_is_exact_near_an_isolated_voxel_and_does_less_work() {
     let scene = sparse_scene();
     let on = Integrator::new(&scene, &sparse_settings(true)).unwrap();

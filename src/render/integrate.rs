@@ -344,10 +344,23 @@ fn for_each_piece(live: &[(f64, f64)], ends: &[f64], step: f64, jitter: f64, mut
     for &(p, q) in live {
         let k0 = (p / step - jitter).floor() as i64 - 1;
         let k1 = (q / step - jitter).floor() as i64 + 1;
+        // First end after the cell's start, advanced cell by cell (ends are sorted and a cell starts
+        // where the previous one ended, bit for bit): what a binary search per cell would find.
+        let mut idx = 0;
         for k in k0..=k1 {
             let c0 = (k as f64 + jitter) * step;
             let c1 = ((k + 1) as f64 + jitter) * step;
-            let mut idx = ends.partition_point(|&e| e <= c0);
+            while idx < ends.len() && ends[idx] <= c0 {
+                idx += 1;
+            }
+            // Every midpoint of the cell lies in [c0, c1]: cells wholly before or after the
+            // interval (the rounding margin of k0 and k1) hold no piece to visit.
+            if c1 < p {
+                continue;
+            }
+            if c0 > q {
+                break;
+            }
             let mut u = c0;
             let mut sub = 0u64;
             loop {
@@ -368,6 +381,69 @@ fn for_each_piece(live: &[(f64, f64)], ends: &[f64], step: f64, jitter: f64, mut
         }
     }
     true
+}
+
+/// Visit the pieces of `medium`'s live intervals within its clip `[a, b]` along `ray`, walking its
+/// occupancy lazily ([`Medium::walk_occupied`]) and merging touching intervals as [`merge`] does,
+/// so the pieces are those of [`for_each_piece`] over the merged `occupied_intervals`, in the same
+/// order, and the walk stops with `f`. `Some(false)` when `f` stopped, `Some(true)` at the end,
+/// `None` when the medium has no lazy walk (nothing was visited).
+fn for_each_piece_lazy(
+    medium: &dyn Medium,
+    ray: &Ray,
+    (a, b): (f64, f64),
+    ends: &[f64],
+    step: f64,
+    jitter: f64,
+    f: &mut impl FnMut(&Piece) -> bool,
+) -> Option<bool> {
+    let mut pending: Option<(f64, f64)> = None;
+    let mut go = true;
+    let walked = medium.walk_occupied(ray, a, b, &mut |x, y| {
+        if !(y > x) {
+            return true;
+        }
+        match pending {
+            Some((p, q)) if x <= q => pending = Some((p, q.max(y))),
+            _ => {
+                if let Some(iv) = pending.replace((x, y)) {
+                    go = for_each_piece(&[iv], ends, step, jitter, &mut *f);
+                }
+            }
+        }
+        go
+    })?;
+    if walked && let Some(iv) = pending {
+        go = for_each_piece(&[iv], ends, step, jitter, &mut *f);
+    }
+    Some(walked && go)
+}
+
+/// March a camera ray's pieces: with `lazy` (one medium, skipping on; `prepare` collected no live
+/// intervals) its occupancy is walked lazily, so the walk stops where the ray does, falling back to
+/// collecting `occupied_intervals` into `live` when the medium has no lazy walk; otherwise the
+/// collected `live` intervals. The same pieces in the same order either way.
+#[allow(clippy::too_many_arguments)]
+fn march_live(
+    scene: &Scene,
+    ray: &Ray,
+    lazy: bool,
+    clips: &[Option<(f64, f64)>],
+    live: &mut Vec<(f64, f64)>,
+    ends: &[f64],
+    step: f64,
+    jitter: f64,
+    f: &mut impl FnMut(&Piece) -> bool,
+) {
+    if lazy && let Some(Some(clip)) = clips.first() {
+        if for_each_piece_lazy(&*scene.media[0], ray, *clip, ends, step, jitter, f).is_some() {
+            return;
+        }
+        live.clear();
+        scene.media[0].occupied_intervals(ray, clip.0, clip.1, live);
+        merge(live);
+    }
+    for_each_piece(live, ends, step, jitter, f);
 }
 
 /// Sort intervals by start and merge overlapping or touching ones.
@@ -665,12 +741,15 @@ impl Tracer<'_> {
         let mut ends = std::mem::take(&mut self.ends);
         let mut live = std::mem::take(&mut self.live);
         let mut scat = std::mem::take(&mut self.scat);
-        prepare(self.scene, ray, st.empty_space_skipping, &mut clips, &mut ends, &mut live);
+        // One medium with skipping: its occupancy is walked lazily (`march_live`), not collected here.
+        let lazy = st.empty_space_skipping && self.scene.media.len() == 1;
+        prepare(self.scene, ray, st.empty_space_skipping && !lazy, &mut clips, &mut ends, &mut live);
+        let scene = self.scene;
 
         let mut acc = Acc { t: DVec3::ONE, l: DVec3::ZERO, a: DVec3::ZERO, pieces: 0, shadow_pieces: 0 };
         self.end_shadow.iter_mut().for_each(|e| e.0 = f64::NAN);
         let ctx = PieceCtx { ray, clips: &clips, seed, want_lights };
-        for_each_piece(&live, &ends, st.step, jitter, |pc| {
+        let mut visit = |pc: &Piece| {
             acc.pieces += 1;
             let med = self.sample_media(&ctx, pc.mid, &mut scat);
             let tau = (med.sig_vis + med.sig_hold).max_element() * (pc.t1 - pc.t0);
@@ -712,7 +791,8 @@ impl Tracer<'_> {
                 j += 1.0;
             }
             true
-        });
+        };
+        march_live(scene, ray, lazy, &clips, &mut live, &ends, st.step, jitter, &mut visit);
         let Acc { t, mut l, mut a, pieces, mut shadow_pieces } = acc;
 
         self.clips = clips;
@@ -830,11 +910,7 @@ impl Tracer<'_> {
             return true;
         }
         let delta = v - u;
-        let (tx, fx) = segment_weights(sig.x, delta);
-        let (ty, fy) = segment_weights(sig.y, delta);
-        let (tz, fz) = segment_weights(sig.z, delta);
-        let tseg = DVec3::new(tx, ty, tz);
-        let f = DVec3::new(fx, fy, fz);
+        let (tseg, f) = segment_weights_rgb(sig, delta);
         // Holdouts scale what the piece adds (radiance, opacity), never its transmittance.
         let f = match &rec.holdout { Some(h) => f * h.piece(u, v, tseg), None => f };
         // Thick pieces: the shadow transmittance is an exponential through its values at the ends.
@@ -852,11 +928,7 @@ impl Tracer<'_> {
                     let a = self.end_shadow(ctx, li, u, scat, &mut n);
                     let b = self.end_shadow(ctx, li, v, scat, &mut n);
                     acc.shadow_pieces += n;
-                    DVec3::new(
-                        exp_shadow_mean(a.x, b.x, sig.x * delta),
-                        exp_shadow_mean(a.y, b.y, sig.y * delta),
-                        exp_shadow_mean(a.z, b.z, sig.z * delta),
-                    )
+                    exp_shadow_mean_rgb(a, b, sig * delta)
                 } else {
                     let k = [ctx.seed, key.0 as u64, key.1, li as u64];
                     match self.light_reads[li].transmittance(p, scat) {
@@ -1042,11 +1114,7 @@ impl Tracer<'_> {
                 return true;
             }
             let delta = pc.t1 - pc.t0;
-            t *= DVec3::new(
-                segment_weights(sig.x, delta).0,
-                segment_weights(sig.y, delta).0,
-                segment_weights(sig.z, delta).0,
-            );
+            t *= segment_transmittance(sig, delta);
             if t.max_element() < st.min_transmittance {
                 let h = rng::hash(&[key[0], key[1], key[2], key[3], pc.cell as u64, pc.sub, TAG_SHADOW_ROULETTE]);
                 match st.roulette {
@@ -1060,27 +1128,8 @@ impl Tracer<'_> {
             true
         };
         let lazy = only.and_then(|i| {
-            let (a, b) = clips[i].expect("the one clipped medium");
-            let mut pending: Option<(f64, f64)> = None;
-            let mut go = true;
-            let walked = scene.media[i].walk_occupied(&ray, a, b, &mut |x, y| {
-                if !(y > x) {
-                    return true;
-                }
-                match pending {
-                    Some((p, q)) if x <= q => pending = Some((p, q.max(y))),
-                    _ => {
-                        if let Some(iv) = pending.replace((x, y)) {
-                            go = for_each_piece(&[iv], &ends, st.shadow_step, jitter, &mut piece);
-                        }
-                    }
-                }
-                go
-            })?;
-            if walked && let Some(iv) = pending {
-                for_each_piece(&[iv], &ends, st.shadow_step, jitter, &mut piece);
-            }
-            Some(())
+            let clip = clips[i].expect("the one clipped medium");
+            for_each_piece_lazy(&*scene.media[i], &ray, clip, &ends, st.shadow_step, jitter, &mut piece)
         });
         if lazy.is_none() {
             for (m, c) in scene.media.iter().zip(&clips) {
@@ -1100,4 +1149,53 @@ impl Tracer<'_> {
         self.s_live = live;
         (t, n)
     }
+}
+
+/// True when the three channels hold the same bits (a grey coefficient): per-channel work is then
+/// done once and splatted, which gives the same bits as doing it three times.
+#[inline(always)]
+fn grey(v: DVec3) -> bool {
+    v.x.to_bits() == v.y.to_bits() && v.y.to_bits() == v.z.to_bits()
+}
+
+/// [`segment_weights`] per RGB channel: `(T_seg, (1 − T_seg)/σ)`, bit for bit, computed once for
+/// a grey `sigma` (1/world unit) over `delta` world units.
+#[inline]
+fn segment_weights_rgb(sigma: DVec3, delta: f64) -> (DVec3, DVec3) {
+    if grey(sigma) {
+        let (t, f) = segment_weights(sigma.x, delta);
+        return (DVec3::splat(t), DVec3::splat(f));
+    }
+    let (tx, fx) = segment_weights(sigma.x, delta);
+    let (ty, fy) = segment_weights(sigma.y, delta);
+    let (tz, fz) = segment_weights(sigma.z, delta);
+    (DVec3::new(tx, ty, tz), DVec3::new(fx, fy, fz))
+}
+
+/// `T_seg = exp(−σ·δ)` per RGB channel, the first half of [`segment_weights`] bit for bit without
+/// the `(1 − T_seg)/σ` it also forms (shadow rays need only the transmittance); once for a grey
+/// `sigma` (1/world unit) over `delta` world units.
+#[inline]
+fn segment_transmittance(sigma: DVec3, delta: f64) -> DVec3 {
+    let one = |s: f64| {
+        let tau = s * delta;
+        if !(tau > 0.0) {
+            1.0
+        } else if tau == f64::INFINITY {
+            0.0
+        } else {
+            (-tau).exp()
+        }
+    };
+    if grey(sigma) { DVec3::splat(one(sigma.x)) } else { DVec3::new(one(sigma.x), one(sigma.y), one(sigma.z)) }
+}
+
+/// [`exp_shadow_mean`] per RGB channel (ends `a`, `b`, optical depths `tau`), computed once when
+/// all three are grey; the same bits either way.
+#[inline]
+fn exp_shadow_mean_rgb(a: DVec3, b: DVec3, tau: DVec3) -> DVec3 {
+    if grey(a) && grey(b) && grey(tau) {
+        return DVec3::splat(exp_shadow_mean(a.x, b.x, tau.x));
+    }
+    DVec3::new(exp_shadow_mean(a.x, b.x, tau.x), exp_shadow_mean(a.y, b.y, tau.y), exp_shadow_mean(a.z, b.z, tau.z))
 }

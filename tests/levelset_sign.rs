@@ -176,3 +176,55 @@ fn flood_needs_a_band_above_one_voxel_and_the_cli_takes_both_names() {
     let o = nimbus(&["mesh2ls", s(&obj), "-o", s(&out), "--voxel-size", "0.05", "--sign", "flood", "--ext-band", "1", "--int-band", "1"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
 }
+
+/// The unit box (12 × 12 quads per face) without its top and with every 23rd triangle
+/// removed: one big opening plus holes everywhere.
+fn holey_box() -> TriMesh {
+    let mut m = open_box_n(12);
+    m.triangles = m.triangles.iter().enumerate().filter(|(i, _)| i % 23 != 7).map(|(_, t)| *t).collect();
+    m
+}
+
+fn open_box_n(n: u32) -> TriMesh {
+    let mut m = box_mesh_subdivided(DVec3::splat(-0.5), DVec3::splat(0.5), n);
+    let top = |t: &[u32; 3], m: &TriMesh| t.iter().all(|&v| m.positions[v as usize].z > 0.5 - 1e-12);
+    m.triangles = m.triangles.iter().filter(|t| !top(t, &m)).copied().collect();
+    m
+}
+
+#[test]
+fn open_mesh_signs_are_the_exact_winding_number_signs_on_every_band_voxel() {
+    // Signs on open meshes come from the closed mesh's integer winding number minus the hole
+    // patches' (bounded, or summed exactly near 1/2): they must be the sign of the exact
+    // winding number (all triangles' solid angles summed) at every band voxel, except within
+    // 1e-9 of w = 1/2 where rounding decides.
+    let bunny = nimbus::mesh::load_obj(concat!(env!("CARGO_MANIFEST_DIR"), "/data/bunny.obj"), &Default::default()).unwrap().mesh;
+    let mut holey_bunny = bunny.clone();
+    holey_bunny.triangles = bunny.triangles.iter().enumerate().filter(|(i, _)| i % 20 != 3).map(|(_, t)| *t).collect();
+    for (name, m, p) in [
+        ("holey box", holey_box(), params(Sign::Winding)),
+        ("bunny with 5% holes", holey_bunny, LevelSetParams::with_resolution(40)),
+    ] {
+        assert!(m.boundary_edge_count() > 30, "{name}");
+        let ls = mesh_to_level_set(&m, &p).unwrap();
+        ls.validate().unwrap();
+        let (mut checked, mut inside, mut near_half) = (0u64, 0u64, 0u64);
+        for v in ls.field.data_window().iter() {
+            if !ls.field.is_active(v) {
+                continue;
+            }
+            let ws_p = ls.grid.voxel_centre(v);
+            let w = nimbus::levelset::winding_number_brute_force(&m, ws_p);
+            if (w - 0.5).abs() < 1e-9 {
+                near_half += 1;
+                continue;
+            }
+            let got = ls.field.value(v);
+            assert_eq!(got < 0.0, w > 0.5, "{name}: voxel {v}: value {got}, winding number {w}");
+            checked += 1;
+            inside += u64::from(w > 0.5);
+        }
+        assert!(checked > 3_000 && inside > 1_000 && checked - inside > 1_000, "{name}: {checked} checked, {inside} inside");
+        assert!(near_half < 10, "{name}: {near_half}");
+    }
+}

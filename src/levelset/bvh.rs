@@ -36,6 +36,10 @@ struct Node {
     centre: DVec3,
     /// Radius of a ball around `centre` holding all of the node's triangles.
     radius: f64,
+    /// Sum of the triangles' (unsigned) areas.
+    abs_area: f64,
+    /// Number of triangles below the node.
+    tris: u32,
 }
 
 /// Bounding volume hierarchy over triangles (coordinates in any consistent space).
@@ -242,6 +246,165 @@ impl Bvh {
     }
 }
 
+impl Bvh {
+    /// Exact generalized winding number at `p`: the solid angles of all triangles, summed.
+    pub fn winding_number_exact(&self, p: DVec3) -> f64 {
+        self.tris.iter().map(|t| solid_angle(p, t[0], t[1], t[2])).sum::<f64>() / (4.0 * std::f64::consts::PI)
+    }
+
+    /// An interval `(lo, hi)` holding the generalized winding number at every point of the ball
+    /// `|x − c| ≤ rho` that lies on no triangle, refined (widest cluster first) only until no
+    /// value of `thresholds` lies in it; `None` when `budget` refinements do not suffice or the
+    /// ball comes too near a leaf (for a point, `rho = 0`, leaves are summed exactly).
+    ///
+    /// A cluster of triangles (area vector `A`, unsigned area `a`, within `R` of its centre
+    /// `c_n`) whose nearest point is `D = |c_n − c| − R − rho > 0` away from the ball contributes
+    /// at most `a / D²` in magnitude (4π units), and within `2 a (R + rho) / D³` of its dipole
+    /// term `(c_n − c)·A / |c_n − c|³` at `c` (the kernel `z / |z|³` has a Jacobian of norm
+    /// `2 / |z|³`); a cluster that meets the ball is bounded by 2π per triangle.
+    pub fn winding_bounds(&self, c: DVec3, rho: f64, thresholds: &[f64], budget: usize) -> Option<(f64, f64)> {
+        if self.nodes.is_empty() {
+            return Some((0.0, 0.0));
+        }
+        let four_pi = 4.0 * std::f64::consts::PI;
+        let bound = |k: u32| self.cluster_bound(k, c, rho);
+        // Clusters still open, widest first: (width, node, lo, hi); the interval is their sum
+        // plus the exact solid angles of the leaves summed so far.
+        let mut heap: std::collections::BinaryHeap<Open> = std::collections::BinaryHeap::with_capacity(64);
+        let (l0, h0) = bound(0);
+        heap.push(Open(h0 - l0, 0, l0, h0));
+        // Running sums over the heap (refreshed before a decision: they drift by rounding).
+        let (mut lo, mut hi, mut exact) = (l0, h0, 0.0f64);
+        let mut steps = 0usize;
+        let interval = |lo: f64, hi: f64, exact: f64, open: usize| {
+            let margin = 1e-12 * (hi.abs() + lo.abs() + exact.abs()) + 1e-12 * open as f64;
+            ((lo + exact) / four_pi - margin, (hi + exact) / four_pi + margin)
+        };
+        loop {
+            let (l, h) = interval(lo, hi, exact, heap.len());
+            if !thresholds.iter().any(|&t| t >= l && t <= h) {
+                (lo, hi) = heap.iter().fold((0.0, 0.0), |(l, h), x| (l + x.2, h + x.3));
+                let (l, h) = interval(lo, hi, exact, heap.len());
+                if !thresholds.iter().any(|&t| t >= l && t <= h) {
+                    return Some((l, h));
+                }
+            }
+            steps += 1;
+            let top = match heap.peek() {
+                Some(x) if x.0 > 0.0 && steps <= budget => *x,
+                _ => return None,
+            };
+            let n = &self.nodes[top.1 as usize];
+            if n.count > 0 && rho > 0.0 {
+                return None; // a leaf near the ball: no tighter bound
+            }
+            heap.pop();
+            lo -= top.2;
+            hi -= top.3;
+            if n.count > 0 {
+                // A leaf, for a point: its exact solid angles.
+                for t in n.start..n.start + n.count {
+                    let t = &self.tris[t as usize];
+                    exact += solid_angle(c, t[0], t[1], t[2]);
+                }
+                continue;
+            }
+            for child in [n.start, n.right] {
+                let (cl, ch) = bound(child);
+                lo += cl;
+                hi += ch;
+                heap.push(Open(ch - cl, child, cl, ch));
+            }
+        }
+    }
+}
+
+impl Bvh {
+    /// The winding number over the ball `|x − c| ≤ rho` split into a far part, bounded by an
+    /// interval `(lo, hi)` of width below `tau` (the cluster bounds of `winding_bounds`), and the
+    /// triangles of the leaves left near the ball (`near`, indices for `triangle`), whose solid
+    /// angles the caller sums itself; `None` when `budget` refinements do not get there.
+    pub fn winding_split(&self, c: DVec3, rho: f64, tau: f64, budget: usize, near: &mut Vec<u32>) -> Option<(f64, f64)> {
+        near.clear();
+        if self.nodes.is_empty() {
+            return Some((0.0, 0.0));
+        }
+        let four_pi = 4.0 * std::f64::consts::PI;
+        let mut heap: std::collections::BinaryHeap<Open> = std::collections::BinaryHeap::with_capacity(64);
+        let (l0, h0) = self.cluster_bound(0, c, rho);
+        heap.push(Open(h0 - l0, 0, l0, h0));
+        let mut width = h0 - l0;
+        for _ in 0..budget {
+            if width < tau * four_pi {
+                let (lo, hi) = heap.iter().fold((0.0, 0.0), |(l, h), x| (l + x.2, h + x.3));
+                let margin = 1e-12 * (hi.abs() + lo.abs()) + 1e-12 * heap.len() as f64;
+                if hi - lo < tau * four_pi {
+                    return Some((lo / four_pi - margin, hi / four_pi + margin));
+                }
+                width = hi - lo;
+            }
+            let Some(top) = heap.pop() else { return Some((0.0, 0.0)) };
+            width -= top.0;
+            let n = &self.nodes[top.1 as usize];
+            if n.count > 0 {
+                near.extend(n.start..n.start + n.count);
+                continue;
+            }
+            for child in [n.start, n.right] {
+                let (cl, ch) = self.cluster_bound(child, c, rho);
+                width += ch - cl;
+                heap.push(Open(ch - cl, child, cl, ch));
+            }
+        }
+        None
+    }
+
+    /// Corners of triangle `k` (an index from `winding_split`).
+    pub fn triangle(&self, k: u32) -> &[DVec3; 3] {
+        &self.tris[k as usize]
+    }
+
+    /// Bounds (4π units) of node `k`'s solid angle over the ball `|x − c| ≤ rho` (see
+    /// `winding_bounds`).
+    fn cluster_bound(&self, k: u32, c: DVec3, rho: f64) -> (f64, f64) {
+        let n = &self.nodes[k as usize];
+        let d = n.centre - c;
+        let r = d.length();
+        let reach = n.radius + rho;
+        let gap = r - reach;
+        let cap = 2.0 * std::f64::consts::PI * n.tris as f64;
+        if gap > 0.0 {
+            let m = (n.abs_area / (gap * gap)).min(cap);
+            let v = d.dot(n.area) / (r * r * r);
+            let e = 2.0 * n.abs_area * reach / (gap * gap * gap);
+            ((v - e).max(-m), (v + e).min(m))
+        } else {
+            (-cap, cap)
+        }
+    }
+}
+
+/// An open cluster of `Bvh::winding_bounds`: (width, node, lo, hi), ordered by width.
+#[derive(Clone, Copy)]
+struct Open(f64, u32, f64, f64);
+
+impl PartialEq for Open {
+    fn eq(&self, o: &Self) -> bool {
+        self.0.total_cmp(&o.0).is_eq()
+    }
+}
+impl Eq for Open {}
+impl PartialOrd for Open {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Open {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&o.0)
+    }
+}
+
 /// Build the subtree over `ids` (whose first element is triangle slot `offset`); returns its node index.
 fn build(
     tris: &[[DVec3; 3]],
@@ -256,6 +419,7 @@ fn build(
     let mut chi = hi;
     let mut area = DVec3::ZERO;
     let mut wsum = 0.0;
+    let mut abs_area = 0.0;
     let mut csum = DVec3::ZERO;
     for &i in ids.iter() {
         let t = &tris[i as usize];
@@ -269,6 +433,7 @@ fn build(
         let av = 0.5 * (t[1] - t[0]).cross(t[2] - t[0]);
         let a = av.length();
         area += av;
+        abs_area += a;
         wsum += a;
         csum += c * a;
     }
@@ -289,6 +454,8 @@ fn build(
         area,
         centre,
         radius,
+        abs_area,
+        tris: ids.len() as u32,
     });
     if ids.len() <= LEAF {
         return me as u32;

@@ -39,11 +39,13 @@
 mod bvh;
 mod csg;
 mod fog;
+mod patch;
 mod scatter;
 
 pub use bvh::{Bvh, closest_point_on_triangle, solid_angle};
 pub use csg::{CsgOp, check_affine_operand, csg, csg_grids, difference, intersection, resample, union};
 pub use fog::sdf_to_fog;
+pub use patch::hole_patches;
 
 use crate::field::sparse::{Block, DenseBlock};
 use crate::field::{Interpolation, Outside, SparseField};
@@ -621,7 +623,7 @@ pub fn mesh_to_level_set(
         .collect();
     // Triangles binned into the blocks their band-dilated bounding boxes touch (candidates).
     let bins = scatter::Bins::new(&tris, band, all_blocks);
-    let bvh = Bvh::new(tris);
+    let bvh = Bvh::new(tris.clone());
     let coords: Vec<IVec3> = all_blocks.iter().collect();
     let window = Box3i::new(
         all_blocks.min << BLOG2 as i32,
@@ -655,10 +657,20 @@ pub fn mesh_to_level_set(
         }));
     }
     let far_inside = closed.then(|| far_block_signs(&bins, all_blocks, winding_inside));
-    // Open meshes: the winding number is carried as for closed ones, plus a bound on how much
-    // it can drift smoothly inside a block (from the mesh's boundary edges); voxels whose
-    // carried value is not farther than that from 1/2 are evaluated.
-    let rims = (!closed && band > 1.0).then(|| Rims::new(mesh, &grid));
+    // Open meshes: holes closed by patches, `w = W − w_patches` with `W` an integer carried
+    // by crossing counts (`patch`); exact signs, few evaluations.
+    let open = (!closed && band > 1.0).then(|| {
+        let patch = hole_patches(mesh);
+        let ptris = (0..patch.face_count()).map(|t| patch.triangle(t).map(|p| grid.world_to_voxel(p))).collect();
+        patch::OpenSigns::new(&tris, ptris, band, all_blocks)
+    });
+    let far_sign = |bc: IVec3| -> bool {
+        match (&far_inside, &open) {
+            (Some(v), _) => v[bins.index(bc)],
+            (None, Some(o)) => o.far_inside(bc),
+            (None, None) => winding_inside((bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0)),
+        }
+    };
     Ok(assemble(
         grid,
         ext_w as f32,
@@ -668,34 +680,26 @@ pub fn mesh_to_level_set(
         |bc| {
             let centre = (bc << BLOG2 as i32).as_dvec3() + DVec3::splat(4.0);
             if !bins.is_candidate(bc) {
-                let inside = match &far_inside {
-                    Some(v) => v[bins.index(bc)],
-                    None => winding_inside(centre),
-                };
-                return BlockSdf::Far { inside };
+                return BlockSdf::Far { inside: far_sign(bc) };
             }
             // Unsigned distances (voxel units; infinite beyond the band).
             let dist = match bins.block_distances(bc) {
                 Some(d) => d,
                 None if bvh.nearest(centre, far2, None).is_none() => {
-                    return BlockSdf::Far {
-                        inside: winding_inside(centre),
-                    };
+                    return BlockSdf::Far { inside: far_sign(bc) };
                 }
                 None => [f64::INFINITY; BVOX],
             };
-            let slack = match (&rims, closed) {
-                (_, true) => 0.0,
-                (Some(r), false) => r.slack(bc),
-                (None, false) => f64::INFINITY,
+            let inside = match &open {
+                Some(o) => o.block_inside(bc, &dist),
+                None => block_signs(
+                    bc,
+                    &dist,
+                    if closed { 0.0 } else { f64::INFINITY },
+                    |p| bvh.winding_number(p),
+                    |p, axis, forward| bins.crossing(bc, p, axis, forward),
+                ),
             };
-            let inside = block_signs(
-                bc,
-                &dist,
-                slack,
-                |p| bvh.winding_number(p),
-                |p, axis, forward| bins.crossing(bc, p, axis, forward),
-            );
             BlockSdf::Values(
                 (0..BVOX)
                     .map(|n| if inside[n] { -dist[n] * h } else { dist[n] * h })
@@ -1018,82 +1022,6 @@ fn block_signs(
         };
     }
     inside
-}
-
-/// The boundary edges ("rims") of an open mesh in voxel space, in chunks of 32 with their
-/// boxes, for bounding the smooth change of the winding number inside a block.
-///
-/// Off the surface, the gradient of a triangulated surface's winding number is the
-/// Biot–Savart integral over its boundary edges, `∇w(x) = (1/4π) Σ_e k_e ∮_e (y − x) × dy /
-/// |y − x|³` (interior edges cancel), so `|∇w(x)| ≤ (1/4π) Σ_e |k_e| len_e / d(x, e)²`.
-/// Along the voxel spanning tree of a block (at most 42 unit steps between two voxels), the
-/// carried winding number (crossings counted exactly) then differs from the true one by at
-/// most 42 times that bound over the block's box.
-struct Rims {
-    /// Per chunk: box corners and Σ |k| · length (voxel units).
-    chunks: Vec<(DVec3, DVec3, f64)>,
-    /// Per chunk: its edges (endpoints, |k|).
-    edges: Vec<Vec<(DVec3, DVec3, f64)>>,
-}
-
-impl Rims {
-    fn new(mesh: &TriMesh, grid: &LevelSetGrid) -> Rims {
-        let p = |v: u32| grid.world_to_voxel(mesh.positions[v as usize]);
-        let mut all: Vec<(DVec3, DVec3, f64)> = mesh
-            .boundary_edges()
-            .into_iter()
-            .map(|(a, b, k)| (p(a), p(b), k.unsigned_abs() as f64))
-            .collect();
-        // Spatially coherent chunks: sort by the midpoint along the longest axis of the set.
-        let (lo, hi) = all.iter().fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(l, h), e| {
-            (l.min(e.0).min(e.1), h.max(e.0).max(e.1))
-        });
-        let axis = (hi - lo).max_position();
-        all.sort_by(|x, y| (x.0[axis] + x.1[axis]).total_cmp(&(y.0[axis] + y.1[axis])));
-        let edges: Vec<Vec<(DVec3, DVec3, f64)>> = all.chunks(32).map(|c| c.to_vec()).collect();
-        let chunks = edges
-            .iter()
-            .map(|c| {
-                c.iter().fold((DVec3::INFINITY, DVec3::NEG_INFINITY, 0.0), |(l, h, s), e| {
-                    (l.min(e.0).min(e.1), h.max(e.0).max(e.1), s + e.2 * (e.1 - e.0).length())
-                })
-            })
-            .collect();
-        Rims { chunks, edges }
-    }
-
-    /// How far (in winding number) a value carried inside block `bc` can be from the truth:
-    /// 42 × the gradient bound over the block's box, plus 1e-3 for the hierarchical
-    /// evaluation's own approximation; infinite when a rim passes through the box.
-    fn slack(&self, bc: IVec3) -> f64 {
-        let lo = (bc << BLOG2 as i32).as_dvec3();
-        let hi = lo + DVec3::splat(8.0);
-        let box_dist2 = |a: DVec3, b: DVec3| {
-            let gap = (lo - b).max(a - hi).max(DVec3::ZERO);
-            gap.length_squared()
-        };
-        // Beyond this the bound is useless: every voxel is evaluated anyway.
-        let give_up = 0.5 * 4.0 * std::f64::consts::PI / 42.0;
-        let mut g = 0.0;
-        for (k, &(a, b, len)) in self.chunks.iter().enumerate() {
-            let d2 = box_dist2(a, b);
-            if d2 > 0.0 && len / d2 < give_up {
-                g += len / d2;
-            } else {
-                for &(p, q, m) in &self.edges[k] {
-                    let d2 = box_dist2(p.min(q), p.max(q));
-                    if d2 == 0.0 {
-                        return f64::INFINITY;
-                    }
-                    g += m * (q - p).length() / d2;
-                }
-            }
-            if g >= give_up {
-                return f64::INFINITY;
-            }
-        }
-        42.0 * g / (4.0 * std::f64::consts::PI) + 1e-3
-    }
 }
 
 /// Narrow-band level set of an analytic signed distance function `sdf` (world → world units,

@@ -283,6 +283,13 @@ impl Bins {
         (s != u32::MAX).then_some(s as usize)
     }
 
+    /// Largest triangle id binned to block `bc` (`None` when none is).
+    pub(crate) fn last_id(&self, bc: IVec3) -> Option<u32> {
+        let s = self.candidate_index(bc)?;
+        let end = self.starts[s + 1] as usize;
+        (end > self.starts[s] as usize).then(|| self.ids[end - 1])
+    }
+
     /// Number of candidate blocks.
     pub(crate) fn candidate_count(&self) -> usize {
         self.starts.len() - 1

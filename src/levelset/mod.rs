@@ -33,8 +33,9 @@
 //! voxel farthest from the surface, plus once per crossing that cannot be decided (segment
 //! through an edge, a vertex or ending on a triangle). Blocks no triangle's band reaches are
 //! grouped into face-connected regions that no surface separates, and get one winding number per
-//! region. On open meshes the winding number is evaluated at every voxel of a band block and at
-//! the centre of every other block.
+//! region. On open meshes the holes are closed by patches (`patch`): the closed surface's integer
+//! winding number is carried the same way and the patches' own winding number is bounded per
+//! block (exact signs); blocks outside the band take the sign at their centre.
 
 mod bvh;
 mod csg;

@@ -41,9 +41,11 @@ test: deps
 fuzz: deps
 	NIMBUS_FUZZ_CASES=$${NIMBUS_FUZZ_CASES:-50000} $(CARGO) test --release --test fuzz -- --nocapture
 
-## bench: measured figures for docs/BENCHMARKS.md (nimbus against OpenVDB in the same run)
+## bench: measured figures for docs/BENCHMARKS.md (nimbus against OpenVDB in the same run);
+## NIMBUS_BENCH_QUICK=1 runs the whole-process file rows once on small sizes
 bench: build
 	$(CARGO) bench
+	benches/cli_vs_openvdb.sh
 
 clean:
 	$(CARGO) clean

@@ -151,6 +151,19 @@ openvdb::GridBase::Ptr build_grid(const nvdb_grid_desc& desc, size_t leaf_count,
 
 void require(bool ok, const char* what);
 
+template<typename Fn> void with_typed_grid_mut(nvdb_grid& h, Fn&& fn);
+template<typename GridT>
+void leaf_bounds(const GridT& grid, int32_t* min_xyz, int32_t* max_xyz);
+template<typename GridT>
+size_t move_leaves(GridT& grid, size_t count, int32_t* origins, float* const* values,
+                   uint64_t* const* masks);
+template<typename GridT>
+void add_leaves(GridT& grid, size_t count, const int32_t* origins, const float* const* values,
+                const uint64_t* const* masks, bool skip_background);
+template<typename GridT>
+void add_tiles(GridT& grid, size_t count, const int32_t* origins, const int32_t* dims,
+               const float* values, const uint8_t* active);
+
 openvdb::FloatGrid::ConstPtr level_set_of(const nvdb_grid& h);
 void narrow_band(openvdb::FloatGrid& grid, float background);
 openvdb::FloatGrid::Ptr resample_onto(const openvdb::FloatGrid& in,
@@ -306,6 +319,7 @@ int nvdb_file_write(const char* path, const nvdb_grid* const* grids, size_t coun
         case NVDB_COMPRESS_ZIP:
             flags = openvdb::io::COMPRESS_ZIP | openvdb::io::COMPRESS_ACTIVE_MASK;
             break;
+        case NVDB_COMPRESS_ACTIVE: flags = openvdb::io::COMPRESS_ACTIVE_MASK; break;
         case NVDB_COMPRESS_BLOSC:
             if (!openvdb::io::Archive::hasBloscCompression()) {
                 raise(NVDB_ERR_NO_BLOSC, -1,
@@ -515,6 +529,59 @@ int nvdb_grid_create(const nvdb_grid_desc* desc, size_t leaf_count, const int32_
                   safe(desc->name), type.c_str());
         }
         *out = make_handle(grid);
+    });
+}
+
+int nvdb_grid_leaf_bounds(const nvdb_grid* grid, int32_t* min_xyz, int32_t* max_xyz,
+                          nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "leaf bounds", "", [&] {
+        require(grid && grid->grid && min_xyz && max_xyz, "arguments must not be NULL");
+        with_typed_grid(*grid, [&](const auto& g) { leaf_bounds(g, min_xyz, max_xyz); });
+    });
+}
+
+int nvdb_grid_move_leaves(nvdb_grid* grid, size_t count, int32_t* origins, float* const* values,
+                          uint64_t* const* masks, size_t* moved, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "move leaves", "", [&] {
+        require(grid && grid->grid && moved, "grid and moved must not be NULL");
+        *moved = 0;
+        require(count == 0 || (origins && values && masks), "leaf buffers must not be NULL");
+        // Never change a tree another handle (or a shallow copy) still reads: copy it first.
+        if (grid->grid.use_count() > 1 || grid->grid->baseTreePtr().use_count() > 2) {
+            grid->grid = grid->grid->deepCopyGrid();
+        }
+        with_typed_grid_mut(*grid, [&](auto& g) {
+            *moved = move_leaves(g, count, origins, values, masks);
+        });
+    });
+}
+
+int nvdb_grid_add_leaves(nvdb_grid* grid, size_t count, const int32_t* origins,
+                         const float* const* values, const uint64_t* const* masks,
+                         int32_t skip_background, nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "add leaves", "", [&] {
+        require(grid && grid->grid, "grid must not be NULL");
+        require(count == 0 || (origins && values && masks), "leaf buffers must not be NULL");
+        with_typed_grid_mut(*grid, [&](auto& g) {
+            add_leaves(g, count, origins, values, masks, skip_background != 0);
+        });
+    });
+}
+
+int nvdb_grid_add_tiles(nvdb_grid* grid, size_t count, const int32_t* origins,
+                        const int32_t* dims, const float* values, const uint8_t* active,
+                        nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "add tiles", "", [&] {
+        require(grid && grid->grid, "grid must not be NULL");
+        require(count == 0 || (origins && dims && values && active),
+                "tile buffers must not be NULL");
+        with_typed_grid_mut(*grid, [&](auto& g) {
+            add_tiles(g, count, origins, dims, values, active);
+        });
     });
 }
 
@@ -1455,6 +1522,21 @@ void with_typed_grid(const nvdb_grid& h, Fn&& fn)
     }
 }
 
+/// `with_typed_grid` for a grid the caller may change (it owns the handle alone).
+template<typename Fn>
+void with_typed_grid_mut(nvdb_grid& h, Fn&& fn)
+{
+    if (auto f = openvdb::GridBase::grid<openvdb::FloatGrid>(h.grid)) {
+        fn(*f);
+    } else if (auto v = openvdb::GridBase::grid<openvdb::Vec3SGrid>(h.grid)) {
+        fn(*v);
+    } else {
+        raise(NVDB_ERR_UNSUPPORTED_TYPE, -1,
+              "grid '%s' has value type '%s' (only float and vec3s are supported)",
+              h.name.c_str(), h.value_type.c_str());
+    }
+}
+
 template<typename V>
 bool same_bits(const V& a, const V& b)
 {
@@ -1623,6 +1705,140 @@ bool aligned(const int32_t* o, int32_t dim)
         if (((o[c] % dim) + dim) % dim != 0) return false;
     }
     return true;
+}
+
+/// Copy one leaf into nimbus's layout (x fastest values, one mask word per z slab).
+template<typename LeafT>
+void leaf_out(const LeafT& leaf, float* dst, uint64_t* mask)
+{
+    using ValueT = typename LeafT::ValueType;
+    constexpr int C = Comp<ValueT>::N;
+    for (int z = 0; z < kLeafDim; ++z) {
+        uint64_t word = 0;
+        for (int y = 0; y < kLeafDim; ++y) {
+            for (int x = 0; x < kLeafDim; ++x) {
+                const openvdb::Index src = LeafT::coordToOffset(Coord(x, y, z));
+                const int bit = x + kLeafDim * y;
+                put_value(leaf.getValue(src), dst + C * (bit + kLeafDim * kLeafDim * z));
+                if (leaf.isValueOn(src)) word |= uint64_t(1) << bit;
+            }
+        }
+        mask[z] = word;
+    }
+}
+
+template<typename GridT>
+void leaf_bounds(const GridT& grid, int32_t* min_xyz, int32_t* max_xyz)
+{
+    openvdb::CoordBBox bb; // empty
+    for (auto it = grid.tree().cbeginLeaf(); it; ++it) {
+        bb.expand(openvdb::CoordBBox::createCube(it->origin(), kLeafDim));
+    }
+    for (int c = 0; c < 3; ++c) {
+        min_xyz[c] = bb.empty() ? INT32_MAX : bb.min()[c];
+        max_xyz[c] = bb.empty() ? INT32_MIN : bb.max()[c];
+    }
+}
+
+template<typename GridT>
+size_t move_leaves(GridT& grid, size_t count, int32_t* origins, float* const* values,
+                   uint64_t* const* masks)
+{
+    using LeafT = typename GridT::TreeType::LeafNodeType;
+    using ValueT = typename GridT::ValueType;
+    constexpr int C = Comp<ValueT>::N;
+    static_assert(LeafT::DIM == kLeafDim, "nimbus expects 8^3 leaves");
+    std::vector<const LeafT*> leaves;
+    leaves.reserve(count);
+    for (auto it = grid.tree().cbeginLeaf(); it && leaves.size() < count; ++it) {
+        leaves.push_back(it.getLeaf());
+    }
+    for (size_t i = 0; i < leaves.size(); ++i) {
+        require(values[i] && masks[i], "leaf buffer pointers must not be NULL");
+    }
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, leaves.size()), [&](const auto& r) {
+        for (size_t i = r.begin(); i != r.end(); ++i) {
+            const Coord o = leaves[i]->origin();
+            for (int c = 0; c < 3; ++c) origins[3 * i + c] = o[c];
+            leaf_out(*leaves[i], values[i], masks[i]);
+        }
+    });
+    (void)C;
+    // Free the moved leaves: a level-1 tile (one leaf's extent) replaces each.
+    const ValueT bg = grid.background();
+    for (size_t i = 0; i < leaves.size(); ++i) {
+        const Coord o(origins[3 * i], origins[3 * i + 1], origins[3 * i + 2]);
+        grid.tree().addTile(1, o, bg, false);
+    }
+    return leaves.size();
+}
+
+template<typename GridT>
+void add_leaves(GridT& grid, size_t count, const int32_t* origins, const float* const* values,
+                const uint64_t* const* masks, bool skip_background)
+{
+    using LeafT = typename GridT::TreeType::LeafNodeType;
+    using ValueT = typename GridT::ValueType;
+    constexpr int C = Comp<ValueT>::N;
+    for (size_t i = 0; i < count; ++i) {
+        const int32_t* o = origins + 3 * i;
+        if (!aligned(o, kLeafDim)) {
+            raise(NVDB_ERR_INVALID_ARGUMENT, -1,
+                  "leaf %zu origin (%d, %d, %d) is not a multiple of 8", i, int(o[0]),
+                  int(o[1]), int(o[2]));
+        }
+        require(values[i] && masks[i], "leaf buffer pointers must not be NULL");
+    }
+    const ValueT bg = grid.background();
+    std::vector<std::unique_ptr<LeafT>> built(count);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, count), [&](const auto& r) {
+        for (size_t i = r.begin(); i != r.end(); ++i) {
+            const int32_t* o = origins + 3 * i;
+            const float* src = values[i];
+            const uint64_t* mask = masks[i];
+            auto leaf = std::make_unique<LeafT>(Coord(o[0], o[1], o[2]), bg, false);
+            typename LeafT::NodeMaskType on;
+            bool all_background = true;
+            for (int z = 0; z < kLeafDim; ++z) {
+                all_background = all_background && mask[z] == 0;
+                for (int y = 0; y < kLeafDim; ++y) {
+                    for (int x = 0; x < kLeafDim; ++x) {
+                        const openvdb::Index dst = LeafT::coordToOffset(Coord(x, y, z));
+                        const int bit = x + kLeafDim * y;
+                        const ValueT v = get_value<ValueT>(src + C * (bit + kLeafDim * kLeafDim * z));
+                        all_background = all_background && same_bits(v, bg);
+                        leaf->setValueOnly(dst, v);
+                        if ((mask[z] >> bit) & 1u) on.setOn(dst);
+                    }
+                }
+            }
+            leaf->setValueMask(on);
+            if (!(skip_background && all_background)) built[i] = std::move(leaf);
+        }
+    });
+    for (auto& leaf : built) {
+        if (leaf) grid.tree().addLeaf(leaf.release());
+    }
+}
+
+template<typename GridT>
+void add_tiles(GridT& grid, size_t count, const int32_t* origins, const int32_t* dims,
+               const float* values, const uint8_t* active)
+{
+    using TreeT = typename GridT::TreeType;
+    using ValueT = typename GridT::ValueType;
+    constexpr int C = Comp<ValueT>::N;
+    for (size_t i = 0; i < count; ++i) {
+        const int32_t* o = origins + 3 * i;
+        const openvdb::Index level = tile_level<TreeT>(dims[i]);
+        if (!aligned(o, dims[i])) {
+            raise(NVDB_ERR_INVALID_ARGUMENT, -1,
+                  "tile %zu origin (%d, %d, %d) is not a multiple of its dimension %d", i,
+                  int(o[0]), int(o[1]), int(o[2]), int(dims[i]));
+        }
+        grid.tree().addTile(level, Coord(o[0], o[1], o[2]), get_value<ValueT>(values + C * i),
+                            active[i] != 0);
+    }
 }
 
 template<typename GridT>

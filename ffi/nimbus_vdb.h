@@ -87,7 +87,9 @@ typedef enum nvdb_grid_class {
 typedef enum nvdb_compression {
     NVDB_COMPRESS_NONE = 0,  /**< raw values, no active-mask compression */
     NVDB_COMPRESS_ZIP = 1,   /**< zlib + active-mask compression */
-    NVDB_COMPRESS_BLOSC = 2  /**< blosc + active-mask compression */
+    NVDB_COMPRESS_BLOSC = 2, /**< blosc + active-mask compression */
+    NVDB_COMPRESS_ACTIVE = 3 /**< active-mask compression alone (what OpenVDB stores for level
+                                  sets and fog volumes when asked for zip) */
 } nvdb_compression;
 
 /** Kind of a transform. */
@@ -325,6 +327,38 @@ int nvdb_grid_create(const nvdb_grid_desc* desc, size_t leaf_count, const int32_
                      const int32_t* tile_origins, const int32_t* tile_dims,
                      const float* tile_values, const uint8_t* tile_active, nvdb_grid** out,
                      nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Union of the index boxes of every leaf node of a float/vec3s grid (min > max when it has
+ *  no leaf). */
+int nvdb_grid_leaf_bounds(const nvdb_grid* grid, int32_t* min_xyz, int32_t* max_xyz,
+                          nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Move up to `count` leaves out of a float/vec3s grid, in tree order: leaf i's origin goes to
+ *  origins[3i..3i+3], its 512*C values (x fastest) to values[i] and its 8 mask words to
+ *  masks[i], copied in parallel; then the leaves are removed from the tree (each replaced by an
+ *  inactive background tile), so their memory is freed as the caller's copy grows. `*moved`
+ *  gets the number moved (0 when no leaf is left). The grid's statistics, tiles and leaves are
+ *  those of a different grid afterwards: the caller owns the handle alone and frees it after
+ *  the last call. If another handle shares the tree, the tree is first copied (the other
+ *  handle is never changed). */
+int nvdb_grid_move_leaves(nvdb_grid* grid, size_t count, int32_t* origins, float* const* values,
+                          uint64_t* const* masks, size_t* moved,
+                          nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Add `count` leaves to a float/vec3s grid the caller is building (made by nvdb_grid_create
+ *  and not yet shared): leaf i has origin origins[3i..3i+3] (multiples of 8), values values[i]
+ *  (512*C floats, x fastest) and mask masks[i] (8 words). Leaves are built in parallel and then
+ *  linked into the tree; an existing leaf at the same origin is replaced. With
+ *  `skip_background`, a leaf with no active voxel whose values are all bit-identical to the
+ *  background is left out. The caller may free its buffers when the call returns. */
+int nvdb_grid_add_leaves(nvdb_grid* grid, size_t count, const int32_t* origins,
+                         const float* const* values, const uint64_t* const* masks,
+                         int32_t skip_background, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Add `count` tiles to a grid being built, laid out as nvdb_grid_copy_tiles delivers them. */
+int nvdb_grid_add_tiles(nvdb_grid* grid, size_t count, const int32_t* origins,
+                        const int32_t* dims, const float* values, const uint8_t* active,
+                        nvdb_status* status) NVDB_NOEXCEPT;
 
 /* ---------------------------------------------------------------------------------------- */
 /* Batched queries (thread safe; each call uses its own accessor)                           */

@@ -80,9 +80,10 @@ pub fn convert(input: &Path, output: &Path, opts: &ConvertOptions) -> Result<Con
     };
     let names: Vec<String> = passed.iter().map(|d| d.name.clone()).collect();
     let others = vdb::read_grids_opaque(input, &names)?;
-    vdb::write_file_with(output, &grids, &others, Some(&meta), opts.write)?;
+    let written = grids.iter().map(|g| g.name.clone()).collect();
+    vdb::write_file_owned(output, grids, &others, Some(&meta), opts.write)?;
     Ok(ConvertReport {
-        written: grids.iter().map(|g| g.name.clone()).collect(),
+        written,
         passed_through: passed.into_iter().map(|d| (d.name, d.value_type)).collect(),
         skipped: skipped.into_iter().map(|d| (d.name, d.value_type)).collect(),
         file_metadata: meta.entries().len() + meta.unlisted(),

@@ -46,8 +46,8 @@ enum Command {
         /// through OpenVDB; without it they are listed on stderr and left out.
         #[arg(long, conflicts_with = "grids")]
         pass_through: bool,
-        /// File compression.
-        #[arg(long, value_enum, default_value_t = CompressionArg::Zip)]
+        /// File compression (auto: blosc + active mask, as OpenVDB's tools write; see docs/FILES.md).
+        #[arg(long, value_enum, default_value_t = CompressionArg::Auto)]
         compression: CompressionArg,
         /// Store floats as 16-bit halves.
         #[arg(long)]
@@ -85,6 +85,9 @@ enum Command {
         /// Name of the output grid.
         #[arg(long, default_value = "ls")]
         name: String,
+        /// File compression (auto: blosc + active mask, as OpenVDB's tools write).
+        #[arg(long, value_enum, default_value_t = CompressionArg::Auto)]
+        compression: CompressionArg,
     },
     /// Boolean operation on two level sets (resampled onto the finer grid if they differ).
     Csg {
@@ -104,6 +107,9 @@ enum Command {
         /// Grid to use from each file (default: the first level set).
         #[arg(long)]
         grid: Option<String>,
+        /// File compression (auto: blosc + active mask, as OpenVDB's tools write).
+        #[arg(long, value_enum, default_value_t = CompressionArg::Auto)]
+        compression: CompressionArg,
     },
     /// Compare two .vdb files grid by grid (docs/RENDER.md): exits 1 when any category that is not
     /// ignored differs.
@@ -207,9 +213,29 @@ enum CsgArg {
 
 #[derive(Clone, Copy, ValueEnum)]
 enum CompressionArg {
+    /// OpenVDB's own default: blosc + active mask (without blosc: active mask for level sets
+    /// and fog, zip otherwise).
+    Auto,
+    /// Raw values.
     None,
+    /// Active-mask compression alone (inactive background values not stored): fastest.
+    Active,
+    /// zlib + active mask (OpenVDB drops the zlib part for level sets and fog volumes).
     Zip,
+    /// blosc + active mask.
     Blosc,
+}
+
+impl From<CompressionArg> for Compression {
+    fn from(c: CompressionArg) -> Compression {
+        match c {
+            CompressionArg::Auto => Compression::Auto,
+            CompressionArg::None => Compression::None,
+            CompressionArg::Active => Compression::ActiveMask,
+            CompressionArg::Zip => Compression::Zip,
+            CompressionArg::Blosc => Compression::Blosc,
+        }
+    }
 }
 
 /// Counting allocator: lets `nimbus tradeoff` report each render's peak heap.
@@ -266,11 +292,7 @@ fn run(cli: Cli) -> Result<i32> {
             compression,
             half,
         } => {
-            let compression = match compression {
-                CompressionArg::None => Compression::None,
-                CompressionArg::Zip => Compression::Zip,
-                CompressionArg::Blosc => Compression::Blosc,
-            };
+            let compression = compression.into();
             let opts = nimbus::convert::ConvertOptions {
                 names: grids,
                 write: WriteOptions { compression, half },
@@ -345,6 +367,7 @@ fn run(cli: Cli) -> Result<i32> {
             engine,
             sign,
             name,
+            compression,
         } => {
             let voxel = match (voxel_size, dim) {
                 (Some(h), _) => VoxelSizing::Size(h),
@@ -359,7 +382,8 @@ fn run(cli: Cli) -> Result<i32> {
                 sign: sign.map(Into::into),
                 name,
             };
-            let r = commands::mesh2ls(&input, &output, &opts)
+            let write = WriteOptions { compression: compression.into(), half: false };
+            let r = commands::mesh2ls_with(&input, &output, &opts, write)
                 .with_context(|| format!("mesh2ls {} -> {}", input.display(), output.display()))?;
             for w in &r.warnings {
                 eprintln!("nimbus: warning: {}: {w}", input.display());
@@ -379,13 +403,15 @@ fn run(cli: Cli) -> Result<i32> {
             output,
             engine,
             grid,
+            compression,
         } => {
             let op = match op {
                 CsgArg::Union => CsgOp::Union,
                 CsgArg::Intersection => CsgOp::Intersection,
                 CsgArg::Difference => CsgOp::Difference,
             };
-            let r = commands::csg_files(&a, &b, &output, op, engine.into(), grid.as_deref())
+            let write = WriteOptions { compression: compression.into(), half: false };
+            let r = commands::csg_files_with(&a, &b, &output, op, engine.into(), grid.as_deref(), write)
                 .with_context(|| {
                     format!(
                         "csg {} {} -> {}",

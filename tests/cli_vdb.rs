@@ -44,7 +44,9 @@ fn convert_keeps_values_and_honours_options() {
     );
     let src = dir.path().join("fog.vdb");
     for (extra, tag) in [
-        (vec![], "zip"),
+        (vec![], "auto"),
+        (vec!["--compression", "zip"], "zip"),
+        (vec!["--compression", "active"], "active"),
         (vec!["--compression", "none"], "none"),
         (vec!["--compression", "blosc", "--half"], "half"),
     ] {
@@ -79,6 +81,24 @@ fn convert_keeps_values_and_honours_options() {
             .len()
     };
     assert!(size("none") > size("zip"));
+    assert!(size("none") > size("active"));
+    // The default is what OpenVDB's own tools write (blosc + active mask for this fog volume),
+    // and each codec reached OpenVDB: `vdb_print` reads the file's own record of it.
+    let codec = |t: &str| {
+        let out = Command::new("vdb_print")
+            .args(["-l", p(&dir.path().join(format!("out-{t}.vdb")))])
+            .output()
+            .expect("vdb_print runs");
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        text.lines()
+            .find_map(|l| l.trim().strip_prefix("file_compression: ").map(str::to_owned))
+            .unwrap_or_default()
+    };
+    assert_eq!(codec("auto"), "blosc + active values");
+    assert_eq!(codec("active"), "active values");
+    // OpenVDB drops zlib for fog volumes and keeps the active mask.
+    assert_eq!(codec("zip"), "active values");
+    assert_eq!(codec("none"), "none");
 }
 
 #[test]

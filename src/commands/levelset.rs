@@ -4,7 +4,7 @@ use super::CommandError;
 use crate::grid::{Grid, GridClass};
 use crate::levelset::{self, CsgOp, LevelSetError, LevelSetParams, Sign, VoxelSizing};
 use crate::mesh::{ObjOptions, TriMesh, load_obj};
-use crate::vdb::{self, Compression, WriteOptions};
+use crate::vdb::{self, WriteOptions};
 use std::path::Path;
 
 /// Which implementation builds or combines level sets.
@@ -111,11 +111,22 @@ pub fn mesh_to_level_set_grid(mesh: &TriMesh, opts: &Mesh2LsOptions) -> Result<G
     }
 }
 
-/// Load the OBJ `input`, convert it to a level set and write it to `output` (atomically, zip).
+/// Load the OBJ `input`, convert it to a level set and write it to `output` (atomically, with
+/// OpenVDB's own default codec, `Compression::Auto`).
 pub fn mesh2ls(
     input: &Path,
     output: &Path,
     opts: &Mesh2LsOptions,
+) -> Result<Mesh2LsReport, CommandError> {
+    mesh2ls_with(input, output, opts, WriteOptions::default())
+}
+
+/// [`mesh2ls`] writing with `write` (codec, half floats).
+pub fn mesh2ls_with(
+    input: &Path,
+    output: &Path,
+    opts: &Mesh2LsOptions,
+    write: WriteOptions,
 ) -> Result<Mesh2LsReport, CommandError> {
     super::refuse_same_file(&[input], output)?;
     let obj = load_obj(input, &ObjOptions::default())?;
@@ -128,20 +139,13 @@ pub fn mesh2ls(
     })?;
     let voxel_size = voxel_size_for(&obj.mesh, opts.voxel).unwrap_or(f64::NAN);
     let active_voxels = grid.active_voxel_count();
-    vdb::write_file(output, &[grid], write_options())?;
+    vdb::write_file_owned(output, vec![grid], &[], None, write)?;
     Ok(Mesh2LsReport {
         triangles: obj.mesh.face_count(),
         voxel_size,
         active_voxels,
         warnings: obj.warnings,
     })
-}
-
-fn write_options() -> WriteOptions {
-    WriteOptions {
-        compression: Compression::Zip,
-        half: false,
-    }
 }
 
 /// The float grid named `name` of `file`, or its first float level set (else first float grid).
@@ -191,7 +195,8 @@ pub struct CsgReport {
     pub active_voxels: u64,
 }
 
-/// Read one level set from each of `a` and `b` (`grid`: by name), combine, write `output`.
+/// Read one level set from each of `a` and `b` (`grid`: by name), combine, write `output`
+/// (OpenVDB's own default codec, `Compression::Auto`).
 pub fn csg_files(
     a: &Path,
     b: &Path,
@@ -199,6 +204,19 @@ pub fn csg_files(
     op: CsgOp,
     engine: Engine,
     grid: Option<&str>,
+) -> Result<CsgReport, CommandError> {
+    csg_files_with(a, b, output, op, engine, grid, WriteOptions::default())
+}
+
+/// [`csg_files`] writing with `write` (codec, half floats).
+pub fn csg_files_with(
+    a: &Path,
+    b: &Path,
+    output: &Path,
+    op: CsgOp,
+    engine: Engine,
+    grid: Option<&str>,
+    write: WriteOptions,
 ) -> Result<CsgReport, CommandError> {
     super::refuse_same_file(&[a, b], output)?;
     let ga = pick_grid(a, grid)?;
@@ -229,6 +247,7 @@ pub fn csg_files(
         voxel_size,
         active_voxels: r.active_voxel_count(),
     };
-    vdb::write_file(output, &[r], write_options())?;
+    drop((ga, gb));
+    vdb::write_file_owned(output, vec![r], &[], None, write)?;
     Ok(report)
 }

@@ -601,6 +601,12 @@ impl<T: Value> SparseField<T> {
             .sum()
     }
 
+    /// Give up the stored blocks: their block coordinates and the blocks, in storage order
+    /// (chunk tiles are dropped: read them with [`SparseField::chunk_tiles`] first).
+    pub fn into_blocks(self) -> (Vec<IVec3>, Vec<Block<T>>) {
+        (self.block_coords, self.blocks)
+    }
+
     /// Stored blocks with their block coordinates, in storage order (deterministic).
     pub fn blocks(&self) -> impl Iterator<Item = (IVec3, &Block<T>)> + '_ {
         self.block_coords.iter().copied().zip(self.blocks.iter())

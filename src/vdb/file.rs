@@ -261,6 +261,8 @@ pub fn write_grids_with(
 ) -> Result<()> {
     init()?;
     let path = path.as_ref();
+    let classes: Vec<_> = grids.iter().map(|g| g.class()).collect();
+    let options = WriteOptions { compression: options.compression.resolve(&classes), ..options };
     if options.compression == Compression::Blosc && !super::has_blosc() {
         return Err(VdbError::NoBlosc {
             file: path.to_path_buf(),
@@ -275,6 +277,8 @@ pub fn write_grids_with(
     let handles: Vec<*const sys::nvdb_grid> = grids.iter().map(|g| g.as_ptr()).collect();
     let compression = match options.compression {
         Compression::None => sys::NVDB_COMPRESS_NONE,
+        Compression::ActiveMask => sys::NVDB_COMPRESS_ACTIVE,
+        Compression::Auto => unreachable!("resolved above"),
         Compression::Zip => sys::NVDB_COMPRESS_ZIP,
         Compression::Blosc => sys::NVDB_COMPRESS_BLOSC,
     } as i32;

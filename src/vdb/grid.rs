@@ -377,7 +377,30 @@ impl VdbGrid {
             )
         };
         check(code, &st, self.ctx())?;
+        let tiles = self.tiles()?;
+        Ok(RawGrid {
+            name: self.name.clone(),
+            value_type: self.value_type.clone(),
+            components: c,
+            class: self.class,
+            vector_type: self.vector_type.clone(),
+            background: self.background.clone(),
+            transform: self.transform()?,
+            leaf_origins: origins,
+            leaf_values: values,
+            leaf_masks: masks,
+            tiles,
+            metadata: self.metadata()?,
+        })
+    }
 
+    /// The non-leaf tiles: every active one and the inactive ones whose value is not the
+    /// background (bit for bit).
+    pub fn tiles(&self) -> Result<Vec<RawTile>> {
+        self.require_supported()?;
+        let info = self.info()?;
+        let c = self.components;
+        let mut st = new_status();
         let t = info.tile_count as usize;
         let mut t_origins = vec![IVec3::ZERO; t];
         let mut t_dims = vec![0i32; t];
@@ -396,7 +419,7 @@ impl VdbGrid {
             )
         };
         check(code, &st, self.ctx())?;
-        let tiles = (0..t)
+        Ok((0..t)
             .map(|i| {
                 let mut value = [0.0f32; 3];
                 value[..c].copy_from_slice(&t_values[i * c..(i + 1) * c]);
@@ -407,22 +430,130 @@ impl VdbGrid {
                     active: t_active[i] != 0,
                 }
             })
-            .collect();
+            .collect())
+    }
 
-        Ok(RawGrid {
-            name: self.name.clone(),
-            value_type: self.value_type.clone(),
-            components: c,
-            class: self.class,
-            vector_type: self.vector_type.clone(),
-            background: self.background.clone(),
-            transform: self.transform()?,
-            leaf_origins: origins,
-            leaf_values: values,
-            leaf_masks: masks,
-            tiles,
-            metadata: self.metadata()?,
-        })
+    /// Union of the index boxes of every leaf node (`Box3i::EMPTY` when there is none).
+    pub fn leaf_bounds(&self) -> Result<Box3i> {
+        self.require_supported()?;
+        let (mut lo, mut hi) = ([0i32; 3], [0i32; 3]);
+        let mut st = new_status();
+        // SAFETY: valid handle; both out-arrays hold 3 int32.
+        let code = unsafe {
+            sys::nvdb_grid_leaf_bounds(self.ptr.as_ptr(), lo.as_mut_ptr(), hi.as_mut_ptr(), &mut st)
+        };
+        check(code, &st, self.ctx())?;
+        let b = Box3i::new(IVec3::from_array(lo), IVec3::from_array(hi));
+        Ok(if b.is_empty() { Box3i::EMPTY } else { b })
+    }
+
+    /// Move up to `values.len()` leaves out of the grid (tree order) into the caller's buffers
+    /// (`512·components` values and 8 mask words each, layout of `RawGrid`) and free them in
+    /// OpenVDB; returns how many were moved (0: none left). Afterwards the handle holds a
+    /// different grid (fewer leaves): read its statistics and tiles first.
+    pub fn move_leaves(
+        &mut self,
+        origins: &mut [IVec3],
+        values: &mut [&mut [f32]],
+        masks: &mut [&mut [u64]],
+    ) -> Result<usize> {
+        self.require_supported()?;
+        let n = values.len();
+        let len = LEAF_VOXELS * self.components;
+        if origins.len() != n
+            || masks.len() != n
+            || values.iter().any(|v| v.len() != len)
+            || masks.iter().any(|m| m.len() != LEAF_MASK_WORDS)
+        {
+            return Err(VdbError::InvalidArgument {
+                message: "move_leaves buffers do not match the leaf count and layout".into(),
+            });
+        }
+        let value_ptrs: Vec<*mut f32> = values.iter_mut().map(|v| v.as_mut_ptr()).collect();
+        let mask_ptrs: Vec<*mut u64> = masks.iter_mut().map(|m| m.as_mut_ptr()).collect();
+        let mut moved = 0usize;
+        let mut st = new_status();
+        // SAFETY: `&mut self` gives exclusive use of the handle; `origins` holds 3·n int32 and
+        // each of the n value/mask pointers addresses a buffer of the checked length, all
+        // borrowed mutably for the call.
+        let code = unsafe {
+            sys::nvdb_grid_move_leaves(
+                self.ptr.as_ptr(),
+                n,
+                origins.as_mut_ptr() as *mut i32,
+                value_ptrs.as_ptr(),
+                mask_ptrs.as_ptr(),
+                &mut moved,
+                &mut st,
+            )
+        };
+        check(code, &st, self.ctx())?;
+        Ok(moved)
+    }
+
+    /// Add leaves to a grid being built (layout of `RawGrid`: `512·components` values and 8
+    /// mask words each); with `skip_background`, leaves with no active voxel and only
+    /// background values are left out.
+    pub fn add_leaves(
+        &mut self,
+        origins: &[IVec3],
+        values: &[&[f32]],
+        masks: &[&[u64]],
+        skip_background: bool,
+    ) -> Result<()> {
+        self.require_supported()?;
+        let n = values.len();
+        let len = LEAF_VOXELS * self.components;
+        if origins.len() != n
+            || masks.len() != n
+            || values.iter().any(|v| v.len() != len)
+            || masks.iter().any(|m| m.len() != LEAF_MASK_WORDS)
+        {
+            return Err(VdbError::InvalidArgument {
+                message: "add_leaves buffers do not match the leaf count and layout".into(),
+            });
+        }
+        let value_ptrs: Vec<*const f32> = values.iter().map(|v| v.as_ptr()).collect();
+        let mask_ptrs: Vec<*const u64> = masks.iter().map(|m| m.as_ptr()).collect();
+        let mut st = new_status();
+        // SAFETY: `&mut self` gives exclusive use of the handle; `origins` holds 3·n int32 and
+        // each pointer addresses a buffer of the checked length that outlives the call.
+        let code = unsafe {
+            sys::nvdb_grid_add_leaves(
+                self.ptr.as_ptr(),
+                n,
+                origins.as_ptr() as *const i32,
+                value_ptrs.as_ptr(),
+                mask_ptrs.as_ptr(),
+                skip_background as i32,
+                &mut st,
+            )
+        };
+        check(code, &st, self.ctx())
+    }
+
+    /// Add non-leaf tiles to a grid being built (dims 8, 128 or 4096, origins multiples of them).
+    pub fn add_tiles(&mut self, tiles: &[RawTile]) -> Result<()> {
+        self.require_supported()?;
+        let c = self.components;
+        let origins: Vec<IVec3> = tiles.iter().map(|t| t.origin).collect();
+        let dims: Vec<i32> = tiles.iter().map(|t| t.dim).collect();
+        let values: Vec<f32> = tiles.iter().flat_map(|t| t.value[..c].iter().copied()).collect();
+        let active: Vec<u8> = tiles.iter().map(|t| t.active as u8).collect();
+        let mut st = new_status();
+        // SAFETY: exclusive handle; the four arrays hold `len` tiles of `c` components.
+        let code = unsafe {
+            sys::nvdb_grid_add_tiles(
+                self.ptr.as_ptr(),
+                tiles.len(),
+                origins.as_ptr() as *const i32,
+                dims.as_ptr(),
+                values.as_ptr(),
+                active.as_ptr(),
+                &mut st,
+            )
+        };
+        check(code, &st, self.ctx())
     }
 
     /// Build an OpenVDB grid from plain buffers (tiles stay tiles).

@@ -7,8 +7,7 @@ use std::ptr::NonNull;
 
 use super::error::{Context, Result, VdbError, check, new_status};
 use super::grid::cstring;
-use super::{VdbGrid, grid_from_raw, grid_to_raw, init, sys};
-use crate::field::BlockSize;
+use super::{VdbGrid, grid_from_handle, grid_to_handle, init, sys};
 use crate::grid::{Grid, GridClass};
 use crate::levelset::CsgOp;
 use crate::mesh::TriMesh;
@@ -23,12 +22,12 @@ fn take(out: *mut sys::nvdb_grid) -> Result<VdbGrid> {
 
 /// OpenVDB handle of a native grid.
 fn to_handle(g: &Grid) -> Result<VdbGrid> {
-    VdbGrid::from_raw(&grid_to_raw(g)?)
+    grid_to_handle(g)
 }
 
 /// Native grid of an OpenVDB handle (8³ blocks = leaves).
-fn from_handle(h: &VdbGrid) -> Result<Grid> {
-    grid_from_raw(&h.to_raw()?, BlockSize::B8)
+fn from_handle(h: VdbGrid) -> Result<Grid> {
+    grid_from_handle(h)
 }
 
 /// Options of OpenVDB's `tools::meshToVolume` (its `MeshToVolumeFlags`, negated).
@@ -127,7 +126,7 @@ pub fn mesh_to_level_set_with(
             ..Default::default()
         },
     )?;
-    from_handle(&take(out)?)
+    from_handle(take(out)?)
 }
 
 /// CSG of two level-set grids by OpenVDB (`tools::csgUnionCopy` / `csgIntersectionCopy` /
@@ -162,7 +161,7 @@ pub fn csg(a: &Grid, b: &Grid, op: CsgOp) -> Result<Grid> {
             ..Default::default()
         },
     )?;
-    let mut g = from_handle(&take(out)?)?;
+    let mut g = from_handle(take(out)?)?;
     g.name = a.name.clone();
     Ok(g)
 }

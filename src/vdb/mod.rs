@@ -7,7 +7,9 @@
 //!
 //! * `list_grids` reads a file's grid descriptions from metadata only;
 //! * `read_grids` loads grids into `VdbGrid` handles (float and vec3s only);
-//! * `VdbGrid::to_raw` / `VdbGrid::from_raw` move whole grids as flat leaf buffers and tiles;
+//! * `VdbGrid::to_raw` / `VdbGrid::from_raw` copy whole grids as flat leaf buffers and tiles;
+//!   `grid_from_handle` / `grid_into_handle` move leaves straight between OpenVDB leaves and
+//!   native blocks in batches, freeing each side's batch once the other holds it;
 //! * `write_grids` writes handles atomically (temporary file, then rename), `write_grids_with`
 //!   also file-level metadata (`read_file_metadata`) and grids of any type (`read_grids_opaque`);
 //! * `set_max_threads` bounds the threads OpenVDB's own (TBB) algorithms use;
@@ -66,6 +68,7 @@ mod levelset;
 mod native;
 pub use levelset::{MeshToVolumeOptions, csg, mesh_to_level_set, mesh_to_level_set_with};
 pub use native::{
-    VdbFile, VdbValue, grid_from_raw, grid_to_raw, index_to_world_matrix, mapping_from_vdb,
-    mapping_to_vdb, read_file, write_file, write_file_with,
+    VdbFile, VdbValue, grid_from_handle, grid_from_raw, grid_into_handle, grid_to_handle,
+    grid_to_raw, index_to_world_matrix, mapping_from_vdb, mapping_to_vdb, read_file, write_file,
+    write_file_owned, write_file_with,
 };

@@ -145,6 +145,202 @@ pub fn grid_from_raw(raw: &RawGrid, bsize: BlockSize) -> Result<Grid, VdbError> 
     })
 }
 
+/// Leaves moved across the FFI per call (8192 leaves of floats = 16 MiB): the bound on what both
+/// sides hold twice while a grid moves between OpenVDB and nimbus.
+const BATCH: usize = 8192;
+
+/// The `f32` components of voxel values, in place (`f32`, or glam's `Vec3`: three `f32`).
+fn components_mut<T: VdbValue>(v: &mut [T]) -> &mut [f32] {
+    assert!(std::mem::size_of::<T>() == 4 * T::COMPONENTS && std::mem::align_of::<T>() == 4);
+    // SAFETY: the two `VdbValue` types are plain `f32` components without padding (checked
+    // above), so the slice reinterprets as `len · COMPONENTS` floats.
+    unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr() as *mut f32, v.len() * T::COMPONENTS) }
+}
+
+/// [`components_mut`] for shared slices.
+fn components<T: VdbValue>(v: &[T]) -> &[f32] {
+    assert!(std::mem::size_of::<T>() == 4 * T::COMPONENTS && std::mem::align_of::<T>() == 4);
+    // SAFETY: as in `components_mut`.
+    unsafe { std::slice::from_raw_parts(v.as_ptr() as *const f32, v.len() * T::COMPONENTS) }
+}
+
+/// Native field of an OpenVDB handle, its leaves moved straight into 8³ dense blocks batch by
+/// batch (OpenVDB frees each batch once copied); tiles stay tiles. The handle is consumed.
+fn field_from_handle<T: VdbValue>(mut h: VdbGrid, leaf_count: u64) -> Result<SparseField<T>, VdbError> {
+    let c = T::COMPONENTS;
+    let bg = T::from_components(&h.background()[..c]);
+    let tiles = h.tiles()?;
+    let mut dw = h.leaf_bounds()?;
+    for t in &tiles {
+        dw = dw.union(&tile_box(t));
+    }
+    let transform = h.transform()?;
+    let name = h.name().to_owned();
+    let mut f = SparseField::with_block_size(dw, dw, bg, BlockSize::B8);
+    for t in &tiles {
+        f.fill_box(tile_box(t), T::from_components(&t.value[..c]), t.active);
+    }
+    let zero = T::from_components(&[0.0; 3][..c]);
+    let mut left = leaf_count as usize;
+    let mut origins = Vec::new();
+    while left > 0 {
+        let n = left.min(BATCH);
+        let mut blocks: Vec<DenseBlock<T>> = (0..n)
+            .map(|_| DenseBlock {
+                values: vec![zero; LEAF_VOXELS].into_boxed_slice(),
+                active: vec![0u64; 8].into_boxed_slice(),
+            })
+            .collect();
+        origins.clear();
+        origins.resize(n, IVec3::ZERO);
+        let moved = {
+            let (mut vals, mut masks): (Vec<&mut [f32]>, Vec<&mut [u64]>) =
+                blocks.iter_mut().map(|b| (components_mut(&mut b.values), &mut b.active[..])).unzip();
+            h.move_leaves(&mut origins, &mut vals, &mut masks)?
+        };
+        if moved != n {
+            return Err(VdbError::Openvdb {
+                message: format!("grid {name:?}: {} of {leaf_count} leaves found", leaf_count as usize - left + moved),
+            });
+        }
+        for (o, b) in origins.iter().zip(blocks) {
+            f.set_block(*o >> 3, Block::Dense(b));
+        }
+        left -= n;
+    }
+    drop(h);
+    let mapping = mapping_from_vdb(&transform, dw).map_err(|e| VdbError::Transform {
+        grid: name,
+        message: e.to_string(),
+    })?;
+    f.set_mapping_exact(mapping);
+    f.shrink_to_fit();
+    Ok(f)
+}
+
+/// Native grid (8³ blocks = leaves) of an OpenVDB handle, which it consumes: leaves move in
+/// batches and OpenVDB frees each batch once copied, so the two copies never coexist whole.
+pub fn grid_from_handle(h: VdbGrid) -> Result<Grid, VdbError> {
+    h.require_supported()?;
+    let name = h.name().to_owned();
+    let class = h.class();
+    let vector_type = h.vector_type().map(str::to_owned);
+    let metadata = h.metadata()?;
+    let leaf_count = h.stats()?.leaf_count;
+    let field = match h.value_type() {
+        "float" => FieldData::Float(field_from_handle::<f32>(h, leaf_count)?),
+        _ => FieldData::Vec3(field_from_handle::<Vec3>(h, leaf_count)?),
+    };
+    Ok(Grid { name, class, field, vector_type, metadata })
+}
+
+/// An empty OpenVDB grid with `g`'s name, class, background, transform and metadata.
+fn empty_handle(g: &Grid) -> Result<VdbGrid, VdbError> {
+    let mut raw = grid_to_raw_desc(g)?;
+    if raw.components == 1 {
+        raw.background.truncate(1);
+    }
+    VdbGrid::from_raw(&raw)
+}
+
+/// Leaves of `blocks` into `h` in batches of [`BATCH`] (owned blocks are freed after each
+/// batch), uniform blocks and `chunk_tiles` as tiles.
+fn add_blocks<T: VdbValue, B: std::borrow::Borrow<Block<T>>>(
+    h: &mut VdbGrid,
+    bg: T,
+    blocks: impl Iterator<Item = (IVec3, B)>,
+    chunk_tiles: &[(Box3i, T, bool)],
+) -> Result<(), VdbError> {
+    let mut tiles: Vec<RawTile> = Vec::new();
+    let mut batch: Vec<(IVec3, B)> = Vec::with_capacity(BATCH);
+    let flush = |h: &mut VdbGrid, batch: &mut Vec<(IVec3, B)>| -> Result<(), VdbError> {
+        let origins: Vec<IVec3> = batch.iter().map(|(bc, _)| *bc << 3).collect();
+        let (vals, masks): (Vec<&[f32]>, Vec<&[u64]>) = batch
+            .iter()
+            .filter_map(|(_, b)| match b.borrow() {
+                Block::Dense(d) => Some((components(&d.values), &d.active[..])),
+                Block::Uniform { .. } => None,
+            })
+            .unzip();
+        h.add_leaves(&origins, &vals, &masks, true)?;
+        batch.clear();
+        Ok(())
+    };
+    for (bc, b) in blocks {
+        match b.borrow() {
+            Block::Uniform { value, active } => {
+                if *active || !value.bits_eq(bg) {
+                    push_tiles(&mut tiles, Box3i::new(bc << 3, (bc << 3) + IVec3::splat(7)), 8, *value, *active);
+                }
+            }
+            Block::Dense(_) => {
+                batch.push((bc, b));
+                if batch.len() == BATCH {
+                    flush(h, &mut batch)?;
+                }
+            }
+        }
+    }
+    flush(h, &mut batch)?;
+    for &(bx, value, active) in chunk_tiles {
+        if active || !value.bits_eq(bg) {
+            push_tiles(&mut tiles, bx, 128, value, active);
+        }
+    }
+    h.add_tiles(&tiles)
+}
+
+/// Block size of a grid's field.
+fn block_size(g: &Grid) -> BlockSize {
+    match &g.field {
+        FieldData::Float(f) => f.block_size(),
+        FieldData::Vec3(f) => f.block_size(),
+    }
+}
+
+/// OpenVDB handle of a native grid, leaves copied straight from its blocks (no flat copy).
+pub fn grid_to_handle(g: &Grid) -> Result<VdbGrid, VdbError> {
+    if block_size(g) != BlockSize::B8 {
+        return VdbGrid::from_raw(&grid_to_raw(g)?);
+    }
+    let mut h = empty_handle(g)?;
+    match &g.field {
+        FieldData::Float(f) => {
+            let ct: Vec<_> = f.chunk_tiles().collect();
+            add_blocks(&mut h, f.background(), f.blocks(), &ct)?
+        }
+        FieldData::Vec3(f) => {
+            let ct: Vec<_> = f.chunk_tiles().collect();
+            add_blocks(&mut h, f.background(), f.blocks(), &ct)?
+        }
+    }
+    Ok(h)
+}
+
+/// [`grid_to_handle`] that consumes the grid: each batch of blocks is freed once OpenVDB holds
+/// it, so the two copies never coexist whole.
+pub fn grid_into_handle(g: Grid) -> Result<VdbGrid, VdbError> {
+    if block_size(&g) != BlockSize::B8 {
+        return VdbGrid::from_raw(&grid_to_raw(&g)?);
+    }
+    let mut h = empty_handle(&g)?;
+    match g.field {
+        FieldData::Float(f) => {
+            let bg = f.background();
+            let ct: Vec<_> = f.chunk_tiles().collect();
+            let (coords, blocks) = f.into_blocks();
+            add_blocks(&mut h, bg, coords.into_iter().zip(blocks), &ct)?
+        }
+        FieldData::Vec3(f) => {
+            let bg = f.background();
+            let ct: Vec<_> = f.chunk_tiles().collect();
+            let (coords, blocks) = f.into_blocks();
+            add_blocks(&mut h, bg, coords.into_iter().zip(blocks), &ct)?
+        }
+    }
+    Ok(h)
+}
+
 /// Push one 8³ leaf from block `bc`'s storage; skips leaves that hold only inactive background.
 fn push_leaf<T: Value>(
     raw: &mut RawGrid,
@@ -177,14 +373,14 @@ fn push_leaf<T: Value>(
 }
 
 /// Emit OpenVDB tiles covering `bx` (a multiple of `dim` on each axis, `dim` = 8 or 128).
-fn push_tiles<T: Value>(raw: &mut RawGrid, bx: Box3i, dim: i32, value: T, active: bool) {
+fn push_tiles<T: Value>(tiles: &mut Vec<RawTile>, bx: Box3i, dim: i32, value: T, active: bool) {
     let mut v = [0f32; 3];
     for (k, x) in v.iter_mut().enumerate().take(T::COMPONENTS) {
         *x = value.component(k);
     }
     let n = bx.dims() / dim;
     for o in Box3i::from_res(n).iter() {
-        raw.tiles.push(RawTile {
+        tiles.push(RawTile {
             origin: bx.min + o * dim,
             dim,
             value: v,
@@ -201,7 +397,7 @@ fn field_to_raw<T: Value>(f: &SparseField<T>, raw: &mut RawGrid) {
         match b {
             Block::Uniform { value, active } => {
                 if *active || !value.bits_eq(bg) {
-                    push_tiles(raw, bx, 8, *value, *active);
+                    push_tiles(&mut raw.tiles, bx, 8, *value, *active);
                 }
             }
             Block::Dense(d) => {
@@ -217,13 +413,26 @@ fn field_to_raw<T: Value>(f: &SparseField<T>, raw: &mut RawGrid) {
     }
     for (bx, value, active) in f.chunk_tiles() {
         if active || !value.bits_eq(bg) {
-            push_tiles(raw, bx, 128, value, active);
+            push_tiles(&mut raw.tiles, bx, 128, value, active);
         }
     }
 }
 
 /// OpenVDB plain data for a native grid.
 pub fn grid_to_raw(g: &Grid) -> Result<RawGrid, VdbError> {
+    let mut raw = grid_to_raw_desc(g)?;
+    match &g.field {
+        FieldData::Float(f) => {
+            raw.background.truncate(1);
+            field_to_raw(f, &mut raw)
+        }
+        FieldData::Vec3(f) => field_to_raw(f, &mut raw),
+    }
+    Ok(raw)
+}
+
+/// `RawGrid` with `g`'s description (background with 3 components) and no voxels.
+fn grid_to_raw_desc(g: &Grid) -> Result<RawGrid, VdbError> {
     let transform = mapping_to_vdb(g.mapping()).map_err(|e| VdbError::Transform {
         grid: g.name.clone(),
         message: e.to_string(),
@@ -243,15 +452,8 @@ pub fn grid_to_raw(g: &Grid) -> Result<RawGrid, VdbError> {
         tiles: Vec::new(),
         metadata: g.metadata.clone(),
     };
-    match &g.field {
-        FieldData::Float(f) => {
-            raw.background.truncate(1);
-            field_to_raw(f, &mut raw)
-        }
-        FieldData::Vec3(f) => {
-            raw.components = 3;
-            field_to_raw(f, &mut raw)
-        }
+    if matches!(g.field, FieldData::Vec3(_)) {
+        raw.components = 3;
     }
     Ok(raw)
 }
@@ -337,9 +539,7 @@ pub fn read_file(path: &Path, names: Option<&[String]>) -> Result<VdbFile, VdbEr
     let mut grids = Vec::with_capacity(handles.len());
     for h in handles {
         let stats = h.stats()?;
-        let raw = h.to_raw()?;
-        drop(h);
-        let grid = grid_from_raw(&raw, BlockSize::B8).map_err(|e| match e {
+        let grid = grid_from_handle(h).map_err(|e| match e {
             VdbError::UnsupportedType {
                 grid, value_type, ..
             } => VdbError::UnsupportedType {
@@ -368,10 +568,21 @@ pub fn write_file_with(
     file_meta: Option<&super::FileMetadata>,
     opts: WriteOptions,
 ) -> Result<(), VdbError> {
-    let handles = grids
-        .iter()
-        .map(|g| grid_to_raw(g).and_then(|raw| VdbGrid::from_raw(&raw)))
-        .collect::<Result<Vec<_>, _>>()?;
+    let handles = grids.iter().map(grid_to_handle).collect::<Result<Vec<_>, _>>()?;
+    let refs: Vec<&VdbGrid> = handles.iter().chain(pass_through).collect();
+    super::write_grids_with(path, &refs, file_meta, opts)
+}
+
+/// [`write_file_with`] that consumes the grids: each one's blocks are freed batch by batch as
+/// OpenVDB takes them, so a file's worth of voxels is held once, not twice.
+pub fn write_file_owned(
+    path: &Path,
+    grids: Vec<Grid>,
+    pass_through: &[VdbGrid],
+    file_meta: Option<&super::FileMetadata>,
+    opts: WriteOptions,
+) -> Result<(), VdbError> {
+    let handles = grids.into_iter().map(grid_into_handle).collect::<Result<Vec<_>, _>>()?;
     let refs: Vec<&VdbGrid> = handles.iter().chain(pass_through).collect();
     super::write_grids_with(path, &refs, file_meta, opts)
 }

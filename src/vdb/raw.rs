@@ -159,13 +159,37 @@ pub struct GridDesc {
 /// Compression of a written file.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Compression {
+    /// What OpenVDB's own tools write: blosc plus active-mask compression when OpenVDB has
+    /// blosc; without it, active-mask compression alone when every grid is a level set or fog
+    /// volume (OpenVDB never zips those), zip plus active mask otherwise.
+    #[default]
+    Auto,
     /// Raw values.
     None,
-    /// zlib plus active-mask compression.
-    #[default]
+    /// Active-mask compression alone: inactive values that equal the background (or its
+    /// negation) are not stored; no byte codec. The fastest to write and read.
+    ActiveMask,
+    /// zlib plus active-mask compression (OpenVDB stores level sets and fog volumes without
+    /// the zlib part, after deflating every leaf to size it).
     Zip,
     /// blosc plus active-mask compression (needs an OpenVDB built with blosc).
     Blosc,
+}
+
+impl Compression {
+    /// The codec `Auto` stands for, for grids of these classes (other values: themselves).
+    pub fn resolve(self, classes: &[GridClass]) -> Compression {
+        match self {
+            Compression::Auto if super::has_blosc() => Compression::Blosc,
+            Compression::Auto
+                if classes.iter().all(|c| matches!(c, GridClass::LevelSet | GridClass::FogVolume)) =>
+            {
+                Compression::ActiveMask
+            }
+            Compression::Auto => Compression::Zip,
+            c => c,
+        }
+    }
 }
 
 /// Options of `write_grids`.

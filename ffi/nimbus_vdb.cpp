@@ -33,6 +33,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <mutex>
 #include <thread>
 #include <cerrno>
 #include <cmath>
@@ -68,6 +69,11 @@ struct nvdb_grid {
     std::string value_type;
     std::string vector_type;
     std::vector<MetaEntry> meta;
+    // nvdb_grid_get_info's statistics walk the whole tree: computed once and kept until a
+    // function that changes the tree (move/add leaves or tiles) clears `info_valid`.
+    mutable std::mutex info_mutex;
+    mutable bool info_valid = false;
+    mutable nvdb_grid_info info_cache{};
 };
 
 struct nvdb_file_meta {
@@ -448,7 +454,12 @@ int nvdb_grid_get_info(const nvdb_grid* grid, nvdb_grid_info* info, nvdb_status*
 {
     return guard(status, NVDB_ERR_OPENVDB, "grid info", "", [&] {
         require(grid && grid->grid && info, "grid and info must not be NULL");
-        fill_info(*grid, info);
+        std::lock_guard<std::mutex> lock(grid->info_mutex);
+        if (!grid->info_valid) {
+            fill_info(*grid, &grid->info_cache);
+            grid->info_valid = true;
+        }
+        *info = grid->info_cache;
     });
 }
 
@@ -553,6 +564,7 @@ int nvdb_grid_move_leaves(nvdb_grid* grid, size_t count, int32_t* origins, float
             grid->grid = grid->grid->deepCopyGrid();
         }
         with_typed_grid_mut(*grid, [&](auto& g) {
+            grid->info_valid = false;
             *moved = move_leaves(g, count, origins, values, masks);
         });
     });
@@ -566,6 +578,7 @@ int nvdb_grid_add_leaves(nvdb_grid* grid, size_t count, const int32_t* origins,
         require(grid && grid->grid, "grid must not be NULL");
         require(count == 0 || (origins && values && masks), "leaf buffers must not be NULL");
         with_typed_grid_mut(*grid, [&](auto& g) {
+            grid->info_valid = false;
             add_leaves(g, count, origins, values, masks, skip_background != 0);
         });
     });
@@ -580,6 +593,7 @@ int nvdb_grid_add_tiles(nvdb_grid* grid, size_t count, const int32_t* origins,
         require(count == 0 || (origins && dims && values && active),
                 "tile buffers must not be NULL");
         with_typed_grid_mut(*grid, [&](auto& g) {
+            grid->info_valid = false;
             add_tiles(g, count, origins, dims, values, active);
         });
     });

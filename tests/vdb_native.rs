@@ -395,3 +395,60 @@ fn info_agrees_with_vdb_print() {
         assert_eq!(i2w[3][3].as_f64().unwrap(), 1.0);
     }
 }
+
+/// Grids of several batches of leaves (the bridge moves 8192 at a time) cross between OpenVDB
+/// and native fields leaf for leaf: the batched read equals the flat-copy path (`to_raw` then
+/// `grid_from_raw`) block for block, and writing, borrowed or consumed, gives OpenVDB's grid
+/// back bit for bit (a vdb_tool level set with interior tiles, and a vec3 grid with inactive
+/// non-background values and empty leaves that must be left out).
+#[test]
+fn leaves_move_in_batches_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    vdb_tool(d, &["-quiet", "-sphere", "r=1.0", "d=360", "-o", "big.vdb"]);
+    let path = d.join("big.vdb");
+    let raw = openvdb_raw(&path).remove(0);
+    assert!(raw.leaf_origins.len() > 8192, "{} leaves: not more than one batch", raw.leaf_origins.len());
+    assert!(!raw.tiles.is_empty(), "the sphere has interior tiles");
+    let flat = vdb::grid_from_raw(&raw, BlockSize::B8).unwrap();
+    let moved = vdb::read_file(&path, None).unwrap().grids.remove(0).0;
+    common::assert_raw_identical(&vdb::grid_to_raw(&moved).unwrap(), &vdb::grid_to_raw(&flat).unwrap());
+    assert_same_grid(&raw, &vdb::grid_to_handle(&moved).unwrap().to_raw().unwrap());
+    let out = d.join("out.vdb");
+    vdb::write_file_owned(&out, vec![moved], &[], None, WriteOptions::default()).unwrap();
+    assert_same_grid(&raw, &openvdb_raw(&out)[0]);
+
+    // A vec3 grid: one voxel set in each of 48 × 48 × 8 blocks, every third one inactive with a
+    // non-background value, every seventh block only the background (an empty leaf).
+    let w = Box3i::new(IVec3::ZERO, IVec3::new(48 * 8 - 1, 48 * 8 - 1, 63));
+    let bg = glam::Vec3::new(0.5, -0.0, 2.0);
+    let mut f = SparseField::new(w, w, bg);
+    let mut rng = Lcg(7);
+    for (i, bc) in Box3i::new(IVec3::ZERO, IVec3::new(47, 47, 7)).iter().enumerate() {
+        let ijk = bc * 8 + IVec3::new((i % 8) as i32, (i / 8 % 8) as i32, (i / 64 % 8) as i32);
+        if i % 7 == 0 {
+            f.set(ijk, bg);
+            f.set_active(ijk, false);
+            continue;
+        }
+        let v = glam::Vec3::new(rng.next_f64() as f32, rng.next_f64() as f32 - 0.5, i as f32);
+        f.set(ijk, v);
+        if i % 3 == 0 {
+            f.set_active(ijk, false);
+        }
+    }
+    f.set_mapping_exact(Mapping::Matrix(MatrixMapping::from_index_to_world(DMat4::from_scale(DVec3::splat(0.25)), w).unwrap()));
+    let mut g = Grid::vec3("vel", GridClass::Unknown, f);
+    g.vector_type = Some("invariant".into()); // what OpenVDB reports for the default
+    let expect = vdb::VdbGrid::from_raw(&vdb::grid_to_raw(&g).unwrap()).unwrap().to_raw().unwrap();
+    assert!(expect.leaf_origins.len() > 8192, "{} leaves", expect.leaf_origins.len());
+    common::assert_raw_identical(&expect, &vdb::grid_to_handle(&g).unwrap().to_raw().unwrap());
+    let (a, b) = (d.join("vel_borrowed.vdb"), d.join("vel_owned.vdb"));
+    vdb::write_file(&a, std::slice::from_ref(&g), WriteOptions::default()).unwrap();
+    vdb::write_file_owned(&b, vec![g.clone()], &[], None, WriteOptions::default()).unwrap();
+    for p in [&a, &b] {
+        common::assert_raw_identical(&expect, &openvdb_raw(p)[0]);
+        let back = vdb::read_file(p, None).unwrap().grids.remove(0).0;
+        assert_same_grid(&vdb::grid_to_raw(&g).unwrap(), &vdb::grid_to_raw(&back).unwrap());
+    }
+}

@@ -288,6 +288,19 @@ impl<T: Value> SparseField<T> {
         }
     }
 
+    /// The voxel values of block `bc` without a copy: `Ok` with the dense block's values (x
+    /// fastest), or `Err` with the one value every voxel of the block reads (uniform block,
+    /// chunk tile or background).
+    #[inline]
+    pub fn block_values(&self, bc: IVec3) -> Result<&[T], T> {
+        match self.lookup(bc) {
+            Lookup::Background => Err(self.background),
+            Lookup::Tile(v, _) => Err(v),
+            Lookup::Block(Block::Uniform { value, .. }) => Err(*value),
+            Lookup::Block(Block::Dense(d)) => Ok(&d.values),
+        }
+    }
+
     /// The block `bc` (block coordinates = voxel >> log2(edge)), if one is stored.
     pub fn block(&self, bc: IVec3) -> Option<Block<T>> {
         match self.lookup(bc) {

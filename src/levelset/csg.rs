@@ -10,7 +10,7 @@
 //! one not on the target mapping at the target voxel centres.
 
 use super::{BLOG2, BVOX, BlockSdf, LevelSet, LevelSetError, LevelSetGrid, assemble, block_voxel};
-use crate::field::SparseField;
+use crate::field::{BlockSize, SparseField};
 use crate::geom::Box3i;
 use crate::mapping::{Mapping, MatrixMapping};
 use glam::{DMat4, DVec3, IVec3};
@@ -66,7 +66,18 @@ pub fn csg(a: &LevelSet, b: &LevelSet, op: CsgOp) -> LevelSet {
     let bg = a.background().min(b.background());
     let window = ra.field.data_window().union(&rb.field.data_window());
     let coords = stored_blocks(&[&ra.field, &rb.field]);
+    let whole_blocks = ra.field.block_size() == BlockSize::B8 && rb.field.block_size() == BlockSize::B8;
     assemble(target, bg, -bg, window, &coords, |bc| {
+        if whole_blocks {
+            // The same values as the accessor reads below, a block at a time.
+            let (va, vb) = (ra.field.block_values(bc), rb.field.block_values(bc));
+            let at = |v: &Result<&[f32], f32>, n: usize| match v {
+                Ok(s) => s[n],
+                Err(x) => *x,
+            };
+            let vals = (0..BVOX).map(|n| op.apply(at(&va, n) as f64, at(&vb, n) as f64)).collect();
+            return far_if_uniform(vals, bg, -bg);
+        }
         let (mut aa, mut ab) = (ra.field.accessor(), rb.field.accessor());
         let vals: Vec<f64> = (0..BVOX)
             .map(|n| {

@@ -937,13 +937,81 @@ public:
 /// OpenVDB sees them: OpenVDB allocates a string's length before reading it, so one flipped byte
 /// in a length would otherwise allocate gigabytes. Files older than format 218 are left to
 /// OpenVDB's own checks.
+/// Read-only file buffer for the structure walk: 1 MiB windows filled with pread, so that
+/// position queries and seeks cost no system call (std::filebuf makes an lseek for every tellg
+/// and seekg and drops its buffer on every seek: two or three system calls per leaf header).
+class WindowBuf : public std::streambuf
+{
+public:
+    ~WindowBuf() override
+    {
+        if (fd_ >= 0) ::close(fd_);
+    }
+    bool open(const char* path)
+    {
+        fd_ = ::open(path, O_RDONLY | O_CLOEXEC);
+        struct stat st;
+        if (fd_ < 0 || ::fstat(fd_, &st) != 0) return false;
+        size_ = int64_t(st.st_size);
+        buf_.resize(kWindow);
+        setg(buf_.data(), buf_.data(), buf_.data());
+        return true;
+    }
+
+protected:
+    int_type underflow() override
+    {
+        if (gptr() < egptr()) return traits_type::to_int_type(*gptr());
+        if (fd_ < 0) return traits_type::eof();
+        const int64_t pos = position();
+        ssize_t got;
+        do {
+            got = ::pread(fd_, buf_.data(), buf_.size(), off_t(pos));
+        } while (got < 0 && errno == EINTR);
+        base_ = pos;
+        setg(buf_.data(), buf_.data(), buf_.data() + (got > 0 ? got : 0));
+        return got > 0 ? traits_type::to_int_type(*gptr()) : traits_type::eof();
+    }
+    pos_type seekoff(off_type off, std::ios_base::seekdir dir, std::ios_base::openmode) override
+    {
+        const int64_t from = dir == std::ios_base::beg ? 0
+                             : dir == std::ios_base::cur ? position()
+                                                         : size_;
+        return seek_to(from + int64_t(off));
+    }
+    pos_type seekpos(pos_type p, std::ios_base::openmode) override
+    {
+        return seek_to(int64_t(off_type(p)));
+    }
+
+private:
+    static constexpr size_t kWindow = size_t(1) << 20;
+    int64_t position() const { return base_ + int64_t(gptr() - eback()); }
+    pos_type seek_to(int64_t target)
+    {
+        if (fd_ < 0 || target < 0) return pos_type(off_type(-1));
+        const int64_t len = int64_t(egptr() - eback());
+        if (target >= base_ && target <= base_ + len) {
+            setg(eback(), eback() + (target - base_), egptr());
+        } else {
+            base_ = target; // the next read fills a window here
+            setg(buf_.data(), buf_.data(), buf_.data());
+        }
+        return pos_type(off_type(target));
+    }
+    int fd_ = -1;
+    int64_t size_ = 0;
+    int64_t base_ = 0; ///< file offset of eback()
+    std::vector<char> buf_;
+};
+
 class LengthCheck
 {
 public:
     explicit LengthCheck(const char* path) : path_(path)
     {
         is_.exceptions(std::ios::failbit | std::ios::badbit);
-        is_.open(path, std::ios::binary);
+        if (!buf_.open(path)) is_.setstate(std::ios::failbit); // throws, as std::ifstream would
         is_.seekg(0, std::ios::end);
         size_ = int64_t(is_.tellg());
         is_.seekg(0, std::ios::beg);
@@ -1302,7 +1370,8 @@ private:
     }
 
     const char* path_;
-    std::ifstream is_;
+    WindowBuf buf_;
+    std::istream is_{&buf_};
     int64_t size_ = 0;
     bool trees_ = false;
     std::vector<std::string> names_; ///< grids whose trees are walked (empty: all)
@@ -1727,14 +1796,21 @@ void leaf_out(const LeafT& leaf, float* dst, uint64_t* mask)
 {
     using ValueT = typename LeafT::ValueType;
     constexpr int C = Comp<ValueT>::N;
+    // OpenVDB's offset is 64x + 8y + z (z fastest) and its mask word x holds bit 8y + z;
+    // nimbus's offset is x + 8y + 64z and its mask word z holds bit x + 8y.
+    const ValueT* data = leaf.buffer().data(); // loaded and allocated
+    uint64_t words[kLeafDim];
+    for (int x = 0; x < kLeafDim; ++x) {
+        words[x] = leaf.getValueMask().template getWord<uint64_t>(openvdb::Index(x));
+    }
     for (int z = 0; z < kLeafDim; ++z) {
         uint64_t word = 0;
         for (int y = 0; y < kLeafDim; ++y) {
             for (int x = 0; x < kLeafDim; ++x) {
-                const openvdb::Index src = LeafT::coordToOffset(Coord(x, y, z));
+                const int src = kLeafDim * kLeafDim * x + kLeafDim * y + z;
                 const int bit = x + kLeafDim * y;
-                put_value(leaf.getValue(src), dst + C * (bit + kLeafDim * kLeafDim * z));
-                if (leaf.isValueOn(src)) word |= uint64_t(1) << bit;
+                put_value(data[src], dst + C * (bit + kLeafDim * kLeafDim * z));
+                word |= ((words[x] >> (kLeafDim * y + z)) & 1u) << bit;
             }
         }
         mask[z] = word;

@@ -78,7 +78,7 @@ best() { awk -v k="$1" '$1 == k { if (!n++ || $2 < t) t = $2 } END { print t }' 
 peak() { awk -v k="$1" '$1 == k { if (!n++ || $3 > m) m = $3 } END { printf "%.0f", m / 1024 }' "$W/times"; }
 
 echo
-echo "nimbus $(git -C "$ROOT" rev-parse --short HEAD 2>/dev/null || echo '?'), $(nproc) cores, $(uptime | sed 's/.*load average/load average/'), best of $ROUNDS"
+echo "nimbus $NIMBUS (worktree at $(git -C "$ROOT" rev-parse --short HEAD 2>/dev/null || echo '?')), $(nproc) cores, $(uptime | sed 's/.*load average/load average/'), best of $ROUNDS"
 echo "level set for convert/info: nimbus mesh2ls data/bunny.obj --dim $FILE_DIM ($(mib "$(size "$LS")") MiB)"
 echo
 echo "| row | nimbus s | OpenVDB s | OpenVDB / nimbus | nimbus peak MiB | OpenVDB peak MiB | peak nimbus / OpenVDB | nimbus file MiB | OpenVDB file MiB |"

@@ -10,8 +10,10 @@
  *    fills it with the code and a NUL-terminated message. No C++ exception ever leaves the
  *    library: all of them are turned into a status.
  *  - Handles (nvdb_grid, nvdb_grid_set) are opaque and owned by the caller, who releases them
- *    with the matching nvdb_*_free function. A grid handle never changes after creation, so
- *    its const functions may be called from several threads at once.
+ *    with the matching nvdb_*_free function. Only nvdb_grid_move_leaves, nvdb_grid_add_leaves
+ *    and nvdb_grid_add_tiles change a grid handle (the caller holding it alone); otherwise it
+ *    never changes after creation, so its const functions may be called from several threads
+ *    at once.
  *  - Strings returned through info structs are owned by the handle and stay valid until it is
  *    freed.
  *  - All coordinates are OpenVDB index coordinates: voxel (i,j,k) has its centre at (i,j,k).

@@ -288,6 +288,19 @@ impl<T: Value> SparseField<T> {
         }
     }
 
+    /// The voxel values of block `bc` without a copy: `Ok` with the dense block's values (x
+    /// fastest), or `Err` with the one value every voxel of the block reads (uniform block,
+    /// chunk tile or background).
+    #[inline]
+    pub fn block_values(&self, bc: IVec3) -> Result<&[T], T> {
+        match self.lookup(bc) {
+            Lookup::Background => Err(self.background),
+            Lookup::Tile(v, _) => Err(v),
+            Lookup::Block(Block::Uniform { value, .. }) => Err(*value),
+            Lookup::Block(Block::Dense(d)) => Ok(&d.values),
+        }
+    }
+
     /// The block `bc` (block coordinates = voxel >> log2(edge)), if one is stored.
     pub fn block(&self, bc: IVec3) -> Option<Block<T>> {
         match self.lookup(bc) {
@@ -599,6 +612,12 @@ impl<T: Value> SparseField<T> {
                 0
             })
             .sum()
+    }
+
+    /// Give up the stored blocks: their block coordinates and the blocks, in storage order
+    /// (chunk tiles are dropped: read them with [`SparseField::chunk_tiles`] first).
+    pub fn into_blocks(self) -> (Vec<IVec3>, Vec<Block<T>>) {
+        (self.block_coords, self.blocks)
     }
 
     /// Stored blocks with their block coordinates, in storage order (deterministic).

@@ -8,7 +8,7 @@
 use super::column::{ColumnFrustum, ColumnSampler};
 use super::error::{RenderError, invalid};
 use super::motion::MotionKeys;
-use super::occupancy::{BlockValues, FrustumOccupancy, Occupancy};
+use super::occupancy::{BlockValues, FrustumOccupancy, Occupancy, slab_inv};
 use super::phase::PhaseFunction;
 use super::rays::Ray;
 use crate::field::{Interpolation, Outside, SparseAccessor, SparseField};
@@ -952,24 +952,7 @@ impl VoxelVolume {
 /// Parameter interval where `o + t·d` lies in the box `[lo, hi]` (slab test), or `None`.
 #[inline]
 pub(crate) fn slab(o: DVec3, d: DVec3, lo: DVec3, hi: DVec3) -> Option<(f64, f64)> {
-    let mut t0 = f64::NEG_INFINITY;
-    let mut t1 = f64::INFINITY;
-    for a in 0..3 {
-        if d[a] == 0.0 {
-            if o[a] < lo[a] || o[a] > hi[a] {
-                return None;
-            }
-        } else {
-            let inv = 1.0 / d[a];
-            let (mut ta, mut tb) = ((lo[a] - o[a]) * inv, (hi[a] - o[a]) * inv);
-            if ta > tb {
-                std::mem::swap(&mut ta, &mut tb);
-            }
-            t0 = t0.max(ta);
-            t1 = t1.min(tb);
-        }
-    }
-    if t0 <= t1 { Some((t0, t1)) } else { None }
+    slab_inv(o, d, d.recip(), lo, hi)
 }
 
 impl Medium for VoxelVolume {

@@ -395,7 +395,7 @@ impl Walk<'_> {
 /// [`super::medium::slab`] with the inverse direction `inv` (`1/d` per axis, formed once per ray;
 /// unused where `d` is 0): the same interval bit for bit, without three divisions per cell.
 #[inline]
-fn slab_inv(o: DVec3, d: DVec3, inv: DVec3, lo: DVec3, hi: DVec3) -> Option<(f64, f64)> {
+pub(crate) fn slab_inv(o: DVec3, d: DVec3, inv: DVec3, lo: DVec3, hi: DVec3) -> Option<(f64, f64)> {
     let mut t0 = f64::NEG_INFINITY;
     let mut t1 = f64::INFINITY;
     for a in 0..3 {

@@ -88,12 +88,14 @@ fn instance_bench() {
     }
 }
 
-/// nimbus's splats against OpenVDB's rasterizers on the same points: OpenVDB timed twice, its
-/// rasterize call alone (PointDataGrid read before the clock starts) and building the
-/// PointDataGrid from the same arrays plus rasterizing; each round runs every transfer back to back.
+/// nimbus's splats against OpenVDB's rasterizers on the same points, two comparisons: from the
+/// arrays in memory (nimbus splats them; OpenVDB builds its PointDataGrid from them, then
+/// rasterizes) and from the same `.vdb` points file (nimbus reads it through `vdb::points` and
+/// splats; OpenVDB reads its grid and rasterizes); OpenVDB's rasterize call alone is reported
+/// too. Each round runs every transfer back to back, nimbus and OpenVDB interleaved.
 fn splat_bench() {
     use nimbus::model::transfer_average;
-    use nimbus::vdb::points::{TimedRaster, VdbPoints, time_build_rasterize, time_rasterize, write_points};
+    use nimbus::vdb::points::{TimedRaster, VdbPoints, read_points, time_build_rasterize, time_rasterize, write_points};
     let count: u64 = std::env::var("NIMBUS_BENCH_SPLAT_POINTS").ok().and_then(|v| v.parse().ok()).unwrap_or(4_000_000);
     let h = 0.01;
     let inst = SphereInstancer {
@@ -131,44 +133,75 @@ fn splat_bench() {
     println!("Splats against OpenVDB, {count} points in a unit ball, voxel {h}, {threads} threads (both), best of 3 interleaved rounds:");
     let names = ["weighted average (rasterizeTrilinear)", "nearest accumulate (FrustumRasterizer)", "spheres r = 2.5 voxels (FrustumRasterizer, useRadius)", "nearest + motion blur 1 frame (FrustumRasterizer)"];
     let modes = [TimedRaster::Trilinear, TimedRaster::Accumulate, TimedRaster::AccumulateRadius, TimedRaster::AccumulateBlur];
-    // nimbus; OpenVDB's rasterize alone (grid read from the file first); OpenVDB building its
-    // PointDataGrid from the same arrays, then rasterizing (build + rasterize).
-    let mut best = [[f64::INFINITY; 3]; 4];
-    for _round in 0..3 {
-        for k in 0..4 {
+    // Per transfer, best of the rounds: [nimbus from the arrays, OpenVDB rasterize alone, OpenVDB
+    // build + rasterize, OpenVDB read + rasterize, nimbus read + splat].
+    let mut best = [[f64::INFINITY; 5]; 4];
+    // `NIMBUS_BENCH_SPLAT_ROWS` (e.g. "2" or "0,3") picks transfers, `NIMBUS_BENCH_SPLAT_ROUNDS` the
+    // rounds, `NIMBUS_BENCH_SPLAT_ONLY_NIMBUS` skips OpenVDB and the file (for profiling).
+    let rows: Vec<usize> = std::env::var("NIMBUS_BENCH_SPLAT_ROWS").ok().map_or((0..4).collect(), |v| v.split(',').filter_map(|x| x.trim().parse().ok()).filter(|k| *k < 4).collect());
+    let rounds: usize = std::env::var("NIMBUS_BENCH_SPLAT_ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(3);
+    let only_nimbus = std::env::var("NIMBUS_BENCH_SPLAT_ONLY_NIMBUS").is_ok();
+    // One transfer of nimbus on a point cloud (the file's attributes as read).
+    let run = |k: usize, pc: &nimbus::model::PointCloud, attr: &[f64]| -> f64 {
+        match k {
+            0 => {
+                let f = transfer_average(pc, attr, &set(SplatFilter::Trilinear, 0.0)).unwrap();
+                f.data_window().iter().filter(|ijk| f.is_active(*ijk)).count() as f64
+            }
+            1 => splat_sum(pc, &set(SplatFilter::Nearest, 0.0)),
+            2 => splat_sum(pc, &set(SplatFilter::Trilinear, 0.0)),
+            _ => splat_sum(pc, &set(SplatFilter::Nearest, 1.0 / fps as f64)),
+        }
+    };
+    for _round in 0..rounds {
+        for &k in &rows {
             let t = Instant::now();
-            let sum: f64 = match k {
-                0 => {
-                    let f = transfer_average(&still, &attr, &set(SplatFilter::Trilinear, 0.0)).unwrap();
-                    f.data_window().iter().filter(|ijk| f.is_active(*ijk)).count() as f64
-                }
-                1 => splat_sum(&still, &set(SplatFilter::Nearest, 0.0)),
-                2 => splat_sum(&spheres, &set(SplatFilter::Trilinear, 0.0)),
-                _ => splat_sum(&pc, &set(SplatFilter::Nearest, 1.0 / fps as f64)),
+            let sum = match k {
+                0 => run(0, &still, &attr),
+                1 => run(1, &still, &attr),
+                2 => run(2, &spheres, &attr),
+                _ => run(3, &pc, &attr),
             };
             best[k][0] = best[k][0].min(t.elapsed().as_secs_f64());
-            let (tv, sv) = time_rasterize(&path, "points", "density", modes[k], fps).unwrap();
-            best[k][1] = best[k][1].min(tv);
+            if only_nimbus {
+                continue;
+            }
+            let tv = time_rasterize(&path, "points", "density", modes[k], fps).unwrap();
+            best[k][1] = best[k][1].min(tv.raster);
+            best[k][3] = best[k][3].min(tv.read + tv.raster);
             let tb = time_build_rasterize(&vp, h, "density", modes[k], fps).unwrap();
             best[k][2] = best[k][2].min(tb.build + tb.raster);
-            let _ = (sum, sv, tb.sum);
+            // nimbus from the file: read through vdb::points, keep what the transfer uses (as a
+            // user's scene would), shift OpenVDB's voxel centres back to nimbus's, splat.
+            let t = Instant::now();
+            let vp = read_points(&path, "points").unwrap();
+            let v3 = |v: &[f32; 3]| DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64);
+            let file_pc = nimbus::model::PointCloud {
+                p: vp.p.iter().map(|p| DVec3::from_array(*p) + 0.5 * h).collect(),
+                v: if k == 3 { vp.v.as_ref().map(|v| v.iter().map(v3).collect()) } else { None },
+                pscale: if k == 2 { vp.pscale.as_ref().map(|v| v.iter().map(|x| *x as f64).collect()) } else { None },
+                density: vp.density.as_ref().map(|v| v.iter().map(|x| *x as f64).collect()),
+                cd: None,
+            };
+            let file_attr: Vec<f64> = if k == 0 { file_pc.density.clone().unwrap() } else { Vec::new() };
+            let file_sum = run(k, &file_pc, &file_attr);
+            best[k][4] = best[k][4].min(t.elapsed().as_secs_f64());
+            let _ = (sum, tv.sum, tb.sum, file_sum);
         }
     }
-    println!("| transfer | nimbus | OpenVDB rasterize | OpenVDB build + rasterize | nimbus points/s | OpenVDB points/s (rasterize) | nimbus speed / OpenVDB rasterize | / OpenVDB build + rasterize |");
-    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
-    for k in 0..4 {
-        let [a, b, c] = best[k];
-        println!(
-            "| {} | {:.2} s | {:.2} s | {:.2} s | {:.2} M | {:.2} M | {:.2}× | {:.2}× |",
-            names[k],
-            a,
-            b,
-            c,
-            count as f64 / a / 1e6,
-            count as f64 / b / 1e6,
-            b / a,
-            c / a
-        );
+    println!("From the arrays in memory (OpenVDB builds its PointDataGrid, then rasterizes), and OpenVDB's rasterize call alone:");
+    println!("| transfer | nimbus | OpenVDB build + rasterize | OpenVDB rasterize alone | nimbus points/s | nimbus speed / OpenVDB build + rasterize | / OpenVDB rasterize alone |");
+    println!("|---|---:|---:|---:|---:|---:|---:|");
+    for &k in &rows {
+        let [a, b, c, _, _] = best[k];
+        println!("| {} | {:.2} s | {:.2} s | {:.2} s | {:.2} M | {:.2}× | {:.2}× |", names[k], a, c, b, count as f64 / a / 1e6, c / a, b / a);
+    }
+    println!("From the same .vdb points file (nimbus: read through vdb::points + splat; OpenVDB: read + rasterize):");
+    println!("| transfer | nimbus read + splat | OpenVDB read + rasterize | nimbus speed / OpenVDB |");
+    println!("|---|---:|---:|---:|");
+    for &k in &rows {
+        let [_, _, _, d, e] = best[k];
+        println!("| {} | {:.2} s | {:.2} s | {:.2}× |", names[k], e, d, d / e);
     }
 }
 

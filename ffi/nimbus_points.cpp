@@ -307,15 +307,17 @@ int nvdbp_particles_to_level_set(const double* p, const double* r, size_t n, dou
 }
 
 int nvdbp_time_rasterize(const char* in_path, const char* grid, const char* attr, int mode, float fps,
-                         double* seconds, double* sum, nvdb_status* status) noexcept
+                         double* read_seconds, double* seconds, double* sum, nvdb_status* status) noexcept
 {
     return pguard(status, "time rasterize", in_path ? in_path : "", [&] {
-        if (!in_path || !grid || !attr || !seconds || !sum) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
+        if (!in_path || !grid || !attr || !read_seconds || !seconds || !sum) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
         if (mode < 0 || mode > 3) fail(NVDB_ERR_INVALID_ARGUMENT, "mode must be 0 to 3");
+        const auto t_read = std::chrono::steady_clock::now();
         auto pg = read_point_grid(in_path, grid);
         const auto t0 = std::chrono::steady_clock::now();
         auto out = rasterize_mode(pg, attr, mode, fps);
         const auto t1 = std::chrono::steady_clock::now();
+        *read_seconds = std::chrono::duration<double>(t0 - t_read).count();
         *seconds = std::chrono::duration<double>(t1 - t0).count();
         *sum = active_sum(*out);
     });

@@ -64,13 +64,13 @@ int nvdbp_frustum_accumulate_into(const char* in_path, const char* grid, const c
 int nvdbp_particles_to_level_set(const double* p, const double* r, size_t n, double voxel_size, double half_width,
                                  const char* out_path, const char* out_grid, nvdb_status* status) NVDB_NOEXCEPT;
 
-/** Time one OpenVDB rasterization of PointDataGrid `grid` of `in_path` (read first, not timed),
- *  for benchmarks: `mode` 0 rasterizeTrilinear of `attr`; 1 FrustumRasterizer accumulate of `attr`
- *  (nearest voxel); 2 the same with spheres of `pscale`; 3 the same as 1 with velocity motion blur
- *  over [0, 1] frame at `fps` with 2 samples. Wall seconds of the rasterize call into `seconds`,
- *  the sum of the result's active values into `sum`. */
+/** Time one OpenVDB rasterization of PointDataGrid `grid` of `in_path`, for benchmarks: `mode` 0
+ *  rasterizeTrilinear of `attr`; 1 FrustumRasterizer accumulate of `attr` (nearest voxel); 2 the
+ *  same with spheres of `pscale`; 3 the same as 1 with velocity motion blur over [0, 1] frame at
+ *  `fps` with 2 samples. Wall seconds of reading the grid from the file into `read_seconds`, of
+ *  the rasterize call into `seconds`, the sum of the result's active values into `sum`. */
 int nvdbp_time_rasterize(const char* in_path, const char* grid, const char* attr, int mode, float fps,
-                         double* seconds, double* sum, nvdb_status* status) NVDB_NOEXCEPT;
+                         double* read_seconds, double* seconds, double* sum, nvdb_status* status) NVDB_NOEXCEPT;
 
 /** Like nvdbp_time_rasterize, from `n` points in memory (world positions `p`, triples; optional
  *  float `density`, `v` triples and `pscale`): builds the PointDataGrid (point index grid,

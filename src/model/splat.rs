@@ -130,39 +130,76 @@ pub(crate) fn sphere_box(vs: DVec3, r: f64) -> Box3i {
     Box3i::new(floor3(vs - r - 0.5), ceil3(vs + r - 0.5))
 }
 
-/// Cone weights `1 − d/r` of the voxels of `within` whose centres lie closer than `r` to `vs`
-/// (voxel space, centres at `i + ½`), unnormalised; OpenVDB's `rasterVoxelSphere` kernel.
-#[inline]
-pub(crate) fn sphere_footprint(vs: DVec3, r: f64, within: Box3i, mut f: impl FnMut(IVec3, f64)) {
+/// The rows of voxels of `within` whose centres lie closer than `r` to `vs` (voxel space,
+/// centres at `i + ½`): calls `f(y, z, x0, x1, d2yz)` for each non-empty row `x0..=x1` (ascending
+/// z, then y), `d2yz` being the row's squared distance in y and z. The row's x extent comes from
+/// one square root and is then settled by the per-voxel test `dx² + d2yz < r²` at its ends, so
+/// the voxels are exactly those the test accepts and none outside the ball is visited.
+#[inline(always)]
+fn sphere_rows(vs: DVec3, r: f64, within: Box3i, mut f: impl FnMut(i32, i32, i32, i32, f64)) {
     let b = sphere_box(vs, r).intersect(&within);
     if b.is_empty() {
         return;
     }
     let r2 = r * r;
+    // The voxel whose centre is nearest to vs.x: the squared distance is convex in x, smallest
+    // there, so a row's voxels form an interval around it (or the row is empty).
+    let xm = ifloor(vs.x);
+    let cx = vs.x - 0.5;
     for z in b.min.z..=b.max.z {
         let dz = z as f64 + 0.5 - vs.z;
+        let dz2 = dz * dz;
+        if dz2 >= r2 {
+            continue;
+        }
         for y in b.min.y..=b.max.y {
             let dy = y as f64 + 0.5 - vs.y;
-            let d2yz = dy * dy + dz * dz;
+            let d2yz = dy * dy + dz2;
             if d2yz >= r2 {
                 continue;
             }
-            for x in b.min.x..=b.max.x {
+            let inside = |x: i32| {
                 let dx = x as f64 + 0.5 - vs.x;
-                let d2 = dx * dx + d2yz;
-                if d2 < r2 {
-                    f(IVec3::new(x, y, z), 1.0 - d2.sqrt() / r);
-                }
+                dx * dx + d2yz < r2
+            };
+            if !inside(xm) {
+                continue;
+            }
+            let hw = (r2 - d2yz).sqrt();
+            let mut x0 = iceil(cx - hw).min(xm);
+            while x0 < xm && !inside(x0) {
+                x0 += 1;
+            }
+            while inside(x0 - 1) {
+                x0 -= 1;
+            }
+            let mut x1 = ifloor(cx + hw).max(xm);
+            while x1 > xm && !inside(x1) {
+                x1 -= 1;
+            }
+            while inside(x1 + 1) {
+                x1 += 1;
+            }
+            let (x0, x1) = (x0.max(b.min.x), x1.min(b.max.x));
+            if x0 <= x1 {
+                f(y, z, x0, x1, d2yz);
             }
         }
     }
 }
 
-/// The sum of [`sphere_footprint`]'s weights over the whole sphere (positive for `r ≥ 1`).
+/// The sum over the whole sphere of the cone weights `1 − d/r` of the voxels whose centres lie
+/// closer than `r` to `vs` (OpenVDB's `rasterVoxelSphere` kernel; positive for `r ≥ 1`).
 #[inline]
 pub(crate) fn sphere_weight_sum(vs: DVec3, r: f64) -> f64 {
+    let inv_r = 1.0 / r;
     let mut s = 0.0;
-    sphere_footprint(vs, r, sphere_box(vs, r), |_, w| s += w);
+    sphere_rows(vs, r, sphere_box(vs, r), |_, _, x0, x1, d2yz| {
+        for x in x0..=x1 {
+            let dx = x as f64 + 0.5 - vs.x;
+            s += 1.0 - (dx * dx + d2yz).sqrt() * inv_r;
+        }
+    });
     s
 }
 
@@ -469,10 +506,10 @@ struct Sorted<const C: usize> {
     d: Option<Vec<DVec3>>,
     /// Voxel radii, when some point is a sphere.
     r: Option<Vec<f64>>,
-    /// Per sorted sphere point, the index of its first sub-sample's cone-weight sum in `sums`.
+    /// Per sorted sphere point, the index of its first sub-sample's entry in `inv_sums`.
     sum_at: Vec<u64>,
-    /// Per sub-sample of the sphere points, the sum of its cone weights.
-    sums: Vec<f64>,
+    /// Per sub-sample of the sphere points, one over the sum of its cone weights.
+    inv_sums: Vec<f64>,
     /// The attribute values (per channel).
     a: [Vec<f64>; C],
 }
@@ -484,7 +521,7 @@ fn sort_points<const C: usize>(src: &Src, perm: &[u32], value: impl Fn(usize, us
     let spheres = (0..pc.len()).into_par_iter().any(|i| sphere_radius(pc, i, src.inv_h) > 0.0);
     let r = spheres.then(|| perm.par_iter().map(|&i| sphere_radius(pc, i as usize, src.inv_h)).collect::<Vec<f64>>());
     let a = std::array::from_fn(|c| perm.par_iter().map(|&i| value(i as usize, c)).collect());
-    let (mut sum_at, mut sums) = (Vec::new(), Vec::new());
+    let (mut sum_at, mut inv_sums) = (Vec::new(), Vec::new());
     if let Some(r) = &r {
         let h = src.s.voxel_size;
         let count = |j: usize| if r[j] > 0.0 { d.as_ref().map_or(1, |d| sample_count(d[j], h)) as u64 } else { 0 };
@@ -496,17 +533,17 @@ fn sort_points<const C: usize>(src: &Src, perm: &[u32], value: impl Fn(usize, us
                 o
             })
             .collect();
-        sums = (0..p.len())
+        inv_sums = (0..p.len())
             .into_par_iter()
             .flat_map_iter(|j| {
                 let (pj, dj, rj) = (p[j], d.as_ref().map_or(DVec3::ZERO, |d| d[j]), r[j]);
                 let n = d.as_ref().map_or(1, |d| sample_count(d[j], h));
                 let n = if rj > 0.0 { n } else { 0 };
-                (0..n).map(move |k| sphere_weight_sum(sub_position(pj, dj, k, n, src.inv_h), rj))
+                (0..n).map(move |k| 1.0 / sphere_weight_sum(sub_position(pj, dj, k, n, src.inv_h), rj))
             })
             .collect();
     }
-    Sorted { p, d, r, sum_at, sums, a }
+    Sorted { p, d, r, sum_at, inv_sums, a }
 }
 
 /// The exact chord smear of the voxel-space segment `a + dv·t`, `t ∈ [0, 1]`, clipped to the
@@ -647,10 +684,18 @@ fn splat_block<const C: usize>(src: &Src, st: &Sorted<C>, bc: IVec3, points: imp
         for k in k0..k1 {
             let vs = if st.d.is_some() { sub_position(p, d, k, n, inv_h) } else { p * inv_h };
             if r > 0.0 {
-                let inv_sum = 1.0 / st.sums[st.sum_at[j] as usize + k];
-                sphere_footprint(vs, r, block, |ijk, w| {
-                    let l = ijk - base;
-                    add((l.x + 8 * (l.y + 8 * l.z)) as usize, w * inv_sum)
+                // The block's rows of the ball, weights `(1 − d/r)/Σ` (one square root per voxel
+                // and one per row, no test outside the ball).
+                let inv_sum = st.inv_sums[st.sum_at[j] as usize + k];
+                let inv_r = 1.0 / r;
+                sphere_rows(vs, r, block, |y, z, x0, x1, d2yz| {
+                    let row = (8 * (y - base.y) + 64 * (z - base.z) - base.x) as isize;
+                    for x in x0..=x1 {
+                        let dx = x as f64 + 0.5 - vs.x;
+                        let w = 1.0 - (dx * dx + d2yz).sqrt() * inv_r;
+                        // In 0..512 by construction; the mask lets the compiler drop the check.
+                        add((row + x as isize) as usize & 511, w * inv_sum);
+                    }
                 });
                 continue;
             }

@@ -61,6 +61,7 @@ unsafe extern "C" {
         attr: *const c_char,
         mode: c_int,
         fps: f32,
+        read_seconds: *mut f64,
         seconds: *mut f64,
         sum: *mut f64,
         status: *mut sys::nvdb_status,
@@ -354,18 +355,28 @@ pub enum TimedRaster {
     AccumulateBlur = 3,
 }
 
-/// For benchmarks: wall seconds of one OpenVDB rasterization of attribute `attr` of point grid
-/// `grid` of `input` (the read is not timed; `fps` sets the blur's shutter of one frame), and the
-/// sum of the result.
-pub fn time_rasterize(input: &Path, grid: &str, attr: &str, mode: TimedRaster, fps: f32) -> Result<(f64, f64)> {
+/// What [`time_rasterize`] measured.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReadRasterTimes {
+    /// Wall seconds reading the PointDataGrid from the file (OpenVDB's `readGrid`).
+    pub read: f64,
+    /// Wall seconds of the rasterization alone.
+    pub raster: f64,
+    /// The sum of the result's active values.
+    pub sum: f64,
+}
+
+/// For benchmarks: read point grid `grid` of `input`, then rasterize its attribute `attr` with
+/// OpenVDB (`fps` sets the blur's shutter of one frame), timing both steps.
+pub fn time_rasterize(input: &Path, grid: &str, attr: &str, mode: TimedRaster, fps: f32) -> Result<ReadRasterTimes> {
     init()?;
     let (ci, cg, ca) = (cpath(input)?, cs(grid)?, cs(attr)?);
-    let (mut secs, mut sum) = (0.0, 0.0);
+    let mut t = ReadRasterTimes { read: 0.0, raster: 0.0, sum: 0.0 };
     let mut st = new_status();
-    // SAFETY: valid C strings and out-pointers.
-    let code = unsafe { nvdbp_time_rasterize(ci.as_ptr(), cg.as_ptr(), ca.as_ptr(), mode as c_int, fps, &mut secs, &mut sum, &mut st) };
+    // SAFETY: valid C strings and out-pointers that outlive the call.
+    let code = unsafe { nvdbp_time_rasterize(ci.as_ptr(), cg.as_ptr(), ca.as_ptr(), mode as c_int, fps, &mut t.read, &mut t.raster, &mut t.sum, &mut st) };
     check(code, &st, ctx(input, grid))?;
-    Ok((secs, sum))
+    Ok(t)
 }
 
 /// What [`time_build_rasterize`] measured.

@@ -134,8 +134,8 @@ fn splat_bench() {
     let names = ["weighted average (rasterizeTrilinear)", "nearest accumulate (FrustumRasterizer)", "spheres r = 2.5 voxels (FrustumRasterizer, useRadius)", "nearest + motion blur 1 frame (FrustumRasterizer)"];
     let modes = [TimedRaster::Trilinear, TimedRaster::Accumulate, TimedRaster::AccumulateRadius, TimedRaster::AccumulateBlur];
     // Per transfer, best of the rounds: [nimbus from the arrays, OpenVDB rasterize alone, OpenVDB
-    // build + rasterize, OpenVDB read + rasterize, nimbus read + splat].
-    let mut best = [[f64::INFINITY; 5]; 4];
+    // build + rasterize, OpenVDB read + rasterize, nimbus read + splat, nimbus's read alone, OpenVDB's read alone].
+    let mut best = [[f64::INFINITY; 7]; 4];
     // `NIMBUS_BENCH_SPLAT_ROWS` (e.g. "2" or "0,3") picks transfers, `NIMBUS_BENCH_SPLAT_ROUNDS` the
     // rounds, `NIMBUS_BENCH_SPLAT_ONLY_NIMBUS` skips OpenVDB and the file (for profiling).
     let rows: Vec<usize> = std::env::var("NIMBUS_BENCH_SPLAT_ROWS").ok().map_or((0..4).collect(), |v| v.split(',').filter_map(|x| x.trim().parse().ok()).filter(|k| *k < 4).collect());
@@ -169,6 +169,7 @@ fn splat_bench() {
             let tv = time_rasterize(&path, "points", "density", modes[k], fps).unwrap();
             best[k][1] = best[k][1].min(tv.raster);
             best[k][3] = best[k][3].min(tv.read + tv.raster);
+            best[k][6] = best[k][6].min(tv.read);
             let tb = time_build_rasterize(&vp, h, "density", modes[k], fps).unwrap();
             best[k][2] = best[k][2].min(tb.build + tb.raster);
             // nimbus from the file: read through vdb::points, keep what the transfer uses (as a
@@ -184,6 +185,7 @@ fn splat_bench() {
                 cd: None,
             };
             let file_attr: Vec<f64> = if k == 0 { file_pc.density.clone().unwrap() } else { Vec::new() };
+            best[k][5] = best[k][5].min(t.elapsed().as_secs_f64());
             let file_sum = run(k, &file_pc, &file_attr);
             best[k][4] = best[k][4].min(t.elapsed().as_secs_f64());
             let _ = (sum, tv.sum, tb.sum, file_sum);
@@ -193,15 +195,15 @@ fn splat_bench() {
     println!("| transfer | nimbus | OpenVDB build + rasterize | OpenVDB rasterize alone | nimbus points/s | nimbus speed / OpenVDB build + rasterize | / OpenVDB rasterize alone |");
     println!("|---|---:|---:|---:|---:|---:|---:|");
     for &k in &rows {
-        let [a, b, c, _, _] = best[k];
+        let [a, b, c, _, _, _, _] = best[k];
         println!("| {} | {:.2} s | {:.2} s | {:.2} s | {:.2} M | {:.2}× | {:.2}× |", names[k], a, c, b, count as f64 / a / 1e6, c / a, b / a);
     }
     println!("From the same .vdb points file (nimbus: read through vdb::points + splat; OpenVDB: read + rasterize):");
-    println!("| transfer | nimbus read + splat | OpenVDB read + rasterize | nimbus speed / OpenVDB |");
-    println!("|---|---:|---:|---:|");
+    println!("| transfer | nimbus read + splat | of which read | OpenVDB read + rasterize | of which read | nimbus speed / OpenVDB |");
+    println!("|---|---:|---:|---:|---:|---:|");
     for &k in &rows {
-        let [_, _, _, d, e] = best[k];
-        println!("| {} | {:.2} s | {:.2} s | {:.2}× |", names[k], e, d, d / e);
+        let [_, _, _, d, e, f, g] = best[k];
+        println!("| {} | {:.2} s | {:.2} s | {:.2} s | {:.2} s | {:.2}× |", names[k], e, f, d, g, d / e);
     }
 }
 

@@ -132,9 +132,10 @@ pub(crate) fn sphere_box(vs: DVec3, r: f64) -> Box3i {
 
 /// The rows of voxels of `within` whose centres lie closer than `r` to `vs` (voxel space,
 /// centres at `i + ½`): calls `f(y, z, x0, x1, d2yz)` for each non-empty row `x0..=x1` (ascending
-/// z, then y), `d2yz` being the row's squared distance in y and z. The row's x extent comes from
-/// one square root and is then settled by the per-voxel test `dx² + d2yz < r²` at its ends, so
-/// the voxels are exactly those the test accepts and none outside the ball is visited.
+/// z, then y), `d2yz` being the row's squared distance in y and z. A row's voxels are an interval
+/// around the column nearest to the centre (the squared distance is convex in x), found by
+/// walking out from that column with the per-voxel test `dx² + d2yz < r²`: the voxels are exactly
+/// those the test accepts, with no square root and no test beyond each end.
 #[inline(always)]
 fn sphere_rows(vs: DVec3, r: f64, within: Box3i, mut f: impl FnMut(i32, i32, i32, i32, f64)) {
     let b = sphere_box(vs, r).intersect(&within);
@@ -142,10 +143,7 @@ fn sphere_rows(vs: DVec3, r: f64, within: Box3i, mut f: impl FnMut(i32, i32, i32
         return;
     }
     let r2 = r * r;
-    // The voxel whose centre is nearest to vs.x: the squared distance is convex in x, smallest
-    // there, so a row's voxels form an interval around it (or the row is empty).
     let xm = ifloor(vs.x);
-    let cx = vs.x - 0.5;
     for z in b.min.z..=b.max.z {
         let dz = z as f64 + 0.5 - vs.z;
         let dz2 = dz * dz;
@@ -165,19 +163,11 @@ fn sphere_rows(vs: DVec3, r: f64, within: Box3i, mut f: impl FnMut(i32, i32, i32
             if !inside(xm) {
                 continue;
             }
-            let hw = (r2 - d2yz).sqrt();
-            let mut x0 = iceil(cx - hw).min(xm);
-            while x0 < xm && !inside(x0) {
-                x0 += 1;
-            }
-            while inside(x0 - 1) {
+            let (mut x0, mut x1) = (xm, xm);
+            while x0 > b.min.x && inside(x0 - 1) {
                 x0 -= 1;
             }
-            let mut x1 = ifloor(cx + hw).max(xm);
-            while x1 > xm && !inside(x1) {
-                x1 -= 1;
-            }
-            while inside(x1 + 1) {
+            while x1 < b.max.x && inside(x1 + 1) {
                 x1 += 1;
             }
             let (x0, x1) = (x0.max(b.min.x), x1.min(b.max.x));
@@ -376,7 +366,10 @@ fn mib(b: u64) -> f64 {
 }
 
 /// Bin the points (see the module doc), refusing over the memory limit before allocating.
-fn bin(src: &Src, bytes_per_point: u64) -> Result<Binned, ModelError> {
+/// `neighbours`: build the per-block lists of points reaching a block that is not their home (the
+/// sphere fast path writes from the home block and needs none); `acc_bytes` per touched block are
+/// counted with the blocks against the limit.
+fn bin(src: &Src, bytes_per_point: u64, neighbours: bool, acc_bytes: u64) -> Result<Binned, ModelError> {
     let (pc, s) = (src.pc, src.s);
     let n = pc.len();
     let nchunks = (rayon::current_num_threads() * 2).min(n.div_ceil(1 << 14)).max(1);
@@ -457,7 +450,7 @@ fn bin(src: &Src, bytes_per_point: u64) -> Result<Binned, ModelError> {
     }
     home.push(ah);
     other_start.push(ao);
-    let blocks = touched * super::modeler::BLOCK_BYTES;
+    let blocks = touched * (super::modeler::BLOCK_BYTES + acc_bytes);
     if blocks > s.max_memory {
         return Err(ModelError::Invalid(format!(
             "splatting needs {:.0} MiB of blocks at voxel size {}, above the limit of {:.0} MiB: use a larger voxel size",
@@ -468,7 +461,7 @@ fn bin(src: &Src, bytes_per_point: u64) -> Result<Binned, ModelError> {
     }
     // Pass 3: scatter. Slots are disjoint by construction; relaxed atomic stores are plain stores.
     let perm: Vec<AtomicU32> = (0..n).map(|_| AtomicU32::new(0)).collect();
-    let others: Vec<AtomicU32> = (0..ao).map(|_| AtomicU32::new(0)).collect();
+    let others: Vec<AtomicU32> = (0..if neighbours { ao } else { 0 }).map(|_| AtomicU32::new(0)).collect();
     hist.into_par_iter().enumerate().for_each(|(c, (mut h, mut o))| {
         for i in chunk(c) {
             let bl = src.block_box(i);
@@ -476,7 +469,7 @@ fn bin(src: &Src, bytes_per_point: u64) -> Result<Binned, ModelError> {
             let j = h[b];
             h[b] += 1;
             perm[j].store(i as u32, Relaxed);
-            if bl.min != bl.max {
+            if neighbours && bl.min != bl.max {
                 for bc in bl.iter().skip(1) {
                     let b = index.id(bc);
                     others[o[b]].store(j as u32, Relaxed);
@@ -490,7 +483,7 @@ fn bin(src: &Src, bytes_per_point: u64) -> Result<Binned, ModelError> {
     // Each neighbour list in sorted-index order (memory order of the sorted copy).
     let mut lists = Vec::with_capacity(nb);
     let mut rest: &mut [u32] = &mut others;
-    for b in 0..nb {
+    for b in 0..if neighbours { nb } else { 0 } {
         let (l, r) = rest.split_at_mut(other_start[b + 1] - other_start[b]);
         lists.push(l);
         rest = r;
@@ -514,7 +507,9 @@ struct Sorted<const C: usize> {
     a: [Vec<f64>; C],
 }
 
-fn sort_points<const C: usize>(src: &Src, perm: &[u32], value: impl Fn(usize, usize) -> f64 + Sync) -> Sorted<C> {
+/// `sums`: compute each sphere sub-sample's reciprocal weight sum (the gather path needs them
+/// before any block; the sphere fast path sums each sphere as it splats it).
+fn sort_points<const C: usize>(src: &Src, perm: &[u32], value: impl Fn(usize, usize) -> f64 + Sync, sums: bool) -> Sorted<C> {
     let pc = src.pc;
     let p: Vec<DVec3> = perm.par_iter().map(|&i| pc.p[i as usize]).collect();
     let d = src.smear.then(|| perm.par_iter().map(|&i| src.smear_of(i as usize)).collect::<Vec<_>>());
@@ -522,7 +517,7 @@ fn sort_points<const C: usize>(src: &Src, perm: &[u32], value: impl Fn(usize, us
     let r = spheres.then(|| perm.par_iter().map(|&i| sphere_radius(pc, i as usize, src.inv_h)).collect::<Vec<f64>>());
     let a = std::array::from_fn(|c| perm.par_iter().map(|&i| value(i as usize, c)).collect());
     let (mut sum_at, mut inv_sums) = (Vec::new(), Vec::new());
-    if let Some(r) = &r {
+    if let Some(r) = r.as_ref().filter(|_| sums) {
         let h = src.s.voxel_size;
         let count = |j: usize| if r[j] > 0.0 { d.as_ref().map_or(1, |d| sample_count(d[j], h)) as u64 } else { 0 };
         let mut acc = 0u64;
@@ -744,6 +739,132 @@ fn splat_block<const C: usize>(src: &Src, st: &Sorted<C>, bc: IVec3, points: imp
     active.iter().any(|w| *w != 0).then_some((bc, values, active))
 }
 
+/// Tiles of the sphere fast path: 2×2×2 blocks (16³ voxels). A sphere whose footprint box is at
+/// most `TILE_REACH` voxels wide and starts in a tile writes only that tile's blocks and the next
+/// two blocks up on each axis, so tiles of one parity class (8 classes) never write the same
+/// block.
+const TILE_REACH: i32 = 16;
+
+/// Whether every point is an unsmeared sphere whose footprint box fits [`TILE_REACH`].
+fn spheres_fit_tiles(src: &Src) -> bool {
+    let pc = src.pc;
+    pc.pscale.is_some()
+        && (0..pc.len()).into_par_iter().all(|i| {
+            sphere_radius(pc, i, src.inv_h) > 0.0 && {
+                let b = src.point_box(i).0;
+                (b.max - b.min).max_element() < TILE_REACH
+            }
+        })
+}
+
+/// f64 accumulators of one block: `C` channels of mass (channel-major), then the weights.
+type Acc = Option<Box<[f64]>>;
+
+/// The sphere fast path: each sphere is evaluated once, from its home block's tile: its cone
+/// weights row by row into a buffer, their sum, then `w/Σ` added into every block it reaches.
+/// Tiles are processed by parity class, the tiles of a class in parallel (they write disjoint
+/// blocks, each block locked by one tile at a time), each tile's home points in block-id and
+/// sorted order: every voxel receives its contributions in an order fixed by the points, so the
+/// result is bit-identical for any thread count.
+fn splat_spheres_at_home<const C: usize>(src: &Src, st: &Sorted<C>, home: &[usize], index: &BlockIndex, average: bool) -> Vec<(IVec3, Vec<f32>, Box<[u64]>)> {
+    use std::sync::Mutex;
+    let nb = index.len();
+    let store: Vec<Mutex<Acc>> = (0..nb).map(|_| Mutex::new(None)).collect();
+    // Home blocks grouped by tile, in (class, tile, block id) order.
+    let mut keyed: Vec<(i32, (i32, i32, i32), usize)> = (0..nb)
+        .filter(|&b| home[b + 1] > home[b])
+        .map(|b| {
+            let t = index.coord(b) >> 1i32;
+            ((t.x & 1) | (t.y & 1) << 1 | (t.z & 1) << 2, (t.z, t.y, t.x), b)
+        })
+        .collect();
+    keyed.sort_unstable();
+    let inv_h = src.inv_h;
+    for class in 0..8 {
+        let lo = keyed.partition_point(|k| k.0 < class);
+        let hi = keyed.partition_point(|k| k.0 <= class);
+        let mut tiles: Vec<&[(i32, (i32, i32, i32), usize)]> = Vec::new();
+        let mut rest = &keyed[lo..hi];
+        while let Some(first) = rest.first() {
+            let n = rest.iter().take_while(|k| k.1 == first.1).count();
+            tiles.push(&rest[..n]);
+            rest = &rest[n..];
+        }
+        tiles.into_par_iter().for_each(|tile| {
+            let t = tile[0].1;
+            let t0 = IVec3::new(t.2, t.1, t.0) << 1i32;
+            // The 4³ blocks this tile can write, locked on first use (no other tile of the class
+            // touches them).
+            let mut held: Vec<Option<std::sync::MutexGuard<'_, Acc>>> = (0..64).map(|_| None).collect();
+            let (mut rows, mut ws): (Vec<(i32, i32, i32, i32)>, Vec<f64>) = (Vec::new(), Vec::new());
+            for &(_, _, b) in tile {
+                for j in home[b]..home[b + 1] {
+                    let (vs, r) = (st.p[j] * inv_h, st.r.as_ref().map_or(0.0, |r| r[j]));
+                    let a: [f64; C] = std::array::from_fn(|c| st.a[c][j]);
+                    let inv_r = 1.0 / r;
+                    rows.clear();
+                    ws.clear();
+                    sphere_rows(vs, r, sphere_box(vs, r), |y, z, x0, x1, d2yz| {
+                        rows.push((y, z, x0, x1));
+                        for x in x0..=x1 {
+                            let dx = x as f64 + 0.5 - vs.x;
+                            ws.push(1.0 - (dx * dx + d2yz).sqrt() * inv_r);
+                        }
+                    });
+                    let inv_sum = 1.0 / ws.iter().fold(0.0, |s, w| s + w);
+                    let mut k = 0;
+                    for &(y, z, x0, x1) in &rows {
+                        let mut x = x0;
+                        while x <= x1 {
+                            // The row's run inside one block.
+                            let bc = IVec3::new(x >> 3, y >> 3, z >> 3);
+                            let end = x1.min((bc.x << 3) + 7);
+                            let rel = bc - t0;
+                            let slot = &mut held[(rel.x + 4 * (rel.y + 4 * rel.z)) as usize & 63];
+                            let guard = slot.get_or_insert_with(|| store[index.id(bc)].lock().unwrap_or_else(|e| e.into_inner()));
+                            let acc = guard.get_or_insert_with(|| vec![0.0; 512 * (C + 1)].into_boxed_slice());
+                            let o0 = ((x & 7) + 8 * ((y & 7) + 8 * (z & 7))) as usize;
+                            for (i, w) in ws[k..k + (end - x + 1) as usize].iter().enumerate() {
+                                let o = (o0 + i) & 511;
+                                let w = w * inv_sum;
+                                for c in 0..C {
+                                    acc[c * 512 + o] += w * a[c];
+                                }
+                                if average {
+                                    acc[C * 512 + o] += w;
+                                }
+                            }
+                            k += (end - x + 1) as usize;
+                            x = end + 1;
+                        }
+                    }
+                }
+            }
+        });
+    }
+    store
+        .into_par_iter()
+        .enumerate()
+        .filter_map(|(b, m)| {
+            let acc = m.into_inner().unwrap_or_else(|e| e.into_inner())?;
+            let mut active = vec![0u64; 8].into_boxed_slice();
+            let mut values = vec![0.0f32; 512 * C];
+            for o in 0..512 {
+                let den = acc[C * 512 + o];
+                let touched = if average { den > 0.0 } else { (0..C).any(|c| acc[c * 512 + o] != 0.0) };
+                if touched {
+                    active[o / 64] |= 1 << (o % 64);
+                    for c in 0..C {
+                        let v = acc[c * 512 + o];
+                        values[c * 512 + o] = if average { (v / den) as f32 } else { v as f32 };
+                    }
+                }
+            }
+            active.iter().any(|w| *w != 0).then(|| (index.coord(b), values, active))
+        })
+        .collect()
+}
+
 /// Bin, sort and splat every block: `(block, values, active)` of the touched blocks, the domain
 /// and the sub-sample count.
 #[allow(clippy::type_complexity)]
@@ -756,9 +877,14 @@ fn splat_all<const C: usize>(
     let smear = pc.v.is_some() && s.shutter_seconds > 0.0;
     let src = Src { pc, s, inv_h: 1.0 / s.voxel_size, smear };
     let per_point = 24 + 8 * C as u64 + if smear { 24 } else { 0 } + if pc.pscale.is_some() { 24 } else { 0 };
-    let bins = bin(&src, per_point)?;
-    let st = sort_points::<C>(&src, &bins.perm, value);
+    let fast = !smear && spheres_fit_tiles(&src);
+    let acc_bytes = if fast { 512 * 8 * (C as u64 + 1) } else { 0 };
+    let bins = bin(&src, per_point, !fast, acc_bytes)?;
+    let st = sort_points::<C>(&src, &bins.perm, value, !fast);
     drop(bins.perm);
+    if fast {
+        return Ok((splat_spheres_at_home::<C>(&src, &st, &bins.home, &bins.index, average), bins.domain, bins.samples));
+    }
     let (home, os, others) = (&bins.home, &bins.other_start, &bins.others);
     let ids: Vec<usize> = (0..bins.index.len()).filter(|&b| home[b + 1] > home[b] || os[b + 1] > os[b]).collect();
     let blocks = ids

@@ -140,6 +140,69 @@ fn sphere_splats_are_the_same_for_any_thread_count() {
     assert!(a.data_window().iter().all(|ijk| a.value(ijk).to_bits() == b.value(ijk).to_bits()));
 }
 
+/// Unsmeared spheres of radii `lo..hi` voxels in two clusters (one across the origin, so negative
+/// block and tile coordinates), each voxel's expected value by brute force: Σ mᵢ wᵢ / Σᵢ.
+fn spheres_and_their_definition(n: usize, seed: u64, h: f64, lo: f64, hi: f64) -> (PointCloud, std::collections::HashMap<IVec3, f64>) {
+    let mut r = common::Lcg(seed);
+    let mut u = |a: f64, b: f64| a + (b - a) * r.next_f64();
+    let mut pc = PointCloud::default();
+    let (mut m, mut ps) = (Vec::new(), Vec::new());
+    for i in 0..n {
+        let c = if i % 2 == 0 { DVec3::ZERO } else { DVec3::new(1.3, -0.4, 0.9) };
+        pc.p.push(c + DVec3::new(u(-0.3, 0.3), u(-0.3, 0.3), u(-0.3, 0.3)));
+        m.push(u(0.1, 2.0));
+        ps.push(u(lo, hi) * h);
+    }
+    let mut want = std::collections::HashMap::new();
+    for i in 0..n {
+        let (vs, rv) = (pc.p[i] / h, ps[i] / h);
+        let c = vs.floor().as_ivec3();
+        let k = rv.ceil() as i32 + 1;
+        let ws: Vec<(IVec3, f64)> = nimbus::geom::Box3i::new(c - IVec3::splat(k), c + IVec3::splat(k))
+            .iter()
+            .filter_map(|ijk| {
+                let d = (ijk.as_dvec3() + 0.5 - vs).length();
+                (d < rv).then(|| (ijk, 1.0 - d / rv))
+            })
+            .collect();
+        let sum: f64 = ws.iter().map(|w| w.1).sum();
+        for (ijk, w) in ws {
+            *want.entry(ijk).or_insert(0.0) += m[i] * w / sum;
+        }
+    }
+    pc.density = Some(m);
+    pc.pscale = Some(ps);
+    (pc, want)
+}
+
+#[test]
+fn unsmeared_spheres_match_their_definition_on_both_paths_and_any_thread_count() {
+    // Radii up to 7 voxels take the fast path (each sphere evaluated once from its home tile of
+    // 2×2×2 blocks, tiles by parity class); one radius of 9 voxels sends the whole cloud through
+    // the block-gather path. Both must give every voxel its brute-force value and the same grid
+    // bit for bit on 1, 2 and 3 threads.
+    let h = 0.02;
+    for (lo, hi) in [(1.0, 7.0), (1.0, 9.0)] {
+        let (pc, want) = spheres_and_their_definition(1500, 11, h, lo, hi);
+        let total: f64 = pc.density.as_ref().unwrap().iter().sum();
+        let run = |t| rayon::ThreadPoolBuilder::new().num_threads(t).build().unwrap().install(|| splat_mass(&pc, &settings(h, SplatFilter::Nearest, 0.0)).unwrap().0);
+        let f = run(1);
+        let peak = want.values().fold(0.0f64, |a, b| a.max(*b));
+        let mut worst = 0.0f64;
+        for (ijk, w) in &want {
+            worst = worst.max((f.value(*ijk) as f64 - w).abs());
+        }
+        let covered = f.data_window().iter().filter(|ijk| f.value(*ijk) != 0.0).count();
+        assert!(worst <= 1e-6 * peak, "radii {lo}..{hi}: worst {worst:e} of a peak {peak}");
+        assert_eq!(covered, want.len(), "radii {lo}..{hi}: voxels outside the spheres were written");
+        assert!((grid_sum(&f) - total).abs() < 1e-6 * total, "radii {lo}..{hi}: mass {} vs {total}", grid_sum(&f));
+        for t in [2, 3] {
+            let g = run(t);
+            assert!(f.data_window().union(&g.data_window()).iter().all(|ijk| f.value(ijk).to_bits() == g.value(ijk).to_bits()), "radii {lo}..{hi}, {t} threads");
+        }
+    }
+}
+
 fn curve() -> CurveInstancer {
     CurveInstancer {
         vertices: vec![DVec3::ZERO, DVec3::new(1.0, 0.0, 0.0), DVec3::new(1.0, 3.0, 0.0)],

@@ -28,6 +28,14 @@
 //! (which depends only on the points, never on scheduling), so results are bit-identical for any
 //! thread count. Only touched blocks are allocated; the bins' and blocks' memory is estimated
 //! first and refused over the limit.
+//!
+//! Sphere fast path: when every point is an unsmeared sphere whose footprint box is at most 16
+//! voxels wide, the neighbour lists are not built and each sphere is evaluated
+//! once, from the tile (2×2×2 blocks) of its home block: its weights row by row into a buffer,
+//! their sum, then `w/Σ` added into each block it reaches. Tiles run by parity class, so the tiles
+//! running at once write disjoint blocks and every voxel receives its additions in an order fixed
+//! by the points (class, tile, block, sorted index): bit-identical for any thread count, and equal
+//! to the gather path to f64 rounding of the order of the sums.
 
 use super::ModelError;
 use super::points::PointCloud;
@@ -812,6 +820,9 @@ fn splat_spheres_at_home<const C: usize>(src: &Src, st: &Sorted<C>, home: &[usiz
                         }
                     });
                     let inv_sum = 1.0 / ws.iter().fold(0.0, |s, w| s + w);
+                    for w in ws.iter_mut() {
+                        *w *= inv_sum;
+                    }
                     let mut k = 0;
                     for &(y, z, x0, x1) in &rows {
                         let mut x = x0;
@@ -823,18 +834,20 @@ fn splat_spheres_at_home<const C: usize>(src: &Src, st: &Sorted<C>, home: &[usiz
                             let slot = &mut held[(rel.x + 4 * (rel.y + 4 * rel.z)) as usize & 63];
                             let guard = slot.get_or_insert_with(|| store[index.id(bc)].lock().unwrap_or_else(|e| e.into_inner()));
                             let acc = guard.get_or_insert_with(|| vec![0.0; 512 * (C + 1)].into_boxed_slice());
-                            let o0 = ((x & 7) + 8 * ((y & 7) + 8 * (z & 7))) as usize;
-                            for (i, w) in ws[k..k + (end - x + 1) as usize].iter().enumerate() {
-                                let o = (o0 + i) & 511;
-                                let w = w * inv_sum;
-                                for c in 0..C {
-                                    acc[c * 512 + o] += w * a[c];
-                                }
-                                if average {
-                                    acc[C * 512 + o] += w;
+                            // The run's voxels and weights as slices of one length (no index checks).
+                            let (o0, len) = (((x & 7) + 8 * ((y & 7) + 8 * (z & 7))) as usize, (end - x + 1) as usize);
+                            let run = &ws[k..k + len];
+                            for c in 0..C {
+                                for (v, w) in acc[c * 512 + o0..c * 512 + o0 + len].iter_mut().zip(run) {
+                                    *v += w * a[c];
                                 }
                             }
-                            k += (end - x + 1) as usize;
+                            if average {
+                                for (v, w) in acc[C * 512 + o0..C * 512 + o0 + len].iter_mut().zip(run) {
+                                    *v += w;
+                                }
+                            }
+                            k += len;
                             x = end + 1;
                         }
                     }

@@ -11,10 +11,14 @@
 #include <openvdb/points/PointRasterizeTrilinear.h>
 #include <openvdb/tools/ParticlesToLevelSet.h>
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
 #include <chrono>
 #include <cstdio>
 #include <cstring>
 #include <exception>
+#include <memory>
 #include <new>
 #include <string>
 #include <vector>
@@ -171,7 +175,65 @@ double active_sum(const openvdb::FloatGrid& g)
     return s;
 }
 
+/// Points in the active voxels of `leaf` (the ones the copy visits).
+uint64_t active_points(const openvdb::points::PointDataTree::LeafNodeType& leaf)
+{
+    uint64_t c = 0;
+    openvdb::Index start = 0;
+    for (openvdb::Index o = 0; o < openvdb::points::PointDataTree::LeafNodeType::SIZE; ++o) {
+        const openvdb::Index end = leaf.getValue(o);
+        if (leaf.isValueOn(o)) c += end - start;
+        start = end;
+    }
+    return c;
+}
+
+/// Attribute `name` of a leaf, checked to hold `Vec3f` (`vec`) or `float`; the message names it.
+const openvdb::points::AttributeArray& attribute(const openvdb::points::AttributeSet& set, const char* name, bool vec)
+{
+    const size_t i = set.descriptor().find(name);
+    if (i == openvdb::points::AttributeSet::INVALID_POS) fail(NVDB_ERR_INVALID_ARGUMENT, std::string("attribute '") + name + "' is missing in a leaf");
+    const openvdb::points::AttributeArray* a = set.getConst(i);
+    const openvdb::Name want = vec ? openvdb::typeNameAsString<openvdb::Vec3f>() : openvdb::typeNameAsString<float>();
+    if (a->valueType() != want || a->stride() != 1)
+        fail(NVDB_ERR_UNSUPPORTED_TYPE, std::string("attribute '") + name + "' holds " + a->valueType() + " (stride " +
+             std::to_string(a->stride()) + "), not " + want + " (stride 1)");
+    return *a;
+}
+
+/// Call `body(get)` with `get(i)` the value of point `i` of `a`: a direct, inlined decode for the
+/// codecs OpenVDB's tools write, else through an `AttributeHandle`.
+template<typename T, typename Body>
+void for_each_value(const openvdb::points::AttributeArray& a, Body&& body)
+{
+    using namespace openvdb::points;
+    auto typed = [&](auto codec) -> bool {
+        using Arr = TypedAttributeArray<T, decltype(codec)>;
+        if (!a.isType<Arr>()) return false;
+        const Arr& t = static_cast<const Arr&>(a);
+        body([&t](openvdb::Index i) { return t.getUnsafe(i); });
+        return true;
+    };
+    if (typed(NullCodec()) || typed(TruncateCodec()) || typed(FixedPointCodec<false, PositionRange>()) ||
+        typed(FixedPointCodec<true, PositionRange>()) || typed(FixedPointCodec<false, UnitRange>()) ||
+        typed(FixedPointCodec<true, UnitRange>()))
+        return;
+    AttributeHandle<T> h(a);
+    body([&h](openvdb::Index i) { return h.get(i); });
+}
+
+inline void store(float* out, uint64_t k, float x) { out[k] = x; }
+inline void store(float* out, uint64_t k, const openvdb::Vec3f& x) { out[3 * k] = x.x(); out[3 * k + 1] = x.y(); out[3 * k + 2] = x.z(); }
+
 } // namespace
+
+/// A point grid read once, with its leaves and each leaf's first point (prefix sums).
+struct nvdbp_points {
+    std::string path;
+    openvdb::points::PointDataGrid::Ptr grid;
+    std::vector<const openvdb::points::PointDataTree::LeafNodeType*> leaves;
+    std::vector<uint64_t> first;
+};
 
 extern "C" {
 
@@ -187,66 +249,114 @@ int nvdbp_write_points(const char* path, const char* grid, const double* p, size
     });
 }
 
-int nvdbp_count_points(const char* path, const char* grid, uint64_t* n, uint32_t* has, nvdb_status* status) noexcept
+int nvdbp_open_points(const char* path, const char* grid, nvdbp_points** out, uint64_t* n, uint32_t* has,
+                      nvdb_status* status) noexcept
 {
     return pguard(status, "cannot read points", path ? path : "", [&] {
-        if (!path || !grid || !n || !has) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
-        auto pg = read_point_grid(path, grid);
-        *n = openvdb::points::pointCount(pg->tree());
-        *has = 0;
-        auto leaf = pg->tree().cbeginLeaf();
-        if (leaf) {
-            const auto& d = leaf->attributeSet().descriptor();
-            if (d.find("density") != openvdb::points::AttributeSet::INVALID_POS) *has |= 1;
-            if (d.find("v") != openvdb::points::AttributeSet::INVALID_POS) *has |= 2;
-            if (d.find("pscale") != openvdb::points::AttributeSet::INVALID_POS) *has |= 4;
-            if (d.find("Cd") != openvdb::points::AttributeSet::INVALID_POS) *has |= 8;
+        if (!path || !grid || !out || !n || !has) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
+        *out = nullptr;
+        auto h = std::make_unique<nvdbp_points>();
+        h->path = path;
+        h->grid = read_point_grid(path, grid);
+        const auto& tree = h->grid->tree();
+        tree.getNodes(h->leaves);
+        const size_t nl = h->leaves.size();
+        h->first.assign(nl + 1, 0);
+        // Points per leaf in its active voxels (what the copy visits), then the prefix sum.
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, nl, 64), [&](const tbb::blocked_range<size_t>& r) {
+            for (size_t i = r.begin(); i != r.end(); ++i) h->first[i + 1] = active_points(*h->leaves[i]);
+        });
+        for (size_t i = 0; i < nl; ++i) h->first[i + 1] += h->first[i];
+        const uint64_t total = openvdb::points::pointCount(tree);
+        if (h->first[nl] != total)
+            fail(NVDB_ERR_INVALID_ARGUMENT, "grid '" + std::string(grid) + "' has " + std::to_string(total - h->first[nl]) +
+                 " points in inactive voxels (activate them, or drop them)");
+        uint32_t bits = 0;
+        if (nl) {
+            const auto& d = h->leaves[0]->attributeSet().descriptor();
+            if (d.find("P") == openvdb::points::AttributeSet::INVALID_POS) fail(NVDB_ERR_INVALID_ARGUMENT, "no attribute 'P'");
+            const char* names[4] = {"density", "v", "pscale", "Cd"};
+            for (int b = 0; b < 4; ++b)
+                if (d.find(names[b]) != openvdb::points::AttributeSet::INVALID_POS) bits |= 1u << b;
         }
+        *n = total;
+        *has = bits;
+        *out = h.release();
     });
 }
 
-int nvdbp_read_points(const char* path, const char* grid, uint64_t n, double* p, float* density, float* v,
-                      float* pscale, float* cd, nvdb_status* status) noexcept
+int nvdbp_copy_points(const nvdbp_points* pts, double* p, float* density, float* v, float* pscale, float* cd,
+                      nvdb_status* status) noexcept
 {
-    return pguard(status, "cannot read points", path ? path : "", [&] {
-        if (!path || !grid || !p) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
+    return pguard(status, "cannot read points", pts ? pts->path.c_str() : "", [&] {
+        if (!pts || !p) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
         using namespace openvdb::points;
-        auto pg = read_point_grid(path, grid);
-        if (pointCount(pg->tree()) != n) fail(NVDB_ERR_INVALID_ARGUMENT, "point count changed");
-        const auto& xf = pg->transform();
-        uint64_t k = 0;
-        for (auto leaf = pg->tree().cbeginLeaf(); leaf; ++leaf) {
-            const auto& set = leaf->attributeSet();
-            AttributeHandle<openvdb::Vec3f> ph(leaf->constAttributeArray("P"));
-            auto opt = [&](const char* name) -> const AttributeArray* {
-                size_t i = set.descriptor().find(name);
-                return i == AttributeSet::INVALID_POS ? nullptr : set.getConst(i);
-            };
-            const AttributeArray* da = density ? opt("density") : nullptr;
-            const AttributeArray* va = v ? opt("v") : nullptr;
-            const AttributeArray* sa = pscale ? opt("pscale") : nullptr;
-            const AttributeArray* ca = cd ? opt("Cd") : nullptr;
-            std::unique_ptr<AttributeHandle<float>> dh, sh;
-            std::unique_ptr<AttributeHandle<openvdb::Vec3f>> vh, ch;
-            if (da) dh.reset(new AttributeHandle<float>(*da));
-            if (sa) sh.reset(new AttributeHandle<float>(*sa));
-            if (va) vh.reset(new AttributeHandle<openvdb::Vec3f>(*va));
-            if (ca) ch.reset(new AttributeHandle<openvdb::Vec3f>(*ca));
-            for (auto iter = leaf->beginIndexOn(); iter; ++iter) {
-                if (k >= n) fail(NVDB_ERR_INVALID_ARGUMENT, "more points than counted");
-                const openvdb::Vec3d ijk = iter.getCoord().asVec3d();
-                const openvdb::Vec3d w = xf.indexToWorld(ph.get(*iter) + ijk);
-                p[3 * k] = w.x(); p[3 * k + 1] = w.y(); p[3 * k + 2] = w.z();
-                if (dh) density[k] = dh->get(*iter);
-                if (sh) pscale[k] = sh->get(*iter);
-                if (vh) { auto x = vh->get(*iter); v[3 * k] = x.x(); v[3 * k + 1] = x.y(); v[3 * k + 2] = x.z(); }
-                if (ch) { auto x = ch->get(*iter); cd[3 * k] = x.x(); cd[3 * k + 1] = x.y(); cd[3 * k + 2] = x.z(); }
-                ++k;
-            }
+        const auto& xf = pts->grid->transform();
+        // Index to world without a virtual call per point where the map is a scale (+ translate),
+        // with the same arithmetic as that map's applyMap.
+        auto base = xf.baseMap();
+        openvdb::Vec3d scale(1.0), shift(0.0);
+        bool linear = false;
+        if (auto m = std::dynamic_pointer_cast<const openvdb::math::ScaleTranslateMap>(base)) {
+            scale = m->getScale(); shift = m->getTranslation(); linear = true;
+        } else if (auto m = std::dynamic_pointer_cast<const openvdb::math::ScaleMap>(base)) {
+            scale = m->getScale(); linear = true;
         }
-        if (k != n) fail(NVDB_ERR_INVALID_ARGUMENT, "fewer points than counted");
+        const bool translate = shift != openvdb::Vec3d(0.0);
+        // Check every wanted attribute's value type once per leaf, naming it when it is wrong.
+        struct Want { const char* name; float* out; bool vec; };
+        const Want wants[4] = {{"density", density, false}, {"v", v, true}, {"pscale", pscale, false}, {"Cd", cd, true}};
+        const size_t nl = pts->leaves.size();
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, nl, 16), [&](const tbb::blocked_range<size_t>& r) {
+            for (size_t li = r.begin(); li != r.end(); ++li) {
+                const PointDataTree::LeafNodeType& leaf = *pts->leaves[li];
+                const auto& set = leaf.attributeSet();
+                const uint64_t k0 = pts->first[li];
+                const AttributeArray& pa = attribute(set, "P", true);
+                // Positions: voxel by voxel, local offset + voxel coordinate, to world.
+                for_each_value<openvdb::Vec3f>(pa, [&](auto&& get) {
+                    uint64_t k = k0;
+                    openvdb::Index start = 0;
+                    for (openvdb::Index o = 0; o < PointDataTree::LeafNodeType::SIZE; ++o) {
+                        const openvdb::Index end = leaf.getValue(o);
+                        if (!leaf.isValueOn(o)) { start = end; continue; }
+                        if (start == end) continue;
+                        const openvdb::Vec3d ijk = leaf.offsetToGlobalCoord(o).asVec3d();
+                        for (openvdb::Index i = start; i < end; ++i, ++k) {
+                            const openvdb::Vec3f lp = get(i);
+                            const openvdb::Vec3d ip(double(lp.x()) + ijk.x(), double(lp.y()) + ijk.y(), double(lp.z()) + ijk.z());
+                            openvdb::Vec3d w;
+                            if (!linear) w = xf.indexToWorld(ip);
+                            else if (translate) w = openvdb::Vec3d(ip.x() * scale.x() + shift.x(), ip.y() * scale.y() + shift.y(), ip.z() * scale.z() + shift.z());
+                            else w = openvdb::Vec3d(ip.x() * scale.x(), ip.y() * scale.y(), ip.z() * scale.z());
+                            p[3 * k] = w.x(); p[3 * k + 1] = w.y(); p[3 * k + 2] = w.z();
+                        }
+                        start = end;
+                    }
+                });
+                for (const Want& want : wants) {
+                    if (!want.out) continue;
+                    const AttributeArray& a = attribute(set, want.name, want.vec);
+                    auto copy = [&](auto&& get) {
+                        uint64_t k = k0;
+                        openvdb::Index start = 0;
+                        for (openvdb::Index o = 0; o < PointDataTree::LeafNodeType::SIZE; ++o) {
+                            const openvdb::Index end = leaf.getValue(o);
+                            if (leaf.isValueOn(o)) {
+                                for (openvdb::Index i = start; i < end; ++i, ++k) store(want.out, k, get(i));
+                            }
+                            start = end;
+                        }
+                    };
+                    if (want.vec) for_each_value<openvdb::Vec3f>(a, copy);
+                    else for_each_value<float>(a, copy);
+                }
+            }
+        });
     });
 }
+
+void nvdbp_close_points(nvdbp_points* pts) noexcept { delete pts; }
 
 int nvdbp_rasterize_trilinear(const char* in_path, const char* grid, const char* attr, const char* out_path,
                               const char* out_grid, nvdb_status* status) noexcept

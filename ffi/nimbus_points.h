@@ -21,15 +21,23 @@ extern "C" {
 int nvdbp_write_points(const char* path, const char* grid, const double* p, size_t n, double voxel_size,
                        const float* density, const float* v, const float* pscale, nvdb_status* status) NVDB_NOEXCEPT;
 
-/** Count the points of PointDataGrid `grid` of `path` and report which attributes it has
- *  (`has` bits: 1 density, 2 v, 4 pscale, 8 Cd). */
-int nvdbp_count_points(const char* path, const char* grid, uint64_t* n, uint32_t* has, nvdb_status* status) NVDB_NOEXCEPT;
+/** A PointDataGrid read once into memory, for nvdbp_copy_points (opaque). */
+typedef struct nvdbp_points nvdbp_points;
 
-/** Read the `n` points (as counted) of PointDataGrid `grid` of `path`, in OpenVDB's leaf order:
- *  world positions into `p` (3n doubles) and each present attribute into its buffer (NULL skips
+/** Read PointDataGrid `grid` of `path` once: `*out` holds it (free with nvdbp_close_points), `n`
+ *  its point count, `has` which attributes it has (bits: 1 density, 2 v, 4 pscale, 8 Cd). Fails
+ *  when points lie in inactive voxels. */
+int nvdbp_open_points(const char* path, const char* grid, nvdbp_points** out, uint64_t* n, uint32_t* has,
+                      nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Copy the `n` points of `pts`, in OpenVDB's leaf order, in one parallel pass over the leaves:
+ *  world positions into `p` (3n doubles) and each wanted attribute into its buffer (NULL skips
  *  it): `density` (n), `v` (3n), `pscale` (n), `cd` (3n). */
-int nvdbp_read_points(const char* path, const char* grid, uint64_t n, double* p, float* density, float* v,
-                      float* pscale, float* cd, nvdb_status* status) NVDB_NOEXCEPT;
+int nvdbp_copy_points(const nvdbp_points* pts, double* p, float* density, float* v, float* pscale, float* cd,
+                      nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Free what nvdbp_open_points returned (NULL is fine). */
+void nvdbp_close_points(nvdbp_points* pts) NVDB_NOEXCEPT;
 
 /** points::rasterizeTrilinear<false, float> of attribute `attr` of PointDataGrid `grid` of
  *  `in_path` (the weighted average Σwᵢaᵢ/Σwᵢ), written as float grid `out_grid` to `out_path`. */

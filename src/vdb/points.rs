@@ -7,7 +7,7 @@ use super::{init, sys};
 use std::ffi::{CString, c_char, c_int};
 use std::path::Path;
 
-// Declarations of ffi/nimbus_points.h (written by hand: seven plain C functions over the
+// Declarations of ffi/nimbus_points.h (written by hand: plain C functions over the
 // bindgen-generated nvdb_status).
 unsafe extern "C" {
     fn nvdbp_write_points(
@@ -21,18 +21,9 @@ unsafe extern "C" {
         pscale: *const f32,
         status: *mut sys::nvdb_status,
     ) -> c_int;
-    fn nvdbp_count_points(path: *const c_char, grid: *const c_char, n: *mut u64, has: *mut u32, status: *mut sys::nvdb_status) -> c_int;
-    fn nvdbp_read_points(
-        path: *const c_char,
-        grid: *const c_char,
-        n: u64,
-        p: *mut f64,
-        density: *mut f32,
-        v: *mut f32,
-        pscale: *mut f32,
-        cd: *mut f32,
-        status: *mut sys::nvdb_status,
-    ) -> c_int;
+    fn nvdbp_open_points(path: *const c_char, grid: *const c_char, out: *mut *mut OpenPoints, n: *mut u64, has: *mut u32, status: *mut sys::nvdb_status) -> c_int;
+    fn nvdbp_copy_points(pts: *const OpenPoints, p: *mut f64, density: *mut f32, v: *mut f32, pscale: *mut f32, cd: *mut f32, status: *mut sys::nvdb_status) -> c_int;
+    fn nvdbp_close_points(pts: *mut OpenPoints);
     fn nvdbp_rasterize_trilinear(
         in_path: *const c_char,
         grid: *const c_char,
@@ -91,6 +82,23 @@ unsafe extern "C" {
         out_grid: *const c_char,
         status: *mut sys::nvdb_status,
     ) -> c_int;
+}
+
+/// The shim's opaque `nvdbp_points` (a point grid read once).
+#[repr(C)]
+struct OpenPoints {
+    _private: [u8; 0],
+}
+
+/// Owns an `nvdbp_points` and frees it on drop.
+struct OpenGuard(*mut OpenPoints);
+
+impl Drop for OpenGuard {
+    fn drop(&mut self) {
+        // SAFETY: the pointer came from nvdbp_open_points (or is NULL, which the shim accepts)
+        // and is freed once, here.
+        unsafe { nvdbp_close_points(self.0) }
+    }
 }
 
 fn cs(s: &str) -> Result<CString> {
@@ -161,16 +169,19 @@ pub fn write_points(path: &Path, grid: &str, pts: &VdbPoints, voxel_size: f64) -
     check(code, &st, ctx(path, grid))
 }
 
-/// Read PointDataGrid `grid` of `path` (points in OpenVDB's leaf order).
+/// Read PointDataGrid `grid` of `path` (points in OpenVDB's leaf order, world positions): the
+/// file is read once and the points are copied in one parallel pass over its leaves.
 pub fn read_points(path: &Path, grid: &str) -> Result<VdbPoints> {
     init()?;
     let (cp, cg) = (cpath(path)?, cs(grid)?);
     let (mut n, mut has) = (0u64, 0u32);
+    let mut raw: *mut OpenPoints = std::ptr::null_mut();
     let mut st = new_status();
-    // SAFETY: valid C strings and out-pointers.
-    let code = unsafe { nvdbp_count_points(cp.as_ptr(), cg.as_ptr(), &mut n, &mut has, &mut st) };
+    // SAFETY: valid C strings and out-pointers that outlive the call.
+    let code = unsafe { nvdbp_open_points(cp.as_ptr(), cg.as_ptr(), &mut raw, &mut n, &mut has, &mut st) };
+    let open = OpenGuard(raw);
     check(code, &st, ctx(path, grid))?;
-    let len = usize::try_from(n).map_err(|_| VdbError::InvalidArgument { message: format!("{n} points") })?;
+    let len = usize::try_from(n).map_err(|_| VdbError::InvalidArgument { message: format!("{} has {n} points, more than this machine can address", path.display()) })?;
     let mut out = VdbPoints {
         p: vec![[0.0; 3]; len],
         density: (has & 1 != 0).then(|| vec![0.0; len]),
@@ -179,13 +190,11 @@ pub fn read_points(path: &Path, grid: &str) -> Result<VdbPoints> {
         cd: (has & 8 != 0).then(|| vec![[0.0; 3]; len]),
     };
     let mut st = new_status();
-    // SAFETY: the buffers hold `n` records of the documented widths, as counted just above; the
-    // shim checks the count again and fails if the file changed.
+    // SAFETY: `open.0` is the live grid opened above; the buffers hold `n` records of the
+    // documented widths, `n` being that grid's point count, and outlive the call.
     let code = unsafe {
-        nvdbp_read_points(
-            cp.as_ptr(),
-            cg.as_ptr(),
-            n,
+        nvdbp_copy_points(
+            open.0,
             out.p.as_mut_ptr().cast(),
             out.density.as_mut().map_or(std::ptr::null_mut(), |d| d.as_mut_ptr()),
             out.v.as_mut().map_or(std::ptr::null_mut(), |d| d.as_mut_ptr().cast()),

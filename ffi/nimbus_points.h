@@ -21,15 +21,23 @@ extern "C" {
 int nvdbp_write_points(const char* path, const char* grid, const double* p, size_t n, double voxel_size,
                        const float* density, const float* v, const float* pscale, nvdb_status* status) NVDB_NOEXCEPT;
 
-/** Count the points of PointDataGrid `grid` of `path` and report which attributes it has
- *  (`has` bits: 1 density, 2 v, 4 pscale, 8 Cd). */
-int nvdbp_count_points(const char* path, const char* grid, uint64_t* n, uint32_t* has, nvdb_status* status) NVDB_NOEXCEPT;
+/** A PointDataGrid read once into memory, for nvdbp_copy_points (opaque). */
+typedef struct nvdbp_points nvdbp_points;
 
-/** Read the `n` points (as counted) of PointDataGrid `grid` of `path`, in OpenVDB's leaf order:
- *  world positions into `p` (3n doubles) and each present attribute into its buffer (NULL skips
+/** Read PointDataGrid `grid` of `path` once: `*out` holds it (free with nvdbp_close_points), `n`
+ *  its point count, `has` which attributes it has (bits: 1 density, 2 v, 4 pscale, 8 Cd). Fails
+ *  when points lie in inactive voxels. */
+int nvdbp_open_points(const char* path, const char* grid, nvdbp_points** out, uint64_t* n, uint32_t* has,
+                      nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Copy the `n` points of `pts`, in OpenVDB's leaf order, in one parallel pass over the leaves:
+ *  world positions into `p` (3n doubles) and each wanted attribute into its buffer (NULL skips
  *  it): `density` (n), `v` (3n), `pscale` (n), `cd` (3n). */
-int nvdbp_read_points(const char* path, const char* grid, uint64_t n, double* p, float* density, float* v,
-                      float* pscale, float* cd, nvdb_status* status) NVDB_NOEXCEPT;
+int nvdbp_copy_points(const nvdbp_points* pts, double* p, float* density, float* v, float* pscale, float* cd,
+                      nvdb_status* status) NVDB_NOEXCEPT;
+
+/** Free what nvdbp_open_points returned (NULL is fine). */
+void nvdbp_close_points(nvdbp_points* pts) NVDB_NOEXCEPT;
 
 /** points::rasterizeTrilinear<false, float> of attribute `attr` of PointDataGrid `grid` of
  *  `in_path` (the weighted average Σwᵢaᵢ/Σwᵢ), written as float grid `out_grid` to `out_path`. */
@@ -64,13 +72,13 @@ int nvdbp_frustum_accumulate_into(const char* in_path, const char* grid, const c
 int nvdbp_particles_to_level_set(const double* p, const double* r, size_t n, double voxel_size, double half_width,
                                  const char* out_path, const char* out_grid, nvdb_status* status) NVDB_NOEXCEPT;
 
-/** Time one OpenVDB rasterization of PointDataGrid `grid` of `in_path` (read first, not timed),
- *  for benchmarks: `mode` 0 rasterizeTrilinear of `attr`; 1 FrustumRasterizer accumulate of `attr`
- *  (nearest voxel); 2 the same with spheres of `pscale`; 3 the same as 1 with velocity motion blur
- *  over [0, 1] frame at `fps` with 2 samples. Wall seconds of the rasterize call into `seconds`,
- *  the sum of the result's active values into `sum`. */
+/** Time one OpenVDB rasterization of PointDataGrid `grid` of `in_path`, for benchmarks: `mode` 0
+ *  rasterizeTrilinear of `attr`; 1 FrustumRasterizer accumulate of `attr` (nearest voxel); 2 the
+ *  same with spheres of `pscale`; 3 the same as 1 with velocity motion blur over [0, 1] frame at
+ *  `fps` with 2 samples. Wall seconds of reading the grid from the file into `read_seconds`, of
+ *  the rasterize call into `seconds`, the sum of the result's active values into `sum`. */
 int nvdbp_time_rasterize(const char* in_path, const char* grid, const char* attr, int mode, float fps,
-                         double* seconds, double* sum, nvdb_status* status) NVDB_NOEXCEPT;
+                         double* read_seconds, double* seconds, double* sum, nvdb_status* status) NVDB_NOEXCEPT;
 
 /** Like nvdbp_time_rasterize, from `n` points in memory (world positions `p`, triples; optional
  *  float `density`, `v` triples and `pscale`): builds the PointDataGrid (point index grid,

@@ -28,6 +28,14 @@
 //! (which depends only on the points, never on scheduling), so results are bit-identical for any
 //! thread count. Only touched blocks are allocated; the bins' and blocks' memory is estimated
 //! first and refused over the limit.
+//!
+//! Sphere fast path: when every point is an unsmeared sphere whose footprint box is at most 16
+//! voxels wide, the neighbour lists are not built and each sphere is evaluated
+//! once, from the tile (2×2×2 blocks) of its home block: its weights row by row into a buffer,
+//! their sum, then `w/Σ` added into each block it reaches. Tiles run by parity class, so the tiles
+//! running at once write disjoint blocks and every voxel receives its additions in an order fixed
+//! by the points (class, tile, block, sorted index): bit-identical for any thread count, and equal
+//! to the gather path to f64 rounding of the order of the sums.
 
 use super::ModelError;
 use super::points::PointCloud;
@@ -130,39 +138,66 @@ pub(crate) fn sphere_box(vs: DVec3, r: f64) -> Box3i {
     Box3i::new(floor3(vs - r - 0.5), ceil3(vs + r - 0.5))
 }
 
-/// Cone weights `1 − d/r` of the voxels of `within` whose centres lie closer than `r` to `vs`
-/// (voxel space, centres at `i + ½`), unnormalised; OpenVDB's `rasterVoxelSphere` kernel.
-#[inline]
-pub(crate) fn sphere_footprint(vs: DVec3, r: f64, within: Box3i, mut f: impl FnMut(IVec3, f64)) {
+/// The rows of voxels of `within` whose centres lie closer than `r` to `vs` (voxel space,
+/// centres at `i + ½`): calls `f(y, z, x0, x1, d2yz)` for each non-empty row `x0..=x1` (ascending
+/// z, then y), `d2yz` being the row's squared distance in y and z. A row's voxels are an interval
+/// around the column nearest to the centre (the squared distance is convex in x), found by
+/// walking out from that column with the per-voxel test `dx² + d2yz < r²`: the voxels are exactly
+/// those the test accepts, with no square root and no test beyond each end.
+#[inline(always)]
+fn sphere_rows(vs: DVec3, r: f64, within: Box3i, mut f: impl FnMut(i32, i32, i32, i32, f64)) {
     let b = sphere_box(vs, r).intersect(&within);
     if b.is_empty() {
         return;
     }
     let r2 = r * r;
+    let xm = ifloor(vs.x);
     for z in b.min.z..=b.max.z {
         let dz = z as f64 + 0.5 - vs.z;
+        let dz2 = dz * dz;
+        if dz2 >= r2 {
+            continue;
+        }
         for y in b.min.y..=b.max.y {
             let dy = y as f64 + 0.5 - vs.y;
-            let d2yz = dy * dy + dz * dz;
+            let d2yz = dy * dy + dz2;
             if d2yz >= r2 {
                 continue;
             }
-            for x in b.min.x..=b.max.x {
+            let inside = |x: i32| {
                 let dx = x as f64 + 0.5 - vs.x;
-                let d2 = dx * dx + d2yz;
-                if d2 < r2 {
-                    f(IVec3::new(x, y, z), 1.0 - d2.sqrt() / r);
-                }
+                dx * dx + d2yz < r2
+            };
+            if !inside(xm) {
+                continue;
+            }
+            let (mut x0, mut x1) = (xm, xm);
+            while x0 > b.min.x && inside(x0 - 1) {
+                x0 -= 1;
+            }
+            while x1 < b.max.x && inside(x1 + 1) {
+                x1 += 1;
+            }
+            let (x0, x1) = (x0.max(b.min.x), x1.min(b.max.x));
+            if x0 <= x1 {
+                f(y, z, x0, x1, d2yz);
             }
         }
     }
 }
 
-/// The sum of [`sphere_footprint`]'s weights over the whole sphere (positive for `r ≥ 1`).
+/// The sum over the whole sphere of the cone weights `1 − d/r` of the voxels whose centres lie
+/// closer than `r` to `vs` (OpenVDB's `rasterVoxelSphere` kernel; positive for `r ≥ 1`).
 #[inline]
 pub(crate) fn sphere_weight_sum(vs: DVec3, r: f64) -> f64 {
+    let inv_r = 1.0 / r;
     let mut s = 0.0;
-    sphere_footprint(vs, r, sphere_box(vs, r), |_, w| s += w);
+    sphere_rows(vs, r, sphere_box(vs, r), |_, _, x0, x1, d2yz| {
+        for x in x0..=x1 {
+            let dx = x as f64 + 0.5 - vs.x;
+            s += 1.0 - (dx * dx + d2yz).sqrt() * inv_r;
+        }
+    });
     s
 }
 
@@ -339,7 +374,10 @@ fn mib(b: u64) -> f64 {
 }
 
 /// Bin the points (see the module doc), refusing over the memory limit before allocating.
-fn bin(src: &Src, bytes_per_point: u64) -> Result<Binned, ModelError> {
+/// `neighbours`: build the per-block lists of points reaching a block that is not their home (the
+/// sphere fast path writes from the home block and needs none); `acc_bytes` per touched block are
+/// counted with the blocks against the limit.
+fn bin(src: &Src, bytes_per_point: u64, neighbours: bool, acc_bytes: u64) -> Result<Binned, ModelError> {
     let (pc, s) = (src.pc, src.s);
     let n = pc.len();
     let nchunks = (rayon::current_num_threads() * 2).min(n.div_ceil(1 << 14)).max(1);
@@ -420,7 +458,7 @@ fn bin(src: &Src, bytes_per_point: u64) -> Result<Binned, ModelError> {
     }
     home.push(ah);
     other_start.push(ao);
-    let blocks = touched * super::modeler::BLOCK_BYTES;
+    let blocks = touched * (super::modeler::BLOCK_BYTES + acc_bytes);
     if blocks > s.max_memory {
         return Err(ModelError::Invalid(format!(
             "splatting needs {:.0} MiB of blocks at voxel size {}, above the limit of {:.0} MiB: use a larger voxel size",
@@ -431,7 +469,7 @@ fn bin(src: &Src, bytes_per_point: u64) -> Result<Binned, ModelError> {
     }
     // Pass 3: scatter. Slots are disjoint by construction; relaxed atomic stores are plain stores.
     let perm: Vec<AtomicU32> = (0..n).map(|_| AtomicU32::new(0)).collect();
-    let others: Vec<AtomicU32> = (0..ao).map(|_| AtomicU32::new(0)).collect();
+    let others: Vec<AtomicU32> = (0..if neighbours { ao } else { 0 }).map(|_| AtomicU32::new(0)).collect();
     hist.into_par_iter().enumerate().for_each(|(c, (mut h, mut o))| {
         for i in chunk(c) {
             let bl = src.block_box(i);
@@ -439,7 +477,7 @@ fn bin(src: &Src, bytes_per_point: u64) -> Result<Binned, ModelError> {
             let j = h[b];
             h[b] += 1;
             perm[j].store(i as u32, Relaxed);
-            if bl.min != bl.max {
+            if neighbours && bl.min != bl.max {
                 for bc in bl.iter().skip(1) {
                     let b = index.id(bc);
                     others[o[b]].store(j as u32, Relaxed);
@@ -453,7 +491,7 @@ fn bin(src: &Src, bytes_per_point: u64) -> Result<Binned, ModelError> {
     // Each neighbour list in sorted-index order (memory order of the sorted copy).
     let mut lists = Vec::with_capacity(nb);
     let mut rest: &mut [u32] = &mut others;
-    for b in 0..nb {
+    for b in 0..if neighbours { nb } else { 0 } {
         let (l, r) = rest.split_at_mut(other_start[b + 1] - other_start[b]);
         lists.push(l);
         rest = r;
@@ -469,23 +507,25 @@ struct Sorted<const C: usize> {
     d: Option<Vec<DVec3>>,
     /// Voxel radii, when some point is a sphere.
     r: Option<Vec<f64>>,
-    /// Per sorted sphere point, the index of its first sub-sample's cone-weight sum in `sums`.
+    /// Per sorted sphere point, the index of its first sub-sample's entry in `inv_sums`.
     sum_at: Vec<u64>,
-    /// Per sub-sample of the sphere points, the sum of its cone weights.
-    sums: Vec<f64>,
+    /// Per sub-sample of the sphere points, one over the sum of its cone weights.
+    inv_sums: Vec<f64>,
     /// The attribute values (per channel).
     a: [Vec<f64>; C],
 }
 
-fn sort_points<const C: usize>(src: &Src, perm: &[u32], value: impl Fn(usize, usize) -> f64 + Sync) -> Sorted<C> {
+/// `sums`: compute each sphere sub-sample's reciprocal weight sum (the gather path needs them
+/// before any block; the sphere fast path sums each sphere as it splats it).
+fn sort_points<const C: usize>(src: &Src, perm: &[u32], value: impl Fn(usize, usize) -> f64 + Sync, sums: bool) -> Sorted<C> {
     let pc = src.pc;
     let p: Vec<DVec3> = perm.par_iter().map(|&i| pc.p[i as usize]).collect();
     let d = src.smear.then(|| perm.par_iter().map(|&i| src.smear_of(i as usize)).collect::<Vec<_>>());
     let spheres = (0..pc.len()).into_par_iter().any(|i| sphere_radius(pc, i, src.inv_h) > 0.0);
     let r = spheres.then(|| perm.par_iter().map(|&i| sphere_radius(pc, i as usize, src.inv_h)).collect::<Vec<f64>>());
     let a = std::array::from_fn(|c| perm.par_iter().map(|&i| value(i as usize, c)).collect());
-    let (mut sum_at, mut sums) = (Vec::new(), Vec::new());
-    if let Some(r) = &r {
+    let (mut sum_at, mut inv_sums) = (Vec::new(), Vec::new());
+    if let Some(r) = r.as_ref().filter(|_| sums) {
         let h = src.s.voxel_size;
         let count = |j: usize| if r[j] > 0.0 { d.as_ref().map_or(1, |d| sample_count(d[j], h)) as u64 } else { 0 };
         let mut acc = 0u64;
@@ -496,17 +536,17 @@ fn sort_points<const C: usize>(src: &Src, perm: &[u32], value: impl Fn(usize, us
                 o
             })
             .collect();
-        sums = (0..p.len())
+        inv_sums = (0..p.len())
             .into_par_iter()
             .flat_map_iter(|j| {
                 let (pj, dj, rj) = (p[j], d.as_ref().map_or(DVec3::ZERO, |d| d[j]), r[j]);
                 let n = d.as_ref().map_or(1, |d| sample_count(d[j], h));
                 let n = if rj > 0.0 { n } else { 0 };
-                (0..n).map(move |k| sphere_weight_sum(sub_position(pj, dj, k, n, src.inv_h), rj))
+                (0..n).map(move |k| 1.0 / sphere_weight_sum(sub_position(pj, dj, k, n, src.inv_h), rj))
             })
             .collect();
     }
-    Sorted { p, d, r, sum_at, sums, a }
+    Sorted { p, d, r, sum_at, inv_sums, a }
 }
 
 /// The exact chord smear of the voxel-space segment `a + dv·t`, `t ∈ [0, 1]`, clipped to the
@@ -647,10 +687,18 @@ fn splat_block<const C: usize>(src: &Src, st: &Sorted<C>, bc: IVec3, points: imp
         for k in k0..k1 {
             let vs = if st.d.is_some() { sub_position(p, d, k, n, inv_h) } else { p * inv_h };
             if r > 0.0 {
-                let inv_sum = 1.0 / st.sums[st.sum_at[j] as usize + k];
-                sphere_footprint(vs, r, block, |ijk, w| {
-                    let l = ijk - base;
-                    add((l.x + 8 * (l.y + 8 * l.z)) as usize, w * inv_sum)
+                // The block's rows of the ball, weights `(1 − d/r)/Σ` (one square root per voxel
+                // and one per row, no test outside the ball).
+                let inv_sum = st.inv_sums[st.sum_at[j] as usize + k];
+                let inv_r = 1.0 / r;
+                sphere_rows(vs, r, block, |y, z, x0, x1, d2yz| {
+                    let row = (8 * (y - base.y) + 64 * (z - base.z) - base.x) as isize;
+                    for x in x0..=x1 {
+                        let dx = x as f64 + 0.5 - vs.x;
+                        let w = 1.0 - (dx * dx + d2yz).sqrt() * inv_r;
+                        // In 0..512 by construction; the mask lets the compiler drop the check.
+                        add((row + x as isize) as usize & 511, w * inv_sum);
+                    }
                 });
                 continue;
             }
@@ -699,6 +747,137 @@ fn splat_block<const C: usize>(src: &Src, st: &Sorted<C>, bc: IVec3, points: imp
     active.iter().any(|w| *w != 0).then_some((bc, values, active))
 }
 
+/// Tiles of the sphere fast path: 2×2×2 blocks (16³ voxels). A sphere whose footprint box is at
+/// most `TILE_REACH` voxels wide and starts in a tile writes only that tile's blocks and the next
+/// two blocks up on each axis, so tiles of one parity class (8 classes) never write the same
+/// block.
+const TILE_REACH: i32 = 16;
+
+/// Whether every point is an unsmeared sphere whose footprint box fits [`TILE_REACH`].
+fn spheres_fit_tiles(src: &Src) -> bool {
+    let pc = src.pc;
+    pc.pscale.is_some()
+        && (0..pc.len()).into_par_iter().all(|i| {
+            sphere_radius(pc, i, src.inv_h) > 0.0 && {
+                let b = src.point_box(i).0;
+                (b.max - b.min).max_element() < TILE_REACH
+            }
+        })
+}
+
+/// f64 accumulators of one block: `C` channels of mass (channel-major), then the weights.
+type Acc = Option<Box<[f64]>>;
+
+/// The sphere fast path: each sphere is evaluated once, from its home block's tile: its cone
+/// weights row by row into a buffer, their sum, then `w/Σ` added into every block it reaches.
+/// Tiles are processed by parity class, the tiles of a class in parallel (they write disjoint
+/// blocks, each block locked by one tile at a time), each tile's home points in block-id and
+/// sorted order: every voxel receives its contributions in an order fixed by the points, so the
+/// result is bit-identical for any thread count.
+fn splat_spheres_at_home<const C: usize>(src: &Src, st: &Sorted<C>, home: &[usize], index: &BlockIndex, average: bool) -> Vec<(IVec3, Vec<f32>, Box<[u64]>)> {
+    use std::sync::Mutex;
+    let nb = index.len();
+    let store: Vec<Mutex<Acc>> = (0..nb).map(|_| Mutex::new(None)).collect();
+    // Home blocks grouped by tile, in (class, tile, block id) order.
+    let mut keyed: Vec<(i32, (i32, i32, i32), usize)> = (0..nb)
+        .filter(|&b| home[b + 1] > home[b])
+        .map(|b| {
+            let t = index.coord(b) >> 1i32;
+            ((t.x & 1) | (t.y & 1) << 1 | (t.z & 1) << 2, (t.z, t.y, t.x), b)
+        })
+        .collect();
+    keyed.sort_unstable();
+    let inv_h = src.inv_h;
+    for class in 0..8 {
+        let lo = keyed.partition_point(|k| k.0 < class);
+        let hi = keyed.partition_point(|k| k.0 <= class);
+        let mut tiles: Vec<&[(i32, (i32, i32, i32), usize)]> = Vec::new();
+        let mut rest = &keyed[lo..hi];
+        while let Some(first) = rest.first() {
+            let n = rest.iter().take_while(|k| k.1 == first.1).count();
+            tiles.push(&rest[..n]);
+            rest = &rest[n..];
+        }
+        tiles.into_par_iter().for_each(|tile| {
+            let t = tile[0].1;
+            let t0 = IVec3::new(t.2, t.1, t.0) << 1i32;
+            // The 4³ blocks this tile can write, locked on first use (no other tile of the class
+            // touches them).
+            let mut held: Vec<Option<std::sync::MutexGuard<'_, Acc>>> = (0..64).map(|_| None).collect();
+            let (mut rows, mut ws): (Vec<(i32, i32, i32, i32)>, Vec<f64>) = (Vec::new(), Vec::new());
+            for &(_, _, b) in tile {
+                for j in home[b]..home[b + 1] {
+                    let (vs, r) = (st.p[j] * inv_h, st.r.as_ref().map_or(0.0, |r| r[j]));
+                    let a: [f64; C] = std::array::from_fn(|c| st.a[c][j]);
+                    let inv_r = 1.0 / r;
+                    rows.clear();
+                    ws.clear();
+                    sphere_rows(vs, r, sphere_box(vs, r), |y, z, x0, x1, d2yz| {
+                        rows.push((y, z, x0, x1));
+                        for x in x0..=x1 {
+                            let dx = x as f64 + 0.5 - vs.x;
+                            ws.push(1.0 - (dx * dx + d2yz).sqrt() * inv_r);
+                        }
+                    });
+                    let inv_sum = 1.0 / ws.iter().fold(0.0, |s, w| s + w);
+                    for w in ws.iter_mut() {
+                        *w *= inv_sum;
+                    }
+                    let mut k = 0;
+                    for &(y, z, x0, x1) in &rows {
+                        let mut x = x0;
+                        while x <= x1 {
+                            // The row's run inside one block.
+                            let bc = IVec3::new(x >> 3, y >> 3, z >> 3);
+                            let end = x1.min((bc.x << 3) + 7);
+                            let rel = bc - t0;
+                            let slot = &mut held[(rel.x + 4 * (rel.y + 4 * rel.z)) as usize & 63];
+                            let guard = slot.get_or_insert_with(|| store[index.id(bc)].lock().unwrap_or_else(|e| e.into_inner()));
+                            let acc = guard.get_or_insert_with(|| vec![0.0; 512 * (C + 1)].into_boxed_slice());
+                            // The run's voxels and weights as slices of one length (no index checks).
+                            let (o0, len) = (((x & 7) + 8 * ((y & 7) + 8 * (z & 7))) as usize, (end - x + 1) as usize);
+                            let run = &ws[k..k + len];
+                            for c in 0..C {
+                                for (v, w) in acc[c * 512 + o0..c * 512 + o0 + len].iter_mut().zip(run) {
+                                    *v += w * a[c];
+                                }
+                            }
+                            if average {
+                                for (v, w) in acc[C * 512 + o0..C * 512 + o0 + len].iter_mut().zip(run) {
+                                    *v += w;
+                                }
+                            }
+                            k += len;
+                            x = end + 1;
+                        }
+                    }
+                }
+            }
+        });
+    }
+    store
+        .into_par_iter()
+        .enumerate()
+        .filter_map(|(b, m)| {
+            let acc = m.into_inner().unwrap_or_else(|e| e.into_inner())?;
+            let mut active = vec![0u64; 8].into_boxed_slice();
+            let mut values = vec![0.0f32; 512 * C];
+            for o in 0..512 {
+                let den = acc[C * 512 + o];
+                let touched = if average { den > 0.0 } else { (0..C).any(|c| acc[c * 512 + o] != 0.0) };
+                if touched {
+                    active[o / 64] |= 1 << (o % 64);
+                    for c in 0..C {
+                        let v = acc[c * 512 + o];
+                        values[c * 512 + o] = if average { (v / den) as f32 } else { v as f32 };
+                    }
+                }
+            }
+            active.iter().any(|w| *w != 0).then(|| (index.coord(b), values, active))
+        })
+        .collect()
+}
+
 /// Bin, sort and splat every block: `(block, values, active)` of the touched blocks, the domain
 /// and the sub-sample count.
 #[allow(clippy::type_complexity)]
@@ -711,9 +890,14 @@ fn splat_all<const C: usize>(
     let smear = pc.v.is_some() && s.shutter_seconds > 0.0;
     let src = Src { pc, s, inv_h: 1.0 / s.voxel_size, smear };
     let per_point = 24 + 8 * C as u64 + if smear { 24 } else { 0 } + if pc.pscale.is_some() { 24 } else { 0 };
-    let bins = bin(&src, per_point)?;
-    let st = sort_points::<C>(&src, &bins.perm, value);
+    let fast = !smear && spheres_fit_tiles(&src);
+    let acc_bytes = if fast { 512 * 8 * (C as u64 + 1) } else { 0 };
+    let bins = bin(&src, per_point, !fast, acc_bytes)?;
+    let st = sort_points::<C>(&src, &bins.perm, value, !fast);
     drop(bins.perm);
+    if fast {
+        return Ok((splat_spheres_at_home::<C>(&src, &st, &bins.home, &bins.index, average), bins.domain, bins.samples));
+    }
     let (home, os, others) = (&bins.home, &bins.other_start, &bins.others);
     let ids: Vec<usize> = (0..bins.index.len()).filter(|&b| home[b + 1] > home[b] || os[b + 1] > os[b]).collect();
     let blocks = ids

@@ -25,6 +25,7 @@
 #include <tbb/blocked_range.h>
 #include <tbb/global_control.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
 
 #include <fcntl.h>
 #include <sys/stat.h>
@@ -160,6 +161,8 @@ void require(bool ok, const char* what);
 template<typename Fn> void with_typed_grid_mut(nvdb_grid& h, Fn&& fn);
 template<typename GridT>
 void leaf_bounds(const GridT& grid, int32_t* min_xyz, int32_t* max_xyz);
+template<typename GridT>
+void scan_values(const GridT& grid, nvdb_grid_scan* out);
 template<typename GridT>
 size_t move_leaves(GridT& grid, size_t count, int32_t* origins, float* const* values,
                    uint64_t* const* masks);
@@ -549,6 +552,15 @@ int nvdb_grid_leaf_bounds(const nvdb_grid* grid, int32_t* min_xyz, int32_t* max_
     return guard(status, NVDB_ERR_OPENVDB, "leaf bounds", "", [&] {
         require(grid && grid->grid && min_xyz && max_xyz, "arguments must not be NULL");
         with_typed_grid(*grid, [&](const auto& g) { leaf_bounds(g, min_xyz, max_xyz); });
+    });
+}
+
+int nvdb_grid_scan_values(const nvdb_grid* grid, nvdb_grid_scan* out,
+                          nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "scan values", "", [&] {
+        require(grid && grid->grid && out, "grid and out must not be NULL");
+        with_typed_grid(*grid, [&](const auto& g) { scan_values(g, out); });
     });
 }
 
@@ -1700,6 +1712,143 @@ void fill_info(const nvdb_grid& h, nvdb_grid_info* info)
         info->tile_count = n;
         info->inactive_tiles = inactive;
     });
+}
+
+// --- value scan (nimbus info) ----------------------------------------------------------------
+
+/// Partial result of the value scan: one per leaf range, joined in any order (every part is a
+/// sum, a min/max or a box union, so the join order cannot change the result).
+struct ScanPart {
+    uint64_t active = 0, nan = 0, inf = 0;
+    bool has_range = false;
+    float lo = 0.0f, hi = 0.0f;
+    openvdb::CoordBBox bbox; // empty by default
+
+    template<typename V>
+    void add(const V& v, uint64_t weight)
+    {
+        active += weight;
+        bool is_nan = false, is_inf = false;
+        for (int c = 0; c < Comp<V>::N; ++c) {
+            const float x = Comp<V>::get(v, c);
+            is_nan = is_nan || std::isnan(x);
+            is_inf = is_inf || std::isinf(x);
+        }
+        if (is_nan) {
+            nan += weight;
+            return;
+        }
+        if (is_inf) inf += weight;
+        const float m = magnitude(v);
+        if (!has_range) {
+            lo = hi = m;
+            has_range = true;
+        } else {
+            if (m < lo) lo = m;
+            if (m > hi) hi = m;
+        }
+    }
+
+    void join(const ScanPart& o)
+    {
+        active += o.active;
+        nan += o.nan;
+        inf += o.inf;
+        if (o.has_range) {
+            if (!has_range) {
+                lo = o.lo;
+                hi = o.hi;
+                has_range = true;
+            } else {
+                if (o.lo < lo) lo = o.lo;
+                if (o.hi > hi) hi = o.hi;
+            }
+        }
+        bbox.expand(o.bbox);
+    }
+
+    static float magnitude(float v) { return v; }
+    /// Length in float, summed x, y, z in this order (as glam's `Vec3::length`).
+    static float magnitude(const openvdb::Vec3s& v)
+    {
+        return std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    }
+};
+
+template<typename GridT>
+void scan_values(const GridT& grid, nvdb_grid_scan* out)
+{
+    using TreeT = typename GridT::TreeType;
+    using LeafT = typename TreeT::LeafNodeType;
+    using RootT = typename TreeT::RootNodeType;
+    using UpperT = typename RootT::ChildNodeType;
+    using LowerT = typename UpperT::ChildNodeType;
+    static_assert(LeafT::DIM == kLeafDim, "nimbus expects 8^3 leaves");
+    static_assert(LowerT::DIM == 128 && UpperT::DIM == 4096, "nimbus expects the 5-4-3 tree");
+    const TreeT& tree = grid.tree();
+
+    std::vector<const LeafT*> leaves;
+    leaves.reserve(tree.leafCount());
+    for (auto it = tree.cbeginLeaf(); it; ++it) leaves.push_back(it.getLeaf());
+    ScanPart total = tbb::parallel_reduce(
+        tbb::blocked_range<size_t>(0, leaves.size(), 64), ScanPart{},
+        [&](const tbb::blocked_range<size_t>& r, ScanPart part) {
+            for (size_t i = r.begin(); i != r.end(); ++i) {
+                const LeafT& leaf = *leaves[i];
+                const auto& mask = leaf.getValueMask();
+                if (mask.isOff()) continue;
+                const auto& buf = leaf.buffer();
+                openvdb::Coord lo(7, 7, 7), hi(0, 0, 0);
+                for (auto on = mask.beginOn(); on; ++on) {
+                    const openvdb::Index n = on.pos();
+                    part.add(buf[n], 1);
+                    const openvdb::Coord l = LeafT::offsetToLocalCoord(n);
+                    lo.minComponent(l);
+                    hi.maxComponent(l);
+                }
+                part.bbox.expand(openvdb::CoordBBox(lo + leaf.origin(), hi + leaf.origin()));
+            }
+            return part;
+        },
+        [](ScanPart a, const ScanPart& b) {
+            a.join(b);
+            return a;
+        });
+
+    *out = nvdb_grid_scan{};
+    for_each_tile(tree, [&](const Coord& origin, int dim, const auto& value, bool on) {
+        const int level = dim == 8 ? 0 : dim == 128 ? 1 : dim == 4096 ? 2 : -1;
+        if (level < 0) raise(NVDB_ERR_OPENVDB, -1, "tile of %d voxels: not the 5-4-3 tree", dim);
+        ++out->tiles_by_level[level];
+        if (!on) return;
+        const uint64_t d = static_cast<uint64_t>(dim);
+        total.add(value, d * d * d);
+        total.bbox.expand(openvdb::CoordBBox(origin, origin.offsetBy(dim - 1)));
+    });
+
+    const auto& bg = tree.background();
+    uint64_t lower = 0;
+    for (auto up = tree.root().cbeginChildOn(); up; ++up) {
+        for (auto low = up->cbeginChildOn(); low; ++low) {
+            bool holds = !low->getChildMask().isOff();
+            for (auto v = low->cbeginValueAll(); v && !holds; ++v) {
+                holds = v.isValueOn() || !same_bits(*v, bg);
+            }
+            if (holds) ++lower;
+        }
+    }
+
+    out->active_voxels = total.active;
+    out->lower_nodes = lower;
+    out->nan_count = total.nan;
+    out->inf_count = total.inf;
+    out->has_range = total.has_range ? 1 : 0;
+    out->range_min = total.lo;
+    out->range_max = total.hi;
+    for (int c = 0; c < 3; ++c) {
+        out->bbox_min[c] = total.bbox.empty() ? INT32_MAX : total.bbox.min()[c];
+        out->bbox_max[c] = total.bbox.empty() ? INT32_MIN : total.bbox.max()[c];
+    }
 }
 
 // --- leaves and tiles ------------------------------------------------------------------------

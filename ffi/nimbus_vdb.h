@@ -296,6 +296,32 @@ void nvdb_grid_free(nvdb_grid* grid) NVDB_NOEXCEPT;
 int nvdb_grid_get_info(const nvdb_grid* grid, nvdb_grid_info* info,
                        nvdb_status* status) NVDB_NOEXCEPT;
 
+/** What `nimbus info` reports about a float/vec3s grid, computed on OpenVDB's own tree (leaves
+ *  reduced in parallel, no copy). Counts are over active values: leaf voxels weigh 1, active
+ *  tiles their voxel count. A value with a NaN component counts in `nan_count` only; otherwise
+ *  one with an infinite component counts in `inf_count` and stays in the range. The range is
+ *  over the value (float) or its length sqrt(x*x + y*y + z*z) in float (vec3s); `has_range` is
+ *  0 when no active value is free of NaN. The index box is exact (voxel granularity; empty:
+ *  min > max). `tiles_by_level[l-1]` counts the tiles nvdb_grid_copy_tiles delivers at level l
+ *  (1: 8^3, 2: 128^3, 3: 4096^3 voxels); `lower_nodes` counts the 128^3 internal nodes that
+ *  hold a leaf or a delivered level-1 tile. */
+typedef struct nvdb_grid_scan {
+    uint64_t active_voxels;
+    int32_t bbox_min[3];
+    int32_t bbox_max[3];
+    uint64_t tiles_by_level[3];
+    uint64_t lower_nodes;
+    uint64_t nan_count;
+    uint64_t inf_count;
+    int32_t has_range;
+    float range_min;
+    float range_max;
+} nvdb_grid_scan;
+
+/** Fill `out` with the grid's nvdb_grid_scan (float/vec3s grids of the standard 5-4-3 tree). */
+int nvdb_grid_scan_values(const nvdb_grid* grid, nvdb_grid_scan* out,
+                          nvdb_status* status) NVDB_NOEXCEPT;
+
 /** Metadata entry `index` (< info.meta_count). Grid-level keys with dedicated fields (name,
  *  class, vector_type), the `file_*` statistics and is_saved_as_half_float are left out, and so
  *  are entries of kinds not in nvdb_meta_kind. Pointers are owned by the handle. */

@@ -1,9 +1,11 @@
-//! `nimbus info`: what is in a `.vdb` file, computed from the native fields and OpenVDB's own stats.
+//! `nimbus info`: what is in a `.vdb` file, computed on OpenVDB's own tree by the shim (no native
+//! copy); [`describe_native`] computes the same report from native fields, for cross-checks.
 
 use crate::geom::Box3i;
 use crate::grid::{FieldData, Grid};
 use crate::mapping::Mapping;
-use crate::vdb::{self, GridStats, VdbError};
+use crate::field::{BlockSize, SparseField};
+use crate::vdb::{self, GridStats, VdbError, VdbGrid};
 use glam::{DMat4, DVec3};
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -83,21 +85,99 @@ pub struct FileReport {
     pub skipped: Vec<SkippedGrid>,
 }
 
-/// Read `path` and describe every grid.
+/// Read `path` and describe every grid, computed on OpenVDB's tree (no native copy is built).
 pub fn describe(path: &Path) -> Result<FileReport, VdbError> {
+    let (handles, skipped) = vdb::read_handles(path, None)?;
+    let grids = handles.iter().map(report_handle).collect::<Result<Vec<_>, _>>()?;
+    Ok(FileReport {
+        file: path.display().to_string(),
+        grids,
+        skipped: skipped_grids(skipped),
+    })
+}
+
+/// [`describe`] through native fields (every grid converted): the reference the OpenVDB-side
+/// computation is tested against.
+pub fn describe_native(path: &Path) -> Result<FileReport, VdbError> {
     let file = vdb::read_file(path, None)?;
     Ok(FileReport {
         file: path.display().to_string(),
         grids: file.grids.iter().map(|(g, s)| report_grid(g, s)).collect(),
-        skipped: file
-            .skipped
-            .into_iter()
-            .map(|d| SkippedGrid {
-                name: d.name,
-                value_type: d.value_type,
-            })
-            .collect(),
+        skipped: skipped_grids(file.skipped),
     })
+}
+
+fn skipped_grids(d: Vec<vdb::GridDesc>) -> Vec<SkippedGrid> {
+    d.into_iter()
+        .map(|d| SkippedGrid {
+            name: d.name,
+            value_type: d.value_type,
+        })
+        .collect()
+}
+
+/// Native 128³ chunk tiles per OpenVDB tile of level 1, 2, 3 (8³ tiles are uniform blocks).
+const CHUNKS_PER_TILE: [u64; 3] = [0, 1, 32 * 32 * 32];
+
+/// One grid's report from its OpenVDB handle: values scanned by the shim, the native layout
+/// (8³ blocks = leaves, 8³ tiles = uniform blocks, larger tiles = 128³ chunk tiles) counted.
+fn report_handle(h: &VdbGrid) -> Result<GridReport, VdbError> {
+    let s = h.stats()?;
+    let v = h.scan()?;
+    let m = vdb::handle_mapping(h)?;
+    let dense = s.leaf_count as usize;
+    let uniform = v.tiles_by_level[0] as usize;
+    let tiles = (1..3).map(|l| v.tiles_by_level[l] * CHUNKS_PER_TILE[l]).sum::<u64>() as usize;
+    let tables = v.lower_nodes as usize;
+    let memory_nimbus = if h.components() == 1 {
+        SparseField::<f32>::memory_bytes_of_layout(BlockSize::B8, dense, uniform, tables, tiles)
+    } else {
+        SparseField::<glam::Vec3>::memory_bytes_of_layout(BlockSize::B8, dense, uniform, tables, tiles)
+    };
+    Ok(GridReport {
+        name: h.name().to_owned(),
+        value_type: h.value_type().to_owned(),
+        class: h.class().as_str().to_string(),
+        background: h.background().to_vec(),
+        voxel_size: m.voxel_size(box_centre(&m, v.active_bbox)).to_array(),
+        index_bbox: bbox_pair(v.active_bbox),
+        world_bbox: (!v.active_bbox.is_empty()).then(|| world_bounds(&m, v.active_bbox)),
+        active_voxels: v.active_voxels,
+        vdb_leaf_nodes: s.leaf_count,
+        vdb_active_tiles: s.active_tiles,
+        dense_blocks: dense,
+        uniform_blocks: uniform,
+        chunk_tiles: tiles,
+        block_edge: BlockSize::B8.edge(),
+        memory_openvdb: s.mem_bytes,
+        memory_nimbus: memory_nimbus as u64,
+        value_range: v.range.map(|(a, b)| [a, b]),
+        active_nan: v.nan,
+        active_inf: v.inf,
+        transform: transform_kind(&m),
+        index_to_world: vdb::index_to_world_matrix(&m).map(vdb_rows),
+        metadata: h.metadata()?,
+    })
+}
+
+/// World position of the centre of box `b` (origin when empty).
+fn box_centre(m: &Mapping, b: Box3i) -> DVec3 {
+    if b.is_empty() {
+        DVec3::ZERO
+    } else {
+        let (lo, hi) = b.cont_bounds();
+        m.voxel_to_world((lo + hi) * 0.5)
+    }
+}
+
+/// `[min, max]` of a non-empty box.
+fn bbox_pair(b: Box3i) -> Option<[[i32; 3]; 2]> {
+    (!b.is_empty()).then(|| [b.min.to_array(), b.max.to_array()])
+}
+
+/// `linear` or `frustum`.
+fn transform_kind(m: &Mapping) -> String {
+    if m.is_linear() { "linear" } else { "frustum" }.into()
 }
 
 /// Rows of OpenVDB's row-vector matrix for a glam (column-vector) matrix.
@@ -170,12 +250,7 @@ fn report_grid(g: &Grid, s: &GridStats) -> GridReport {
         FieldData::Vec3(f) => (active_values(f), f.active_bbox(), f.block_counts(), f.chunk_tile_count(), f.block_size().edge()),
     };
     let m = g.mapping();
-    let centre = if bbox.is_empty() {
-        DVec3::ZERO
-    } else {
-        let (lo, hi) = bbox.cont_bounds();
-        m.voxel_to_world((lo + hi) * 0.5)
-    };
+    let centre = box_centre(m, bbox);
     let bg = g.background3();
     GridReport {
         name: g.name.clone(),
@@ -187,7 +262,7 @@ fn report_grid(g: &Grid, s: &GridStats) -> GridReport {
             vec![bg.x as f32, bg.y as f32, bg.z as f32]
         },
         voxel_size: m.voxel_size(centre).to_array(),
-        index_bbox: (!bbox.is_empty()).then(|| [bbox.min.to_array(), bbox.max.to_array()]),
+        index_bbox: bbox_pair(bbox),
         world_bbox: (!bbox.is_empty()).then(|| world_bounds(m, bbox)),
         active_voxels: g.active_voxel_count(),
         vdb_leaf_nodes: s.leaf_count,
@@ -201,11 +276,7 @@ fn report_grid(g: &Grid, s: &GridStats) -> GridReport {
         value_range: range.map(|(a, b)| [a, b]),
         active_nan: nan,
         active_inf: inf,
-        transform: if m.is_linear() {
-            "linear".into()
-        } else {
-            "frustum".into()
-        },
+        transform: transform_kind(m),
         index_to_world: vdb::index_to_world_matrix(m).map(vdb_rows),
         metadata: g.metadata.clone(),
     }

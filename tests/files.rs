@@ -366,3 +366,79 @@ fn voxels_too_small_for_openvdb_are_refused_with_the_limit_named() {
     assert!(e.contains("too small for OpenVDB") && e.contains("1.45e-5"), "{e}");
     assert!(!out.exists(), "nothing written");
 }
+
+/// `info`'s report computed on OpenVDB's tree equals the one computed through native fields,
+/// text and JSON (block counts and memory included).
+fn assert_info_paths_agree(p: &Path) -> nimbus::info::FileReport {
+    let fast = nimbus::info::describe(p).unwrap();
+    let native = nimbus::info::describe_native(p).unwrap();
+    assert_eq!(fast.to_text(), native.to_text(), "{}", p.display());
+    assert_eq!(
+        serde_json::to_string(&fast).unwrap(),
+        serde_json::to_string(&native).unwrap(),
+        "{}",
+        p.display()
+    );
+    fast
+}
+
+#[test]
+fn info_on_openvdb_tree_agrees_with_native_copy_with_nan_inf_voxels_and_tiles() {
+    use glam::{IVec3, Vec3};
+    use nimbus::field::SparseField;
+    use nimbus::geom::Box3i;
+    use nimbus::grid::{Grid, GridClass};
+    let dir = tempfile::tempdir().unwrap();
+    let dw = Box3i::new(IVec3::splat(-128), IVec3::splat(255));
+    let b = |lo: IVec3, edge: i32| Box3i::new(lo, lo + IVec3::splat(edge - 1));
+    // Float: voxels (NaN, ±Inf, negative), active 8³ tiles (NaN, +Inf), an inactive non-background
+    // 8³ tile, an active 128³ tile, a leaf sharing its 128³ node with a tile.
+    let mut f = SparseField::new(dw, dw, 0.0f32);
+    f.set(IVec3::new(-3, 5, 7), -2.5);
+    f.set(IVec3::new(-2, 5, 7), f32::NAN);
+    f.set(IVec3::new(-1, 5, 7), f32::INFINITY);
+    f.set(IVec3::new(40, -90, 3), f32::NEG_INFINITY);
+    f.set(IVec3::new(41, -90, 3), 7.0);
+    f.fill_box(b(IVec3::new(16, 16, 16), 8), f32::NAN, true);
+    f.fill_box(b(IVec3::new(-64, 8, 0), 8), f32::INFINITY, true);
+    f.fill_box(b(IVec3::new(64, 64, 64), 8), 9.0, false);
+    f.fill_box(b(IVec3::new(128, 0, -128), 128), 1.5, true);
+    // Vec3: a NaN component, an infinite component, a plain vector, tiles of both kinds.
+    let mut v = SparseField::new(dw, dw, Vec3::ZERO);
+    v.set(IVec3::new(1, 2, 3), Vec3::new(3.0, 4.0, 0.0));
+    v.set(IVec3::new(2, 2, 3), Vec3::new(1.0, f32::NAN, 0.0));
+    v.set(IVec3::new(3, 2, 3), Vec3::new(0.0, 0.0, f32::NEG_INFINITY));
+    v.set(IVec3::new(-100, 2, 3), Vec3::new(0.1, 0.2, 0.3));
+    v.fill_box(b(IVec3::new(8, 8, 8), 8), Vec3::new(f32::NAN, 0.0, 0.0), true);
+    v.fill_box(b(IVec3::new(0, 128, 0), 128), Vec3::new(0.5, 0.5, 0.5), true);
+    v.fill_box(b(IVec3::new(-8, -8, -8), 8), Vec3::new(1.0, 2.0, 2.0), false);
+    let p = dir.path().join("tiles.vdb");
+    let grids = [
+        Grid::float("density", GridClass::FogVolume, f),
+        Grid::vec3("vel", GridClass::Staggered, v),
+    ];
+    vdb::write_file(&p, &grids, WriteOptions::default()).unwrap();
+    let r = assert_info_paths_agree(&p);
+    let (d, vel) = (&r.grids[0], &r.grids[1]);
+    // Voxels and tiles both counted; the properties the shim computes, checked by hand.
+    assert_eq!((d.active_nan, d.active_inf), (1 + 512, 2 + 512));
+    assert_eq!(d.value_range, Some([f32::NEG_INFINITY, f32::INFINITY]));
+    assert_eq!(d.active_voxels, 5 + 2 * 512 + 128 * 128 * 128);
+    assert_eq!(d.index_bbox, Some([[-64, -90, -128], [255, 127, 23]]));
+    assert_eq!((d.vdb_active_tiles, d.uniform_blocks, d.chunk_tiles), (3, 3, 1));
+    assert_eq!((vel.active_nan, vel.active_inf), (1 + 512, 1));
+    assert_eq!(vel.value_range, Some([(0.1f32 * 0.1 + 0.2 * 0.2 + 0.3 * 0.3).sqrt(), f32::INFINITY]));
+    assert_eq!(vel.active_voxels, 4 + 512 + 128 * 128 * 128);
+}
+
+#[test]
+fn info_on_openvdb_tree_agrees_with_native_copy_on_openvdb_files() {
+    let dir = tempfile::tempdir().unwrap();
+    vdb_tool(dir.path(), &["-quiet", "-sphere", "r=3.0", "d=40", "w=3", "name=ls", "-o", "ls.vdb"]);
+    assert_info_paths_agree(&dir.path().join("ls.vdb"));
+    assert_info_paths_agree(&fog(dir.path()));
+    let r = assert_info_paths_agree(&int_grid_file(dir.path(), "ints.vdb"));
+    assert_eq!(r.skipped.len(), 1);
+    let bunny = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/bunny_fog.vdb");
+    assert_info_paths_agree(&bunny);
+}

@@ -765,20 +765,40 @@ impl<T: Value> SparseField<T> {
 
     /// Heap bytes used: dense block storage plus the block and chunk index.
     pub fn memory_bytes(&self) -> usize {
-        let nv = self.bsize.voxels();
-        let dense_bytes = nv * std::mem::size_of::<T>() + nv.div_ceil(64) * 8;
         let (dense, _) = self.block_counts();
         let tables = self
             .chunks
             .values()
             .filter(|c| matches!(c, Chunk::Table(_)))
             .count();
+        Self::memory_formula(
+            self.bsize,
+            dense,
+            self.blocks.capacity(),
+            self.block_coords.capacity(),
+            tables,
+            self.chunks.capacity(),
+        )
+    }
+
+    /// What [`SparseField::memory_bytes`] reports for a field of `bsize` blocks that holds
+    /// `dense` dense and `uniform` uniform blocks, `tables` chunk tables and `tiles` chunk tiles,
+    /// once shrunk to fit (`shrink_to_fit`): its size known without building it.
+    pub fn memory_bytes_of_layout(bsize: BlockSize, dense: usize, uniform: usize, tables: usize, tiles: usize) -> usize {
+        let map: FxHashMap<IVec3, Chunk<T>> =
+            FxHashMap::with_capacity_and_hasher(tables + tiles, Default::default());
+        Self::memory_formula(bsize, dense, dense + uniform, dense + uniform, tables, map.capacity())
+    }
+
+    /// Heap bytes from the counts and capacities that make them up.
+    fn memory_formula(bsize: BlockSize, dense: usize, blocks_cap: usize, coords_cap: usize, tables: usize, chunks_cap: usize) -> usize {
+        let nv = bsize.voxels();
+        let dense_bytes = nv * std::mem::size_of::<T>() + nv.div_ceil(64) * 8;
         dense * dense_bytes
-            + self.blocks.capacity() * std::mem::size_of::<Block<T>>()
-            + self.block_coords.capacity() * std::mem::size_of::<IVec3>()
+            + blocks_cap * std::mem::size_of::<Block<T>>()
+            + coords_cap * std::mem::size_of::<IVec3>()
             + tables * CHUNK_LEN * std::mem::size_of::<u32>()
-            + self.chunks.capacity()
-                * (std::mem::size_of::<IVec3>() + std::mem::size_of::<Chunk<T>>() + 1)
+            + chunks_cap * (std::mem::size_of::<IVec3>() + std::mem::size_of::<Chunk<T>>() + 1)
     }
 
     /// Range (min, max) of the values of all active voxels, by `Value::magnitude`; `None` if none is active.

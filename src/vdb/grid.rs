@@ -10,7 +10,7 @@ use glam::{DMat4, DVec3, IVec3, Vec3};
 
 use super::error::{Context, Result, VdbError, check, new_status};
 use super::raw::{
-    GridClass, GridStats, LEAF_MASK_WORDS, LEAF_VOXELS, MetaValue, RawGrid, RawTile, VdbTransform,
+    GridClass, GridStats, LEAF_MASK_WORDS, LEAF_VOXELS, MetaValue, RawGrid, RawTile, ValueScan, VdbTransform,
 };
 use super::{init, sys};
 use crate::geom::Box3i;
@@ -325,6 +325,27 @@ impl VdbGrid {
             inactive_tiles: i.inactive_tiles,
             mem_bytes: i.mem_bytes,
             active_bbox: if bbox.is_empty() { Box3i::EMPTY } else { bbox },
+        })
+    }
+
+    /// Value range, NaN/infinity counts, exact active box and tile/node counts, computed on
+    /// OpenVDB's tree in parallel without copying it (float and vec3s grids).
+    pub fn scan(&self) -> Result<ValueScan> {
+        self.require_supported()?;
+        let mut s = sys::nvdb_grid_scan::default();
+        let mut st = new_status();
+        // SAFETY: valid handle and out-pointers.
+        let code = unsafe { sys::nvdb_grid_scan_values(self.ptr.as_ptr(), &mut s, &mut st) };
+        check(code, &st, self.ctx())?;
+        let bbox = Box3i::new(IVec3::from_array(s.bbox_min), IVec3::from_array(s.bbox_max));
+        Ok(ValueScan {
+            active_voxels: s.active_voxels,
+            active_bbox: if bbox.is_empty() { Box3i::EMPTY } else { bbox },
+            tiles_by_level: s.tiles_by_level,
+            lower_nodes: s.lower_nodes,
+            nan: s.nan_count,
+            inf: s.inf_count,
+            range: (s.has_range != 0).then_some((s.range_min, s.range_max)),
         })
     }
 

@@ -38,7 +38,7 @@ pub use grid::VdbGrid;
 pub use threads::{WorkerThrow, check_worker_exceptions, max_threads, set_max_threads};
 pub use raw::{
     Compression, GridClass, GridDesc, GridStats, LEAF_DIM, LEAF_MASK_WORDS, LEAF_VOXELS, MetaValue,
-    RawGrid, RawTile, VdbTransform, WriteOptions, leaf_offset,
+    RawGrid, RawTile, ValueScan, VdbTransform, WriteOptions, leaf_offset,
 };
 
 /// Initialise OpenVDB once per process (registers its grid, metadata and map types).
@@ -68,7 +68,7 @@ mod levelset;
 mod native;
 pub use levelset::{MeshToVolumeOptions, csg, mesh_to_level_set, mesh_to_level_set_with};
 pub use native::{
-    VdbFile, VdbValue, grid_from_handle, grid_from_raw, grid_into_handle, grid_to_handle,
+    VdbFile, VdbValue, grid_from_handle, grid_from_raw, grid_into_handle, grid_to_handle, handle_mapping, read_handles,
     grid_to_raw, index_to_world_matrix, mapping_from_vdb, mapping_to_vdb, read_file, write_file,
     write_file_owned, write_file_with,
 };

@@ -170,10 +170,7 @@ fn field_from_handle<T: VdbValue>(mut h: VdbGrid, leaf_count: u64) -> Result<Spa
     let c = T::COMPONENTS;
     let bg = T::from_components(&h.background()[..c]);
     let tiles = h.tiles()?;
-    let mut dw = h.leaf_bounds()?;
-    for t in &tiles {
-        dw = dw.union(&tile_box(t));
-    }
+    let dw = tiles_window(&h, &tiles)?;
     let transform = h.transform()?;
     let name = h.name().to_owned();
     let mut f = SparseField::with_block_size(dw, dw, bg, BlockSize::B8);
@@ -216,6 +213,24 @@ fn field_from_handle<T: VdbValue>(mut h: VdbGrid, leaf_count: u64) -> Result<Spa
     f.set_mapping_exact(mapping);
     f.shrink_to_fit();
     Ok(f)
+}
+
+/// Data window of a handle's native field: its leaves' bounds and its `tiles`' boxes.
+fn tiles_window(h: &VdbGrid, tiles: &[RawTile]) -> Result<Box3i, VdbError> {
+    let mut dw = h.leaf_bounds()?;
+    for t in tiles {
+        dw = dw.union(&tile_box(t));
+    }
+    Ok(dw)
+}
+
+/// The native mapping that [`grid_from_handle`] gives the handle's grid, without converting it.
+pub fn handle_mapping(h: &VdbGrid) -> Result<Mapping, VdbError> {
+    let dw = tiles_window(h, &h.tiles()?)?;
+    mapping_from_vdb(&h.transform()?, dw).map_err(|e| VdbError::Transform {
+        grid: h.name().to_owned(),
+        message: e.to_string(),
+    })
 }
 
 /// Native grid (8³ blocks = leaves) of an OpenVDB handle, which it consumes: leaves move in
@@ -488,12 +503,9 @@ fn unique_names(listed: Vec<GridDesc>) -> Vec<(String, GridDesc)> {
         .collect()
 }
 
-/// Read a `.vdb` into native grids (8³ blocks, leaves copied whole, tiles kept as tiles).
-///
-/// With `names`, exactly those grids are read: a missing name is `NoSuchGrid`, an unsupported type
-/// `UnsupportedType`, both naming the file. Without, every float and vec3s grid is read and the
-/// others are listed in `skipped`.
-pub fn read_file(path: &Path, names: Option<&[String]>) -> Result<VdbFile, VdbError> {
+/// OpenVDB handles of a `.vdb`'s float and vec3s grids (validated open, not converted) and the
+/// other grids listed; `names` as in [`read_file`].
+pub fn read_handles(path: &Path, names: Option<&[String]>) -> Result<(Vec<VdbGrid>, Vec<GridDesc>), VdbError> {
     let listed = unique_names(super::list_grids(path)?);
     let (wanted, skipped): (Vec<String>, Vec<GridDesc>) = match names {
         Some(names) => {
@@ -529,13 +541,21 @@ pub fn read_file(path: &Path, names: Option<&[String]>) -> Result<VdbFile, VdbEr
             )
         }
     };
-    if wanted.is_empty() {
-        return Ok(VdbFile {
-            grids: Vec::new(),
-            skipped,
-        });
-    }
-    let handles = super::read_grids(path, Some(&wanted))?;
+    let handles = if wanted.is_empty() {
+        Vec::new()
+    } else {
+        super::read_grids(path, Some(&wanted))?
+    };
+    Ok((handles, skipped))
+}
+
+/// Read a `.vdb` into native grids (8³ blocks, leaves copied whole, tiles kept as tiles).
+///
+/// With `names`, exactly those grids are read: a missing name is `NoSuchGrid`, an unsupported type
+/// `UnsupportedType`, both naming the file. Without, every float and vec3s grid is read and the
+/// others are listed in `skipped`.
+pub fn read_file(path: &Path, names: Option<&[String]>) -> Result<VdbFile, VdbError> {
+    let (handles, skipped) = read_handles(path, names)?;
     let mut grids = Vec::with_capacity(handles.len());
     for h in handles {
         let stats = h.stats()?;

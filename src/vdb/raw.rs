@@ -145,6 +145,26 @@ pub struct GridStats {
     pub active_bbox: Box3i,
 }
 
+/// What `nimbus info` needs of a float/vec3s grid's values, computed by the shim on OpenVDB's
+/// tree in parallel (no copy): see `nvdb_grid_scan` in `ffi/nimbus_vdb.h`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ValueScan {
+    /// Active voxels, including the voxels of active tiles.
+    pub active_voxels: u64,
+    /// Exact index-space box of the active voxels (`Box3i::EMPTY` when none).
+    pub active_bbox: Box3i,
+    /// Tiles that `VdbGrid::tiles` delivers, by level: 8³, 128³ and 4096³ voxels.
+    pub tiles_by_level: [u64; 3],
+    /// 128³ internal nodes holding a leaf or a delivered 8³ tile.
+    pub lower_nodes: u64,
+    /// Active voxels with a NaN (vec3: in any component).
+    pub nan: u64,
+    /// Active voxels with an infinity and no NaN (vec3: in any component).
+    pub inf: u64,
+    /// Smallest and largest active value (vec3: length in `f32`), NaNs left out.
+    pub range: Option<(f32, f32)>,
+}
+
 /// What `list_grids` reports about one grid of a file, read from metadata only.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GridDesc {

@@ -6,6 +6,7 @@
 #   benches/cli_vs_openvdb.sh              # full: mesh2ls 128..1024, csg 256/512, convert/info on 1024
 #   NIMBUS_BENCH_QUICK=1 benches/cli_vs_openvdb.sh   # one round, small sizes (a minute or two)
 #   NIMBUS_BENCH_ROUNDS=5 benches/cli_vs_openvdb.sh  # more rounds
+#   NIMBUS_BENCH_ONLY="convert info" benches/cli_vs_openvdb.sh  # only these rows (mesh2ls csg convert info)
 #
 # Rows (ratio = OpenVDB tool time / nimbus time; above 1 nimbus is faster):
 #   mesh2ls N : nimbus mesh2ls data/bunny.obj --dim N   vs  vdb_tool -read bunny.obj -mesh2ls d=N -o
@@ -28,6 +29,11 @@ if [ -n "${NIMBUS_BENCH_QUICK:-}" ]; then
 else
     ROUNDS=${NIMBUS_BENCH_ROUNDS:-3}; MESH_DIMS="128 256 512 1024"; CSG_DIMS="256 512"; FILE_DIM=1024
 fi
+
+ONLY=${NIMBUS_BENCH_ONLY:-mesh2ls csg convert info}
+want() { case " $ONLY " in *" $1 "*) return 0 ;; *) return 1 ;; esac; }
+want mesh2ls || MESH_DIMS=""
+want csg || CSG_DIMS=""
 
 W=$(mktemp -d)
 trap 'rm -rf "$W"' EXIT
@@ -66,10 +72,14 @@ for r in $(seq "$ROUNDS"); do
         run "csg_$n:nimbus" "$NIMBUS" csg union "$W/a$n.vdb" "$W/b$n.vdb" -o "$W/n_c$n.vdb"
         run "csg_$n:openvdb" vdb_tool -quiet -read "$W/a$n.vdb" "$W/b$n.vdb" -union rebuild=false -o "$W/v_c$n.vdb"
     done
-    run "convert:nimbus" "$NIMBUS" convert "$LS" "$W/n_conv.vdb"
-    run "convert:openvdb" vdb_tool -quiet -read "$LS" -o "$W/v_conv.vdb"
-    run "info:nimbus" "$NIMBUS" info "$LS"
-    run "info:openvdb" vdb_print -l "$LS"
+    if want convert; then
+        run "convert:nimbus" "$NIMBUS" convert "$LS" "$W/n_conv.vdb"
+        run "convert:openvdb" vdb_tool -quiet -read "$LS" -o "$W/v_conv.vdb"
+    fi
+    if want info; then
+        run "info:nimbus" "$NIMBUS" info "$LS"
+        run "info:openvdb" vdb_print -l "$LS"
+    fi
 done
 
 size() { [ -f "$1" ] && stat -c %s "$1" || echo 0; }
@@ -98,5 +108,7 @@ done
 for n in $CSG_DIMS; do
     row "csg_$n" "csg union, equal transforms, $n" "$(mib "$(size "$W/n_c$n.vdb")")" "$(mib "$(size "$W/v_c$n.vdb")")"
 done
-row convert "convert (level set $FILE_DIM)" "$(mib "$(size "$W/n_conv.vdb")")" "$(mib "$(size "$W/v_conv.vdb")")"
-row info "info vs vdb_print -l" "-" "-"
+if want convert; then
+    row convert "convert (level set $FILE_DIM)" "$(mib "$(size "$W/n_conv.vdb")")" "$(mib "$(size "$W/v_conv.vdb")")"
+fi
+if want info; then row info "info vs vdb_print -l" "-" "-"; fi

@@ -43,6 +43,7 @@
 #include <cstring>
 #include <fstream>
 #include <ios>
+#include <limits>
 #include <memory>
 #include <mutex>
 #include <new>
@@ -1775,6 +1776,68 @@ struct ScanPart {
     }
 };
 
+/// Add one leaf's active values to `part`: mask words walked with count-trailing-zeros, the
+/// exact box from the words (word w is x = w; bits 8y..8y+7 of it are z = 0..7).
+template<typename LeafT>
+void scan_leaf(const LeafT& leaf, ScanPart& part)
+{
+    using ValueT = typename LeafT::ValueType;
+    const auto& mask = leaf.getValueMask();
+    const ValueT* vals = leaf.buffer().data();
+    uint64_t acc = 0, count = 0, nan = 0, inf = 0;
+    int xlo = 8, xhi = -1;
+    float lo = std::numeric_limits<float>::infinity(), hi = -lo;
+    for (int w = 0; w < 8; ++w) {
+        uint64_t bits = mask.template getWord<uint64_t>(w);
+        if (!bits) continue;
+        acc |= bits;
+        xlo = std::min(xlo, w);
+        xhi = w;
+        count += static_cast<uint64_t>(__builtin_popcountll(bits));
+        while (bits) {
+            const ValueT& v = vals[w * 64 + __builtin_ctzll(bits)];
+            bits &= bits - 1;
+            bool is_nan = false, is_inf = false;
+            for (int c = 0; c < Comp<ValueT>::N; ++c) {
+                const float x = Comp<ValueT>::get(v, c);
+                is_nan |= std::isnan(x);
+                is_inf |= std::isinf(x);
+            }
+            if (is_nan) {
+                ++nan;
+                continue;
+            }
+            inf += is_inf;
+            const float m = ScanPart::magnitude(v);
+            if (m < lo) lo = m;
+            if (m > hi) hi = m;
+        }
+    }
+    if (!count) return;
+    int ylo = 8, yhi = -1;
+    uint64_t zbits = 0;
+    for (int y = 0; y < 8; ++y) {
+        const uint64_t b = (acc >> (8 * y)) & 0xff;
+        if (!b) continue;
+        ylo = std::min(ylo, y);
+        yhi = y;
+        zbits |= b;
+    }
+    const int zlo = __builtin_ctzll(zbits), zhi = 63 - __builtin_clzll(zbits);
+    const Coord o = leaf.origin();
+    part.bbox.expand(openvdb::CoordBBox(o.offsetBy(xlo, ylo, zlo), o.offsetBy(xhi, yhi, zhi)));
+    part.active += count;
+    part.nan += nan;
+    part.inf += inf;
+    if (count > nan) {
+        ScanPart p;
+        p.has_range = true;
+        p.lo = lo;
+        p.hi = hi;
+        part.join(p);
+    }
+}
+
 template<typename GridT>
 void scan_values(const GridT& grid, nvdb_grid_scan* out)
 {
@@ -1783,63 +1846,62 @@ void scan_values(const GridT& grid, nvdb_grid_scan* out)
     using RootT = typename TreeT::RootNodeType;
     using UpperT = typename RootT::ChildNodeType;
     using LowerT = typename UpperT::ChildNodeType;
+    using ValueT = typename GridT::ValueType;
     static_assert(LeafT::DIM == kLeafDim, "nimbus expects 8^3 leaves");
     static_assert(LowerT::DIM == 128 && UpperT::DIM == 4096, "nimbus expects the 5-4-3 tree");
     const TreeT& tree = grid.tree();
+    const ValueT& bg = tree.background();
+    *out = nvdb_grid_scan{};
 
+    // One walk over the internal nodes: leaves gathered, delivered tiles (active, or inactive
+    // and not the background) counted and scanned, 128^3 nodes holding a leaf or 8^3 tile counted.
     std::vector<const LeafT*> leaves;
     leaves.reserve(tree.leafCount());
-    for (auto it = tree.cbeginLeaf(); it; ++it) leaves.push_back(it.getLeaf());
+    ScanPart tiles;
+    openvdb::CoordBBox window; // every leaf node and delivered tile
+    uint64_t lower_nodes = 0;
+    auto tile = [&](const auto& it, int level, int dim) {
+        const bool on = it.isValueOn();
+        if (!on && same_bits(*it, bg)) return false;
+        ++out->tiles_by_level[level];
+        const openvdb::CoordBBox bb = openvdb::CoordBBox::createCube(it.getCoord(), dim);
+        window.expand(bb);
+        if (on) {
+            const uint64_t d = static_cast<uint64_t>(dim);
+            tiles.add(*it, d * d * d);
+            tiles.bbox.expand(bb);
+        }
+        return true;
+    };
+    for (auto it = tree.root().cbeginValueAll(); it; ++it) tile(it, 2, 4096);
+    for (auto up = tree.root().cbeginChildOn(); up; ++up) {
+        for (auto it = up->cbeginValueAll(); it; ++it) tile(it, 1, 128);
+        for (auto low = up->cbeginChildOn(); low; ++low) {
+            bool holds = false;
+            for (auto it = low->cbeginValueAll(); it; ++it) holds |= tile(it, 0, 8);
+            for (auto leaf = low->cbeginChildOn(); leaf; ++leaf) {
+                leaves.push_back(&*leaf);
+                window.expand(openvdb::CoordBBox::createCube(leaf->origin(), kLeafDim));
+                holds = true;
+            }
+            lower_nodes += holds;
+        }
+    }
+
     ScanPart total = tbb::parallel_reduce(
         tbb::blocked_range<size_t>(0, leaves.size(), 64), ScanPart{},
         [&](const tbb::blocked_range<size_t>& r, ScanPart part) {
-            for (size_t i = r.begin(); i != r.end(); ++i) {
-                const LeafT& leaf = *leaves[i];
-                const auto& mask = leaf.getValueMask();
-                if (mask.isOff()) continue;
-                const auto& buf = leaf.buffer();
-                openvdb::Coord lo(7, 7, 7), hi(0, 0, 0);
-                for (auto on = mask.beginOn(); on; ++on) {
-                    const openvdb::Index n = on.pos();
-                    part.add(buf[n], 1);
-                    const openvdb::Coord l = LeafT::offsetToLocalCoord(n);
-                    lo.minComponent(l);
-                    hi.maxComponent(l);
-                }
-                part.bbox.expand(openvdb::CoordBBox(lo + leaf.origin(), hi + leaf.origin()));
-            }
+            for (size_t i = r.begin(); i != r.end(); ++i) scan_leaf(*leaves[i], part);
             return part;
         },
         [](ScanPart a, const ScanPart& b) {
             a.join(b);
             return a;
         });
-
-    *out = nvdb_grid_scan{};
-    for_each_tile(tree, [&](const Coord& origin, int dim, const auto& value, bool on) {
-        const int level = dim == 8 ? 0 : dim == 128 ? 1 : dim == 4096 ? 2 : -1;
-        if (level < 0) raise(NVDB_ERR_OPENVDB, -1, "tile of %d voxels: not the 5-4-3 tree", dim);
-        ++out->tiles_by_level[level];
-        if (!on) return;
-        const uint64_t d = static_cast<uint64_t>(dim);
-        total.add(value, d * d * d);
-        total.bbox.expand(openvdb::CoordBBox(origin, origin.offsetBy(dim - 1)));
-    });
-
-    const auto& bg = tree.background();
-    uint64_t lower = 0;
-    for (auto up = tree.root().cbeginChildOn(); up; ++up) {
-        for (auto low = up->cbeginChildOn(); low; ++low) {
-            bool holds = !low->getChildMask().isOff();
-            for (auto v = low->cbeginValueAll(); v && !holds; ++v) {
-                holds = v.isValueOn() || !same_bits(*v, bg);
-            }
-            if (holds) ++lower;
-        }
-    }
+    total.join(tiles);
 
     out->active_voxels = total.active;
-    out->lower_nodes = lower;
+    out->lower_nodes = lower_nodes;
     out->nan_count = total.nan;
     out->inf_count = total.inf;
     out->has_range = total.has_range ? 1 : 0;
@@ -1848,6 +1910,8 @@ void scan_values(const GridT& grid, nvdb_grid_scan* out)
     for (int c = 0; c < 3; ++c) {
         out->bbox_min[c] = total.bbox.empty() ? INT32_MAX : total.bbox.min()[c];
         out->bbox_max[c] = total.bbox.empty() ? INT32_MIN : total.bbox.max()[c];
+        out->window_min[c] = window.empty() ? INT32_MAX : window.min()[c];
+        out->window_max[c] = window.empty() ? INT32_MIN : window.max()[c];
     }
 }
 

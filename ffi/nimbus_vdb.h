@@ -304,11 +304,14 @@ int nvdb_grid_get_info(const nvdb_grid* grid, nvdb_grid_info* info,
  *  0 when no active value is free of NaN. The index box is exact (voxel granularity; empty:
  *  min > max). `tiles_by_level[l-1]` counts the tiles nvdb_grid_copy_tiles delivers at level l
  *  (1: 8^3, 2: 128^3, 3: 4096^3 voxels); `lower_nodes` counts the 128^3 internal nodes that
- *  hold a leaf or a delivered level-1 tile. */
+ *  hold a leaf or a delivered level-1 tile. The window is the box of every leaf node and
+ *  delivered tile (empty: min > max). */
 typedef struct nvdb_grid_scan {
     uint64_t active_voxels;
     int32_t bbox_min[3];
     int32_t bbox_max[3];
+    int32_t window_min[3];
+    int32_t window_max[3];
     uint64_t tiles_by_level[3];
     uint64_t lower_nodes;
     uint64_t nan_count;

@@ -124,7 +124,7 @@ const CHUNKS_PER_TILE: [u64; 3] = [0, 1, 32 * 32 * 32];
 fn report_handle(h: &VdbGrid) -> Result<GridReport, VdbError> {
     let s = h.stats()?;
     let v = h.scan()?;
-    let m = vdb::handle_mapping(h)?;
+    let m = vdb::handle_mapping(h, v.window)?;
     let dense = s.leaf_count as usize;
     let uniform = v.tiles_by_level[0] as usize;
     let tiles = (1..3).map(|l| v.tiles_by_level[l] * CHUNKS_PER_TILE[l]).sum::<u64>() as usize;

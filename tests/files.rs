@@ -419,6 +419,14 @@ fn info_on_openvdb_tree_agrees_with_native_copy_with_nan_inf_voxels_and_tiles() 
     ];
     vdb::write_file(&p, &grids, WriteOptions::default()).unwrap();
     let r = assert_info_paths_agree(&p);
+    // The scan's window is the native data window: leaf nodes and delivered tiles.
+    for h in vdb::read_grids(&p, None).unwrap() {
+        let mut want = h.leaf_bounds().unwrap();
+        for t in h.tiles().unwrap() {
+            want = want.union(&Box3i::new(t.origin, t.origin + IVec3::splat(t.dim - 1)));
+        }
+        assert_eq!(h.scan().unwrap().window, want, "{}", h.name());
+    }
     let (d, vel) = (&r.grids[0], &r.grids[1]);
     // Voxels and tiles both counted; the properties the shim computes, checked by hand.
     assert_eq!((d.active_nan, d.active_inf), (1 + 512, 2 + 512));

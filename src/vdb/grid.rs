@@ -338,9 +338,11 @@ impl VdbGrid {
         let code = unsafe { sys::nvdb_grid_scan_values(self.ptr.as_ptr(), &mut s, &mut st) };
         check(code, &st, self.ctx())?;
         let bbox = Box3i::new(IVec3::from_array(s.bbox_min), IVec3::from_array(s.bbox_max));
+        let window = Box3i::new(IVec3::from_array(s.window_min), IVec3::from_array(s.window_max));
         Ok(ValueScan {
             active_voxels: s.active_voxels,
             active_bbox: if bbox.is_empty() { Box3i::EMPTY } else { bbox },
+            window: if window.is_empty() { Box3i::EMPTY } else { window },
             tiles_by_level: s.tiles_by_level,
             lower_nodes: s.lower_nodes,
             nan: s.nan_count,

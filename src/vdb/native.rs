@@ -224,9 +224,10 @@ fn tiles_window(h: &VdbGrid, tiles: &[RawTile]) -> Result<Box3i, VdbError> {
     Ok(dw)
 }
 
-/// The native mapping that [`grid_from_handle`] gives the handle's grid, without converting it.
-pub fn handle_mapping(h: &VdbGrid) -> Result<Mapping, VdbError> {
-    let dw = tiles_window(h, &h.tiles()?)?;
+/// The native mapping that [`grid_from_handle`] gives the handle's grid, without converting it;
+/// `window` is its data window (`ValueScan::window`).
+pub fn handle_mapping(h: &VdbGrid, window: Box3i) -> Result<Mapping, VdbError> {
+    let dw = window;
     mapping_from_vdb(&h.transform()?, dw).map_err(|e| VdbError::Transform {
         grid: h.name().to_owned(),
         message: e.to_string(),

@@ -153,6 +153,8 @@ pub struct ValueScan {
     pub active_voxels: u64,
     /// Exact index-space box of the active voxels (`Box3i::EMPTY` when none).
     pub active_bbox: Box3i,
+    /// Box of every leaf node and delivered tile: the native field's data window.
+    pub window: Box3i,
     /// Tiles that `VdbGrid::tiles` delivers, by level: 8³, 128³ and 4096³ voxels.
     pub tiles_by_level: [u64; 3],
     /// 128³ internal nodes holding a leaf or a delivered 8³ tile.

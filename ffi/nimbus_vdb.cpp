@@ -49,6 +49,7 @@
 #include <new>
 #include <sstream>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 // ---------------------------------------------------------------------------------------------
@@ -1794,6 +1795,21 @@ void scan_leaf(const LeafT& leaf, ScanPart& part)
         xlo = std::min(xlo, w);
         xhi = w;
         count += static_cast<uint64_t>(__builtin_popcountll(bits));
+        if constexpr (std::is_same_v<ValueT, float>) {
+            if (bits == ~uint64_t(0)) {
+                // A full word: no branches (NaN compares false, so it never enters the range),
+                // which the compiler vectorizes.
+                const float* p = vals + w * 64;
+                for (int i = 0; i < 64; ++i) {
+                    const float x = p[i];
+                    nan += x != x;
+                    inf += std::fabs(x) == std::numeric_limits<float>::infinity();
+                    lo = x < lo ? x : lo;
+                    hi = x > hi ? x : hi;
+                }
+                continue;
+            }
+        }
         while (bits) {
             const ValueT& v = vals[w * 64 + __builtin_ctzll(bits)];
             bits &= bits - 1;

@@ -399,6 +399,15 @@ fn info_on_openvdb_tree_agrees_with_native_copy_with_nan_inf_voxels_and_tiles() 
     f.set(IVec3::new(-1, 5, 7), f32::INFINITY);
     f.set(IVec3::new(40, -90, 3), f32::NEG_INFINITY);
     f.set(IVec3::new(41, -90, 3), 7.0);
+    // One whole mask word (x = 200 of a leaf, all 64 y, z) with a NaN and an infinity in it.
+    for (k, (y, z)) in (8..16).flat_map(|y| (8..16).map(move |z| (y, z))).enumerate() {
+        let v = match k {
+            0 => f32::NAN,
+            9 => f32::INFINITY,
+            _ => k as f32 - 30.0,
+        };
+        f.set(IVec3::new(200, y, z), v);
+    }
     f.fill_box(b(IVec3::new(16, 16, 16), 8), f32::NAN, true);
     f.fill_box(b(IVec3::new(-64, 8, 0), 8), f32::INFINITY, true);
     f.fill_box(b(IVec3::new(64, 64, 64), 8), 9.0, false);
@@ -429,9 +438,9 @@ fn info_on_openvdb_tree_agrees_with_native_copy_with_nan_inf_voxels_and_tiles() 
     }
     let (d, vel) = (&r.grids[0], &r.grids[1]);
     // Voxels and tiles both counted; the properties the shim computes, checked by hand.
-    assert_eq!((d.active_nan, d.active_inf), (1 + 512, 2 + 512));
+    assert_eq!((d.active_nan, d.active_inf), (2 + 512, 3 + 512));
     assert_eq!(d.value_range, Some([f32::NEG_INFINITY, f32::INFINITY]));
-    assert_eq!(d.active_voxels, 5 + 2 * 512 + 128 * 128 * 128);
+    assert_eq!(d.active_voxels, 5 + 64 + 2 * 512 + 128 * 128 * 128);
     assert_eq!(d.index_bbox, Some([[-64, -90, -128], [255, 127, 23]]));
     assert_eq!((d.vdb_active_tiles, d.uniform_blocks, d.chunk_tiles), (3, 3, 1));
     assert_eq!((vel.active_nan, vel.active_inf), (1 + 512, 1));

@@ -25,6 +25,7 @@
 #include <tbb/blocked_range.h>
 #include <tbb/global_control.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
 
 #include <fcntl.h>
 #include <sys/stat.h>
@@ -42,11 +43,13 @@
 #include <cstring>
 #include <fstream>
 #include <ios>
+#include <limits>
 #include <memory>
 #include <mutex>
 #include <new>
 #include <sstream>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 // ---------------------------------------------------------------------------------------------
@@ -160,6 +163,8 @@ void require(bool ok, const char* what);
 template<typename Fn> void with_typed_grid_mut(nvdb_grid& h, Fn&& fn);
 template<typename GridT>
 void leaf_bounds(const GridT& grid, int32_t* min_xyz, int32_t* max_xyz);
+template<typename GridT>
+void scan_values(const GridT& grid, nvdb_grid_scan* out);
 template<typename GridT>
 size_t move_leaves(GridT& grid, size_t count, int32_t* origins, float* const* values,
                    uint64_t* const* masks);
@@ -549,6 +554,15 @@ int nvdb_grid_leaf_bounds(const nvdb_grid* grid, int32_t* min_xyz, int32_t* max_
     return guard(status, NVDB_ERR_OPENVDB, "leaf bounds", "", [&] {
         require(grid && grid->grid && min_xyz && max_xyz, "arguments must not be NULL");
         with_typed_grid(*grid, [&](const auto& g) { leaf_bounds(g, min_xyz, max_xyz); });
+    });
+}
+
+int nvdb_grid_scan_values(const nvdb_grid* grid, nvdb_grid_scan* out,
+                          nvdb_status* status) noexcept
+{
+    return guard(status, NVDB_ERR_OPENVDB, "scan values", "", [&] {
+        require(grid && grid->grid && out, "grid and out must not be NULL");
+        with_typed_grid(*grid, [&](const auto& g) { scan_values(g, out); });
     });
 }
 
@@ -1700,6 +1714,221 @@ void fill_info(const nvdb_grid& h, nvdb_grid_info* info)
         info->tile_count = n;
         info->inactive_tiles = inactive;
     });
+}
+
+// --- value scan (nimbus info) ----------------------------------------------------------------
+
+/// Partial result of the value scan: one per leaf range, joined in any order (every part is a
+/// sum, a min/max or a box union, so the join order cannot change the result).
+struct ScanPart {
+    uint64_t active = 0, nan = 0, inf = 0;
+    bool has_range = false;
+    float lo = 0.0f, hi = 0.0f;
+    openvdb::CoordBBox bbox; // empty by default
+
+    template<typename V>
+    void add(const V& v, uint64_t weight)
+    {
+        active += weight;
+        bool is_nan = false, is_inf = false;
+        for (int c = 0; c < Comp<V>::N; ++c) {
+            const float x = Comp<V>::get(v, c);
+            is_nan = is_nan || std::isnan(x);
+            is_inf = is_inf || std::isinf(x);
+        }
+        if (is_nan) {
+            nan += weight;
+            return;
+        }
+        if (is_inf) inf += weight;
+        const float m = magnitude(v);
+        if (!has_range) {
+            lo = hi = m;
+            has_range = true;
+        } else {
+            if (m < lo) lo = m;
+            if (m > hi) hi = m;
+        }
+    }
+
+    void join(const ScanPart& o)
+    {
+        active += o.active;
+        nan += o.nan;
+        inf += o.inf;
+        if (o.has_range) {
+            if (!has_range) {
+                lo = o.lo;
+                hi = o.hi;
+                has_range = true;
+            } else {
+                if (o.lo < lo) lo = o.lo;
+                if (o.hi > hi) hi = o.hi;
+            }
+        }
+        bbox.expand(o.bbox);
+    }
+
+    static float magnitude(float v) { return v; }
+    /// Length in float, summed x, y, z in this order (as glam's `Vec3::length`).
+    static float magnitude(const openvdb::Vec3s& v)
+    {
+        return std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    }
+};
+
+/// Add one leaf's active values to `part`: mask words walked with count-trailing-zeros, the
+/// exact box from the words (word w is x = w; bits 8y..8y+7 of it are z = 0..7).
+template<typename LeafT>
+void scan_leaf(const LeafT& leaf, ScanPart& part)
+{
+    using ValueT = typename LeafT::ValueType;
+    const auto& mask = leaf.getValueMask();
+    const ValueT* vals = leaf.buffer().data();
+    uint64_t acc = 0, count = 0, nan = 0, inf = 0;
+    int xlo = 8, xhi = -1;
+    float lo = std::numeric_limits<float>::infinity(), hi = -lo;
+    for (int w = 0; w < 8; ++w) {
+        uint64_t bits = mask.template getWord<uint64_t>(w);
+        if (!bits) continue;
+        acc |= bits;
+        xlo = std::min(xlo, w);
+        xhi = w;
+        count += static_cast<uint64_t>(__builtin_popcountll(bits));
+        if constexpr (std::is_same_v<ValueT, float>) {
+            if (bits == ~uint64_t(0)) {
+                // A full word: no branches (NaN compares false, so it never enters the range),
+                // which the compiler vectorizes.
+                const float* p = vals + w * 64;
+                for (int i = 0; i < 64; ++i) {
+                    const float x = p[i];
+                    nan += x != x;
+                    inf += std::fabs(x) == std::numeric_limits<float>::infinity();
+                    lo = x < lo ? x : lo;
+                    hi = x > hi ? x : hi;
+                }
+                continue;
+            }
+        }
+        while (bits) {
+            const ValueT& v = vals[w * 64 + __builtin_ctzll(bits)];
+            bits &= bits - 1;
+            bool is_nan = false, is_inf = false;
+            for (int c = 0; c < Comp<ValueT>::N; ++c) {
+                const float x = Comp<ValueT>::get(v, c);
+                is_nan |= std::isnan(x);
+                is_inf |= std::isinf(x);
+            }
+            if (is_nan) {
+                ++nan;
+                continue;
+            }
+            inf += is_inf;
+            const float m = ScanPart::magnitude(v);
+            if (m < lo) lo = m;
+            if (m > hi) hi = m;
+        }
+    }
+    if (!count) return;
+    int ylo = 8, yhi = -1;
+    uint64_t zbits = 0;
+    for (int y = 0; y < 8; ++y) {
+        const uint64_t b = (acc >> (8 * y)) & 0xff;
+        if (!b) continue;
+        ylo = std::min(ylo, y);
+        yhi = y;
+        zbits |= b;
+    }
+    const int zlo = __builtin_ctzll(zbits), zhi = 63 - __builtin_clzll(zbits);
+    const Coord o = leaf.origin();
+    part.bbox.expand(openvdb::CoordBBox(o.offsetBy(xlo, ylo, zlo), o.offsetBy(xhi, yhi, zhi)));
+    part.active += count;
+    part.nan += nan;
+    part.inf += inf;
+    if (count > nan) {
+        ScanPart p;
+        p.has_range = true;
+        p.lo = lo;
+        p.hi = hi;
+        part.join(p);
+    }
+}
+
+template<typename GridT>
+void scan_values(const GridT& grid, nvdb_grid_scan* out)
+{
+    using TreeT = typename GridT::TreeType;
+    using LeafT = typename TreeT::LeafNodeType;
+    using RootT = typename TreeT::RootNodeType;
+    using UpperT = typename RootT::ChildNodeType;
+    using LowerT = typename UpperT::ChildNodeType;
+    using ValueT = typename GridT::ValueType;
+    static_assert(LeafT::DIM == kLeafDim, "nimbus expects 8^3 leaves");
+    static_assert(LowerT::DIM == 128 && UpperT::DIM == 4096, "nimbus expects the 5-4-3 tree");
+    const TreeT& tree = grid.tree();
+    const ValueT& bg = tree.background();
+    *out = nvdb_grid_scan{};
+
+    // One walk over the internal nodes: leaves gathered, delivered tiles (active, or inactive
+    // and not the background) counted and scanned, 128^3 nodes holding a leaf or 8^3 tile counted.
+    std::vector<const LeafT*> leaves;
+    leaves.reserve(tree.leafCount());
+    ScanPart tiles;
+    openvdb::CoordBBox window; // every leaf node and delivered tile
+    uint64_t lower_nodes = 0;
+    auto tile = [&](const auto& it, int level, int dim) {
+        const bool on = it.isValueOn();
+        if (!on && same_bits(*it, bg)) return false;
+        ++out->tiles_by_level[level];
+        const openvdb::CoordBBox bb = openvdb::CoordBBox::createCube(it.getCoord(), dim);
+        window.expand(bb);
+        if (on) {
+            const uint64_t d = static_cast<uint64_t>(dim);
+            tiles.add(*it, d * d * d);
+            tiles.bbox.expand(bb);
+        }
+        return true;
+    };
+    for (auto it = tree.root().cbeginValueAll(); it; ++it) tile(it, 2, 4096);
+    for (auto up = tree.root().cbeginChildOn(); up; ++up) {
+        for (auto it = up->cbeginValueAll(); it; ++it) tile(it, 1, 128);
+        for (auto low = up->cbeginChildOn(); low; ++low) {
+            bool holds = false;
+            for (auto it = low->cbeginValueAll(); it; ++it) holds |= tile(it, 0, 8);
+            for (auto leaf = low->cbeginChildOn(); leaf; ++leaf) {
+                leaves.push_back(&*leaf);
+                window.expand(openvdb::CoordBBox::createCube(leaf->origin(), kLeafDim));
+                holds = true;
+            }
+            lower_nodes += holds;
+        }
+    }
+
+    ScanPart total = tbb::parallel_reduce(
+        tbb::blocked_range<size_t>(0, leaves.size(), 64), ScanPart{},
+        [&](const tbb::blocked_range<size_t>& r, ScanPart part) {
+            for (size_t i = r.begin(); i != r.end(); ++i) scan_leaf(*leaves[i], part);
+            return part;
+        },
+        [](ScanPart a, const ScanPart& b) {
+            a.join(b);
+            return a;
+        });
+    total.join(tiles);
+
+    out->active_voxels = total.active;
+    out->lower_nodes = lower_nodes;
+    out->nan_count = total.nan;
+    out->inf_count = total.inf;
+    out->has_range = total.has_range ? 1 : 0;
+    out->range_min = total.lo;
+    out->range_max = total.hi;
+    for (int c = 0; c < 3; ++c) {
+        out->bbox_min[c] = total.bbox.empty() ? INT32_MAX : total.bbox.min()[c];
+        out->bbox_max[c] = total.bbox.empty() ? INT32_MIN : total.bbox.max()[c];
+        out->window_min[c] = window.empty() ? INT32_MAX : window.min()[c];
+        out->window_max[c] = window.empty() ? INT32_MIN : window.max()[c];
+    }
 }
 
 // --- leaves and tiles ------------------------------------------------------------------------

@@ -470,6 +470,30 @@ impl VdbGrid {
         Ok(if b.is_empty() { Box3i::EMPTY } else { b })
     }
 
+    /// Checks that `n` leaves' buffers (origins, value and mask lengths) have the layout of
+    /// `RawGrid` for this grid's value type (and that the type is one nimbus converts).
+    fn check_leaf_buffers(
+        &self,
+        call: &str,
+        origins: usize,
+        values: &[impl AsRef<[f32]>],
+        masks: &[impl AsRef<[u64]>],
+    ) -> Result<()> {
+        self.require_supported()?;
+        let n = values.len();
+        let len = LEAF_VOXELS * self.components;
+        if origins != n
+            || masks.len() != n
+            || values.iter().any(|v| v.as_ref().len() != len)
+            || masks.iter().any(|m| m.as_ref().len() != LEAF_MASK_WORDS)
+        {
+            return Err(VdbError::InvalidArgument {
+                message: format!("{call} buffers do not match the leaf count and layout"),
+            });
+        }
+        Ok(())
+    }
+
     /// Move up to `values.len()` leaves out of the grid (tree order) into the caller's buffers
     /// (`512·components` values and 8 mask words each, layout of `RawGrid`) and free them in
     /// OpenVDB; returns how many were moved (0: none left). Afterwards the handle holds a
@@ -480,18 +504,8 @@ impl VdbGrid {
         values: &mut [&mut [f32]],
         masks: &mut [&mut [u64]],
     ) -> Result<usize> {
-        self.require_supported()?;
         let n = values.len();
-        let len = LEAF_VOXELS * self.components;
-        if origins.len() != n
-            || masks.len() != n
-            || values.iter().any(|v| v.len() != len)
-            || masks.iter().any(|m| m.len() != LEAF_MASK_WORDS)
-        {
-            return Err(VdbError::InvalidArgument {
-                message: "move_leaves buffers do not match the leaf count and layout".into(),
-            });
-        }
+        self.check_leaf_buffers("move_leaves", origins.len(), values, masks)?;
         let value_ptrs: Vec<*mut f32> = values.iter_mut().map(|v| v.as_mut_ptr()).collect();
         let mask_ptrs: Vec<*mut u64> = masks.iter_mut().map(|m| m.as_mut_ptr()).collect();
         let mut moved = 0usize;
@@ -524,18 +538,8 @@ impl VdbGrid {
         masks: &[&[u64]],
         skip_background: bool,
     ) -> Result<()> {
-        self.require_supported()?;
         let n = values.len();
-        let len = LEAF_VOXELS * self.components;
-        if origins.len() != n
-            || masks.len() != n
-            || values.iter().any(|v| v.len() != len)
-            || masks.iter().any(|m| m.len() != LEAF_MASK_WORDS)
-        {
-            return Err(VdbError::InvalidArgument {
-                message: "add_leaves buffers do not match the leaf count and layout".into(),
-            });
-        }
+        self.check_leaf_buffers("add_leaves", origins.len(), values, masks)?;
         let value_ptrs: Vec<*const f32> = values.iter().map(|v| v.as_ptr()).collect();
         let mask_ptrs: Vec<*const u64> = masks.iter().map(|m| m.as_ptr()).collect();
         let mut st = new_status();

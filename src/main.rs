@@ -383,7 +383,7 @@ fn run(cli: Cli) -> Result<i32> {
                 name,
             };
             let write = WriteOptions { compression: compression.into(), half: false };
-            let r = commands::mesh2ls_with(&input, &output, &opts, write)
+            let r = commands::mesh2ls(&input, &output, &opts, write)
                 .with_context(|| format!("mesh2ls {} -> {}", input.display(), output.display()))?;
             for w in &r.warnings {
                 eprintln!("nimbus: warning: {}: {w}", input.display());
@@ -411,7 +411,7 @@ fn run(cli: Cli) -> Result<i32> {
                 CsgArg::Difference => CsgOp::Difference,
             };
             let write = WriteOptions { compression: compression.into(), half: false };
-            let r = commands::csg_files_with(&a, &b, &output, op, engine.into(), grid.as_deref(), write)
+            let r = commands::csg_files(&a, &b, &output, op, engine.into(), grid.as_deref(), write)
                 .with_context(|| {
                     format!(
                         "csg {} {} -> {}",

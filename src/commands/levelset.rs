@@ -112,17 +112,8 @@ pub fn mesh_to_level_set_grid(mesh: &TriMesh, opts: &Mesh2LsOptions) -> Result<G
 }
 
 /// Load the OBJ `input`, convert it to a level set and write it to `output` (atomically, with
-/// OpenVDB's own default codec, `Compression::Auto`).
+/// `write`'s codec: `WriteOptions::default()` is OpenVDB's own default, `Compression::Auto`).
 pub fn mesh2ls(
-    input: &Path,
-    output: &Path,
-    opts: &Mesh2LsOptions,
-) -> Result<Mesh2LsReport, CommandError> {
-    mesh2ls_with(input, output, opts, WriteOptions::default())
-}
-
-/// [`mesh2ls`] writing with `write` (codec, half floats).
-pub fn mesh2ls_with(
     input: &Path,
     output: &Path,
     opts: &Mesh2LsOptions,
@@ -196,20 +187,9 @@ pub struct CsgReport {
 }
 
 /// Read one level set from each of `a` and `b` (`grid`: by name), combine, write `output`
-/// (OpenVDB's own default codec, `Compression::Auto`).
+/// (atomically, with `write`'s codec: `WriteOptions::default()` is OpenVDB's own default,
+/// `Compression::Auto`).
 pub fn csg_files(
-    a: &Path,
-    b: &Path,
-    output: &Path,
-    op: CsgOp,
-    engine: Engine,
-    grid: Option<&str>,
-) -> Result<CsgReport, CommandError> {
-    csg_files_with(a, b, output, op, engine, grid, WriteOptions::default())
-}
-
-/// [`csg_files`] writing with `write` (codec, half floats).
-pub fn csg_files_with(
     a: &Path,
     b: &Path,
     output: &Path,

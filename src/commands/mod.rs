@@ -9,7 +9,7 @@ mod levelset;
 pub use diff::{Category, DiffOptions, DiffReport, GridDiff, NonFinite, ValueStats, diff_files, diff_grids};
 pub use levelset::{
     CsgReport, Engine, Mesh2LsOptions, Mesh2LsReport, csg_files, csg_grids, mesh_to_level_set_grid,
-    csg_files_with, mesh2ls, mesh2ls_with, pick_grid,
+    mesh2ls, pick_grid,
 };
 
 use std::path::PathBuf;

@@ -20,16 +20,6 @@ fn take(out: *mut sys::nvdb_grid) -> Result<VdbGrid> {
     VdbGrid::from_handle(ptr, None)
 }
 
-/// OpenVDB handle of a native grid.
-fn to_handle(g: &Grid) -> Result<VdbGrid> {
-    grid_to_handle(g)
-}
-
-/// Native grid of an OpenVDB handle (8³ blocks = leaves).
-fn from_handle(h: VdbGrid) -> Result<Grid> {
-    grid_from_handle(h)
-}
-
 /// Options of OpenVDB's `tools::meshToVolume` (its `MeshToVolumeFlags`, negated).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct MeshToVolumeOptions {
@@ -126,7 +116,7 @@ pub fn mesh_to_level_set_with(
             ..Default::default()
         },
     )?;
-    from_handle(take(out)?)
+    grid_from_handle(take(out)?)
 }
 
 /// CSG of two level-set grids by OpenVDB (`tools::csgUnionCopy` / `csgIntersectionCopy` /
@@ -142,7 +132,7 @@ pub fn csg(a: &Grid, b: &Grid, op: CsgOp) -> Result<Grid> {
             });
         }
     }
-    let (ha, hb) = (to_handle(a)?, to_handle(b)?);
+    let (ha, hb) = (grid_to_handle(a)?, grid_to_handle(b)?);
     let code_op = match op {
         CsgOp::Union => sys::NVDB_CSG_UNION,
         CsgOp::Intersection => sys::NVDB_CSG_INTERSECTION,
@@ -161,7 +151,7 @@ pub fn csg(a: &Grid, b: &Grid, op: CsgOp) -> Result<Grid> {
             ..Default::default()
         },
     )?;
-    let mut g = from_handle(take(out)?)?;
+    let mut g = grid_from_handle(take(out)?)?;
     g.name = a.name.clone();
     Ok(g)
 }

@@ -46,6 +46,14 @@ pub fn mapping_from_vdb(
     })
 }
 
+/// [`mapping_from_vdb`] for grid `grid`, its error naming the grid.
+fn grid_mapping(grid: &str, t: &VdbTransform, extents: Box3i) -> Result<Mapping, VdbError> {
+    mapping_from_vdb(t, extents).map_err(|e| VdbError::Transform {
+        grid: grid.to_owned(),
+        message: e.to_string(),
+    })
+}
+
 /// Smallest |determinant| of a linear index-to-world map that OpenVDB's maps accept (`ScaleMap`
 /// and `AffineMap` throw "Non-zero scale values required" below 3 × its double tolerance, 1e-15).
 pub const MIN_VOXEL_VOLUME: f64 = 3e-15;
@@ -114,10 +122,7 @@ fn field_from_raw<T: Value>(raw: &RawGrid, bsize: BlockSize) -> Result<SparseFie
             }
         }
     }
-    let mapping = mapping_from_vdb(&raw.transform, dw).map_err(|e| VdbError::Transform {
-        grid: raw.name.clone(),
-        message: e.to_string(),
-    })?;
+    let mapping = grid_mapping(&raw.name, &raw.transform, dw)?;
     f.set_mapping_exact(mapping);
     f.shrink_to_fit();
     Ok(f)
@@ -206,10 +211,7 @@ fn field_from_handle<T: VdbValue>(mut h: VdbGrid, leaf_count: u64) -> Result<Spa
         left -= n;
     }
     drop(h);
-    let mapping = mapping_from_vdb(&transform, dw).map_err(|e| VdbError::Transform {
-        grid: name,
-        message: e.to_string(),
-    })?;
+    let mapping = grid_mapping(&name, &transform, dw)?;
     f.set_mapping_exact(mapping);
     f.shrink_to_fit();
     Ok(f)
@@ -227,11 +229,7 @@ fn tiles_window(h: &VdbGrid, tiles: &[RawTile]) -> Result<Box3i, VdbError> {
 /// The native mapping that [`grid_from_handle`] gives the handle's grid, without converting it;
 /// `window` is its data window (`ValueScan::window`).
 pub fn handle_mapping(h: &VdbGrid, window: Box3i) -> Result<Mapping, VdbError> {
-    let dw = window;
-    mapping_from_vdb(&h.transform()?, dw).map_err(|e| VdbError::Transform {
-        grid: h.name().to_owned(),
-        message: e.to_string(),
-    })
+    grid_mapping(h.name(), &h.transform()?, window)
 }
 
 /// Native grid (8³ blocks = leaves) of an OpenVDB handle, which it consumes: leaves move in
@@ -321,14 +319,8 @@ pub fn grid_to_handle(g: &Grid) -> Result<VdbGrid, VdbError> {
     }
     let mut h = empty_handle(g)?;
     match &g.field {
-        FieldData::Float(f) => {
-            let ct: Vec<_> = f.chunk_tiles().collect();
-            add_blocks(&mut h, f.background(), f.blocks(), &ct)?
-        }
-        FieldData::Vec3(f) => {
-            let ct: Vec<_> = f.chunk_tiles().collect();
-            add_blocks(&mut h, f.background(), f.blocks(), &ct)?
-        }
+        FieldData::Float(f) => add_field(&mut h, f)?,
+        FieldData::Vec3(f) => add_field(&mut h, f)?,
     }
     Ok(h)
 }
@@ -341,20 +333,24 @@ pub fn grid_into_handle(g: Grid) -> Result<VdbGrid, VdbError> {
     }
     let mut h = empty_handle(&g)?;
     match g.field {
-        FieldData::Float(f) => {
-            let bg = f.background();
-            let ct: Vec<_> = f.chunk_tiles().collect();
-            let (coords, blocks) = f.into_blocks();
-            add_blocks(&mut h, bg, coords.into_iter().zip(blocks), &ct)?
-        }
-        FieldData::Vec3(f) => {
-            let bg = f.background();
-            let ct: Vec<_> = f.chunk_tiles().collect();
-            let (coords, blocks) = f.into_blocks();
-            add_blocks(&mut h, bg, coords.into_iter().zip(blocks), &ct)?
-        }
+        FieldData::Float(f) => add_field_owned(&mut h, f)?,
+        FieldData::Vec3(f) => add_field_owned(&mut h, f)?,
     }
     Ok(h)
+}
+
+/// A field's blocks and chunk tiles into `h` ([`add_blocks`]).
+fn add_field<T: VdbValue>(h: &mut VdbGrid, f: &SparseField<T>) -> Result<(), VdbError> {
+    let ct: Vec<_> = f.chunk_tiles().collect();
+    add_blocks(h, f.background(), f.blocks(), &ct)
+}
+
+/// [`add_field`] that consumes the field, freeing its blocks batch by batch.
+fn add_field_owned<T: VdbValue>(h: &mut VdbGrid, f: SparseField<T>) -> Result<(), VdbError> {
+    let bg = f.background();
+    let ct: Vec<_> = f.chunk_tiles().collect();
+    let (coords, blocks) = f.into_blocks();
+    add_blocks(h, bg, coords.into_iter().zip(blocks), &ct)
 }
 
 /// Push one 8³ leaf from block `bc`'s storage; skips leaves that hold only inactive background.

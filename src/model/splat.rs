@@ -733,14 +733,27 @@ fn splat_block<const C: usize>(src: &Src, st: &Sorted<C>, bc: IVec3, points: imp
             }
         }
     }
+    finish_block::<C>(bc, average, |o, c| num[o][c], |o| den[o])
+}
+
+/// Block `bc`'s `f32` values (`C` channels, channel-major) and active bits from its sums:
+/// `num(o, c)` is channel `c`'s mass at voxel `o`, `den(o)` its weight sum (read when
+/// `average`, whose values are `num / den`). A voxel is active when it received weight
+/// (`average`) or non-zero mass; `None` when no voxel is.
+fn finish_block<const C: usize>(
+    bc: IVec3,
+    average: bool,
+    num: impl Fn(usize, usize) -> f64,
+    den: impl Fn(usize) -> f64,
+) -> Option<(IVec3, Vec<f32>, Box<[u64]>)> {
     let mut active = vec![0u64; 8].into_boxed_slice();
     let mut values = vec![0.0f32; 512 * C];
     for o in 0..512 {
-        let touched = if average { den[o] > 0.0 } else { num[o].iter().any(|v| *v != 0.0) };
+        let touched = if average { den(o) > 0.0 } else { (0..C).any(|c| num(o, c) != 0.0) };
         if touched {
             active[o / 64] |= 1 << (o % 64);
             for c in 0..C {
-                values[c * 512 + o] = if average { (num[o][c] / den[o]) as f32 } else { num[o][c] as f32 };
+                values[c * 512 + o] = if average { (num(o, c) / den(o)) as f32 } else { num(o, c) as f32 };
             }
         }
     }
@@ -860,20 +873,7 @@ fn splat_spheres_at_home<const C: usize>(src: &Src, st: &Sorted<C>, home: &[usiz
         .enumerate()
         .filter_map(|(b, m)| {
             let acc = m.into_inner().unwrap_or_else(|e| e.into_inner())?;
-            let mut active = vec![0u64; 8].into_boxed_slice();
-            let mut values = vec![0.0f32; 512 * C];
-            for o in 0..512 {
-                let den = acc[C * 512 + o];
-                let touched = if average { den > 0.0 } else { (0..C).any(|c| acc[c * 512 + o] != 0.0) };
-                if touched {
-                    active[o / 64] |= 1 << (o % 64);
-                    for c in 0..C {
-                        let v = acc[c * 512 + o];
-                        values[c * 512 + o] = if average { (v / den) as f32 } else { v as f32 };
-                    }
-                }
-            }
-            active.iter().any(|w| *w != 0).then(|| (index.coord(b), values, active))
+            finish_block::<C>(index.coord(b), average, |o, c| acc[c * 512 + o], |o| acc[C * 512 + o])
         })
         .collect()
 }

@@ -18,7 +18,7 @@
 //! Everything else — shadow rays, rays of another camera or from a lens point, moving or deformed
 //! volumes, colour grids, cubic interpolation — takes the generic path through the mapping.
 
-use super::medium::{Material, MediumSample};
+use super::medium::{Material, MediumSample, scalar_sample};
 use super::rays::Ray;
 use crate::field::interp::fast_floor;
 use crate::field::{Interpolation, SparseAccessor, SparseField};
@@ -260,9 +260,9 @@ impl<'a> ColumnSampler<'a> {
         let vs_z = self.frustum.vs_z(&c, t);
         let mat = self.material;
         // As `GridRead::get` and `VoxelSampler::sample` without a colour grid.
-        let density = self.density.read(vs_z).map_or(0.0, |v| v.max(0.0) as f64) * mat.density_multiplier;
+        let density = scalar_sample(self.density.read(vs_z)) * mat.density_multiplier;
         let weight = match &mut self.emission {
-            Some(e) => e.read(vs_z).map_or(0.0, |v| v.max(0.0) as f64),
+            Some(e) => scalar_sample(e.read(vs_z)),
             None => density,
         };
         Some(MediumSample::of_material(mat, density, weight))

@@ -504,8 +504,15 @@ impl GridRead<'_, f32> {
     /// Interpolated value at voxel-space `vs`, zero outside the window, ≥ 0.
     #[inline]
     fn get(&mut self, vs: DVec3) -> f64 {
-        self.read(vs).map_or(0.0, |v| v.max(0.0) as f64)
+        scalar_sample(self.read(vs))
     }
+}
+
+/// A scalar channel's sample as the integrator uses it: 0 outside the support, negative values
+/// clamped to 0.
+#[inline(always)]
+pub(crate) fn scalar_sample(v: Option<f32>) -> f64 {
+    v.map_or(0.0, |v| v.max(0.0) as f64)
 }
 
 impl GridRead<'_, Vec3> {

@@ -3,7 +3,8 @@
 
 DEB_PACKAGES := libopenvdb-dev libopenvdb-tools libboost-dev libtbb-dev libimath-dev \
                 libopenimageio-dev openimageio-tools \
-                libclang-dev clang pkg-config g++ fonts-dejavu-core
+                libclang-dev clang pkg-config g++ fonts-dejavu-core \
+                time
 CARGO ?= cargo
 OUT ?= out
 

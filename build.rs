@@ -76,6 +76,9 @@ fn main() {
         .extra_warnings(true)
         // OpenVDB's templates are far too slow unoptimized, also in debug builds.
         .opt_level(2)
+        // As Debian builds libopenvdb: OpenVDB's `assert`s off (one sits in every
+        // `TypedAttributeArray::data()`); the shim validates its input itself.
+        .define("NDEBUG", None)
         .debug(false);
     for dir in &include_dirs {
         build.include(dir);

@@ -74,6 +74,7 @@ use super::medium::{Medium, MediumSampler};
 use super::rays::Ray;
 use super::rng;
 use super::surface::{LevelSetSurface, SurfaceHit, SurfaceSampler, SurfaceShader};
+use crate::field::interp::fast_floor;
 use glam::DVec3;
 
 /// A set of media and lights, all in world space.
@@ -342,8 +343,8 @@ struct Piece {
 /// pieces are lattice cells `(k+jitter)·step` split at the sorted `ends`. `f` returns false to stop.
 fn for_each_piece(live: &[(f64, f64)], ends: &[f64], step: f64, jitter: f64, mut f: impl FnMut(&Piece) -> bool) -> bool {
     for &(p, q) in live {
-        let k0 = (p / step - jitter).floor() as i64 - 1;
-        let k1 = (q / step - jitter).floor() as i64 + 1;
+        let k0 = fast_floor(p / step - jitter) as i64 - 1;
+        let k1 = fast_floor(q / step - jitter) as i64 + 1;
         // First end after the cell's start, advanced cell by cell (ends are sorted and a cell starts
         // where the previous one ended, bit for bit): what a binary search per cell would find.
         let mut idx = 0;
@@ -383,11 +384,72 @@ fn for_each_piece(live: &[(f64, f64)], ends: &[f64], step: f64, jitter: f64, mut
     true
 }
 
+/// The lattice's pieces in ray order, one at a time: cells `(k+jitter)·step` split at the sorted
+/// `ends`, empty pieces left out. The same pieces, with the same bits, as [`for_each_piece`] forms
+/// for any interval (a piece depends only on its cell and the ends, never on the interval).
+struct PieceCursor<'e> {
+    ends: &'e [f64],
+    step: f64,
+    jitter: f64,
+    /// Cell of the next piece, the first end after the cell's start, the next piece's start, the
+    /// cell's end and the next piece's index in the cell.
+    k: i64,
+    idx: usize,
+    u: f64,
+    c1: f64,
+    sub: u64,
+}
+
+impl<'e> PieceCursor<'e> {
+    /// A cursor at the first cell that can hold a midpoint at or after ray parameter `p`, less the
+    /// rounding margin [`for_each_piece`] keeps.
+    fn new(ends: &'e [f64], step: f64, jitter: f64, p: f64) -> Self {
+        let mut c = PieceCursor { ends, step, jitter, k: 0, idx: 0, u: 0.0, c1: 0.0, sub: 0 };
+        c.enter(fast_floor(p / step - jitter) as i64 - 1);
+        c
+    }
+
+    /// Move to the start of cell `k` (≥ the current cell: `ends` are only read forward).
+    #[inline]
+    fn enter(&mut self, k: i64) {
+        let c0 = (k as f64 + self.jitter) * self.step;
+        self.k = k;
+        self.c1 = ((k + 1) as f64 + self.jitter) * self.step;
+        while self.idx < self.ends.len() && self.ends[self.idx] <= c0 {
+            self.idx += 1;
+        }
+        self.u = c0;
+        self.sub = 0;
+    }
+
+    /// The next non-empty piece.
+    #[inline]
+    fn next_piece(&mut self) -> Piece {
+        loop {
+            let (u, c1) = (self.u, self.c1);
+            let v = if self.idx < self.ends.len() && self.ends[self.idx] < c1 { self.ends[self.idx] } else { c1 };
+            let pc = Piece { t0: u, t1: v, mid: 0.5 * (u + v), cell: self.k, sub: self.sub };
+            self.sub += 1;
+            if v >= c1 {
+                self.enter(self.k + 1);
+            } else {
+                self.u = v;
+                self.idx += 1;
+            }
+            if v > u {
+                return pc;
+            }
+        }
+    }
+}
+
 /// Visit the pieces of `medium`'s live intervals within its clip `[a, b]` along `ray`, walking its
 /// occupancy lazily ([`Medium::walk_occupied`]) and merging touching intervals as [`merge`] does,
 /// so the pieces are those of [`for_each_piece`] over the merged `occupied_intervals`, in the same
-/// order, and the walk stops with `f`. `Some(false)` when `f` stopped, `Some(true)` at the end,
-/// `None` when the medium has no lazy walk (nothing was visited).
+/// order. Pieces are handed out as soon as the walk has covered their midpoint (not when a merged
+/// interval is complete), so the walk stops with `f` one cell after the last piece visited.
+/// `Some(false)` when `f` stopped, `Some(true)` at the end, `None` when the medium has no lazy walk
+/// (nothing was visited).
 fn for_each_piece_lazy(
     medium: &dyn Medium,
     ray: &Ray,
@@ -397,26 +459,45 @@ fn for_each_piece_lazy(
     jitter: f64,
     f: &mut impl FnMut(&Piece) -> bool,
 ) -> Option<bool> {
-    let mut pending: Option<(f64, f64)> = None;
-    let mut go = true;
+    // The merged interval `[p, q]` grown so far, the lattice cursor and the first piece not yet
+    // visited because its midpoint lies beyond `q` (it may be covered once `q` grows).
+    let (mut p, mut q) = (f64::NAN, f64::NAN);
+    let mut cur: Option<PieceCursor<'_>> = None;
+    let mut held: Option<Piece> = None;
     let walked = medium.walk_occupied(ray, a, b, &mut |x, y| {
         if !(y > x) {
             return true;
         }
-        match pending {
-            Some((p, q)) if x <= q => pending = Some((p, q.max(y))),
-            _ => {
-                if let Some(iv) = pending.replace((x, y)) {
-                    go = for_each_piece(&[iv], ends, step, jitter, &mut *f);
+        match &mut cur {
+            Some(_) if x <= q => q = q.max(y),
+            Some(c) => {
+                // A gap: a new merged interval starts at `x`. Pieces before it are not visited;
+                // skip whole cells when the cursor lies more than a cell behind.
+                (p, q) = (x, y);
+                let k0 = fast_floor(x / step - jitter) as i64 - 1;
+                if k0 > c.k {
+                    c.enter(k0);
+                    held = None;
                 }
             }
+            None => {
+                (p, q) = (x, y);
+                cur = Some(PieceCursor::new(ends, step, jitter, x));
+            }
         }
-        go
+        let c = cur.as_mut().expect("set above");
+        loop {
+            let pc = held.take().unwrap_or_else(|| c.next_piece());
+            if pc.mid > q {
+                held = Some(pc);
+                return true;
+            }
+            if pc.mid >= p && !f(&pc) {
+                return false;
+            }
+        }
     })?;
-    if walked && let Some(iv) = pending {
-        go = for_each_piece(&[iv], ends, step, jitter, &mut *f);
-    }
-    Some(walked && go)
+    Some(walked)
 }
 
 /// March a camera ray's pieces: with `lazy` (one medium, skipping on; `prepare` collected no live

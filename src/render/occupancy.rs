@@ -215,7 +215,9 @@ impl Occupancy {
         // A point just past the entry picks the first cell; a wrong pick by rounding only costs an
         // empty step of the DDA (or a sliver assigned to a neighbour, handled geometrically).
         let start = o + d * (t0 + 0.5 * (t1 - t0).min(1e-6));
-        w.c = (start / edge).floor().as_ivec3().clamp(self.cmin, self.cmin + self.dims - IVec3::ONE);
+        let s = start / edge;
+        let ff = crate::field::interp::fast_floor;
+        w.c = DVec3::new(ff(s.x), ff(s.y), ff(s.z)).as_ivec3().clamp(self.cmin, self.cmin + self.dims - IVec3::ONE);
         w.idx = self.index(w.c).expect("clamped into the grid");
         for a in 0..3 {
             if d[a] > 0.0 {

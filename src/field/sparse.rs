@@ -879,6 +879,8 @@ pub struct SparseAccessor<'a, T: Value> {
     nb_origin: IVec3,
     nb_loaded: u8,
     nb: [Cached<'a, T>; 8],
+    /// The chunk coordinate and chunk-map entry of the last block resolved.
+    chunk: Option<(IVec3, Option<&'a Chunk<T>>)>,
 }
 
 impl<'a, T: Value> SparseAccessor<'a, T> {
@@ -892,6 +894,7 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
             nb_origin: IVec3::splat(i32::MIN),
             nb_loaded: 0,
             nb: [Cached::Const(field.background); 8],
+            chunk: None,
         }
     }
 
@@ -900,13 +903,30 @@ impl<'a, T: Value> SparseAccessor<'a, T> {
         self.field
     }
 
+    /// What block `bc` reads: the chunk map is searched only when `bc` lies in another chunk than
+    /// the last block resolved (the chunk entry is cached, as OpenVDB's accessors cache nodes).
     #[inline]
-    fn resolve(&self, bc: IVec3) -> Cached<'a, T> {
-        match self.field.lookup(bc) {
-            Lookup::Background => Cached::Const(self.field.background),
-            Lookup::Tile(v, _) => Cached::Const(v),
-            Lookup::Block(Block::Uniform { value, .. }) => Cached::Const(*value),
-            Lookup::Block(Block::Dense(d)) => Cached::Dense(&d.values),
+    fn resolve(&mut self, bc: IVec3) -> Cached<'a, T> {
+        let field: &'a SparseField<T> = self.field;
+        let (cc, slot) = SparseField::<T>::chunk_slot(bc);
+        let chunk = match self.chunk {
+            Some((c, entry)) if c == cc => entry,
+            _ => {
+                let entry = field.chunks.get(&cc);
+                self.chunk = Some((cc, entry));
+                entry
+            }
+        };
+        match chunk {
+            None => Cached::Const(field.background),
+            Some(Chunk::Tile { value, .. }) => Cached::Const(*value),
+            Some(Chunk::Table(t)) => match t[slot] {
+                NO_BLOCK => Cached::Const(field.background),
+                b => match &field.blocks[b as usize] {
+                    Block::Uniform { value, .. } => Cached::Const(*value),
+                    Block::Dense(d) => Cached::Dense(&d.values),
+                },
+            },
         }
     }
 

@@ -1159,11 +1159,12 @@ impl Tracer<'_> {
         clips.clear();
         ends.clear();
         live.clear();
-        for m in &scene.media {
+        for (m, s) in scene.media.iter().zip(self.samplers.iter_mut()) {
             let c = m.clip(&ray);
             if let Some((a, b)) = c {
                 ends.push(a);
                 ends.push(b);
+                s.begin_shadow(&ray);
             }
             clips.push(c);
         }
@@ -1179,17 +1180,13 @@ impl Tracer<'_> {
         let clips_ref = &clips;
         let mut piece = |pc: &Piece| -> bool {
             n += 1;
-            let x = ray.at(pc.mid);
             let mut sig = DVec3::ZERO;
             for (i, clip) in clips_ref.iter().enumerate() {
                 match *clip {
                     Some((ta, tb)) if ta <= pc.mid && pc.mid <= tb => {}
                     _ => continue,
                 }
-                let s = samplers[i].sample(x, ray.time);
-                if s.density > 0.0 {
-                    sig += s.sigma_t;
-                }
+                sig += samplers[i].sigma_t_shadow(&ray, pc.mid);
             }
             if sig == DVec3::ZERO {
                 return true;

@@ -133,6 +133,19 @@ pub trait MediumSampler {
         let _ = t;
         self.sample(ws_p, time)
     }
+    /// Start the samples of shadow ray `ray`, read next by [`MediumSampler::sigma_t_shadow`]
+    /// (camera rays keep theirs: the two interleave). Default: nothing.
+    fn begin_shadow(&mut self, ray: &Ray) {
+        let _ = ray;
+    }
+    /// Extinction σt (RGB, 1/world unit) at parameter `t` (world units) of the shadow ray given to
+    /// the last `begin_shadow` (the same `ray`), zero where the density is not positive.
+    /// Default: from `sample` at the ray's point.
+    #[inline]
+    fn sigma_t_shadow(&mut self, ray: &Ray, t: f64) -> DVec3 {
+        let s = self.sample(ray.at(t), ray.time);
+        if s.density > 0.0 { s.sigma_t } else { DVec3::ZERO }
+    }
 }
 
 /// A participating medium the integrator can march.
@@ -535,6 +548,15 @@ struct VoxelSampler<'a> {
     deform: Option<(GridRead<'a, Vec3>, &'a Deform)>,
     /// Camera rays through a frustum's apex read voxel columns (`render::column`).
     column: Option<ColumnSampler<'a>>,
+    /// True when a ray can be stepped in voxel space: an affine space, no motion, no deformation.
+    affine: bool,
+    /// The current camera ray and shadow ray in continuous voxel space (origin, direction per
+    /// world unit of the ray parameter), when `affine`: a sample at `t` reads `o + t·d`.
+    vs_camera: Option<(DVec3, DVec3)>,
+    vs_shadow: Option<(DVec3, DVec3)>,
+    /// A second reader of the density for shadow rays, whose samples interleave with the camera
+    /// ray's: each keeps its own cached blocks.
+    shadow_density: GridRead<'a, f32>,
 }
 
 impl VoxelSampler<'_> {
@@ -570,26 +592,20 @@ impl VoxelSampler<'_> {
     }
 }
 
-impl MediumSampler for VoxelSampler<'_> {
-    fn begin_ray(&mut self, ray: &Ray, column_walk: bool) {
-        if let Some(c) = &mut self.column {
-            c.begin_ray(ray, column_walk);
+impl VoxelSampler<'_> {
+    /// `ray` in continuous voxel space (origin, direction), when rays can be stepped there.
+    #[inline]
+    fn voxel_ray(&self, ray: &Ray) -> Option<(DVec3, DVec3)> {
+        match self.space {
+            Space::Affine { world_to_voxel, .. } if self.affine => Some(VoxelVolume::to_voxel(world_to_voxel, ray)),
+            _ => None,
         }
     }
 
-    #[inline]
-    fn sample_along(&mut self, t: f64, ws_p: DVec3, time: f64) -> MediumSample {
-        if let Some(c) = &mut self.column
-            && let Some(s) = c.sample(t)
-        {
-            return s;
-        }
-        self.sample(ws_p, time)
-    }
-
-    #[inline]
-    fn sample(&mut self, ws_p: DVec3, time: f64) -> MediumSample {
-        let vs = if self.motion.is_none() && self.deform.is_none() { self.space.world_to_voxel(ws_p) } else { self.source_point(ws_p, time) };
+    /// The medium's sample at continuous voxel-space point `vs` (already through motion and
+    /// deformation).
+    #[inline(always)]
+    fn sample_vs(&mut self, vs: DVec3) -> MediumSample {
         let mat = self.material;
         let density = self.density.get(vs) * mat.density_multiplier;
         let weight = match &mut self.emission {
@@ -608,6 +624,56 @@ impl MediumSampler for VoxelSampler<'_> {
                 }
             }
         }
+    }
+}
+
+impl MediumSampler for VoxelSampler<'_> {
+    fn begin_ray(&mut self, ray: &Ray, column_walk: bool) {
+        if let Some(c) = &mut self.column {
+            c.begin_ray(ray, column_walk);
+        }
+        self.vs_camera = self.voxel_ray(ray);
+    }
+
+    #[inline]
+    fn sample_along(&mut self, t: f64, ws_p: DVec3, time: f64) -> MediumSample {
+        if let Some(c) = &mut self.column
+            && let Some(s) = c.sample(t)
+        {
+            return s;
+        }
+        match self.vs_camera {
+            // Stepped in voxel space: no matrix per sample (positions move in the last bits).
+            Some((o, d)) => self.sample_vs(o + d * t),
+            None => self.sample(ws_p, time),
+        }
+    }
+
+    #[inline]
+    fn sample(&mut self, ws_p: DVec3, time: f64) -> MediumSample {
+        let vs = if self.motion.is_none() && self.deform.is_none() { self.space.world_to_voxel(ws_p) } else { self.source_point(ws_p, time) };
+        self.sample_vs(vs)
+    }
+
+    fn begin_shadow(&mut self, ray: &Ray) {
+        self.vs_shadow = self.voxel_ray(ray);
+    }
+
+    #[inline]
+    fn sigma_t_shadow(&mut self, ray: &Ray, t: f64) -> DVec3 {
+        let Some((o, d)) = self.vs_shadow else {
+            let s = self.sample(ray.at(t), ray.time);
+            return if s.density > 0.0 { s.sigma_t } else { DVec3::ZERO };
+        };
+        let vs = o + d * t;
+        if self.color.is_some() {
+            let s = self.sample_vs(vs);
+            return if s.density > 0.0 { s.sigma_t } else { DVec3::ZERO };
+        }
+        // Density only, through the shadow rays' own accessor (so the camera ray's cached block
+        // survives its shadow rays): σt = extinction·ρ as `MediumSample::of_material` forms it.
+        let density = self.shadow_density.get(vs) * self.material.density_multiplier;
+        if density > 0.0 { self.material.extinction() * density } else { DVec3::ZERO }
     }
 }
 
@@ -1069,6 +1135,10 @@ impl Medium for VoxelVolume {
             motion: self.motion.as_ref().map(|k| (k, f64::NAN, DMat4::IDENTITY)),
             deform: self.deform.as_ref().map(|d| (GridRead::new(&d.grid, Interpolation::Trilinear), d)),
             column: self.column_sampler(),
+            affine: matches!(self.space, Space::Affine { .. }) && self.motion.is_none() && self.deform.is_none(),
+            vs_camera: None,
+            vs_shadow: None,
+            shadow_density: GridRead::new(&self.density, self.interpolation),
         })
     }
 }

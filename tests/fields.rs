@@ -254,3 +254,33 @@ fn compact_turns_constant_dense_blocks_uniform() {
     assert_eq!(f.value(IVec3::new(20, 9, 9)), 9.0);
     assert_eq!(f.active_voxel_count(), 32 * 32 * 32);
 }
+
+#[test]
+fn accessor_reads_match_field_reads_while_hopping_between_chunks() {
+    // Blocks in several chunks (16³ blocks each), a uniform chunk tile among them; the accessor
+    // caches the last chunk entry, so reads that alternate between chunks must still see each
+    // block's own values.
+    let dw = Box3i::new(IVec3::new(-300, -140, -20), IVec3::new(299, 139, 150));
+    let mut f = SparseField::new(dw, dw, 0.5f32);
+    let mut rng = Lcg(23);
+    for _ in 0..4000 {
+        let p = IVec3::new(rng.range(-300, 299), rng.range(-140, 139), rng.range(-20, 150));
+        assert!(f.set(p, rng.next_f64() as f32));
+    }
+    f.fill_box(Box3i::new(IVec3::new(128, 0, 0), IVec3::new(255, 127, 127)), 3.0, true);
+    let mut acc = f.accessor();
+    for _ in 0..20000 {
+        let p = IVec3::new(rng.range(-300, 299), rng.range(-140, 139), rng.range(-20, 150));
+        assert_eq!(acc.value(p), f.value(p), "{p}");
+        // A trilinear read next to it, against 8 field reads blended the same way.
+        let vs = p.as_dvec3() + DVec3::new(0.9, 0.7, 0.6);
+        let i = p;
+        let c: [f32; 8] = std::array::from_fn(|k| f.value(i + IVec3::new((k & 1) as i32, ((k >> 1) & 1) as i32, (k >> 2) as i32)));
+        let t = (vs - DVec3::splat(0.5) - i.as_dvec3()).as_vec3();
+        let (tx, ty, tz) = (t.x, t.y, t.z);
+        let l = |a: f32, b: f32, t: f32| a + (b - a) * t;
+        let want = l(l(l(c[0], c[1], tx), l(c[2], c[3], tx), ty), l(l(c[4], c[5], tx), l(c[6], c[7], tx), ty), tz);
+        let got = acc.sample(vs, Interpolation::Trilinear, Outside::Background);
+        assert!((got - want).abs() <= 1e-6 * want.abs().max(1.0), "{got} vs {want} at {vs}");
+    }
+}

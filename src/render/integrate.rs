@@ -1277,3 +1277,90 @@ fn exp_shadow_mean_rgb(a: DVec3, b: DVec3, tau: DVec3) -> DVec3 {
     }
     DVec3::new(exp_shadow_mean(a.x, b.x, tau.x), exp_shadow_mean(a.y, b.y, tau.y), exp_shadow_mean(a.z, b.z, tau.z))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::medium::{Material, MediumSample};
+
+    /// A medium whose lazy walk hands out fixed intervals (touching, overlapping, with gaps).
+    struct Intervals {
+        material: Material,
+        live: Vec<(f64, f64)>,
+    }
+    struct Empty;
+    impl MediumSampler for Empty {
+        fn sample(&mut self, _: DVec3, _: f64) -> MediumSample {
+            MediumSample::default()
+        }
+    }
+    impl Medium for Intervals {
+        fn material(&self) -> &Material {
+            &self.material
+        }
+        fn clip(&self, _: &Ray) -> Option<(f64, f64)> {
+            Some((0.0, 100.0))
+        }
+        fn walk_occupied(&self, _: &Ray, _: f64, _: f64, f: &mut dyn FnMut(f64, f64) -> bool) -> Option<bool> {
+            Some(self.live.iter().all(|&(a, b)| f(a, b)))
+        }
+        fn sampler(&self) -> Box<dyn MediumSampler + '_> {
+            Box::new(Empty)
+        }
+    }
+
+    /// Deterministic uniform numbers in [0, 1).
+    fn next(s: &mut u64) -> f64 {
+        *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (*s >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    #[test]
+    fn the_streamed_lazy_walk_visits_the_pieces_of_the_merged_intervals_and_stops_with_f() {
+        let ray = Ray { origin: DVec3::ZERO, dir: DVec3::X, t_min: 0.0, t_max: 100.0, time: 0.0 };
+        let mut s = 7u64;
+        for case in 0..300 {
+            // Intervals in order: each starts before, at or after the previous end.
+            let mut live = Vec::new();
+            let mut x = 3.0 * next(&mut s);
+            for _ in 0..1 + case % 12 {
+                let y = x + 4.0 * next(&mut s) + if case % 5 == 0 { 0.0 } else { 1e-3 };
+                live.push((x, y));
+                x = match (next(&mut s) * 3.0) as u32 {
+                    0 => y,
+                    1 => y - 0.3 * (y - x) * next(&mut s),
+                    _ => y + 3.0 * next(&mut s),
+                };
+            }
+            let mut ends: Vec<f64> = (0..(case % 6)).map(|_| 40.0 * next(&mut s)).collect();
+            ends.sort_by(f64::total_cmp);
+            let (step, jitter) = (0.05 + next(&mut s), next(&mut s));
+            let mut merged = live.clone();
+            merge(&mut merged);
+            let mut want = Vec::new();
+            for_each_piece(&merged, &ends, step, jitter, |p| {
+                want.push((p.t0.to_bits(), p.t1.to_bits(), p.mid.to_bits(), p.cell, p.sub));
+                true
+            });
+            let m = Intervals { material: Material::default(), live };
+            let mut got = Vec::new();
+            let r = for_each_piece_lazy(&m, &ray, (0.0, 100.0), &ends, step, jitter, &mut |p: &Piece| {
+                got.push((p.t0.to_bits(), p.t1.to_bits(), p.mid.to_bits(), p.cell, p.sub));
+                true
+            });
+            assert_eq!(r, Some(true));
+            assert_eq!(got, want, "case {case}");
+            // Stopping after k pieces visits exactly the first k.
+            let k = want.len() / 2;
+            let mut got = Vec::new();
+            let r = for_each_piece_lazy(&m, &ray, (0.0, 100.0), &ends, step, jitter, &mut |p: &Piece| {
+                got.push((p.t0.to_bits(), p.t1.to_bits(), p.mid.to_bits(), p.cell, p.sub));
+                got.len() < k.max(1)
+            });
+            if !want.is_empty() {
+                assert_eq!(r, Some(false));
+                assert_eq!(got[..], want[..k.max(1)], "case {case}");
+            }
+        }
+    }
+}

@@ -3,7 +3,8 @@
 use glam::{DVec3, IVec3};
 use nimbus::field::Block;
 use nimbus::levelset::{
-    Bvh, CsgOp, LevelSet, LevelSetGrid, LevelSetParams, csg, difference, intersection,
+    Bvh, CsgOp, LevelSet, LevelSetGrid, LevelSetParams, csg, csg_grids, csg_grids_owned,
+    csg_in_place, difference, intersection,
     mesh_distance_brute_force, mesh_to_level_set, resample, sdf_to_fog, sphere_level_set, union,
     winding_number_brute_force,
 };
@@ -416,6 +417,89 @@ fn csg_of_analytic_spheres_on_one_grid_is_exact() {
     assert_eq!(
         intersection(&a, &b).value(g.voxel_at(DVec3::new(-4.0, 0.0, 0.0))),
         1.5
+    );
+}
+
+/// Panics unless two fields are the same bit for bit: window, background, mapping, the stored
+/// blocks in storage order (kind, value bits, active words) and the chunk tiles.
+fn assert_fields_identical(x: &nimbus::field::SparseField<f32>, y: &nimbus::field::SparseField<f32>, what: &str) {
+    assert_eq!(x.data_window(), y.data_window(), "{what}: window");
+    assert_eq!(x.extents(), y.extents(), "{what}: extents");
+    assert_eq!(x.background().to_bits(), y.background().to_bits(), "{what}: background");
+    assert_eq!(x.mapping(), y.mapping(), "{what}: mapping");
+    let key = |b: &Block<f32>| match b {
+        Block::Uniform { value, active } => (0, vec![value.to_bits()], vec![*active as u64]),
+        Block::Dense(d) => (1, d.values.iter().map(|v| v.to_bits()).collect(), d.active.to_vec()),
+    };
+    let (bx, by): (Vec<_>, Vec<_>) = (x.blocks().collect(), y.blocks().collect());
+    assert_eq!(bx.len(), by.len(), "{what}: block count");
+    for ((ca, a), (cb, b)) in bx.iter().zip(&by) {
+        assert_eq!(ca, cb, "{what}: block order");
+        assert!(key(a) == key(b), "{what}: block {ca} differs");
+    }
+    let tiles = |f: &nimbus::field::SparseField<f32>| {
+        let mut t: Vec<_> = f.chunk_tiles().map(|(b, v, a)| (b.min.to_array(), v.to_bits(), a)).collect();
+        t.sort();
+        t
+    };
+    assert_eq!(tiles(x), tiles(y), "{what}: chunk tiles");
+}
+
+#[test]
+fn csg_in_place_equals_csg_bit_for_bit() {
+    let g = LevelSetGrid::openvdb(0.5);
+    let h = 0.5;
+    let (ma, mb) = (icosphere(CA, 5.0, 4), icosphere(CB, 4.0, 4));
+    let mesh_a = mesh_to_level_set(&ma, &LevelSetParams::with_voxel_size(h)).unwrap();
+    let mesh_b = mesh_to_level_set(&mb, &LevelSetParams::with_voxel_size(h)).unwrap();
+    // Narrower bands on b: unequal backgrounds, the smaller one wins.
+    let sa = sphere_level_set(g, CA, 5.0, 3.0, 3.0).unwrap();
+    let sb = sphere_level_set(g, CB, 4.0, 2.0, 2.0).unwrap();
+    // Big spheres (160 voxels) with interior chunk tiles (128³ voxels) in both operands.
+    let gf = LevelSetGrid::openvdb(0.01);
+    // Each centred on a chunk: the chunk's half diagonal (111 voxels) lies inside.
+    let big_a = sphere_level_set(gf, DVec3::splat(0.64), 1.6, 3.0, 3.0).unwrap();
+    let big_b = sphere_level_set(gf, DVec3::new(1.92, 0.64, 0.64), 1.5, 3.0, 3.0).unwrap();
+    assert!(big_a.field.chunk_tile_count() > 0 && big_b.field.chunk_tile_count() > 0);
+    let pairs = [
+        ("spheres", &sa, &sb),
+        ("spheres swapped", &sb, &sa),
+        ("meshes", &mesh_a, &mesh_b),
+        ("mesh and sphere", &mesh_a, &sb),
+        ("itself", &sa, &sa),
+        ("big spheres", &big_a, &big_b),
+    ];
+    for (what, a, b) in pairs {
+        for (op, _) in ops() {
+            let reference = csg(a, b, op);
+            let got = csg_in_place(a.field.clone(), b.field.clone(), a.grid, op);
+            let what = format!("{what} {op:?}");
+            assert_fields_identical(&got.field, &reference.field, &what);
+            assert_eq!(got.interior, reference.interior, "{what}: interior");
+            assert!(got.grid.same_as(&reference.grid), "{what}: grid");
+            // The owned grid entry point takes the same path and names the result after `a`.
+            let (ga, gb) = (a.clone().into_grid("a"), b.clone().into_grid("b"));
+            let owned = csg_grids_owned(ga.clone(), gb.clone(), op).unwrap();
+            let borrowed = csg_grids(&ga, &gb, op).unwrap();
+            assert_eq!(owned.name, "a");
+            assert_fields_identical(owned.as_float().unwrap(), borrowed.as_float().unwrap(), &what);
+        }
+    }
+    // Unequal grids fall back to resampling, as `csg_grids` does.
+    let coarse = mesh_to_level_set(&ma, &LevelSetParams::with_voxel_size(0.7)).unwrap();
+    let (gc, gb) = (coarse.into_grid("c"), mesh_b.into_grid("b"));
+    let owned = csg_grids_owned(gc.clone(), gb.clone(), CsgOp::Union).unwrap();
+    let borrowed = csg_grids(&gc, &gb, CsgOp::Union).unwrap();
+    assert_fields_identical(owned.as_float().unwrap(), borrowed.as_float().unwrap(), "unequal grids");
+    // A NaN in an operand is refused by name, not combined.
+    let mut bad = sa.field.clone();
+    let ijk = g.voxel_at(CA + DVec3::new(5.0, 0.0, 0.0));
+    bad.set(ijk, f32::NAN);
+    let bad = nimbus::grid::Grid::float("bad", nimbus::grid::GridClass::LevelSet, bad);
+    let e = csg_grids_owned(bad, gb, CsgOp::Union).unwrap_err();
+    assert!(
+        matches!(&e, nimbus::levelset::LevelSetError::NonFiniteValues { grid, count: 1 } if grid == "bad"),
+        "{e}"
     );
 }
 

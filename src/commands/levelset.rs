@@ -217,7 +217,17 @@ pub fn csg_files(
             )));
         }
     }
-    let r = csg_grids(&ga, &gb, op, engine)?;
+    let r = match engine {
+        // Equal transforms: the union is built in the operands' own blocks, each freed as
+        // consumed (checked above: finite values).
+        Engine::Native => levelset::csg_grids_owned_checked(ga, gb, op)
+            .map_err(|error| CommandError::LevelSet { what: "csg".into(), error })?,
+        Engine::OpenVdb => {
+            let r = csg_grids(&ga, &gb, op, engine)?;
+            drop((ga, gb));
+            r
+        }
+    };
     let voxel_size = match r.as_float().map(|f| f.mapping()) {
         Some(crate::mapping::Mapping::Matrix(m)) => m.voxel_size().min_element(),
         _ => f64::NAN,
@@ -227,7 +237,6 @@ pub fn csg_files(
         voxel_size,
         active_voxels: r.active_voxel_count(),
     };
-    drop((ga, gb));
     vdb::write_file_owned(output, vec![r], &[], None, write)?;
     Ok(report)
 }

@@ -10,6 +10,7 @@
 //! one not on the target mapping at the target voxel centres.
 
 use super::{BLOG2, BVOX, BlockSdf, LevelSet, LevelSetError, LevelSetGrid, assemble, block_voxel};
+use crate::field::{Block, DenseBlock};
 use crate::field::{BlockSize, SparseField};
 use crate::geom::Box3i;
 use crate::mapping::{Mapping, MatrixMapping};
@@ -342,4 +343,213 @@ pub fn csg_grids(
     })?;
     ls.field.set_mapping(Mapping::Matrix(mapping));
     Ok(crate::grid::Grid::float(a.name.clone(), crate::grid::GridClass::LevelSet, ls.field))
+}
+
+/// CSG of two level-set grids that consumes them; the result is named after `a`.
+///
+/// When both lie on one uniform grid with 8³ blocks (equal transforms), the result is built
+/// from the operands' own blocks ([`csg_in_place`]): bit for bit what [`csg_grids`] gives, with
+/// no copy of either operand. Otherwise it is [`csg_grids`].
+pub fn csg_grids_owned(
+    a: crate::grid::Grid,
+    b: crate::grid::Grid,
+    op: CsgOp,
+) -> Result<crate::grid::Grid, LevelSetError> {
+    match same_uniform_grid(&a, &b) {
+        Some(grid) => {
+            for g in [&a, &b] {
+                let f = g.as_float().expect("checked by same_uniform_grid");
+                let bad = super::non_finite_count(f) + u64::from(!f.background().is_finite());
+                if bad > 0 {
+                    return Err(LevelSetError::NonFiniteValues { grid: g.name.clone(), count: bad });
+                }
+            }
+            Ok(in_place_checked(a, b, grid, op))
+        }
+        None => csg_grids(&a, &b, op),
+    }
+}
+
+/// [`csg_grids_owned`] for operands that [`check_affine_operand`] has accepted (finite values):
+/// skips the second scan for non-finite values.
+pub(crate) fn csg_grids_owned_checked(
+    a: crate::grid::Grid,
+    b: crate::grid::Grid,
+    op: CsgOp,
+) -> Result<crate::grid::Grid, LevelSetError> {
+    match same_uniform_grid(&a, &b) {
+        Some(grid) => Ok(in_place_checked(a, b, grid, op)),
+        None => csg_grids(&a, &b, op),
+    }
+}
+
+/// The grid both float operands lie on, when it is one uniform grid and both have 8³ blocks.
+fn same_uniform_grid(a: &crate::grid::Grid, b: &crate::grid::Grid) -> Option<LevelSetGrid> {
+    let (fa, fb) = (a.as_float()?, b.as_float()?);
+    if fa.block_size() != BlockSize::B8 || fb.block_size() != BlockSize::B8 {
+        return None;
+    }
+    let ga = LevelSetGrid::from_mapping(fa.mapping()).ok()?;
+    let gb = LevelSetGrid::from_mapping(fb.mapping()).ok()?;
+    ga.same_as(&gb).then_some(ga)
+}
+
+/// [`csg_in_place`] of two grids' fields (finite values, checked by the caller), named after `a`.
+fn in_place_checked(
+    a: crate::grid::Grid,
+    b: crate::grid::Grid,
+    grid: LevelSetGrid,
+    op: CsgOp,
+) -> crate::grid::Grid {
+    let name = a.name;
+    let (crate::grid::FieldData::Float(fa), crate::grid::FieldData::Float(fb)) = (a.field, b.field) else {
+        unreachable!("checked by same_uniform_grid")
+    };
+    csg_in_place(fa, fb, grid, op).into_grid(name)
+}
+
+/// One block coordinate of the merged operands: each operand's stored block there, if any.
+struct Pair {
+    bc: IVec3,
+    a: Option<Block<f32>>,
+    b: Option<Block<f32>>,
+}
+
+/// CSG of two level-set fields on one uniform grid `grid` (8³ blocks, finite values), consuming
+/// both: every result block reuses the storage of an operand's dense block (the first
+/// operand's where both have one; the other block is freed as it is consumed), blocks are
+/// combined in parallel, and only blocks where neither operand is dense are allocated. The
+/// result equals [`csg`] on the same operands bit for bit (same values, active states, block
+/// kinds, chunk tiles, window and mapping).
+pub fn csg_in_place(a: SparseField<f32>, b: SparseField<f32>, grid: LevelSetGrid, op: CsgOp) -> LevelSet {
+    assert!(a.block_size() == BlockSize::B8 && b.block_size() == BlockSize::B8, "csg_in_place needs 8³ blocks");
+    let bg = a.background().min(b.background());
+    let interior = -bg;
+    let window = a.data_window().union(&b.data_window());
+    let (bga, bgb) = (a.background(), b.background());
+    // Chunk tiles by chunk coordinate (values only: CSG reads values).
+    let tiles = |f: &SparseField<f32>| -> rustc_hash::FxHashMap<IVec3, f32> {
+        f.chunk_tiles().map(|(bx, v, _)| (bx.min >> (BLOG2 as i32 + 4), v)).collect()
+    };
+    let (ta, tb) = (tiles(&a), tiles(&b));
+    let mut pairs: Vec<Pair> = Vec::new();
+    for t in [&ta, &tb] {
+        for &cc in t.keys() {
+            let c0 = cc << 4;
+            for o in Box3i::new(IVec3::ZERO, IVec3::splat(15)).iter() {
+                pairs.push(Pair { bc: c0 + o, a: None, b: None });
+            }
+        }
+    }
+    let (ca, ba) = a.into_blocks();
+    pairs.extend(ca.into_iter().zip(ba).map(|(bc, blk)| Pair { bc, a: Some(blk), b: None }));
+    let (cb, bb) = b.into_blocks();
+    pairs.extend(cb.into_iter().zip(bb).map(|(bc, blk)| Pair { bc, a: None, b: Some(blk) }));
+    {
+        use rayon::slice::ParallelSliceMut;
+        pairs.par_sort_unstable_by_key(|p| (p.bc.z, p.bc.y, p.bc.x));
+    }
+    // Merge the entries of one coordinate (at most one block of each operand).
+    let mut merged: Vec<Pair> = Vec::with_capacity(pairs.len());
+    for p in pairs {
+        match merged.last_mut() {
+            Some(m) if m.bc == p.bc => {
+                if p.a.is_some() {
+                    m.a = p.a;
+                }
+                if p.b.is_some() {
+                    m.b = p.b;
+                }
+            }
+            _ => merged.push(p),
+        }
+    }
+    // The one value an operand reads over a block where it stores no dense block.
+    let constant = |blk: &Option<Block<f32>>, tiles: &rustc_hash::FxHashMap<IVec3, f32>, bgf: f32, bc: IVec3| -> Option<f32> {
+        match blk {
+            Some(Block::Dense(_)) => None,
+            Some(Block::Uniform { value, .. }) => Some(*value),
+            None => Some(tiles.get(&(bc >> 4)).copied().unwrap_or(bgf)),
+        }
+    };
+    use rayon::prelude::*;
+    let results: Vec<(IVec3, Block<f32>)> = merged
+        .into_par_iter()
+        .filter_map(|p| {
+            let (xa, xb) = (constant(&p.a, &ta, bga, p.bc), constant(&p.b, &tb, bgb, p.bc));
+            let out = match (p.a, p.b, xa, xb) {
+                (Some(Block::Dense(d)), Some(Block::Dense(o)), _, _) => {
+                    // The second operand's block is freed once consumed.
+                    combine_block(op, d, |n| o.values[n], true, bg, interior)
+                }
+                (Some(Block::Dense(d)), _, _, Some(c)) => combine_block(op, d, |_| c, true, bg, interior),
+                (_, Some(Block::Dense(d)), Some(c), _) => combine_block(op, d, |_| c, false, bg, interior),
+                (_, _, Some(ca), Some(cb)) => combine_constants(op, ca, cb, bg, interior),
+                _ => unreachable!("a dense operand has no constant"),
+            };
+            out.map(|blk| (p.bc, blk))
+        })
+        .collect();
+    super::finish_field(grid, bg, interior, window, results)
+}
+
+/// One block of the result, computed in the storage of one operand's dense block `d` (`d_is_a`:
+/// it is the first operand; `other(n)` is the other operand's value at voxel `n`), by the rule
+/// of [`csg`]: `None` where every value is at or beyond the background, the uniform inactive
+/// interior where every value is at or below it, else values clamped to the band (active
+/// strictly inside it), uniform when all voxels agree.
+fn combine_block(
+    op: CsgOp,
+    mut d: DenseBlock<f32>,
+    other: impl Fn(usize) -> f32,
+    d_is_a: bool,
+    bg: f32,
+    interior: f32,
+) -> Option<Block<f32>> {
+    let (bgd, intd) = (bg as f64, interior as f64);
+    let (mut all_out, mut all_in) = (true, true);
+    let vals = &mut d.values[..BVOX];
+    for (n, x) in vals.iter_mut().enumerate() {
+        let (p, q) = if d_is_a { (*x, other(n)) } else { (other(n), *x) };
+        // Exactly `csg`'s arithmetic; min / max / negation of f32 values are exact in f32.
+        let v = op.apply(p as f64, q as f64);
+        all_out &= v >= bgd;
+        all_in &= v <= intd;
+        *x = v as f32;
+    }
+    if all_out {
+        return None;
+    }
+    if all_in {
+        return Some(Block::Uniform { value: interior, active: false });
+    }
+    for (w, word) in d.active.iter_mut().enumerate().take(BVOX / 64) {
+        let mut bits = 0u64;
+        for (k, x) in vals[w * 64..(w + 1) * 64].iter_mut().enumerate() {
+            let v = *x;
+            if v < bg && v > interior {
+                bits |= 1 << k;
+            } else {
+                *x = if v < 0.0 { interior } else { bg };
+            }
+        }
+        *word = bits;
+    }
+    match d.as_uniform() {
+        Some((v, false)) if v == bg => None,
+        Some((value, active)) => Some(Block::Uniform { value, active }),
+        None => Some(Block::Dense(d)),
+    }
+}
+
+/// [`combine_block`] where both operands are one value over the block.
+fn combine_constants(op: CsgOp, a: f32, b: f32, bg: f32, interior: f32) -> Option<Block<f32>> {
+    let v = op.apply(a as f64, b as f64);
+    if v >= bg as f64 {
+        None
+    } else if v <= interior as f64 {
+        Some(Block::Uniform { value: interior, active: false })
+    } else {
+        Some(Block::Uniform { value: v as f32, active: true })
+    }
 }

@@ -44,7 +44,8 @@ mod patch;
 mod scatter;
 
 pub use bvh::{Bvh, closest_point_on_triangle, solid_angle};
-pub use csg::{CsgOp, check_affine_operand, csg, csg_grids, difference, intersection, resample, union};
+pub use csg::{CsgOp, check_affine_operand, csg, csg_grids, csg_grids_owned, csg_in_place, difference, intersection, resample, union};
+pub(crate) use csg::csg_grids_owned_checked;
 pub use fog::sdf_to_fog;
 pub use patch::hole_patches;
 
@@ -111,7 +112,7 @@ pub enum LevelSetError {
 fn non_finite_count(f: &SparseField<f32>) -> u64 {
     let bvox = f.block_size().voxels() as u64;
     let blocks: u64 = f
-        .blocks()
+        .par_blocks()
         .map(|(_, b)| match b {
             crate::field::Block::Uniform { value, .. } => if value.is_finite() { 0 } else { bvox },
             crate::field::Block::Dense(d) => d.values.iter().filter(|v| !v.is_finite()).count() as u64,
@@ -425,7 +426,7 @@ pub(crate) fn assemble<F>(
 where
     F: Fn(IVec3) -> BlockSdf + Sync,
 {
-    let mut results: Vec<(IVec3, Block<f32>)> = coords
+    let results: Vec<(IVec3, Block<f32>)> = coords
         .par_iter()
         .filter_map(|&bc| {
             let block = match f(bc) {
@@ -458,6 +459,18 @@ where
             Some((bc, block))
         })
         .collect();
+    finish_field(grid, background, interior, window, results)
+}
+
+/// The level set holding computed blocks `results` (any order): inserted in z, y, x order, chunks
+/// (16³ blocks) that are wholly inactive interior become one chunk tile.
+pub(crate) fn finish_field(
+    grid: LevelSetGrid,
+    background: f32,
+    interior: f32,
+    window: Box3i,
+    mut results: Vec<(IVec3, Block<f32>)>,
+) -> LevelSet {
     results.sort_by_key(|(bc, _)| (bc.z, bc.y, bc.x));
     let mut field = SparseField::new(window, window, background);
     field.set_mapping(grid.mapping(window));

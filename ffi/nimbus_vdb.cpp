@@ -2116,20 +2116,28 @@ void add_leaves(GridT& grid, size_t count, const int32_t* origins, const float* 
             const float* src = values[i];
             const uint64_t* mask = masks[i];
             auto leaf = std::make_unique<LeafT>(Coord(o[0], o[1], o[2]), bg, false);
-            typename LeafT::NodeMaskType on;
+            // Straight into the leaf's buffer and mask words (no per-voxel setValueOnly /
+            // setOn): OpenVDB's offset is 64x + 8y + z and its mask word x holds bit 8y + z;
+            // nimbus's offset is x + 8y + 64z and its mask word z holds bit x + 8y.
+            ValueT* data = leaf->buffer().data(); // allocated by the constructor
+            uint64_t words[kLeafDim] = {0, 0, 0, 0, 0, 0, 0, 0};
             bool all_background = true;
             for (int z = 0; z < kLeafDim; ++z) {
-                all_background = all_background && mask[z] == 0;
+                const uint64_t m = mask[z];
+                all_background &= m == 0;
                 for (int y = 0; y < kLeafDim; ++y) {
                     for (int x = 0; x < kLeafDim; ++x) {
-                        const openvdb::Index dst = LeafT::coordToOffset(Coord(x, y, z));
                         const int bit = x + kLeafDim * y;
                         const ValueT v = get_value<ValueT>(src + C * (bit + kLeafDim * kLeafDim * z));
-                        all_background = all_background && same_bits(v, bg);
-                        leaf->setValueOnly(dst, v);
-                        if ((mask[z] >> bit) & 1u) on.setOn(dst);
+                        all_background &= same_bits(v, bg);
+                        data[kLeafDim * kLeafDim * x + kLeafDim * y + z] = v;
+                        words[x] |= ((m >> bit) & 1u) << (kLeafDim * y + z);
                     }
                 }
+            }
+            typename LeafT::NodeMaskType on;
+            for (int x = 0; x < kLeafDim; ++x) {
+                on.template getWord<uint64_t>(openvdb::Index(x)) = words[x];
             }
             leaf->setValueMask(on);
             if (!(skip_background && all_background)) built[i] = std::move(leaf);

@@ -175,6 +175,26 @@ pub fn csg_grids(a: &Grid, b: &Grid, op: CsgOp, engine: Engine) -> Result<Grid, 
     }
 }
 
+/// The level set of `file` that `csg` combines ([`pick_grid`]), checked: float values, an
+/// affine mapping (any rotation or scale), finite values and the level-set class; the error
+/// names the file, the level-set error the grid (once).
+fn csg_operand(file: &Path, grid: Option<&str>) -> Result<Grid, CommandError> {
+    let g = pick_grid(file, grid)?;
+    levelset::check_affine_operand(&g).map_err(|error| CommandError::LevelSet {
+        what: file.display().to_string(),
+        error,
+    })?;
+    if g.class != GridClass::LevelSet {
+        return Err(CommandError::Incompatible(format!(
+            "{}: grid {:?} is a {}, not a level set",
+            file.display(),
+            g.name,
+            g.class.as_str()
+        )));
+    }
+    Ok(g)
+}
+
 /// What `csg` did.
 #[derive(Clone, Debug)]
 pub struct CsgReport {
@@ -199,24 +219,10 @@ pub fn csg_files(
     write: WriteOptions,
 ) -> Result<CsgReport, CommandError> {
     super::refuse_same_file(&[a, b], output)?;
-    let ga = pick_grid(a, grid)?;
-    let gb = pick_grid(b, grid)?;
-    for (g, f) in [(&ga, a), (&gb, b)] {
-        // Float values, an affine mapping (any rotation or scale) and finite values; the error
-        // names the file, the level-set error the grid (once).
-        levelset::check_affine_operand(g).map_err(|error| CommandError::LevelSet {
-            what: f.display().to_string(),
-            error,
-        })?;
-        if g.class != GridClass::LevelSet {
-            return Err(CommandError::Incompatible(format!(
-                "{}: grid {:?} is a {}, not a level set",
-                f.display(),
-                g.name,
-                g.class.as_str()
-            )));
-        }
-    }
+    // One after the other: reading both at once (rayon::join) raised the peak by a third (both
+    // files in both forms) and gained nothing on the loaded 2-core machine.
+    let ga = csg_operand(a, grid)?;
+    let gb = csg_operand(b, grid)?;
     let r = match engine {
         // Equal transforms: the union is built in the operands' own blocks, each freed as
         // consumed (checked above: finite values).

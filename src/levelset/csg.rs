@@ -420,7 +420,8 @@ struct Pair {
 /// operand's where both have one; the other block is freed as it is consumed), blocks are
 /// combined in parallel, and only blocks where neither operand is dense are allocated. The
 /// result equals [`csg`] on the same operands bit for bit (same values, active states, block
-/// kinds, chunk tiles, window and mapping).
+/// kinds, chunk tiles, window and mapping). Both fields must lie on `grid` (the caller checks,
+/// as [`csg_grids_owned`] does); panics unless both have 8³ blocks.
 pub fn csg_in_place(a: SparseField<f32>, b: SparseField<f32>, grid: LevelSetGrid, op: CsgOp) -> LevelSet {
     assert!(a.block_size() == BlockSize::B8 && b.block_size() == BlockSize::B8, "csg_in_place needs 8³ blocks");
     let bg = a.background().min(b.background());

@@ -41,6 +41,7 @@ mod rays;
 mod renderer;
 mod rng;
 pub mod surface;
+mod surface_band;
 
 pub use error::RenderError;
 pub use image::Image;

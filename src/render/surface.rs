@@ -6,7 +6,11 @@
 //! affine voxel-to-world matrix, and an isovalue. φ is sampled trilinearly (voxel `i` centred at
 //! `i + 0.5`, reads outside the data window give the background). A ray is
 //! 1. clipped to the continuous bounds of the active voxels (the surface cannot lie outside them);
-//! 2. marched over the live pieces of the band's occupancy grid (`render/occupancy.rs`, the same
+//! 2. marched over the blocks where φ may reach the other side of the isovalue from the ray's
+//!    start: the sign classes of the padded band (`render/surface_band.rs`: every trilinear read is
+//!    8 loads from one padded block; a block region whose values all lie strictly on the ray's side
+//!    cannot hold a crossing and is skipped whole, exactly). When the padded band is not built (a
+//!    huge index or too much memory) the march uses the live pieces of the band's occupancy grid (`render/occupancy.rs`, the same
 //!    structure fog volumes skip with), walked lazily by its 3D DDA. A cell is live when a block
 //!    overlapping it holds per-voxel values or a uniform value strictly inside the band
 //!    (`|φ| < background`); off the live cells and their half-voxel margins (the *dead cores*) every
@@ -28,7 +32,7 @@
 //!    incidence, never more than the narrow band where φ saturates;
 //! 3. stopped at the first sample whose `f` has the other sign than the ray's start (or is 0), and
 //!    the bracket refined by the Illinois variant of regula falsi until it is shorter than 1e-5
-//!    voxel (at most 60 iterations).
+//!    voxel (at most 60 iterations; a small `|f|` is no stop: on grazing rays it says little about `t`).
 //!
 //! Rays that start inside the solid (`f < 0`) report the first crossing as well, i.e. where they
 //! leave it; the hit is shaded like any other (with the outward normal).
@@ -45,9 +49,11 @@ use super::error::{RenderError, invalid};
 use super::medium::slab;
 use super::occupancy::{BlockValues, Occupancy};
 use super::rays::Ray;
+use super::surface_band::{BandWalk, MAY_BE_ABOVE, MAY_BE_BELOW, PaddedBand};
 use crate::field::{SparseAccessor, SparseField};
 use crate::geom::Box3i;
 use glam::{DMat3, DMat4, DVec3, DVec4};
+use std::sync::Arc;
 
 /// How a surface hit is coloured (RGB, linear; `color` multiplies every shader's result).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -140,6 +146,9 @@ pub struct LevelSetSurface {
     /// Cells where φ may be unsaturated (the band); off their margins φ is saturated and the ray
     /// skips (empty-space skipping, see the module docs).
     live: Occupancy,
+    /// The blocks rays read, padded for one-array trilinear reads (see `render/surface_band.rs`);
+    /// `None` when it would be too large (reads then go through the field's accessor, same values).
+    band: Option<Arc<PaddedBand>>,
 }
 
 /// Smallest singular value of `m` (power iteration on `(m⁻¹)ᵀm⁻¹`).
@@ -174,6 +183,24 @@ fn band_occupancy(field: &SparseField<f32>, active: Box3i) -> Occupancy {
     });
     occ.finish();
     occ
+}
+
+/// The pieces of a ray a surface must sphere-trace: the padded band's sign classes where it is
+/// built, else the live pieces of the band occupancy.
+enum Pieces<'a> {
+    Band(BandWalk<'a>),
+    Live(super::occupancy::Walk<'a>),
+}
+
+impl Iterator for Pieces<'_> {
+    type Item = (f64, f64);
+    #[inline]
+    fn next(&mut self) -> Option<(f64, f64)> {
+        match self {
+            Pieces::Band(w) => w.next(),
+            Pieces::Live(w) => w.next(),
+        }
+    }
 }
 
 /// Per-thread reader of one surface.
@@ -254,6 +281,9 @@ impl LevelSetSurface {
         }
         let value_voxel = lin.x_axis.length().min(lin.y_axis.length()).min(lin.z_axis.length());
         let live = band_occupancy(&field, bbox);
+        // Reads stay within the active box (ray clip) plus the normals' half-voxel reach and the
+        // trilinear corner: 2 voxels of margin. At most twice the field's memory and 64 MiB more.
+        let band = PaddedBand::new(&field, bbox.dilate(2), isovalue as f32, 2 * field.memory_bytes() + (64 << 20)).map(Arc::new);
         Ok(LevelSetSurface {
             field,
             voxel_to_world,
@@ -268,6 +298,7 @@ impl LevelSetSurface {
             ws_lo,
             ws_hi,
             live,
+            band,
         })
     }
 
@@ -305,6 +336,10 @@ impl LevelSetSurface {
     pub fn min_voxel_length(&self) -> f64 {
         self.sigma_min
     }
+    /// Bytes held besides the field: the padded band rays read from (0 when it is not built).
+    pub fn band_memory_bytes(&self) -> usize {
+        self.band.as_ref().map_or(0, |b| b.memory_bytes())
+    }
     /// A reader for one thread.
     pub fn sampler(&self) -> SurfaceSampler<'_> {
         SurfaceSampler { surface: self, acc: self.field.accessor() }
@@ -327,15 +362,25 @@ impl LevelSetSurface {
 }
 
 impl SurfaceSampler<'_> {
+    /// Trilinear φ (units of the field) at voxel-space point `vs_p`: from the padded band where it
+    /// covers the point, else through the accessor (the same value, bit for bit).
+    #[inline]
+    fn phi(&mut self, vs_p: DVec3) -> f32 {
+        if let Some(v) = self.surface.band.as_ref().and_then(|b| b.trilinear(vs_p)) {
+            return v;
+        }
+        self.acc.trilinear(vs_p)
+    }
+
     /// `φ − iso` (units of the field) at voxel-space point `vs_p`.
     #[inline]
     fn f(&mut self, vs_p: DVec3) -> f64 {
-        (self.acc.trilinear(vs_p) - self.surface.isovalue) as f64
+        (self.phi(vs_p) - self.surface.isovalue) as f64
     }
 
     /// Trilinear φ (units of the field) at world-space point `ws_p`.
     pub fn value(&mut self, ws_p: DVec3) -> f64 {
-        self.acc.trilinear(self.surface.world_to_voxel.transform_point3(ws_p)) as f64
+        self.phi(self.surface.world_to_voxel.transform_point3(ws_p)) as f64
     }
 
     /// Unit outward world-space normal at world-space point `ws_p` (see the module docs).
@@ -380,8 +425,12 @@ impl SurfaceSampler<'_> {
         }
         let inside = fa < 0.0;
         let crossed = |f: f64| f == 0.0 || (f < 0.0) != inside;
-        // Live pieces of the ray, walked lazily: a ray that hits stops the DDA there.
-        let mut live = s.live.walk(o, d, t0, t1);
+        // Pieces of the ray to trace, walked lazily: a ray that hits stops the DDA there. With the
+        // padded band only blocks where φ may reach the other side of the isovalue are traced.
+        let mut live = match &s.band {
+            Some(b) => Pieces::Band(b.walk(o, d, t0, t1, if inside { MAY_BE_ABOVE } else { MAY_BE_BELOW })),
+            None => Pieces::Live(s.live.walk(o, d, t0, t1)),
+        };
         let mut piece = live.next();
         while ta < t1 {
             while let Some((_, b)) = piece {
@@ -467,6 +516,7 @@ mod tests {
         occ.mark_box(dom);
         occ.finish();
         b.live = occ;
+        b.band = None;
         b
     }
 

@@ -91,8 +91,19 @@ pub struct Camera {
     aspect: f64,
     near: f64,
     far: f64,
+    /// `tan(fov_x/2)` of a perspective projection (0 for orthographic), formed once: every camera
+    /// ray needs it.
+    tan_half_fov: f64,
     /// Keyed poses `(time, position, orientation)`, strictly increasing times; `None`: static.
     motion: Option<Arc<[(f64, DVec3, DQuat)]>>,
+}
+
+/// `tan(fov_x/2)` of a perspective projection, 0 for orthographic.
+fn tan_half_fov(p: Projection) -> f64 {
+    match p {
+        Projection::Perspective { fov_x_deg } => (0.5 * fov_x_deg).to_radians().tan(),
+        Projection::Orthographic { .. } => 0.0,
+    }
 }
 
 /// The rigid inverse of a rigid matrix: transpose the rotation, rotate the negated translation.
@@ -144,6 +155,7 @@ impl Camera {
             aspect,
             near,
             far,
+            tan_half_fov: tan_half_fov(projection),
             motion: None,
         })
     }
@@ -207,6 +219,7 @@ impl Camera {
             aspect: self.aspect,
             near: self.near,
             far: self.far,
+            tan_half_fov: self.tan_half_fov,
             motion: None,
         }
     }
@@ -337,9 +350,7 @@ impl Camera {
     /// Full frame width in world units at camera depth `depth` (constant for orthographic).
     pub fn frame_width_at(&self, depth: f64) -> f64 {
         match self.projection {
-            Projection::Perspective { fov_x_deg } => {
-                2.0 * depth * (0.5 * fov_x_deg).to_radians().tan()
-            }
+            Projection::Perspective { .. } => 2.0 * depth * self.tan_half_fov,
             Projection::Orthographic { frame_width } => frame_width,
         }
     }

@@ -47,6 +47,9 @@ fuzz: deps
 bench: build
 	$(CARGO) bench
 	benches/cli_vs_openvdb.sh
+	$(CARGO) build --release --example exr_compare
+	benches/surface_vs_vdb_render.sh
+	benches/fog_equal_error.sh
 
 clean:
 	$(CARGO) clean

@@ -21,6 +21,48 @@ pub fn solid_angle(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> f64 {
     2.0 * num.atan2(den)
 }
 
+/// Sum (steradians) of the signed solid angles of `tris` seen from `p`, as `solid_angle` summed
+/// but with one `atan2` in all: each half angle is the argument of `den + i·num` (van Oosterom
+/// & Strackee), so their sum is the argument of the product (kept near unit size) plus the
+/// whole turns counted as the product goes round. `None` when `p` lies in a triangle's plane
+/// inside it, or a factor or the product comes near the branch cut at ±π, where a turn could
+/// be miscounted: the caller then sums `solid_angle` one by one.
+pub fn solid_angle_sum<'a>(p: DVec3, tris: impl Iterator<Item = &'a [DVec3; 3]>) -> Option<f64> {
+    let (mut re, mut im) = (1.0f64, 0.0f64);
+    let mut turns = 0i32;
+    for t in tris {
+        let (a, b, c) = (t[0] - p, t[1] - p, t[2] - p);
+        let (la, lb, lc) = (a.length(), b.length(), c.length());
+        let num = a.dot(b.cross(c));
+        let den = la * lb * lc + a.dot(b) * lc + a.dot(c) * lb + b.dot(c) * la;
+        if num == 0.0 {
+            if den > 0.0 {
+                continue; // in the plane, outside the triangle: no solid angle
+            }
+            return None;
+        }
+        // The product's argument is in [0, π) (upper) or (−π, 0); the factor's likewise.
+        let (z_up, u_up) = (im > 0.0 || (im == 0.0 && re > 0.0), num > 0.0);
+        let (r, i) = (re * den - im * num, re * num + im * den);
+        if i == 0.0 || (r < 0.0 && i.abs() <= 1e-8 * r.abs()) || !(r.is_finite() && i.is_finite()) {
+            return None;
+        }
+        // Two upper (lower) arguments sum to [0, 2π) ((−2π, 0)); a lower (upper) result went
+        // round once; mixed arguments sum to (−π, π), away from the cut.
+        if z_up && u_up && i < 0.0 {
+            turns += 1;
+        } else if !z_up && !u_up && i > 0.0 {
+            turns -= 1;
+        }
+        let s = r.abs().max(i.abs());
+        if !(s > 1e-200) {
+            return None;
+        }
+        (re, im) = (r / s, i / s);
+    }
+    Some(2.0 * (im.atan2(re) + 2.0 * std::f64::consts::PI * turns as f64))
+}
+
 #[derive(Clone, Debug)]
 struct Node {
     lo: DVec3,
@@ -249,7 +291,9 @@ impl Bvh {
 impl Bvh {
     /// Exact generalized winding number at `p`: the solid angles of all triangles, summed.
     pub fn winding_number_exact(&self, p: DVec3) -> f64 {
-        self.tris.iter().map(|t| solid_angle(p, t[0], t[1], t[2])).sum::<f64>() / (4.0 * std::f64::consts::PI)
+        let sum = solid_angle_sum(p, self.tris.iter())
+            .unwrap_or_else(|| self.tris.iter().map(|t| solid_angle(p, t[0], t[1], t[2])).sum::<f64>());
+        sum / (4.0 * std::f64::consts::PI)
     }
 
     /// An interval `(lo, hi)` holding the generalized winding number at every point of the ball
@@ -479,4 +523,56 @@ fn build(
     nodes[me].count = 0;
     nodes[me].right = ri;
     me as u32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A deterministic stream of numbers in [0, 1) (splitmix64).
+    fn uniform(seed: &mut u64) -> f64 {
+        *seed = seed.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = *seed;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    #[test]
+    fn one_atan2_sum_equals_the_sum_of_solid_angles() {
+        let mut seed = 15u64;
+        let mut r = || 4.0 * uniform(&mut seed) - 2.0;
+        let (mut summed, mut refused) = (0, 0);
+        for case in 0..2000 {
+            // Up to 400 triangles: random ones, and fans around the query point (several turns).
+            let n = 1 + case % 400;
+            let p = DVec3::new(r(), r(), r());
+            let tris: Vec<[DVec3; 3]> = (0..n)
+                .map(|k| {
+                    if case % 3 == 0 {
+                        // Fan of a closed cone around p: its solid angles add up to ±4π per
+                        // sweep, so the product goes round many times.
+                        let a = k as f64 * 0.7;
+                        let q = |a: f64| p + DVec3::new(a.cos(), a.sin(), 0.3);
+                        [p + DVec3::new(0.0, 0.0, -1.0), q(a), q(a + 0.7)]
+                    } else {
+                        [DVec3::new(r(), r(), r()), DVec3::new(r(), r(), r()), DVec3::new(r(), r(), r())]
+                    }
+                })
+                .collect();
+            let plain: f64 = tris.iter().map(|t| solid_angle(p, t[0], t[1], t[2])).sum();
+            match solid_angle_sum(p, tris.iter()) {
+                Some(s) => {
+                    assert!((s - plain).abs() < 1e-11 * (1.0 + n as f64), "case {case}: {s} vs {plain}");
+                    summed += 1;
+                }
+                None => refused += 1,
+            }
+        }
+        assert!(summed > 1900, "{summed} summed, {refused} refused");
+        // A point in a triangle's plane, inside it, is left to the plain sum; outside it adds 0.
+        let t = [DVec3::ZERO, DVec3::X, DVec3::Y];
+        assert_eq!(solid_angle_sum(DVec3::new(0.25, 0.25, 0.0), [t].iter()), None);
+        assert_eq!(solid_angle_sum(DVec3::new(2.0, 2.0, 0.0), [t].iter()), Some(0.0));
+    }
 }

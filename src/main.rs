@@ -395,6 +395,10 @@ fn run(cli: Cli) -> Result<i32> {
                 r.active_voxels,
                 output.display()
             );
+            // Which paths the open-mesh signs took (for benchmarks; see docs/BENCHMARKS.md).
+            if std::env::var_os("NIMBUS_SIGN_COUNTS").is_some() {
+                eprintln!("{:?}", nimbus::levelset::open_sign_counts());
+            }
         }
         Command::Csg {
             op,

@@ -46,7 +46,7 @@ mod scatter;
 pub use bvh::{Bvh, closest_point_on_triangle, solid_angle};
 pub use csg::{CsgOp, check_affine_operand, csg, csg_grids, difference, intersection, resample, union};
 pub use fog::sdf_to_fog;
-pub use patch::hole_patches;
+pub use patch::{OpenSignCounts, hole_patches, open_sign_counts};
 
 use crate::field::sparse::{Block, DenseBlock};
 use crate::field::{Interpolation, Outside, SparseField};
@@ -661,9 +661,8 @@ pub fn mesh_to_level_set(
     // Open meshes: holes closed by patches, `w = W − w_patches` with `W` an integer carried
     // by crossing counts (`patch`); exact signs, few evaluations.
     let open = (!closed && band > 1.0).then(|| {
-        let patch = hole_patches(mesh);
-        let ptris = (0..patch.face_count()).map(|t| patch.triangle(t).map(|p| grid.world_to_voxel(p))).collect();
-        patch::OpenSigns::new(&tris, ptris, band, all_blocks)
+        let (closing, winding) = patch::open_patches(mesh, |p| grid.world_to_voxel(p));
+        patch::OpenSigns::new(&tris, closing, winding, band, all_blocks)
     });
     let far_sign = |bc: IVec3| -> bool {
         match (&far_inside, &open) {

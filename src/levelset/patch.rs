@@ -16,13 +16,14 @@
 //! a loop of `n` edges is closed by about `3n` triangles of about its edges' size, and a big
 //! opening (an open room) is not spanned by slivers that would sit near every block.
 
-use super::bvh::{Bvh, solid_angle};
+use super::bvh::{Bvh, solid_angle, solid_angle_sum};
 use super::scatter::{Bins, Crossing};
 use super::{BLOCK_RADIUS, BLOG2, BVOX, block_voxel, far_groups};
 use crate::geom::Box3i;
 use crate::mesh::TriMesh;
 use glam::{DVec3, IVec3};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Loops this short are closed by a fan from their centroid.
 const FAN_LOOP: usize = 6;
@@ -33,12 +34,105 @@ const SPLIT_WIDTH: f64 = 0.1;
 const SPLIT_BUDGET: usize = 1000;
 /// Cluster refinements tried for one interval over a whole block.
 const BALL_BUDGET: usize = 48;
+/// Radius of the ball around an octant's (4³ voxels') centre that holds its voxel centres.
+const OCTANT_RADIUS: f64 = 1.5 * 1.732_050_807_568_877_4 * (1.0 + 1e-12);
+/// Sum of magnitude bounds (winding-number units) of the near triangles bounded once over an
+/// octant instead of voxel by voxel.
+const OCTANT_FAR: f64 = 0.05;
 /// Cluster refinements tried at a voxel before the exact sum over all patch triangles.
 const POINT_BUDGET: usize = 96;
+
+/// How often each way of deciding the signs of open meshes was taken, summed over the process
+/// (for benchmarks, and for tests that check which paths a mesh takes).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct OpenSignCounts {
+    /// Band blocks decided by one interval over the whole block.
+    pub blocks_bounded: u64,
+    /// Band blocks split into far clusters (one interval) and near patch triangles.
+    pub blocks_split: u64,
+    /// Band blocks decided voxel by voxel (neither of the above).
+    pub blocks_per_voxel: u64,
+    /// Near patch triangles over the split blocks (the per-voxel list lengths, summed).
+    pub near_triangles: u64,
+    /// Voxels of split blocks decided by the near triangles' magnitude bounds.
+    pub voxels_bounded: u64,
+    /// Voxels of split blocks decided by the near triangles' solid angles.
+    pub voxels_summed: u64,
+    /// Points decided by a traversal of the patches at the point.
+    pub point_traversals: u64,
+    /// Points that needed the exact sum over all patch triangles.
+    pub point_exact: u64,
+    /// Near patch triangles bounded or summed voxel by voxel, over the octants of split blocks
+    /// (the other near triangles of an octant are bounded once for all its voxels).
+    pub octant_near_triangles: u64,
+}
+
+/// The process's counts so far (see `OpenSignCounts`).
+pub fn open_sign_counts() -> OpenSignCounts {
+    let c = |k: usize| COUNTS[k].load(Ordering::Relaxed);
+    OpenSignCounts {
+        blocks_bounded: c(0),
+        blocks_split: c(1),
+        blocks_per_voxel: c(2),
+        near_triangles: c(3),
+        voxels_bounded: c(4),
+        voxels_summed: c(5),
+        point_traversals: c(6),
+        point_exact: c(7),
+        octant_near_triangles: c(8),
+    }
+}
+
+/// The counters of `OpenSignCounts`, in its field order; each block adds its own once.
+static COUNTS: [AtomicU64; 9] = [const { AtomicU64::new(0) }; 9];
+
+/// Add a block's counts to the process's.
+fn add_counts(local: &[u64; 9]) {
+    for (c, &v) in COUNTS.iter().zip(local) {
+        if v > 0 {
+            c.fetch_add(v, Ordering::Relaxed);
+        }
+    }
+}
 
 /// Triangles (world units, as the mesh) whose boundary is the reverse of `mesh`'s boundary
 /// edges, so that `mesh` plus them has no boundary edge. Empty for closed meshes.
 pub fn hole_patches(mesh: &TriMesh) -> TriMesh {
+    let mut positions = mesh.positions.clone();
+    let mut triangles: Vec<[u32; 3]> = Vec::new();
+    for ring in boundary_loops(mesh) {
+        close_loop(&mut positions, &mut triangles, ring);
+    }
+    TriMesh { positions, triangles }
+}
+
+/// The patches of `mesh`'s holes in voxel space (`to_voxel` maps a world point there): the
+/// closing triangles of `hole_patches` (for the closed surface's integer winding number) and,
+/// for the patches' winding number, triangles with the same solid angle off the patches:
+/// a loop in a coordinate plane whose corners (exactly collinear corners merged) make a convex
+/// polygon is one fan over those corners (its cone patch lies in the same plane, so both are
+/// the same region of the plane), any other loop its cone patch.
+pub(crate) fn open_patches(mesh: &TriMesh, to_voxel: impl Fn(DVec3) -> DVec3) -> (Vec<[DVec3; 3]>, Vec<[DVec3; 3]>) {
+    let mut positions = mesh.positions.clone();
+    let (mut closing, mut winding) = (Vec::new(), Vec::new());
+    let mut triangles: Vec<[u32; 3]> = Vec::new();
+    for ring in boundary_loops(mesh) {
+        let corners: Vec<DVec3> = ring.iter().map(|&i| to_voxel(mesh.positions[i as usize])).collect();
+        triangles.clear();
+        close_loop(&mut positions, &mut triangles, ring);
+        let cone = triangles.iter().map(|t| t.map(|i| to_voxel(positions[i as usize])));
+        closing.extend(cone.clone());
+        match planar_fan(&corners) {
+            Some(fan) => winding.extend(fan),
+            None => winding.extend(cone),
+        }
+    }
+    (closing, winding)
+}
+
+/// The boundary of `mesh` as closed loops of vertex ids (`ring[j] → ring[j + 1]` a boundary
+/// edge as the mesh uses it).
+fn boundary_loops(mesh: &TriMesh) -> Vec<Vec<u32>> {
     let nv = mesh.positions.len();
     // Directed boundary edges as the mesh uses them (multiplicity |k|).
     let mut out: Vec<Vec<u32>> = vec![Vec::new(); nv];
@@ -48,8 +142,7 @@ pub fn hole_patches(mesh: &TriMesh) -> TriMesh {
             out[from as usize].push(to);
         }
     }
-    let mut positions = mesh.positions.clone();
-    let mut triangles: Vec<[u32; 3]> = Vec::new();
+    let mut loops = Vec::new();
     // Every vertex has as many outgoing boundary edges as incoming ones (each triangle enters
     // and leaves each of its corners once), so a walk along unused outgoing edges can only stop
     // where it started: the boundary splits into closed loops.
@@ -64,10 +157,58 @@ pub fn hole_patches(mesh: &TriMesh) -> TriMesh {
                     None => break, // cannot happen (balanced edges); closed at `start` anyway
                 };
             }
-            close_loop(&mut positions, &mut triangles, ring);
+            loops.push(ring);
         }
     }
-    TriMesh { positions, triangles }
+    loops
+}
+
+/// The coordinate axis on which all of `pts` have exactly the same value, if any.
+fn flat_axis(pts: impl Iterator<Item = DVec3> + Clone) -> Option<usize> {
+    let first = pts.clone().next()?;
+    (0..3).find(|&a| pts.clone().all(|p| p[a] == first[a]))
+}
+
+/// A fan of triangles spanning the loop `q` (holding `q[j + 1] → q[j]`, like the cone patches)
+/// when `q` lies in a coordinate plane and its corners, exactly collinear ones merged, make a
+/// strictly convex polygon; `None` otherwise.
+fn planar_fan(q: &[DVec3]) -> Option<Vec<[DVec3; 3]>> {
+    let axis = flat_axis(q.iter().copied())?;
+    let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+    // Merge corners lying exactly on the axis-parallel segment between their neighbours.
+    let between = |a: f64, b: f64, c: f64| (a <= b && b <= c) || (c <= b && b <= a);
+    let on_segment = |a: DVec3, b: DVec3, c: DVec3| {
+        (a[u] == b[u] && b[u] == c[u] && between(a[v], b[v], c[v]))
+            || (a[v] == b[v] && b[v] == c[v] && between(a[u], b[u], c[u]))
+    };
+    let mut k: Vec<DVec3> = q.to_vec();
+    loop {
+        let m = k.len();
+        if m < 3 {
+            return None;
+        }
+        let Some(j) = (0..m).find(|&j| on_segment(k[(j + m - 1) % m], k[j], k[(j + 1) % m])) else { break };
+        k.remove(j);
+    }
+    // Strictly convex: every turn the same way, well away from collinear, one turn in all.
+    let m = k.len();
+    let (mut turn, mut sign) = (0.0f64, 0.0f64);
+    for j in 0..m {
+        let (a, b, c) = (k[(j + m - 1) % m], k[j], k[(j + 1) % m]);
+        let (e1, e2) = ((b[u] - a[u], b[v] - a[v]), (c[u] - b[u], c[v] - b[v]));
+        let cross = e1.0 * e2.1 - e1.1 * e2.0;
+        let dot = e1.0 * e2.0 + e1.1 * e2.1;
+        let scale = (e1.0.hypot(e1.1)) * (e2.0.hypot(e2.1));
+        if !(cross.abs() > 1e-9 * scale) || (sign != 0.0 && cross.signum() != sign) {
+            return None;
+        }
+        sign = cross.signum();
+        turn += cross.atan2(dot);
+    }
+    if (turn.abs() - 2.0 * std::f64::consts::PI).abs() > 1e-6 {
+        return None;
+    }
+    Some((1..m - 1).map(|j| [k[0], k[j + 1], k[j]]).collect())
 }
 
 /// Append triangles closing `ring` (its edges `ring[j] → ring[j + 1]` are the mesh's boundary
@@ -79,7 +220,19 @@ fn close_loop(positions: &mut Vec<DVec3>, triangles: &mut Vec<[u32; 3]>, mut rin
             return;
         }
         let p = |i: u32, pos: &Vec<DVec3>| pos[i as usize];
-        let g = ring.iter().map(|&i| p(i, positions)).sum::<DVec3>() / n as f64;
+        if n == 3 {
+            triangles.push([ring[0], ring[2], ring[1]]);
+            return;
+        }
+        // New vertices of a loop in a coordinate plane stay exactly in that plane.
+        let flat = flat_axis(ring.iter().map(|&i| p(i, positions))).map(|a| (a, p(ring[0], positions)[a]));
+        let snap = |mut x: DVec3| {
+            if let Some((a, c)) = flat {
+                x[a] = c;
+            }
+            x
+        };
+        let g = snap(ring.iter().map(|&i| p(i, positions)).sum::<DVec3>() / n as f64);
         if n <= FAN_LOOP {
             let c = positions.len() as u32;
             positions.push(g);
@@ -99,7 +252,7 @@ fn close_loop(positions: &mut Vec<DVec3>, triangles: &mut Vec<[u32; 3]>, mut rin
             let to_g = g - m;
             let dist = to_g.length();
             let u = if dist > len { m + to_g * (len / dist) } else { g };
-            positions.push(u);
+            positions.push(snap(u));
         }
         let mut inner = Vec::with_capacity(groups);
         for i in 0..groups {
@@ -124,7 +277,7 @@ pub(crate) struct OpenSigns {
     first_patch: u32,
     /// BVH of the mesh and its patches (a closed surface: integer winding numbers).
     closed: Bvh,
-    /// BVH of the patches alone.
+    /// BVH of triangles with the patches' solid angle (`open_patches`: planar loops' fans).
     patch: Bvh,
     /// Block box of the level set.
     blocks: Box3i,
@@ -136,8 +289,15 @@ pub(crate) struct OpenSigns {
 
 impl OpenSigns {
     /// Signs for the mesh with voxel-space triangles `tris` whose hole patches are `patch`
-    /// (voxel space), for half band `band` (> 1 voxel) over the block box `blocks`.
-    pub(crate) fn new(tris: &[[DVec3; 3]], patch: Vec<[DVec3; 3]>, band: f64, blocks: Box3i) -> OpenSigns {
+    /// (voxel space) and `winding` triangles with the patches' solid angle (`open_patches`),
+    /// for half band `band` (> 1 voxel) over the block box `blocks`.
+    pub(crate) fn new(
+        tris: &[[DVec3; 3]],
+        patch: Vec<[DVec3; 3]>,
+        winding: Vec<[DVec3; 3]>,
+        band: f64,
+        blocks: Box3i,
+    ) -> OpenSigns {
         let mut all = tris.to_vec();
         all.extend(patch.iter().copied());
         let bins = Bins::new(&all, band, blocks);
@@ -147,12 +307,13 @@ impl OpenSigns {
             .par_iter()
             .map(|&bc| closed.winding_number(block_centre(bc)).round() as i32)
             .collect();
-        OpenSigns { bins, first_patch: tris.len() as u32, closed, patch: Bvh::new(patch), blocks, label, group_w }
+        OpenSigns { bins, first_patch: tris.len() as u32, closed, patch: Bvh::new(winding), blocks, label, group_w }
     }
 
     /// Exact inside test at `p` given the closed surface's integer winding number `w` there.
-    fn inside_with(&self, w: i32, p: DVec3) -> bool {
+    fn inside_with(&self, w: i32, p: DVec3, counts: &mut [u64; 9]) -> bool {
         let w = w as f64;
+        counts[6] += 1;
         if let Some((lo, hi)) = self.patch.winding_bounds(p, 0.0, &[w - 0.5], POINT_BUDGET) {
             if w - hi > 0.5 {
                 return true;
@@ -161,6 +322,7 @@ impl OpenSigns {
                 return false;
             }
         }
+        counts[7] += 1;
         w - self.patch.winding_number_exact(p) > 0.5
     }
 
@@ -174,7 +336,10 @@ impl OpenSigns {
             Some(&g) if g != u32::MAX => self.group_w[g as usize],
             _ => self.closed.winding_number(c).round() as i32,
         };
-        self.inside_with(w, c)
+        let mut counts = [0u64; 9];
+        let inside = self.inside_with(w, c, &mut counts);
+        add_counts(&counts);
+        inside
     }
 
     /// Inside/outside of the voxels of block `bc`, given their distances to the mesh `dist`
@@ -201,6 +366,7 @@ impl OpenSigns {
             }
         };
         let mut inside = [false; BVOX];
+        let mut counts = [0u64; 9];
         // One interval for the whole block when it tells every `W − 1/2` apart.
         let mut ts: Vec<f64> = Vec::with_capacity(2);
         for &k in w.iter() {
@@ -210,17 +376,21 @@ impl OpenSigns {
             }
         }
         if let Some((lo, hi)) = self.patch.winding_bounds(block_centre(bc), BLOCK_RADIUS, &ts, BALL_BUDGET) {
+            counts[0] += 1;
             for (n, s) in inside.iter_mut().enumerate() {
-                *s = decide(lo, hi, n).unwrap_or_else(|| self.inside_with(w[n], centre(n)));
+                *s = decide(lo, hi, n).unwrap_or_else(|| self.inside_with(w[n], centre(n), &mut counts));
             }
+            add_counts(&counts);
             return inside;
         }
         let mut near = Vec::new();
         let split = self.patch.winding_split(block_centre(bc), BLOCK_RADIUS, SPLIT_WIDTH, SPLIT_BUDGET, &mut near);
         let Some((flo, fhi)) = split else {
+            counts[2] += 1;
             for (n, s) in inside.iter_mut().enumerate() {
-                *s = self.inside_with(w[n], centre(n));
+                *s = self.inside_with(w[n], centre(n), &mut counts);
             }
+            add_counts(&counts);
             return inside;
         };
         // The near triangles: (corners, centroid, radius around it, area).
@@ -233,29 +403,74 @@ impl OpenSigns {
                 (t, g, r, 0.5 * (t[1] - t[0]).cross(t[2] - t[0]).length())
             })
             .collect();
+        counts[1] += 1;
+        counts[3] += near.len() as u64;
         let four_pi = 4.0 * std::f64::consts::PI;
+        let two_pi = 2.0 * std::f64::consts::PI;
+        // |Ω| ≤ area / d² (d the distance to the triangle's ball around its centroid), ≤ 2π.
+        let magnitude = |(_, g, r, a): &([DVec3; 3], DVec3, f64, f64), p: DVec3, rho: f64| {
+            let d = (p - *g).length() - r - rho;
+            if d > 0.0 { (a / (d * d)).min(two_pi) } else { two_pi }
+        };
+        // Per octant (4³ voxels): the near triangles with the smallest magnitude bounds over
+        // the octant, as long as those bounds add up to at most OCTANT_FAR, bounded as one
+        // interval `±far`; the others (`list`) bounded, then summed, voxel by voxel.
+        let origin = (bc << BLOG2 as i32).as_dvec3();
+        let mut octants: Vec<(f64, Vec<usize>)> = Vec::with_capacity(8);
+        let mut order: Vec<(f64, usize)> = Vec::with_capacity(near.len());
+        for o in 0..8 {
+            let c = origin + DVec3::new((o & 1) as f64, ((o >> 1) & 1) as f64, (o >> 2) as f64) * 4.0 + DVec3::splat(2.0);
+            order.clear();
+            order.extend(near.iter().enumerate().map(|(k, t)| (magnitude(t, c, OCTANT_RADIUS), k)));
+            order.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let mut far = 0.0;
+            let mut split = order.len();
+            for (j, &(m, _)) in order.iter().enumerate() {
+                if far + m > OCTANT_FAR * four_pi {
+                    split = j;
+                    break;
+                }
+                far += m;
+            }
+            let mut list: Vec<usize> = order[split..].iter().map(|&(_, k)| k).collect();
+            list.sort_unstable();
+            counts[8] += list.len() as u64;
+            octants.push((far, list));
+        }
         for (n, s) in inside.iter_mut().enumerate() {
             let p = centre(n);
-            // Magnitude bounds of the near triangles first (|Ω| ≤ area / distance², ≤ 2π).
-            let b: f64 = near
-                .iter()
-                .map(|(_, g, r, a)| {
-                    let d = (p - *g).length() - r;
-                    if d > 0.0 { (a / (d * d)).min(2.0 * std::f64::consts::PI) } else { 2.0 * std::f64::consts::PI }
-                })
-                .sum::<f64>()
-                / four_pi;
+            let (x, y, z) = (n & 7, (n >> 3) & 7, n >> 6);
+            let (far, list) = &octants[(x >> 2) | ((y >> 2) << 1) | ((z >> 2) << 2)];
+            // Magnitude bounds first.
+            let b = (far + list.iter().map(|&k| magnitude(&near[k], p, 0.0)).sum::<f64>()) / four_pi;
             if let Some(v) = decide(flo - b * (1.0 + 1e-12), fhi + b * (1.0 + 1e-12), n) {
+                *s = v;
+                counts[4] += 1;
+                continue;
+            }
+            counts[5] += 1;
+            // The octant's list summed, its other near triangles bounded.
+            let sum = |ks: &mut dyn Iterator<Item = usize>| {
+                let ks: Vec<usize> = ks.collect();
+                solid_angle_sum(p, ks.iter().map(|&k| &near[k].0)).unwrap_or_else(|| {
+                    ks.iter().map(|&k| near[k].0).map(|t| solid_angle(p, t[0], t[1], t[2])).sum::<f64>()
+                }) / four_pi
+            };
+            let e = sum(&mut list.iter().copied());
+            let (f, m) = (far / four_pi * (1.0 + 1e-12), 1e-12 * (1.0 + e.abs()));
+            if let Some(v) = decide(flo + e - f - m, fhi + e + f + m, n) {
                 *s = v;
                 continue;
             }
-            let e: f64 = near.iter().map(|(t, ..)| solid_angle(p, t[0], t[1], t[2])).sum::<f64>() / four_pi;
+            // All near triangles summed.
+            let e = sum(&mut (0..near.len()));
             let m = 1e-12 * (1.0 + e.abs());
             *s = match decide(flo + e - m, fhi + e + m, n) {
                 Some(v) => v,
-                None => self.inside_with(w[n], p),
+                None => self.inside_with(w[n], p, &mut counts),
             };
         }
+        add_counts(&counts);
         inside
     }
 }
@@ -328,6 +543,7 @@ fn carried_windings(
 mod tests {
     use super::*;
     use crate::mesh::shapes::box_mesh_subdivided;
+    use super::super::bvh::solid_angle;
 
     fn without(mut m: TriMesh, drop: impl Fn(usize) -> bool) -> TriMesh {
         m.triangles = m.triangles.iter().enumerate().filter(|(i, _)| !drop(*i)).map(|(_, t)| *t).collect();
@@ -357,5 +573,124 @@ mod tests {
             .count();
         assert!(long < 40, "{long} long patch triangles of {}", patch.face_count());
         assert!(hole_patches(&b).triangles.is_empty());
+    }
+
+    /// A deterministic stream of numbers in [0, 1) (splitmix64).
+    fn uniform(seed: &mut u64) -> f64 {
+        *seed = seed.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = *seed;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// The cone patch `close_loop` builds for the loop through `corners`.
+    fn cone(corners: &[DVec3]) -> Vec<[DVec3; 3]> {
+        let mut positions = corners.to_vec();
+        let mut triangles = Vec::new();
+        close_loop(&mut positions, &mut triangles, (0..corners.len() as u32).collect());
+        triangles.iter().map(|t| t.map(|i| positions[i as usize])).collect()
+    }
+
+    fn omega(p: DVec3, tris: &[[DVec3; 3]]) -> f64 {
+        tris.iter().map(|t| solid_angle(p, t[0], t[1], t[2])).sum()
+    }
+
+    #[test]
+    fn planar_fans_have_the_cone_patches_solid_angle() {
+        let mut seed = 7u64;
+        let mut r = move || uniform(&mut seed);
+        let mut loops: Vec<Vec<DVec3>> = Vec::new();
+        // Rectangles in each coordinate plane with 1..40 exactly collinear corners per side
+        // (an open room's rim), both orientations; random convex polygons.
+        for case in 0..24 {
+            let (axis, n) = (case % 3, 1 + (case * 7) % 40);
+            let (c, w, h) = (r() * 3.0 - 1.5, 0.5 + r(), 0.3 + r());
+            let (x0, y0) = (r() - 0.5, r() - 0.5);
+            let mut q = Vec::new();
+            for side in 0..4 {
+                for k in 0..n {
+                    let t = k as f64 / n as f64;
+                    let (x, y) = match side {
+                        0 => (x0 + w * t, y0),
+                        1 => (x0 + w, y0 + h * t),
+                        2 => (x0 + w * (1.0 - t), y0 + h),
+                        _ => (x0, y0 + h * (1.0 - t)),
+                    };
+                    let mut p = DVec3::ZERO;
+                    (p[axis], p[(axis + 1) % 3], p[(axis + 2) % 3]) = (c, x, y);
+                    q.push(p);
+                }
+            }
+            if case % 2 == 1 {
+                q.reverse();
+            }
+            loops.push(q);
+        }
+        for case in 0..24 {
+            let m = 3 + case * 5;
+            let mut angles: Vec<f64> = (0..m).map(|_| r() * std::f64::consts::TAU).collect();
+            angles.sort_by(f64::total_cmp);
+            let (ax, ay) = (0.4 + r(), 0.4 + r());
+            let q: Vec<DVec3> = angles.iter().map(|&a| DVec3::new(ax * a.cos(), 0.7, ay * a.sin())).collect();
+            loops.push(q);
+        }
+        let mut points = 0;
+        for q in &loops {
+            let fan = planar_fan(q).expect("a convex loop in a coordinate plane has a fan");
+            let cone = cone(q);
+            let axis = flat_axis(q.iter().copied()).unwrap();
+            let lo = q.iter().fold(DVec3::splat(f64::INFINITY), |a, p| a.min(*p));
+            let hi = q.iter().fold(DVec3::splat(f64::NEG_INFINITY), |a, p| a.max(*p));
+            let mut check = |p: DVec3, in_plane: bool| {
+                let (mut f, c) = (omega(p, &fan), omega(p, &cone));
+                // In the plane inside the polygon the solid angle is ±2π, the limit from either
+                // side (the sign of a zero triple product decides): the two may differ by 4π.
+                if in_plane && (f - c).abs() > 6.0 {
+                    f -= (f - c).signum() * 4.0 * std::f64::consts::PI;
+                }
+                // Rounding of a solid angle grows as 1/distance to the triangle's edges, here
+                // the loop's (ε · size / distance): the tolerance is 1e-12 plus that.
+                let edge = (0..q.len())
+                    .map(|j| {
+                        let (a, b) = (q[j], q[(j + 1) % q.len()]);
+                        let t = ((p - a).dot(b - a) / (b - a).length_squared()).clamp(0.0, 1.0);
+                        (p - (a + (b - a) * t)).length()
+                    })
+                    .fold(f64::INFINITY, f64::min);
+                let tol = 1e-12 + 1e-14 * q.len() as f64 / edge;
+                assert!((f - c).abs() < tol, "at {p}: fan {f}, cone {c}, loop of {}, {edge} from its edges", q.len());
+                points += 1;
+            };
+            for k in 0..200 {
+                let s = DVec3::new(r(), r(), r());
+                let mut p = lo - DVec3::splat(0.5) + (hi - lo + DVec3::ONE) * s;
+                match k % 4 {
+                    // In the plane (inside or outside the polygon).
+                    0 => p[axis] = q[0][axis],
+                    // Near an edge, just off the plane.
+                    1 => {
+                        let j = k % q.len();
+                        let t = r();
+                        p = q[j] * (1.0 - t) + q[(j + 1) % q.len()] * t;
+                        p[axis] += (r() - 0.5) * 1e-6;
+                        p[(axis + 1) % 3] += (r() - 0.5) * 1e-6;
+                    }
+                    _ => {}
+                }
+                check(p, k % 4 == 0);
+            }
+        }
+        assert!(points >= 9000);
+        // No fan off a coordinate plane, for a non-convex or a doubled loop.
+        let sq = |x: f64, y: f64| DVec3::new(x, y, 0.25);
+        assert!(planar_fan(&[sq(0.0, 0.0), sq(1.0, 0.0), sq(1.0, 1.0), DVec3::new(0.0, 1.0, 0.2500001)]).is_none());
+        let l_shape = [sq(0.0, 0.0), sq(2.0, 0.0), sq(2.0, 1.0), sq(1.0, 1.0), sq(1.0, 2.0), sq(0.0, 2.0)];
+        assert!(planar_fan(&l_shape).is_none());
+        // A pentagon gone round twice.
+        let twice: Vec<DVec3> = (0..10).map(|k| sq((k as f64 * 1.2566).cos(), (k as f64 * 1.2566).sin())).collect();
+        assert!(planar_fan(&twice).is_none());
+        // The rim of a subdivided rectangle merges to its four corners: two triangles.
+        assert_eq!(planar_fan(&loops[1]).unwrap().len(), 2);
     }
 }

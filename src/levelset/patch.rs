@@ -437,6 +437,7 @@ impl OpenSigns {
             counts[8] += list.len() as u64;
             octants.push((far, list));
         }
+        let all: Vec<usize> = (0..near.len()).collect();
         for (n, s) in inside.iter_mut().enumerate() {
             let p = centre(n);
             let (x, y, z) = (n & 7, (n >> 3) & 7, n >> 6);
@@ -450,20 +451,19 @@ impl OpenSigns {
             }
             counts[5] += 1;
             // The octant's list summed, its other near triangles bounded.
-            let sum = |ks: &mut dyn Iterator<Item = usize>| {
-                let ks: Vec<usize> = ks.collect();
+            let sum = |ks: &[usize]| {
                 solid_angle_sum(p, ks.iter().map(|&k| &near[k].0)).unwrap_or_else(|| {
                     ks.iter().map(|&k| near[k].0).map(|t| solid_angle(p, t[0], t[1], t[2])).sum::<f64>()
                 }) / four_pi
             };
-            let e = sum(&mut list.iter().copied());
+            let e = sum(list);
             let (f, m) = (far / four_pi * (1.0 + 1e-12), 1e-12 * (1.0 + e.abs()));
             if let Some(v) = decide(flo + e - f - m, fhi + e + f + m, n) {
                 *s = v;
                 continue;
             }
             // All near triangles summed.
-            let e = sum(&mut (0..near.len()));
+            let e = sum(&all);
             let m = 1e-12 * (1.0 + e.abs());
             *s = match decide(flo + e - m, fhi + e + m, n) {
                 Some(v) => v,

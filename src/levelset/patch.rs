@@ -38,7 +38,7 @@ const BALL_BUDGET: usize = 48;
 const OCTANT_RADIUS: f64 = 1.5 * 1.732_050_807_568_877_4 * (1.0 + 1e-12);
 /// Sum of magnitude bounds (winding-number units) of the near triangles bounded once over an
 /// octant instead of voxel by voxel.
-const OCTANT_FAR: f64 = 0.05;
+const OCTANT_FAR: f64 = 0.2;
 /// Cluster refinements tried at a voxel before the exact sum over all patch triangles.
 const POINT_BUDGET: usize = 96;
 
@@ -65,6 +65,8 @@ pub struct OpenSignCounts {
     /// Near patch triangles bounded or summed voxel by voxel, over the octants of split blocks
     /// (the other near triangles of an octant are bounded once for all its voxels).
     pub octant_near_triangles: u64,
+    /// Voxels of split blocks that needed the solid angles of all the block's near triangles.
+    pub voxels_summed_all: u64,
 }
 
 /// The process's counts so far (see `OpenSignCounts`).
@@ -80,14 +82,15 @@ pub fn open_sign_counts() -> OpenSignCounts {
         point_traversals: c(6),
         point_exact: c(7),
         octant_near_triangles: c(8),
+        voxels_summed_all: c(9),
     }
 }
 
 /// The counters of `OpenSignCounts`, in its field order; each block adds its own once.
-static COUNTS: [AtomicU64; 9] = [const { AtomicU64::new(0) }; 9];
+static COUNTS: [AtomicU64; 10] = [const { AtomicU64::new(0) }; 10];
 
 /// Add a block's counts to the process's.
-fn add_counts(local: &[u64; 9]) {
+fn add_counts(local: &[u64; 10]) {
     for (c, &v) in COUNTS.iter().zip(local) {
         if v > 0 {
             c.fetch_add(v, Ordering::Relaxed);
@@ -311,7 +314,7 @@ impl OpenSigns {
     }
 
     /// Exact inside test at `p` given the closed surface's integer winding number `w` there.
-    fn inside_with(&self, w: i32, p: DVec3, counts: &mut [u64; 9]) -> bool {
+    fn inside_with(&self, w: i32, p: DVec3, counts: &mut [u64; 10]) -> bool {
         let w = w as f64;
         counts[6] += 1;
         if let Some((lo, hi)) = self.patch.winding_bounds(p, 0.0, &[w - 0.5], POINT_BUDGET) {
@@ -336,7 +339,7 @@ impl OpenSigns {
             Some(&g) if g != u32::MAX => self.group_w[g as usize],
             _ => self.closed.winding_number(c).round() as i32,
         };
-        let mut counts = [0u64; 9];
+        let mut counts = [0u64; 10];
         let inside = self.inside_with(w, c, &mut counts);
         add_counts(&counts);
         inside
@@ -366,7 +369,7 @@ impl OpenSigns {
             }
         };
         let mut inside = [false; BVOX];
-        let mut counts = [0u64; 9];
+        let mut counts = [0u64; 10];
         // One interval for the whole block when it tells every `W − 1/2` apart.
         let mut ts: Vec<f64> = Vec::with_capacity(2);
         for &k in w.iter() {
@@ -463,6 +466,7 @@ impl OpenSigns {
                 continue;
             }
             // All near triangles summed.
+            counts[9] += 1;
             let e = sum(&all);
             let m = 1e-12 * (1.0 + e.abs());
             *s = match decide(flo + e - m, fhi + e + m, n) {

@@ -201,9 +201,13 @@ fn open_mesh_signs_are_the_exact_winding_number_signs_on_every_band_voxel() {
     let bunny = nimbus::mesh::load_obj(concat!(env!("CARGO_MANIFEST_DIR"), "/data/bunny.obj"), &Default::default()).unwrap().mesh;
     let mut holey_bunny = bunny.clone();
     holey_bunny.triangles = bunny.triangles.iter().enumerate().filter(|(i, _)| i % 20 != 3).map(|(_, t)| *t).collect();
-    for (name, m, p) in [
-        ("holey box", holey_box(), params(Sign::Winding)),
-        ("bunny with 5% holes", holey_bunny, LevelSetParams::with_resolution(40)),
+    // The open box on the voxel lattice (voxel size 1/16): a layer of voxel centres lies in the
+    // opening's plane, where w = 1/2 exactly (1 − 1/2 from below); either sign is right there.
+    let lattice = LevelSetParams::with_voxel_size(0.0625).sign(Sign::Winding);
+    for (name, m, p, max_half) in [
+        ("holey box", holey_box(), params(Sign::Winding), 10),
+        ("bunny with 5% holes", holey_bunny, LevelSetParams::with_resolution(40), 10),
+        ("open box on the lattice", open_box_n(8), lattice, 16 * 16),
     ] {
         assert!(m.boundary_edge_count() > 30, "{name}");
         let ls = mesh_to_level_set(&m, &p).unwrap();
@@ -225,6 +229,6 @@ fn open_mesh_signs_are_the_exact_winding_number_signs_on_every_band_voxel() {
             inside += u64::from(w > 0.5);
         }
         assert!(checked > 3_000 && inside > 1_000 && checked - inside > 1_000, "{name}: {checked} checked, {inside} inside");
-        assert!(near_half < 10, "{name}: {near_half}");
+        assert!(near_half < max_half, "{name}: {near_half}");
     }
 }

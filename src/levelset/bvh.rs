@@ -55,7 +55,7 @@ pub fn solid_angle_sum<'a>(p: DVec3, tris: impl Iterator<Item = &'a [DVec3; 3]>)
             turns -= 1;
         }
         let s = r.abs().max(i.abs());
-        if !(s > 1e-200) {
+        if s <= 1e-200 {
             return None;
         }
         (re, im) = (r / s, i / s);

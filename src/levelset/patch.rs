@@ -202,7 +202,7 @@ fn planar_fan(q: &[DVec3]) -> Option<Vec<[DVec3; 3]>> {
         let cross = e1.0 * e2.1 - e1.1 * e2.0;
         let dot = e1.0 * e2.0 + e1.1 * e2.1;
         let scale = (e1.0.hypot(e1.1)) * (e2.0.hypot(e2.1));
-        if !(cross.abs() > 1e-9 * scale) || (sign != 0.0 && cross.signum() != sign) {
+        if cross.is_nan() || cross.abs() <= 1e-9 * scale || (sign != 0.0 && cross.signum() != sign) {
             return None;
         }
         sign = cross.signum();

@@ -72,7 +72,7 @@ fn instance_bench() {
     let (tp, pc) = best(1, || inst.points().unwrap());
     println!("  scatter + displace             {:8.2} s  ({:.2} M points/s)", tp, count as f64 / tp / 1e6);
     for (filter, shutter) in [(SplatFilter::Nearest, 0.0), (SplatFilter::Trilinear, 0.0), (SplatFilter::Trilinear, 0.02)] {
-        let s = SplatSettings { voxel_size: 0.01, filter, shutter_seconds: shutter, max_memory: 16 << 30 };
+        let s = SplatSettings { voxel_size: 0.01, origin: DVec3::ZERO, filter, shutter_seconds: shutter, max_memory: 16 << 30 };
         let (ts, (f, r)) = best(1, || splat_mass(&pc, &s).unwrap());
         let d = r.domain.dims().as_dvec3();
         println!(
@@ -111,6 +111,7 @@ fn splat_bench() {
     };
     let mut pc = inst.points().unwrap();
     let fps = 24.0f32;
+    let _ = read_points;
     let radius = 2.5 * h;
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("pts.vdb");
@@ -128,19 +129,37 @@ fn splat_bench() {
     spheres.pscale = Some(vec![radius; pc.len()]);
     let still = nimbus::model::PointCloud { v: None, ..pc.clone() };
     let attr = vec![1.0; pc.len()];
-    let set = |filter, shutter| SplatSettings { voxel_size: h, filter, shutter_seconds: shutter, max_memory: 16 << 30 };
+    let set = |filter, shutter| SplatSettings { voxel_size: h, origin: DVec3::ZERO, filter, shutter_seconds: shutter, max_memory: 16 << 30 };
     let threads = rayon::current_num_threads();
     println!("Splats against OpenVDB, {count} points in a unit ball, voxel {h}, {threads} threads (both), best of 3 interleaved rounds:");
     let names = ["weighted average (rasterizeTrilinear)", "nearest accumulate (FrustumRasterizer)", "spheres r = 2.5 voxels (FrustumRasterizer, useRadius)", "nearest + motion blur 1 frame (FrustumRasterizer)"];
     let modes = [TimedRaster::Trilinear, TimedRaster::Accumulate, TimedRaster::AccumulateRadius, TimedRaster::AccumulateBlur];
     // Per transfer, best of the rounds: [nimbus from the arrays, OpenVDB rasterize alone, OpenVDB
-    // build + rasterize, OpenVDB read + rasterize, nimbus read + splat, nimbus's read alone, OpenVDB's read alone].
-    let mut best = [[f64::INFINITY; 7]; 4];
+    // build + rasterize, OpenVDB read + rasterize, nimbus read + splat, nimbus's read alone,
+    // OpenVDB's read alone, nimbus read + splat the earlier way (f32 read, widened, shifted,
+    // sorted), of which read].
+    let mut best = [[f64::INFINITY; 9]; 4];
     // `NIMBUS_BENCH_SPLAT_ROWS` (e.g. "2" or "0,3") picks transfers, `NIMBUS_BENCH_SPLAT_ROUNDS` the
     // rounds, `NIMBUS_BENCH_SPLAT_ONLY_NIMBUS` skips OpenVDB and the file (for profiling).
     let rows: Vec<usize> = std::env::var("NIMBUS_BENCH_SPLAT_ROWS").ok().map_or((0..4).collect(), |v| v.split(',').filter_map(|x| x.trim().parse().ok()).filter(|k| *k < 4).collect());
     let rounds: usize = std::env::var("NIMBUS_BENCH_SPLAT_ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(3);
     let only_nimbus = std::env::var("NIMBUS_BENCH_SPLAT_ONLY_NIMBUS").is_ok();
+    // `NIMBUS_BENCH_SPLAT_FILE_ONLY` runs only the rows from the file (OpenVDB read + rasterize,
+    // nimbus read + splat both ways), interleaved.
+    let file_only = std::env::var("NIMBUS_BENCH_SPLAT_FILE_ONLY").is_ok();
+    // One transfer of nimbus on the file's points, binned by its leaf runs on its own lattice.
+    let run_runs = |k: usize, pc: &nimbus::model::PointCloud, runs: &nimbus::model::LeafRuns, s: &dyn Fn(SplatFilter, f64) -> SplatSettings| -> (f64, bool) {
+        match k {
+            0 => {
+                let f = nimbus::model::transfer_average_runs(pc, pc.density.as_deref().unwrap(), Some(runs), &s(SplatFilter::Trilinear, 0.0)).unwrap();
+                (f.data_window().iter().filter(|ijk| f.is_active(*ijk)).count() as f64, true)
+            }
+            1 => splat_runs(pc, runs, &s(SplatFilter::Nearest, 0.0)),
+            2 => splat_runs(pc, runs, &s(SplatFilter::Trilinear, 0.0)),
+            _ => splat_runs(pc, runs, &s(SplatFilter::Nearest, 1.0 / fps as f64)),
+        }
+    };
+    let mut grouped = [true; 4];
     // One transfer of nimbus on a point cloud (the file's attributes as read).
     let run = |k: usize, pc: &nimbus::model::PointCloud, attr: &[f64]| -> f64 {
         match k {
@@ -155,6 +174,22 @@ fn splat_bench() {
     };
     for _round in 0..rounds {
         for &k in &rows {
+            if file_only {
+                let tv = time_rasterize(&path, "points", "density", modes[k], fps).unwrap();
+                best[k][3] = best[k][3].min(tv.read + tv.raster);
+                best[k][6] = best[k][6].min(tv.read);
+                let (a, b, c) = nimbus_from_file(k, &path, &run_runs);
+                best[k][4] = best[k][4].min(a);
+                best[k][5] = best[k][5].min(b);
+                grouped[k] &= c;
+                let tv = time_rasterize(&path, "points", "density", modes[k], fps).unwrap();
+                best[k][3] = best[k][3].min(tv.read + tv.raster);
+                best[k][6] = best[k][6].min(tv.read);
+                let (a, b) = nimbus_from_file_before(k, &path, h, &run);
+                best[k][7] = best[k][7].min(a);
+                best[k][8] = best[k][8].min(b);
+                continue;
+            }
             let t = Instant::now();
             let sum = match k {
                 0 => run(0, &still, &attr),
@@ -172,38 +207,33 @@ fn splat_bench() {
             best[k][6] = best[k][6].min(tv.read);
             let tb = time_build_rasterize(&vp, h, "density", modes[k], fps).unwrap();
             best[k][2] = best[k][2].min(tb.build + tb.raster);
-            // nimbus from the file: read through vdb::points, keep what the transfer uses (as a
-            // user's scene would), shift OpenVDB's voxel centres back to nimbus's, splat.
-            let t = Instant::now();
-            let vp = read_points(&path, "points").unwrap();
-            let v3 = |v: &[f32; 3]| DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64);
-            let file_pc = nimbus::model::PointCloud {
-                p: vp.p.iter().map(|p| DVec3::from_array(*p) + 0.5 * h).collect(),
-                v: if k == 3 { vp.v.as_ref().map(|v| v.iter().map(v3).collect()) } else { None },
-                pscale: if k == 2 { vp.pscale.as_ref().map(|v| v.iter().map(|x| *x as f64).collect()) } else { None },
-                density: vp.density.as_ref().map(|v| v.iter().map(|x| *x as f64).collect()),
-                cd: None,
-            };
-            let file_attr: Vec<f64> = if k == 0 { file_pc.density.clone().unwrap() } else { Vec::new() };
-            best[k][5] = best[k][5].min(t.elapsed().as_secs_f64());
-            let file_sum = run(k, &file_pc, &file_attr);
-            best[k][4] = best[k][4].min(t.elapsed().as_secs_f64());
-            let _ = (sum, tv.sum, tb.sum, file_sum);
+            let (a, b, c) = nimbus_from_file(k, &path, &run_runs);
+            best[k][4] = best[k][4].min(a);
+            best[k][5] = best[k][5].min(b);
+            grouped[k] &= c;
+            let (a, b) = nimbus_from_file_before(k, &path, h, &run);
+            best[k][7] = best[k][7].min(a);
+            best[k][8] = best[k][8].min(b);
+            let _ = (sum, tv.sum, tb.sum);
         }
     }
+    if file_only {
+        println!("(NIMBUS_BENCH_SPLAT_FILE_ONLY: the rows from the file only; OpenVDB run twice per round)");
+    } else {
     println!("From the arrays in memory (OpenVDB builds its PointDataGrid, then rasterizes), and OpenVDB's rasterize call alone:");
     println!("| transfer | nimbus | OpenVDB build + rasterize | OpenVDB rasterize alone | nimbus points/s | nimbus speed / OpenVDB build + rasterize | / OpenVDB rasterize alone |");
     println!("|---|---:|---:|---:|---:|---:|---:|");
     for &k in &rows {
-        let [a, b, c, _, _, _, _] = best[k];
+        let [a, b, c, ..] = best[k];
         println!("| {} | {:.2} s | {:.2} s | {:.2} s | {:.2} M | {:.2}× | {:.2}× |", names[k], a, c, b, count as f64 / a / 1e6, c / a, b / a);
     }
-    println!("From the same .vdb points file (nimbus: read through vdb::points + splat; OpenVDB: read + rasterize):");
-    println!("| transfer | nimbus read + splat | of which read | OpenVDB read + rasterize | of which read | nimbus speed / OpenVDB |");
-    println!("|---|---:|---:|---:|---:|---:|");
+    }
+    println!("From the same .vdb points file (nimbus: read_points_f64 + splat by the leaf runs on the file's lattice; OpenVDB: read + rasterize; before: read_points, widened and shifted, sorted):");
+    println!("| transfer | nimbus read + splat | of which read | leaf runs used | before: read + splat | of which read | OpenVDB read + rasterize | of which read | OpenVDB / nimbus | OpenVDB / before |");
+    println!("|---|---:|---:|---|---:|---:|---:|---:|---:|---:|");
     for &k in &rows {
-        let [_, _, _, d, e, f, g] = best[k];
-        println!("| {} | {:.2} s | {:.2} s | {:.2} s | {:.2} s | {:.2}× |", names[k], e, f, d, g, d / e);
+        let [_, _, _, d, e, f, g, b, bf] = best[k];
+        println!("| {} | {:.3} s | {:.3} s | {} | {:.3} s | {:.3} s | {:.3} s | {:.3} s | {:.2}× | {:.2}× |", names[k], e, f, if grouped[k] { "yes" } else { "no" }, b, bf, d, g, d / e, d / b);
     }
 }
 
@@ -212,4 +242,49 @@ fn splat_sum(pc: &nimbus::model::PointCloud, s: &SplatSettings) -> f64 {
     let (f, r) = splat_mass(pc, s).unwrap();
     drop(f);
     r.allocated_blocks as f64
+}
+
+/// [`splat_sum`] by leaf runs: the block count and whether the runs were the bins.
+fn splat_runs(pc: &nimbus::model::PointCloud, runs: &nimbus::model::LeafRuns, s: &SplatSettings) -> (f64, bool) {
+    let (f, r) = nimbus::model::splat_mass_runs(pc, Some(runs), s).unwrap();
+    drop(f);
+    (r.allocated_blocks as f64, r.leaf_runs)
+}
+
+/// nimbus from the file as a `lattice = "points"` scene does it: `read_points_f64` (values
+/// widened by the shim, the leaf runs and the lattice), the attributes the transfer uses kept,
+/// the splat on the file's lattice binned by the runs. Seconds in all, of which reading, and
+/// whether the runs were the bins.
+type RunRuns<'a> = dyn Fn(usize, &nimbus::model::PointCloud, &nimbus::model::LeafRuns, &dyn Fn(SplatFilter, f64) -> SplatSettings) -> (f64, bool) + 'a;
+fn nimbus_from_file(k: usize, path: &std::path::Path, run_runs: &RunRuns<'_>) -> (f64, f64, bool) {
+    let t = Instant::now();
+    let vp = nimbus::vdb::points::read_points_f64(path, "points").unwrap();
+    let lat = vp.lattice.unwrap();
+    let runs = nimbus::model::LeafRuns { origins: vp.leaves.origins, first: vp.leaves.first };
+    let pc = nimbus::model::PointCloud { p: vp.p, v: if k == 3 { vp.v } else { None }, pscale: if k == 2 { vp.pscale } else { None }, density: vp.density, cd: None };
+    let read = t.elapsed().as_secs_f64();
+    let (h, origin) = (lat.voxel_size, lat.translation - 0.5 * lat.voxel_size);
+    let s = move |filter, shutter| SplatSettings { voxel_size: h, origin, filter, shutter_seconds: shutter, max_memory: 16 << 30 };
+    let (_, grouped) = run_runs(k, &pc, &runs, &s);
+    (t.elapsed().as_secs_f64(), read, grouped)
+}
+
+/// nimbus from the file the earlier way (commit 1bc1502's bench): `read_points` (f32 values),
+/// widened to an f64 cloud shifted by h/2 onto the world lattice, sorted. Seconds in all, of
+/// which reading.
+fn nimbus_from_file_before(k: usize, path: &std::path::Path, h: f64, run: &dyn Fn(usize, &nimbus::model::PointCloud, &[f64]) -> f64) -> (f64, f64) {
+    let t = Instant::now();
+    let vp = nimbus::vdb::points::read_points(path, "points").unwrap();
+    let v3 = |v: &[f32; 3]| DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64);
+    let file_pc = nimbus::model::PointCloud {
+        p: vp.p.iter().map(|p| DVec3::from_array(*p) + 0.5 * h).collect(),
+        v: if k == 3 { vp.v.as_ref().map(|v| v.iter().map(v3).collect()) } else { None },
+        pscale: if k == 2 { vp.pscale.as_ref().map(|v| v.iter().map(|x| *x as f64).collect()) } else { None },
+        density: vp.density.as_ref().map(|v| v.iter().map(|x| *x as f64).collect()),
+        cd: None,
+    };
+    let file_attr: Vec<f64> = if k == 0 { file_pc.density.clone().unwrap() } else { Vec::new() };
+    let read = t.elapsed().as_secs_f64();
+    let _ = run(k, &file_pc, &file_attr);
+    (t.elapsed().as_secs_f64(), read)
 }

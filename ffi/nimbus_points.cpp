@@ -224,6 +224,35 @@ void for_each_value(const openvdb::points::AttributeArray& a, Body&& body)
 
 inline void store(float* out, uint64_t k, float x) { out[k] = x; }
 inline void store(float* out, uint64_t k, const openvdb::Vec3f& x) { out[3 * k] = x.x(); out[3 * k + 1] = x.y(); out[3 * k + 2] = x.z(); }
+inline void store(double* out, uint64_t k, float x) { out[k] = double(x); }
+inline void store(double* out, uint64_t k, const openvdb::Vec3f& x) { out[3 * k] = x.x(); out[3 * k + 1] = x.y(); out[3 * k + 2] = x.z(); }
+
+/// Index to world of a transform: without a virtual call per point where the map is a scale (+
+/// translate), with the same arithmetic as that map's applyMap; `uniform` when the scale is the
+/// same on every axis (then `scale.x()` is the voxel size and `shift` the translation).
+struct IndexToWorld {
+    const openvdb::math::Transform* xf;
+    openvdb::Vec3d scale{1.0}, shift{0.0};
+    bool linear = false, translate = false, uniform = false;
+
+    explicit IndexToWorld(const openvdb::math::Transform& t) : xf(&t)
+    {
+        auto base = t.baseMap();
+        if (auto m = std::dynamic_pointer_cast<const openvdb::math::ScaleTranslateMap>(base)) {
+            scale = m->getScale(); shift = m->getTranslation(); linear = true;
+        } else if (auto m = std::dynamic_pointer_cast<const openvdb::math::ScaleMap>(base)) {
+            scale = m->getScale(); linear = true;
+        }
+        translate = shift != openvdb::Vec3d(0.0);
+        uniform = linear && scale.x() == scale.y() && scale.x() == scale.z();
+    }
+    openvdb::Vec3d operator()(const openvdb::Vec3d& ip) const
+    {
+        if (!linear) return xf->indexToWorld(ip);
+        if (translate) return openvdb::Vec3d(ip.x() * scale.x() + shift.x(), ip.y() * scale.y() + shift.y(), ip.z() * scale.z() + shift.z());
+        return openvdb::Vec3d(ip.x() * scale.x(), ip.y() * scale.y(), ip.z() * scale.z());
+    }
+};
 
 } // namespace
 
@@ -357,6 +386,75 @@ int nvdbp_copy_points(const nvdbp_points* pts, double* p, float* density, float*
 }
 
 void nvdbp_close_points(nvdbp_points* pts) noexcept { delete pts; }
+
+int nvdbp_copy_points_f64(const nvdbp_points* pts, double* p, double* density, double* v, double* pscale, double* cd,
+                          nvdb_status* status) noexcept
+{
+    return pguard(status, "cannot read points", pts ? pts->path.c_str() : "", [&] {
+        if (!pts || !p) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
+        using namespace openvdb::points;
+        const IndexToWorld to_world(pts->grid->transform());
+        struct Want { const char* name; double* out; bool vec; };
+        const Want wants[4] = {{"density", density, false}, {"v", v, true}, {"pscale", pscale, false}, {"Cd", cd, true}};
+        const size_t nl = pts->leaves.size();
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, nl, 16), [&](const tbb::blocked_range<size_t>& r) {
+            for (size_t li = r.begin(); li != r.end(); ++li) {
+                const PointDataTree::LeafNodeType& leaf = *pts->leaves[li];
+                const auto& set = leaf.attributeSet();
+                const uint64_t k0 = pts->first[li];
+                // Every point of the leaf lies in an active voxel (nvdbp_open_points checks it), so
+                // its points are 0 .. count in voxel order and point i goes to k0 + i.
+                const openvdb::Index count = openvdb::Index(pts->first[li + 1] - k0);
+                for_each_value<openvdb::Vec3f>(attribute(set, "P", true), [&](auto&& get) {
+                    openvdb::Index start = 0;
+                    for (openvdb::Index o = 0; o < PointDataTree::LeafNodeType::SIZE && start < count; ++o) {
+                        const openvdb::Index end = leaf.getValue(o);
+                        if (end <= start) continue;
+                        const openvdb::Vec3d ijk = leaf.offsetToGlobalCoord(o).asVec3d();
+                        for (openvdb::Index i = start; i < end; ++i) {
+                            const openvdb::Vec3f lp = get(i);
+                            const openvdb::Vec3d w = to_world(openvdb::Vec3d(double(lp.x()) + ijk.x(), double(lp.y()) + ijk.y(), double(lp.z()) + ijk.z()));
+                            const uint64_t k = k0 + i;
+                            p[3 * k] = w.x(); p[3 * k + 1] = w.y(); p[3 * k + 2] = w.z();
+                        }
+                        start = end;
+                    }
+                });
+                for (const Want& want : wants) {
+                    if (!want.out) continue;
+                    const AttributeArray& a = attribute(set, want.name, want.vec);
+                    auto copy = [&](auto&& get) {
+                        for (openvdb::Index i = 0; i < count; ++i) store(want.out, k0 + i, get(i));
+                    };
+                    if (want.vec) for_each_value<openvdb::Vec3f>(a, copy);
+                    else for_each_value<float>(a, copy);
+                }
+            }
+        });
+    });
+}
+
+int nvdbp_points_layout(const nvdbp_points* pts, uint64_t* leaves, int32_t* origins, uint64_t* first, int* uniform,
+                        double* voxel_size, double* translation, nvdb_status* status) noexcept
+{
+    return pguard(status, "cannot read points", pts ? pts->path.c_str() : "", [&] {
+        if (!pts || !leaves || !uniform || !voxel_size || !translation) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
+        const size_t nl = pts->leaves.size();
+        *leaves = nl;
+        const IndexToWorld to_world(pts->grid->transform());
+        *uniform = to_world.uniform ? 1 : 0;
+        *voxel_size = to_world.scale.x();
+        for (int k = 0; k < 3; ++k) translation[k] = to_world.shift[k];
+        if (origins && first) {
+            for (size_t i = 0; i < nl; ++i) {
+                const openvdb::Coord c = pts->leaves[i]->origin();
+                origins[3 * i] = c.x(); origins[3 * i + 1] = c.y(); origins[3 * i + 2] = c.z();
+            }
+            std::memcpy(first, pts->first.data(), (nl + 1) * sizeof(uint64_t));
+        }
+    });
+}
+
 
 int nvdbp_rasterize_trilinear(const char* in_path, const char* grid, const char* attr, const char* out_path,
                               const char* out_grid, nvdb_status* status) noexcept

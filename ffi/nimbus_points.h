@@ -36,6 +36,21 @@ int nvdbp_open_points(const char* path, const char* grid, nvdbp_points** out, ui
 int nvdbp_copy_points(const nvdbp_points* pts, double* p, float* density, float* v, float* pscale, float* cd,
                       nvdb_status* status) NVDB_NOEXCEPT;
 
+/** Like nvdbp_copy_points, every value widened to double (the layout nimbus's point clouds
+ *  use): world positions into `p` (3n), `density` (n), `v` (3n), `pscale` (n), `cd` (3n); NULL
+ *  skips an attribute. One pass per leaf: positions voxel by voxel, each attribute as one run
+ *  (every point of a leaf lies in an active voxel, so a leaf's points are its index range). */
+int nvdbp_copy_points_f64(const nvdbp_points* pts, double* p, double* density, double* v, double* pscale, double* cd,
+                          nvdb_status* status) NVDB_NOEXCEPT;
+
+/** The leaves of `pts`: their count into `*leaves`; when `origins` (3 ints per leaf) and `first`
+ *  (leaves + 1) are not NULL, each leaf's origin (index coordinates) and first point in the
+ *  copy's order (the last entry is the point count). `*uniform` is 1 when the transform is a
+ *  uniform scale (+ translation), with its voxel size into `*voxel_size` and its translation
+ *  (world position of index (0,0,0), 3 doubles) into `translation`; else 0. */
+int nvdbp_points_layout(const nvdbp_points* pts, uint64_t* leaves, int32_t* origins, uint64_t* first, int* uniform,
+                        double* voxel_size, double* translation, nvdb_status* status) NVDB_NOEXCEPT;
+
 /** Free what nvdbp_open_points returned (NULL is fine). */
 void nvdbp_close_points(nvdbp_points* pts) NVDB_NOEXCEPT;
 

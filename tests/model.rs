@@ -249,7 +249,7 @@ fn cloud(n: usize, seed: u64, with_v: bool) -> PointCloud {
 }
 
 fn splat_settings(h: f64, filter: SplatFilter, shutter: f64) -> SplatSettings {
-    SplatSettings { voxel_size: h, filter, shutter_seconds: shutter, max_memory: 1 << 30 }
+    SplatSettings { voxel_size: h, origin: DVec3::ZERO, filter, shutter_seconds: shutter, max_memory: 1 << 30 }
 }
 
 fn grid_sum(f: &nimbus::field::SparseField<f32>) -> f64 {

@@ -9,7 +9,7 @@ use glam::{DVec3, IVec3};
 use nimbus::model::*;
 
 fn settings(h: f64, filter: SplatFilter, shutter: f64) -> SplatSettings {
-    SplatSettings { voxel_size: h, filter, shutter_seconds: shutter, max_memory: 1 << 30 }
+    SplatSettings { voxel_size: h, origin: DVec3::ZERO, filter, shutter_seconds: shutter, max_memory: 1 << 30 }
 }
 
 fn grid_sum(f: &nimbus::field::SparseField<f32>) -> f64 {

@@ -82,7 +82,7 @@ fn nearest_accumulation_equals_openvdbs_frustum_rasterizer() {
     let out = dir.path().join("acc.vdb");
     frustum_accumulate(&pts, "points", "density", false, None, &out, "density").unwrap();
     let theirs = read_float(&out);
-    let ours = splat_mass(&pc, &SplatSettings { voxel_size: h, filter: SplatFilter::Nearest, shutter_seconds: 0.0, max_memory: 1 << 30 }).unwrap().0;
+    let ours = splat_mass(&pc, &SplatSettings { voxel_size: h, origin: DVec3::ZERO, filter: SplatFilter::Nearest, shutter_seconds: 0.0, max_memory: 1 << 30 }).unwrap().0;
     let w = theirs.data_window().union(&ours.data_window());
     let (mut worst, mut n) = (0.0f64, 0);
     for ijk in w.iter() {
@@ -108,7 +108,7 @@ fn the_weighted_average_equals_openvdbs_rasterize_trilinear() {
     rasterize_trilinear(&pts, "points", "density", &out, "density").unwrap();
     let theirs = read_float(&out);
     let attr: Vec<f64> = pc.density.clone().unwrap().iter().map(|d| *d as f32 as f64).collect();
-    let ours = transfer_average(&pc, &attr, &SplatSettings { voxel_size: h, filter: SplatFilter::Trilinear, shutter_seconds: 0.0, max_memory: 1 << 30 }).unwrap();
+    let ours = transfer_average(&pc, &attr, &SplatSettings { voxel_size: h, origin: DVec3::ZERO, filter: SplatFilter::Trilinear, shutter_seconds: 0.0, max_memory: 1 << 30 }).unwrap();
     let (mut worst, mut n) = (0.0f64, 0);
     for ijk in theirs.data_window().iter() {
         if theirs.is_active(ijk) {
@@ -131,7 +131,7 @@ fn velocity_smear_agrees_with_openvdbs_motion_blur_in_mass_and_centroid() {
     // Shutter [0, 1] frame at 24 fps: each point moves v/24 world units.
     frustum_accumulate(&pts, "points", "density", false, Some(PointBlur { open: 0.0, close: 1.0, fps: 24.0, samples: 16 }), &out, "density").unwrap();
     let theirs = read_float(&out);
-    let ours = splat_mass(&pc, &SplatSettings { voxel_size: h, filter: SplatFilter::Nearest, shutter_seconds: 1.0 / 24.0, max_memory: 1 << 30 }).unwrap().0;
+    let ours = splat_mass(&pc, &SplatSettings { voxel_size: h, origin: DVec3::ZERO, filter: SplatFilter::Nearest, shutter_seconds: 1.0 / 24.0, max_memory: 1 << 30 }).unwrap().0;
     let moments = |f: &nimbus::field::SparseField<f32>| {
         let (mut m, mut c) = (0.0, DVec3::ZERO);
         for ijk in f.data_window().iter() {
@@ -206,7 +206,7 @@ fn sphere_splats_equal_openvdbs_frustum_rasterizer_divided_by_its_kernel_sum() {
     let out = dir.path().join("acc.vdb");
     frustum_accumulate(&pts, "points", "density", true, None, &out, "density").unwrap();
     let theirs = read_float(&out);
-    let ours = splat_mass(&pc, &SplatSettings { voxel_size: h, filter: SplatFilter::Trilinear, shutter_seconds: 0.0, max_memory: 1 << 30 }).unwrap().0;
+    let ours = splat_mass(&pc, &SplatSettings { voxel_size: h, origin: DVec3::ZERO, filter: SplatFilter::Trilinear, shutter_seconds: 0.0, max_memory: 1 << 30 }).unwrap().0;
     let (mut worst, mut n, mut peak) = (0.0f64, 0, 0.0f64);
     for ijk in theirs.data_window().union(&ours.data_window()).iter() {
         let (a, b) = (ours.value(ijk) as f64, theirs.value(ijk) as f64);
@@ -255,7 +255,7 @@ fn smeared_spheres_agree_with_openvdbs_motion_blur_in_centroid_and_spread() {
     // Shutter [0, 1] frame at 24 fps: the point moves v/24 = (0.4, 0.1, 0) = 10.3 voxels.
     frustum_accumulate(&pts, "points", "density", true, Some(PointBlur { open: 0.0, close: 1.0, fps: 24.0, samples: 2 }), &out, "density").unwrap();
     let theirs = read_float(&out);
-    let ours = splat_mass(&pc, &SplatSettings { voxel_size: h, filter: SplatFilter::Trilinear, shutter_seconds: 1.0 / 24.0, max_memory: 1 << 30 }).unwrap().0;
+    let ours = splat_mass(&pc, &SplatSettings { voxel_size: h, origin: DVec3::ZERO, filter: SplatFilter::Trilinear, shutter_seconds: 1.0 / 24.0, max_memory: 1 << 30 }).unwrap().0;
     let dirn = DVec3::new(0.4, 0.1, 0.0).normalize();
     let stats = |f: &nimbus::field::SparseField<f32>| {
         let (mut m, mut c) = (0.0, DVec3::ZERO);
@@ -347,4 +347,151 @@ fn a_vdb_point_file_models_with_its_pscale() {
     std::fs::write(&scene, "[[volume]]\n[volume.model]\nvoxel_size = 0.04\n[[volume.model.primitive]]\ntype = \"points\"\nfile = \"pts.vdb\"\ngrid = \"nope\"\n").unwrap();
     let o = common::nimbus(&["model", common::s(&scene), "-o", common::s(&out)]);
     assert!(!o.status.success() && common::stderr(&o).contains("nope"), "{}", common::stderr(&o));
+}
+
+/// The points of `pc` regrouped per 8³ block of the lattice of voxel `h` and origin `o` (blocks
+/// in a scrambled order, points of a block in their original order), with the runs.
+fn grouped(pc: &PointCloud, h: f64, o: DVec3) -> (PointCloud, nimbus::model::LeafRuns) {
+    let block = |p: DVec3| ((p - o) / h).floor().as_ivec3() >> 3;
+    let mut idx: Vec<usize> = (0..pc.len()).collect();
+    // A stable sort by a hash of the block: not the splat's own block order.
+    let key = |i: &usize| {
+        let b = block(pc.p[*i]);
+        (b.x.wrapping_mul(73_856_093) ^ b.y.wrapping_mul(19_349_663) ^ b.z.wrapping_mul(83_492_791), b.x, b.y, b.z)
+    };
+    idx.sort_by_key(key);
+    let pick3 = |v: &Option<Vec<DVec3>>| v.as_ref().map(|v| idx.iter().map(|&i| v[i]).collect::<Vec<_>>());
+    let pick = |v: &Option<Vec<f64>>| v.as_ref().map(|v| idx.iter().map(|&i| v[i]).collect::<Vec<_>>());
+    let g = PointCloud { p: idx.iter().map(|&i| pc.p[i]).collect(), v: pick3(&pc.v), pscale: pick(&pc.pscale), density: pick(&pc.density), cd: pick3(&pc.cd) };
+    let mut runs = nimbus::model::LeafRuns::default();
+    for (k, p) in g.p.iter().enumerate() {
+        let b = block(*p) << 3;
+        if runs.origins.last() != Some(&b) {
+            runs.origins.push(b);
+            runs.first.push(k as u64);
+        }
+    }
+    runs.first.push(g.len() as u64);
+    (g, runs)
+}
+
+fn same_bits(a: &nimbus::field::SparseField<f32>, b: &nimbus::field::SparseField<f32>) -> bool {
+    a.data_window() == b.data_window()
+        && a.data_window().iter().all(|ijk| a.value(ijk).to_bits() == b.value(ijk).to_bits() && a.is_active(ijk) == b.is_active(ijk))
+}
+
+#[test]
+fn leaf_runs_splat_bit_identically_to_the_sorted_path_on_any_thread_count() {
+    use nimbus::model::{splat_mass_runs, transfer_average_runs};
+    let h = 0.03;
+    let o = DVec3::new(-0.5 * h, 0.25 * h, 3.0 * h);
+    let (pc, runs) = grouped(&cloud(30000, 31), h, o);
+    assert!(runs.origins.len() > 100);
+    let set = |filter, shutter| SplatSettings { voxel_size: h, origin: o, filter, shutter_seconds: shutter, max_memory: 1 << 30 };
+    // Nearest, trilinear, the chord smear (velocities of both signs: points reach blocks below
+    // their own) and the trilinear smear.
+    for (filter, shutter) in [(SplatFilter::Nearest, 0.0), (SplatFilter::Trilinear, 0.0), (SplatFilter::Nearest, 0.02), (SplatFilter::Trilinear, 0.02)] {
+        let sorted = splat_mass(&pc, &set(filter, shutter)).unwrap();
+        assert!(!sorted.1.leaf_runs);
+        for threads in 1..=3 {
+            let (g, rep) = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| splat_mass_runs(&pc, Some(&runs), &set(filter, shutter)).unwrap());
+            assert!(rep.leaf_runs, "{filter:?} {shutter}: the runs are the bins");
+            assert!(same_bits(&g, &sorted.0), "{filter:?} {shutter} on {threads} threads");
+        }
+        // The field lies on the lattice: voxel (0,0,0)'s corner at the origin.
+        assert!((sorted.0.mapping().voxel_to_world(DVec3::ZERO) - o).abs().max_element() < 1e-15);
+    }
+    let attr: Vec<f64> = pc.density.clone().unwrap();
+    let a = transfer_average(&pc, &attr, &set(SplatFilter::Trilinear, 0.0)).unwrap();
+    for threads in 1..=3 {
+        let b = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| transfer_average_runs(&pc, &attr, Some(&runs), &set(SplatFilter::Trilinear, 0.0)).unwrap());
+        assert!(same_bits(&a, &b), "weighted average on {threads} threads");
+    }
+    // One point outside its run's block: the splat sorts instead, with the same result as the
+    // sorted path.
+    let mut moved = pc.clone();
+    moved.p[runs.first[5] as usize] += DVec3::splat(9.0 * h);
+    let (g, rep) = splat_mass_runs(&moved, Some(&runs), &set(SplatFilter::Trilinear, 0.0)).unwrap();
+    assert!(!rep.leaf_runs);
+    assert!(same_bits(&g, &splat_mass(&moved, &set(SplatFilter::Trilinear, 0.0)).unwrap().0));
+    // Runs that do not partition the points are ignored.
+    let short = nimbus::model::LeafRuns { origins: runs.origins[..3].to_vec(), first: runs.first[..4].to_vec() };
+    let (g, rep) = splat_mass_runs(&pc, Some(&short), &set(SplatFilter::Nearest, 0.0)).unwrap();
+    assert!(!rep.leaf_runs && same_bits(&g, &splat_mass(&pc, &set(SplatFilter::Nearest, 0.0)).unwrap().0));
+}
+
+#[test]
+fn a_vdb_point_file_splats_by_its_leaves_on_its_own_lattice() {
+    use nimbus::model::splat_mass_runs;
+    let dir = tempfile::tempdir().unwrap();
+    let h = 0.04;
+    let pc = cloud(20000, 32);
+    let path = dir.path().join("pts.vdb");
+    write_points(&path, "points", &to_vdb(&pc, h), h).unwrap();
+    let vp = nimbus::vdb::points::read_points_f64(&path, "points").unwrap();
+    // The same points, values and order as read_points.
+    let back = read_points(&path, "points").unwrap();
+    assert!(vp.p.iter().zip(&back.p).all(|(a, b)| a.to_array() == *b));
+    assert!(vp.density.as_ref().unwrap().iter().zip(back.density.as_ref().unwrap()).all(|(a, b)| *a == *b as f64));
+    let lat = vp.lattice.expect("createLinearTransform is a uniform scale");
+    assert_eq!((lat.voxel_size, lat.translation), (h, DVec3::ZERO));
+    let runs = nimbus::model::LeafRuns { origins: vp.leaves.origins.clone(), first: vp.leaves.first.clone() };
+    let file = PointCloud { p: vp.p.clone(), v: vp.v.clone(), density: vp.density.clone(), pscale: None, cd: None };
+    // OpenVDB's voxels: origin at translation − h/2.
+    let on_file = |filter, shutter| SplatSettings { voxel_size: h, origin: lat.translation - 0.5 * h, filter, shutter_seconds: shutter, max_memory: 1 << 30 };
+    let shifted = PointCloud { p: file.p.iter().map(|p| *p + 0.5 * h).collect(), ..file.clone() };
+    for (filter, shutter) in [(SplatFilter::Nearest, 0.0), (SplatFilter::Trilinear, 0.0), (SplatFilter::Nearest, 1.0 / 24.0)] {
+        let (g, rep) = splat_mass_runs(&file, Some(&runs), &on_file(filter, shutter)).unwrap();
+        assert!(rep.leaf_runs, "{filter:?} {shutter}: every point lies in its leaf");
+        // Bit for bit the voxels of the points shifted by h/2 on the world lattice (the old way).
+        let s = SplatSettings { origin: DVec3::ZERO, ..on_file(filter, shutter) };
+        assert!(same_bits(&g, &splat_mass(&shifted, &s).unwrap().0), "{filter:?} {shutter}");
+    }
+    // Nearest accumulation on the file's lattice is OpenVDB's FrustumRasterizer, voxel for voxel.
+    let out = dir.path().join("acc.vdb");
+    frustum_accumulate(&path, "points", "density", false, None, &out, "acc").unwrap();
+    let theirs = read_float(&out);
+    let (ours, _) = splat_mass_runs(&file, Some(&runs), &on_file(SplatFilter::Nearest, 0.0)).unwrap();
+    let mut n = 0;
+    for ijk in theirs.data_window().iter().filter(|ijk| theirs.is_active(*ijk)) {
+        let (a, b) = (theirs.value(ijk), ours.value(ijk));
+        assert!((a - b).abs() <= 1e-6 * a.abs().max(1.0), "{ijk}: {a} vs {b}");
+        n += 1;
+    }
+    assert!(n > 1000);
+}
+
+#[test]
+fn lattice_points_models_a_vdb_point_file_on_its_voxels() {
+    let dir = tempfile::tempdir().unwrap();
+    let h = 0.04;
+    let pc = cloud(5000, 33);
+    let pts = dir.path().join("pts.vdb");
+    write_points(&pts, "points", &to_vdb(&pc, h), h).unwrap();
+    let scene = dir.path().join("s.toml");
+    let body = |extra: &str| format!("[[volume]]\n[volume.model]\nlattice = \"points\"\n{extra}[[volume.model.primitive]]\ntype = \"points\"\nfile = \"pts.vdb\"\nfilter = \"nearest\"\n");
+    std::fs::write(&scene, body("")).unwrap();
+    let out = dir.path().join("m.vdb");
+    let o = common::nimbus(&["model", common::s(&scene), "-o", common::s(&out)]);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    // OpenVDB's nearest accumulation of the same file, divided by the voxel volume, voxel for voxel
+    // at the same indices (the written grid is on the file's transform).
+    let acc = dir.path().join("acc.vdb");
+    frustum_accumulate(&pts, "points", "density", false, None, &acc, "acc").unwrap();
+    let (ours, theirs) = (read_float(&out), read_float(&acc));
+    let mut n = 0;
+    for ijk in theirs.data_window().iter().filter(|ijk| theirs.is_active(*ijk)) {
+        let (a, b) = (theirs.value(ijk) as f64 / (h * h * h), ours.value(ijk) as f64);
+        assert!((a - b).abs() <= 1e-5 * a.abs(), "{ijk}: {a} vs {b}");
+        n += 1;
+    }
+    assert!(n > 1000);
+    let xf = nimbus::vdb::read_file(&out, None).unwrap();
+    let m = xf.grids[0].0.mapping().voxel_to_world(DVec3::splat(0.5));
+    assert!(m.abs().max_element() < 1e-12, "voxel 0's centre is the file's index origin: {m}");
+    // A voxel size other than the file's is refused, naming both.
+    std::fs::write(&scene, body("voxel_size = 0.05\n")).unwrap();
+    let o = common::nimbus(&["model", common::s(&scene), "-o", common::s(&out)]);
+    let e = common::stderr(&o);
+    assert!(!o.status.success() && e.contains("0.05") && e.contains("0.04"), "{e}");
 }

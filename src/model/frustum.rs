@@ -314,12 +314,12 @@ pub fn splat_mass_frustum(pc: &PointCloud, map: &FrustumMapping, filter: SplatFi
         return Err(ModelError::Invalid(format!("shutter {shutter_seconds} s: must be finite and ≥ 0")));
     }
     let vs = to_voxel_space(pc, map, shutter_seconds);
-    let s = SplatSettings { voxel_size: 1.0, filter, shutter_seconds, max_memory };
+    let s = SplatSettings { voxel_size: 1.0, origin: DVec3::ZERO, filter, shutter_seconds, max_memory };
     if vs.is_empty() {
         let e = map.extents();
         let mut f = SparseField::new(e, e, 0.0f32);
         f.set_mapping_exact(Mapping::Frustum(map.clone()));
-        return Ok((f, SplatReport { points: 0, samples: 0, domain: Box3i::EMPTY, allocated_blocks: 0, allocated_bytes: 0 }));
+        return Ok((f, SplatReport { points: 0, samples: 0, domain: Box3i::EMPTY, allocated_blocks: 0, allocated_bytes: 0, leaf_runs: false }));
     }
     let (g, mut report) = splat_mass(&vs, &s)?;
     let f = onto_frustum(&g, map, 0.0f32, |ws, m| (m as f64 / map.voxel_volume(ws)) as f32);
@@ -346,7 +346,7 @@ pub fn transfer_average_vec3_frustum(pc: &PointCloud, attr: &[DVec3], map: &Frus
         f.set_mapping_exact(Mapping::Frustum(map.clone()));
         return Ok(f);
     }
-    let s = SplatSettings { voxel_size: 1.0, filter: SplatFilter::Trilinear, shutter_seconds: 0.0, max_memory };
+    let s = SplatSettings { voxel_size: 1.0, origin: DVec3::ZERO, filter: SplatFilter::Trilinear, shutter_seconds: 0.0, max_memory };
     let g = transfer_average_vec3(&vs, &attr_vs, &s)?;
     Ok(onto_frustum(&g, map, glam::Vec3::ZERO, |_, v| v))
 }

@@ -35,7 +35,7 @@ pub use instance::{CurveInstancer, SphereInstancer, SurfaceInstancer};
 pub use particles::spheres_to_level_set;
 pub use points::{PointCloud, PointsError, load_points};
 pub use spec::{ModelSpec, PrimitiveSpec};
-pub use splat::{SplatFilter, SplatReport, SplatSettings, splat_mass, transfer_average, transfer_average_vec3};
+pub use splat::{LeafRuns, SplatFilter, SplatReport, SplatSettings, splat_mass, splat_mass_runs, transfer_average, transfer_average_runs, transfer_average_vec3, transfer_average_vec3_runs};
 
 /// Errors of modeling, naming the primitive, the key and a value that would work.
 #[derive(Debug, thiserror::Error)]

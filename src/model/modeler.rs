@@ -363,14 +363,15 @@ fn too_much(name: &str, h: f64, need: u64, limit: u64) -> ModelError {
     }
 }
 
-/// `dst += k · src` voxel by voxel, both on the same voxel grid (the modeler's: voxel-space origin
-/// at the world origin, same voxel size); `dst`'s extents and data window grow to cover `src`'s.
+/// `dst += k · src` voxel by voxel, both on the same voxel grid (same voxel size and origin, e.g.
+/// the modeler's, voxel-space origin at the world origin); `dst`'s extents and data window grow to cover `src`'s.
 pub fn add_scaled(dst: &mut SparseField<f32>, src: &SparseField<f32>, k: f64) {
     let w = dst.data_window().union(&src.data_window());
     if w != dst.data_window() {
         let mut grown = SparseField::new(w, w, 0.0f32);
         let h = dst.mapping().voxel_size(DVec3::ZERO).x;
-        grown.set_mapping(Mapping::Matrix(MatrixMapping::uniform(h, DVec3::ZERO, w)));
+        // The lattice's origin kept (voxel-space origin in world space).
+        grown.set_mapping(Mapping::Matrix(MatrixMapping::uniform(h, dst.mapping().voxel_to_world(DVec3::ZERO), w)));
         for (bc, b) in dst.blocks() {
             grown.set_block(bc, b.clone());
         }
@@ -387,4 +388,22 @@ pub fn add_scaled(dst: &mut SparseField<f32>, src: &SparseField<f32>, k: f64) {
             }
         }
     }
+}
+
+/// `src × k` as a new field on `src`'s lattice, bit for bit what [`add_scaled`] of `src` into an
+/// empty field gives (each non-zero value `(k · v) as f32`; zero voxels inactive).
+pub fn scaled(mut src: SparseField<f32>, k: f64) -> SparseField<f32> {
+    let bcs: Vec<IVec3> = src.blocks().filter(|(_, b)| matches!(b, Block::Dense(_))).map(|(bc, _)| bc).collect();
+    for bc in bcs {
+        let Some(Block::Dense(mut d)) = src.block(bc) else { continue };
+        for (n, v) in d.values.iter_mut().enumerate() {
+            if *v != 0.0 {
+                *v = (0.0 + k * *v as f64) as f32;
+            } else {
+                d.active[n / 64] &= !(1u64 << (n % 64));
+            }
+        }
+        src.set_block(bc, Block::Dense(d));
+    }
+    src
 }

@@ -183,6 +183,16 @@ fn pyro_noise() -> FractalParams {
     FractalParams { amplitude: 0.3, frequency: 2.0, ..FractalParams::default() }
 }
 
+/// Where a model's voxels lie.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelLattice {
+    /// Voxel `i` covers `[i·h, (i + 1)·h)` (the default).
+    World,
+    /// The voxels of the model's `.vdb` points files (all on one uniform transform).
+    Points,
+}
+
 /// A volume's model: primitives and how to rasterize them.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -201,6 +211,9 @@ pub struct ModelSpec {
     /// Rasterize into a frustum buffer tied to the render camera (`[volume.model.frustum]`)
     /// instead of a uniform one.
     pub frustum: Option<super::frustum::FrustumSpec>,
+    /// `"points"`: the buffer's voxels are the `.vdb` points file's (its voxel size, voxel
+    /// centres on its index points), so the splat bins by the file's leaves instead of sorting.
+    pub lattice: Option<ModelLattice>,
     /// The primitives (`[[volume.model.primitive]]`).
     #[serde(rename = "primitive", default)]
     pub primitives: Vec<PrimitiveSpec>,
@@ -316,24 +329,9 @@ impl PrimitiveSpec {
         };
         let noise = |p: &Option<FractalParams>| p.map(|p| fractal(what, p)).transpose();
         match self {
-            PrimitiveSpec::Points { file, grid, point_radius, filter: fl, shutter_seconds, mass } => {
-                let path = if file.is_relative() { base.join(file) } else { file.clone() };
-                let is_vdb = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("vdb"));
-                if grid.is_some() && !is_vdb {
-                    return Err(inv(format!("grid = {grid:?} applies to .vdb point files only, not {}", path.display())));
-                }
-                let mut pc = if is_vdb { read_vdb_points(&path, grid.as_deref().unwrap_or("points")).map_err(inv)? } else { super::load_points(&path).map_err(|e| inv(e.to_string()))? };
-                let k = mass.unwrap_or(1.0);
-                check_nonneg(what, "mass", k)?;
-                let sh = shutter_seconds.unwrap_or(0.0);
-                check_nonneg(what, "shutter_seconds", sh)?;
-                pc.validate(&path.display().to_string()).map_err(inv)?;
-                if k != 1.0 {
-                    let m = pc.density.get_or_insert_with(|| vec![1.0; pc.p.len()]);
-                    m.iter_mut().for_each(|x| *x *= k);
-                }
-                radius(&mut pc, point_radius)?;
-                Ok((pc, filter(fl)?, sh))
+            PrimitiveSpec::Points { .. } => {
+                let f = self.point_file(what, base)?;
+                Ok((f.cloud, f.filter, f.shutter_seconds))
             }
             PrimitiveSpec::SphereInstancer { center, radius: r, count, surface, mass, seed, displacement, modulation, filter: fl, velocity, shutter_seconds, point_radius } => {
                 check_point(what, "center", *center)?;
@@ -399,6 +397,45 @@ impl PrimitiveSpec {
             }
             _ => Err(inv("not a point primitive".into())),
         }
+    }
+
+    /// The points of a `points` primitive (read, checked, `mass` and `point_radius` applied) with
+    /// its filter and smear and, for a `.vdb` file, the file's leaf runs and lattice (what
+    /// [`super::splat_mass_runs`] needs to skip re-sorting the points).
+    pub fn point_file(&self, what: &str, base: &std::path::Path) -> Result<PointFile, ModelError> {
+        let inv = |m: String| ModelError::Invalid(format!("{what}: {m}"));
+        let PrimitiveSpec::Points { file, grid, point_radius, filter: fl, shutter_seconds, mass } = self else {
+            return Err(inv("not a points primitive".into()));
+        };
+        let path = if file.is_relative() { base.join(file) } else { file.clone() };
+        let is_vdb = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("vdb"));
+        if grid.is_some() && !is_vdb {
+            return Err(inv(format!("grid = {grid:?} applies to .vdb point files only, not {}", path.display())));
+        }
+        let (mut pc, vdb) = if is_vdb {
+            let (pc, runs, lattice) = read_vdb_points(&path, grid.as_deref().unwrap_or("points")).map_err(inv)?;
+            (pc, Some((runs, lattice)))
+        } else {
+            (super::load_points(&path).map_err(|e| inv(e.to_string()))?, None)
+        };
+        let k = mass.unwrap_or(1.0);
+        check_nonneg(what, "mass", k)?;
+        let sh = shutter_seconds.unwrap_or(0.0);
+        check_nonneg(what, "shutter_seconds", sh)?;
+        pc.validate(&path.display().to_string()).map_err(inv)?;
+        if k != 1.0 {
+            let m = pc.density.get_or_insert_with(|| vec![1.0; pc.p.len()]);
+            m.iter_mut().for_each(|x| *x *= k);
+        }
+        if let Some(r) = *point_radius {
+            check_nonneg(what, "point_radius", r)?;
+            if pc.pscale.is_none() && r > 0.0 {
+                pc.pscale = Some(vec![r; pc.p.len()]);
+            }
+        }
+        let filter = fl.as_deref().unwrap_or("trilinear").parse::<super::SplatFilter>().map_err(inv)?;
+        let (runs, lattice) = vdb.map_or((None, None), |(r, l)| (Some(r), l));
+        Ok(PointFile { path, cloud: pc, filter, shutter_seconds: sh, runs, lattice })
     }
 
     /// The primitive, checked, for a buffer of voxel size `voxel` when known (a level set needs it);
@@ -487,17 +524,29 @@ impl ModelSpec {
     }
 }
 
-/// A PointDataGrid's points through the OpenVDB bridge, with `v`, `pscale`, `density`, `Cd`.
-fn read_vdb_points(path: &std::path::Path, grid: &str) -> Result<super::PointCloud, String> {
-    let vp = crate::vdb::points::read_points(path, grid).map_err(|e| e.to_string())?;
-    let v3 = |v: &[f32; 3]| DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64);
-    Ok(super::PointCloud {
-        p: vp.p.iter().map(|p| DVec3::from_array(*p)).collect(),
-        v: vp.v.as_ref().map(|v| v.iter().map(v3).collect()),
-        pscale: vp.pscale.as_ref().map(|v| v.iter().map(|x| *x as f64).collect()),
-        density: vp.density.as_ref().map(|v| v.iter().map(|x| *x as f64).collect()),
-        cd: vp.cd.as_ref().map(|v| v.iter().map(v3).collect()),
-    })
+/// A `points` primitive's points as [`PrimitiveSpec::point_file`] reads them.
+#[derive(Clone, Debug)]
+pub struct PointFile {
+    /// The file read.
+    pub path: std::path::PathBuf,
+    /// The points, `mass` and `point_radius` applied.
+    pub cloud: super::PointCloud,
+    /// The splat filter.
+    pub filter: super::SplatFilter,
+    /// The smear's shutter, seconds.
+    pub shutter_seconds: f64,
+    /// A `.vdb` file's leaf runs (its points in leaf order).
+    pub runs: Option<super::LeafRuns>,
+    /// A `.vdb` file's lattice when its transform is a uniform scale (+ translation).
+    pub lattice: Option<crate::vdb::points::PointLattice>,
+}
+
+/// A PointDataGrid's points through the OpenVDB bridge, with `v`, `pscale`, `density`, `Cd`
+/// (widened to f64 by the shim), its leaf runs and its lattice.
+fn read_vdb_points(path: &std::path::Path, grid: &str) -> Result<(super::PointCloud, super::LeafRuns, Option<crate::vdb::points::PointLattice>), String> {
+    let vp = crate::vdb::points::read_points_f64(path, grid).map_err(|e| e.to_string())?;
+    let pc = super::PointCloud { p: vp.p, v: vp.v, pscale: vp.pscale, density: vp.density, cd: vp.cd };
+    Ok((pc, super::LeafRuns { origins: vp.leaves.origins, first: vp.leaves.first }, vp.lattice))
 }
 
 /// Half of `MemTotal` from `/proc/meminfo`, or 8 GiB.

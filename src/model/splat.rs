@@ -69,8 +69,12 @@ impl std::str::FromStr for SplatFilter {
 /// Settings of a splat.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SplatSettings {
-    /// Voxel edge, world units (voxel-space origin at the world origin).
+    /// Voxel edge, world units.
     pub voxel_size: f64,
+    /// World position of the lattice's voxel-space origin: voxel `i` covers
+    /// `[origin + i·h, origin + (i + 1)·h)` (zero: the world origin). An OpenVDB linear transform
+    /// of voxel size `h` and translation `t` is the lattice of origin `t − h/2`.
+    pub origin: DVec3,
     /// Nearest or trilinear.
     pub filter: SplatFilter,
     /// Shutter duration in seconds for the motion smear along each point's velocity (0: none).
@@ -94,6 +98,20 @@ pub struct SplatReport {
     pub allocated_blocks: usize,
     /// Bytes of the allocated blocks.
     pub allocated_bytes: u64,
+    /// The points' leaf runs were the bins (every point in its run's block: no counting sort).
+    pub leaf_runs: bool,
+}
+
+/// Points grouped per 8³ block, as a `.vdb` points file stores them (OpenVDB's leaves are
+/// nimbus's blocks when the lattices agree): run `k` is the points `first[k]..first[k + 1]`,
+/// which should all lie in the block whose origin (voxel coordinates of the splat's lattice) is
+/// `origins[k]`. The splat checks it point by point and bins by sorting when it does not hold.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LeafRuns {
+    /// Each run's block origin, voxel coordinates (multiples of 8).
+    pub origins: Vec<IVec3>,
+    /// First point of each run, then the point count (`origins.len() + 1` entries).
+    pub first: Vec<u64>,
 }
 
 /// Smallest radius, in voxels, splatted as a sphere: from one voxel on the voxel centre nearest to
@@ -238,9 +256,18 @@ struct Src<'a> {
     inv_h: f64,
     /// Velocity and a positive shutter.
     smear: bool,
+    /// Home block: the lowest block of the footprint (the sphere fast path's tiles need it), else
+    /// the block containing the point (its start, when smeared).
+    min_home: bool,
 }
 
 impl Src<'_> {
+    /// Position of point `i` relative to the lattice origin, world units.
+    #[inline(always)]
+    fn rel(&self, i: usize) -> DVec3 {
+        self.pc.p[i] - self.s.origin
+    }
+
     /// World-space smear vector of point `i` (velocity × shutter, zero without a smear).
     #[inline]
     fn smear_of(&self, i: usize) -> DVec3 {
@@ -255,7 +282,7 @@ impl Src<'_> {
     /// grows monotonically with the position, so the box is exact at its ends.
     #[inline]
     fn point_box(&self, i: usize) -> (Box3i, usize) {
-        let p = self.pc.p[i];
+        let p = self.rel(i);
         let d = self.smear_of(i);
         let n = if self.smear { sample_count(d, self.s.voxel_size) } else { 1 };
         let a = p * self.inv_h;
@@ -283,6 +310,12 @@ impl Src<'_> {
         let b = self.point_box(i).0;
         Box3i::new(b.min >> 3, b.max >> 3)
     }
+
+    /// The home block of point `i` whose blocks are `bl` (see [`Src::min_home`]); inside `bl`.
+    #[inline]
+    fn home(&self, i: usize, bl: &Box3i) -> IVec3 {
+        if self.min_home { bl.min } else { floor3(self.rel(i) * self.inv_h) >> 3 }
+    }
 }
 
 fn check(pc: &PointCloud, s: &SplatSettings) -> Result<(), ModelError> {
@@ -293,17 +326,20 @@ fn check(pc: &PointCloud, s: &SplatSettings) -> Result<(), ModelError> {
     if !(s.shutter_seconds >= 0.0 && s.shutter_seconds.is_finite()) {
         return Err(ModelError::Invalid(format!("shutter {} s: must be finite and ≥ 0", s.shutter_seconds)));
     }
+    if !s.origin.is_finite() {
+        return Err(ModelError::Invalid(format!("splat lattice origin {}: must be finite (e.g. 0, 0, 0)", s.origin)));
+    }
     let reach = (0..pc.len())
         .into_par_iter()
         .map(|i| {
             let d = pc.v.as_ref().map_or(0.0, |v| (v[i] * s.shutter_seconds).abs().max_element());
-            pc.p[i].abs().max_element() + d + pc.pscale.as_ref().map_or(0.0, |r| r[i])
+            (pc.p[i] - s.origin).abs().max_element() + d + pc.pscale.as_ref().map_or(0.0, |r| r[i])
         })
         .reduce(|| 0.0f64, f64::max)
         / s.voxel_size;
     if reach > (1u64 << 29) as f64 {
         return Err(ModelError::Invalid(format!(
-            "points reach {reach:.3e} voxels from the origin at voxel size {}: use a larger voxel size",
+            "points reach {reach:.3e} voxels from the lattice origin at voxel size {}: use a larger voxel size",
             s.voxel_size
         )));
     }
@@ -355,14 +391,16 @@ impl BlockIndex {
 struct Binned {
     /// Block ids → coordinates.
     index: BlockIndex,
-    /// Per block id, the range of its home points in the sorted arrays (`home[b]..home[b + 1]`).
-    home: Vec<usize>,
+    /// Per block id, the range of its home points in the sorted arrays.
+    home: Vec<std::ops::Range<usize>>,
     /// Per block id, the range of its neighbour list in `others`.
     other_start: Vec<usize>,
-    /// Sorted indices of points reaching a block that is not their home, per block, ascending.
+    /// Sorted indices of points reaching a block that is not their home, per block, in the
+    /// points' own order.
     others: Vec<u32>,
-    /// Original index of each sorted point.
-    perm: Vec<u32>,
+    /// Original index of each sorted point; `None` when the leaf runs were the bins (the sorted
+    /// order is the points' own).
+    perm: Option<Vec<u32>>,
     /// Voxel box of all footprints.
     domain: Box3i,
     /// Sub-samples in all.
@@ -373,32 +411,81 @@ fn mib(b: u64) -> f64 {
     b as f64 / (1 << 20) as f64
 }
 
+/// Whether `runs` partition the `n` points in order (else they are ignored).
+fn runs_partition(runs: &LeafRuns, n: usize) -> bool {
+    runs.first.len() == runs.origins.len() + 1
+        && runs.first.first() == Some(&0)
+        && runs.first.last() == Some(&(n as u64))
+        && runs.first.windows(2).all(|w| w[0] <= w[1])
+}
+
 /// Bin the points (see the module doc), refusing over the memory limit before allocating.
 /// `neighbours`: build the per-block lists of points reaching a block that is not their home (the
 /// sphere fast path writes from the home block and needs none); `acc_bytes` per touched block are
-/// counted with the blocks against the limit.
-fn bin(src: &Src, bytes_per_point: u64, neighbours: bool, acc_bytes: u64) -> Result<Binned, ModelError> {
+/// counted with the blocks against the limit. With `runs` whose every point's home is its run's
+/// block, the runs are the home bins and the points keep their order (no counting sort, no
+/// permutation); otherwise the points are sorted.
+fn bin(src: &Src, bytes_per_point: u64, neighbours: bool, acc_bytes: u64, runs: Option<&LeafRuns>) -> Result<Binned, ModelError> {
     let (pc, s) = (src.pc, src.s);
     let n = pc.len();
+    let runs = runs.filter(|r| runs_partition(r, n));
     let nchunks = (rayon::current_num_threads() * 2).min(n.div_ceil(1 << 14)).max(1);
-    let csize = n.div_ceil(nchunks);
-    let chunk = |c: usize| c * csize..((c + 1) * csize).min(n);
-    // Pass 1: domain, sub-samples, block boxes and (block, point) pairs.
-    let (domain, blocks_box, samples, pairs) = (0..nchunks)
-        .into_par_iter()
-        .map(|c| {
-            let (mut d, mut bb, mut k, mut e) = (Box3i::EMPTY, Box3i::EMPTY, 0u64, 0u64);
-            for i in chunk(c) {
+    // Chunks of points in order, each with its runs (whole runs when there are runs).
+    let chunks: Vec<(std::ops::Range<usize>, std::ops::Range<usize>)> = match runs {
+        None => {
+            let csize = n.div_ceil(nchunks);
+            (0..nchunks).map(|c| (c * csize..((c + 1) * csize).min(n), 0..0)).collect()
+        }
+        Some(r) => {
+            let (target, nr) = (n.div_ceil(nchunks) as u64, r.origins.len());
+            let mut v = Vec::with_capacity(nchunks + 1);
+            let mut k0 = 0;
+            while k0 < nr {
+                let k1 = (k0 + 1 + r.first[k0 + 1..nr].partition_point(|&f| f < r.first[k0] + target)).min(nr);
+                v.push((r.first[k0] as usize..r.first[k1] as usize, k0..k1));
+                k0 = k1;
+            }
+            v
+        }
+    };
+    let nchunks = chunks.len();
+    // Pass 1: domain, sub-samples, block boxes, (block, point) pairs, and whether every point's
+    // home is its run's block.
+    let (domain, blocks_box, samples, pairs, in_runs) = chunks
+        .par_iter()
+        .map(|(pts, rs)| {
+            let (mut d, mut bb, mut k, mut e, mut ok) = (Box3i::EMPTY, Box3i::EMPTY, 0u64, 0u64, true);
+            let mut visit = |i: usize| {
                 let (b, ns) = src.point_box(i);
                 d = d.union(&b);
                 let bl = Box3i::new(b.min >> 3, b.max >> 3);
                 bb = bb.union(&bl);
                 k += ns as u64;
                 e = e.saturating_add(bl.volume());
+                bl
+            };
+            match runs {
+                None => pts.clone().for_each(|i| {
+                    visit(i);
+                }),
+                Some(r) => {
+                    for run in rs.clone() {
+                        let o = r.origins[run];
+                        let leaf = o >> 3;
+                        ok &= leaf << 3 == o;
+                        for i in r.first[run] as usize..r.first[run + 1] as usize {
+                            let bl = visit(i);
+                            ok &= src.home(i, &bl) == leaf;
+                        }
+                    }
+                }
             }
-            (d, bb, k, e)
+            (d, bb, k, e, ok)
         })
-        .reduce(|| (Box3i::EMPTY, Box3i::EMPTY, 0, 0), |a, b| (a.0.union(&b.0), a.1.union(&b.1), a.2 + b.2, a.3.saturating_add(b.3)));
+        .reduce(
+            || (Box3i::EMPTY, Box3i::EMPTY, 0, 0, true),
+            |a, b| (a.0.union(&b.0), a.1.union(&b.1), a.2 + b.2, a.3.saturating_add(b.3), a.4 && b.4),
+        );
     let need = pairs.saturating_mul(4).saturating_add((n as u64).saturating_mul(bytes_per_point + 4));
     if need > s.max_memory {
         return Err(ModelError::Invalid(format!(
@@ -422,41 +509,78 @@ fn bin(src: &Src, bytes_per_point: u64, neighbours: bool, acc_bytes: u64) -> Res
         BlockIndex::Sorted(v)
     };
     let nb = index.len();
-    // Pass 2: per chunk and block, home points and neighbour entries.
-    let mut hist: Vec<(Vec<usize>, Vec<usize>)> = (0..nchunks)
-        .into_par_iter()
-        .map(|c| {
-            let (mut h, mut o) = (vec![0usize; nb], vec![0usize; nb]);
-            for i in chunk(c) {
-                let bl = src.block_box(i);
-                h[index.id(bl.min)] += 1;
-                if bl.min != bl.max {
-                    for b in bl.iter().skip(1) {
-                        o[index.id(b)] += 1;
+    // The runs as home bins: one run per block (a tree has one leaf per block).
+    let mut home: Vec<std::ops::Range<usize>> = Vec::new();
+    let mut grouped = false;
+    if let Some(r) = runs.filter(|_| in_runs) {
+        home = vec![0..0; nb];
+        grouped = true;
+        for (k, o) in r.origins.iter().enumerate() {
+            let pts = r.first[k] as usize..r.first[k + 1] as usize;
+            if pts.is_empty() {
+                continue;
+            }
+            let slot = &mut home[index.id(*o >> 3)];
+            if slot.start != slot.end {
+                grouped = false;
+                break;
+            }
+            *slot = pts;
+        }
+    }
+    // Pass 2: per chunk and block, home points (when sorting) and neighbour entries (none when
+    // every point reaches one block).
+    let count_others = pairs > n as u64;
+    let mut hist: Vec<(Vec<usize>, Vec<usize>)> = if grouped && !count_others {
+        Vec::new()
+    } else {
+        chunks
+            .par_iter()
+            .map(|(pts, _)| {
+                let (mut h, mut o) = (vec![0usize; if grouped { 0 } else { nb }], vec![0usize; if count_others { nb } else { 0 }]);
+                for i in pts.clone() {
+                    let bl = src.block_box(i);
+                    let hb = src.home(i, &bl);
+                    if !grouped {
+                        h[index.id(hb)] += 1;
+                    }
+                    if bl.min != bl.max {
+                        for b in bl.iter().filter(|b| *b != hb) {
+                            o[index.id(b)] += 1;
+                        }
                     }
                 }
-            }
-            (h, o)
-        })
-        .collect();
-    let (mut home, mut other_start) = (Vec::with_capacity(nb + 1), Vec::with_capacity(nb + 1));
+                (h, o)
+            })
+            .collect()
+    };
+    let mut other_start = Vec::with_capacity(nb + 1);
+    if !grouped {
+        home = Vec::with_capacity(nb);
+    }
     let (mut ah, mut ao) = (0usize, 0usize);
     let mut touched = 0u64;
     for b in 0..nb {
-        home.push(ah);
         other_start.push(ao);
         let (h0, o0) = (ah, ao);
         // Counts become each chunk's first slot (chunks in index order: a stable sort).
         for (h, o) in hist.iter_mut() {
-            let (ch, co) = (h[b], o[b]);
-            h[b] = ah;
-            o[b] = ao;
-            ah += ch;
-            ao += co;
+            if !grouped {
+                let ch = h[b];
+                h[b] = ah;
+                ah += ch;
+            }
+            if count_others {
+                let co = o[b];
+                o[b] = ao;
+                ao += co;
+            }
         }
-        touched += (ah > h0 || ao > o0) as u64;
+        if !grouped {
+            home.push(h0..ah);
+        }
+        touched += (!home[b].is_empty() || ao > o0) as u64;
     }
-    home.push(ah);
     other_start.push(ao);
     let blocks = touched * (super::modeler::BLOCK_BYTES + acc_bytes);
     if blocks > s.max_memory {
@@ -468,40 +592,41 @@ fn bin(src: &Src, bytes_per_point: u64, neighbours: bool, acc_bytes: u64) -> Res
         )));
     }
     // Pass 3: scatter. Slots are disjoint by construction; relaxed atomic stores are plain stores.
-    let perm: Vec<AtomicU32> = (0..n).map(|_| AtomicU32::new(0)).collect();
+    // Each chunk fills its slots in point order, so every neighbour list is in the points' order.
+    let perm: Vec<AtomicU32> = (0..if grouped { 0 } else { n }).map(|_| AtomicU32::new(0)).collect();
     let others: Vec<AtomicU32> = (0..if neighbours { ao } else { 0 }).map(|_| AtomicU32::new(0)).collect();
-    hist.into_par_iter().enumerate().for_each(|(c, (mut h, mut o))| {
-        for i in chunk(c) {
-            let bl = src.block_box(i);
-            let b = index.id(bl.min);
-            let j = h[b];
-            h[b] += 1;
-            perm[j].store(i as u32, Relaxed);
-            if neighbours && bl.min != bl.max {
-                for bc in bl.iter().skip(1) {
-                    let b = index.id(bc);
-                    others[o[b]].store(j as u32, Relaxed);
-                    o[b] += 1;
+    if !hist.is_empty() && (!grouped || neighbours) {
+        hist.into_par_iter().zip(chunks.par_iter()).for_each(|((mut h, mut o), (pts, _))| {
+            for i in pts.clone() {
+                let bl = src.block_box(i);
+                let hb = src.home(i, &bl);
+                let j = if grouped {
+                    i
+                } else {
+                    let b = index.id(hb);
+                    let j = h[b];
+                    h[b] += 1;
+                    perm[j].store(i as u32, Relaxed);
+                    j
+                };
+                if neighbours && bl.min != bl.max {
+                    for bc in bl.iter().filter(|b| *b != hb) {
+                        let b = index.id(bc);
+                        others[o[b]].store(j as u32, Relaxed);
+                        o[b] += 1;
+                    }
                 }
             }
-        }
-    });
-    let perm: Vec<u32> = perm.into_iter().map(AtomicU32::into_inner).collect();
-    let mut others: Vec<u32> = others.into_iter().map(AtomicU32::into_inner).collect();
-    // Each neighbour list in sorted-index order (memory order of the sorted copy).
-    let mut lists = Vec::with_capacity(nb);
-    let mut rest: &mut [u32] = &mut others;
-    for b in 0..if neighbours { nb } else { 0 } {
-        let (l, r) = rest.split_at_mut(other_start[b + 1] - other_start[b]);
-        lists.push(l);
-        rest = r;
+        });
     }
-    lists.into_par_iter().for_each(|l| l.sort_unstable());
+    let perm = (!grouped).then(|| perm.into_iter().map(AtomicU32::into_inner).collect());
+    let others: Vec<u32> = others.into_iter().map(AtomicU32::into_inner).collect();
     Ok(Binned { index, home, other_start, others, perm, domain, samples })
 }
 
 /// The points' data in sorted order, in what the block loop reads.
 struct Sorted<const C: usize> {
+    /// Positions relative to the lattice origin, world units.
     p: Vec<DVec3>,
     /// Smear vectors (world units), when smearing.
     d: Option<Vec<DVec3>>,
@@ -515,15 +640,28 @@ struct Sorted<const C: usize> {
     a: [Vec<f64>; C],
 }
 
-/// `sums`: compute each sphere sub-sample's reciprocal weight sum (the gather path needs them
-/// before any block; the sphere fast path sums each sphere as it splats it).
-fn sort_points<const C: usize>(src: &Src, perm: &[u32], value: impl Fn(usize, usize) -> f64 + Sync, sums: bool) -> Sorted<C> {
+/// `perm`: the original index of each sorted point (`None`: the points' own order). `sums`:
+/// compute each sphere sub-sample's reciprocal weight sum (the gather path needs them before
+/// any block; the sphere fast path sums each sphere as it splats it).
+fn sort_points<const C: usize>(src: &Src, perm: Option<&[u32]>, value: impl Fn(usize, usize) -> f64 + Sync, sums: bool) -> Sorted<C> {
     let pc = src.pc;
-    let p: Vec<DVec3> = perm.par_iter().map(|&i| pc.p[i as usize]).collect();
-    let d = src.smear.then(|| perm.par_iter().map(|&i| src.smear_of(i as usize)).collect::<Vec<_>>());
+    let gather = |f: &(dyn Fn(usize) -> f64 + Sync)| -> Vec<f64> {
+        match perm {
+            Some(perm) => perm.par_iter().map(|&i| f(i as usize)).collect(),
+            None => (0..pc.len()).into_par_iter().map(f).collect(),
+        }
+    };
+    let gather3 = |f: &(dyn Fn(usize) -> DVec3 + Sync)| -> Vec<DVec3> {
+        match perm {
+            Some(perm) => perm.par_iter().map(|&i| f(i as usize)).collect(),
+            None => (0..pc.len()).into_par_iter().map(f).collect(),
+        }
+    };
+    let p = gather3(&|i| src.rel(i));
+    let d = src.smear.then(|| gather3(&|i| src.smear_of(i)));
     let spheres = (0..pc.len()).into_par_iter().any(|i| sphere_radius(pc, i, src.inv_h) > 0.0);
-    let r = spheres.then(|| perm.par_iter().map(|&i| sphere_radius(pc, i as usize, src.inv_h)).collect::<Vec<f64>>());
-    let a = std::array::from_fn(|c| perm.par_iter().map(|&i| value(i as usize, c)).collect());
+    let r = spheres.then(|| gather(&|i| sphere_radius(pc, i, src.inv_h)));
+    let a = std::array::from_fn(|c| gather(&|i| value(i, c)));
     let (mut sum_at, mut inv_sums) = (Vec::new(), Vec::new());
     if let Some(r) = r.as_ref().filter(|_| sums) {
         let h = src.s.voxel_size;
@@ -787,13 +925,13 @@ type Acc = Option<Box<[f64]>>;
 /// blocks, each block locked by one tile at a time), each tile's home points in block-id and
 /// sorted order: every voxel receives its contributions in an order fixed by the points, so the
 /// result is bit-identical for any thread count.
-fn splat_spheres_at_home<const C: usize>(src: &Src, st: &Sorted<C>, home: &[usize], index: &BlockIndex, average: bool) -> Vec<(IVec3, Vec<f32>, Box<[u64]>)> {
+fn splat_spheres_at_home<const C: usize>(src: &Src, st: &Sorted<C>, home: &[std::ops::Range<usize>], index: &BlockIndex, average: bool) -> Vec<(IVec3, Vec<f32>, Box<[u64]>)> {
     use std::sync::Mutex;
     let nb = index.len();
     let store: Vec<Mutex<Acc>> = (0..nb).map(|_| Mutex::new(None)).collect();
     // Home blocks grouped by tile, in (class, tile, block id) order.
     let mut keyed: Vec<(i32, (i32, i32, i32), usize)> = (0..nb)
-        .filter(|&b| home[b + 1] > home[b])
+        .filter(|&b| !home[b].is_empty())
         .map(|b| {
             let t = index.coord(b) >> 1i32;
             ((t.x & 1) | (t.y & 1) << 1 | (t.z & 1) << 2, (t.z, t.y, t.x), b)
@@ -819,7 +957,7 @@ fn splat_spheres_at_home<const C: usize>(src: &Src, st: &Sorted<C>, home: &[usiz
             let mut held: Vec<Option<std::sync::MutexGuard<'_, Acc>>> = (0..64).map(|_| None).collect();
             let (mut rows, mut ws): (Vec<(i32, i32, i32, i32)>, Vec<f64>) = (Vec::new(), Vec::new());
             for &(_, _, b) in tile {
-                for j in home[b]..home[b + 1] {
+                for j in home[b].clone() {
                     let (vs, r) = (st.p[j] * inv_h, st.r.as_ref().map_or(0.0, |r| r[j]));
                     let a: [f64; C] = std::array::from_fn(|c| st.a[c][j]);
                     let inv_r = 1.0 / r;
@@ -878,43 +1016,48 @@ fn splat_spheres_at_home<const C: usize>(src: &Src, st: &Sorted<C>, home: &[usiz
         .collect()
 }
 
-/// Bin, sort and splat every block: `(block, values, active)` of the touched blocks, the domain
-/// and the sub-sample count.
-#[allow(clippy::type_complexity)]
+/// What [`splat_all`] returns: `(block, values, active)` of the touched blocks, the domain, the
+/// sub-sample count and whether the leaf runs were the bins.
+type Splatted = (Vec<(IVec3, Vec<f32>, Box<[u64]>)>, Box3i, u64, bool);
+
+/// Bin (by the leaf runs when every point lies in its run's block, else by sorting) and splat
+/// every block.
 fn splat_all<const C: usize>(
     pc: &PointCloud,
     s: &SplatSettings,
     value: impl Fn(usize, usize) -> f64 + Sync,
     average: bool,
-) -> Result<(Vec<(IVec3, Vec<f32>, Box<[u64]>)>, Box3i, u64), ModelError> {
+    runs: Option<&LeafRuns>,
+) -> Result<Splatted, ModelError> {
     let smear = pc.v.is_some() && s.shutter_seconds > 0.0;
-    let src = Src { pc, s, inv_h: 1.0 / s.voxel_size, smear };
+    let mut src = Src { pc, s, inv_h: 1.0 / s.voxel_size, smear, min_home: false };
     let per_point = 24 + 8 * C as u64 + if smear { 24 } else { 0 } + if pc.pscale.is_some() { 24 } else { 0 };
     let fast = !smear && spheres_fit_tiles(&src);
+    src.min_home = fast;
     let acc_bytes = if fast { 512 * 8 * (C as u64 + 1) } else { 0 };
-    let bins = bin(&src, per_point, !fast, acc_bytes)?;
-    let st = sort_points::<C>(&src, &bins.perm, value, !fast);
-    drop(bins.perm);
+    let bins = bin(&src, per_point, !fast, acc_bytes, runs)?;
+    let st = sort_points::<C>(&src, bins.perm.as_deref(), value, !fast);
+    let leaf_runs = bins.perm.is_none();
     if fast {
-        return Ok((splat_spheres_at_home::<C>(&src, &st, &bins.home, &bins.index, average), bins.domain, bins.samples));
+        return Ok((splat_spheres_at_home::<C>(&src, &st, &bins.home, &bins.index, average), bins.domain, bins.samples, leaf_runs));
     }
     let (home, os, others) = (&bins.home, &bins.other_start, &bins.others);
-    let ids: Vec<usize> = (0..bins.index.len()).filter(|&b| home[b + 1] > home[b] || os[b + 1] > os[b]).collect();
+    let ids: Vec<usize> = (0..bins.index.len()).filter(|&b| !home[b].is_empty() || os[b + 1] > os[b]).collect();
     let blocks = ids
         .into_par_iter()
         .with_max_len(4)
         .filter_map(|b| {
-            let pts = (home[b]..home[b + 1]).chain(others[os[b]..os[b + 1]].iter().map(|&j| j as usize));
+            let pts = home[b].clone().chain(others[os[b]..os[b + 1]].iter().map(|&j| j as usize));
             splat_block::<C>(&src, &st, bins.index.coord(b), pts, average)
         })
         .collect();
-    Ok((blocks, bins.domain, bins.samples))
+    Ok((blocks, bins.domain, bins.samples, leaf_runs))
 }
 
 fn new_field<T: crate::value::Value>(dom: Box3i, s: &SplatSettings, background: T) -> SparseField<T> {
     let extents = if dom.is_empty() { Box3i::from_res(IVec3::ONE) } else { dom };
     let mut field = SparseField::new(extents, extents, background);
-    field.set_mapping(Mapping::Matrix(MatrixMapping::uniform(s.voxel_size, DVec3::ZERO, extents)));
+    field.set_mapping(Mapping::Matrix(MatrixMapping::uniform(s.voxel_size, s.origin, extents)));
     field
 }
 
@@ -929,11 +1072,18 @@ fn scalar_field(blocks: Vec<(IVec3, Vec<f32>, Box<[u64]>)>, dom: Box3i, s: &Spla
 
 /// Splat the points' mass (`density`, default 1 per point); see the module doc.
 pub fn splat_mass(pc: &PointCloud, s: &SplatSettings) -> Result<(SparseField<f32>, SplatReport), ModelError> {
+    splat_mass_runs(pc, None, s)
+}
+
+/// [`splat_mass`] of points grouped in leaf runs (a `.vdb` points file's order): when every
+/// point lies in its run's block, the runs are the bins and the counting sort is skipped; the
+/// grid is bit-identical to [`splat_mass`] of the same points either way.
+pub fn splat_mass_runs(pc: &PointCloud, runs: Option<&LeafRuns>, s: &SplatSettings) -> Result<(SparseField<f32>, SplatReport), ModelError> {
     check(pc, s)?;
     let mass = |i: usize, _| pc.density.as_ref().map_or(1.0, |d| d[i]);
-    let (blocks, dom, samples) = splat_all::<1>(pc, s, mass, false)?;
+    let (blocks, dom, samples, leaf_runs) = splat_all::<1>(pc, s, mass, false, runs)?;
     let (field, n) = scalar_field(blocks, dom, s);
-    let report = SplatReport { points: pc.len(), samples, domain: dom, allocated_blocks: n, allocated_bytes: n as u64 * super::modeler::BLOCK_BYTES };
+    let report = SplatReport { points: pc.len(), samples, domain: dom, allocated_blocks: n, allocated_bytes: n as u64 * super::modeler::BLOCK_BYTES, leaf_runs };
     Ok((field, report))
 }
 
@@ -941,22 +1091,34 @@ pub fn splat_mass(pc: &PointCloud, s: &SplatSettings) -> Result<(SparseField<f32
 /// points reach, trilinear weights (OpenVDB's `rasterizeTrilinear` transfer); voxels no point
 /// reaches stay inactive at 0.
 pub fn transfer_average(pc: &PointCloud, attr: &[f64], s: &SplatSettings) -> Result<SparseField<f32>, ModelError> {
+    transfer_average_runs(pc, attr, None, s)
+}
+
+/// [`transfer_average`] of points grouped in leaf runs (see [`splat_mass_runs`]); bit-identical
+/// to it.
+pub fn transfer_average_runs(pc: &PointCloud, attr: &[f64], runs: Option<&LeafRuns>, s: &SplatSettings) -> Result<SparseField<f32>, ModelError> {
     check(pc, s)?;
     if attr.len() != pc.len() {
         return Err(ModelError::Invalid(format!("attribute has {} values for {} points", attr.len(), pc.len())));
     }
-    let (blocks, dom, _) = splat_all::<1>(pc, s, |i, _| attr[i], true)?;
+    let (blocks, dom, _, _) = splat_all::<1>(pc, s, |i, _| attr[i], true, runs)?;
     Ok(scalar_field(blocks, dom, s).0)
 }
 
 /// [`transfer_average`] of a vector attribute (e.g. velocity `v` or colour `Cd`), per component
 /// with the same weights.
 pub fn transfer_average_vec3(pc: &PointCloud, attr: &[DVec3], s: &SplatSettings) -> Result<SparseField<glam::Vec3>, ModelError> {
+    transfer_average_vec3_runs(pc, attr, None, s)
+}
+
+/// [`transfer_average_vec3`] of points grouped in leaf runs (see [`splat_mass_runs`]);
+/// bit-identical to it.
+pub fn transfer_average_vec3_runs(pc: &PointCloud, attr: &[DVec3], runs: Option<&LeafRuns>, s: &SplatSettings) -> Result<SparseField<glam::Vec3>, ModelError> {
     check(pc, s)?;
     if attr.len() != pc.len() {
         return Err(ModelError::Invalid(format!("attribute has {} values for {} points", attr.len(), pc.len())));
     }
-    let (blocks, dom, _) = splat_all::<3>(pc, s, |i, c| attr[i][c], true)?;
+    let (blocks, dom, _, _) = splat_all::<3>(pc, s, |i, c| attr[i][c], true, runs)?;
     let mut field = new_field(dom, s, glam::Vec3::ZERO);
     for (bc, v, active) in blocks {
         let values: Vec<glam::Vec3> = (0..512).map(|o| glam::Vec3::new(v[o], v[512 + o], v[1024 + o])).collect();

@@ -325,6 +325,9 @@ fn rasterize_volume(
     }
     let names: Vec<String> = m.primitives.iter().enumerate().map(|(k, p)| format!("primitive {} ({})", k + 1, p.kind())).collect();
     let (splats, rasters): (Vec<usize>, Vec<usize>) = (0..m.primitives.len()).partition(|&k| m.primitives[k].is_points());
+    if m.lattice == Some(crate::model::spec::ModelLattice::Points) {
+        return rasterize_on_points_lattice(m, &names, engine).map_err(merr);
+    }
     let resolution = m.resolution().map_err(merr)?;
     let voxel = match resolution {
         crate::model::Resolution::VoxelSize(h) => Some(h),
@@ -366,7 +369,7 @@ fn rasterize_volume(
         // Scene files resolve relative point files when parsed; in-code specs are relative to the
         // working directory.
         let (pc, filter, shutter_seconds) = m.primitives[k].points(&names[k], std::path::Path::new(".")).map_err(merr)?;
-        let s = crate::model::SplatSettings { voxel_size: h, filter, shutter_seconds, max_memory: max_memory.saturating_sub(report.allocated_bytes) };
+        let s = crate::model::SplatSettings { voxel_size: h, origin: glam::DVec3::ZERO, filter, shutter_seconds, max_memory: max_memory.saturating_sub(report.allocated_bytes) };
         let (g, _) = crate::model::splat_mass(&pc, &s).map_err(merr)?;
         crate::model::modeler::add_scaled(&mut field, &g, 1.0 / (h * h * h));
         // The first point set carrying velocity (colour) gives the volume its channel.
@@ -389,6 +392,83 @@ fn rasterize_volume(
         let d = report.domain.dims().as_dvec3();
         report.dense_bytes = (d.x * d.y * d.z * 4.0) as u64;
     }
+    Ok(ModeledGrids { density: field, velocity, color, report })
+}
+
+/// The `lattice = "points"` branch of [`rasterize_volume`]: every primitive a `.vdb` points file,
+/// all on one uniform transform; the buffer's voxels are the files' (voxel size and origin from
+/// the transform), so each file's leaves are the splat's blocks and its points are binned by
+/// their leaf runs, not sorted.
+fn rasterize_on_points_lattice(m: &crate::model::ModelSpec, names: &[String], engine: SplatEngine) -> Result<ModeledGrids, crate::model::ModelError> {
+    use crate::model::{ModelError, SplatFilter, SplatSettings};
+    let inv = |k: usize, msg: String| ModelError::Invalid(format!("{}: {msg}", names[k]));
+    if m.frustum.is_some() || m.resolution.is_some() {
+        return Err(ModelError::Invalid("model: lattice = \"points\" takes the voxels from the points file; remove [volume.model.frustum] and resolution".into()));
+    }
+    if engine == SplatEngine::OpenVdb {
+        return Err(ModelError::Invalid("model: --engine openvdb splats into frustum buffers only; lattice = \"points\" is a uniform buffer (use --engine native)".into()));
+    }
+    let max_memory = m.max_memory()?;
+    let mut files = Vec::with_capacity(m.primitives.len());
+    for (k, p) in m.primitives.iter().enumerate() {
+        let is_vdb = matches!(p, crate::model::PrimitiveSpec::Points { file, .. } if file.extension().is_some_and(|e| e.eq_ignore_ascii_case("vdb")));
+        if !is_vdb {
+            return Err(inv(k, "lattice = \"points\" needs every primitive to be a points primitive with a .vdb file (or use the default lattice)".into()));
+        }
+        files.push(p.point_file(&names[k], std::path::Path::new("."))?);
+    }
+    let lat = files[0].lattice.ok_or_else(|| {
+        inv(0, format!("{}: lattice = \"points\" needs a uniform linear transform (scale + translation), the file has another", files[0].path.display()))
+    })?;
+    for (k, f) in files.iter().enumerate() {
+        if f.lattice != Some(lat) {
+            return Err(inv(k, format!("{} is on another transform than {} (voxel size and translation must be equal for lattice = \"points\")", f.path.display(), files[0].path.display())));
+        }
+    }
+    let h = lat.voxel_size;
+    if let Some(v) = m.voxel_size
+        && v != h
+    {
+        return Err(ModelError::Invalid(format!("model: voxel_size {v} differs from the points file's voxel size {h} with lattice = \"points\" (give {h} or omit voxel_size)")));
+    }
+    // OpenVDB centres index i on translation + i·h: nimbus's voxel i covers [o + i·h, o + (i+1)·h).
+    let origin = lat.translation - 0.5 * h;
+    let (mut field, mut velocity, mut color): (Option<SparseField<f32>>, _, _) = (None, None, None);
+    let mut used = 0u64;
+    for f in &files {
+        let s = SplatSettings { voxel_size: h, origin, filter: f.filter, shutter_seconds: f.shutter_seconds, max_memory: max_memory.saturating_sub(used) };
+        let (g, rep) = crate::model::splat_mass_runs(&f.cloud, f.runs.as_ref(), &s)?;
+        used += rep.allocated_bytes;
+        match field.as_mut() {
+            None => field = Some(crate::model::modeler::scaled(g, 1.0 / (h * h * h))),
+            Some(d) => crate::model::modeler::add_scaled(d, &g, 1.0 / (h * h * h)),
+        }
+        let avg = SplatSettings { filter: SplatFilter::Trilinear, shutter_seconds: 0.0, ..s };
+        if velocity.is_none()
+            && let Some(vv) = &f.cloud.v
+        {
+            velocity = Some(crate::model::transfer_average_vec3_runs(&f.cloud, vv, f.runs.as_ref(), &avg)?);
+        }
+        if color.is_none()
+            && let Some(cd) = &f.cloud.cd
+        {
+            color = Some(crate::model::transfer_average_vec3_runs(&f.cloud, cd, f.runs.as_ref(), &avg)?);
+        }
+    }
+    let field = field.expect("a model has a primitive");
+    let allocated_blocks = field.blocks().filter(|(_, b)| matches!(b, crate::field::Block::Dense(_))).count();
+    let domain = field.data_window();
+    let d = domain.dims().as_dvec3();
+    let report = crate::model::ModelReport {
+        primitives: m.primitives.len(),
+        culled: 0,
+        voxel_size: h,
+        domain,
+        candidate_blocks: 0,
+        allocated_blocks,
+        allocated_bytes: allocated_blocks as u64 * crate::model::modeler::BLOCK_BYTES,
+        dense_bytes: (d.x * d.y * d.z * 4.0) as u64,
+    };
     Ok(ModeledGrids { density: field, velocity, color, report })
 }
 

@@ -4,6 +4,7 @@
 
 use super::error::{Context, Result, VdbError, check, new_status};
 use super::{init, sys};
+use glam::{DVec3, IVec3};
 use std::ffi::{CString, c_char, c_int};
 use std::path::Path;
 
@@ -24,6 +25,17 @@ unsafe extern "C" {
     fn nvdbp_open_points(path: *const c_char, grid: *const c_char, out: *mut *mut OpenPoints, n: *mut u64, has: *mut u32, status: *mut sys::nvdb_status) -> c_int;
     fn nvdbp_copy_points(pts: *const OpenPoints, p: *mut f64, density: *mut f32, v: *mut f32, pscale: *mut f32, cd: *mut f32, status: *mut sys::nvdb_status) -> c_int;
     fn nvdbp_close_points(pts: *mut OpenPoints);
+    fn nvdbp_copy_points_f64(pts: *const OpenPoints, p: *mut f64, density: *mut f64, v: *mut f64, pscale: *mut f64, cd: *mut f64, status: *mut sys::nvdb_status) -> c_int;
+    fn nvdbp_points_layout(
+        pts: *const OpenPoints,
+        leaves: *mut u64,
+        origins: *mut i32,
+        first: *mut u64,
+        uniform: *mut c_int,
+        voxel_size: *mut f64,
+        translation: *mut f64,
+        status: *mut sys::nvdb_status,
+    ) -> c_int;
     fn nvdbp_rasterize_trilinear(
         in_path: *const c_char,
         grid: *const c_char,
@@ -205,6 +217,106 @@ pub fn read_points(path: &Path, grid: &str) -> Result<VdbPoints> {
     };
     check(code, &st, ctx(path, grid))?;
     Ok(out)
+}
+
+/// A point grid's leaves in the order [`read_points_f64`] copies them: leaf `k` holds points
+/// `first[k]..first[k + 1]` and has its origin (index coordinates) at `origins[k]`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PointLeaves {
+    /// Leaf origins, index coordinates (multiples of 8).
+    pub origins: Vec<IVec3>,
+    /// First point of each leaf, then the point count (`origins.len() + 1` entries).
+    pub first: Vec<u64>,
+}
+
+/// A uniform linear transform (scale, optionally + translation): index `i` is centred on
+/// `translation + i · voxel_size` (world units).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PointLattice {
+    /// Voxel edge, world units.
+    pub voxel_size: f64,
+    /// World position of index (0, 0, 0)'s centre.
+    pub translation: DVec3,
+}
+
+/// Points as [`read_points_f64`] returns them: world positions and attributes widened to f64,
+/// with the file's leaves and, when its transform is a uniform scale (+ translation), its lattice.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct VdbPointsF64 {
+    /// World positions.
+    pub p: Vec<DVec3>,
+    /// `density` per point.
+    pub density: Option<Vec<f64>>,
+    /// `v` per point (world units per second).
+    pub v: Option<Vec<DVec3>>,
+    /// `pscale` per point (world units).
+    pub pscale: Option<Vec<f64>>,
+    /// `Cd` per point.
+    pub cd: Option<Vec<DVec3>>,
+    /// The leaves, in the order of the points.
+    pub leaves: PointLeaves,
+    /// The transform's lattice (`None` unless a uniform scale, optionally + translation).
+    pub lattice: Option<PointLattice>,
+}
+
+/// Read PointDataGrid `grid` of `path` as [`read_points`] does, every value widened to f64 by
+/// the shim as it copies (no second pass), with the leaves and the lattice.
+pub fn read_points_f64(path: &Path, grid: &str) -> Result<VdbPointsF64> {
+    init()?;
+    let (cp, cg) = (cpath(path)?, cs(grid)?);
+    let (mut n, mut has) = (0u64, 0u32);
+    let mut raw: *mut OpenPoints = std::ptr::null_mut();
+    let mut st = new_status();
+    // SAFETY: valid C strings and out-pointers that outlive the call.
+    let code = unsafe { nvdbp_open_points(cp.as_ptr(), cg.as_ptr(), &mut raw, &mut n, &mut has, &mut st) };
+    let open = OpenGuard(raw);
+    check(code, &st, ctx(path, grid))?;
+    let len = usize::try_from(n).map_err(|_| VdbError::InvalidArgument { message: format!("{} has {n} points, more than this machine can address", path.display()) })?;
+    // Zeroed allocations (calloc: no pass over the memory); the shim writes every entry.
+    let mut p = vec![[0.0f64; 3]; len];
+    let mut density = (has & 1 != 0).then(|| vec![0.0f64; len]);
+    let mut v = (has & 2 != 0).then(|| vec![[0.0f64; 3]; len]);
+    let mut pscale = (has & 4 != 0).then(|| vec![0.0f64; len]);
+    let mut cd = (has & 8 != 0).then(|| vec![[0.0f64; 3]; len]);
+    let mut st = new_status();
+    // SAFETY: `open.0` is the live grid opened above; the buffers hold `n` records of the
+    // documented widths, `n` being that grid's point count, and outlive the call.
+    let code = unsafe {
+        nvdbp_copy_points_f64(
+            open.0,
+            p.as_mut_ptr().cast(),
+            density.as_mut().map_or(std::ptr::null_mut(), |d| d.as_mut_ptr()),
+            v.as_mut().map_or(std::ptr::null_mut(), |d| d.as_mut_ptr().cast()),
+            pscale.as_mut().map_or(std::ptr::null_mut(), |d| d.as_mut_ptr()),
+            cd.as_mut().map_or(std::ptr::null_mut(), |d| d.as_mut_ptr().cast()),
+            &mut st,
+        )
+    };
+    check(code, &st, ctx(path, grid))?;
+    let (mut nl, mut uniform, mut h, mut t) = (0u64, 0 as c_int, 0.0f64, [0.0f64; 3]);
+    let mut st = new_status();
+    // SAFETY: the live grid and out-pointers that outlive the call; NULL arrays ask for the count.
+    let code = unsafe { nvdbp_points_layout(open.0, &mut nl, std::ptr::null_mut(), std::ptr::null_mut(), &mut uniform, &mut h, t.as_mut_ptr(), &mut st) };
+    check(code, &st, ctx(path, grid))?;
+    let nl = usize::try_from(nl).map_err(|_| VdbError::InvalidArgument { message: format!("{} has {nl} leaves", path.display()) })?;
+    let mut origins = vec![[0i32; 3]; nl];
+    let mut first = vec![0u64; nl + 1];
+    let mut st = new_status();
+    // SAFETY: `origins` holds 3 ints and `first` one entry per leaf plus one, the count the shim
+    // reported for this grid just above; both outlive the call.
+    let mut nl_again = nl as u64;
+    let code = unsafe { nvdbp_points_layout(open.0, &mut nl_again, origins.as_mut_ptr().cast(), first.as_mut_ptr(), &mut uniform, &mut h, t.as_mut_ptr(), &mut st) };
+    check(code, &st, ctx(path, grid))?;
+    let v3 = |a: Vec<[f64; 3]>| a.into_iter().map(DVec3::from_array).collect::<Vec<_>>();
+    Ok(VdbPointsF64 {
+        p: v3(p),
+        density,
+        v: v.map(v3),
+        pscale,
+        cd: cd.map(v3),
+        leaves: PointLeaves { origins: origins.into_iter().map(IVec3::from_array).collect(), first },
+        lattice: (uniform != 0).then_some(PointLattice { voxel_size: h, translation: DVec3::from_array(t) }),
+    })
 }
 
 /// OpenVDB's `points::rasterizeTrilinear` (weighted average) of attribute `attr` of point grid

@@ -352,7 +352,7 @@ fn a_vdb_point_file_models_with_its_pscale() {
 /// The points of `pc` regrouped per 8³ block of the lattice of voxel `h` and origin `o` (blocks
 /// in a scrambled order, points of a block in their original order), with the runs.
 fn grouped(pc: &PointCloud, h: f64, o: DVec3) -> (PointCloud, nimbus::model::LeafRuns) {
-    let block = |p: DVec3| ((p - o) / h).floor().as_ivec3() >> 3;
+    let block = |p: DVec3| -> glam::IVec3 { ((p - o) / h).floor().as_ivec3() >> 3 };
     let mut idx: Vec<usize> = (0..pc.len()).collect();
     // A stable sort by a hash of the block: not the splat's own block order.
     let key = |i: &usize| {

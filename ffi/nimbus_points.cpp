@@ -211,7 +211,24 @@ void for_each_value(const openvdb::points::AttributeArray& a, Body&& body)
         using Arr = TypedAttributeArray<T, decltype(codec)>;
         if (!a.isType<Arr>()) return false;
         const Arr& t = static_cast<const Arr&>(a);
-        body([&t](openvdb::Index i) { return t.getUnsafe(i); });
+        if (t.isOutOfCore()) {
+            body([&t](openvdb::Index i) { return t.getUnsafe(i); });
+            return true;
+        }
+        // The decode of getUnsafe, inlined here (getUnsafe is out of line: a call per value).
+        using Codec = decltype(codec);
+        const typename Arr::StorageType* raw = t.constData();
+        if (t.isUniform()) {
+            T v;
+            Codec::decode(raw[0], v);
+            body([v](openvdb::Index) { return v; });
+        } else {
+            body([raw](openvdb::Index i) {
+                T v;
+                Codec::decode(raw[i], v);
+                return v;
+            });
+        }
         return true;
     };
     if (typed(NullCodec()) || typed(TruncateCodec()) || typed(FixedPointCodec<false, PositionRange>()) ||
@@ -405,7 +422,15 @@ int nvdbp_copy_points_f64(const nvdbp_points* pts, double* p, double* density, d
                 // Every point of the leaf lies in an active voxel (nvdbp_open_points checks it), so
                 // its points are 0 .. count in voxel order and point i goes to k0 + i.
                 const openvdb::Index count = openvdb::Index(pts->first[li + 1] - k0);
-                for_each_value<openvdb::Vec3f>(attribute(set, "P", true), [&](auto&& get) {
+                // Every array must hold the leaf's points (a damaged file may say otherwise).
+                auto sized = [&](const AttributeArray& a, const char* name) -> const AttributeArray& {
+                    if (a.size() < count || leaf.getValue(PointDataTree::LeafNodeType::SIZE - 1) > count)
+                        fail(NVDB_ERR_CORRUPT, std::string("attribute '") + name + "' of a leaf holds " + std::to_string(a.size()) +
+                             " values for " + std::to_string(count) + " points");
+                    return a;
+                };
+                openvdb::Index written = 0;
+                for_each_value<openvdb::Vec3f>(sized(attribute(set, "P", true), "P"), [&](auto&& get) {
                     openvdb::Index start = 0;
                     for (openvdb::Index o = 0; o < PointDataTree::LeafNodeType::SIZE && start < count; ++o) {
                         const openvdb::Index end = leaf.getValue(o);
@@ -417,12 +442,15 @@ int nvdbp_copy_points_f64(const nvdbp_points* pts, double* p, double* density, d
                             const uint64_t k = k0 + i;
                             p[3 * k] = w.x(); p[3 * k + 1] = w.y(); p[3 * k + 2] = w.z();
                         }
+                        written += end - start;
                         start = end;
                     }
                 });
+                // Offsets that do not rise to the leaf's count would leave positions unwritten.
+                if (written != count) fail(NVDB_ERR_CORRUPT, "a leaf's voxel offsets do not cover its points");
                 for (const Want& want : wants) {
                     if (!want.out) continue;
-                    const AttributeArray& a = attribute(set, want.name, want.vec);
+                    const AttributeArray& a = sized(attribute(set, want.name, want.vec), want.name);
                     auto copy = [&](auto&& get) {
                         for (openvdb::Index i = 0; i < count; ++i) store(want.out, k0 + i, get(i));
                     };

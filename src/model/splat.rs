@@ -20,14 +20,18 @@
 //! * [`transfer_average`]: OpenVDB's `rasterizeTrilinear` transfer (PIC/FLIP): per voxel
 //!   `Σ wᵢ aᵢ / Σ wᵢ` of a point attribute with trilinear weights, not mass-conserving.
 //!
-//! Binning: every point gets a *home* block (the lowest block its footprint reaches); a stable
-//! counting sort by home block (a dense block index over the footprints' block box, or the sorted
-//! list of touched blocks when that box is too sparse) makes a contiguous copy of the points in
-//! home order, and a point whose footprint reaches further is also listed in those other blocks.
-//! Each block then sums its home points and then its listed neighbours, both in sorted order
-//! (which depends only on the points, never on scheduling), so results are bit-identical for any
-//! thread count. Only touched blocks are allocated; the bins' and blocks' memory is estimated
-//! first and refused over the limit.
+//! Binning: every point gets a *home* block (the block containing it — its start when smeared —
+//! or, on the sphere fast path, the lowest block its footprint reaches); a stable counting sort
+//! by home block (a dense block index over the footprints' block box, or the sorted list of
+//! touched blocks when that box is too sparse) makes a contiguous copy of the points in home
+//! order, and a point whose footprint reaches further is also listed in those other blocks.
+//! Points that come grouped per block ([`LeafRuns`], a `.vdb` points file's leaves on the file's
+//! own lattice, [`SplatSettings::origin`]) skip the sort: when every point's home is its run's
+//! block, the runs are the home bins and the points are read in place; otherwise they are sorted.
+//! Each block then sums its home points in order and then its listed neighbours in the points'
+//! order (both depend only on the points, never on scheduling or on the binning), so results are
+//! bit-identical for any thread count and with or without the runs. Only touched blocks are
+//! allocated; the bins' and blocks' memory is estimated first and refused over the limit.
 //!
 //! Sphere fast path: when every point is an unsmeared sphere whose footprint box is at most 16
 //! voxels wide, the neighbour lists are not built and each sphere is evaluated
@@ -44,6 +48,7 @@ use crate::geom::Box3i;
 use crate::mapping::{Mapping, MatrixMapping};
 use glam::{DVec3, IVec3};
 use rayon::prelude::*;
+use std::borrow::Cow;
 use std::sync::atomic::{AtomicU32, Ordering::Relaxed};
 
 /// How a point spreads over voxels.
@@ -319,7 +324,35 @@ impl Src<'_> {
 }
 
 fn check(pc: &PointCloud, s: &SplatSettings) -> Result<(), ModelError> {
-    pc.validate("points").map_err(ModelError::Invalid)?;
+    // Every value in range, and the points' reach, in one parallel pass; when a value is out of
+    // range, the cloud's own check names the first such point.
+    let n = pc.len();
+    let lengths_ok = [pc.v.as_ref().map(Vec::len), pc.pscale.as_ref().map(Vec::len), pc.density.as_ref().map(Vec::len), pc.cd.as_ref().map(Vec::len)]
+        .iter()
+        .all(|l| l.is_none_or(|l| l == n));
+    let nonneg = |x: f64| x.is_finite() && x >= 0.0;
+    let (valid, reach) = if n == 0 || !lengths_ok {
+        (false, 0.0)
+    } else {
+        (0..n)
+            .into_par_iter()
+            .with_min_len(1 << 12)
+            .map(|i| {
+                let p = pc.p[i];
+                let ok = p.is_finite()
+                    && pc.v.as_ref().is_none_or(|v| v[i].is_finite())
+                    && pc.pscale.as_ref().is_none_or(|r| nonneg(r[i]))
+                    && pc.density.as_ref().is_none_or(|d| nonneg(d[i]))
+                    && pc.cd.as_ref().is_none_or(|c| c[i].is_finite() && c[i].cmpge(DVec3::ZERO).all());
+                let d = pc.v.as_ref().map_or(0.0, |v| (v[i] * s.shutter_seconds).abs().max_element());
+                (ok, (p - s.origin).abs().max_element() + d + pc.pscale.as_ref().map_or(0.0, |r| r[i]))
+            })
+            .reduce(|| (true, 0.0f64), |a, b| (a.0 && b.0, a.1.max(b.1)))
+    };
+    if !valid {
+        pc.validate("points").map_err(ModelError::Invalid)?;
+        return Err(ModelError::Invalid("points: a value is out of range".into()));
+    }
     if !(s.voxel_size > 0.0 && s.voxel_size.is_finite()) {
         return Err(ModelError::Invalid(format!("splat voxel size {}: must be positive and finite", s.voxel_size)));
     }
@@ -329,14 +362,7 @@ fn check(pc: &PointCloud, s: &SplatSettings) -> Result<(), ModelError> {
     if !s.origin.is_finite() {
         return Err(ModelError::Invalid(format!("splat lattice origin {}: must be finite (e.g. 0, 0, 0)", s.origin)));
     }
-    let reach = (0..pc.len())
-        .into_par_iter()
-        .map(|i| {
-            let d = pc.v.as_ref().map_or(0.0, |v| (v[i] * s.shutter_seconds).abs().max_element());
-            (pc.p[i] - s.origin).abs().max_element() + d + pc.pscale.as_ref().map_or(0.0, |r| r[i])
-        })
-        .reduce(|| 0.0f64, f64::max)
-        / s.voxel_size;
+    let reach = reach / s.voxel_size;
     if reach > (1u64 << 29) as f64 {
         return Err(ModelError::Invalid(format!(
             "points reach {reach:.3e} voxels from the lattice origin at voxel size {}: use a larger voxel size",
@@ -450,11 +476,14 @@ fn bin(src: &Src, bytes_per_point: u64, neighbours: bool, acc_bytes: u64, runs: 
     };
     let nchunks = chunks.len();
     // Pass 1: domain, sub-samples, block boxes, (block, point) pairs, and whether every point's
-    // home is its run's block.
-    let (domain, blocks_box, samples, pairs, in_runs) = chunks
+    // home is its run's block; with runs, each chunk also lists its points' other blocks (while
+    // they stay under 4 per point), so the neighbour lists need no second pass over the points.
+    let per_chunk: Vec<(Box3i, Box3i, u64, u64, bool, Option<Vec<(IVec3, u32)>>)> = chunks
         .par_iter()
         .map(|(pts, rs)| {
             let (mut d, mut bb, mut k, mut e, mut ok) = (Box3i::EMPTY, Box3i::EMPTY, 0u64, 0u64, true);
+            let cap = 4 * pts.len() + 64;
+            let mut extra: Option<Vec<(IVec3, u32)>> = runs.map(|_| Vec::new());
             let mut visit = |i: usize| {
                 let (b, ns) = src.point_box(i);
                 d = d.union(&b);
@@ -476,16 +505,27 @@ fn bin(src: &Src, bytes_per_point: u64, neighbours: bool, acc_bytes: u64, runs: 
                         for i in r.first[run] as usize..r.first[run + 1] as usize {
                             let bl = visit(i);
                             ok &= src.home(i, &bl) == leaf;
+                            if bl.min != bl.max
+                                && let Some(x) = extra.as_mut()
+                            {
+                                if x.len() + (bl.volume() as usize) > cap {
+                                    extra = None;
+                                } else {
+                                    x.extend(bl.iter().filter(|b| *b != leaf).map(|b| (b, i as u32)));
+                                }
+                            }
                         }
                     }
                 }
             }
-            (d, bb, k, e, ok)
+            (d, bb, k, e, ok, extra)
         })
-        .reduce(
-            || (Box3i::EMPTY, Box3i::EMPTY, 0, 0, true),
-            |a, b| (a.0.union(&b.0), a.1.union(&b.1), a.2 + b.2, a.3.saturating_add(b.3), a.4 && b.4),
-        );
+        .collect();
+    let (domain, blocks_box, samples, pairs, in_runs) = per_chunk.iter().fold((Box3i::EMPTY, Box3i::EMPTY, 0u64, 0u64, true), |a, b| {
+        (a.0.union(&b.0), a.1.union(&b.1), a.2 + b.2, a.3.saturating_add(b.3), a.4 && b.4)
+    });
+    // Every chunk's other blocks, when each chunk kept its list.
+    let extra: Option<Vec<Vec<(IVec3, u32)>>> = per_chunk.into_iter().map(|c| c.5).collect();
     let need = pairs.saturating_mul(4).saturating_add((n as u64).saturating_mul(bytes_per_point + 4));
     if need > s.max_memory {
         return Err(ModelError::Invalid(format!(
@@ -536,8 +576,15 @@ fn bin(src: &Src, bytes_per_point: u64, neighbours: bool, acc_bytes: u64, runs: 
     } else {
         chunks
             .par_iter()
-            .map(|(pts, _)| {
+            .enumerate()
+            .map(|(c, (pts, _))| {
                 let (mut h, mut o) = (vec![0usize; if grouped { 0 } else { nb }], vec![0usize; if count_others { nb } else { 0 }]);
+                if let Some(x) = extra.as_ref().filter(|_| grouped) {
+                    for (b, _) in &x[c] {
+                        o[index.id(*b)] += 1;
+                    }
+                    return (h, o);
+                }
                 for i in pts.clone() {
                     let bl = src.block_box(i);
                     let hb = src.home(i, &bl);
@@ -596,7 +643,18 @@ fn bin(src: &Src, bytes_per_point: u64, neighbours: bool, acc_bytes: u64, runs: 
     let perm: Vec<AtomicU32> = (0..if grouped { 0 } else { n }).map(|_| AtomicU32::new(0)).collect();
     let others: Vec<AtomicU32> = (0..if neighbours { ao } else { 0 }).map(|_| AtomicU32::new(0)).collect();
     if !hist.is_empty() && (!grouped || neighbours) {
-        hist.into_par_iter().zip(chunks.par_iter()).for_each(|((mut h, mut o), (pts, _))| {
+        hist.into_par_iter().zip(chunks.par_iter()).enumerate().for_each(|(c, ((mut h, mut o), (pts, _)))| {
+            if let Some(x) = extra.as_ref().filter(|_| grouped) {
+                // The listed other blocks, in point order (as the points' own pass gives them).
+                if neighbours {
+                    for (bc, j) in &x[c] {
+                        let b = index.id(*bc);
+                        others[o[b]].store(*j, Relaxed);
+                        o[b] += 1;
+                    }
+                }
+                return;
+            }
             for i in pts.clone() {
                 let bl = src.block_box(i);
                 let hb = src.home(i, &bl);
@@ -625,25 +683,47 @@ fn bin(src: &Src, bytes_per_point: u64, neighbours: bool, acc_bytes: u64, runs: 
 }
 
 /// The points' data in sorted order, in what the block loop reads.
-struct Sorted<const C: usize> {
-    /// Positions relative to the lattice origin, world units.
-    p: Vec<DVec3>,
-    /// Smear vectors (world units), when smearing.
-    d: Option<Vec<DVec3>>,
+struct Sorted<'a, const C: usize> {
+    /// World positions (borrowed when the order is the points' own).
+    p: Cow<'a, [DVec3]>,
+    /// The lattice origin, world units.
+    origin: DVec3,
+    /// Smear vectors (world units) are `d[j] · d_scale`, when smearing: the velocities borrowed
+    /// and the shutter when the order is the points' own, else the products (and 1).
+    d: Option<Cow<'a, [DVec3]>>,
+    /// See `d`.
+    d_scale: f64,
     /// Voxel radii, when some point is a sphere.
     r: Option<Vec<f64>>,
     /// Per sorted sphere point, the index of its first sub-sample's entry in `inv_sums`.
     sum_at: Vec<u64>,
     /// Per sub-sample of the sphere points, one over the sum of its cone weights.
     inv_sums: Vec<f64>,
-    /// The attribute values (per channel).
-    a: [Vec<f64>; C],
+    /// The attribute values (per channel; borrowed when the order is the points' own and the
+    /// caller has them as one slice).
+    a: [Cow<'a, [f64]>; C],
+}
+
+impl<const C: usize> Sorted<'_, C> {
+    /// Sorted point `j`'s position relative to the lattice origin, world units.
+    #[inline(always)]
+    fn rel(&self, j: usize) -> DVec3 {
+        self.p[j] - self.origin
+    }
+
+    /// Sorted point `j`'s smear vector, world units (`None` without a smear).
+    #[inline(always)]
+    fn smear(&self, j: usize) -> Option<DVec3> {
+        self.d.as_ref().map(|d| d[j] * self.d_scale)
+    }
 }
 
 /// `perm`: the original index of each sorted point (`None`: the points' own order). `sums`:
 /// compute each sphere sub-sample's reciprocal weight sum (the gather path needs them before
 /// any block; the sphere fast path sums each sphere as it splats it).
-fn sort_points<const C: usize>(src: &Src, perm: Option<&[u32]>, value: impl Fn(usize, usize) -> f64 + Sync, sums: bool) -> Sorted<C> {
+/// `direct`: channel 0's values as one slice per point (borrowed, not copied, in the points' own
+/// order).
+fn sort_points<'a, const C: usize>(src: &Src<'a>, perm: Option<&[u32]>, value: impl Fn(usize, usize) -> f64 + Sync, direct: Option<&'a [f64]>, sums: bool) -> Sorted<'a, C> {
     let pc = src.pc;
     let gather = |f: &(dyn Fn(usize) -> f64 + Sync)| -> Vec<f64> {
         match perm {
@@ -657,15 +737,22 @@ fn sort_points<const C: usize>(src: &Src, perm: Option<&[u32]>, value: impl Fn(u
             None => (0..pc.len()).into_par_iter().map(f).collect(),
         }
     };
-    let p = gather3(&|i| src.rel(i));
-    let d = src.smear.then(|| gather3(&|i| src.smear_of(i)));
+    let p: Cow<'a, [DVec3]> = if perm.is_none() { Cow::Borrowed(&pc.p[..]) } else { Cow::Owned(gather3(&|i| pc.p[i])) };
+    let (d, d_scale): (Option<Cow<'a, [DVec3]>>, f64) = match (&pc.v, perm) {
+        (Some(v), None) if src.smear => (Some(Cow::Borrowed(&v[..])), src.s.shutter_seconds),
+        _ => (src.smear.then(|| Cow::Owned(gather3(&|i| src.smear_of(i)))), 1.0),
+    };
+    let dj = |j: usize| d.as_ref().map(|d| d[j] * d_scale);
     let spheres = (0..pc.len()).into_par_iter().any(|i| sphere_radius(pc, i, src.inv_h) > 0.0);
     let r = spheres.then(|| gather(&|i| sphere_radius(pc, i, src.inv_h)));
-    let a = std::array::from_fn(|c| gather(&|i| value(i, c)));
+    let a = std::array::from_fn(|c| match direct {
+        Some(v) if c == 0 && perm.is_none() => Cow::Borrowed(v),
+        _ => Cow::Owned(gather(&|i| value(i, c))),
+    });
     let (mut sum_at, mut inv_sums) = (Vec::new(), Vec::new());
     if let Some(r) = r.as_ref().filter(|_| sums) {
         let h = src.s.voxel_size;
-        let count = |j: usize| if r[j] > 0.0 { d.as_ref().map_or(1, |d| sample_count(d[j], h)) as u64 } else { 0 };
+        let count = |j: usize| if r[j] > 0.0 { dj(j).map_or(1, |d| sample_count(d, h)) as u64 } else { 0 };
         let mut acc = 0u64;
         sum_at = (0..p.len())
             .map(|j| {
@@ -677,14 +764,14 @@ fn sort_points<const C: usize>(src: &Src, perm: Option<&[u32]>, value: impl Fn(u
         inv_sums = (0..p.len())
             .into_par_iter()
             .flat_map_iter(|j| {
-                let (pj, dj, rj) = (p[j], d.as_ref().map_or(DVec3::ZERO, |d| d[j]), r[j]);
-                let n = d.as_ref().map_or(1, |d| sample_count(d[j], h));
+                let (pj, dvj, rj) = (p[j] - src.s.origin, dj(j).unwrap_or(DVec3::ZERO), r[j]);
+                let n = dj(j).map_or(1, |d| sample_count(d, h));
                 let n = if rj > 0.0 { n } else { 0 };
-                (0..n).map(move |k| 1.0 / sphere_weight_sum(sub_position(pj, dj, k, n, src.inv_h), rj))
+                (0..n).map(move |k| 1.0 / sphere_weight_sum(sub_position(pj, dvj, k, n, src.inv_h), rj))
             })
             .collect();
     }
-    Sorted { p, d, r, sum_at, inv_sums, a }
+    Sorted { p, origin: src.s.origin, d, d_scale, r, sum_at, inv_sums, a }
 }
 
 /// The exact chord smear of the voxel-space segment `a + dv·t`, `t ∈ [0, 1]`, clipped to the
@@ -787,7 +874,7 @@ fn sample_range(a: DVec3, dv: DVec3, n: usize, lo: IVec3, hi: IVec3, reach: f64)
 
 /// One block's splat: home points, then neighbours, each in sorted order. Returns the block's
 /// values (`C` channels, channel-major) and active bits when a voxel is touched.
-fn splat_block<const C: usize>(src: &Src, st: &Sorted<C>, bc: IVec3, points: impl Iterator<Item = usize>, average: bool) -> Option<(IVec3, Vec<f32>, Box<[u64]>)> {
+fn splat_block<const C: usize>(src: &Src, st: &Sorted<'_, C>, bc: IVec3, points: impl Iterator<Item = usize>, average: bool) -> Option<(IVec3, Vec<f32>, Box<[u64]>)> {
     let inv_h = src.inv_h;
     let h = src.s.voxel_size;
     let mut num = [[0.0f64; C]; 512];
@@ -795,10 +882,10 @@ fn splat_block<const C: usize>(src: &Src, st: &Sorted<C>, bc: IVec3, points: imp
     let base: IVec3 = bc << 3i32;
     let block = Box3i::new(base, base + IVec3::splat(7));
     for j in points {
-        let p = st.p[j];
+        let p = st.rel(j);
         let a: [f64; C] = std::array::from_fn(|c| st.a[c][j]);
-        let (n, d) = match &st.d {
-            Some(d) => (sample_count(d[j], h), d[j]),
+        let (n, d) = match st.smear(j) {
+            Some(d) => (sample_count(d, h), d),
             None => (1, DVec3::ZERO),
         };
         let r = st.r.as_ref().map_or(0.0, |r| r[j]);
@@ -925,7 +1012,7 @@ type Acc = Option<Box<[f64]>>;
 /// blocks, each block locked by one tile at a time), each tile's home points in block-id and
 /// sorted order: every voxel receives its contributions in an order fixed by the points, so the
 /// result is bit-identical for any thread count.
-fn splat_spheres_at_home<const C: usize>(src: &Src, st: &Sorted<C>, home: &[std::ops::Range<usize>], index: &BlockIndex, average: bool) -> Vec<(IVec3, Vec<f32>, Box<[u64]>)> {
+fn splat_spheres_at_home<const C: usize>(src: &Src, st: &Sorted<'_, C>, home: &[std::ops::Range<usize>], index: &BlockIndex, average: bool) -> Vec<(IVec3, Vec<f32>, Box<[u64]>)> {
     use std::sync::Mutex;
     let nb = index.len();
     let store: Vec<Mutex<Acc>> = (0..nb).map(|_| Mutex::new(None)).collect();
@@ -958,7 +1045,7 @@ fn splat_spheres_at_home<const C: usize>(src: &Src, st: &Sorted<C>, home: &[std:
             let (mut rows, mut ws): (Vec<(i32, i32, i32, i32)>, Vec<f64>) = (Vec::new(), Vec::new());
             for &(_, _, b) in tile {
                 for j in home[b].clone() {
-                    let (vs, r) = (st.p[j] * inv_h, st.r.as_ref().map_or(0.0, |r| r[j]));
+                    let (vs, r) = (st.rel(j) * inv_h, st.r.as_ref().map_or(0.0, |r| r[j]));
                     let a: [f64; C] = std::array::from_fn(|c| st.a[c][j]);
                     let inv_r = 1.0 / r;
                     rows.clear();
@@ -1026,6 +1113,7 @@ fn splat_all<const C: usize>(
     pc: &PointCloud,
     s: &SplatSettings,
     value: impl Fn(usize, usize) -> f64 + Sync,
+    direct: Option<&[f64]>,
     average: bool,
     runs: Option<&LeafRuns>,
 ) -> Result<Splatted, ModelError> {
@@ -1036,7 +1124,7 @@ fn splat_all<const C: usize>(
     src.min_home = fast;
     let acc_bytes = if fast { 512 * 8 * (C as u64 + 1) } else { 0 };
     let bins = bin(&src, per_point, !fast, acc_bytes, runs)?;
-    let st = sort_points::<C>(&src, bins.perm.as_deref(), value, !fast);
+    let st = sort_points::<C>(&src, bins.perm.as_deref(), value, direct, !fast);
     let leaf_runs = bins.perm.is_none();
     if fast {
         return Ok((splat_spheres_at_home::<C>(&src, &st, &bins.home, &bins.index, average), bins.domain, bins.samples, leaf_runs));
@@ -1081,7 +1169,7 @@ pub fn splat_mass(pc: &PointCloud, s: &SplatSettings) -> Result<(SparseField<f32
 pub fn splat_mass_runs(pc: &PointCloud, runs: Option<&LeafRuns>, s: &SplatSettings) -> Result<(SparseField<f32>, SplatReport), ModelError> {
     check(pc, s)?;
     let mass = |i: usize, _| pc.density.as_ref().map_or(1.0, |d| d[i]);
-    let (blocks, dom, samples, leaf_runs) = splat_all::<1>(pc, s, mass, false, runs)?;
+    let (blocks, dom, samples, leaf_runs) = splat_all::<1>(pc, s, mass, pc.density.as_deref(), false, runs)?;
     let (field, n) = scalar_field(blocks, dom, s);
     let report = SplatReport { points: pc.len(), samples, domain: dom, allocated_blocks: n, allocated_bytes: n as u64 * super::modeler::BLOCK_BYTES, leaf_runs };
     Ok((field, report))
@@ -1101,7 +1189,7 @@ pub fn transfer_average_runs(pc: &PointCloud, attr: &[f64], runs: Option<&LeafRu
     if attr.len() != pc.len() {
         return Err(ModelError::Invalid(format!("attribute has {} values for {} points", attr.len(), pc.len())));
     }
-    let (blocks, dom, _, _) = splat_all::<1>(pc, s, |i, _| attr[i], true, runs)?;
+    let (blocks, dom, _, _) = splat_all::<1>(pc, s, |i, _| attr[i], Some(attr), true, runs)?;
     Ok(scalar_field(blocks, dom, s).0)
 }
 
@@ -1118,7 +1206,7 @@ pub fn transfer_average_vec3_runs(pc: &PointCloud, attr: &[DVec3], runs: Option<
     if attr.len() != pc.len() {
         return Err(ModelError::Invalid(format!("attribute has {} values for {} points", attr.len(), pc.len())));
     }
-    let (blocks, dom, _, _) = splat_all::<3>(pc, s, |i, c| attr[i][c], true, runs)?;
+    let (blocks, dom, _, _) = splat_all::<3>(pc, s, |i, c| attr[i][c], None, true, runs)?;
     let mut field = new_field(dom, s, glam::Vec3::ZERO);
     for (bc, v, active) in blocks {
         let values: Vec<glam::Vec3> = (0..512).map(|o| glam::Vec3::new(v[o], v[512 + o], v[1024 + o])).collect();

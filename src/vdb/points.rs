@@ -272,15 +272,17 @@ pub fn read_points_f64(path: &Path, grid: &str) -> Result<VdbPointsF64> {
     let open = OpenGuard(raw);
     check(code, &st, ctx(path, grid))?;
     let len = usize::try_from(n).map_err(|_| VdbError::InvalidArgument { message: format!("{} has {n} points, more than this machine can address", path.display()) })?;
-    // Zeroed allocations (calloc: no pass over the memory); the shim writes every entry.
-    let mut p = vec![[0.0f64; 3]; len];
-    let mut density = (has & 1 != 0).then(|| vec![0.0f64; len]);
-    let mut v = (has & 2 != 0).then(|| vec![[0.0f64; 3]; len]);
-    let mut pscale = (has & 4 != 0).then(|| vec![0.0f64; len]);
-    let mut cd = (has & 8 != 0).then(|| vec![[0.0f64; 3]; len]);
+    // Uninitialised buffers the shim fills (no pass to zero them first); their lengths are set
+    // once it has written every entry.
+    let mut p: Vec<DVec3> = Vec::with_capacity(len);
+    let mut density: Option<Vec<f64>> = (has & 1 != 0).then(|| Vec::with_capacity(len));
+    let mut v: Option<Vec<DVec3>> = (has & 2 != 0).then(|| Vec::with_capacity(len));
+    let mut pscale: Option<Vec<f64>> = (has & 4 != 0).then(|| Vec::with_capacity(len));
+    let mut cd: Option<Vec<DVec3>> = (has & 8 != 0).then(|| Vec::with_capacity(len));
     let mut st = new_status();
-    // SAFETY: `open.0` is the live grid opened above; the buffers hold `n` records of the
-    // documented widths, `n` being that grid's point count, and outlive the call.
+    // SAFETY: `open.0` is the live grid opened above; each buffer has room for `n` records of the
+    // documented widths (`DVec3` is `repr(C)`, three f64), `n` being that grid's point count, and
+    // outlives the call.
     let code = unsafe {
         nvdbp_copy_points_f64(
             open.0,
@@ -293,6 +295,18 @@ pub fn read_points_f64(path: &Path, grid: &str) -> Result<VdbPointsF64> {
         )
     };
     check(code, &st, ctx(path, grid))?;
+    // SAFETY: on success the shim has written all `len` records of every buffer it was given
+    // (every point of every leaf: the leaves' first points partition 0..n), and each has capacity
+    // `len`.
+    unsafe {
+        p.set_len(len);
+        for b in [density.as_mut(), pscale.as_mut()].into_iter().flatten() {
+            b.set_len(len);
+        }
+        for b in [v.as_mut(), cd.as_mut()].into_iter().flatten() {
+            b.set_len(len);
+        }
+    }
     let (mut nl, mut uniform, mut h, mut t) = (0u64, 0 as c_int, 0.0f64, [0.0f64; 3]);
     let mut st = new_status();
     // SAFETY: the live grid and out-pointers that outlive the call; NULL arrays ask for the count.
@@ -307,13 +321,12 @@ pub fn read_points_f64(path: &Path, grid: &str) -> Result<VdbPointsF64> {
     let mut nl_again = nl as u64;
     let code = unsafe { nvdbp_points_layout(open.0, &mut nl_again, origins.as_mut_ptr().cast(), first.as_mut_ptr(), &mut uniform, &mut h, t.as_mut_ptr(), &mut st) };
     check(code, &st, ctx(path, grid))?;
-    let v3 = |a: Vec<[f64; 3]>| a.into_iter().map(DVec3::from_array).collect::<Vec<_>>();
     Ok(VdbPointsF64 {
-        p: v3(p),
+        p,
         density,
-        v: v.map(v3),
+        v,
         pscale,
-        cd: cd.map(v3),
+        cd,
         leaves: PointLeaves { origins: origins.into_iter().map(IVec3::from_array).collect(), first },
         lattice: (uniform != 0).then_some(PointLattice { voxel_size: h, translation: DVec3::from_array(t) }),
     })

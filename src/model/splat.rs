@@ -51,6 +51,14 @@ use rayon::prelude::*;
 use std::borrow::Cow;
 use std::sync::atomic::{AtomicU32, Ordering::Relaxed};
 
+/// One chunk's pass 1: domain box, block box, pair count, sub-sample count, whether every point
+/// lies in its run's block, and (with runs) its points' other blocks.
+type ChunkPass = (Box3i, Box3i, u64, u64, bool, Option<Vec<(IVec3, u32)>>);
+/// A sphere's home tile key: parity class, tile (z, y, x), point index.
+type TileKey = (i32, (i32, i32, i32), usize);
+/// One row of a sphere's footprint: y, z and the x range `x0..=x1` (voxels).
+type SphereRow = (i32, i32, i32, i32);
+
 /// How a point spreads over voxels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SplatFilter {
@@ -478,7 +486,7 @@ fn bin(src: &Src, bytes_per_point: u64, neighbours: bool, acc_bytes: u64, runs: 
     // Pass 1: domain, sub-samples, block boxes, (block, point) pairs, and whether every point's
     // home is its run's block; with runs, each chunk also lists its points' other blocks (while
     // they stay under 4 per point), so the neighbour lists need no second pass over the points.
-    let per_chunk: Vec<(Box3i, Box3i, u64, u64, bool, Option<Vec<(IVec3, u32)>>)> = chunks
+    let per_chunk: Vec<ChunkPass> = chunks
         .par_iter()
         .map(|(pts, rs)| {
             let (mut d, mut bb, mut k, mut e, mut ok) = (Box3i::EMPTY, Box3i::EMPTY, 0u64, 0u64, true);
@@ -1017,7 +1025,7 @@ fn splat_spheres_at_home<const C: usize>(src: &Src, st: &Sorted<'_, C>, home: &[
     let nb = index.len();
     let store: Vec<Mutex<Acc>> = (0..nb).map(|_| Mutex::new(None)).collect();
     // Home blocks grouped by tile, in (class, tile, block id) order.
-    let mut keyed: Vec<(i32, (i32, i32, i32), usize)> = (0..nb)
+    let mut keyed: Vec<TileKey> = (0..nb)
         .filter(|&b| !home[b].is_empty())
         .map(|b| {
             let t = index.coord(b) >> 1i32;
@@ -1029,7 +1037,7 @@ fn splat_spheres_at_home<const C: usize>(src: &Src, st: &Sorted<'_, C>, home: &[
     for class in 0..8 {
         let lo = keyed.partition_point(|k| k.0 < class);
         let hi = keyed.partition_point(|k| k.0 <= class);
-        let mut tiles: Vec<&[(i32, (i32, i32, i32), usize)]> = Vec::new();
+        let mut tiles: Vec<&[TileKey]> = Vec::new();
         let mut rest = &keyed[lo..hi];
         while let Some(first) = rest.first() {
             let n = rest.iter().take_while(|k| k.1 == first.1).count();
@@ -1042,7 +1050,7 @@ fn splat_spheres_at_home<const C: usize>(src: &Src, st: &Sorted<'_, C>, home: &[
             // The 4³ blocks this tile can write, locked on first use (no other tile of the class
             // touches them).
             let mut held: Vec<Option<std::sync::MutexGuard<'_, Acc>>> = (0..64).map(|_| None).collect();
-            let (mut rows, mut ws): (Vec<(i32, i32, i32, i32)>, Vec<f64>) = (Vec::new(), Vec::new());
+            let (mut rows, mut ws): (Vec<SphereRow>, Vec<f64>) = (Vec::new(), Vec::new());
             for &(_, _, b) in tile {
                 for j in home[b].clone() {
                     let (vs, r) = (st.rel(j) * inv_h, st.r.as_ref().map_or(0.0, |r| r[j]));

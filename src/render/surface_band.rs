@@ -372,7 +372,7 @@ mod tests {
         let active = field.active_bbox();
         let cover = active.dilate(2);
         let band = PaddedBand::new(&field, cover, 0.0, usize::MAX).expect("small grid");
-        assert!(band.slot.iter().any(|&s| s == CONST) && band.slot.iter().any(|&s| s != CONST));
+        assert!(band.slot.contains(&CONST) && band.slot.iter().any(|&s| s != CONST));
         let mut acc = field.accessor();
         let (lo, hi) = active.cont_bounds();
         let mut seed = 3u64;

@@ -181,9 +181,9 @@ pub fn write_points(path: &Path, grid: &str, pts: &VdbPoints, voxel_size: f64) -
     check(code, &st, ctx(path, grid))
 }
 
-/// Read PointDataGrid `grid` of `path` (points in OpenVDB's leaf order, world positions): the
-/// file is read once and the points are copied in one parallel pass over its leaves.
-pub fn read_points(path: &Path, grid: &str) -> Result<VdbPoints> {
+/// Open PointDataGrid `grid` of `path` in the shim: the open grid, its point count and the
+/// attribute flags (`1` density, `2` v, `4` pscale, `8` Cd).
+fn open_points(path: &Path, grid: &str) -> Result<(OpenGuard, usize, u32)> {
     init()?;
     let (cp, cg) = (cpath(path)?, cs(grid)?);
     let (mut n, mut has) = (0u64, 0u32);
@@ -194,6 +194,13 @@ pub fn read_points(path: &Path, grid: &str) -> Result<VdbPoints> {
     let open = OpenGuard(raw);
     check(code, &st, ctx(path, grid))?;
     let len = usize::try_from(n).map_err(|_| VdbError::InvalidArgument { message: format!("{} has {n} points, more than this machine can address", path.display()) })?;
+    Ok((open, len, has))
+}
+
+/// Read PointDataGrid `grid` of `path` (points in OpenVDB's leaf order, world positions): the
+/// file is read once and the points are copied in one parallel pass over its leaves.
+pub fn read_points(path: &Path, grid: &str) -> Result<VdbPoints> {
+    let (open, len, has) = open_points(path, grid)?;
     let mut out = VdbPoints {
         p: vec![[0.0; 3]; len],
         density: (has & 1 != 0).then(|| vec![0.0; len]),
@@ -202,8 +209,8 @@ pub fn read_points(path: &Path, grid: &str) -> Result<VdbPoints> {
         cd: (has & 8 != 0).then(|| vec![[0.0; 3]; len]),
     };
     let mut st = new_status();
-    // SAFETY: `open.0` is the live grid opened above; the buffers hold `n` records of the
-    // documented widths, `n` being that grid's point count, and outlive the call.
+    // SAFETY: `open.0` is the live grid opened above; the buffers hold `len` records of the
+    // documented widths, `len` being that grid's point count, and outlive the call.
     let code = unsafe {
         nvdbp_copy_points(
             open.0,
@@ -262,16 +269,7 @@ pub struct VdbPointsF64 {
 /// Read PointDataGrid `grid` of `path` as [`read_points`] does, every value widened to f64 by
 /// the shim as it copies (no second pass), with the leaves and the lattice.
 pub fn read_points_f64(path: &Path, grid: &str) -> Result<VdbPointsF64> {
-    init()?;
-    let (cp, cg) = (cpath(path)?, cs(grid)?);
-    let (mut n, mut has) = (0u64, 0u32);
-    let mut raw: *mut OpenPoints = std::ptr::null_mut();
-    let mut st = new_status();
-    // SAFETY: valid C strings and out-pointers that outlive the call.
-    let code = unsafe { nvdbp_open_points(cp.as_ptr(), cg.as_ptr(), &mut raw, &mut n, &mut has, &mut st) };
-    let open = OpenGuard(raw);
-    check(code, &st, ctx(path, grid))?;
-    let len = usize::try_from(n).map_err(|_| VdbError::InvalidArgument { message: format!("{} has {n} points, more than this machine can address", path.display()) })?;
+    let (open, len, has) = open_points(path, grid)?;
     // Uninitialised buffers the shim fills (no pass to zero them first); their lengths are set
     // once it has written every entry.
     let mut p: Vec<DVec3> = Vec::with_capacity(len);
@@ -280,8 +278,8 @@ pub fn read_points_f64(path: &Path, grid: &str) -> Result<VdbPointsF64> {
     let mut pscale: Option<Vec<f64>> = (has & 4 != 0).then(|| Vec::with_capacity(len));
     let mut cd: Option<Vec<DVec3>> = (has & 8 != 0).then(|| Vec::with_capacity(len));
     let mut st = new_status();
-    // SAFETY: `open.0` is the live grid opened above; each buffer has room for `n` records of the
-    // documented widths (`DVec3` is `repr(C)`, three f64), `n` being that grid's point count, and
+    // SAFETY: `open.0` is the live grid opened above; each buffer has room for `len` records of the
+    // documented widths (`DVec3` is `repr(C)`, three f64), `len` being that grid's point count, and
     // outlives the call.
     let code = unsafe {
         nvdbp_copy_points_f64(

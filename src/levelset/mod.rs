@@ -954,6 +954,70 @@ fn far_block_signs(
         .collect()
 }
 
+/// A block's voxels joined along a spanning tree (predecessor in x, else y, else z), each with an
+/// integer winding-number offset from its group's root ("anchor"): a step adds the crossings of
+/// the unit segment from its predecessor, and a crossing that cannot be decided starts a new group.
+/// Shared by the closed-mesh signs (`block_signs`) and the open meshes' integer part
+/// (`patch::carried_windings`).
+pub(crate) struct CarryTree {
+    /// Group of each voxel (an index into `probe`).
+    pub(crate) anchor: [u16; BVOX],
+    /// Winding-number offset of each voxel from its group's value at the probe.
+    pub(crate) off: [i32; BVOX],
+    /// Per group: its voxel farthest from the surface, where the winding number is evaluated.
+    pub(crate) probe: Vec<usize>,
+}
+
+impl CarryTree {
+    /// The tree of a block with unsigned voxel distances `dist`; `crossing(p, axis)` is the
+    /// crossing of the unit segment from voxel `p` forwards along `axis`. A step between voxels
+    /// whose distances add up to more than one voxel crosses nothing (a crossing point on the
+    /// segment would make them sum to at most 1), unless `test_all` (distances that do not cover
+    /// every triangle).
+    pub(crate) fn new(dist: &[f64; BVOX], test_all: bool, crossing: impl Fn(usize, usize) -> scatter::Crossing) -> Self {
+        let mut anchor = [0u16; BVOX];
+        let mut off = [0i32; BVOX];
+        let mut probe: Vec<usize> = Vec::with_capacity(1);
+        for n in 0..BVOX {
+            let (x, y, z) = (n & 7, (n >> 3) & 7, n >> 6);
+            let parent = if x > 0 {
+                Some((n - 1, 0))
+            } else if y > 0 {
+                Some((n - 8, 1))
+            } else if z > 0 {
+                Some((n - 64, 2))
+            } else {
+                None
+            };
+            let step = parent.and_then(|(p, axis)| {
+                if !test_all && dist[p] + dist[n] > 1.0 + 1e-9 {
+                    return Some((p, 0));
+                }
+                match crossing(p, axis) {
+                    scatter::Crossing::Step(k) => Some((p, k)),
+                    scatter::Crossing::Unsure => None,
+                }
+            });
+            match step {
+                Some((p, k)) => {
+                    anchor[n] = anchor[p];
+                    off[n] = off[p] + k;
+                    let a = anchor[n] as usize;
+                    if dist[n] > dist[probe[a]] {
+                        probe[a] = n;
+                    }
+                }
+                None => {
+                    anchor[n] = probe.len() as u16;
+                    off[n] = 0;
+                    probe.push(n);
+                }
+            }
+        }
+        CarryTree { anchor, off, probe }
+    }
+}
+
 /// Inside/outside of the voxels of block `bc` given their unsigned distances `dist` (voxel units).
 ///
 /// For a closed mesh the winding number is constant between crossings of the surface and changes
@@ -978,56 +1042,14 @@ fn block_signs(
         }
         return inside;
     }
-    // Each voxel takes its winding number from its predecessor in x, else y, else z (a spanning
-    // tree of the block), as an integer offset from the tree's root ("anchor"); a crossing that
-    // cannot be decided starts a new anchor.
-    let mut anchor = [0u16; BVOX];
-    let mut off = [0i32; BVOX];
-    // Per anchor: the voxel of its group farthest from the surface (where it is evaluated).
-    let mut probe: Vec<usize> = Vec::with_capacity(1);
-    for n in 0..BVOX {
-        let (x, y, z) = (n & 7, (n >> 3) & 7, n >> 6);
-        let parent = if x > 0 {
-            Some((n - 1, 0))
-        } else if y > 0 {
-            Some((n - 8, 1))
-        } else if z > 0 {
-            Some((n - 64, 2))
-        } else {
-            None
-        };
-        let step = parent.and_then(|(p, axis)| {
-            // A crossing point on the unit segment would make the two distances sum to ≤ 1.
-            if dist[p] + dist[n] > 1.0 + 1e-9 {
-                return Some((p, 0));
-            }
-            match crossing(centre(p), axis, true) {
-                scatter::Crossing::Step(k) => Some((p, k)),
-                scatter::Crossing::Unsure => None,
-            }
-        });
-        match step {
-            Some((p, k)) => {
-                anchor[n] = anchor[p];
-                off[n] = off[p] + k;
-                let a = anchor[n] as usize;
-                if dist[n] > dist[probe[a]] {
-                    probe[a] = n;
-                }
-            }
-            None => {
-                anchor[n] = probe.len() as u16;
-                off[n] = 0;
-                probe.push(n);
-            }
-        }
-    }
-    let base: Vec<f64> = probe
+    let tree = CarryTree::new(dist, false, |p, axis| crossing(centre(p), axis, true));
+    let base: Vec<f64> = tree
+        .probe
         .iter()
-        .map(|&n| winding_at(centre(n)) - off[n] as f64)
+        .map(|&n| winding_at(centre(n)) - tree.off[n] as f64)
         .collect();
     for n in 0..BVOX {
-        let w = base[anchor[n] as usize] + off[n] as f64;
+        let w = base[tree.anchor[n] as usize] + tree.off[n] as f64;
         inside[n] = if slack == 0.0 || (w - 0.5).abs() > slack {
             w > 0.5
         } else {

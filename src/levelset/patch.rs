@@ -18,7 +18,7 @@
 
 use super::bvh::{Bvh, solid_angle, solid_angle_sum};
 use super::scatter::{Bins, Crossing};
-use super::{BLOCK_RADIUS, BLOG2, BVOX, block_voxel, far_groups};
+use super::{BLOCK_RADIUS, BLOG2, BVOX, CarryTree, block_voxel, far_groups};
 use crate::geom::Box3i;
 use crate::mesh::TriMesh;
 use glam::{DVec3, IVec3};
@@ -496,51 +496,9 @@ fn carried_windings(
     winding_at: impl Fn(usize) -> i32,
     crossing: impl Fn(usize, usize) -> Crossing,
 ) -> [i32; BVOX] {
-    let mut anchor = [0u16; BVOX];
-    let mut off = [0i32; BVOX];
-    let mut probe: Vec<usize> = Vec::with_capacity(1);
-    for n in 0..BVOX {
-        let (x, y, z) = (n & 7, (n >> 3) & 7, n >> 6);
-        let parent = if x > 0 {
-            Some((n - 1, 0))
-        } else if y > 0 {
-            Some((n - 8, 1))
-        } else if z > 0 {
-            Some((n - 64, 2))
-        } else {
-            None
-        };
-        let step = parent.and_then(|(p, axis)| {
-            if !test_all && dist[p] + dist[n] > 1.0 + 1e-9 {
-                return Some((p, 0));
-            }
-            match crossing(p, axis) {
-                Crossing::Step(k) => Some((p, k)),
-                Crossing::Unsure => None,
-            }
-        });
-        match step {
-            Some((p, k)) => {
-                anchor[n] = anchor[p];
-                off[n] = off[p] + k;
-                let a = anchor[n] as usize;
-                if dist[n] > dist[probe[a]] {
-                    probe[a] = n;
-                }
-            }
-            None => {
-                anchor[n] = probe.len() as u16;
-                off[n] = 0;
-                probe.push(n);
-            }
-        }
-    }
-    let base: Vec<i32> = probe.iter().map(|&n| winding_at(n) - off[n]).collect();
-    let mut w = [0i32; BVOX];
-    for n in 0..BVOX {
-        w[n] = base[anchor[n] as usize] + off[n];
-    }
-    w
+    let tree = CarryTree::new(dist, test_all, crossing);
+    let base: Vec<i32> = tree.probe.iter().map(|&n| winding_at(n) - tree.off[n]).collect();
+    std::array::from_fn(|n| base[tree.anchor[n] as usize] + tree.off[n])
 }
 
 #[cfg(test)]

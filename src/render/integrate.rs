@@ -1281,6 +1281,7 @@ fn exp_shadow_mean_rgb(a: DVec3, b: DVec3, tau: DVec3) -> DVec3 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::render::rng::test_uniform as next;
     use crate::render::medium::{Material, MediumSample};
 
     /// A medium whose lazy walk hands out fixed intervals (touching, overlapping, with gaps).
@@ -1307,12 +1308,6 @@ mod tests {
         fn sampler(&self) -> Box<dyn MediumSampler + '_> {
             Box::new(Empty)
         }
-    }
-
-    /// Deterministic uniform numbers in [0, 1).
-    fn next(s: &mut u64) -> f64 {
-        *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        (*s >> 11) as f64 / (1u64 << 53) as f64
     }
 
     #[test]

@@ -476,12 +476,7 @@ impl Merger<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// Deterministic uniform numbers in [0, 1).
-    fn next(s: &mut u64) -> f64 {
-        *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        (*s >> 11) as f64 / (1u64 << 53) as f64
-    }
+    use crate::render::rng::test_uniform as next;
 
     #[test]
     fn precomputed_flags_give_the_same_intervals_as_probing_neighbours() {

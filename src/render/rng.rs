@@ -26,3 +26,10 @@ pub(crate) fn hash(words: &[u64]) -> u64 {
 pub(crate) fn unit(h: u64) -> f64 {
     (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
+
+/// Deterministic uniform numbers in `[0, 1)` for unit tests (a 64-bit LCG, the top 53 bits).
+#[cfg(test)]
+pub(crate) fn test_uniform(s: &mut u64) -> f64 {
+    *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    (*s >> 11) as f64 / (1u64 << 53) as f64
+}

@@ -498,15 +498,10 @@ impl SurfaceSampler<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::render::rng::test_uniform as next;
     use crate::field::SparseField;
     use crate::levelset::{LevelSetGrid, sphere_level_set, union};
     use glam::IVec3;
-
-    /// Deterministic uniform numbers in [0, 1).
-    fn next(s: &mut u64) -> f64 {
-        *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        (*s >> 11) as f64 / (1u64 << 53) as f64
-    }
 
     /// The same surface with every cell live: plain sphere tracing from the ray's entry, no skips.
     fn brute_force(s: &LevelSetSurface) -> LevelSetSurface {

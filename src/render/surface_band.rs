@@ -354,12 +354,8 @@ impl Iterator for BandWalk<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::render::rng::test_uniform as next;
     use crate::levelset::{LevelSetGrid, sphere_level_set, union};
-
-    fn next(s: &mut u64) -> f64 {
-        *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        (*s >> 11) as f64 / (1u64 << 53) as f64
-    }
 
     #[test]
     fn padded_reads_equal_the_accessor_bit_for_bit() {

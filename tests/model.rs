@@ -528,6 +528,29 @@ fn point_files_read_back_every_attribute() {
 }
 
 #[test]
+fn the_splat_lattice_origin_is_checked_at_its_edges() {
+    let pc = PointCloud { p: vec![DVec3::new(0.105, 0.205, 0.305)], density: Some(vec![3.0]), ..PointCloud::default() };
+    let at = |origin: DVec3| splat_mass(&pc, &SplatSettings { origin, ..splat_settings(0.1, SplatFilter::Nearest, 0.0) });
+    // Non-finite origins are refused by name, with a value that works.
+    for bad in [DVec3::new(f64::NAN, 0.0, 0.0), DVec3::new(0.0, f64::INFINITY, 0.0), DVec3::new(0.0, 0.0, f64::NEG_INFINITY)] {
+        let e = at(bad).unwrap_err().to_string();
+        assert!(e.contains("origin") && e.contains("finite"), "{e}");
+    }
+    // An origin so far away that voxel indices cannot be formed is refused, not wrapped.
+    let e = at(DVec3::splat(-1e300)).unwrap_err().to_string();
+    assert!(e.contains("lattice origin") && e.contains("voxel size"), "{e}");
+    // Zero and a half-voxel shift: the point lands in the voxel that holds it on each lattice,
+    // with all of its mass.
+    for (origin, voxel) in [(DVec3::ZERO, glam::IVec3::new(1, 2, 3)), (DVec3::splat(-0.05), glam::IVec3::new(1, 2, 3)), (DVec3::splat(0.06), glam::IVec3::new(0, 1, 2))] {
+        let (f, _) = at(origin).unwrap();
+        assert_eq!(f.value(voxel), 3.0, "origin {origin}");
+        let mut total = 0.0;
+        f.for_each_active(|_, v| total += v as f64);
+        assert_eq!(total, 3.0, "origin {origin}");
+    }
+}
+
+#[test]
 fn instanced_points_are_deterministic_and_inside_their_bounds() {
     let disp = Fractal::new(FractalParams { octaves: 3, amplitude: 0.2, seed: 1, ..FractalParams::default() }).unwrap();
     let inst = SphereInstancer { centre: DVec3::new(1.0, 2.0, 3.0), radius: 0.5, count: 20000, surface: false, mass: 0.01, seed: 7, displacement: Some(disp), modulation: None, velocity: DVec3::ZERO };

@@ -494,4 +494,23 @@ fn lattice_points_models_a_vdb_point_file_on_its_voxels() {
     let o = common::nimbus(&["model", common::s(&scene), "-o", common::s(&out)]);
     let e = common::stderr(&o);
     assert!(!o.status.success() && e.contains("0.05") && e.contains("0.04"), "{e}");
+    // So are the edges of voxel_size (zero, negative, NaN, huge), a resolution, and a primitive
+    // that is not a .vdb points file: each refused by name, nothing written.
+    std::fs::remove_file(&out).unwrap();
+    std::fs::write(dir.path().join("pts.csv"), "x,y,z\n0,0,0\n").unwrap();
+    let csv = "[[volume.model.primitive]]\ntype = \"points\"\nfile = \"pts.csv\"\n";
+    for (extra, tail, needle) in [
+        ("voxel_size = 0.0\n", "", "voxel_size"),
+        ("voxel_size = -0.04\n", "", "voxel_size"),
+        ("voxel_size = nan\n", "", "voxel_size"),
+        ("voxel_size = 1e300\n", "", "voxel_size"),
+        ("resolution = 64\n", "", "resolution"),
+        ("", csv, "primitive 2"),
+    ] {
+        std::fs::write(&scene, body(extra) + tail).unwrap();
+        let o = common::nimbus(&["model", common::s(&scene), "-o", common::s(&out)]);
+        let e = common::stderr(&o);
+        assert!(!o.status.success() && e.contains(needle), "{extra}{tail}: {e}");
+        assert!(!out.exists(), "{extra}{tail}: an output was written");
+    }
 }

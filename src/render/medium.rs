@@ -11,6 +11,7 @@ use super::motion::MotionKeys;
 use super::occupancy::{BlockValues, FrustumOccupancy, Occupancy, slab_inv};
 use super::phase::PhaseFunction;
 use super::rays::Ray;
+use super::surface_band::PaddedBand;
 use crate::field::{Interpolation, Outside, SparseAccessor, SparseField};
 use crate::geom::box_corners;
 use crate::mapping::{FrustumMapping, Mapping};
@@ -470,7 +471,15 @@ pub struct VoxelVolume {
     frustum_occupancy: Option<FrustumOccupancy>,
     interpolation: Interpolation,
     non_finite: NonFinite,
+    /// The density padded block by block for trilinear reads without a neighbour case or a hash
+    /// lookup ([`PaddedBand`]), built on the first `sampler()` call; `None` inside when it would
+    /// exceed [`PADDED_DENSITY_BYTES`] beyond the field's own memory.
+    padded: std::sync::OnceLock<Option<PaddedBand>>,
 }
+
+/// Bytes the padded density copy may take beyond the field's own memory (about 1.4× a dense
+/// field for 8³ blocks); above it reads go through the field's accessor (same values).
+const PADDED_DENSITY_BYTES: usize = 64 << 20;
 
 /// How far (voxels) beyond its data window a grid's reads still reach a voxel inside it: a
 /// trilinear read uses the voxels whose centres are within one voxel, and a monotonic cubic read lies
@@ -489,6 +498,8 @@ struct GridRead<'a, T: crate::value::Value> {
     interp: Interpolation,
     lo: DVec3,
     hi: DVec3,
+    /// Trilinear reads of a scalar grid through its padded copy (the accessor's values bit for bit).
+    padded: Option<&'a PaddedBand>,
 }
 
 impl<'a, T: crate::value::Value> GridRead<'a, T> {
@@ -496,7 +507,7 @@ impl<'a, T: crate::value::Value> GridRead<'a, T> {
         let (lo, hi) = f.data_window().cont_bounds();
         let m = support_margin(interp);
         let (lo, hi) = if f.data_window().is_empty() { (DVec3::ONE, DVec3::ZERO) } else { (lo - m, hi + m) };
-        GridRead { acc: f.accessor(), interp, lo, hi }
+        GridRead { acc: f.accessor(), interp, lo, hi, padded: None }
     }
     /// Interpolated value at voxel-space `vs` (voxels outside the data window read the
     /// background, as OpenVDB's samplers read it), `None` beyond the window's support margin.
@@ -513,10 +524,26 @@ impl<'a, T: crate::value::Value> GridRead<'a, T> {
     }
 }
 
-impl GridRead<'_, f32> {
+impl<'a> GridRead<'a, f32> {
+    /// The same reader taking trilinear reads from `padded` (a padded copy of its field covering
+    /// every lower corner its window lets through).
+    fn with_padded(mut self, padded: Option<&'a PaddedBand>) -> Self {
+        if self.interp == Interpolation::Trilinear {
+            self.padded = padded;
+        }
+        self
+    }
+
     /// Interpolated value at voxel-space `vs`, zero outside the window, ≥ 0.
-    #[inline]
+    #[inline(always)]
     fn get(&mut self, vs: DVec3) -> f64 {
+        if let Some(p) = self.padded
+            && vs.cmpge(self.lo).all()
+            && vs.cmple(self.hi).all()
+            && let Some(v) = p.trilinear(vs)
+        {
+            return scalar_sample(Some(v));
+        }
         scalar_sample(self.read(vs))
     }
 }
@@ -759,6 +786,7 @@ impl VoxelVolume {
             frustum_occupancy: None,
             interpolation: Interpolation::Trilinear,
             non_finite,
+            padded: std::sync::OnceLock::new(),
         };
         v.rebuild();
         Ok(v)
@@ -1126,10 +1154,11 @@ impl Medium for VoxelVolume {
     }
 
     fn sampler(&self) -> Box<dyn MediumSampler + '_> {
+        let padded = self.padded_density();
         Box::new(VoxelSampler {
             space: &self.space,
             material: &self.material,
-            density: GridRead::new(&self.density, self.interpolation),
+            density: GridRead::new(&self.density, self.interpolation).with_padded(padded),
             emission: self.emission.as_ref().map(|e| GridRead::new(e, self.interpolation)),
             color: self.color.as_ref().map(|c| (GridRead::new(c, self.interpolation), c.background())),
             motion: self.motion.as_ref().map(|k| (k, f64::NAN, DMat4::IDENTITY)),
@@ -1138,12 +1167,28 @@ impl Medium for VoxelVolume {
             affine: matches!(self.space, Space::Affine { .. }) && self.motion.is_none() && self.deform.is_none(),
             vs_camera: None,
             vs_shadow: None,
-            shadow_density: GridRead::new(&self.density, self.interpolation),
+            shadow_density: GridRead::new(&self.density, self.interpolation).with_padded(padded),
         })
     }
 }
 
 impl VoxelVolume {
+    /// The padded density copy trilinear reads use (built once, on first use), or `None` when the
+    /// volume is not read trilinearly or the copy would be too large.
+    fn padded_density(&self) -> Option<&PaddedBand> {
+        if self.interpolation != Interpolation::Trilinear {
+            return None;
+        }
+        self.padded
+            .get_or_init(|| {
+                // Every read the window lets through (half a voxel beyond it) has its lower corner
+                // within one voxel of the window.
+                let cover = self.density.data_window().dilate(1);
+                PaddedBand::new(&self.density, cover, 0.0, self.density.memory_bytes() + PADDED_DENSITY_BYTES)
+            })
+            .as_ref()
+    }
+
     /// The column-walk reader of a static, undeformed frustum volume without a colour grid,
     /// read trilinearly or nearest (`render::column`); `None` otherwise.
     fn column_sampler(&self) -> Option<ColumnSampler<'_>> {

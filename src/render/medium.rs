@@ -1207,3 +1207,60 @@ impl VoxelVolume {
         self.column_sampler().is_some_and(|c| c.applies(ray))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::Box3i;
+    use crate::render::rng::test_uniform as next;
+    use glam::IVec3;
+
+    /// Density reads through the padded copy give the accessor's trilinear value bit for bit
+    /// (clamped at 0, zero beyond the window's half-voxel margin) on every block kind: dense,
+    /// uniform, a chunk tile, absent, negative values and `f32::MAX` (what +Inf is read as).
+    #[test]
+    fn padded_density_reads_equal_the_accessor_bit_for_bit() {
+        let window = Box3i::new(IVec3::new(-20, -9, -5), IVec3::new(262, 131, 130));
+        let mut f = SparseField::new(window, window, 0.0f32);
+        let mut s = 11u64;
+        // A whole chunk (16³ blocks: a chunk tile), uniform blocks and dense ones beside them.
+        f.fill_box(Box3i::new(IVec3::new(128, 0, 0), IVec3::new(255, 127, 127)), 0.7, true);
+        f.fill_box(Box3i::new(IVec3::new(-16, -8, -4), IVec3::new(-9, -1, 3)), 1.25, true);
+        f.fill_box(Box3i::new(IVec3::new(40, 8, 8), IVec3::new(63, 23, 15)), 2.5, true);
+        assert!(f.chunk_tiles().count() > 0);
+        for _ in 0..40_000 {
+            let ijk = IVec3::new(-20 + (next(&mut s) * 150.0) as i32, -9 + (next(&mut s) * 60.0) as i32, -5 + (next(&mut s) * 40.0) as i32);
+            let v = match (next(&mut s) * 10.0) as u32 {
+                0 => -0.5,
+                1 => f32::MAX,
+                _ => (next(&mut s) * 3.0) as f32,
+            };
+            f.set(ijk, v);
+        }
+        let vol = VoxelVolume::new(f.clone(), DMat4::IDENTITY, Material::default()).unwrap();
+        assert!(vol.padded_density().is_some(), "the padded copy is used on a small grid");
+        let mut smp = vol.sampler();
+        let mut acc = f.accessor();
+        let (lo, hi) = window.cont_bounds();
+        let (lo_r, hi_r) = (lo - 0.5, hi + 0.5);
+        let (mut inside, mut outside) = (0, 0);
+        for k in 0..300_000 {
+            let u = DVec3::new(next(&mut s), next(&mut s), next(&mut s));
+            let mut p = lo - 2.0 + u * (hi - lo + 4.0);
+            if k % 2 == 0 {
+                // Near block faces, where a read straddles blocks.
+                p = (p * 0.125).round() * 8.0 + (u - 0.5) * 1.2;
+            }
+            let want = if p.cmpge(lo_r).all() && p.cmple(hi_r).all() {
+                inside += 1;
+                acc.trilinear(p).max(0.0) as f64
+            } else {
+                outside += 1;
+                0.0
+            };
+            let got = smp.sample(p, 0.0).density;
+            assert_eq!(got.to_bits(), want.to_bits(), "at {p}: {got} vs {want}");
+        }
+        assert!(inside > 200_000 && outside > 1000, "{inside} {outside}");
+    }
+}

@@ -1244,12 +1244,15 @@ mod tests {
         let (lo, hi) = window.cont_bounds();
         let (lo_r, hi_r) = (lo - 0.5, hi + 0.5);
         let (mut inside, mut outside) = (0, 0);
-        for k in 0..300_000 {
-            let u = DVec3::new(next(&mut s), next(&mut s), next(&mut s));
-            let mut p = lo - 2.0 + u * (hi - lo + 4.0);
-            if k % 2 == 0 {
-                // Near block faces, where a read straddles blocks.
-                p = (p * 0.125).round() * 8.0 + (u - 0.5) * 1.2;
+        for _ in 0..300_000 {
+            let mut p = DVec3::ZERO;
+            for a in 0..3 {
+                p[a] = lo[a] - 2.0 + next(&mut s) * (hi[a] - lo[a] + 4.0);
+                // Half the coordinates within half a voxel of a block face: the lower corner of
+                // the read is then the block's last voxel and its stencil straddles two blocks.
+                if next(&mut s) < 0.5 {
+                    p[a] = 8.0 * (p[a] / 8.0).floor() + next(&mut s) - 0.5;
+                }
             }
             let want = if p.cmpge(lo_r).all() && p.cmple(hi_r).all() {
                 inside += 1;

@@ -804,9 +804,13 @@ impl Tracer<'_> {
         let st = self.settings;
         rec.reset();
         let want_lights = rec.per_light.len() == self.scene.lights.len() && !rec.per_light.is_empty();
-        let mut light_src = std::mem::take(&mut self.light_src);
         // Opaque surfaces end the ray at the nearest hit; the volumes in front are integrated.
         let hit = self.nearest_surface(ray);
+        // Surfaces only, none hit: nothing to march or shade (what the full path gives then).
+        if hit.is_none() && self.scene.media.is_empty() {
+            return RaySample { radiance: DVec3::ZERO, transmittance: DVec3::ONE, alpha: 0.0, pieces: 0, shadow_pieces: 0 };
+        }
+        let mut light_src = std::mem::take(&mut self.light_src);
         let clipped;
         let ray = match &hit {
             Some((_, h)) => {

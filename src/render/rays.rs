@@ -66,6 +66,11 @@ pub trait RayGenerator: Send + Sync {
         let _ = ray;
         t
     }
+    /// Whether [`RayGenerator::ray`] reads [`CameraSample::lens`]; when false the renderer does not
+    /// draw lens positions and hands it the lens centre (the default is true).
+    fn uses_lens(&self) -> bool {
+        true
+    }
 }
 
 /// Adapter for any closure `(sx, sy) -> (origin, unit dir)`: rays over `[0, ∞)` at the sample's time.
@@ -78,6 +83,10 @@ where
     fn ray(&self, s: &CameraSample) -> Ray {
         let (o, d) = (self.0)(s.film.x, s.film.y);
         Ray::new(o, d).at_time(s.time)
+    }
+
+    fn uses_lens(&self) -> bool {
+        false
     }
 }
 
@@ -107,5 +116,10 @@ impl RayGenerator for Camera {
             return RayGenerator::depth(&self.at_time(ray.time), ray, t);
         }
         if self.is_perspective() { t * ray.dir.dot(self.ws_view_dir()) } else { self.near() + t }
+    }
+
+    /// A pinhole (or orthographic) camera: the lens position is never read.
+    fn uses_lens(&self) -> bool {
+        false
     }
 }

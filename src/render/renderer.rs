@@ -121,9 +121,9 @@ pub fn render_with_stats(
     render_film(scene, rays, settings, None, &obs).map(|(f, s)| (f.image, s))
 }
 
-/// A finished tile: its first frame pixel, RGBA per pixel, and the pass accumulators (empty when no
-/// pass is asked for).
-type TileOut = (u32, u32, Vec<[f32; 4]>, Vec<PixelAcc>);
+/// A finished tile's pass accumulators: its first frame pixel and one accumulator per pixel, row by
+/// row (only when a pass is asked for).
+type TileAccs = (u32, u32, Vec<PixelAcc>);
 
 /// Accumulated samples of one pixel.
 struct PixelAcc {
@@ -151,18 +151,28 @@ pub fn render_film(
     let lighting = integ.precompute_lighting()?;
     let win = settings.window();
     let (w, h, ts) = (settings.width, settings.height, settings.tile_size);
-    let (tx, ty) = (win.width().div_ceil(ts), win.height().div_ceil(ts));
+    let tx = win.width().div_ceil(ts);
     let n = settings.samples_per_axis;
     let inv_n2 = 1.0 / (n as f64 * n as f64);
     let want_depth = settings.passes.contains(&Pass::Depth);
     let light_passes: Vec<usize> = settings.passes.iter().filter_map(|p| if let Pass::Light(k) = p { Some(*k) } else { None }).collect();
     let nl = scene.lights.len();
+    // Draws only what the camera and the shutter use: a generator that ignores the lens gets the
+    // lens centre, a zero-length shutter gives every sample the opening time (what
+    // `sample_time` returns then), so the other draws are the same hashes as always.
+    let use_time = close > open;
+    let use_lens = rays.uses_lens();
+    let (ww, wh) = (win.width() as usize, win.height() as usize);
+    // The image is written in place, one band of tile rows per task (tiles of a band in order).
+    let mut img = Image::new(ww as u32, wh as u32);
     progress.start("render", tile_count(settings));
-    let tiles: Vec<TileOut> = (0..tx * ty)
-        .into_par_iter()
-        .map(|ti| {
-            let (x0, y0) = (win.x0 + (ti % tx) * ts, win.y0 + (ti / tx) * ts);
-            let (x1, y1) = ((x0 + ts).min(win.x1), (y0 + ts).min(win.y1));
+    let band_accs: Vec<Vec<TileAccs>> = img
+        .pixels
+        .par_chunks_mut(ww * ts as usize)
+        .enumerate()
+        .map(|(band_y, band)| {
+            let y0 = win.y0 + band_y as u32 * ts;
+            let y1 = (y0 + ts).min(win.y1);
             let mut tracer = integ.tracer();
             let mut rec = RayRecord {
                 depth_threshold: want_depth.then_some(DEPTH_THRESHOLD),
@@ -170,71 +180,79 @@ pub fn render_film(
                 segments: sink.map(|_| Vec::new()),
                 ..RayRecord::default()
             };
-            let extras = want_depth || !light_passes.is_empty();
-            let mut out = Vec::with_capacity(((x1 - x0) * (y1 - y0)) as usize);
-            let mut accs = Vec::new();
-            for py in y0..y1 {
-                for px in x0..x1 {
-                    let mut rgb = DVec3::ZERO;
-                    let mut alpha = 0.0;
-                    let pixel_key = rng::hash(&[settings.seed, px as u64, py as u64, TAG_TIME_PERM]);
-                    let mut acc = PixelAcc { rgb: DVec3::ZERO, alpha: 0.0, depth: f64::INFINITY, lights: vec![DVec3::ZERO; rec.per_light.len()] };
-                    // N ≤ MAX_SAMPLES_PER_AXIS, so N² and every index fit in u32.
-                    for s in 0..n * n {
-                        let key = rng::hash(&[settings.seed, px as u64, py as u64, s as u64]);
-                        let (i, j) = ((s % n) as f64, (s / n) as f64);
-                        let ux = rng::unit(rng::mix64(key ^ TAG_SUBPIXEL_X));
-                        let uy = rng::unit(rng::mix64(key ^ TAG_SUBPIXEL_Y));
-                        let sx = (px as f64 + (i + ux) / n as f64) / w as f64;
-                        let sy = 1.0 - (py as f64 + (j + uy) / n as f64) / h as f64;
-                        let time = sample_time(open, close, s, n * n, pixel_key, rng::unit(rng::mix64(key ^ TAG_TIME)));
-                        let lens = DVec2::new(rng::unit(rng::mix64(key ^ TAG_LENS_X)), rng::unit(rng::mix64(key ^ TAG_LENS_Y)));
-                        let cs = CameraSample { film: DVec2::new(sx, sy), lens, time };
-                        let jitter = rng::unit(rng::mix64(key ^ TAG_JITTER));
-                        let ray = rays.ray(&cs);
-                        if let Some(hm) = &scene.holdout {
-                            hm.fill_ray(px, py, &ray, rays, &mut rec.holdout);
+            let extras = want_depth || !light_passes.is_empty() || settings.passes.contains(&Pass::Alpha);
+            let mut band_out = Vec::new();
+            for tile_x in 0..tx {
+                let x0 = win.x0 + tile_x * ts;
+                let x1 = (x0 + ts).min(win.x1);
+                let mut accs = Vec::new();
+                for py in y0..y1 {
+                    let row = &mut band[(py - y0) as usize * ww..(py - y0 + 1) as usize * ww];
+                    for px in x0..x1 {
+                        let mut rgb = DVec3::ZERO;
+                        let mut alpha = 0.0;
+                        let pixel_key = if use_time { rng::hash(&[settings.seed, px as u64, py as u64, TAG_TIME_PERM]) } else { 0 };
+                        let mut acc = PixelAcc { rgb: DVec3::ZERO, alpha: 0.0, depth: f64::INFINITY, lights: vec![DVec3::ZERO; rec.per_light.len()] };
+                        // N ≤ MAX_SAMPLES_PER_AXIS, so N² and every index fit in u32.
+                        for s in 0..n * n {
+                            let key = rng::hash(&[settings.seed, px as u64, py as u64, s as u64]);
+                            let (i, j) = ((s % n) as f64, (s / n) as f64);
+                            let ux = rng::unit(rng::mix64(key ^ TAG_SUBPIXEL_X));
+                            let uy = rng::unit(rng::mix64(key ^ TAG_SUBPIXEL_Y));
+                            let sx = (px as f64 + (i + ux) / n as f64) / w as f64;
+                            let sy = 1.0 - (py as f64 + (j + uy) / n as f64) / h as f64;
+                            let time = if use_time { sample_time(open, close, s, n * n, pixel_key, rng::unit(rng::mix64(key ^ TAG_TIME))) } else { open };
+                            let lens = if use_lens {
+                                DVec2::new(rng::unit(rng::mix64(key ^ TAG_LENS_X)), rng::unit(rng::mix64(key ^ TAG_LENS_Y)))
+                            } else {
+                                DVec2::splat(0.5)
+                            };
+                            let cs = CameraSample { film: DVec2::new(sx, sy), lens, time };
+                            let jitter = rng::unit(rng::mix64(key ^ TAG_JITTER));
+                            let ray = rays.ray(&cs);
+                            if let Some(hm) = &scene.holdout {
+                                hm.fill_ray(px, py, &ray, rays, &mut rec.holdout);
+                            }
+                            let r = tracer.trace_into(&ray, jitter, key, &mut rec);
+                            rgb += r.radiance;
+                            alpha += r.alpha;
+                            if let Some(t) = rec.depth {
+                                acc.depth = acc.depth.min(rays.depth(&ray, t));
+                            }
+                            for (a, l) in acc.lights.iter_mut().zip(&rec.per_light) {
+                                *a += *l;
+                            }
+                            if let (Some(sk), Some(segs)) = (sink, &rec.segments) {
+                                sk.sample(px, py, s, inv_n2, &ray, segs);
+                            }
                         }
-                        let r = tracer.trace_into(&ray, jitter, key, &mut rec);
-                        rgb += r.radiance;
-                        alpha += r.alpha;
-                        if let Some(t) = rec.depth {
-                            acc.depth = acc.depth.min(rays.depth(&ray, t));
+                        let c = rgb * inv_n2;
+                        let a = (alpha * inv_n2).clamp(0.0, 1.0);
+                        row[(px - win.x0) as usize] = [c.x as f32, c.y as f32, c.z as f32, a as f32];
+                        if extras {
+                            acc.rgb = c;
+                            acc.alpha = a;
+                            acc.lights.iter_mut().for_each(|l| *l *= inv_n2);
+                            accs.push(acc);
                         }
-                        for (a, l) in acc.lights.iter_mut().zip(&rec.per_light) {
-                            *a += *l;
-                        }
-                        if let (Some(sk), Some(segs)) = (sink, &rec.segments) {
-                            sk.sample(px, py, s, inv_n2, &ray, segs);
-                        }
-                    }
-                    let c = rgb * inv_n2;
-                    let a = (alpha * inv_n2).clamp(0.0, 1.0);
-                    out.push([c.x as f32, c.y as f32, c.z as f32, a as f32]);
-                    if extras || settings.passes.contains(&Pass::Alpha) {
-                        acc.rgb = c;
-                        acc.alpha = a;
-                        acc.lights.iter_mut().for_each(|l| *l *= inv_n2);
-                        accs.push(acc);
                     }
                 }
+                progress.advance("render", 1);
+                if extras {
+                    band_out.push((x0, y0, accs));
+                }
             }
-            progress.advance("render", 1);
-            (x0, y0, out, accs)
+            band_out
         })
         .collect();
     progress.finish("render");
-    let (ww, wh) = (win.width(), win.height());
-    let mut img = Image::new(ww, wh);
     let mut passes: Vec<PassImage> =
-        settings.passes.iter().map(|&p| PassImage { pass: p, data: vec![0.0; ww as usize * wh as usize * p.channels()] }).collect();
-    for (x0, y0, px, accs) in tiles {
+        settings.passes.iter().map(|&p| PassImage { pass: p, data: vec![0.0; ww * wh * p.channels()] }).collect();
+    for (x0, y0, accs) in band_accs.into_iter().flatten() {
         let tw = (x0 + ts).min(win.x1) - x0;
-        for (k, p) in px.into_iter().enumerate() {
+        for (k, acc) in accs.iter().enumerate() {
             let (x, y) = (x0 - win.x0 + k as u32 % tw, y0 - win.y0 + k as u32 / tw);
-            let idx = (y * ww + x) as usize;
-            img.pixels[idx] = p;
-            let Some(acc) = accs.get(k) else { continue };
+            let idx = y as usize * ww + x as usize;
             for pi in &mut passes {
                 let c = pi.pass.channels();
                 let dst = &mut pi.data[idx * c..idx * c + c];

@@ -98,16 +98,26 @@ impl PaddedBand {
             return None;
         }
         let (nx, ny) = (dims.x as usize, dims.y as usize);
-        let bc_of = |k: usize| origin + IVec3::new((k % nx) as i32, ((k / nx) % ny) as i32, (k / (nx * ny)) as i32);
+        // One chunk-table lookup per block of the index grown by one block towards +x, +y, +z (the
+        // padded layer's neighbours); every later neighbourhood read indexes this array.
+        let (ex, ey) = (nx + 1, ny + 1);
+        let ez = dims.z as usize + 1;
+        let reads: Vec<BlockRead> = (0..ex * ey * ez)
+            .into_par_iter()
+            .map(|k| field.block_values(origin + IVec3::new((k % ex) as i32, ((k / ex) % ey) as i32, (k / (ex * ey)) as i32)))
+            .collect();
+        // Index in `reads` of the block at offset `d` (bits: +x, +y, +z) from index block `k`.
+        let read_of = |k: usize, d: usize| {
+            let (x, y, z) = (k % nx + (d & 1), (k / nx) % ny + ((d >> 1) & 1), k / (nx * ny) + (d >> 2));
+            x + ex * (y + ey * z)
+        };
         // Per block: one value everywhere (Some) or a padded copy needed (None).
         let uniform: Vec<Option<f32>> = (0..n as usize)
             .into_par_iter()
             .map(|k| {
-                let bc = bc_of(k);
                 let mut one: Option<f32> = None;
                 for d in 0..8 {
-                    let nb = bc + IVec3::new(d & 1, (d >> 1) & 1, d >> 2);
-                    match field.block_values(nb) {
+                    match reads[read_of(k, d)] {
                         Ok(_) => return None,
                         Err(v) => match one {
                             None => one = Some(v),
@@ -142,32 +152,32 @@ impl PaddedBand {
         }
         let mut data = vec![0.0f32; padded * per];
         let classes: Vec<u8> = data.par_chunks_mut(per).zip(dense.par_iter()).map(|(out, &k)| {
-            let bc = bc_of(k);
-            let reads: [BlockRead; 8] = std::array::from_fn(|d| {
-                let d = d as i32;
-                field.block_values(bc + IVec3::new(d & 1, (d >> 1) & 1, d >> 2))
-            });
-            let mut w = 0;
+            let nb: [BlockRead; 8] = std::array::from_fn(|d| reads[read_of(k, d)]);
+            // Row by row: `edge` values of the block (or its +y/+z neighbour), then the first
+            // value of the same row of the +x neighbour.
             for z in 0..pe {
                 for y in 0..pe {
-                    for x in 0..pe {
-                        let (bx, by, bz) = (x >> log2, y >> log2, z >> log2);
-                        out[w] = match reads[bx | by << 1 | bz << 2] {
-                            Err(v) => v,
-                            Ok(vals) => vals[(x & (edge - 1)) | (y & (edge - 1)) << log2 | (z & (edge - 1)) << (2 * log2)],
-                        };
-                        w += 1;
+                    let (hi, lo) = ((y >> log2) << 1 | (z >> log2) << 2, (y & (edge - 1)) << log2 | (z & (edge - 1)) << (2 * log2));
+                    let row = &mut out[(z * pe + y) * pe..(z * pe + y + 1) * pe];
+                    match nb[hi] {
+                        Ok(vals) => row[..edge].copy_from_slice(&vals[lo..lo + edge]),
+                        Err(v) => row[..edge].fill(v),
                     }
+                    row[edge] = match nb[hi | 1] {
+                        Ok(vals) => vals[lo],
+                        Err(v) => v,
+                    };
                 }
             }
-            let (mut lo, mut hi, mut mag) = (f32::INFINITY, f32::NEG_INFINITY, 0.0f32);
+            let (mut lo, mut hi, mut mag, mut nan) = (f32::INFINITY, f32::NEG_INFINITY, 0.0f32, false);
             for &v in out.iter() {
                 lo = if v < lo { v } else { lo };
                 hi = if v > hi { v } else { hi };
                 mag = if v.abs() > mag { v.abs() } else { mag };
+                nan |= v.is_nan();
             }
             // A NaN anywhere: trace the block (surfaces refuse non-finite values anyway).
-            if out.iter().any(|v| v.is_nan()) { MAY_BE_BELOW | MAY_BE_ABOVE } else { class_of(lo, hi, mag, iso) }
+            if nan { MAY_BE_BELOW | MAY_BE_ABOVE } else { class_of(lo, hi, mag, iso) }
         }).collect();
         for (&k, c) in dense.iter().zip(classes) {
             class[k] = c;

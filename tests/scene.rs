@@ -376,3 +376,63 @@ fn the_sample_sink_gets_pieces_that_composite_to_the_pixel() {
         }
     }
 }
+
+#[test]
+fn zip_exrs_round_trip_every_channel_bit_for_bit() {
+    use exr::prelude::f16;
+    // A 37x21 crop of a 50x40 frame (ZIP blocks of 16 lines: one partial block), with flat regions
+    // (compressible) and noise (blocks that do not shrink are stored raw), depth, alpha and light1.
+    let (w, h) = (37usize, 21usize);
+    let window = PixelWindow { x0: 5, y0: 7, x1: 5 + w as u32, y1: 7 + h as u32 };
+    let mut state = 0x1234_5678_9abc_def0u64;
+    let mut next = |i: usize| {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        if i % 7 < 3 { 0.0 } else { ((state >> 40) as f32 / (1u64 << 24) as f32) * 3.0 - 1.0 }
+    };
+    let pixels: Vec<[f32; 4]> = (0..w * h).map(|i| [next(i), next(i + 1), next(i + 2), next(i + 3).abs()]).collect();
+    let passes = vec![
+        PassImage { pass: Pass::Depth, data: (0..w * h).map(|i| if i % 5 == 0 { f32::INFINITY } else { 1e5 + next(i) }).collect() },
+        PassImage { pass: Pass::Alpha, data: pixels.iter().map(|p| p[3]).collect() },
+        PassImage { pass: Pass::Light(0), data: (0..w * h * 3).map(&mut next).collect() },
+    ];
+    let film = Film { width: 50, height: 40, window, image: Image { width: w as u32, height: h as u32, pixels }, passes };
+    let dir = tempfile::tempdir().unwrap();
+    for compression in [ExrCompression::Zip, ExrCompression::Zips, ExrCompression::Rle] {
+        for half in [false, true] {
+            let path = dir.path().join(format!("{}_{half}.exr", compression.name()));
+            film.write_exr_with(&path, &ExrOptions { half, compression, metadata: ExrMetadata::default() }).unwrap();
+            let img = exr::prelude::read_all_flat_layers_from_file(&path).unwrap();
+            let layer = &img.layer_data[0];
+            assert_eq!((layer.size.0, layer.size.1), (w, h));
+            assert_eq!((layer.attributes.layer_position.0, layer.attributes.layer_position.1), (5, 7));
+            assert_eq!((img.attributes.display_window.size.0, img.attributes.display_window.size.1), (50, 40));
+            let want = |name: &str, i: usize| -> f32 {
+                match name {
+                    "R" | "G" | "B" | "A" => film.image.pixels[i]["RGBA".find(name).unwrap()],
+                    "Z" => film.passes[0].data[i],
+                    "alpha.A" => film.passes[1].data[i],
+                    _ => film.passes[2].data[i * 3 + "RGB".find(&name[7..]).unwrap()],
+                }
+            };
+            let names: Vec<String> = layer.channel_data.list.iter().map(|c| c.name.to_string()).collect();
+            assert_eq!(names, ["A", "B", "G", "R", "Z", "alpha.A", "light1.B", "light1.G", "light1.R"], "{path:?}");
+            for c in &layer.channel_data.list {
+                let name = c.name.to_string();
+                for i in 0..w * h {
+                    let v = want(&name, i);
+                    match &c.sample_data {
+                        exr::prelude::FlatSamples::F32(s) => {
+                            assert!(!half || name == "Z", "{name} is 32-bit only without half (or depth)");
+                            assert_eq!(s[i].to_bits(), v.to_bits(), "{path:?} {name} pixel {i}");
+                        }
+                        exr::prelude::FlatSamples::F16(s) => {
+                            assert!(half && name != "Z");
+                            assert_eq!(s[i].to_bits(), f16::from_f32(v).to_bits(), "{path:?} {name} pixel {i}");
+                        }
+                        other => panic!("{name}: unexpected samples {other:?}"),
+                    }
+                }
+            }
+        }
+    }
+}

@@ -173,6 +173,9 @@ impl Film {
         use exr::prelude::*;
         let half = opts.half;
         let path = path.as_ref();
+        if matches!(opts.compression, ExrCompression::Zip | ExrCompression::Zips) {
+            return self.write_exr_zip(path, opts);
+        }
         let (w, h) = (self.window.width() as usize, self.window.height() as usize);
         let samples = |v: Vec<f32>| if half { FlatSamples::F16(v.into_iter().map(f16::from_f32).collect()) } else { FlatSamples::F32(v) };
         let mut channels: Vec<AnyChannel<FlatSamples>> = Vec::new();
@@ -198,6 +201,103 @@ impl Film {
         })
     }
 
+    /// [`Film::write_exr_with`] for ZIP and ZIPS: the `exr` crate writes the header and the offset
+    /// table, the scan-line blocks are laid out straight from the film's pixels and passes (no
+    /// per-channel copies) and compressed in parallel (OpenEXR's byte split and delta predictor,
+    /// then zlib by `flate2`'s zlib-rs backend, which is several times faster than the `exr`
+    /// crate's fixed miniz level); a block that does not shrink is stored raw, as OpenEXR does.
+    fn write_exr_zip(&self, path: &Path, opts: &ExrOptions) -> Result<(), RenderError> {
+        use exr::block::chunk::{Chunk, CompressedBlock, CompressedScanLineBlock};
+        use exr::block::writer::ChunksWriter;
+        use exr::meta::attribute::{ChannelDescription, LineOrder, SampleType};
+        use exr::meta::header::{Header, ImageAttributes};
+        use exr::meta::BlockDescription;
+        use exr::prelude::*;
+        use rayon::prelude::*;
+        let (w, h) = (self.window.width() as usize, self.window.height() as usize);
+        let (lines, compression) =
+            if opts.compression == ExrCompression::Zip { (16, exr::compression::Compression::ZIP16) } else { (1, exr::compression::Compression::ZIP1) };
+        // Every channel: name, 32-bit or half, and where pixel i's value is (`data[i·stride + offset]`).
+        let mut srcs: Vec<(String, bool, &[f32], usize, usize)> =
+            ["R", "G", "B", "A"].iter().enumerate().map(|(c, n)| (n.to_string(), !opts.half, self.image.pixels.as_flattened(), 4, c)).collect();
+        for p in &self.passes {
+            let k = p.pass.channels();
+            for (c, name) in p.pass.channel_names().into_iter().enumerate() {
+                // Depth stays 32-bit: halves cannot hold large depths.
+                srcs.push((name, !opts.half || p.pass == Pass::Depth, &p.data, k, c));
+            }
+        }
+        // The order OpenEXR stores channels in (and the `exr` crate sorts them to).
+        srcs.sort_by(|a, b| a.0.cmp(&b.0));
+        let descs = srcs.iter().map(|s| ChannelDescription::named(s.0.as_str(), if s.1 { SampleType::F32 } else { SampleType::F16 })).collect();
+        let mut attrs = LayerAttributes { layer_position: Vec2(self.window.x0 as i32, self.window.y0 as i32), ..LayerAttributes::default() };
+        opts.metadata.apply(&mut attrs);
+        let header = Header::new(Text::from("rgba"), (w, h), descs)
+            .with_encoding(compression, BlockDescription::ScanLines, LineOrder::Increasing)
+            .with_attributes(attrs)
+            .with_shared_attributes(ImageAttributes::new(IntegerBounds::new((0, 0), (self.width as usize, self.height as usize))));
+        let bpp: usize = srcs.iter().map(|s| if s.1 { 4 } else { 2 }).sum();
+        let blocks: Vec<Vec<u8>> = (0..h.div_ceil(lines))
+            .into_par_iter()
+            .map(|b| {
+                let (y0, y1) = (b * lines, (b * lines + lines).min(h));
+                let mut raw = Vec::with_capacity((y1 - y0) * w * bpp);
+                for y in y0..y1 {
+                    for &(_, full, data, stride, offset) in &srcs {
+                        let row = data[y * w * stride..(y + 1) * w * stride].iter().skip(offset).step_by(stride);
+                        if full {
+                            row.for_each(|v| raw.extend_from_slice(&v.to_le_bytes()));
+                        } else {
+                            row.for_each(|v| raw.extend_from_slice(&f16::from_f32(*v).to_bits().to_le_bytes()));
+                        }
+                    }
+                }
+                zip_block(raw)
+            })
+            .collect();
+        let y_first = self.window.y0 as i32;
+        let enc = |e: exr::error::Error| RenderError::Encode { path: path.to_path_buf(), message: e.to_string() };
+        write_atomic(path, |out| {
+            exr::block::write(out, smallvec::smallvec![header], true, |_, writer| {
+                for (i, data) in blocks.into_iter().enumerate() {
+                    let block = CompressedScanLineBlock { y_coordinate: y_first + (i * lines) as i32, compressed_pixels_le: data };
+                    writer.write_chunk(i, Chunk { layer_index: 0, compressed_block: CompressedBlock::ScanLine(block) })?;
+                }
+                Ok(())
+            })
+            .map_err(enc)
+        })
+    }
+}
+
+/// zlib level of ZIP EXR blocks: zlib-rs's fast matcher; on the bunny frames as small (within 1 %)
+/// as the `exr` crate's level 4, and faster than zlib-rs's level 4.
+const ZIP_LEVEL: u32 = 2;
+
+/// One ZIP block of an EXR from its little-endian scan-line bytes: OpenEXR's predictor (even bytes,
+/// then odd bytes; each byte replaced by its difference to the previous one + 128), then zlib; the
+/// raw bytes when that does not shrink them.
+fn zip_block(raw: Vec<u8>) -> Vec<u8> {
+    use std::io::Write;
+    let n = raw.len();
+    let half = n.div_ceil(2);
+    let mut t = vec![0u8; n];
+    for (i, pair) in raw.chunks(2).enumerate() {
+        t[i] = pair[0];
+        if let Some(&b) = pair.get(1) {
+            t[half + i] = b;
+        }
+    }
+    let mut prev = t.first().copied().unwrap_or(0);
+    for v in t.iter_mut().skip(1) {
+        let cur = *v;
+        *v = cur.wrapping_sub(prev).wrapping_add(128);
+        prev = cur;
+    }
+    let mut z = flate2::write::ZlibEncoder::new(Vec::with_capacity(n / 4 + 64), flate2::Compression::new(ZIP_LEVEL));
+    // Writing into a Vec cannot fail.
+    let packed = z.write_all(&t).and_then(|_| z.finish()).unwrap_or_default();
+    if !packed.is_empty() && packed.len() < n { packed } else { raw }
 }
 
 /// EXR compression of the images nimbus writes (ZIP by default); deep images allow only `none`,

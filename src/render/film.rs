@@ -237,11 +237,15 @@ impl Film {
             .with_attributes(attrs)
             .with_shared_attributes(ImageAttributes::new(IntegerBounds::new((0, 0), (self.width as usize, self.height as usize))));
         let bpp: usize = srcs.iter().map(|s| if s.1 { 4 } else { 2 }).sum();
+        // Scratch buffers and the zlib state are reused by each worker (fresh ones per block
+        // would be mapped and faulted in anew: they are above malloc's mmap threshold).
+        let scratch = || (Vec::new(), Vec::new(), flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::new(ZIP_LEVEL)));
         let blocks: Vec<Vec<u8>> = (0..h.div_ceil(lines))
             .into_par_iter()
-            .map(|b| {
+            .map_init(scratch, |(raw, t, z), b| {
                 let (y0, y1) = (b * lines, (b * lines + lines).min(h));
-                let mut raw = Vec::with_capacity((y1 - y0) * w * bpp);
+                raw.clear();
+                raw.reserve((y1 - y0) * w * bpp);
                 for y in y0..y1 {
                     for &(_, full, data, stride, offset) in &srcs {
                         let row = data[y * w * stride..(y + 1) * w * stride].iter().skip(offset).step_by(stride);
@@ -252,7 +256,7 @@ impl Film {
                         }
                     }
                 }
-                zip_block(raw)
+                zip_block(raw, t, z)
             })
             .collect();
         let y_first = self.window.y0 as i32;
@@ -274,14 +278,16 @@ impl Film {
 /// as the `exr` crate's level 4, and faster than zlib-rs's level 4.
 const ZIP_LEVEL: u32 = 2;
 
-/// One ZIP block of an EXR from its little-endian scan-line bytes: OpenEXR's predictor (even bytes,
-/// then odd bytes; each byte replaced by its difference to the previous one + 128), then zlib; the
-/// raw bytes when that does not shrink them.
-fn zip_block(raw: Vec<u8>) -> Vec<u8> {
+/// One ZIP block of an EXR from its little-endian scan-line bytes `raw`: OpenEXR's predictor (even
+/// bytes, then odd bytes; each byte replaced by its difference to the previous one + 128) into the
+/// scratch `t`, then zlib through `z` (left reset for the next block); a copy of the raw bytes when
+/// that does not shrink them.
+fn zip_block(raw: &[u8], t: &mut Vec<u8>, z: &mut flate2::write::ZlibEncoder<Vec<u8>>) -> Vec<u8> {
     use std::io::Write;
     let n = raw.len();
     let half = n.div_ceil(2);
-    let mut t = vec![0u8; n];
+    t.clear();
+    t.resize(n, 0);
     for (i, pair) in raw.chunks(2).enumerate() {
         t[i] = pair[0];
         if let Some(&b) = pair.get(1) {
@@ -294,10 +300,9 @@ fn zip_block(raw: Vec<u8>) -> Vec<u8> {
         *v = cur.wrapping_sub(prev).wrapping_add(128);
         prev = cur;
     }
-    let mut z = flate2::write::ZlibEncoder::new(Vec::with_capacity(n / 4 + 64), flate2::Compression::new(ZIP_LEVEL));
-    // Writing into a Vec cannot fail.
-    let packed = z.write_all(&t).and_then(|_| z.finish()).unwrap_or_default();
-    if !packed.is_empty() && packed.len() < n { packed } else { raw }
+    // Writing into a Vec cannot fail; `reset` finishes the stream and hands back its bytes.
+    let packed = z.write_all(t).and_then(|_| z.reset(Vec::new())).unwrap_or_default();
+    if !packed.is_empty() && packed.len() < n { packed } else { raw.to_vec() }
 }
 
 /// EXR compression of the images nimbus writes (ZIP by default); deep images allow only `none`,

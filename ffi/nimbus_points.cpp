@@ -14,6 +14,7 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
+#include <atomic>
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -127,13 +128,20 @@ void write_grid(const char* path, openvdb::GridBase::Ptr g)
 /// A PointDataGrid of `n` points (world positions `p`, triples) in a linear transform of
 /// `voxel_size`, with the optional float attributes (`v` holds triples).
 openvdb::points::PointDataGrid::Ptr build_point_grid(const double* p, size_t n, double voxel_size, const float* density,
-                                                     const float* v, const float* pscale)
+                                                     const float* v, const float* pscale, int codec = 0, bool compact = false)
 {
     using namespace openvdb::points;
     auto xf = openvdb::math::Transform::createLinearTransform(voxel_size);
     Positions pos{p, n};
     auto index = openvdb::tools::createPointIndexGrid<openvdb::tools::PointIndexGrid>(pos, *xf);
-    auto pg = createPointDataGrid<NullCodec, PointDataGrid>(*index, pos, *xf);
+    PointDataGrid::Ptr pg;
+    switch (codec) {
+    case 0: pg = createPointDataGrid<NullCodec, PointDataGrid>(*index, pos, *xf); break;
+    case 1: pg = createPointDataGrid<TruncateCodec, PointDataGrid>(*index, pos, *xf); break;
+    case 2: pg = createPointDataGrid<FixedPointCodec<false, PositionRange>, PointDataGrid>(*index, pos, *xf); break;
+    case 3: pg = createPointDataGrid<FixedPointCodec<true, PositionRange>, PointDataGrid>(*index, pos, *xf); break;
+    default: fail(NVDB_ERR_INVALID_ARGUMENT, "position codec must be 0 to 3");
+    }
     auto& tree = pg->tree();
     if (density) {
         appendAttribute<float>(tree, "density");
@@ -147,6 +155,7 @@ openvdb::points::PointDataGrid::Ptr build_point_grid(const double* p, size_t n, 
         appendAttribute<float>(tree, "pscale");
         populateAttribute<PointDataTree, openvdb::tools::PointIndexTree, Values<float>>(tree, index->tree(), "pscale", Values<float>{pscale, n});
     }
+    if (compact) compactAttributes(tree);
     return pg;
 }
 
@@ -279,6 +288,8 @@ struct nvdbp_points {
     openvdb::points::PointDataGrid::Ptr grid;
     std::vector<const openvdb::points::PointDataTree::LeafNodeType*> leaves;
     std::vector<uint64_t> first;
+    /// Arrays nvdbp_points_leaves decoded (three per leaf: P, density, v; empty when read in place).
+    std::vector<std::vector<float>> decoded;
 };
 
 extern "C" {
@@ -286,10 +297,17 @@ extern "C" {
 int nvdbp_write_points(const char* path, const char* grid, const double* p, size_t n, double voxel_size,
                        const float* density, const float* v, const float* pscale, nvdb_status* status) noexcept
 {
+    return nvdbp_write_points_codec(path, grid, p, n, voxel_size, density, v, pscale, 0, 0, status);
+}
+
+int nvdbp_write_points_codec(const char* path, const char* grid, const double* p, size_t n, double voxel_size,
+                             const float* density, const float* v, const float* pscale, int codec, int compact,
+                             nvdb_status* status) noexcept
+{
     return pguard(status, "cannot write points", path ? path : "", [&] {
         if (!path || !grid || (!p && n)) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
         if (!(voxel_size > 0.0)) fail(NVDB_ERR_INVALID_ARGUMENT, "voxel size must be positive");
-        auto pg = build_point_grid(p, n, voxel_size, density, v, pscale);
+        auto pg = build_point_grid(p, n, voxel_size, density, v, pscale, codec, compact != 0);
         pg->setName(grid);
         write_grid(path, pg);
     });
@@ -399,6 +417,69 @@ int nvdbp_copy_points(const nvdbp_points* pts, double* p, float* density, float*
                 }
             }
         });
+    });
+}
+
+int nvdbp_points_leaves(nvdbp_points* pts, uint32_t want, nvdbp_leaf* out, uint64_t n_leaves, uint64_t* decoded,
+                        nvdb_status* status) noexcept
+{
+    return pguard(status, "cannot read points", pts ? pts->path.c_str() : "", [&] {
+        if (!pts || !out || !decoded) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
+        using namespace openvdb::points;
+        using Leaf = PointDataTree::LeafNodeType;
+        static_assert(sizeof(Leaf::ValueType) == sizeof(uint32_t), "point offsets are 32-bit");
+        const size_t nl = pts->leaves.size();
+        if (n_leaves != nl) fail(NVDB_ERR_INVALID_ARGUMENT, "the leaf table has " + std::to_string(n_leaves) + " entries for " + std::to_string(nl) + " leaves");
+        pts->decoded.assign(3 * nl, std::vector<float>());
+        std::atomic<uint64_t> copies[3] = {{0}, {0}, {0}};
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, nl, 16), [&](const tbb::blocked_range<size_t>& r) {
+            for (size_t li = r.begin(); li != r.end(); ++li) {
+                const Leaf& leaf = *pts->leaves[li];
+                const uint64_t count = pts->first[li + 1] - pts->first[li];
+                // SAFETY of the cast: PointDataIndex32 is a struct of one uint32 (asserted above).
+                const uint32_t* offsets = reinterpret_cast<const uint32_t*>(leaf.buffer().data());
+                const openvdb::Coord o = leaf.origin();
+                const std::string at = "(" + std::to_string(o.x()) + ", " + std::to_string(o.y()) + ", " + std::to_string(o.z()) + ")";
+                uint32_t prev = 0;
+                for (openvdb::Index k = 0; k < Leaf::SIZE; ++k) {
+                    if (offsets[k] < prev) fail(NVDB_ERR_CORRUPT, "the leaf at " + at + " has decreasing point offsets");
+                    prev = offsets[k];
+                }
+                if (prev != count) fail(NVDB_ERR_CORRUPT, "the leaf at " + at + " indexes " + std::to_string(prev) + " points, its active voxels hold " + std::to_string(count));
+                // The array of attribute `name` in place when stored raw, else decoded into slot `s`.
+                auto view = [&](const char* name, bool vec, int s) -> const float* {
+                    const AttributeArray& a = attribute(leaf.attributeSet(), name, vec);
+                    if (a.size() < count)
+                        fail(NVDB_ERR_CORRUPT, std::string("attribute '") + name + "' of the leaf at " + at + " holds " +
+                             std::to_string(a.size()) + " values for " + std::to_string(count) + " points");
+                    auto raw = [&](auto tag) -> const float* {
+                        using Arr = TypedAttributeArray<decltype(tag), NullCodec>;
+                        if (!a.isType<Arr>()) return nullptr;
+                        const Arr& t = static_cast<const Arr&>(a);
+                        if (t.isUniform() || t.isOutOfCore()) return nullptr;
+                        return reinterpret_cast<const float*>(t.constData());
+                    };
+                    const float* in_place = vec ? raw(openvdb::Vec3f()) : raw(float());
+                    if (in_place) return in_place;
+                    std::vector<float>& buf = pts->decoded[3 * li + s];
+                    buf.resize((vec ? 3 : 1) * count);
+                    if (vec) for_each_value<openvdb::Vec3f>(a, [&](auto&& get) { for (uint64_t i = 0; i < count; ++i) store(buf.data(), i, get(openvdb::Index(i))); });
+                    else for_each_value<float>(a, [&](auto&& get) { for (uint64_t i = 0; i < count; ++i) store(buf.data(), i, get(openvdb::Index(i))); });
+                    copies[s].fetch_add(1, std::memory_order_relaxed);
+                    return buf.data();
+                };
+                const auto& d = leaf.attributeSet().descriptor();
+                auto has = [&](const char* name) { return d.find(name) != AttributeSet::INVALID_POS; };
+                nvdbp_leaf& e = out[li];
+                e.origin[0] = o.x(); e.origin[1] = o.y(); e.origin[2] = o.z();
+                e.count = uint32_t(count);
+                e.offsets = offsets;
+                e.p = view("P", true, 0);
+                e.density = (want & 1) && has("density") ? view("density", false, 1) : nullptr;
+                e.v = (want & 2) && has("v") ? view("v", true, 2) : nullptr;
+            }
+        });
+        for (int s = 0; s < 3; ++s) decoded[s] = copies[s].load();
     });
 }
 

@@ -21,6 +21,13 @@ extern "C" {
 int nvdbp_write_points(const char* path, const char* grid, const double* p, size_t n, double voxel_size,
                        const float* density, const float* v, const float* pscale, nvdb_status* status) NVDB_NOEXCEPT;
 
+/** nvdbp_write_points with the positions stored by `codec` (0 NullCodec, 1 TruncateCodec (half),
+ *  2 FixedPointCodec 16-bit, 3 FixedPointCodec 8-bit) and, when `compact`, every attribute whose
+ *  values are all equal stored as one uniform value (points::compactAttributes). */
+int nvdbp_write_points_codec(const char* path, const char* grid, const double* p, size_t n, double voxel_size,
+                             const float* density, const float* v, const float* pscale, int codec, int compact,
+                             nvdb_status* status) NVDB_NOEXCEPT;
+
 /** A PointDataGrid read once into memory, for nvdbp_copy_points (opaque). */
 typedef struct nvdbp_points nvdbp_points;
 
@@ -50,6 +57,34 @@ int nvdbp_copy_points_f64(const nvdbp_points* pts, double* p, double* density, d
  *  (world position of index (0,0,0), 3 doubles) into `translation`; else 0. */
 int nvdbp_points_layout(const nvdbp_points* pts, uint64_t* leaves, int32_t* origins, uint64_t* first, int* uniform,
                         double* voxel_size, double* translation, nvdb_status* status) NVDB_NOEXCEPT;
+
+/** One leaf of an open point grid as nvdbp_points_leaves hands it out, read in place: every
+ *  pointer stays valid until nvdbp_close_points frees the grid. */
+typedef struct nvdbp_leaf {
+    /** Index coordinates of the leaf's voxel (0, 0, 0) (multiples of 8). */
+    int32_t origin[3];
+    /** Points in the leaf (offsets[511]). */
+    uint32_t count;
+    /** 512 end indices, one per voxel in OpenVDB's order (offset = 64 x + 8 y + z): voxel o holds
+     *  points offsets[o - 1] .. offsets[o] (from 0 for o = 0); non-decreasing, checked. */
+    const uint32_t* offsets;
+    /** 3·count voxel-space offsets of the points from their voxel's centre (P). */
+    const float* p;
+    /** count `density` values, or NULL (not asked for, or absent). */
+    const float* density;
+    /** 3·count `v` values (world units per second), or NULL (not asked for, or absent). */
+    const float* v;
+} nvdbp_leaf;
+
+/** The leaves of `pts` read in place (n_leaves must be the count nvdbp_points_layout gives), one
+ *  parallel pass: `out[k]` points at leaf k's offsets, P and wanted attributes (`want` bits: 1
+ *  density, 2 v) in the grid's own arrays when they are stored raw (NullCodec, not uniform, in
+ *  memory); any other array (a compressed codec, a uniform value) is decoded once into a buffer
+ *  the handle owns. `decoded` (3 counts: P, density, v) receives how many leaves needed that
+ *  copy. Fails, naming the leaf, when a leaf's offsets are not non-decreasing up to its point
+ *  count or an array holds fewer values than the leaf's points. */
+int nvdbp_points_leaves(nvdbp_points* pts, uint32_t want, nvdbp_leaf* out, uint64_t n_leaves, uint64_t* decoded,
+                        nvdb_status* status) NVDB_NOEXCEPT;
 
 /** Free what nvdbp_open_points returned (NULL is fine). */
 void nvdbp_close_points(nvdbp_points* pts) NVDB_NOEXCEPT;

@@ -11,7 +11,7 @@ use std::path::Path;
 // Declarations of ffi/nimbus_points.h (written by hand: plain C functions over the
 // bindgen-generated nvdb_status).
 unsafe extern "C" {
-    fn nvdbp_write_points(
+    fn nvdbp_write_points_codec(
         path: *const c_char,
         grid: *const c_char,
         p: *const f64,
@@ -20,11 +20,14 @@ unsafe extern "C" {
         density: *const f32,
         v: *const f32,
         pscale: *const f32,
+        codec: c_int,
+        compact: c_int,
         status: *mut sys::nvdb_status,
     ) -> c_int;
     fn nvdbp_open_points(path: *const c_char, grid: *const c_char, out: *mut *mut OpenPoints, n: *mut u64, has: *mut u32, status: *mut sys::nvdb_status) -> c_int;
     fn nvdbp_copy_points(pts: *const OpenPoints, p: *mut f64, density: *mut f32, v: *mut f32, pscale: *mut f32, cd: *mut f32, status: *mut sys::nvdb_status) -> c_int;
     fn nvdbp_close_points(pts: *mut OpenPoints);
+    fn nvdbp_points_leaves(pts: *mut OpenPoints, want: u32, out: *mut RawLeaf, n_leaves: u64, decoded: *mut u64, status: *mut sys::nvdb_status) -> c_int;
     fn nvdbp_copy_points_f64(pts: *const OpenPoints, p: *mut f64, density: *mut f64, v: *mut f64, pscale: *mut f64, cd: *mut f64, status: *mut sys::nvdb_status) -> c_int;
     fn nvdbp_points_layout(
         pts: *const OpenPoints,
@@ -102,6 +105,18 @@ struct OpenPoints {
     _private: [u8; 0],
 }
 
+/// The shim's `nvdbp_leaf`: one leaf's arrays, read in place.
+#[repr(C)]
+#[derive(Clone, Copy)]
+struct RawLeaf {
+    origin: [i32; 3],
+    count: u32,
+    offsets: *const u32,
+    p: *const f32,
+    density: *const f32,
+    v: *const f32,
+}
+
 /// Owns an `nvdbp_points` and frees it on drop.
 struct OpenGuard(*mut OpenPoints);
 
@@ -143,6 +158,25 @@ pub struct VdbPoints {
 
 /// Write `pts` as PointDataGrid `grid` (linear transform of `voxel_size`) to `path`.
 pub fn write_points(path: &Path, grid: &str, pts: &VdbPoints, voxel_size: f64) -> Result<()> {
+    write_points_with(path, grid, pts, voxel_size, PositionCodec::Null, false)
+}
+
+/// How [`write_points_with`] stores positions (OpenVDB's attribute codecs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PositionCodec {
+    /// 32-bit floats (`NullCodec`).
+    Null = 0,
+    /// 16-bit floats (`TruncateCodec`).
+    Truncate = 1,
+    /// 16-bit fixed point over the voxel (`FixedPointCodec<false, PositionRange>`).
+    Fixed16 = 2,
+    /// 8-bit fixed point over the voxel (`FixedPointCodec<true, PositionRange>`).
+    Fixed8 = 3,
+}
+
+/// [`write_points`] with the positions stored by `codec`, and with `compact` every attribute whose
+/// values are all equal stored as one uniform value (OpenVDB's `compactAttributes`).
+pub fn write_points_with(path: &Path, grid: &str, pts: &VdbPoints, voxel_size: f64, codec: PositionCodec, compact: bool) -> Result<()> {
     init()?;
     let n = pts.p.len();
     let bad = |what: &str, len: usize| VdbError::InvalidArgument { message: format!("{what} has {len} values for {n} points") };
@@ -166,7 +200,7 @@ pub fn write_points(path: &Path, grid: &str, pts: &VdbPoints, voxel_size: f64) -
     // SAFETY: every buffer holds `n` records of the documented width (checked above) and
     // outlives the call; optional ones are NULL when absent.
     let code = unsafe {
-        nvdbp_write_points(
+        nvdbp_write_points_codec(
             cp.as_ptr(),
             cg.as_ptr(),
             pts.p.as_ptr().cast(),
@@ -175,6 +209,8 @@ pub fn write_points(path: &Path, grid: &str, pts: &VdbPoints, voxel_size: f64) -
             pts.density.as_ref().map_or(std::ptr::null(), |d| d.as_ptr()),
             pts.v.as_ref().map_or(std::ptr::null(), |d| d.as_ptr().cast()),
             pts.pscale.as_ref().map_or(std::ptr::null(), |d| d.as_ptr()),
+            codec as c_int,
+            compact as c_int,
             &mut st,
         )
     };
@@ -270,6 +306,22 @@ pub struct VdbPointsF64 {
 /// the shim as it copies (no second pass), with the leaves and the lattice.
 pub fn read_points_f64(path: &Path, grid: &str) -> Result<VdbPointsF64> {
     let (open, len, has) = open_points(path, grid)?;
+    copy_points_f64(&open, len, has, path, grid)
+}
+
+/// The leaf count of an open grid, and its lattice when its transform is a uniform scale (+ translation).
+fn layout(open: &OpenGuard, path: &Path, grid: &str) -> Result<(usize, Option<PointLattice>)> {
+    let (mut nl, mut uniform, mut h, mut t) = (0u64, 0 as c_int, 0.0f64, [0.0f64; 3]);
+    let mut st = new_status();
+    // SAFETY: the live grid and out-pointers that outlive the call; NULL arrays ask for the count.
+    let code = unsafe { nvdbp_points_layout(open.0, &mut nl, std::ptr::null_mut(), std::ptr::null_mut(), &mut uniform, &mut h, t.as_mut_ptr(), &mut st) };
+    check(code, &st, ctx(path, grid))?;
+    let nl = usize::try_from(nl).map_err(|_| VdbError::InvalidArgument { message: format!("{} has {nl} leaves", path.display()) })?;
+    Ok((nl, (uniform != 0).then_some(PointLattice { voxel_size: h, translation: DVec3::from_array(t) })))
+}
+
+/// [`read_points_f64`] of a grid already open: the copy into f64 buffers, the leaves, the lattice.
+fn copy_points_f64(open: &OpenGuard, len: usize, has: u32, path: &Path, grid: &str) -> Result<VdbPointsF64> {
     // Uninitialised buffers the shim fills (no pass to zero them first); their lengths are set
     // once it has written every entry.
     let mut p: Vec<DVec3> = Vec::with_capacity(len);
@@ -305,12 +357,8 @@ pub fn read_points_f64(path: &Path, grid: &str) -> Result<VdbPointsF64> {
             b.set_len(len);
         }
     }
-    let (mut nl, mut uniform, mut h, mut t) = (0u64, 0 as c_int, 0.0f64, [0.0f64; 3]);
-    let mut st = new_status();
-    // SAFETY: the live grid and out-pointers that outlive the call; NULL arrays ask for the count.
-    let code = unsafe { nvdbp_points_layout(open.0, &mut nl, std::ptr::null_mut(), std::ptr::null_mut(), &mut uniform, &mut h, t.as_mut_ptr(), &mut st) };
-    check(code, &st, ctx(path, grid))?;
-    let nl = usize::try_from(nl).map_err(|_| VdbError::InvalidArgument { message: format!("{} has {nl} leaves", path.display()) })?;
+    let (nl, lattice) = layout(open, path, grid)?;
+    let (mut uniform, mut h, mut t) = (0 as c_int, 0.0f64, [0.0f64; 3]);
     let mut origins = vec![[0i32; 3]; nl];
     let mut first = vec![0u64; nl + 1];
     let mut st = new_status();
@@ -326,8 +374,143 @@ pub fn read_points_f64(path: &Path, grid: &str) -> Result<VdbPointsF64> {
         pscale,
         cd,
         leaves: PointLeaves { origins: origins.into_iter().map(IVec3::from_array).collect(), first },
-        lattice: (uniform != 0).then_some(PointLattice { voxel_size: h, translation: DVec3::from_array(t) }),
+        lattice,
     })
+}
+
+/// One leaf of a point grid read in place ([`PointGridInPlace::leaf`]): OpenVDB's own arrays.
+#[derive(Clone, Copy, Debug)]
+pub struct PointLeaf<'a> {
+    /// Index coordinates of the leaf's voxel (0, 0, 0) (multiples of 8).
+    pub origin: IVec3,
+    /// End index of each voxel's points, OpenVDB's voxel order (`64 x + 8 y + z`, leaf-local).
+    pub offsets: &'a [u32; 512],
+    /// Each point's offset from its voxel's centre, voxel units (OpenVDB's `P`).
+    pub p: &'a [[f32; 3]],
+    /// `density` per point, when asked for and present.
+    pub density: Option<&'a [f32]>,
+    /// `v` per point (world units per second), when asked for and present.
+    pub v: Option<&'a [[f32; 3]]>,
+}
+
+/// A PointDataGrid read once and kept in OpenVDB's memory, its leaves handed out in place
+/// (offsets, `P` and the asked-for attributes as OpenVDB stores them; arrays stored with another
+/// codec or as a uniform value are decoded once by the shim into buffers this handle owns). The
+/// grid is freed once, on drop.
+pub struct PointGridInPlace {
+    open: OpenGuard,
+    path: std::path::PathBuf,
+    grid: String,
+    len: usize,
+    has: u32,
+    raw: Vec<RawLeaf>,
+    lattice: Option<PointLattice>,
+    decoded: [u64; 3],
+}
+
+// SAFETY: after `open` the grid and the decoded buffers are never written again (every method
+// takes `&self` and only reads them), so reading them from several threads is safe, and the one
+// `nvdbp_close_points` call runs on drop, from whichever thread owns the handle.
+unsafe impl Send for PointGridInPlace {}
+// SAFETY: as for `Send`: shared access only reads immutable memory.
+unsafe impl Sync for PointGridInPlace {}
+
+impl std::fmt::Debug for PointGridInPlace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PointGridInPlace").field("path", &self.path).field("grid", &self.grid).field("points", &self.len).field("leaves", &self.raw.len()).finish()
+    }
+}
+
+impl PointGridInPlace {
+    /// Read PointDataGrid `grid` of `path` once and list its leaves in place, with `density` when
+    /// `density` and `v` when `velocity` (each only if the file has it).
+    pub fn open(path: &Path, grid: &str, density: bool, velocity: bool) -> Result<Self> {
+        let (open, len, has) = open_points(path, grid)?;
+        let (nl, lattice) = layout(&open, path, grid)?;
+        let null = RawLeaf { origin: [0; 3], count: 0, offsets: std::ptr::null(), p: std::ptr::null(), density: std::ptr::null(), v: std::ptr::null() };
+        let mut raw = vec![null; nl];
+        let mut decoded = [0u64; 3];
+        let want = density as u32 | (velocity as u32) << 1;
+        let mut st = new_status();
+        // SAFETY: `open.0` is the live grid opened above and `raw` holds the `nl` entries its
+        // layout reported; `decoded` holds 3 counts; all outlive the call.
+        let code = unsafe { nvdbp_points_leaves(open.0, want, raw.as_mut_ptr(), nl as u64, decoded.as_mut_ptr(), &mut st) };
+        check(code, &st, ctx(path, grid))?;
+        Ok(PointGridInPlace { open, path: path.to_path_buf(), grid: grid.to_string(), len, has: has & want, raw, lattice, decoded })
+    }
+
+    /// Points in the grid.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether the grid has no points.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Leaves in the grid.
+    pub fn leaf_count(&self) -> usize {
+        self.raw.len()
+    }
+
+    /// The file read.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The transform's lattice (`None` unless a uniform scale, optionally + translation).
+    pub fn lattice(&self) -> Option<PointLattice> {
+        self.lattice
+    }
+
+    /// Whether the leaves carry `density` (asked for and present).
+    pub fn has_density(&self) -> bool {
+        self.has & 1 != 0
+    }
+
+    /// Whether the leaves carry `v` (asked for and present).
+    pub fn has_velocity(&self) -> bool {
+        self.has & 2 != 0
+    }
+
+    /// Leaves whose `P`, `density` and `v` arrays were decoded into a copy (not stored raw).
+    pub fn decoded_leaves(&self) -> [u64; 3] {
+        self.decoded
+    }
+
+    /// Leaf `k` (in the grid's order), its arrays in place.
+    pub fn leaf(&self, k: usize) -> PointLeaf<'_> {
+        let r = &self.raw[k];
+        let n = r.count as usize;
+        if n == 0 {
+            // An empty leaf's arrays may be empty buffers without an address.
+            // SAFETY: as below, for the offsets alone.
+            let offsets = unsafe { &*r.offsets.cast::<[u32; 512]>() };
+            return PointLeaf { origin: IVec3::from_array(r.origin), offsets, p: &[], density: self.has_density().then_some(&[][..]), v: self.has_velocity().then_some(&[][..]) };
+        }
+        // SAFETY: the shim filled entry `k` with pointers into this grid's leaf `k` (or into the
+        // handle's decoded buffers), alive until `self.open` drops; it checked that the offsets
+        // are 512 non-decreasing values ending at `count` and that every array holds at least
+        // `count` values (3 floats each for P and v, `[f32; 3]` being three f32); nothing writes
+        // them while `self` lives. Pointers are NULL only for absent attributes.
+        unsafe {
+            PointLeaf {
+                origin: IVec3::from_array(r.origin),
+                offsets: &*r.offsets.cast::<[u32; 512]>(),
+                p: std::slice::from_raw_parts(r.p.cast::<[f32; 3]>(), n),
+                density: (!r.density.is_null()).then(|| std::slice::from_raw_parts(r.density, n)),
+                v: (!r.v.is_null()).then(|| std::slice::from_raw_parts(r.v.cast::<[f32; 3]>(), n)),
+            }
+        }
+    }
+
+    /// The same points copied as [`read_points_f64`] returns them (world positions, f64; the
+    /// attributes the table carries), from the grid already in memory: the copy path, for what
+    /// the in-place splat does not cover.
+    pub fn copy_f64(&self) -> Result<VdbPointsF64> {
+        copy_points_f64(&self.open, self.len, self.has, &self.path, &self.grid)
+    }
 }
 
 /// OpenVDB's `points::rasterizeTrilinear` (weighted average) of attribute `attr` of point grid

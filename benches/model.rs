@@ -95,7 +95,7 @@ fn instance_bench() {
 /// too. Each round runs every transfer back to back, nimbus and OpenVDB interleaved.
 fn splat_bench() {
     use nimbus::model::transfer_average;
-    use nimbus::vdb::points::{TimedRaster, VdbPoints, read_points, time_build_rasterize, time_rasterize, write_points};
+    use nimbus::vdb::points::{TimedRaster, VdbPoints, time_build_rasterize, time_rasterize, write_points};
     let count: u64 = std::env::var("NIMBUS_BENCH_SPLAT_POINTS").ok().and_then(|v| v.parse().ok()).unwrap_or(4_000_000);
     let h = 0.01;
     let inst = SphereInstancer {
@@ -111,7 +111,6 @@ fn splat_bench() {
     };
     let mut pc = inst.points().unwrap();
     let fps = 24.0f32;
-    let _ = read_points;
     let radius = 2.5 * h;
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("pts.vdb");
@@ -135,9 +134,9 @@ fn splat_bench() {
     let names = ["weighted average (rasterizeTrilinear)", "nearest accumulate (FrustumRasterizer)", "spheres r = 2.5 voxels (FrustumRasterizer, useRadius)", "nearest + motion blur 1 frame (FrustumRasterizer)"];
     let modes = [TimedRaster::Trilinear, TimedRaster::Accumulate, TimedRaster::AccumulateRadius, TimedRaster::AccumulateBlur];
     // Per transfer, best of the rounds: [nimbus from the arrays, OpenVDB rasterize alone, OpenVDB
-    // build + rasterize, OpenVDB read + rasterize, nimbus read + splat, nimbus's read alone,
-    // OpenVDB's read alone, nimbus read + splat the earlier way (f32 read, widened, shifted,
-    // sorted), of which read].
+    // build + rasterize, OpenVDB read + rasterize, nimbus read + splat in place, nimbus's read
+    // alone, OpenVDB's read alone, nimbus read + splat the earlier way (read_points_f64's copy,
+    // binned by the leaf runs), of which read].
     let mut best = [[f64::INFINITY; 9]; 4];
     // `NIMBUS_BENCH_SPLAT_ROWS` (e.g. "2" or "0,3") picks transfers, `NIMBUS_BENCH_SPLAT_ROUNDS` the
     // rounds, `NIMBUS_BENCH_SPLAT_ONLY_NIMBUS` skips OpenVDB and the file (for profiling).
@@ -178,14 +177,14 @@ fn splat_bench() {
                 let tv = time_rasterize(&path, "points", "density", modes[k], fps).unwrap();
                 best[k][3] = best[k][3].min(tv.read + tv.raster);
                 best[k][6] = best[k][6].min(tv.read);
-                let (a, b, c) = nimbus_from_file(k, &path, &run_runs);
+                let (a, b, c) = nimbus_in_place(k, &path, fps, &run_runs);
                 best[k][4] = best[k][4].min(a);
                 best[k][5] = best[k][5].min(b);
                 grouped[k] &= c;
                 let tv = time_rasterize(&path, "points", "density", modes[k], fps).unwrap();
                 best[k][3] = best[k][3].min(tv.read + tv.raster);
                 best[k][6] = best[k][6].min(tv.read);
-                let (a, b) = nimbus_from_file_before(k, &path, h, &run);
+                let (a, b, _) = nimbus_from_file(k, &path, &run_runs);
                 best[k][7] = best[k][7].min(a);
                 best[k][8] = best[k][8].min(b);
                 continue;
@@ -207,11 +206,11 @@ fn splat_bench() {
             best[k][6] = best[k][6].min(tv.read);
             let tb = time_build_rasterize(&vp, h, "density", modes[k], fps).unwrap();
             best[k][2] = best[k][2].min(tb.build + tb.raster);
-            let (a, b, c) = nimbus_from_file(k, &path, &run_runs);
+            let (a, b, c) = nimbus_in_place(k, &path, fps, &run_runs);
             best[k][4] = best[k][4].min(a);
             best[k][5] = best[k][5].min(b);
             grouped[k] &= c;
-            let (a, b) = nimbus_from_file_before(k, &path, h, &run);
+            let (a, b, _) = nimbus_from_file(k, &path, &run_runs);
             best[k][7] = best[k][7].min(a);
             best[k][8] = best[k][8].min(b);
             let _ = (sum, tv.sum, tb.sum);
@@ -228,8 +227,8 @@ fn splat_bench() {
         println!("| {} | {:.2} s | {:.2} s | {:.2} s | {:.2} M | {:.2}× | {:.2}× |", names[k], a, c, b, count as f64 / a / 1e6, c / a, b / a);
     }
     }
-    println!("From the same .vdb points file (nimbus: read_points_f64 + splat by the leaf runs on the file's lattice; OpenVDB: read + rasterize; before: read_points, widened and shifted, sorted):");
-    println!("| transfer | nimbus read + splat | of which read | leaf runs used | before: read + splat | of which read | OpenVDB read + rasterize | of which read | OpenVDB / nimbus | OpenVDB / before |");
+    println!("From the same .vdb points file (nimbus: the grid's leaves read in place, PointGridInPlace + splat_mass_leaves / transfer_average_leaves, spheres by the copy path; OpenVDB: read + rasterize; before: read_points_f64's copy + splat by the leaf runs):");
+    println!("| transfer | nimbus read + splat | of which read | in place | before: read + splat | of which read | OpenVDB read + rasterize | of which read | OpenVDB / nimbus | OpenVDB / before |");
     println!("|---|---:|---:|---|---:|---:|---:|---:|---:|---:|");
     for &k in &rows {
         let [_, _, _, d, e, f, g, b, bf] = best[k];
@@ -269,22 +268,27 @@ fn nimbus_from_file(k: usize, path: &std::path::Path, run_runs: &RunRuns<'_>) ->
     (t.elapsed().as_secs_f64(), read, grouped)
 }
 
-/// nimbus from the file the earlier way (commit 1bc1502's bench): `read_points` (f32 values),
-/// widened to an f64 cloud shifted by h/2 onto the world lattice, sorted. Seconds in all, of
-/// which reading.
-fn nimbus_from_file_before(k: usize, path: &std::path::Path, h: f64, run: &dyn Fn(usize, &nimbus::model::PointCloud, &[f64]) -> f64) -> (f64, f64) {
+/// nimbus from the file read in place (`PointGridInPlace`: OpenVDB's leaf arrays, no copy), on
+/// the file's lattice; the sphere row takes the copy path ([`nimbus_from_file`]). Seconds in all,
+/// of which reading, and whether the in-place path ran.
+fn nimbus_in_place(k: usize, path: &std::path::Path, fps: f32, run_runs: &RunRuns<'_>) -> (f64, f64, bool) {
+    if k == 2 {
+        let (a, b, _) = nimbus_from_file(k, path, run_runs);
+        return (a, b, false);
+    }
     let t = Instant::now();
-    let vp = nimbus::vdb::points::read_points(path, "points").unwrap();
-    let v3 = |v: &[f32; 3]| DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64);
-    let file_pc = nimbus::model::PointCloud {
-        p: vp.p.iter().map(|p| DVec3::from_array(*p) + 0.5 * h).collect(),
-        v: if k == 3 { vp.v.as_ref().map(|v| v.iter().map(v3).collect()) } else { None },
-        pscale: if k == 2 { vp.pscale.as_ref().map(|v| v.iter().map(|x| *x as f64).collect()) } else { None },
-        density: vp.density.as_ref().map(|v| v.iter().map(|x| *x as f64).collect()),
-        cd: None,
-    };
-    let file_attr: Vec<f64> = if k == 0 { file_pc.density.clone().unwrap() } else { Vec::new() };
+    let g = nimbus::vdb::points::PointGridInPlace::open(path, "points", true, k == 3).unwrap();
     let read = t.elapsed().as_secs_f64();
-    let _ = run(k, &file_pc, &file_attr);
-    (t.elapsed().as_secs_f64(), read)
+    let lat = g.lattice().unwrap();
+    let (h, origin) = (lat.voxel_size, lat.translation - 0.5 * lat.voxel_size);
+    let s = |filter, shutter| SplatSettings { voxel_size: h, origin, filter, shutter_seconds: shutter, max_memory: 16 << 30 };
+    let (f, r) = match k {
+        0 => nimbus::model::transfer_average_leaves(&g, &s(SplatFilter::Trilinear, 0.0)).unwrap(),
+        1 => nimbus::model::splat_mass_leaves(&g, &s(SplatFilter::Nearest, 0.0)).unwrap(),
+        _ => nimbus::model::splat_mass_leaves(&g, &s(SplatFilter::Nearest, 1.0 / fps as f64)).unwrap(),
+    };
+    drop(f);
+    let total = t.elapsed().as_secs_f64();
+    drop(g);
+    (total, read, r.in_place)
 }

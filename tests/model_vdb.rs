@@ -514,3 +514,189 @@ fn lattice_points_models_a_vdb_point_file_on_its_voxels() {
         assert!(!out.exists(), "{extra}{tail}: an output was written");
     }
 }
+
+/// Splat a `.vdb` file's points read in place (`transfer`: 0 nearest, 1 trilinear, 2 nearest
+/// chord smear over 1/24 s, 3 weighted average of `density`) on the file's lattice, on
+/// `threads` threads; the grid and whether the in-place path ran.
+fn in_place(g: &nimbus::vdb::points::PointGridInPlace, transfer: usize, threads: usize) -> (nimbus::field::SparseField<f32>, bool) {
+    use nimbus::model::{splat_mass_leaves, transfer_average_leaves};
+    let s = leaf_settings(g.lattice().unwrap(), transfer);
+    let (f, r) = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(|| if transfer == 3 { transfer_average_leaves(g, &s) } else { splat_mass_leaves(g, &s) }.unwrap());
+    (f, r.in_place)
+}
+
+/// The settings of [`in_place`]'s transfers on `lat`.
+fn leaf_settings(lat: nimbus::vdb::points::PointLattice, transfer: usize) -> SplatSettings {
+    let (filter, shutter) = [(SplatFilter::Nearest, 0.0), (SplatFilter::Trilinear, 0.0), (SplatFilter::Nearest, 1.0 / 24.0), (SplatFilter::Trilinear, 0.0)][transfer];
+    SplatSettings { voxel_size: lat.voxel_size, origin: lat.translation - 0.5 * lat.voxel_size, filter, shutter_seconds: shutter, max_memory: 1 << 30 }
+}
+
+/// The same transfer by the copy path: `read_points_f64`, binned by the leaf runs.
+fn copied(path: &std::path::Path, transfer: usize) -> nimbus::field::SparseField<f32> {
+    let vp = nimbus::vdb::points::read_points_f64(path, "points").unwrap();
+    let s = leaf_settings(vp.lattice.unwrap(), transfer);
+    let runs = nimbus::model::LeafRuns { origins: vp.leaves.origins, first: vp.leaves.first };
+    let pc = PointCloud { p: vp.p, v: vp.v, density: vp.density, pscale: None, cd: None };
+    if transfer == 3 {
+        nimbus::model::transfer_average_runs(&pc, pc.density.as_deref().unwrap(), Some(&runs), &s).unwrap()
+    } else {
+        nimbus::model::splat_mass_runs(&pc, Some(&runs), &s).unwrap().0
+    }
+}
+
+fn total(f: &nimbus::field::SparseField<f32>) -> f64 {
+    f.data_window().iter().map(|ijk| f.value(ijk) as f64).sum()
+}
+
+#[test]
+fn in_place_leaf_splats_equal_the_copy_path_bit_for_bit_on_a_power_of_two_lattice() {
+    use nimbus::vdb::points::{PointGridInPlace, PositionCodec, write_points_with};
+    // With h = 2⁻⁶ the copy path's world positions and (p − o)/h are exact, so its voxel-space
+    // positions are the in-place path's ijk + ½ + P bit for bit, and both sum each voxel in the
+    // same order (own leaf, then the other points in file order): the grids are identical.
+    let dir = tempfile::tempdir().unwrap();
+    let h = 1.0 / 64.0;
+    let mut pc = cloud(20000, 41);
+    let m: f64 = pc.density.as_ref().unwrap().iter().map(|d| *d as f32 as f64).sum();
+    for (codec, compact) in [(PositionCodec::Null, false), (PositionCodec::Fixed16, false), (PositionCodec::Truncate, false), (PositionCodec::Fixed8, true)] {
+        if compact {
+            // One density for every point: stored as a uniform attribute.
+            pc.density = Some(vec![0.75; pc.len()]);
+        }
+        let path = dir.path().join(format!("pts_{codec:?}.vdb"));
+        write_points_with(&path, "points", &to_vdb(&pc, h), h, codec, compact).unwrap();
+        let g = PointGridInPlace::open(&path, "points", true, true).unwrap();
+        let nl = g.leaf_count() as u64;
+        assert!(nl > 500, "{nl} leaves");
+        // Raw arrays are read in place; another codec or a uniform value is decoded, per leaf
+        // (OpenVDB keeps the attributes of some one-point leaves uniform: a few are decoded).
+        let [dp, dd, dv] = g.decoded_leaves();
+        assert_eq!(dp, if codec == PositionCodec::Null { 0 } else { nl }, "{codec:?}: P decoded");
+        assert!(if compact { dd == nl } else { dd < nl / 5 } && dv < nl / 5, "{codec:?} compact {compact}: {dd} / {dv} of {nl} leaves decoded");
+        for transfer in 0..4 {
+            let theirs = copied(&path, transfer);
+            let (ours, used) = in_place(&g, transfer, 2);
+            // The nearest splat hands a point on a leaf's upper face (P = +½, which the
+            // fixed-point codecs can store) to the copy path; the others always run in place.
+            assert!(used || (transfer == 0 && codec != PositionCodec::Null), "{codec:?} transfer {transfer}: in place");
+            assert!(same_bits(&ours, &theirs), "{codec:?} compact {compact} transfer {transfer}: in place = copy path");
+            for threads in [1, 3] {
+                assert!(same_bits(&in_place(&g, transfer, threads).0, &ours), "{codec:?} transfer {transfer} on {threads} threads");
+            }
+            if transfer < 3 {
+                let want = if compact { 0.75 * pc.len() as f64 } else { m };
+                assert!((total(&ours) - want).abs() < 1e-6 * want, "{codec:?} transfer {transfer}: mass {} vs {want}", total(&ours));
+            }
+        }
+    }
+}
+
+#[test]
+fn in_place_leaf_splats_agree_with_openvdbs_rasterizers_and_the_copy_path() {
+    use nimbus::vdb::points::PointGridInPlace;
+    let dir = tempfile::tempdir().unwrap();
+    let h = 0.04;
+    let pc = cloud(20000, 42);
+    let path = dir.path().join("pts.vdb");
+    write_points(&path, "points", &to_vdb(&pc, h), h).unwrap();
+    let g = PointGridInPlace::open(&path, "points", true, true).unwrap();
+    assert_eq!(g.decoded_leaves()[0], 0, "NullCodec positions are read in place");
+    // Nearest: FrustumRasterizer's voxels exactly (ijk + floor(½ + P) is its Coord::round), sums
+    // to f32 rounding of the order (it sums in f32).
+    let out = dir.path().join("acc.vdb");
+    frustum_accumulate(&path, "points", "density", false, None, &out, "acc").unwrap();
+    let theirs = read_float(&out);
+    let (ours, used) = in_place(&g, 0, 2);
+    assert!(used);
+    let w = theirs.data_window().union(&ours.data_window());
+    let mut n = 0;
+    for ijk in w.iter() {
+        assert_eq!(theirs.is_active(ijk), ours.is_active(ijk), "{ijk}: the same voxels");
+        if theirs.is_active(ijk) {
+            let (a, b) = (theirs.value(ijk), ours.value(ijk));
+            assert!((a - b).abs() <= 1e-6 * a.abs().max(1.0), "{ijk}: {a} vs {b}");
+            n += 1;
+        }
+    }
+    assert!(n > 5000, "{n} voxels");
+    // The weighted average: rasterizeTrilinear within 1e-5 per voxel.
+    let out = dir.path().join("tri.vdb");
+    rasterize_trilinear(&path, "points", "density", &out, "density").unwrap();
+    let theirs = read_float(&out);
+    let (ours, used) = in_place(&g, 3, 2);
+    assert!(used);
+    let (mut worst, mut n) = (0.0f64, 0);
+    for ijk in theirs.data_window().iter().filter(|ijk| theirs.is_active(*ijk)) {
+        worst = worst.max((ours.value(ijk) as f64 - theirs.value(ijk) as f64).abs());
+        n += 1;
+    }
+    eprintln!("weighted average: {n} voxels, worst {worst:e}");
+    assert!(n > 10000 && worst < 1e-5, "{n} voxels, worst {worst:e}");
+    // Trilinear mass and the chord smear against the copy path ((p − o)/h in world units: the
+    // last bits of the positions differ at h = 0.04): within 1e-6 relative per voxel, mass to
+    // 1e-6, on 1, 2 and 3 threads bit-identically.
+    let m: f64 = pc.density.as_ref().unwrap().iter().map(|d| *d as f32 as f64).sum();
+    for transfer in [1, 2] {
+        let theirs = copied(&path, transfer);
+        let (ours, used) = in_place(&g, transfer, 2);
+        assert!(used);
+        let (mut worst, mut n) = (0.0f64, 0);
+        for ijk in ours.data_window().union(&theirs.data_window()).iter() {
+            let (a, b) = (ours.value(ijk) as f64, theirs.value(ijk) as f64);
+            if a != 0.0 || b != 0.0 {
+                worst = worst.max((a - b).abs() / a.abs().max(b.abs()));
+                n += 1;
+            }
+        }
+        eprintln!("transfer {transfer}: {n} voxels, worst relative difference to the copy path {worst:e}");
+        assert!(n > 10000 && worst < 1e-6, "transfer {transfer}: worst {worst:e}");
+        assert!((total(&ours) - m).abs() < 1e-6 * m, "transfer {transfer}: mass {} vs {m}", total(&ours));
+        for threads in [1, 3] {
+            assert!(same_bits(&in_place(&g, transfer, threads).0, &ours), "transfer {transfer} on {threads} threads");
+        }
+    }
+    // Another lattice than the file's: the copy path, as splat_mass_runs gives it.
+    let s = SplatSettings { origin: DVec3::ZERO, ..leaf_settings(g.lattice().unwrap(), 1) };
+    let (f, r) = nimbus::model::splat_mass_leaves(&g, &s).unwrap();
+    assert!(!r.in_place);
+    let vp = nimbus::vdb::points::read_points_f64(&path, "points").unwrap();
+    let cp = PointCloud { p: vp.p, v: vp.v, density: vp.density, pscale: None, cd: None };
+    assert!(same_bits(&f, &splat_mass(&cp, &s).unwrap().0));
+}
+
+#[test]
+fn in_place_leaf_reads_refuse_damaged_files_and_bad_values_by_name() {
+    use nimbus::vdb::points::PointGridInPlace;
+    let dir = tempfile::tempdir().unwrap();
+    let h = 0.04;
+    let mut pc = cloud(5000, 43);
+    let path = dir.path().join("pts.vdb");
+    write_points(&path, "points", &to_vdb(&pc, h), h).unwrap();
+    // A missing grid, and the file cut short: errors naming the grid and the file.
+    let e = PointGridInPlace::open(&path, "nope", true, false).unwrap_err().to_string();
+    assert!(e.contains("nope"), "{e}");
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = dir.path().join("cut.vdb");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let e = PointGridInPlace::open(&cut, "points", true, false).unwrap_err().to_string();
+    assert!(e.contains("cut.vdb"), "{e}");
+    // A NaN density is refused (the copy path names the point), never splatted.
+    pc.density.as_mut().unwrap()[1234] = f64::NAN;
+    let bad = dir.path().join("nan.vdb");
+    write_points(&bad, "points", &to_vdb(&pc, h), h).unwrap();
+    let g = PointGridInPlace::open(&bad, "points", true, false).unwrap();
+    for transfer in [0, 1, 3] {
+        let s = leaf_settings(g.lattice().unwrap(), transfer);
+        let r = if transfer == 3 { nimbus::model::transfer_average_leaves(&g, &s) } else { nimbus::model::splat_mass_leaves(&g, &s) };
+        let e = r.unwrap_err().to_string();
+        assert!(e.contains("density"), "transfer {transfer}: {e}");
+    }
+    // The weighted average needs a density attribute.
+    let g = PointGridInPlace::open(&path, "points", false, false).unwrap();
+    let e = nimbus::model::transfer_average_leaves(&g, &leaf_settings(g.lattice().unwrap(), 3)).unwrap_err().to_string();
+    assert!(e.contains("density") && e.contains("pts.vdb"), "{e}");
+}

@@ -319,7 +319,7 @@ pub fn splat_mass_frustum(pc: &PointCloud, map: &FrustumMapping, filter: SplatFi
         let e = map.extents();
         let mut f = SparseField::new(e, e, 0.0f32);
         f.set_mapping_exact(Mapping::Frustum(map.clone()));
-        return Ok((f, SplatReport { points: 0, samples: 0, domain: Box3i::EMPTY, allocated_blocks: 0, allocated_bytes: 0, leaf_runs: false }));
+        return Ok((f, SplatReport { points: 0, samples: 0, domain: Box3i::EMPTY, allocated_blocks: 0, allocated_bytes: 0, leaf_runs: false, in_place: false }));
     }
     let (g, mut report) = splat_mass(&vs, &s)?;
     let f = onto_frustum(&g, map, 0.0f32, |ws, m| (m as f64 / map.voxel_volume(ws)) as f32);

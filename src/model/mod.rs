@@ -20,6 +20,7 @@
 pub mod frustum;
 pub mod modeler;
 pub mod instance;
+pub mod leafsplat;
 pub mod noise;
 pub mod particles;
 pub mod points;
@@ -35,6 +36,7 @@ pub use instance::{CurveInstancer, SphereInstancer, SurfaceInstancer};
 pub use particles::spheres_to_level_set;
 pub use points::{PointCloud, PointsError, load_points};
 pub use spec::{ModelSpec, PrimitiveSpec};
+pub use leafsplat::{splat_mass_leaves, transfer_average_leaves};
 pub use splat::{LeafRuns, SplatFilter, SplatReport, SplatSettings, splat_mass, splat_mass_runs, transfer_average, transfer_average_runs, transfer_average_vec3, transfer_average_vec3_runs};
 
 /// Errors of modeling, naming the primitive, the key and a value that would work.

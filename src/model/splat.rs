@@ -113,6 +113,8 @@ pub struct SplatReport {
     pub allocated_bytes: u64,
     /// The points' leaf runs were the bins (every point in its run's block: no counting sort).
     pub leaf_runs: bool,
+    /// The points were splatted from a `.vdb` grid's leaves in place (`model::leafsplat`), not copied.
+    pub in_place: bool,
 }
 
 /// Points grouped per 8³ block, as a `.vdb` points file stores them (OpenVDB's leaves are
@@ -134,7 +136,7 @@ pub const MIN_SPHERE_VOXELS: f64 = 1.0;
 /// `floor(x)` as an integer without libm (baseline x86-64 has no rounding instruction); exact for
 /// `|x| < 2³¹` (the splat's reach check keeps voxel coordinates below 2²⁹).
 #[inline(always)]
-fn ifloor(x: f64) -> i32 {
+pub(crate) fn ifloor(x: f64) -> i32 {
     let i = x as i32;
     i - ((i as f64) > x) as i32
 }
@@ -147,7 +149,7 @@ fn iceil(x: f64) -> i32 {
 }
 
 #[inline(always)]
-fn floor3(v: DVec3) -> IVec3 {
+pub(crate) fn floor3(v: DVec3) -> IVec3 {
     IVec3::new(ifloor(v.x), ifloor(v.y), ifloor(v.z))
 }
 
@@ -252,7 +254,7 @@ pub(crate) fn footprint(vs: DVec3, filter: SplatFilter, mut f: impl FnMut(IVec3,
 /// Number of smear sub-samples of a point moving `d` (world units) during the shutter: at most
 /// half a voxel apart.
 #[inline]
-fn sample_count(d: DVec3, h: f64) -> usize {
+pub(crate) fn sample_count(d: DVec3, h: f64) -> usize {
     (d.length() / (0.5 * h)).ceil().max(1.0) as usize
 }
 
@@ -788,7 +790,7 @@ fn sort_points<'a, const C: usize>(src: &Src<'a>, perm: Option<&[u32]>, value: i
 /// same expression in every block, so the shares of neighbouring blocks meet exactly and sum to 1
 /// over the whole segment (to rounding). `dv` must be non-zero.
 #[inline]
-fn chord_shares(a: DVec3, dv: DVec3, lo: IVec3, hi: IVec3, mut f: impl FnMut(IVec3, f64)) {
+pub(crate) fn chord_shares(a: DVec3, dv: DVec3, lo: IVec3, hi: IVec3, mut f: impl FnMut(IVec3, f64)) {
     // Parameter of the crossing of plane `x = c` along axis `k`.
     let tp = |k: usize, c: i32| (c as f64 - a[k]) / dv[k];
     let (mut t0, mut t1) = (0.0f64, 1.0f64);
@@ -942,38 +944,43 @@ fn splat_block<const C: usize>(src: &Src, st: &Sorted<'_, C>, bc: IVec3, points:
                         add((l.x + 8 * (l.y + 8 * l.z)) as usize, 1.0);
                     }
                 }
-                SplatFilter::Trilinear => {
-                    let b = floor3(vs - 0.5);
-                    let t = vs - 0.5 - b.as_dvec3();
-                    let l = b - base;
-                    let (wx, wy, wz) = ([1.0 - t.x, t.x], [1.0 - t.y, t.y], [1.0 - t.z, t.z]);
-                    if (l.x as u32) < 7 && (l.y as u32) < 7 && (l.z as u32) < 7 {
-                        // The whole stencil inside the block: no per-corner test.
-                        let o = (l.x + 8 * (l.y + 8 * l.z)) as usize;
-                        for k in 0..8 {
-                            let (x, y, z) = (k & 1, (k >> 1) & 1, k >> 2);
-                            add(o + x + 8 * y + 64 * z, wx[x] * wy[y] * wz[z]);
-                        }
-                    } else {
-                        footprint(vs, SplatFilter::Trilinear, |ijk, w| {
-                            let c = ijk - base;
-                            if (c.x as u32) < 8 && (c.y as u32) < 8 && (c.z as u32) < 8 {
-                                add((c.x + 8 * (c.y + 8 * c.z)) as usize, w);
-                            }
-                        });
-                    }
-                }
+                SplatFilter::Trilinear => add_trilinear(vs, base, &mut add),
             }
         }
     }
     finish_block::<C>(bc, average, |o, c| num[o][c], |o| den[o])
 }
 
+/// The trilinear footprint of voxel-space `vs` inside the block at voxel `base`: `add(o, w)` for
+/// each of the 8 corners in the block (`o` its index in the block, x fastest), in corner order.
+#[inline(always)]
+pub(crate) fn add_trilinear(vs: DVec3, base: IVec3, mut add: impl FnMut(usize, f64)) {
+    let b = floor3(vs - 0.5);
+    let t = vs - 0.5 - b.as_dvec3();
+    let l = b - base;
+    let (wx, wy, wz) = ([1.0 - t.x, t.x], [1.0 - t.y, t.y], [1.0 - t.z, t.z]);
+    if (l.x as u32) < 7 && (l.y as u32) < 7 && (l.z as u32) < 7 {
+        // The whole stencil inside the block: no per-corner test.
+        let o = (l.x + 8 * (l.y + 8 * l.z)) as usize;
+        for k in 0..8 {
+            let (x, y, z) = (k & 1, (k >> 1) & 1, k >> 2);
+            add(o + x + 8 * y + 64 * z, wx[x] * wy[y] * wz[z]);
+        }
+    } else {
+        footprint(vs, SplatFilter::Trilinear, |ijk, w| {
+            let c = ijk - base;
+            if (c.x as u32) < 8 && (c.y as u32) < 8 && (c.z as u32) < 8 {
+                add((c.x + 8 * (c.y + 8 * c.z)) as usize, w);
+            }
+        });
+    }
+}
+
 /// Block `bc`'s `f32` values (`C` channels, channel-major) and active bits from its sums:
 /// `num(o, c)` is channel `c`'s mass at voxel `o`, `den(o)` its weight sum (read when
 /// `average`, whose values are `num / den`). A voxel is active when it received weight
 /// (`average`) or non-zero mass; `None` when no voxel is.
-fn finish_block<const C: usize>(
+pub(crate) fn finish_block<const C: usize>(
     bc: IVec3,
     average: bool,
     num: impl Fn(usize, usize) -> f64,
@@ -1157,7 +1164,7 @@ fn new_field<T: crate::value::Value>(dom: Box3i, s: &SplatSettings, background: 
     field
 }
 
-fn scalar_field(blocks: Vec<(IVec3, Vec<f32>, Box<[u64]>)>, dom: Box3i, s: &SplatSettings) -> (SparseField<f32>, usize) {
+pub(crate) fn scalar_field(blocks: Vec<(IVec3, Vec<f32>, Box<[u64]>)>, dom: Box3i, s: &SplatSettings) -> (SparseField<f32>, usize) {
     let mut field = new_field(dom, s, 0.0f32);
     let n = blocks.len();
     for (bc, values, active) in blocks {
@@ -1179,7 +1186,7 @@ pub fn splat_mass_runs(pc: &PointCloud, runs: Option<&LeafRuns>, s: &SplatSettin
     let mass = |i: usize, _| pc.density.as_ref().map_or(1.0, |d| d[i]);
     let (blocks, dom, samples, leaf_runs) = splat_all::<1>(pc, s, mass, pc.density.as_deref(), false, runs)?;
     let (field, n) = scalar_field(blocks, dom, s);
-    let report = SplatReport { points: pc.len(), samples, domain: dom, allocated_blocks: n, allocated_bytes: n as u64 * super::modeler::BLOCK_BYTES, leaf_runs };
+    let report = SplatReport { points: pc.len(), samples, domain: dom, allocated_blocks: n, allocated_bytes: n as u64 * super::modeler::BLOCK_BYTES, leaf_runs, in_place: false };
     Ok((field, report))
 }
 

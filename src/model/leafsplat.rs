@@ -101,41 +101,52 @@ fn voxel(origin: IVec3, o: usize) -> IVec3 {
     origin + IVec3::new((o >> 6) as i32, ((o >> 3) & 7) as i32, (o & 7) as i32)
 }
 
+/// Calls `f(ijk, i)` for every point `i` of `leaf` (its voxel `ijk`, global) in the leaf's
+/// order, stopping at the first `false`; whether every call returned `true`.
+#[inline(always)]
+fn each_point(leaf: &PointLeaf, mut f: impl FnMut(IVec3, usize) -> bool) -> bool {
+    let mut start = 0usize;
+    for (o, &end) in leaf.offsets.iter().enumerate() {
+        let end = end as usize;
+        if end != start {
+            let ijk = voxel(leaf.origin, o);
+            if !(start..end).all(|i| f(ijk, i)) {
+                return false;
+            }
+            start = end;
+        }
+    }
+    true
+}
+
 /// The nearest splat of one leaf into its own block. `None` in the block slot with `bad` set when
 /// a value is out of range or a point's voxel lies outside the leaf.
 fn nearest_leaf(c: &Ctx, leaf: &PointLeaf, bad: &AtomicBool) -> BlockTask {
     let (mut num, mut den) = ([0.0f64; 512], [0.0f64; 512]);
     let (mut lo, mut hi) = (IVec3::splat(i32::MAX), IVec3::splat(i32::MIN));
-    let mut start = 0usize;
-    for (o, &end) in leaf.offsets.iter().enumerate() {
-        let end = end as usize;
-        if end == start {
-            continue;
+    let ok = each_point(leaf, |ijk, i| {
+        let (Some(vs), Some(m)) = (Ctx::vs(leaf, ijk, i), c.value(leaf, i)) else { return false };
+        let v = floor3(vs);
+        let l = v - leaf.origin;
+        if (l.x as u32) >= 8 || (l.y as u32) >= 8 || (l.z as u32) >= 8 {
+            return false;
         }
-        let ijk = voxel(leaf.origin, o);
-        for i in start..end {
-            let (Some(vs), Some(m)) = (Ctx::vs(leaf, ijk, i), c.value(leaf, i)) else {
-                bad.store(true, Relaxed);
-                return (None, Box3i::EMPTY, 0);
-            };
-            let v = floor3(vs);
-            let l = v - leaf.origin;
-            if (l.x as u32) >= 8 || (l.y as u32) >= 8 || (l.z as u32) >= 8 {
-                bad.store(true, Relaxed);
-                return (None, Box3i::EMPTY, 0);
-            }
-            lo = lo.min(v);
-            hi = hi.max(v);
-            let k = (l.x + 8 * (l.y + 8 * l.z)) as usize;
-            num[k] += m;
-            if c.average {
-                den[k] += 1.0;
-            }
+        lo = lo.min(v);
+        hi = hi.max(v);
+        let k = (l.x + 8 * (l.y + 8 * l.z)) as usize;
+        num[k] += m;
+        if c.average {
+            den[k] += 1.0;
         }
-        start = end;
+        true
+    });
+    if !ok {
+        bad.store(true, Relaxed);
+        return (None, Box3i::EMPTY, 0);
     }
-    let dom = if start == 0 { Box3i::EMPTY } else { Box3i::new(lo, hi) };
-    (finish_block::<1>(leaf.origin >> 3, c.average, |o, _| num[o], |o| den[o]), dom, start as u64)
+    let n = leaf.p.len() as u64;
+    let dom = if n == 0 { Box3i::EMPTY } else { Box3i::new(lo, hi) };
+    (finish_block::<1>(leaf.origin >> 3, c.average, |o, _| num[o], |o| den[o]), dom, n)
 }
 
 /// How far a leaf's points reach beyond its voxels, below and above (voxels, per axis), for the
@@ -146,26 +157,17 @@ fn leaf_ext(c: &Ctx, leaf: &PointLeaf) -> Option<(IVec3, IVec3)> {
         return Some((IVec3::ONE, IVec3::ONE));
     }
     let (mut lo, mut hi) = (IVec3::ZERO, IVec3::ZERO);
-    let mut start = 0usize;
-    for (o, &end) in leaf.offsets.iter().enumerate() {
-        let end = end as usize;
-        if end == start {
-            continue;
+    let ok = each_point(leaf, |ijk, i| {
+        let (Some(vs), Some(d)) = (Ctx::vs(leaf, ijk, i), c.smear(leaf, i)) else { return false };
+        if d.abs().max_element() > MAX_EXT as f64 {
+            return false;
         }
-        let ijk = voxel(leaf.origin, o);
-        for i in start..end {
-            let vs = Ctx::vs(leaf, ijk, i)?;
-            let d = c.smear(leaf, i)?;
-            if d.abs().max_element() > MAX_EXT as f64 {
-                return None;
-            }
-            let (a, b) = (floor3(vs.min(vs + d)), floor3(vs.max(vs + d)));
-            lo = lo.max(ijk - a);
-            hi = hi.max(b - ijk);
-        }
-        start = end;
-    }
-    Some((lo, hi))
+        let (a, b) = (floor3(vs.min(vs + d)), floor3(vs.max(vs + d)));
+        lo = lo.max(ijk - a);
+        hi = hi.max(b - ijk);
+        true
+    });
+    ok.then_some((lo, hi))
 }
 
 /// One block's gather: the points of `leaves` (its own leaf first, when it has one) that can

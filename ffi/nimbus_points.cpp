@@ -439,18 +439,19 @@ int nvdbp_points_leaves(nvdbp_points* pts, uint32_t want, nvdbp_leaf* out, uint6
                 // SAFETY of the cast: PointDataIndex32 is a struct of one uint32 (asserted above).
                 const uint32_t* offsets = reinterpret_cast<const uint32_t*>(leaf.buffer().data());
                 const openvdb::Coord o = leaf.origin();
-                const std::string at = "(" + std::to_string(o.x()) + ", " + std::to_string(o.y()) + ", " + std::to_string(o.z()) + ")";
+                // The leaf's origin for messages (built only on an error).
+                auto at = [&o] { return "(" + std::to_string(o.x()) + ", " + std::to_string(o.y()) + ", " + std::to_string(o.z()) + ")"; };
                 uint32_t prev = 0;
                 for (openvdb::Index k = 0; k < Leaf::SIZE; ++k) {
-                    if (offsets[k] < prev) fail(NVDB_ERR_CORRUPT, "the leaf at " + at + " has decreasing point offsets");
+                    if (offsets[k] < prev) fail(NVDB_ERR_CORRUPT, "the leaf at " + at() + " has decreasing point offsets");
                     prev = offsets[k];
                 }
-                if (prev != count) fail(NVDB_ERR_CORRUPT, "the leaf at " + at + " indexes " + std::to_string(prev) + " points, its active voxels hold " + std::to_string(count));
+                if (prev != count) fail(NVDB_ERR_CORRUPT, "the leaf at " + at() + " indexes " + std::to_string(prev) + " points, its active voxels hold " + std::to_string(count));
                 // The array of attribute `name` in place when stored raw, else decoded into slot `s`.
                 auto view = [&](const char* name, bool vec, int s) -> const float* {
                     const AttributeArray& a = attribute(leaf.attributeSet(), name, vec);
                     if (a.size() < count)
-                        fail(NVDB_ERR_CORRUPT, std::string("attribute '") + name + "' of the leaf at " + at + " holds " +
+                        fail(NVDB_ERR_CORRUPT, std::string("attribute '") + name + "' of the leaf at " + at() + " holds " +
                              std::to_string(a.size()) + " values for " + std::to_string(count) + " points");
                     auto raw = [&](auto tag) -> const float* {
                         using Arr = TypedAttributeArray<decltype(tag), NullCodec>;

@@ -44,6 +44,7 @@
 #include <fstream>
 #include <ios>
 #include <limits>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <new>
@@ -126,8 +127,26 @@ int guard(nvdb_status* status, nvdb_code io_code, const char* what, const char* 
 int report(nvdb_status* status, nvdb_code code, int32_t detail, const char* fmt, ...) noexcept;
 
 void check_vdb_file(const char* path);
+/// What the damaged-file walk learnt about the grids it walked, for the delayed-loading read.
+struct WalkedLeaves {
+    /// Every walked grid is a float or vec3s 5-4-3 tree (not an instance) in a file with grid
+    /// offsets and format 222 or later: io::File's delayed loading can read it.
+    bool delayable = false;
+    /// A walked grid: its codec and format version as the walk read them, and the file offset
+    /// of each leaf's record (value mask, then compressed values) in file (= tree) order, plus
+    /// the grid's end offset (so record n is [pos[n], pos[n + 1])).
+    struct Grid {
+        uint32_t compression = 0;
+        uint32_t version = 0;
+        std::vector<int64_t> pos;
+    };
+    /// The walked grids, keyed by their data offset.
+    std::map<int64_t, Grid> grids;
+};
 void check_structure(const char* path, bool trees, const char* const* names = nullptr,
-                     size_t name_count = 0);
+                     size_t name_count = 0, WalkedLeaves* walked = nullptr);
+template<typename GridT> void load_delayed(GridT& grid, const WalkedLeaves& walked,
+                                           const char* path);
 openvdb::GridPtrVecPtr read_all_grids(const char* path);
 std::vector<openvdb::GridBase::Ptr> read_named_grids(const char* path, const char* const* names,
                                                      size_t name_count);
@@ -175,6 +194,8 @@ template<typename GridT>
 void add_tiles(GridT& grid, size_t count, const int32_t* origins, const int32_t* dims,
                const float* values, const uint8_t* active);
 
+openvdb::GridBase::Ptr writable_copy(const openvdb::GridBase::Ptr& grid);
+thread_local bool t_reference_writer = false; // nvdb_set_reference_writer, this thread only
 openvdb::FloatGrid::ConstPtr level_set_of(const nvdb_grid& h);
 void narrow_band(openvdb::FloatGrid& grid, float background);
 openvdb::FloatGrid::Ptr resample_onto(const openvdb::FloatGrid& in,
@@ -347,7 +368,7 @@ int nvdb_file_write(const char* path, const nvdb_grid* const* grids, size_t coun
             // A shallow copy shares the tree but owns its metadata, so the half-float flag
             // does not leak into the caller's grid. Copying also copies the transform, which
             // OpenVDB "simplifies" (inexactly); share the original transform instead.
-            openvdb::GridBase::Ptr copy = grids[i]->grid->copyGrid();
+            openvdb::GridBase::Ptr copy = writable_copy(grids[i]->grid);
             copy->setTransform(grids[i]->grid->transformPtr());
             copy->setSaveFloatAsHalf(half != 0);
             out.push_back(copy);
@@ -357,6 +378,11 @@ int nvdb_file_write(const char* path, const nvdb_grid* const* grids, size_t coun
         file.write(out, file_meta ? file_meta->map : openvdb::MetaMap());
         file.close();
     });
+}
+
+void nvdb_set_reference_writer(int32_t on) noexcept
+{
+    t_reference_writer = on != 0;
 }
 
 int nvdb_file_read_meta(const char* path, nvdb_file_meta** out, nvdb_status* status) noexcept
@@ -1048,6 +1074,10 @@ public:
         meta_map("file metadata");
         const int32_t grids = i32();
         if (grids < 0) corrupt("a negative grid count (%d)", int(grids));
+        if (walked_) {
+            walked_->delayable =
+                offsets && version >= openvdb::OPENVDB_FILE_VERSION_NODE_MASK_COMPRESSION;
+        }
         if (!offsets) return;
         for (int32_t g = 0; g < grids; ++g) {
             const std::string name = read_string("grid name");
@@ -1070,6 +1100,10 @@ public:
                 compression = u32();
             }
             meta_map("grid metadata");
+            if (walked_ && trees_ && wanted(name) &&
+                (!instance.empty() || (type != "Tree_float_5_4_3" && type != "Tree_vec3s_5_4_3"))) {
+                walked_->delayable = false;
+            }
             if (trees_ && instance.empty() && wanted(name) &&
                 version >= openvdb::OPENVDB_FILE_VERSION_NODE_MASK_COMPRESSION) {
                 tree(name, type, compression, version, block_pos, end_pos);
@@ -1143,6 +1177,16 @@ private:
         need(int64_t(n), what);
         is_.seekg(int64_t(n), std::ios::cur);
     }
+public:
+    /// Record what the delayed-loading read needs (see WalkedLeaves).
+    LengthCheck& recording(WalkedLeaves* walked)
+    {
+        walked_ = walked;
+        return *this;
+    }
+
+private:
+
     bool wanted(const std::string& unique_name) const
     {
         if (names_.empty()) return true;
@@ -1246,7 +1290,17 @@ private:
             corrupt("grid '%s': its topology ends at byte %lld, not at its data (byte %lld)",
                     name.c_str(), (long long)int64_t(is_.tellg()), (long long)block_pos);
         }
+        std::vector<int64_t>* positions = nullptr;
+        if (walked_ && l.kind == Layout::Plain) {
+            WalkedLeaves::Grid& w = walked_->grids[block_pos];
+            w.compression = compression;
+            w.version = version;
+            positions = &w.pos;
+            positions->clear();
+            positions->reserve(leaves_ + 1);
+        }
         for (uint64_t n = 0; n < leaves_; ++n) {
+            if (positions) positions->push_back(int64_t(is_.tellg()));
             switch (l.kind) {
             case Layout::Bool: skip(64 + 12 + 64, "a bool leaf"); break; // mask, origin, values
             case Layout::Mask: skip(64 + 12, "a mask leaf"); break; // values, origin
@@ -1267,6 +1321,7 @@ private:
             corrupt("grid '%s': its voxel data ends at byte %lld, not at its end (byte %lld)",
                     name.c_str(), (long long)int64_t(is_.tellg()), (long long)end_pos);
         }
+        if (positions) positions->push_back(end_pos);
         limit_ = -1;
     }
 
@@ -1392,12 +1447,15 @@ private:
     int64_t limit_ = -1;    ///< end of the grid being walked (-1: the file's end)
     std::string grid_;      ///< name of the grid being walked
     uint64_t leaves_ = 0;   ///< leaves counted by the topology walk
+    WalkedLeaves* walked_ = nullptr; ///< filled for the delayed-loading read (may be NULL)
     std::vector<uint64_t> leaf_masks_; ///< their value masks, 8 words each
 };
 
-void check_structure(const char* path, bool trees, const char* const* names, size_t name_count)
+void check_structure(const char* path, bool trees, const char* const* names, size_t name_count,
+                     WalkedLeaves* walked)
 {
     LengthCheck check(path);
+    check.recording(walked);
     if (trees) check.with_trees(names, name_count);
     check.run();
     StructureCheck().run(path);
@@ -1423,11 +1481,17 @@ openvdb::GridPtrVecPtr read_all_grids(const char* path)
 std::vector<openvdb::GridBase::Ptr> read_named_grids(const char* path, const char* const* names,
                                                      size_t name_count)
 {
-    check_structure(path, /*trees=*/true, names, name_count);
+    WalkedLeaves walked;
+    check_structure(path, /*trees=*/true, names, name_count, &walked);
     openvdb::io::File file(path);
-    // Without delayed loading: the grid's data is read now, not on first access from a
-    // mapping of the file, so errors in it surface here.
-    file.open(/*delayLoad=*/false);
+    // Float and vec3s grids are read with delayed loading (io::File maps the file and reads the
+    // topology; each leaf's values are decompressed on first access) so that load_delayed can
+    // decompress the leaves in parallel, here, before this function returns: no grid leaves
+    // it with a buffer still in the file. No private copy of the file (setCopyMaxBytes(0)):
+    // the mapping is the input itself (docs/FILES.md: a concurrent truncation is a SIGBUS).
+    // Other types are read whole, serially, as before.
+    file.setCopyMaxBytes(0);
+    file.open(/*delayLoad=*/walked.delayable);
     for (size_t i = 0; i < name_count; ++i) {
         const char* wanted = safe(names[i]);
         if (!file.hasGrid(wanted)) {
@@ -1442,6 +1506,18 @@ std::vector<openvdb::GridBase::Ptr> read_named_grids(const char* path, const cha
         grids.push_back(std::move(g));
     }
     file.close();
+    if (walked.delayable) {
+        for (const openvdb::GridBase::Ptr& g : grids) {
+            if (auto f = GridBase::grid<openvdb::FloatGrid>(g)) {
+                load_delayed(*f, walked, path);
+            } else if (auto v = GridBase::grid<openvdb::Vec3SGrid>(g)) {
+                load_delayed(*v, walked, path);
+            } else {
+                raise(NVDB_ERR_CORRUPT, -1, "grid '%s' of '%s' is not of its listed type",
+                      g->getName().c_str(), path);
+            }
+        }
+    }
     return grids;
 }
 
@@ -2398,6 +2474,218 @@ openvdb::math::Transform::Ptr import_transform(const nvdb_transform& in)
 // --- level sets ------------------------------------------------------------------------------
 
 /// The handle's grid as a float level set; other types and classes are an error.
+// --- delayed loading in parallel ------------------------------------------------------------
+
+// LeafBuffer keeps an out-of-core buffer's file position in a private member (FileInfo itself
+// is public). An explicit instantiation may name a private member, so this template hands out a
+// pointer to it; load_delayed reads the positions to check them against the damaged-file walk.
+template<typename BufT>
+struct FileInfoTag {
+    using type = typename BufT::FileInfo* BufT::*;
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wnon-template-friend"
+    friend type file_info_member(FileInfoTag);
+#pragma GCC diagnostic pop
+};
+template<typename Tag, typename Tag::type M>
+struct FileInfoAccess {
+    friend typename Tag::type file_info_member(Tag) { return M; }
+};
+using FloatBuffer = openvdb::FloatTree::LeafNodeType::Buffer;
+using Vec3SBuffer = openvdb::Vec3STree::LeafNodeType::Buffer;
+template struct FileInfoAccess<FileInfoTag<FloatBuffer>, &FloatBuffer::mFileInfo>;
+template struct FileInfoAccess<FileInfoTag<Vec3SBuffer>, &Vec3SBuffer::mFileInfo>;
+
+/// Leaves decompressed per batch: one pread of the batch's records, then the leaves in
+/// parallel.
+constexpr size_t kLoadBatchLeaves = 8192;
+
+/// A read-only std::streambuf over bytes in memory (one leaf's record).
+class MemoryBuf : public std::streambuf
+{
+public:
+    MemoryBuf(const char* data, size_t size)
+    {
+        char* p = const_cast<char*>(data); // never written: get area only
+        setg(p, p, p + size);
+    }
+};
+
+/// Read `size` bytes at `offset` of `fd` into `out` (whole, or an error naming `path`).
+void pread_all(int fd, int64_t offset, size_t size, char* out, const char* path)
+{
+    size_t done = 0;
+    while (done < size) {
+        const ssize_t n = ::pread(fd, out + done, size - done, off_t(offset + int64_t(done)));
+        if (n < 0 && errno == EINTR) continue;
+        if (n <= 0) {
+            raise(NVDB_ERR_CORRUPT, -1, "cannot read VDB file '%s': %s at byte %lld", path,
+                  n < 0 ? std::strerror(errno) : "it ended early",
+                  (long long)(offset + int64_t(done)));
+        }
+        done += size_t(n);
+    }
+}
+
+/// Decompress every out-of-core leaf of a grid read with delayed loading, in parallel batches.
+/// Each leaf's file position (which io::File found by seeking with the file's own per-leaf
+/// sizes, the "file_delayed_load" metadata, which the walk does not check) must first be the
+/// one the damaged-file walk found for that leaf of that grid. The records are then read with
+/// pread (io::File's mapping is never touched: no mapped pages in the resident set, and none
+/// of the per-leaf stat calls LeafBuffer::doLoad makes through MappedFile::createBuffer) and
+/// decoded as doLoad decodes them: the record's value mask, then io::readCompressedValues with
+/// the walk's codec and format version, the tree's background and the grid's half-float flag.
+/// The values go into a buffer allocated on this thread, swapped into the leaf (its file
+/// reference is dropped with the swapped-out buffer). Exceptions reach the caller through tbb.
+template<typename GridT>
+void load_delayed(GridT& grid, const WalkedLeaves& walked, const char* path)
+{
+    using LeafT = typename GridT::TreeType::LeafNodeType;
+    using BufT = typename LeafT::Buffer;
+    std::vector<LeafT*> leaves;
+    leaves.reserve(grid.tree().leafCount());
+    for (auto it = grid.tree().beginLeaf(); it; ++it) leaves.push_back(it.getLeaf());
+    size_t out_of_core = 0;
+    for (LeafT* leaf : leaves) out_of_core += leaf->buffer().isOutOfCore() ? 1 : 0;
+    if (out_of_core == 0) return; // OPENVDB_DISABLE_DELAYED_LOAD: read whole already
+    const auto member = file_info_member(FileInfoTag<BufT>{});
+    auto bad = [&](const char* why) {
+        raise(NVDB_ERR_CORRUPT, -1,
+              "VDB file '%s' is corrupt: grid '%s': %s (its per-leaf sizes, the "
+              "file_delayed_load metadata, disagree with its data)",
+              path, grid.getName().c_str(), why);
+    };
+    if (out_of_core != leaves.size()) bad("some leaves were read and others not");
+    auto found = walked.grids.find(int64_t((leaves[0]->buffer().*member)->maskpos));
+    if (found == walked.grids.end()) bad("its first leaf is not where its data starts");
+    const WalkedLeaves::Grid& w = found->second;
+    const std::vector<int64_t>& pos = w.pos;
+    if (pos.size() != leaves.size() + 1) bad("its leaf count differs from its topology's");
+    const int64_t mask_bytes = int64_t(LeafT::NodeMaskType::memUsage());
+    for (size_t n = 0; n < leaves.size(); ++n) {
+        const typename BufT::FileInfo* info = leaves[n]->buffer().*member;
+        if (!info || int64_t(info->maskpos) != pos[n] ||
+            int64_t(info->bufpos) != pos[n] + mask_bytes || pos[n + 1] - pos[n] < mask_bytes) {
+            bad("a leaf's data is not where the file's leaves are");
+        }
+    }
+    const int fd = ::open(path, O_RDONLY | O_CLOEXEC);
+    if (fd < 0) {
+        raise(NVDB_ERR_CANNOT_OPEN, errno, "cannot open '%s': %s", path, std::strerror(errno));
+    }
+    struct Closer {
+        int fd;
+        ~Closer() { ::close(fd); }
+    } closer{fd};
+    const bool half = grid.saveFloatAsHalf();
+    const void* background = &grid.tree().background();
+    const openvdb::VersionId library(openvdb::OPENVDB_LIBRARY_MAJOR_VERSION,
+                                     openvdb::OPENVDB_LIBRARY_MINOR_VERSION);
+    std::vector<char> bytes;
+    std::vector<BufT> fresh;
+    for (size_t start = 0; start < leaves.size(); start += kLoadBatchLeaves) {
+        const size_t end = std::min(leaves.size(), start + kLoadBatchLeaves);
+        bytes.resize(size_t(pos[end] - pos[start]));
+        pread_all(fd, pos[start], bytes.size(), bytes.data(), path);
+        fresh = std::vector<BufT>(end - start); // allocated here, not in the workers' arenas
+        tbb::parallel_for(tbb::blocked_range<size_t>(start, end, 64), [&](const auto& r) {
+            for (size_t i = r.begin(); i != r.end(); ++i) {
+                MemoryBuf record(bytes.data() + (pos[i] - pos[start]),
+                                 size_t(pos[i + 1] - pos[i]));
+                std::istream is(&record);
+                is.exceptions(std::ios::failbit | std::ios::badbit);
+                openvdb::io::setVersion(is, library, w.version);
+                openvdb::io::setDataCompression(is, w.compression);
+                openvdb::io::setGridBackgroundValuePtr(is, background);
+                openvdb::io::setHalfFloat(is, half);
+                typename LeafT::NodeMaskType mask;
+                mask.load(is);
+                BufT& buf = fresh[i - start];
+                openvdb::io::readCompressedValues(is, buf.data(), LeafT::SIZE, mask, half);
+                leaves[i]->swap(buf); // `buf` now holds the file reference, freed with `fresh`
+            }
+        });
+    }
+}
+
+// --- parallel buffer writer ------------------------------------------------------------------
+
+/// Leaves compressed per batch (a batch's compressed bytes are held until written, so this
+/// bounds the writer's extra memory to a few MiB) and per task within a batch.
+constexpr size_t kWriteBatchLeaves = 4096;
+constexpr size_t kWriteTaskLeaves = 64;
+
+/// A grid that writes its leaf buffers the way Grid::writeBuffers does (every leaf's
+/// LeafNode::writeBuffers, in the tree's depth-first order, which is the leaf iterator's order)
+/// but compresses a batch of leaves in parallel, each task into its own string stream, and
+/// then copies the tasks' bytes to the file's stream in leaf order. The per-leaf bytes depend
+/// only on the leaf and on the two stream settings LeafNode::writeBuffers reads
+/// (io::getDataCompression and io::getGridBackgroundValuePtr, both copied), so the file is byte
+/// for byte the serial writer's. Shim-private: it keeps Grid<TreeT>'s type name, so readers
+/// see the normal grid type.
+template<typename TreeT>
+class ParallelWriteGrid final : public openvdb::Grid<TreeT>
+{
+public:
+    using Base = openvdb::Grid<TreeT>;
+    /// A shallow copy of `grid` (shares its tree and transform, owns its metadata).
+    explicit ParallelWriteGrid(Base& grid) : Base(grid, openvdb::ShallowCopy()) {}
+
+    void writeBuffers(std::ostream& os) const override
+    {
+        using LeafT = typename TreeT::LeafNodeType;
+        std::vector<const LeafT*> leaves;
+        leaves.reserve(this->tree().leafCount());
+        for (auto it = this->tree().cbeginLeaf(); it; ++it) leaves.push_back(it.getLeaf());
+        const uint32_t compression = openvdb::io::getDataCompression(os);
+        const void* background = openvdb::io::getGridBackgroundValuePtr(os);
+        const bool half = this->saveFloatAsHalf();
+        std::vector<std::string> parts;
+        for (size_t start = 0; start < leaves.size(); start += kWriteBatchLeaves) {
+            const size_t end = std::min(leaves.size(), start + kWriteBatchLeaves);
+            const size_t tasks = (end - start + kWriteTaskLeaves - 1) / kWriteTaskLeaves;
+            parts.assign(tasks, std::string());
+            tbb::parallel_for(tbb::blocked_range<size_t>(0, tasks, 1), [&](const auto& r) {
+                for (size_t t = r.begin(); t != r.end(); ++t) {
+                    std::ostringstream part(std::ios_base::binary);
+                    openvdb::io::setDataCompression(part, compression);
+                    openvdb::io::setGridBackgroundValuePtr(part, background);
+                    const size_t lo = start + t * kWriteTaskLeaves;
+                    const size_t hi = std::min(end, lo + kWriteTaskLeaves);
+                    for (size_t i = lo; i < hi; ++i) leaves[i]->writeBuffers(part, half);
+                    parts[t] = part.str();
+                }
+            });
+            for (const std::string& p : parts) os.write(p.data(), std::streamsize(p.size()));
+        }
+    }
+};
+
+/// The grid nvdb_file_write hands to io::File::write: a shallow copy, of the parallel writer's
+/// type for the plain-valued standard trees (unless this thread asked for the reference
+/// writer), else Grid::copyGrid's (bool, mask and point grids keep OpenVDB's writer).
+openvdb::GridBase::Ptr writable_copy(const openvdb::GridBase::Ptr& grid)
+{
+    if (!t_reference_writer) {
+        if (auto g = GridBase::grid<openvdb::FloatGrid>(grid)) {
+            return std::make_shared<ParallelWriteGrid<openvdb::FloatTree>>(*g);
+        } else if (auto g = GridBase::grid<openvdb::DoubleGrid>(grid)) {
+            return std::make_shared<ParallelWriteGrid<openvdb::DoubleTree>>(*g);
+        } else if (auto g = GridBase::grid<openvdb::Int32Grid>(grid)) {
+            return std::make_shared<ParallelWriteGrid<openvdb::Int32Tree>>(*g);
+        } else if (auto g = GridBase::grid<openvdb::Int64Grid>(grid)) {
+            return std::make_shared<ParallelWriteGrid<openvdb::Int64Tree>>(*g);
+        } else if (auto g = GridBase::grid<openvdb::Vec3SGrid>(grid)) {
+            return std::make_shared<ParallelWriteGrid<openvdb::Vec3STree>>(*g);
+        } else if (auto g = GridBase::grid<openvdb::Vec3DGrid>(grid)) {
+            return std::make_shared<ParallelWriteGrid<openvdb::Vec3DTree>>(*g);
+        } else if (auto g = GridBase::grid<openvdb::Vec3IGrid>(grid)) {
+            return std::make_shared<ParallelWriteGrid<openvdb::Vec3ITree>>(*g);
+        }
+    }
+    return grid->copyGrid();
+}
+
 openvdb::FloatGrid::ConstPtr level_set_of(const nvdb_grid& h)
 {
     openvdb::FloatGrid::ConstPtr g = GridBase::constGrid<openvdb::FloatGrid>(h.grid);

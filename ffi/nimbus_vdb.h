@@ -237,21 +237,31 @@ int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) N
  *  throws on short reads, so that truncation is always reported as NVDB_ERR_CORRUPT.
  *  Otherwise one grid per name in the given order (the first grid of that name; as in
  *  io::File, "name[N]" picks the N-th of several grids called "name"), and only those grids
- *  are read, with io::File::readGrid (no delayed loading): the other grids' data is neither
- *  parsed nor held. A missing name is NVDB_ERR_NO_SUCH_GRID with `detail` its index, found
+ *  are read, with io::File::readGrid: the other grids' data is neither parsed nor held.
+ *  When every named grid is a float or vec3s tree, the file is opened with delayed loading
+ *  (mapped, no private copy) and every leaf, its file position first checked against the
+ *  damaged-file walk's, is decompressed in parallel before this returns (no leaf is left in
+ *  the file); other types are read serially. A missing name is NVDB_ERR_NO_SUCH_GRID with `detail` its index, found
  *  before any voxel data is read. Truncation anywhere in the file is NVDB_ERR_CORRUPT (every
  *  grid descriptor's end offset is checked against the file size first, since io::File's
  *  seeking reader does not notice short reads), and so is damaged data in a grid that is read. */
 int nvdb_file_read(const char* path, const char* const* names, size_t name_count,
                    nvdb_grid_set** out, nvdb_status* status) NVDB_NOEXCEPT;
 
-/** Write `count` grids (of any value type) to `path` (overwriting it). `half` stores float
+/** Write `count` grids (of any value type) to `path` (overwriting it). Plain-valued grids
+ *  (float, double, int32, int64, vec3s/d/i) have their leaves compressed in parallel, writing
+ *  the bytes OpenVDB's serial writer writes. `half` stores float
  *  data as 16-bit half floats. `file_meta` (may be NULL: none) is written as the file-level
  *  metadata, every entry of it, including kinds that nvdb_file_meta_get does not list. The
  *  grids themselves are not modified. */
 int nvdb_file_write(const char* path, const nvdb_grid* const* grids, size_t count,
                     int32_t compression, int32_t half, const nvdb_file_meta* file_meta,
                     nvdb_status* status) NVDB_NOEXCEPT;
+
+/** On the calling thread only, make nvdb_file_write use OpenVDB's own serial buffer writer
+ *  (on != 0) instead of the shim's parallel one (0, the default), which writes the same bytes:
+ *  the reference the parallel writer is tested against. */
+void nvdb_set_reference_writer(int32_t on) NVDB_NOEXCEPT;
 
 /** Read the file-level metadata of `path` (io::File::getMetadata) into a new handle, after the
  *  same checks as nvdb_file_list. The handle keeps every entry for nvdb_file_write. */

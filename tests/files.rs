@@ -459,3 +459,129 @@ fn info_on_openvdb_tree_agrees_with_native_copy_on_openvdb_files() {
     let bunny = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/bunny_fog.vdb");
     assert_info_paths_agree(&bunny);
 }
+
+/// A `.vdb` file's bytes with its UUID (header bytes 21..57, random on every write) zeroed.
+fn bytes_without_uuid(p: &Path) -> Vec<u8> {
+    let mut b = std::fs::read(p).unwrap();
+    assert!(b.len() > 57, "{} is {} bytes", p.display(), b.len());
+    b[21..57].fill(0);
+    b
+}
+
+/// Writes `write(path)` once with OpenVDB's serial writer and once with the shim's parallel
+/// one; asserts the files are byte for byte equal (UUID aside) and returns the parallel file.
+fn assert_parallel_write_identical(dir: &Path, tag: &str, write: &dyn Fn(&Path)) -> PathBuf {
+    let (reference, parallel) = (dir.join(format!("{tag}_ref.vdb")), dir.join(format!("{tag}.vdb")));
+    vdb::set_reference_writer(true);
+    write(&reference);
+    vdb::set_reference_writer(false);
+    write(&parallel);
+    let (a, b) = (bytes_without_uuid(&reference), bytes_without_uuid(&parallel));
+    assert_eq!(a.len(), b.len(), "{tag}: file sizes differ");
+    if let Some(at) = a.iter().zip(&b).position(|(x, y)| x != y) {
+        panic!("{tag}: the parallel writer's file differs from OpenVDB's at byte {at}");
+    }
+    parallel
+}
+
+#[test]
+fn parallel_writer_writes_openvdb_bytes_for_every_codec_half_type_and_class() {
+    use glam::{IVec3, Vec3};
+    use nimbus::field::SparseField;
+    use nimbus::geom::Box3i;
+    use nimbus::grid::{Grid, GridClass};
+    use vdb::Compression;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // More leaves than one write batch (4096) and one read batch (8192): 24³ leaves, every
+    // voxel a hashed value; a seventh of the voxels left at the background, some set to an
+    // inactive non-background value and some to the negated background, so every kind of
+    // active-mask record (no mask, minus background, one or two inactive values) occurs.
+    let n = 192;
+    let dw = Box3i::new(IVec3::ZERO, IVec3::splat(n - 1));
+    let mut big = SparseField::new(dw, dw, 0.25f32);
+    let hash = |x: i32, y: i32, z: i32| {
+        let mut h = (x as u32).wrapping_mul(0x9E37_79B1) ^ (y as u32).wrapping_mul(0x85EB_CA77);
+        h ^= (z as u32).wrapping_mul(0xC2B2_AE3D);
+        h ^= h >> 15;
+        h.wrapping_mul(0x2C1B_3C6D)
+    };
+    for z in 0..n {
+        for y in 0..n {
+            for x in 0..n {
+                let h = hash(x, y, z);
+                let p = IVec3::new(x, y, z);
+                let leaf = hash(x / 8, y / 8, z / 8) % 4;
+                match (leaf, h % 7) {
+                    (_, 0) => {}
+                    (1, 1) => big.fill_box(Box3i::new(p, p), -0.25, false),
+                    (2, 1) => big.fill_box(Box3i::new(p, p), 3.0, false),
+                    (3, 1 | 2) => big.fill_box(Box3i::new(p, p), if h % 2 == 0 { 3.0 } else { 7.0 }, false),
+                    _ => {
+                        big.set(p, (h % 1000) as f32 / 100.0 - 5.0);
+                    }
+                }
+            }
+        }
+    }
+    let vw = Box3i::new(IVec3::splat(-64), IVec3::splat(191));
+    let mut vel = SparseField::new(vw, vw, Vec3::ZERO);
+    for i in 0..4000 {
+        let h = hash(i, 7, 11);
+        let p = IVec3::new((h % 250) as i32 - 60, (h / 250 % 250) as i32 - 60, (h / 62500 % 250) as i32 - 60);
+        vel.set(p, Vec3::new(i as f32, -(i as f32) * 0.5, 1.0 / (i + 1) as f32));
+    }
+    vel.fill_box(Box3i::new(IVec3::ZERO, IVec3::splat(127)), Vec3::new(0.5, 0.5, 0.5), true);
+    vel.fill_box(Box3i::new(IVec3::splat(-64), IVec3::splat(-57)), Vec3::new(1.0, 2.0, 2.0), false);
+    let empty = SparseField::new(dw, dw, 0.0f32);
+    let native = vec![
+        Grid::float("big", GridClass::FogVolume, big),
+        Grid::vec3("vel", GridClass::Staggered, vel),
+        Grid::float("empty", GridClass::FogVolume, empty),
+    ];
+    // OpenVDB's own grids: a level set (negative background inside), a fog volume with active
+    // tiles, a covariant vec3s gradient, and an int32 grid passed through as an opaque handle.
+    vdb_tool(d, &["-quiet", "-sphere", "r=3.0", "d=40", "w=3", "name=ls", "-o", "ls.vdb"]);
+    let mut handles = vdb::read_grids(d.join("ls.vdb"), None).unwrap();
+    handles.extend(vdb::read_grids(fog(d), None).unwrap());
+    handles.extend(vdb::read_grids(common::gradient_file(d, "grad.vdb"), None).unwrap());
+    let ints = vdb::read_grids_opaque(int_grid_file(d, "ints.vdb"), &["ints".into()]).unwrap();
+    let mut sizes = Vec::new();
+    for compression in [Compression::Auto, Compression::Blosc, Compression::ActiveMask, Compression::Zip, Compression::None] {
+        for half in [false, true] {
+            let opts = WriteOptions { compression, half };
+            let tag = format!("{compression:?}_{half}");
+            let nat = assert_parallel_write_identical(d, &format!("native_{tag}"), &|p| {
+                vdb::write_file(p, &native, opts).unwrap()
+            });
+            let vdbs = assert_parallel_write_identical(d, &format!("openvdb_{tag}"), &|p| {
+                let refs: Vec<&vdb::VdbGrid> = handles.iter().chain(&ints).collect();
+                vdb::write_grids(p, &refs, opts).unwrap()
+            });
+            sizes.push(std::fs::metadata(&nat).unwrap().len());
+            if half {
+                continue;
+            }
+            // Read back (through the delayed-loading parallel read): the same grids.
+            let back = vdb::read_file(&nat, None).unwrap();
+            assert_eq!(back.grids.len(), native.len());
+            for want in &native {
+                let (g, _) = back.grids.iter().find(|(g, _)| g.name == want.name).unwrap();
+                let (got, mut want) = (vdb::grid_to_raw(g).unwrap(), vdb::grid_to_raw(want).unwrap());
+                // Writing a vec3 grid records its vector type ("invariant"), reading keeps it.
+                want.vector_type = got.vector_type.clone();
+                common::assert_same_grid(&got, &want);
+            }
+            let names: Vec<String> = handles.iter().map(|h| h.name().to_owned()).collect();
+            let back = vdb::read_grids(&vdbs, Some(&names[..])).unwrap();
+            for (g, want) in back.iter().zip(&handles) {
+                assert_eq!(g.name(), want.name());
+                common::assert_same_grid(&g.to_raw().unwrap(), &want.to_raw().unwrap());
+            }
+        }
+    }
+    // The codecs and half floats do change the bytes (so equal files are not a given).
+    sizes.sort();
+    sizes.dedup();
+    assert!(sizes.len() >= 6, "file sizes {sizes:?}");
+}

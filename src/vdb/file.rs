@@ -241,6 +241,14 @@ impl FileMetadata {
     }
 }
 
+/// On the calling thread, write `.vdb` files with OpenVDB's own serial buffer writer (`true`)
+/// instead of the shim's parallel one (`false`, the default), which writes the same bytes: the
+/// reference the parallel writer is tested against (`tests/files.rs`).
+pub fn set_reference_writer(on: bool) {
+    // SAFETY: sets a thread-local flag in the shim; no pointers, cannot fail.
+    unsafe { sys::nvdb_set_reference_writer(on as i32) };
+}
+
 /// Write grids to `path` atomically: into a temporary file in the same directory, then renamed
 /// over `path`. On failure nothing is left behind and an existing `path` is untouched. (See
 /// `crate::output` for symlinks, devices and FIFOs.)

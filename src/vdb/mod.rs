@@ -30,8 +30,8 @@ use std::sync::OnceLock;
 
 pub use error::{Result, VdbError};
 pub use file::{
-    FileMetadata, list_grids, read_file_metadata, read_grids, read_grids_opaque, write_grids,
-    write_grids_with,
+    FileMetadata, list_grids, read_file_metadata, read_grids, read_grids_opaque, set_reference_writer,
+    write_grids, write_grids_with,
 };
 pub use frustum::{UnsupportedForOpenVdb, VdbFrustum, frustum_from_vdb, frustum_to_vdb};
 pub use grid::VdbGrid;

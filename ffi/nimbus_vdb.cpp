@@ -2664,24 +2664,25 @@ public:
 /// The grid nvdb_file_write hands to io::File::write: a shallow copy, of the parallel writer's
 /// type for the plain-valued standard trees (unless this thread asked for the reference
 /// writer), else Grid::copyGrid's (bool, mask and point grids keep OpenVDB's writer).
+/// `out` = a ParallelWriteGrid sharing `grid`'s tree, when `grid` is a Grid<TreeT>.
+template<typename TreeT>
+bool parallel_writer_of(const GridBase::Ptr& grid, GridBase::Ptr& out)
+{
+    auto g = GridBase::grid<openvdb::Grid<TreeT>>(grid);
+    if (g) out = std::make_shared<ParallelWriteGrid<TreeT>>(*g);
+    return bool(g);
+}
+
 openvdb::GridBase::Ptr writable_copy(const openvdb::GridBase::Ptr& grid)
 {
-    if (!t_reference_writer) {
-        if (auto g = GridBase::grid<openvdb::FloatGrid>(grid)) {
-            return std::make_shared<ParallelWriteGrid<openvdb::FloatTree>>(*g);
-        } else if (auto g = GridBase::grid<openvdb::DoubleGrid>(grid)) {
-            return std::make_shared<ParallelWriteGrid<openvdb::DoubleTree>>(*g);
-        } else if (auto g = GridBase::grid<openvdb::Int32Grid>(grid)) {
-            return std::make_shared<ParallelWriteGrid<openvdb::Int32Tree>>(*g);
-        } else if (auto g = GridBase::grid<openvdb::Int64Grid>(grid)) {
-            return std::make_shared<ParallelWriteGrid<openvdb::Int64Tree>>(*g);
-        } else if (auto g = GridBase::grid<openvdb::Vec3SGrid>(grid)) {
-            return std::make_shared<ParallelWriteGrid<openvdb::Vec3STree>>(*g);
-        } else if (auto g = GridBase::grid<openvdb::Vec3DGrid>(grid)) {
-            return std::make_shared<ParallelWriteGrid<openvdb::Vec3DTree>>(*g);
-        } else if (auto g = GridBase::grid<openvdb::Vec3IGrid>(grid)) {
-            return std::make_shared<ParallelWriteGrid<openvdb::Vec3ITree>>(*g);
-        }
+    using namespace openvdb;
+    GridBase::Ptr out;
+    if (!t_reference_writer &&
+        (parallel_writer_of<FloatTree>(grid, out) || parallel_writer_of<DoubleTree>(grid, out) ||
+         parallel_writer_of<Int32Tree>(grid, out) || parallel_writer_of<Int64Tree>(grid, out) ||
+         parallel_writer_of<Vec3STree>(grid, out) || parallel_writer_of<Vec3DTree>(grid, out) ||
+         parallel_writer_of<Vec3ITree>(grid, out))) {
+        return out;
     }
     return grid->copyGrid();
 }

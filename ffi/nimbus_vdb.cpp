@@ -2498,7 +2498,7 @@ template struct FileInfoAccess<FileInfoTag<Vec3SBuffer>, &Vec3SBuffer::mFileInfo
 
 /// Leaves decompressed per batch: one pread of the batch's records, then the leaves in
 /// parallel.
-constexpr size_t kLoadBatchLeaves = 8192;
+constexpr size_t kLoadBatchLeaves = 2048;
 
 /// A read-only std::streambuf over bytes in memory (one leaf's record).
 class MemoryBuf : public std::streambuf
@@ -2612,7 +2612,7 @@ void load_delayed(GridT& grid, const WalkedLeaves& walked, const char* path)
 
 /// Leaves compressed per batch (a batch's compressed bytes are held until written, so this
 /// bounds the writer's extra memory to a few MiB) and per task within a batch.
-constexpr size_t kWriteBatchLeaves = 4096;
+constexpr size_t kWriteBatchLeaves = 1024;
 constexpr size_t kWriteTaskLeaves = 64;
 
 /// A grid that writes its leaf buffers the way Grid::writeBuffers does (every leaf's

@@ -493,7 +493,7 @@ fn parallel_writer_writes_openvdb_bytes_for_every_codec_half_type_and_class() {
     use vdb::Compression;
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    // More leaves than one write batch (4096) and one read batch (8192): 24³ leaves, every
+    // More leaves than one write batch (1024) and one read batch (2048): 24³ leaves, every
     // voxel a hashed value; a seventh of the voxels left at the background, some set to an
     // inactive non-background value and some to the negated background, so every kind of
     // active-mask record (no mask, minus background, one or two inactive values) occurs.

@@ -81,3 +81,11 @@ vc = vs + [(OFF[0], OFF[1], Z0), (OFF[0], OFF[1], Z1)]
 c0, c1 = 2 * N + 1, 2 * N + 2
 fan = [[c0, (i + 1) % N + 1, i + 1] for i in range(N)] + [[c1, N + i + 1, N + (i + 1) % N + 1] for i in range(N)]
 write(os.path.join(out, 'star_centre.obj'), vc, fan + sides)
+
+# (e) the convex prism of tests/mesh_polygons.rs: the 8 000-corner circle (radius 1, offset OFF),
+# same caps and side quads; and its centre fan for vdb_tool.
+pts = [(math.cos(2 * math.pi * i / N) + OFF[0], math.sin(2 * math.pi * i / N) + OFF[1]) for i in range(N)]
+vs = [(p[0], p[1], z) for z in (Z0, Z1) for p in pts]
+write(os.path.join(out, 'circle.obj'), vs, [list(range(N, 0, -1)), list(range(N + 1, 2 * N + 1))] + sides)
+vc = vs + [(OFF[0], OFF[1], Z0), (OFF[0], OFF[1], Z1)]
+write(os.path.join(out, 'circle_centre.obj'), vc, fan + sides)

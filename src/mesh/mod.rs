@@ -5,6 +5,8 @@
 //! from outside, i.e. their right-hand normal points out of the enclosed volume.
 
 pub mod polygon;
+mod sweep;
+mod sweep_status;
 pub mod shapes;
 
 use glam::DVec3;
@@ -87,6 +89,17 @@ pub enum MeshError {
         path: PathBuf,
         /// Number of degenerate triangles dropped.
         dropped: usize,
+    },
+    /// A polygon whose outline cannot be triangulated (crossing itself, visiting a point twice,
+    /// enclosing no area).
+    #[error("{path}:{at}: {problem}")]
+    BadPolygon {
+        /// The file.
+        path: PathBuf,
+        /// The face's 1-based line number (or its number among the faces, when unknown).
+        at: String,
+        /// What is wrong with it (part of the message, so not a separate error source).
+        problem: polygon::PolygonError,
     },
     /// An error reported by the OBJ parser that the line scan did not catch.
     #[error("{path}: OBJ parse error: {message}")]
@@ -319,7 +332,7 @@ pub fn load_obj(path: impl AsRef<Path>, opts: &ObjOptions) -> Result<ObjMesh, Me
 /// line elements (`p`, `l`).
 pub fn load_obj_str(text: &str, path: &Path, opts: &ObjOptions) -> Result<ObjMesh, MeshError> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    scan_obj(text, path)?;
+    let face_lines = scan_obj(text, path)?;
     let mut warnings = Vec::new();
     // Blank material statements (keeping the line count), so no material can break the geometry.
     let cleaned: String = text
@@ -356,24 +369,30 @@ pub fn load_obj_str(text: &str, path: &Path, opts: &ObjOptions) -> Result<ObjMes
             objects.push(m.name.clone());
         }
     }
-    let selected: Vec<&tobj::Model> = match &opts.object {
-        None => models.iter().collect(),
-        Some(name) => {
-            let s: Vec<&tobj::Model> = models.iter().filter(|m| &m.name == name).collect();
-            if s.is_empty() {
-                return Err(MeshError::NoSuchObject {
-                    path: path.to_path_buf(),
-                    name: name.clone(),
-                    available: objects,
-                });
-            }
-            s
-        }
-    };
+    if let Some(name) = &opts.object
+        && !models.iter().any(|m| &m.name == name)
+    {
+        return Err(MeshError::NoSuchObject {
+            path: path.to_path_buf(),
+            name: name.clone(),
+            available: objects,
+        });
+    }
+    // Each model's first face among all faces of three or more corners (models and their faces
+    // come in file order), to name a face's line in errors.
+    let mut first_face = Vec::with_capacity(models.len());
+    let mut faces_before = 0usize;
+    for m in &models {
+        first_face.push(faces_before);
+        faces_before += m.mesh.face_arities.iter().filter(|&&k| k >= 3).count();
+    }
     let mut mesh = TriMesh::default();
-    for m in selected {
+    for (mi, m) in models.iter().enumerate() {
+        if opts.object.as_ref().is_some_and(|name| &m.name != name) {
+            continue;
+        }
         let p = &m.mesh.positions;
-        let mut positions: Vec<DVec3> = p
+        let positions: Vec<DVec3> = p
             .chunks_exact(3)
             .map(|c| DVec3::new(c[0], c[1], c[2]))
             .collect();
@@ -384,9 +403,18 @@ pub fn load_obj_str(text: &str, path: &Path, opts: &ObjOptions) -> Result<ObjMes
         } else {
             let mut tris = Vec::with_capacity(idx.len());
             let mut start = 0usize;
+            let mut face = first_face[mi];
             for &k in &m.mesh.face_arities {
                 let end = (start + k as usize).min(idx.len());
-                tris.extend(polygon::triangulate(&mut positions, &idx[start..end]));
+                let t = polygon::triangulate(&positions, &idx[start..end]).map_err(|problem| {
+                    let at = match face_lines.get(face) {
+                        Some(&(line, corners)) if corners == end - start => line.to_string(),
+                        _ => format!("face {}", face + 1),
+                    };
+                    MeshError::BadPolygon { path: path.to_path_buf(), at, problem }
+                })?;
+                tris.extend(t);
+                face += usize::from(k >= 3);
                 start = end;
             }
             tris
@@ -430,8 +458,9 @@ fn compact_vertices(mesh: &mut TriMesh) {
     mesh.positions = kept;
 }
 
-/// Line-by-line check of the OBJ text for the errors the parser reports without a line number.
-fn scan_obj(text: &str, path: &Path) -> Result<(), MeshError> {
+/// Line-by-line check of the OBJ text for the errors the parser reports without a line number;
+/// returns the line and corner count of every face of three or more corners, in file order.
+fn scan_obj(text: &str, path: &Path) -> Result<Vec<(usize, usize)>, MeshError> {
     let malformed = |line: usize, message: String| MeshError::Malformed {
         path: path.to_path_buf(),
         line,
@@ -441,6 +470,7 @@ fn scan_obj(text: &str, path: &Path) -> Result<(), MeshError> {
         .lines()
         .filter(|l| l.split_whitespace().next() == Some("v"))
         .count();
+    let mut face_lines = Vec::new();
     let (mut nv, mut faces, mut points, mut lines, mut any) =
         (0usize, 0usize, 0usize, 0usize, false);
     for (ln, raw) in text.lines().enumerate() {
@@ -511,7 +541,10 @@ fn scan_obj(text: &str, path: &Path) -> Result<(), MeshError> {
                     ("p", n) => points += n,
                     ("l", _) | ("f", 2) => lines += 1,
                     ("f", 1) => points += 1,
-                    _ => faces += 1,
+                    (_, n) => {
+                        faces += 1;
+                        face_lines.push((ln, n));
+                    }
                 }
             }
             _ => {}
@@ -530,5 +563,5 @@ fn scan_obj(text: &str, path: &Path) -> Result<(), MeshError> {
             lines,
         });
     }
-    Ok(())
+    Ok(face_lines)
 }

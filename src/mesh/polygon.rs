@@ -1,199 +1,240 @@
 //! Polygon triangulation for OBJ faces with more than three corners.
 //!
 //! Small convex polygons keep the fan from their first corner (what `tobj` and most tools do,
-//! so quads triangulate as before). Every other polygon (non-convex, or more than
-//! [`FAN_MAX`] corners) is projected onto the plane of its Newell normal and triangulated by
-//! ear clipping with a z-order hash (`earcutr`, a port of Mapbox's earcut: O(n log n) on
-//! typical polygons). Its ear order clips every other corner around the ring, so a big convex
-//! polygon becomes nested rings of triangles of growing size instead of a fan of slivers that
-//! all meet at one corner and each span the polygon (which made an 8 000-corner cap bin every
-//! sliver into every block of a level set). Triangles keep the polygon's orientation.
+//! so quads triangulate as before). Every other polygon (non-convex, or more than [`FAN_MAX`]
+//! corners) is projected onto a coordinate plane (the one across the largest component of its
+//! Newell normal: coordinates are copied, not computed, so exact predicates see the file's
+//! numbers) and triangulated by a sweep line (`mesh::sweep`): monotone decomposition, then the
+//! stack algorithm on every monotone piece, O(n log n) for any outline. Every corner stays a
+//! corner (collinear ones included: the side faces of a prism share them, so no T-junction opens
+//! the mesh), no vertex is added, and the triangles keep the polygon's orientation.
+//!
+//! Weakly simple outlines triangulate: an outline may touch itself (a corner visited twice, a
+//! hole joined to the outline by a bridge edge walked both ways — a keyhole). An outline that
+//! crosses itself is refused ([`PolygonError`]; the loader names the file and line), never
+//! fanned. Every result is verified before it is returned: n − 2 triangles, none turned against
+//! the polygon (exact orientation), their areas adding up to the polygon's (relative 1e-9),
+//! every outline edge used once in its direction and every other edge once each way. A result
+//! that fails is refused as well. Consecutive repeated corners are dropped (a zero-length edge),
+//! and a polygon whose corners all lie on one line becomes its fan of zero-area triangles, which
+//! the loader drops and counts as degenerate. A warped quad (no one plane) whose projection
+//! crosses keeps its fan.
 
+use super::sweep;
 use glam::{DVec2, DVec3};
+use robust::{Coord, orient2d};
 
 /// Largest polygon (corners) that is fan-triangulated when it is convex.
 pub const FAN_MAX: usize = 8;
 
+/// Why a polygon cannot be triangulated (corner numbers are 1-based positions in the face).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum PolygonError {
+    /// Two edges of the outline cross (touching is fine: a corner visited twice, a bridge edge
+    /// walked both ways).
+    #[error(
+        "{corners}-corner polygon: its outline crosses itself (near corner {corner}); an outline may touch itself but not cross: split it into simple polygons"
+    )]
+    SelfIntersecting {
+        /// Number of corners of the face.
+        corners: usize,
+        /// A corner next to the crossing (1-based).
+        corner: usize,
+    },
+    /// The outline encloses no area although its corners are not all on one line (a
+    /// figure-eight whose lobes cancel, for instance).
+    #[error("{corners}-corner polygon: its outline encloses no area but its corners are not on one line (a self-crossing outline?)")]
+    NoArea {
+        /// Number of corners of the face.
+        corners: usize,
+    },
+}
+
 /// Triangles (corner indices, oriented as the polygon) of the polygon with corners `corners`
-/// (indices into `positions`, in order). A polygon with no area in its projection, or one the
-/// ear clipper cannot triangulate, gets the fan (the behaviour of every OBJ loader). Every
-/// corner stays on the outline (no T-junctions); a few centroids may be appended to
-/// `positions` (see `restore_ring_corners`).
-pub fn triangulate(positions: &mut Vec<DVec3>, corners: &[u32]) -> Vec<[u32; 3]> {
+/// (indices into `positions`, in order). Every corner stays on the outline (no T-junctions)
+/// and no vertex is added. Errors on outlines that cross themselves (see the module
+/// documentation).
+pub fn triangulate(positions: &[DVec3], corners: &[u32]) -> Result<Vec<[u32; 3]>, PolygonError> {
+    triangulate_counting(positions, corners).0
+}
+
+/// [`triangulate`], also returning the work of the sweep: its predicate evaluations
+/// (orientation tests and sweep-order comparisons), counted independently of time, for the
+/// scaling tests and benches (0 on the small-polygon fast path). Same triangles.
+pub fn triangulate_counting(positions: &[DVec3], corners: &[u32]) -> (Result<Vec<[u32; 3]>, PolygonError>, u64) {
+    let (r, work) = triangulate_outline(positions, corners);
+    if r.is_err() && corners.len() == 4 && warped_quad(positions, corners) {
+        return (Ok(vec![[corners[0], corners[1], corners[2]], [corners[0], corners[2], corners[3]]]), work);
+    }
+    (r, work)
+}
+
+/// True when the quad `c` (indices into `positions`) is warped: the normals of its two fan
+/// triangles are neither parallel nor opposite (sine of their angle above 1e-6). A warped quad
+/// has no one plane, so a crossing in the Newell plane is no proof of a wrong outline; it keeps
+/// the fan (two triangles, as every loader does). A planar bow tie has opposite normals.
+fn warped_quad(positions: &[DVec3], c: &[u32]) -> bool {
+    let [a, b, cc, d] = [c[0], c[1], c[2], c[3]].map(|i| positions[i as usize]);
+    let (n1, n2) = ((b - a).cross(cc - a), (cc - a).cross(d - a));
+    let (l1, l2) = (n1.length(), n2.length());
+    l1 > 0.0 && l2 > 0.0 && (n1 / l1).cross(n2 / l2).length() > 1e-6
+}
+
+fn triangulate_outline(positions: &[DVec3], corners: &[u32]) -> (Result<Vec<[u32; 3]>, PolygonError>, u64) {
     let n = corners.len();
     if n < 3 {
-        return Vec::new();
+        return (Ok(Vec::new()), 0);
     }
-    let fan = || (1..n - 1).map(|i| [corners[0], corners[i], corners[i + 1]]).collect();
+    let fan = |c: &[u32]| (1..c.len() - 1).map(|i| [c[0], c[i], c[i + 1]]).collect::<Vec<_>>();
     if n == 3 {
-        return fan();
+        return (Ok(fan(corners)), 0);
     }
     // Coordinates relative to the first corner (meshes far from the origin keep their digits).
     let o = positions[corners[0] as usize];
     let p: Vec<DVec3> = corners.iter().map(|&c| positions[c as usize] - o).collect();
-    // Newell normal; project along its largest component.
+    // Fast path, as before: a small strictly convex polygon is its fan.
+    let (q, area2) = project_relative(&p);
+    if n <= FAN_MAX && area2.is_finite() && area2 != 0.0 && is_convex(&q, area2) {
+        return (Ok(fan(corners)), 0);
+    }
+    // Drop consecutive repeated corners (same vertex or same position): zero-length edges.
+    let ring: Vec<usize> = (0..n)
+        .filter(|&i| {
+            let j = (i + 1) % n;
+            corners[i] != corners[j] && p[i] != p[j]
+        })
+        .collect();
+    if ring.len() < 3 {
+        // At most two distinct places: the corners are on a line.
+        return (Ok(fan(corners)), 0);
+    }
+    let m = ring.len();
+    let all_on_a_line = || {
+        let a = p[0];
+        let far = p.iter().copied().max_by(|x, y| (*x - a).length_squared().total_cmp(&(*y - a).length_squared()));
+        let d = far.unwrap_or(a) - a;
+        p.iter().all(|&x| d.cross(x - a).length_squared() <= 1e-24 * d.length_squared() * d.length_squared())
+    };
+    let no_area = || if all_on_a_line() { Ok(fan(corners)) } else { Err(PolygonError::NoArea { corners: n }) };
+    // The plane: the file's own coordinates on the two axes across the Newell normal's largest
+    // component, swapped when that component is negative (so the outline runs
+    // counter-clockwise); exact predicates then decide on the numbers of the file.
+    let pr: Vec<DVec3> = ring.iter().map(|&i| p[i]).collect();
+    let nrm = newell(&pr);
+    if !(nrm.is_finite() && nrm != DVec3::ZERO) {
+        return (no_area(), 0);
+    }
+    let axis = nrm.abs().max_position();
+    let (mut u, mut v) = ((axis + 1) % 3, (axis + 2) % 3);
+    if nrm[axis] < 0.0 {
+        std::mem::swap(&mut u, &mut v);
+    }
+    let qa: Vec<DVec2> = ring.iter().map(|&i| {
+        let x = positions[corners[i] as usize];
+        DVec2::new(x[u], x[v])
+    }).collect();
+    let qr: Vec<DVec2> = pr.iter().map(|x| DVec2::new(x[u], x[v])).collect();
+    let area2 = shoelace(&qr);
+    if !(area2.is_finite() && area2 > 0.0) {
+        return (no_area(), 0);
+    }
+    let lift = |t: &[u32; 3]| t.map(|k| corners[ring[k as usize]]);
+    if m == 3 {
+        return (Ok(vec![lift(&[0, 1, 2])]), 0);
+    }
+    let (tris, work) = sweep::triangulate(&qa);
+    let crossing = |k: usize| PolygonError::SelfIntersecting { corners: n, corner: ring[k % m] + 1 };
+    let tris = match tris {
+        Ok(t) => t,
+        Err(sweep::SweepError::Crossing(k)) => return (Err(crossing(k)), work),
+    };
+    if let Err(k) = verify(&qa, &qr, area2, &tris) {
+        return (Err(crossing(k)), work);
+    }
+    (Ok(tris.iter().map(lift).collect()), work)
+}
+
+/// Checks that `tris` (ring positions) tile the counter-clockwise outline `qa` (`qr`: the same
+/// relative to its first corner, doubled area `area2`): m − 2 triangles, none clockwise (exact),
+/// doubled areas adding up to `area2` (relative 1e-9), each outline edge used once forwards and
+/// never backwards, every other edge once each way. On failure, a ring position near the fault.
+fn verify(qa: &[DVec2], qr: &[DVec2], area2: f64, tris: &[[u32; 3]]) -> Result<(), usize> {
+    let m = qa.len();
+    if tris.len() != m - 2 {
+        return Err(0);
+    }
+    let c = |i: u32| Coord { x: qa[i as usize].x, y: qa[i as usize].y };
+    let mut sum = 0.0;
+    let mut edges = rustc_hash::FxHashMap::<(u32, u32), u32>::default();
+    edges.reserve(3 * tris.len());
+    for t in tris {
+        if orient2d(c(t[0]), c(t[1]), c(t[2])) < 0.0 {
+            return Err(t[0] as usize);
+        }
+        let [a, b, cc] = t.map(|i| qr[i as usize]);
+        sum += (b - a).perp_dot(cc - a);
+        for k in 0..3 {
+            *edges.entry((t[k], t[(k + 1) % 3])).or_default() += 1;
+        }
+    }
+    if !((sum - area2).abs() <= 1e-9 * area2) {
+        return Err(0);
+    }
+    let forward = |a: u32, b: u32| b as usize == (a as usize + 1) % m;
+    for i in 0..m as u32 {
+        let j = (i + 1) % m as u32;
+        if edges.get(&(i, j)) != Some(&1) || edges.contains_key(&(j, i)) {
+            return Err(i as usize);
+        }
+    }
+    for (&(a, b), &k) in &edges {
+        if k != 1 || (!forward(a, b) && edges.get(&(b, a)) != Some(&1)) {
+            return Err(a as usize);
+        }
+    }
+    Ok(())
+}
+
+/// Newell's normal of the outline `p` (twice the vector area).
+fn newell(p: &[DVec3]) -> DVec3 {
+    let n = p.len();
     let mut nrm = DVec3::ZERO;
     for i in 0..n {
         let (a, b) = (p[i], p[(i + 1) % n]);
-        nrm += DVec3::new(
-            (a.y - b.y) * (a.z + b.z),
-            (a.z - b.z) * (a.x + b.x),
-            (a.x - b.x) * (a.y + b.y),
-        );
+        nrm += DVec3::new((a.y - b.y) * (a.z + b.z), (a.z - b.z) * (a.x + b.x), (a.x - b.x) * (a.y + b.y));
     }
-    let axis = nrm.abs().max_position();
+    nrm
+}
+
+/// The polygon `p` projected along its Newell normal's largest component (right-handed, so the
+/// outline runs counter-clockwise when the normal's component is positive), and the projected
+/// outline's signed doubled area: the small polygons' convexity test.
+fn project_relative(p: &[DVec3]) -> (Vec<DVec2>, f64) {
+    let axis = newell(p).abs().max_position();
     let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
     let q: Vec<DVec2> = p.iter().map(|x| DVec2::new(x[u], x[v])).collect();
-    let area2: f64 = (0..n).map(|i| q[i].perp_dot(q[(i + 1) % n])).sum();
-    if !(area2.abs() > 0.0 && area2.is_finite()) {
-        return fan();
-    }
-    if n <= FAN_MAX && is_convex(&q, area2) {
-        return fan();
-    }
-    // Corners (nearly) collinear with their neighbours confuse the ear clipper (it then emits
-    // overlapping triangles): clip the simplified outline, and put them back afterwards.
-    let keep = simplify(&q);
-    if keep.len() < 3 {
-        return fan();
-    }
-    let flat: Vec<f64> = keep.iter().flat_map(|&i| [q[i].x, q[i].y]).collect();
-    let Ok(idx) = earcutr::earcut(&flat, &[], 2) else {
-        return fan();
-    };
-    if idx.is_empty() || idx.len() % 3 != 0 || idx.iter().any(|&i| i >= keep.len()) {
-        return fan();
-    }
-    let idx: Vec<usize> = idx.iter().map(|&i| keep[i]).collect();
-    // Ring positions, oriented as the polygon. The clipper's triangles must share one
-    // orientation and add up to the polygon's area; otherwise (self-intersecting outlines)
-    // the fan is kept.
-    let signed = |t: &[usize]| (q[t[1]] - q[t[0]]).perp_dot(q[t[2]] - q[t[0]]);
-    let pos = idx.chunks_exact(3).filter(|t| signed(t) > 0.0).count();
-    let neg = idx.chunks_exact(3).filter(|t| signed(t) < 0.0).count();
-    let sum: f64 = idx.chunks_exact(3).map(signed).sum();
-    let simplified: f64 = (0..keep.len()).map(|i| q[keep[i]].perp_dot(q[keep[(i + 1) % keep.len()]])).sum();
-    if pos.min(neg) > 0 || (sum.abs() - simplified.abs()).abs() > 1e-9 * simplified.abs() {
-        return fan();
-    }
-    let flip = (sum > 0.0) != (area2 > 0.0);
-    let ring: Vec<[usize; 3]> = idx
-        .chunks_exact(3)
-        .filter(|t| signed(t) != 0.0)
-        .map(|t| if flip { [t[0], t[2], t[1]] } else { [t[0], t[1], t[2]] })
-        .collect();
-    restore_ring_corners(positions, corners, &ring)
+    let area2 = shoelace(&q);
+    (q, area2)
 }
 
-/// The ear clipper drops corners that are collinear with their neighbours (or repeat one), so a
-/// triangle edge can span several polygon edges: a T-junction that would open the mesh where a
-/// neighbouring face uses those corners. Each triangle edge on the boundary that is not a polygon
-/// edge gets the dropped corners back (the ring between its ends): a triangle with one such edge
-/// becomes a fan from its opposite corner, one with more a fan from its centroid (a new vertex).
-fn restore_ring_corners(positions: &mut Vec<DVec3>, corners: &[u32], ring: &[[usize; 3]]) -> Vec<[u32; 3]> {
-    let n = corners.len();
-    let edges: rustc_hash::FxHashSet<(usize, usize)> =
-        ring.iter().flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])]).collect();
-    // A boundary edge a → b that skips ring corners: the corners strictly between.
-    let skipped = |a: usize, b: usize| -> usize {
-        if edges.contains(&(b, a)) {
-            0
-        } else {
-            (b + n - a) % n - 1
-        }
-    };
-    // The boundary must walk the ring exactly once (it does for a simple polygon); otherwise
-    // (self-intersecting outlines) keep the fan.
-    let walked: usize = ring
-        .iter()
-        .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
-        .filter(|&(a, b)| !edges.contains(&(b, a)))
-        .map(|(a, b)| (b + n - a) % n)
-        .sum();
-    if walked != n {
-        return (1..n - 1).map(|i| [corners[0], corners[i], corners[i + 1]]).collect();
-    }
-    let mut out = Vec::with_capacity(ring.len() + 8);
-    for t in ring {
-        let gaps = [skipped(t[0], t[1]), skipped(t[1], t[2]), skipped(t[2], t[0])];
-        let split = gaps.iter().filter(|&&g| g > 0).count();
-        if split == 0 {
-            out.push(t.map(|i| corners[i]));
-            continue;
-        }
-        // The triangle's outline with the skipped corners.
-        let mut outline: Vec<usize> = Vec::new();
-        for k in 0..3 {
-            let a = t[k];
-            outline.push(a);
-            for j in 1..=gaps[k] {
-                outline.push((a + j) % n);
-            }
-        }
-        if split == 1 {
-            // Fan from the corner opposite the split edge (the one after it in the outline).
-            let k = gaps.iter().position(|&g| g > 0).unwrap_or(0);
-            let apex = t[(k + 2) % 3];
-            let start = outline.iter().position(|&i| i == apex).unwrap_or(0);
-            let m = outline.len();
-            for j in 1..m - 1 {
-                let (b, c) = (outline[(start + j) % m], outline[(start + j + 1) % m]);
-                out.push([corners[apex], corners[b], corners[c]]);
-            }
-        } else {
-            let c = (positions[corners[t[0]] as usize]
-                + positions[corners[t[1]] as usize]
-                + positions[corners[t[2]] as usize])
-                / 3.0;
-            let ci = positions.len() as u32;
-            positions.push(c);
-            let m = outline.len();
-            for j in 0..m {
-                out.push([ci, corners[outline[j]], corners[outline[(j + 1) % m]]]);
-            }
-        }
-    }
-    out
-}
-
-/// Ring positions of the corners of `q` that are not (nearly) collinear with their kept
-/// neighbours: a corner goes when the triangle it makes with them has less than 1e-12 of the
-/// area of the square on its longer side (repeated corners go too).
-fn simplify(q: &[DVec2]) -> Vec<usize> {
-    let n = q.len();
-    let mut next: Vec<usize> = (1..=n).map(|i| i % n).collect();
-    let mut prev: Vec<usize> = (0..n).map(|i| (i + n - 1) % n).collect();
-    let mut alive = n;
-    let flat = |a: usize, b: usize, c: usize| {
-        let (u, w) = (q[b] - q[a], q[c] - q[b]);
-        u.perp_dot(w).abs() <= 1e-12 * u.length_squared().max(w.length_squared())
-    };
-    // Each removal re-checks the previous corner, so the loop ends after O(n) steps.
-    let mut i = 0;
-    let mut steps = 0;
-    while alive > 3 && steps < 3 * n {
-        steps += 1;
-        let (a, c) = (prev[i], next[i]);
-        if flat(a, i, c) {
-            next[a] = c;
-            prev[c] = a;
-            alive -= 1;
-            next[i] = usize::MAX;
-            i = a;
-        } else {
-            i = c;
-        }
-    }
-    (0..n).filter(|&i| next[i] != usize::MAX).collect()
+/// Signed doubled area of the outline `q`.
+fn shoelace(q: &[DVec2]) -> f64 {
+    (0..q.len()).map(|i| q[i].perp_dot(q[(i + 1) % q.len()])).sum()
 }
 
 /// True when every turn of the projected polygon `q` (signed doubled area `area2`) goes the
-/// polygon's way, strictly.
+/// polygon's way, strictly, and the turns add up to one revolution (from five corners on, an
+/// outline that turns one way can wind twice: a pentagram).
 fn is_convex(q: &[DVec2], area2: f64) -> bool {
     let n = q.len();
-    (0..n).all(|i| {
+    let mut turned = 0.0;
+    let one_way = (0..n).all(|i| {
         let (a, b, c) = (q[i], q[(i + 1) % n], q[(i + 2) % n]);
         let t = (b - a).perp_dot(c - b);
+        if n >= 5 {
+            turned += t.atan2((b - a).dot(c - b));
+        }
         t != 0.0 && (t > 0.0) == (area2 > 0.0)
-    })
+    });
+    one_way && (n < 5 || turned.abs() < 3.0 * std::f64::consts::PI)
 }

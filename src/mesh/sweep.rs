@@ -1,0 +1,468 @@
+//! Sweep-line triangulation of a weakly simple polygon in O(n log n): monotone decomposition
+//! (de Berg et al., *Computational Geometry*, ch. 3) followed by the linear stack algorithm on
+//! every y-monotone piece.
+//!
+//! Geometry is decided by exact predicates on a symbolically perturbed polygon. The plane
+//! coordinates are the input's f64 values (no rounding before a test); orientation is
+//! `robust::orient2d` (exact sign). Corner `i` is moved by `ε·d_i`, with `d_i` pointing into
+//! the polygon's interior angle at `i` (an infinitesimal inward offset), so a weakly simple
+//! outline — one that touches itself at a corner visited twice, or runs twice along a bridge
+//! edge joining a hole to the outline — becomes simple, while an outline that really crosses
+//! itself still crosses. When the exact orientation is 0, the sign of the ε and ε² terms decide
+//! (computed in f64: a wrong sign there can only make the result fail the sweep's crossing tests
+//! or the caller's verification, never pass a wrong tiling; see `polygon`). The sweep visits
+//! corners by (y, ε·dy, x, ε·dx, index): a fixed linear order of the perturbed points, so ties of
+//! y, collinear corners and repeated coordinates are all ordered consistently.
+//!
+//! The status holds every edge that crosses the sweep line (`sweep_status`), so the sweep is
+//! also Shamos–Hoey's test for crossings: each edge is tested against its neighbours when it
+//! enters and the two edges that become neighbours when one leaves. A crossing stops the
+//! sweep with the corner where it was found.
+
+use super::sweep_status::Status;
+use glam::DVec2;
+use robust::{Coord, orient2d};
+use std::cmp::Ordering;
+
+/// Why the sweep stopped (corner positions in the ring, 0-based).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum SweepError {
+    /// Two edges cross (or overlap), found at this corner's event.
+    Crossing(usize),
+}
+
+/// Corner kinds of the monotone decomposition (sweeping from top to bottom).
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Kind {
+    Start,
+    End,
+    Split,
+    Merge,
+    /// The interior is right of the corner (the outline runs down through it).
+    RegularDown,
+    /// The interior is left of the corner (the outline runs up through it).
+    RegularUp,
+}
+
+/// The perturbed polygon and the work counter.
+struct Geometry<'a> {
+    q: &'a [DVec2],
+    d: Vec<DVec2>,
+    work: u64,
+}
+
+impl Geometry<'_> {
+    /// Sign of the perturbed orientation of corners `a`, `b`, `c` (positive: counter-clockwise).
+    fn orient(&mut self, a: usize, b: usize, c: usize) -> Ordering {
+        self.work += 1;
+        let (qa, qb, qc) = (self.q[a], self.q[b], self.q[c]);
+        let exact = orient2d(Coord { x: qa.x, y: qa.y }, Coord { x: qb.x, y: qb.y }, Coord { x: qc.x, y: qc.y });
+        if exact != 0.0 {
+            return exact.total_cmp(&0.0);
+        }
+        let (da, db, dc) = (self.d[a], self.d[b], self.d[c]);
+        let e1 = (db - da).perp_dot(qc - qa) + (qb - qa).perp_dot(dc - da);
+        if e1 != 0.0 {
+            return e1.total_cmp(&0.0);
+        }
+        (db - da).perp_dot(dc - da).total_cmp(&0.0)
+    }
+
+    /// Sweep order: `a` before `b` when `a` is above (sweep from top to bottom).
+    fn above(&mut self, a: usize, b: usize) -> bool {
+        self.work += 1;
+        self.key_cmp(a, b) == Ordering::Greater
+    }
+
+    /// Order of corners by (y, dy, x, dx, index).
+    fn key_cmp(&self, a: usize, b: usize) -> Ordering {
+        let (qa, qb, da, db) = (self.q[a], self.q[b], self.d[a], self.d[b]);
+        qa.y.total_cmp(&qb.y)
+            .then(da.y.total_cmp(&db.y))
+            .then(qa.x.total_cmp(&qb.x))
+            .then(da.x.total_cmp(&db.x))
+            .then(a.cmp(&b))
+    }
+}
+
+/// Direction into the interior angle at each corner of the counter-clockwise outline `q`
+/// (no two consecutive corners equal): the sum of the unit directions to the two neighbours at
+/// a convex corner, its opposite at a reflex one, the inward normal on a straight run and the
+/// forward direction at a spike (right for the tip of a slit into the polygon; an outward spike
+/// has no interior angle and fails the sweep or the verification).
+fn inward_directions(q: &[DVec2]) -> Vec<DVec2> {
+    let n = q.len();
+    (0..n)
+        .map(|i| {
+            let (u, v, w) = (q[(i + n - 1) % n], q[i], q[(i + 1) % n]);
+            let h1 = (v - u).normalize();
+            let h2 = (w - v).normalize();
+            let o = orient2d(Coord { x: u.x, y: u.y }, Coord { x: v.x, y: v.y }, Coord { x: w.x, y: w.y });
+            if o > 0.0 {
+                h2 - h1
+            } else if o < 0.0 {
+                h1 - h2
+            } else if h1.dot(h2) > 0.0 {
+                h1.perp()
+            } else {
+                h1
+            }
+        })
+        .collect()
+}
+
+/// Triangles (ring positions, counter-clockwise) of the counter-clockwise outline `q` (no two
+/// consecutive corners equal, at least 3), and the work done: predicate evaluations (orientation
+/// tests and sweep-order comparisons).
+pub(crate) fn triangulate(q: &[DVec2]) -> (Result<Vec<[u32; 3]>, SweepError>, u64) {
+    let mut g = Geometry { q, d: inward_directions(q), work: 0 };
+    let r = decompose(&mut g).and_then(|diagonals| pieces(&mut g, &diagonals));
+    (r, g.work)
+}
+
+/// The monotone decomposition's diagonals (pairs of ring positions).
+fn decompose(g: &mut Geometry) -> Result<Vec<[u32; 2]>, SweepError> {
+    let n = g.q.len();
+    let mut order: Vec<u32> = (0..n as u32).collect();
+    order.sort_unstable_by(|&a, &b| {
+        g.work += 1;
+        g.key_cmp(b as usize, a as usize)
+    });
+    // Edge e runs from corner e to corner e + 1; its top and bottom in sweep order.
+    let next = |i: usize| (i + 1) % n;
+    let prev = |i: usize| (i + n - 1) % n;
+    let mut top = vec![0u32; n];
+    let mut bottom = vec![0u32; n];
+    for e in 0..n {
+        let (a, b) = (e, next(e));
+        let (t, bo) = if g.above(a, b) { (a, b) } else { (b, a) };
+        top[e] = t as u32;
+        bottom[e] = bo as u32;
+    }
+    let mut kinds = vec![Kind::RegularDown; n];
+    for i in 0..n {
+        let (u, w) = (prev(i), next(i));
+        let (ua, wa) = (g.above(u, i), g.above(w, i));
+        kinds[i] = match (ua, wa) {
+            (false, false) | (true, true) => {
+                let convex = match g.orient(u, i, w) {
+                    Ordering::Greater => true,
+                    Ordering::Less => false,
+                    Ordering::Equal => return Err(SweepError::Crossing(i)),
+                };
+                match (ua, convex) {
+                    (false, true) => Kind::Start,
+                    (false, false) => Kind::Split,
+                    (true, true) => Kind::End,
+                    (true, false) => Kind::Merge,
+                }
+            }
+            (true, false) => Kind::RegularDown,
+            (false, true) => Kind::RegularUp,
+        };
+    }
+    let mut status = Status::new(n);
+    let mut helper = vec![u32::MAX; n];
+    let mut diagonals = Vec::new();
+    // Edges sharing a corner are neighbours along the outline and never cross.
+    let adjacent = |e: usize, f: usize| e == f || next(e) == f || next(f) == e;
+    // Shamos–Hoey's test of two edges (perturbed: touching counts as crossing only if the
+    // perturbation cannot separate it).
+    let crosses = |g: &mut Geometry, e: usize, f: usize| -> bool {
+        if adjacent(e, f) {
+            return false;
+        }
+        let (a, b, c, d) = (e, next(e), f, next(f));
+        let (o1, o2) = (g.orient(a, b, c), g.orient(a, b, d));
+        let (o3, o4) = (g.orient(c, d, a), g.orient(c, d, b));
+        if [o1, o2, o3, o4].contains(&Ordering::Equal) {
+            return true;
+        }
+        o1 != o2 && o3 != o4
+    };
+    for &v in &order {
+        let v = v as usize;
+        let (ein, eout) = (prev(v), v);
+        let kind = kinds[v];
+        let is_merge = |h: u32| h != u32::MAX && kinds[h as usize] == Kind::Merge;
+        // Edges that end here leave the status (their former neighbours are tested).
+        let remove = |g: &mut Geometry, status: &mut Status, e: usize| -> Result<(), SweepError> {
+            let (p, s) = (status.prev(e as u32), status.next(e as u32));
+            status.remove(e as u32);
+            if let (Some(p), Some(s)) = (p, s)
+                && crosses(g, p as usize, s as usize)
+            {
+                return Err(SweepError::Crossing(v));
+            }
+            Ok(())
+        };
+        // Edges that start here enter the status.
+        let insert = |g: &mut Geometry, status: &mut Status, e: usize| -> Result<(), SweepError> {
+            let (t, b) = (top[e] as usize, bottom[e] as usize);
+            status.insert(e as u32, |o| {
+                let (ot, ob) = (top[o as usize] as usize, bottom[o as usize] as usize);
+                let probe = if ot == t { b } else { t };
+                match g.orient(ob, ot, probe) {
+                    Ordering::Greater => Ok(true),
+                    Ordering::Less => Ok(false),
+                    Ordering::Equal => Err(SweepError::Crossing(v)),
+                }
+            })?;
+            for o in [status.prev(e as u32), status.next(e as u32)].into_iter().flatten() {
+                if crosses(g, e, o as usize) {
+                    return Err(SweepError::Crossing(v));
+                }
+            }
+            Ok(())
+        };
+        // The edge directly left of v; it must have the interior on its right (run downwards).
+        let left_of = |g: &mut Geometry, status: &Status| -> Result<usize, SweepError> {
+            let e = status.last_where(|o| {
+                let (ot, ob) = (top[o as usize] as usize, bottom[o as usize] as usize);
+                match g.orient(ob, ot, v) {
+                    Ordering::Less => Ok(true),
+                    Ordering::Greater => Ok(false),
+                    Ordering::Equal => Err(SweepError::Crossing(v)),
+                }
+            })?;
+            match e {
+                Some(e) if top[e as usize] as usize == e as usize => Ok(e as usize),
+                _ => Err(SweepError::Crossing(v)),
+            }
+        };
+        let mut diagonal = |a: usize, h: u32| diagonals.push([a as u32, h]);
+        match kind {
+            Kind::Start => {
+                insert(g, &mut status, ein)?;
+                insert(g, &mut status, eout)?;
+                helper[eout] = v as u32;
+            }
+            Kind::End => {
+                if is_merge(helper[ein]) {
+                    diagonal(v, helper[ein]);
+                }
+                remove(g, &mut status, ein)?;
+                remove(g, &mut status, eout)?;
+            }
+            Kind::Split => {
+                let ej = left_of(g, &status)?;
+                if helper[ej] == u32::MAX {
+                    return Err(SweepError::Crossing(v));
+                }
+                diagonal(v, helper[ej]);
+                helper[ej] = v as u32;
+                insert(g, &mut status, ein)?;
+                insert(g, &mut status, eout)?;
+                helper[eout] = v as u32;
+            }
+            Kind::Merge => {
+                if is_merge(helper[ein]) {
+                    diagonal(v, helper[ein]);
+                }
+                remove(g, &mut status, ein)?;
+                remove(g, &mut status, eout)?;
+                let ej = left_of(g, &status)?;
+                if is_merge(helper[ej]) {
+                    diagonal(v, helper[ej]);
+                }
+                helper[ej] = v as u32;
+            }
+            Kind::RegularDown => {
+                if is_merge(helper[ein]) {
+                    diagonal(v, helper[ein]);
+                }
+                remove(g, &mut status, ein)?;
+                insert(g, &mut status, eout)?;
+                helper[eout] = v as u32;
+            }
+            Kind::RegularUp => {
+                remove(g, &mut status, eout)?;
+                let ej = left_of(g, &status)?;
+                if is_merge(helper[ej]) {
+                    diagonal(v, helper[ej]);
+                }
+                helper[ej] = v as u32;
+                insert(g, &mut status, ein)?;
+            }
+        }
+    }
+    Ok(diagonals)
+}
+
+/// Splits the outline along `diagonals` into its monotone pieces and triangulates each.
+fn pieces(g: &mut Geometry, diagonals: &[[u32; 2]]) -> Result<Vec<[u32; 3]>, SweepError> {
+    let n = g.q.len();
+    // Each corner's neighbours (outline both ways and diagonals), counter-clockwise around it.
+    let mut start = vec![0u32; n + 1];
+    for i in 0..n {
+        start[i + 1] = 2;
+    }
+    for &[a, b] in diagonals {
+        start[a as usize + 1] += 1;
+        start[b as usize + 1] += 1;
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut fill = start.clone();
+    let mut nb = vec![0u32; start[n] as usize];
+    let mut put = |a: usize, b: usize| {
+        nb[fill[a] as usize] = b as u32;
+        fill[a] += 1;
+    };
+    for i in 0..n {
+        put(i, (i + 1) % n);
+        put(i, (i + n - 1) % n);
+    }
+    for &[a, b] in diagonals {
+        put(a as usize, b as usize);
+        put(b as usize, a as usize);
+    }
+    for v in 0..n {
+        let s = &mut nb[start[v] as usize..start[v + 1] as usize];
+        if s.len() == 2 {
+            // Only the outline's two edges: either order is a cyclic order.
+            continue;
+        }
+        // Upper half-plane first, then counter-clockwise within a half.
+        s.sort_unstable_by(|&a, &b| {
+            let (a, b) = (a as usize, b as usize);
+            let (ha, hb) = (!g.above(a, v), !g.above(b, v));
+            ha.cmp(&hb).then_with(|| match g.orient(v, a, b) {
+                Ordering::Greater => Ordering::Less,
+                Ordering::Less => Ordering::Greater,
+                Ordering::Equal => a.cmp(&b),
+            })
+        });
+    }
+    // Half-edges u → v with the piece on their left: outline edges forwards and diagonals
+    // both ways. The next half-edge of a piece leaves v just clockwise of v → u.
+    let slot = |v: usize, u: usize| -> Option<usize> {
+        (start[v] as usize..start[v + 1] as usize).find(|&k| nb[k] as usize == u)
+    };
+    let mut used = vec![false; nb.len()];
+    let mut out = Vec::with_capacity(n - 2);
+    let mut piece: Vec<u32> = Vec::new();
+    for u0 in 0..n {
+        for k0 in start[u0] as usize..start[u0 + 1] as usize {
+            let v0 = nb[k0] as usize;
+            if used[k0] || v0 == (u0 + n - 1) % n {
+                continue;
+            }
+            piece.clear();
+            let (mut u, mut k) = (u0, k0);
+            loop {
+                if used[k] || piece.len() > n {
+                    return Err(SweepError::Crossing(u));
+                }
+                used[k] = true;
+                piece.push(u as u32);
+                let v = nb[k] as usize;
+                let back = slot(v, u).ok_or(SweepError::Crossing(v))?;
+                let (lo, hi) = (start[v] as usize, start[v + 1] as usize);
+                let kn = if back == lo { hi - 1 } else { back - 1 };
+                // Never out along an outline edge backwards (that is the outside).
+                if nb[kn] as usize == (v + n - 1) % n {
+                    return Err(SweepError::Crossing(v));
+                }
+                u = v;
+                k = kn;
+                if u == u0 && k == k0 {
+                    break;
+                }
+            }
+            monotone(g, &piece, &mut out)?;
+        }
+    }
+    Ok(out)
+}
+
+/// Triangulates the y-monotone piece `c` (ring positions, counter-clockwise) with the stack
+/// algorithm, appending counter-clockwise triangles to `out`.
+fn monotone(g: &mut Geometry, c: &[u32], out: &mut Vec<[u32; 3]>) -> Result<(), SweepError> {
+    let k = c.len();
+    if k < 3 {
+        return Err(SweepError::Crossing(c.first().copied().unwrap_or(0) as usize));
+    }
+    if k == 3 {
+        out.push([c[0], c[1], c[2]]);
+        return Ok(());
+    }
+    let at = |i: usize| c[i % k] as usize;
+    let (mut t, mut b) = (0, 0);
+    for i in 1..k {
+        if g.above(at(i), at(t)) {
+            t = i;
+        }
+        if g.above(at(b), at(i)) {
+            b = i;
+        }
+    }
+    // Left chain: from the top forwards to the bottom (true); right chain: the rest.
+    let mut sorted: Vec<(u32, bool)> = Vec::with_capacity(k);
+    let (mut l, mut r) = (t, t + k); // l walks forwards from the top, r backwards
+    let lend = if b >= t { b } else { b + k };
+    sorted.push((c[t], true));
+    l += 1;
+    r -= 1;
+    let rend = lend; // both chains end at the bottom
+    while l < lend || r > rend {
+        let take_left = if l >= lend {
+            false
+        } else if r <= rend {
+            true
+        } else {
+            g.above(at(l), at(r))
+        };
+        if take_left {
+            sorted.push((c[l % k], true));
+            l += 1;
+        } else {
+            sorted.push((c[r % k], false));
+            r -= 1;
+        }
+    }
+    sorted.push((c[b], true));
+    // Monotone: the merged sequence must descend.
+    for w in sorted.windows(2) {
+        if !g.above(w[0].0 as usize, w[1].0 as usize) {
+            return Err(SweepError::Crossing(w[1].0 as usize));
+        }
+    }
+    let mut stack: Vec<(u32, bool)> = vec![sorted[0], sorted[1]];
+    for &(u, left) in &sorted[2..k - 1] {
+        let top = *stack.last().unwrap();
+        if top.1 != left {
+            for i in 0..stack.len() - 1 {
+                let (hi, lo) = (stack[i].0, stack[i + 1].0);
+                out.push(if left { [u, lo, hi] } else { [u, hi, lo] });
+            }
+            stack.clear();
+            stack.push(top);
+            stack.push((u, left));
+        } else {
+            let mut last = stack.pop().unwrap();
+            while let Some(&s) = stack.last() {
+                let ok = if left {
+                    g.orient(s.0 as usize, last.0 as usize, u as usize) == Ordering::Greater
+                } else {
+                    g.orient(u as usize, last.0 as usize, s.0 as usize) == Ordering::Greater
+                };
+                if !ok {
+                    break;
+                }
+                out.push(if left { [s.0, last.0, u] } else { [u, last.0, s.0] });
+                last = stack.pop().unwrap();
+            }
+            stack.push(last);
+            stack.push((u, left));
+        }
+    }
+    let u = sorted[k - 1].0;
+    let chain_left = stack.last().unwrap().1;
+    for i in 0..stack.len() - 1 {
+        let (hi, lo) = (stack[i].0, stack[i + 1].0);
+        out.push(if chain_left { [u, hi, lo] } else { [u, lo, hi] });
+    }
+    Ok(())
+}

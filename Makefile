@@ -50,6 +50,8 @@ bench: build
 	$(CARGO) build --release --example exr_compare
 	benches/surface_vs_vdb_render.sh
 	benches/fog_equal_error.sh
+	$(CARGO) run --release --example ngon_triangulation
+	benches/mesh2ls_ngons_vs_vdb_tool.sh
 
 clean:
 	$(CARGO) clean

@@ -282,8 +282,8 @@ pub struct ObjMesh {
 }
 
 /// Load an OBJ file: polygons are triangulated ([`polygon::triangulate`]: small convex ones as
-/// fans, others by ear clipping into well-shaped triangles), all objects/groups are merged or one
-/// is picked.
+/// fans, others by a sweep line in O(n log n); outlines that cross themselves are refused with
+/// the face's line, [`MeshError::BadPolygon`]), all objects/groups are merged or one is picked.
 ///
 /// Files as exporters write them load: a UTF-8 byte-order mark is skipped, bytes that are not
 /// UTF-8 (Latin-1 names and comments) are read as U+FFFD, and materials are never needed — a

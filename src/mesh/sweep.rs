@@ -111,11 +111,101 @@ fn inward_directions(q: &[DVec2]) -> Vec<DVec2> {
         .collect()
 }
 
+/// Where the outline visits one point several times, the visits must move apart. A visit whose
+/// interior angle holds none of the other visits' edges (a keyhole's bridge ends) keeps its
+/// inward direction; one whose interior angle holds another visit's edge while its outer angle
+/// holds none (two lobes touching at a corner: each visit's interior angle spans the other
+/// lobe) moves outwards, into the gap its two edges leave free. Visits whose edges interleave
+/// cross, and stay as they are (the sweep finds the crossing). O(k log k) for k visits.
+fn separate_visits(g: &mut Geometry) {
+    let q = g.q;
+    let n = q.len();
+    let mut by_place: Vec<u32> = (0..n as u32).collect();
+    by_place.sort_unstable_by(|&a, &b| {
+        let (pa, pb) = (q[a as usize], q[b as usize]);
+        pa.x.total_cmp(&pb.x).then(pa.y.total_cmp(&pb.y)).then(a.cmp(&b))
+    });
+    g.work += (n as f64 * (n as f64).log2().max(1.0)) as u64;
+    let mut i = 0;
+    while i < n {
+        let mut j = i + 1;
+        while j < n && q[by_place[j] as usize] == q[by_place[i] as usize] {
+            j += 1;
+        }
+        if j - i > 1 {
+            flip_visits(g, &by_place[i..j]);
+        }
+        i = j;
+    }
+}
+
+/// [`separate_visits`] at one point visited by the ring positions `visits`.
+fn flip_visits(g: &mut Geometry, visits: &[u32]) {
+    let (q, n) = (g.q, g.q.len());
+    let p = q[visits[0] as usize];
+    // Every visit's two edges as directions from p (to the next and the previous corner),
+    // sorted counter-clockwise from +x; equal directions share a class.
+    let mut dirs: Vec<(usize, usize, bool)> = Vec::with_capacity(2 * visits.len()); // (to, visit, out)
+    for (k, &v) in visits.iter().enumerate() {
+        let v = v as usize;
+        dirs.push(((v + 1) % n, k, true));
+        dirs.push(((v + n - 1) % n, k, false));
+    }
+    let upper = |x: DVec2| x.y > p.y || (x.y == p.y && x.x > p.x);
+    let turn = |a: DVec2, b: DVec2| orient2d(Coord { x: p.x, y: p.y }, Coord { x: a.x, y: a.y }, Coord { x: b.x, y: b.y });
+    let cmp = |a: usize, b: usize| {
+        let (qa, qb) = (q[a], q[b]);
+        upper(qb).cmp(&upper(qa)).then_with(|| 0f64.total_cmp(&turn(qa, qb)))
+    };
+    dirs.sort_by(|x, y| cmp(x.0, y.0));
+    g.work += dirs.len() as u64 * 2;
+    let mut class = vec![0usize; dirs.len()];
+    let mut counts = vec![1usize];
+    for i in 1..dirs.len() {
+        if cmp(dirs[i - 1].0, dirs[i].0) == Ordering::Equal {
+            *counts.last_mut().unwrap() += 1;
+        } else {
+            counts.push(1);
+        }
+        class[i] = counts.len() - 1;
+    }
+    let c = counts.len();
+    let mut prefix = vec![0usize; 2 * c + 1];
+    for i in 0..2 * c {
+        prefix[i + 1] = prefix[i] + counts[i % c];
+    }
+    // Edges strictly inside the counter-clockwise angle from class `from` to class `to`.
+    let between = |from: usize, to: usize| {
+        let to = if to > from { to } else { to + c };
+        prefix[to] - prefix[from + 1]
+    };
+    let mut out_class = vec![0usize; visits.len()];
+    let mut in_class = vec![0usize; visits.len()];
+    for (i, &(_, k, out)) in dirs.iter().enumerate() {
+        if out {
+            out_class[k] = class[i];
+        } else {
+            in_class[k] = class[i];
+        }
+    }
+    for (k, &v) in visits.iter().enumerate() {
+        let (o, i) = (out_class[k], in_class[k]);
+        if o == i {
+            continue;
+        }
+        // The interior angle runs counter-clockwise from the outgoing edge to the incoming one.
+        if between(o, i) > 0 && between(i, o) == 0 {
+            g.d[v as usize] = -g.d[v as usize];
+        }
+    }
+}
+
 /// Triangles (ring positions, counter-clockwise) of the counter-clockwise outline `q` (no two
 /// consecutive corners equal, at least 3), and the work done: predicate evaluations (orientation
 /// tests and sweep-order comparisons).
 pub(crate) fn triangulate(q: &[DVec2]) -> (Result<Vec<[u32; 3]>, SweepError>, u64) {
     let mut g = Geometry { q, d: inward_directions(q), work: 0 };
+    separate_visits(&mut g);
     let r = decompose(&mut g).and_then(|diagonals| pieces(&mut g, &diagonals));
     (r, g.work)
 }
@@ -166,8 +256,10 @@ fn decompose(g: &mut Geometry) -> Result<Vec<[u32; 2]>, SweepError> {
     let mut diagonals = Vec::new();
     // Edges sharing a corner are neighbours along the outline and never cross.
     let adjacent = |e: usize, f: usize| e == f || next(e) == f || next(f) == e;
-    // Shamos–Hoey's test of two edges (perturbed: touching counts as crossing only if the
-    // perturbation cannot separate it).
+    // Shamos–Hoey's test of two edges on the perturbed polygon. Where even the perturbation
+    // leaves a corner on the other edge's line (collinear runs move together), the corner must
+    // not lie inside the other edge (sweep order along the line), and collinear edges must not
+    // overlap.
     let crosses = |g: &mut Geometry, e: usize, f: usize| -> bool {
         if adjacent(e, f) {
             return false;
@@ -175,10 +267,21 @@ fn decompose(g: &mut Geometry) -> Result<Vec<[u32; 2]>, SweepError> {
         let (a, b, c, d) = (e, next(e), f, next(f));
         let (o1, o2) = (g.orient(a, b, c), g.orient(a, b, d));
         let (o3, o4) = (g.orient(c, d, a), g.orient(c, d, b));
-        if [o1, o2, o3, o4].contains(&Ordering::Equal) {
-            return true;
+        let inside = |g: &mut Geometry, x: usize, p: usize, q: usize| {
+            let (lo, hi) = if g.above(p, q) { (q, p) } else { (p, q) };
+            g.above(x, lo) && g.above(hi, x)
+        };
+        if o1 == Ordering::Equal && o2 == Ordering::Equal {
+            // One line: overlap of the two sweep intervals.
+            return inside(g, c, a, b) || inside(g, d, a, b) || inside(g, a, c, d) || inside(g, b, c, d);
         }
-        o1 != o2 && o3 != o4
+        for (o, x, p, q) in [(o1, c, a, b), (o2, d, a, b), (o3, a, c, d), (o4, b, c, d)] {
+            if o == Ordering::Equal && inside(g, x, p, q) {
+                return true;
+            }
+        }
+        let strict = |x: Ordering, y: Ordering| x != Ordering::Equal && y != Ordering::Equal && x != y;
+        strict(o1, o2) && strict(o3, o4)
     };
     for &v in &order {
         let v = v as usize;

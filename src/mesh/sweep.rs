@@ -1,6 +1,7 @@
 //! Sweep-line triangulation of a weakly simple polygon in O(n log n): monotone decomposition
 //! (de Berg et al., *Computational Geometry*, ch. 3) followed by the linear stack algorithm on
-//! every y-monotone piece.
+//! every y-monotone piece (a strictly convex piece is cut ring by ring instead, for triangle
+//! shapes).
 //!
 //! Geometry is decided by exact predicates on a symbolically perturbed polygon. The plane
 //! coordinates are the input's f64 values (no rounding before a test); orientation is
@@ -474,10 +475,40 @@ fn pieces(g: &mut Geometry, diagonals: &[[u32; 2]]) -> Result<Vec<[u32; 3]>, Swe
                     break;
                 }
             }
-            monotone(g, &piece, &mut out)?;
+            let k = piece.len();
+            let convex = (0..k).all(|i| g.orient(piece[(i + k - 1) % k] as usize, piece[i] as usize, piece[(i + 1) % k] as usize) == Ordering::Greater);
+            if convex {
+                halve(&piece, &mut out);
+            } else {
+                monotone(g, &piece, &mut out)?;
+            }
         }
     }
     Ok(out)
+}
+
+/// Triangulates the strictly convex piece `c` (counter-clockwise) by cutting off every other
+/// corner, ring after ring: the triangles grow from the outline inwards (the shapes ear clipping
+/// gave) instead of the stack algorithm's strips across the whole piece, which a level set bins
+/// into a whole row of blocks each. O(k).
+fn halve(c: &[u32], out: &mut Vec<[u32; 3]>) {
+    let mut ring = c.to_vec();
+    let mut kept = Vec::with_capacity(ring.len() / 2 + 2);
+    while ring.len() > 3 {
+        kept.clear();
+        let len = ring.len();
+        let mut j = 0;
+        while j + 2 < len {
+            out.push([ring[j], ring[j + 1], ring[j + 2]]);
+            kept.push(ring[j]);
+            j += 2;
+        }
+        kept.extend_from_slice(&ring[j..]);
+        std::mem::swap(&mut ring, &mut kept);
+    }
+    if ring.len() == 3 {
+        out.push([ring[0], ring[1], ring[2]]);
+    }
 }
 
 /// Triangulates the y-monotone piece `c` (ring positions, counter-clockwise) with the stack

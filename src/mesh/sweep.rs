@@ -207,7 +207,10 @@ fn flip_visits(g: &mut Geometry, visits: &[u32]) {
 pub(crate) fn triangulate(q: &[DVec2]) -> (Result<Vec<[u32; 3]>, SweepError>, u64) {
     let mut g = Geometry { q, d: inward_directions(q), work: 0 };
     separate_visits(&mut g);
-    let r = decompose(&mut g).and_then(|diagonals| pieces(&mut g, &diagonals));
+    let r = decompose(&mut g).and_then(|diagonals| pieces(&mut g, &diagonals)).map(|(mut t, halved)| {
+        improve(&mut g, &mut t, &halved);
+        t
+    });
     (r, g.work)
 }
 
@@ -394,7 +397,7 @@ fn decompose(g: &mut Geometry) -> Result<Vec<[u32; 2]>, SweepError> {
 }
 
 /// Splits the outline along `diagonals` into its monotone pieces and triangulates each.
-fn pieces(g: &mut Geometry, diagonals: &[[u32; 2]]) -> Result<Vec<[u32; 3]>, SweepError> {
+fn pieces(g: &mut Geometry, diagonals: &[[u32; 2]]) -> Result<(Vec<[u32; 3]>, Vec<bool>), SweepError> {
     let n = g.q.len();
     // Each corner's neighbours (outline both ways and diagonals), counter-clockwise around it.
     let mut start = vec![0u32; n + 1];
@@ -447,6 +450,7 @@ fn pieces(g: &mut Geometry, diagonals: &[[u32; 2]]) -> Result<Vec<[u32; 3]>, Swe
     let mut used = vec![false; nb.len()];
     let mut out = Vec::with_capacity(n - 2);
     let mut piece: Vec<u32> = Vec::new();
+    let mut halved: Vec<bool> = Vec::with_capacity(n - 2);
     for u0 in 0..n {
         for k0 in start[u0] as usize..start[u0 + 1] as usize {
             let v0 = nb[k0] as usize;
@@ -477,14 +481,77 @@ fn pieces(g: &mut Geometry, diagonals: &[[u32; 2]]) -> Result<Vec<[u32; 3]>, Swe
             }
             let k = piece.len();
             let convex = (0..k).all(|i| g.orient(piece[(i + k - 1) % k] as usize, piece[i] as usize, piece[(i + 1) % k] as usize) == Ordering::Greater);
+            let before = out.len();
             if convex {
                 halve(&piece, &mut out);
             } else {
                 monotone(g, &piece, &mut out)?;
             }
+            halved.resize(before, false);
+            halved.resize(out.len(), convex);
         }
     }
-    Ok(out)
+    Ok((out, halved))
+}
+
+/// Most edge flips [`improve`] makes, per corner: a linear budget keeps the whole O(n log n).
+const FLIPS_PER_CORNER: usize = 4;
+
+/// Improves triangle shapes by Lawson's flips towards the Delaunay triangulation (an inner edge
+/// whose opposite corner lies strictly inside the other triangle's circumcircle, exact
+/// `robust::incircle`, is swapped for the other diagonal of its quad when both new triangles
+/// are strictly counter-clockwise, exact), at most [`FLIPS_PER_CORNER`] per corner. The stack
+/// algorithm fans a corner to a whole collinear run of the other chain; flips spread such fans.
+/// Outline edges never flip; edges between two triangles of convex pieces cut ring by ring
+/// (`halved`) are kept (their corners are often nearly cocircular, where flips only shuffle).
+fn improve(g: &mut Geometry, tris: &mut [[u32; 3]], halved: &[bool]) {
+    let q = g.q;
+    let c = |i: u32| Coord { x: q[i as usize].x, y: q[i as usize].y };
+    let mut owner = rustc_hash::FxHashMap::<(u32, u32), u32>::default();
+    owner.reserve(3 * tris.len());
+    for (k, t) in tris.iter().enumerate() {
+        for e in 0..3 {
+            owner.insert((t[e], t[(e + 1) % 3]), k as u32);
+        }
+    }
+    let mut keep: Vec<bool> = halved.to_vec();
+    let mut queue: Vec<(u32, u32)> = owner.keys().copied().filter(|&(a, b)| a < b && owner.contains_key(&(b, a))).collect();
+    queue.sort_unstable();
+    let mut budget = FLIPS_PER_CORNER * q.len();
+    while let Some((a, b)) = queue.pop() {
+        if budget == 0 {
+            break;
+        }
+        let (Some(&t1), Some(&t2)) = (owner.get(&(a, b)), owner.get(&(b, a))) else { continue };
+        if keep[t1 as usize] && keep[t2 as usize] {
+            continue;
+        }
+        let third = |t: [u32; 3], x: u32, y: u32| t.into_iter().find(|&v| v != x && v != y);
+        let (Some(cc), Some(d)) = (third(tris[t1 as usize], a, b), third(tris[t2 as usize], a, b)) else { continue };
+        g.work += 1;
+        // (a, b, cc) and (b, a, d) are counter-clockwise; flip when d is inside abc's circle.
+        if orient2d(c(a), c(b), c(cc)) <= 0.0 || robust::incircle(c(a), c(b), c(cc), c(d)) <= 0.0 {
+            continue;
+        }
+        if orient2d(c(a), c(d), c(cc)) <= 0.0 || orient2d(c(d), c(b), c(cc)) <= 0.0 {
+            continue;
+        }
+        budget -= 1;
+        owner.remove(&(a, b));
+        owner.remove(&(b, a));
+        tris[t1 as usize] = [a, d, cc];
+        tris[t2 as usize] = [d, b, cc];
+        keep[t1 as usize] = false;
+        keep[t2 as usize] = false;
+        for (t, k) in [(tris[t1 as usize], t1), (tris[t2 as usize], t2)] {
+            for e in 0..3 {
+                owner.insert((t[e], t[(e + 1) % 3]), k);
+            }
+        }
+        for (x, y) in [(a, d), (d, b), (b, cc), (cc, a)] {
+            queue.push((x.min(y), x.max(y)));
+        }
+    }
 }
 
 /// Triangulates the strictly convex piece `c` (counter-clockwise) by cutting off every other

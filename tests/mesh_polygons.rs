@@ -351,10 +351,11 @@ fn big_polygons_are_tiled_exactly_and_watertight() {
 
 #[test]
 fn triangulation_work_is_bounded_by_n_log_n() {
-    // Work = predicate evaluations of the sweep (orientation tests and sweep-order comparisons),
-    // not time. Per n log2 n it stays below 6 on every shape from 10^3 to 10^6 corners, including
-    // the spiky ellipse and the axis-aligned comb that were quadratic for the constrained
-    // Delaunay triangulation (quadratic work would grow 1000× over this range).
+    // Work = predicate evaluations of the sweep (orientation tests, sweep-order comparisons,
+    // incircle tests of the shape flips), not time. Per n log2 n it stays below 20 on every shape
+    // from 10^3 to 10^6 corners, including the spiky ellipse and the axis-aligned comb that were
+    // quadratic for the constrained Delaunay triangulation (quadratic work would grow 1000× over
+    // this range; the flips' linear budget, 32 per corner, weighs most at 10^3).
     for n in [1_000usize, 10_000, 100_000, 1_000_000] {
         for (kind, pts) in shapes(n) {
             let (pos, corners) = tilted(&pts);
@@ -362,7 +363,7 @@ fn triangulation_work_is_bounded_by_n_log_n() {
             assert_eq!(tris.unwrap().len(), pts.len() - 2);
             let m = pts.len() as f64;
             let per = work as f64 / (m * m.log2());
-            assert!(per < 6.0, "{kind} of {m} corners: work / (n log2 n) = {per}");
+            assert!(per < 20.0, "{kind} of {m} corners: work / (n log2 n) = {per}");
             assert!(per > 1.0, "{kind} of {m} corners: work {work} not counted?");
         }
     }

@@ -495,7 +495,7 @@ fn pieces(g: &mut Geometry, diagonals: &[[u32; 2]]) -> Result<(Vec<[u32; 3]>, Ve
 }
 
 /// Most edge flips [`improve`] makes, per corner: a linear budget keeps the whole O(n log n).
-const FLIPS_PER_CORNER: usize = 4;
+const FLIPS_PER_CORNER: usize = 32;
 
 /// Improves triangle shapes by Lawson's flips towards the Delaunay triangulation (an inner edge
 /// whose opposite corner lies strictly inside the other triangle's circumcircle, exact

@@ -9,6 +9,9 @@ use nimbus::mesh::polygon::{triangulate, triangulate_counting};
 use std::f64::consts::TAU;
 use std::time::Instant;
 
+#[path = "../tests/common/ngon_shapes.rs"]
+mod ngon_shapes;
+
 fn ring(n: usize, r: impl Fn(usize) -> f64, sx: f64) -> Vec<DVec2> {
     (0..n)
         .map(|i| {
@@ -25,16 +28,9 @@ fn collinear_star(n: usize) -> Vec<DVec2> {
     (0..32).flat_map(|k| (0..per).map(move |j| (k, j))).map(|(k, j)| c[k] + (c[(k + 1) % 32] - c[k]) * (j as f64 / per as f64)).collect()
 }
 
-/// A comb of n / 4 teeth.
+/// A comb of n / 4 teeth (the tests' axis-aligned comb).
 fn comb(n: usize) -> Vec<DVec2> {
-    let k = n / 4;
-    let mut p = vec![DVec2::new(0.0, -0.1), DVec2::new(1.0, -0.1)];
-    for j in (0..k).rev() {
-        let (x0, x1) = ((j as f64 + 0.5) / k as f64, (j + 1) as f64 / k as f64);
-        p.extend([DVec2::new(x1, 0.0), DVec2::new(x1, 1.0), DVec2::new(x0, 1.0), DVec2::new(x0, 0.0)]);
-    }
-    p.push(DVec2::new(0.0, 0.0));
-    p
+    ngon_shapes::comb(n / 4)
 }
 
 /// A circle of n / 2 corners with a circular hole of n / 2 − 2 corners joined to it by a bridge

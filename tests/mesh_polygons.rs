@@ -10,6 +10,10 @@ use nimbus::mesh::{ObjMesh, ObjOptions, load_obj_str};
 use std::fmt::Write;
 use std::path::Path;
 
+#[path = "common/ngon_shapes.rs"]
+mod ngon_shapes;
+use ngon_shapes::comb;
+
 const N: usize = 8000;
 const Z0: f64 = -0.3137;
 const Z1: f64 = 0.2863;
@@ -234,19 +238,6 @@ fn collinear_star(per: usize) -> Vec<DVec2> {
             (0..per).map(move |j| a + (b - a) * (j as f64 / per as f64))
         })
         .collect()
-}
-
-/// An axis-aligned comb of `k` teeth (height 1, width 0.5/k) on a 1 × 0.1 back: 4k + 3 corners,
-/// 2k − 1 reflex, every tooth tip at one y and every gap at another (exact ties); quadratic for
-/// branch `ngon` (80 s at 10^6 corners).
-fn comb(k: usize) -> Vec<DVec2> {
-    let mut p = vec![DVec2::new(0.0, -0.1), DVec2::new(1.0, -0.1)];
-    for j in (0..k).rev() {
-        let (x0, x1) = ((j as f64 + 0.5) / k as f64, (j + 1) as f64 / k as f64);
-        p.extend([DVec2::new(x1, 0.0), DVec2::new(x1, 1.0), DVec2::new(x0, 1.0), DVec2::new(x0, 0.0)]);
-    }
-    p.push(DVec2::new(0.0, 0.0));
-    p
 }
 
 /// A keyhole of `n` corners: a circle of n / 2 corners (radius 1) and a hole of n / 2 − 2 corners

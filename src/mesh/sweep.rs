@@ -1,7 +1,8 @@
 //! Sweep-line triangulation of a weakly simple polygon in O(n log n): monotone decomposition
 //! (de Berg et al., *Computational Geometry*, ch. 3) followed by the linear stack algorithm on
-//! every y-monotone piece (a strictly convex piece is cut ring by ring instead, for triangle
-//! shapes).
+//! every y-monotone piece (a strictly convex piece is cut ring by ring instead), then a linear
+//! budget of Lawson flips towards Delaunay for triangle shapes (`improve`). O(n log n) overall:
+//! the sort and O(log n) expected per event in the status, linear pieces, flips and verification.
 //!
 //! Geometry is decided by exact predicates on a symbolically perturbed polygon. The plane
 //! coordinates are the input's f64 values (no rounding before a test); orientation is

@@ -42,9 +42,12 @@ fn keyhole(n: usize) -> Vec<DVec2> {
     p
 }
 
+/// Makes an outline of about `n` corners.
+type Outline = Box<dyn Fn(usize) -> Vec<DVec2>>;
+
 fn main() {
     let max: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(1_000_000);
-    let shapes: Vec<(&str, Box<dyn Fn(usize) -> Vec<DVec2>>, usize)> = vec![
+    let shapes: Vec<(&str, Outline, usize)> = vec![
         ("convex (circle)", Box::new(|n| ring(n, |_| 1.0, 1.0)), max),
         ("spiky star (radii 1, 0.6)", Box::new(|n| ring(n, |i| if i % 2 == 0 { 1.0 } else { 0.6 }, 1.0)), max),
         ("16-star, collinear runs", Box::new(collinear_star), max),

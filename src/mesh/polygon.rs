@@ -177,7 +177,10 @@ fn verify(qa: &[DVec2], qr: &[DVec2], area2: f64, tris: &[[u32; 3]]) -> Result<(
             *edges.entry((t[k], t[(k + 1) % 3])).or_default() += 1;
         }
     }
-    if !((sum - area2).abs() <= 1e-9 * area2) {
+    // Negated on purpose: a NaN area fails the check too.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    let area_off = !((sum - area2).abs() <= 1e-9 * area2);
+    if area_off {
         return Err(0);
     }
     let forward = |a: u32, b: u32| b as usize == (a as usize + 1) % m;

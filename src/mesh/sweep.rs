@@ -235,10 +235,10 @@ fn decompose(g: &mut Geometry) -> Result<Vec<[u32; 2]>, SweepError> {
         bottom[e] = bo as u32;
     }
     let mut kinds = vec![Kind::RegularDown; n];
-    for i in 0..n {
+    for (i, kind) in kinds.iter_mut().enumerate() {
         let (u, w) = (prev(i), next(i));
         let (ua, wa) = (g.above(u, i), g.above(w, i));
-        kinds[i] = match (ua, wa) {
+        *kind = match (ua, wa) {
             (false, false) | (true, true) => {
                 let convex = match g.orient(u, i, w) {
                     Ordering::Greater => true,

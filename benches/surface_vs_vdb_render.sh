@@ -11,15 +11,8 @@
 # Ratio = vdb_render time / nimbus time: above 1 nimbus is faster.
 set -euo pipefail
 
-ROOT=$(cd "$(dirname "$0")/.." && pwd)
-NIMBUS=${NIMBUS:-$ROOT/target/release/nimbus}
-COMPARE=${COMPARE:-$ROOT/target/release/examples/exr_compare}
-[ -x "$NIMBUS" ] || { echo "build first: cargo build --release ($NIMBUS missing)" >&2; exit 2; }
-command -v vdb_render >/dev/null || { echo "vdb_render not found (Debian package libopenvdb-tools)" >&2; exit 2; }
-[ -x /usr/bin/time ] || { echo "/usr/bin/time not found (Debian package time)" >&2; exit 2; }
-if [ ! -x "$COMPARE" ]; then
-    (cd "$ROOT" && cargo build --release --example exr_compare >/dev/null 2>&1) || COMPARE=""
-fi
+. "$(dirname "$0")/vdb_render_prelude.sh"
+ensure_compare || COMPARE=""
 
 ROUNDS=${NIMBUS_BENCH_ROUNDS:-5}
 RESS=${NIMBUS_BENCH_RES:-640x480 1920x1080}

@@ -7,6 +7,19 @@
 use glam::{DVec3, IVec3};
 use serde::Serialize;
 
+/// The axis (0, 1, 2) of the smallest component of `t`, ties to the lower axis: the axis a 3D
+/// DDA steps next when `t` holds the ray parameters of the next cell boundary on each axis.
+#[inline]
+pub fn min_axis(t: DVec3) -> usize {
+    if t.x <= t.y && t.x <= t.z {
+        0
+    } else if t.y <= t.z {
+        1
+    } else {
+        2
+    }
+}
+
 /// The 8 corners of the box `[lo, hi]`: corner `i` takes `hi` along axis `a` when bit `a` of `i`
 /// is set (x is bit 0), `lo` otherwise.
 pub fn box_corners(lo: DVec3, hi: DVec3) -> [DVec3; 8] {

@@ -843,7 +843,7 @@ pub(crate) fn chord_shares(a: DVec3, dv: DVec3, lo: IVec3, hi: IVec3, mut f: imp
     }
     let mut t = t0;
     loop {
-        let k = if tn.x <= tn.y && tn.x <= tn.z { 0 } else if tn.y <= tn.z { 1 } else { 2 };
+        let k = crate::geom::min_axis(tn);
         let end = tn[k].min(t1);
         if end > t {
             f(c, end - t);

@@ -372,13 +372,7 @@ impl Walk<'_> {
             return;
         }
         let t_next = self.t_next;
-        let a = if t_next.x <= t_next.y && t_next.x <= t_next.z {
-            0
-        } else if t_next.y <= t_next.z {
-            1
-        } else {
-            2
-        };
+        let a = crate::geom::min_axis(t_next);
         self.c[a] += self.step[a];
         let l = self.c[a] - occ.cmin[a];
         if l < 0 || l >= occ.dims[a] {

@@ -286,13 +286,7 @@ impl Dda {
     #[inline]
     fn advance(&mut self) -> bool {
         let tn = self.t_next;
-        let a = if tn.x <= tn.y && tn.x <= tn.z {
-            0
-        } else if tn.y <= tn.z {
-            1
-        } else {
-            2
-        };
+        let a = crate::geom::min_axis(tn);
         self.c[a] += self.step[a];
         let l = self.c[a] - self.lo[a];
         if l < 0 || l >= self.dims[a] {

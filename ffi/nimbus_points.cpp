@@ -292,6 +292,70 @@ struct nvdbp_points {
     std::vector<std::vector<float>> decoded;
 };
 
+namespace {
+
+/// Copy every point of `pts` (positions to world, in double) and the wanted attributes, widened
+/// or kept as `T`, in leaf order; both copy entry points are this one loop.
+template <typename T>
+int copy_points(const nvdbp_points* pts, double* p, T* density, T* v, T* pscale, T* cd, nvdb_status* status) noexcept
+{
+    return pguard(status, "cannot read points", pts ? pts->path.c_str() : "", [&] {
+        if (!pts || !p) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
+        using namespace openvdb::points;
+        const IndexToWorld to_world(pts->grid->transform());
+        struct Want { const char* name; T* out; bool vec; };
+        const Want wants[4] = {{"density", density, false}, {"v", v, true}, {"pscale", pscale, false}, {"Cd", cd, true}};
+        const size_t nl = pts->leaves.size();
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, nl, 16), [&](const tbb::blocked_range<size_t>& r) {
+            for (size_t li = r.begin(); li != r.end(); ++li) {
+                const PointDataTree::LeafNodeType& leaf = *pts->leaves[li];
+                const auto& set = leaf.attributeSet();
+                const uint64_t k0 = pts->first[li];
+                // Every point of the leaf lies in an active voxel (nvdbp_open_points checks it), so
+                // its points are 0 .. count in voxel order and point i goes to k0 + i.
+                const openvdb::Index count = openvdb::Index(pts->first[li + 1] - k0);
+                // Every array must hold the leaf's points (a damaged file may say otherwise).
+                auto sized = [&](const AttributeArray& a, const char* name) -> const AttributeArray& {
+                    if (a.size() < count || leaf.getValue(PointDataTree::LeafNodeType::SIZE - 1) > count)
+                        fail(NVDB_ERR_CORRUPT, std::string("attribute '") + name + "' of a leaf holds " + std::to_string(a.size()) +
+                             " values for " + std::to_string(count) + " points");
+                    return a;
+                };
+                openvdb::Index written = 0;
+                for_each_value<openvdb::Vec3f>(sized(attribute(set, "P", true), "P"), [&](auto&& get) {
+                    openvdb::Index start = 0;
+                    for (openvdb::Index o = 0; o < PointDataTree::LeafNodeType::SIZE && start < count; ++o) {
+                        const openvdb::Index end = leaf.getValue(o);
+                        if (end <= start) continue;
+                        const openvdb::Vec3d ijk = leaf.offsetToGlobalCoord(o).asVec3d();
+                        for (openvdb::Index i = start; i < end; ++i) {
+                            const openvdb::Vec3f lp = get(i);
+                            const openvdb::Vec3d w = to_world(openvdb::Vec3d(double(lp.x()) + ijk.x(), double(lp.y()) + ijk.y(), double(lp.z()) + ijk.z()));
+                            const uint64_t k = k0 + i;
+                            p[3 * k] = w.x(); p[3 * k + 1] = w.y(); p[3 * k + 2] = w.z();
+                        }
+                        written += end - start;
+                        start = end;
+                    }
+                });
+                // Offsets that do not rise to the leaf's count would leave positions unwritten.
+                if (written != count) fail(NVDB_ERR_CORRUPT, "a leaf's voxel offsets do not cover its points");
+                for (const Want& want : wants) {
+                    if (!want.out) continue;
+                    const AttributeArray& a = sized(attribute(set, want.name, want.vec), want.name);
+                    auto copy = [&](auto&& get) {
+                        for (openvdb::Index i = 0; i < count; ++i) store(want.out, k0 + i, get(i));
+                    };
+                    if (want.vec) for_each_value<openvdb::Vec3f>(a, copy);
+                    else for_each_value<float>(a, copy);
+                }
+            }
+        });
+    });
+}
+
+} // namespace
+
 extern "C" {
 
 int nvdbp_write_points(const char* path, const char* grid, const double* p, size_t n, double voxel_size,
@@ -352,72 +416,7 @@ int nvdbp_open_points(const char* path, const char* grid, nvdbp_points** out, ui
 int nvdbp_copy_points(const nvdbp_points* pts, double* p, float* density, float* v, float* pscale, float* cd,
                       nvdb_status* status) noexcept
 {
-    return pguard(status, "cannot read points", pts ? pts->path.c_str() : "", [&] {
-        if (!pts || !p) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
-        using namespace openvdb::points;
-        const auto& xf = pts->grid->transform();
-        // Index to world without a virtual call per point where the map is a scale (+ translate),
-        // with the same arithmetic as that map's applyMap.
-        auto base = xf.baseMap();
-        openvdb::Vec3d scale(1.0), shift(0.0);
-        bool linear = false;
-        if (auto m = std::dynamic_pointer_cast<const openvdb::math::ScaleTranslateMap>(base)) {
-            scale = m->getScale(); shift = m->getTranslation(); linear = true;
-        } else if (auto m = std::dynamic_pointer_cast<const openvdb::math::ScaleMap>(base)) {
-            scale = m->getScale(); linear = true;
-        }
-        const bool translate = shift != openvdb::Vec3d(0.0);
-        // Check every wanted attribute's value type once per leaf, naming it when it is wrong.
-        struct Want { const char* name; float* out; bool vec; };
-        const Want wants[4] = {{"density", density, false}, {"v", v, true}, {"pscale", pscale, false}, {"Cd", cd, true}};
-        const size_t nl = pts->leaves.size();
-        tbb::parallel_for(tbb::blocked_range<size_t>(0, nl, 16), [&](const tbb::blocked_range<size_t>& r) {
-            for (size_t li = r.begin(); li != r.end(); ++li) {
-                const PointDataTree::LeafNodeType& leaf = *pts->leaves[li];
-                const auto& set = leaf.attributeSet();
-                const uint64_t k0 = pts->first[li];
-                const AttributeArray& pa = attribute(set, "P", true);
-                // Positions: voxel by voxel, local offset + voxel coordinate, to world.
-                for_each_value<openvdb::Vec3f>(pa, [&](auto&& get) {
-                    uint64_t k = k0;
-                    openvdb::Index start = 0;
-                    for (openvdb::Index o = 0; o < PointDataTree::LeafNodeType::SIZE; ++o) {
-                        const openvdb::Index end = leaf.getValue(o);
-                        if (!leaf.isValueOn(o)) { start = end; continue; }
-                        if (start == end) continue;
-                        const openvdb::Vec3d ijk = leaf.offsetToGlobalCoord(o).asVec3d();
-                        for (openvdb::Index i = start; i < end; ++i, ++k) {
-                            const openvdb::Vec3f lp = get(i);
-                            const openvdb::Vec3d ip(double(lp.x()) + ijk.x(), double(lp.y()) + ijk.y(), double(lp.z()) + ijk.z());
-                            openvdb::Vec3d w;
-                            if (!linear) w = xf.indexToWorld(ip);
-                            else if (translate) w = openvdb::Vec3d(ip.x() * scale.x() + shift.x(), ip.y() * scale.y() + shift.y(), ip.z() * scale.z() + shift.z());
-                            else w = openvdb::Vec3d(ip.x() * scale.x(), ip.y() * scale.y(), ip.z() * scale.z());
-                            p[3 * k] = w.x(); p[3 * k + 1] = w.y(); p[3 * k + 2] = w.z();
-                        }
-                        start = end;
-                    }
-                });
-                for (const Want& want : wants) {
-                    if (!want.out) continue;
-                    const AttributeArray& a = attribute(set, want.name, want.vec);
-                    auto copy = [&](auto&& get) {
-                        uint64_t k = k0;
-                        openvdb::Index start = 0;
-                        for (openvdb::Index o = 0; o < PointDataTree::LeafNodeType::SIZE; ++o) {
-                            const openvdb::Index end = leaf.getValue(o);
-                            if (leaf.isValueOn(o)) {
-                                for (openvdb::Index i = start; i < end; ++i, ++k) store(want.out, k, get(i));
-                            }
-                            start = end;
-                        }
-                    };
-                    if (want.vec) for_each_value<openvdb::Vec3f>(a, copy);
-                    else for_each_value<float>(a, copy);
-                }
-            }
-        });
-    });
+    return copy_points<float>(pts, p, density, v, pscale, cd, status);
 }
 
 int nvdbp_points_leaves(nvdbp_points* pts, uint32_t want, nvdbp_leaf* out, uint64_t n_leaves, uint64_t* decoded,
@@ -489,59 +488,7 @@ void nvdbp_close_points(nvdbp_points* pts) noexcept { delete pts; }
 int nvdbp_copy_points_f64(const nvdbp_points* pts, double* p, double* density, double* v, double* pscale, double* cd,
                           nvdb_status* status) noexcept
 {
-    return pguard(status, "cannot read points", pts ? pts->path.c_str() : "", [&] {
-        if (!pts || !p) fail(NVDB_ERR_INVALID_ARGUMENT, "null argument");
-        using namespace openvdb::points;
-        const IndexToWorld to_world(pts->grid->transform());
-        struct Want { const char* name; double* out; bool vec; };
-        const Want wants[4] = {{"density", density, false}, {"v", v, true}, {"pscale", pscale, false}, {"Cd", cd, true}};
-        const size_t nl = pts->leaves.size();
-        tbb::parallel_for(tbb::blocked_range<size_t>(0, nl, 16), [&](const tbb::blocked_range<size_t>& r) {
-            for (size_t li = r.begin(); li != r.end(); ++li) {
-                const PointDataTree::LeafNodeType& leaf = *pts->leaves[li];
-                const auto& set = leaf.attributeSet();
-                const uint64_t k0 = pts->first[li];
-                // Every point of the leaf lies in an active voxel (nvdbp_open_points checks it), so
-                // its points are 0 .. count in voxel order and point i goes to k0 + i.
-                const openvdb::Index count = openvdb::Index(pts->first[li + 1] - k0);
-                // Every array must hold the leaf's points (a damaged file may say otherwise).
-                auto sized = [&](const AttributeArray& a, const char* name) -> const AttributeArray& {
-                    if (a.size() < count || leaf.getValue(PointDataTree::LeafNodeType::SIZE - 1) > count)
-                        fail(NVDB_ERR_CORRUPT, std::string("attribute '") + name + "' of a leaf holds " + std::to_string(a.size()) +
-                             " values for " + std::to_string(count) + " points");
-                    return a;
-                };
-                openvdb::Index written = 0;
-                for_each_value<openvdb::Vec3f>(sized(attribute(set, "P", true), "P"), [&](auto&& get) {
-                    openvdb::Index start = 0;
-                    for (openvdb::Index o = 0; o < PointDataTree::LeafNodeType::SIZE && start < count; ++o) {
-                        const openvdb::Index end = leaf.getValue(o);
-                        if (end <= start) continue;
-                        const openvdb::Vec3d ijk = leaf.offsetToGlobalCoord(o).asVec3d();
-                        for (openvdb::Index i = start; i < end; ++i) {
-                            const openvdb::Vec3f lp = get(i);
-                            const openvdb::Vec3d w = to_world(openvdb::Vec3d(double(lp.x()) + ijk.x(), double(lp.y()) + ijk.y(), double(lp.z()) + ijk.z()));
-                            const uint64_t k = k0 + i;
-                            p[3 * k] = w.x(); p[3 * k + 1] = w.y(); p[3 * k + 2] = w.z();
-                        }
-                        written += end - start;
-                        start = end;
-                    }
-                });
-                // Offsets that do not rise to the leaf's count would leave positions unwritten.
-                if (written != count) fail(NVDB_ERR_CORRUPT, "a leaf's voxel offsets do not cover its points");
-                for (const Want& want : wants) {
-                    if (!want.out) continue;
-                    const AttributeArray& a = sized(attribute(set, want.name, want.vec), want.name);
-                    auto copy = [&](auto&& get) {
-                        for (openvdb::Index i = 0; i < count; ++i) store(want.out, k0 + i, get(i));
-                    };
-                    if (want.vec) for_each_value<openvdb::Vec3f>(a, copy);
-                    else for_each_value<float>(a, copy);
-                }
-            }
-        });
-    });
+    return copy_points<double>(pts, p, density, v, pscale, cd, status);
 }
 
 int nvdbp_points_layout(const nvdbp_points* pts, uint64_t* leaves, int32_t* origins, uint64_t* first, int* uniform,

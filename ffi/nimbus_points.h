@@ -39,14 +39,16 @@ int nvdbp_open_points(const char* path, const char* grid, nvdbp_points** out, ui
 
 /** Copy the `n` points of `pts`, in OpenVDB's leaf order, in one parallel pass over the leaves:
  *  world positions into `p` (3n doubles) and each wanted attribute into its buffer (NULL skips
- *  it): `density` (n), `v` (3n), `pscale` (n), `cd` (3n). */
+ *  it): `density` (n), `v` (3n), `pscale` (n), `cd` (3n). Fails, naming the attribute, when a
+ *  leaf's arrays hold fewer values than its points. */
 int nvdbp_copy_points(const nvdbp_points* pts, double* p, float* density, float* v, float* pscale, float* cd,
                       nvdb_status* status) NVDB_NOEXCEPT;
 
 /** Like nvdbp_copy_points, every value widened to double (the layout nimbus's point clouds
  *  use): world positions into `p` (3n), `density` (n), `v` (3n), `pscale` (n), `cd` (3n); NULL
- *  skips an attribute. One pass per leaf: positions voxel by voxel, each attribute as one run
- *  (every point of a leaf lies in an active voxel, so a leaf's points are its index range). */
+ *  skips an attribute. Both copies are one loop: per leaf, positions voxel by voxel, each
+ *  attribute as one run (every point of a leaf lies in an active voxel, so a leaf's points are
+ *  its index range). */
 int nvdbp_copy_points_f64(const nvdbp_points* pts, double* p, double* density, double* v, double* pscale, double* cd,
                           nvdb_status* status) NVDB_NOEXCEPT;
 

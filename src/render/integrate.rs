@@ -331,12 +331,12 @@ pub fn segment_weights(sigma: f64, delta: f64) -> (f64, f64) {
 /// One piece of the lattice: `[t0, t1]` with midpoint `mid`, in lattice cell `cell`, `sub`-th piece
 /// of that cell.
 #[derive(Clone, Copy, Debug)]
-struct Piece {
-    t0: f64,
-    t1: f64,
-    mid: f64,
-    cell: i64,
-    sub: u64,
+pub(super) struct Piece {
+    pub(super) t0: f64,
+    pub(super) t1: f64,
+    pub(super) mid: f64,
+    pub(super) cell: i64,
+    pub(super) sub: u64,
 }
 
 /// Visit, in order, the pieces whose midpoint lies in one of the sorted disjoint `live` intervals;
@@ -446,10 +446,8 @@ impl<'e> PieceCursor<'e> {
 /// Visit the pieces of `medium`'s live intervals within its clip `[a, b]` along `ray`, walking its
 /// occupancy lazily ([`Medium::walk_occupied`]) and merging touching intervals as [`merge`] does,
 /// so the pieces are those of [`for_each_piece`] over the merged `occupied_intervals`, in the same
-/// order. Pieces are handed out as soon as the walk has covered their midpoint (not when a merged
-/// interval is complete), so the walk stops with `f` one cell after the last piece visited.
-/// `Some(false)` when `f` stopped, `Some(true)` at the end, `None` when the medium has no lazy walk
-/// (nothing was visited).
+/// order (see [`LazyPieces`]). `Some(false)` when `f` stopped, `Some(true)` at the end, `None` when
+/// the medium has no lazy walk (nothing was visited).
 fn for_each_piece_lazy(
     medium: &dyn Medium,
     ray: &Ray,
@@ -459,45 +457,71 @@ fn for_each_piece_lazy(
     jitter: f64,
     f: &mut impl FnMut(&Piece) -> bool,
 ) -> Option<bool> {
-    // The merged interval `[p, q]` grown so far, the lattice cursor and the first piece not yet
-    // visited because its midpoint lies beyond `q` (it may be covered once `q` grows).
-    let (mut p, mut q) = (f64::NAN, f64::NAN);
-    let mut cur: Option<PieceCursor<'_>> = None;
-    let mut held: Option<Piece> = None;
-    let walked = medium.walk_occupied(ray, a, b, &mut |x, y| {
+    let mut lp = LazyPieces::new(ends, step, jitter);
+    medium.walk_occupied(ray, a, b, &mut |x, y| lp.feed(x, y, f))
+}
+
+/// The pieces of a lazily walked stream of live intervals (in increasing order, possibly
+/// touching), merged as [`merge`] does: the pieces of [`for_each_piece`] over the merged intervals,
+/// in the same order. Pieces are handed out as soon as the intervals fed so far cover their
+/// midpoint (not when a merged interval is complete), so a walk that stops with `f` stops one cell
+/// after the last piece visited.
+pub(super) struct LazyPieces<'e> {
+    ends: &'e [f64],
+    step: f64,
+    jitter: f64,
+    /// The merged interval `[p, q]` grown so far, the lattice cursor and the first piece not yet
+    /// visited because its midpoint lies beyond `q` (it may be covered once `q` grows).
+    p: f64,
+    q: f64,
+    cur: Option<PieceCursor<'e>>,
+    held: Option<Piece>,
+}
+
+impl<'e> LazyPieces<'e> {
+    /// No interval fed yet; pieces are lattice cells `(k+jitter)·step` split at the sorted `ends`.
+    #[inline]
+    pub(super) fn new(ends: &'e [f64], step: f64, jitter: f64) -> Self {
+        LazyPieces { ends, step, jitter, p: f64::NAN, q: f64::NAN, cur: None, held: None }
+    }
+
+    /// Feed the next live interval `[x, y]` and visit the pieces it completes; false when `f`
+    /// stopped.
+    #[inline]
+    pub(super) fn feed(&mut self, x: f64, y: f64, f: &mut impl FnMut(&Piece) -> bool) -> bool {
         if !(y > x) {
             return true;
         }
-        match &mut cur {
-            Some(_) if x <= q => q = q.max(y),
+        let (step, jitter) = (self.step, self.jitter);
+        match &mut self.cur {
+            Some(_) if x <= self.q => self.q = self.q.max(y),
             Some(c) => {
                 // A gap: a new merged interval starts at `x`. Pieces before it are not visited;
                 // skip whole cells when the cursor lies more than a cell behind.
-                (p, q) = (x, y);
+                (self.p, self.q) = (x, y);
                 let k0 = fast_floor(x / step - jitter) as i64 - 1;
                 if k0 > c.k {
                     c.enter(k0);
-                    held = None;
+                    self.held = None;
                 }
             }
             None => {
-                (p, q) = (x, y);
-                cur = Some(PieceCursor::new(ends, step, jitter, x));
+                (self.p, self.q) = (x, y);
+                self.cur = Some(PieceCursor::new(self.ends, step, jitter, x));
             }
         }
-        let c = cur.as_mut().expect("set above");
+        let c = self.cur.as_mut().expect("set above");
         loop {
-            let pc = held.take().unwrap_or_else(|| c.next_piece());
-            if pc.mid > q {
-                held = Some(pc);
+            let pc = self.held.take().unwrap_or_else(|| c.next_piece());
+            if pc.mid > self.q {
+                self.held = Some(pc);
                 return true;
             }
-            if pc.mid >= p && !f(&pc) {
+            if pc.mid >= self.p && !f(&pc) {
                 return false;
             }
         }
-    })?;
-    Some(walked)
+    }
 }
 
 /// March a camera ray's pieces: with `lazy` (one medium, skipping on; `prepare` collected no live
@@ -540,6 +564,103 @@ pub(crate) fn merge(v: &mut Vec<(f64, f64)>) {
         }
     }
     v.truncate(w);
+}
+
+/// A camera march's work on its pieces, for [`visit_piece`].
+pub(super) trait CameraPieces {
+    /// What the media hold at one ray parameter.
+    type Med: Copy;
+    /// The media's coefficients at ray parameter `x` (world units).
+    fn sample(&mut self, x: f64) -> Self::Med;
+    /// Optical depth (largest channel) of `med` over `delta` world units.
+    fn tau(med: &Self::Med, delta: f64) -> f64;
+    /// Integrate the homogeneous piece `[u, v]` with coefficients `med`; `key` is its lattice
+    /// cell and sub-piece index. False when the ray stops.
+    fn piece(&mut self, u: f64, v: f64, med: Self::Med, key: (i64, u64)) -> bool;
+    /// True once the camera transmittance is exactly zero (a roulette kill).
+    fn spent(&self) -> bool;
+    /// Count one visited lattice piece.
+    fn count(&mut self);
+}
+
+/// Visit lattice piece `pc` of a camera ray: sample it at its midpoint and integrate it, cutting
+/// an optically thick piece into sub-pieces of optical depth ≤ [`TAU_SUB`], each sampled at its own
+/// midpoint, until the camera ray is spent. False when the ray stops.
+#[inline(always)]
+pub(super) fn visit_piece<C: CameraPieces>(c: &mut C, pc: &Piece) -> bool {
+    c.count();
+    let med = c.sample(pc.mid);
+    let tau = C::tau(&med, pc.t1 - pc.t0);
+    if !(tau > TAU_SUB && tau.is_finite()) {
+        return c.piece(pc.t0, pc.t1, med, (pc.cell, pc.sub));
+    }
+    // At most 2²⁰ sub-pieces (a sub-piece stays longer than the rounding of t), and a sub-piece
+    // that rounds to nothing takes the rest of the piece.
+    let n = (tau / TAU_SUB).ceil().min(MAX_SUB_PIECES);
+    let len = (pc.t1 - pc.t0) / n;
+    let mut j = 0.0;
+    let mut med = Some(med);
+    while j < n {
+        let u = pc.t0 + j * len;
+        let v = if j + 1.0 >= n { pc.t1 } else { pc.t0 + (j + 1.0) * len };
+        let (v, last) = if v > u { (v, j + 1.0 >= n) } else { (pc.t1, true) };
+        let m = match med.take() {
+            Some(m) => m,
+            None => c.sample(0.5 * (u + v)),
+        };
+        let sub = if j == 0.0 { pc.sub } else { rng::hash(&[pc.sub, j as u64]) };
+        if !c.piece(u, v, m, (pc.cell, sub)) {
+            // Stopped at the cutoff (not killed by roulette): the rest of the piece is
+            // integrated in one go, so a piece that absorbs everything still does.
+            if !c.spent() && v < pc.t1 {
+                let rest = rng::hash(&[pc.sub, n as u64]);
+                c.piece(v, pc.t1, m, (pc.cell, rest));
+            }
+            return false;
+        }
+        if c.spent() {
+            return false;
+        }
+        if last {
+            break;
+        }
+        j += 1.0;
+    }
+    true
+}
+
+/// The general camera march's pieces: every medium through its sampler, RGB throughout.
+struct GeneralPieces<'x, 'a> {
+    tracer: &'x mut Tracer<'a>,
+    ctx: &'x PieceCtx<'x>,
+    acc: &'x mut Acc,
+    rec: &'x mut RayRecord,
+    scat: &'x mut Vec<(DVec3, usize)>,
+    light_src: &'x mut [DVec3],
+}
+
+impl CameraPieces for GeneralPieces<'_, '_> {
+    type Med = PieceMedia;
+    #[inline]
+    fn sample(&mut self, x: f64) -> PieceMedia {
+        self.tracer.sample_media(self.ctx, x, self.scat)
+    }
+    #[inline]
+    fn tau(med: &PieceMedia, delta: f64) -> f64 {
+        (med.sig_vis + med.sig_hold).max_element() * delta
+    }
+    #[inline]
+    fn piece(&mut self, u: f64, v: f64, med: PieceMedia, key: (i64, u64)) -> bool {
+        self.tracer.piece(self.ctx, self.acc, self.rec, self.scat, self.light_src, u, v, med, key)
+    }
+    #[inline]
+    fn spent(&self) -> bool {
+        self.acc.t == DVec3::ZERO
+    }
+    #[inline]
+    fn count(&mut self) {
+        self.acc.pieces += 1;
+    }
 }
 
 /// Pieces of optical depth (largest channel) above this take the shadow transmittance toward each
@@ -627,11 +748,11 @@ struct Acc {
     shadow_pieces: u64,
 }
 
-const TAG_SHADOW_JITTER: u64 = 0x5348_4144;
-const TAG_ROULETTE: u64 = 0x5252_0001;
-const TAG_SHADOW_ROULETTE: u64 = 0x5252_0002;
+pub(super) const TAG_SHADOW_JITTER: u64 = 0x5348_4144;
+pub(super) const TAG_ROULETTE: u64 = 0x5252_0001;
+pub(super) const TAG_SHADOW_ROULETTE: u64 = 0x5252_0002;
 const TAG_SURFACE_SHADOW: u64 = 0x5355_5246;
-const TAG_END_SHADOW: u64 = 0x454E_4453;
+pub(super) const TAG_END_SHADOW: u64 = 0x454E_4453;
 
 /// Checked scene plus settings; hands out per-thread tracers.
 pub struct Integrator<'s> {
@@ -639,6 +760,8 @@ pub struct Integrator<'s> {
     settings: RenderSettings,
     lighting: Vec<Option<LightCache>>,
     progress: &'s dyn crate::progress::Observer,
+    /// Tracers may take the fog fast path (`render::fog_fast`) where it applies.
+    fast_fog: bool,
 }
 
 impl<'s> Integrator<'s> {
@@ -677,7 +800,7 @@ impl<'s> Integrator<'s> {
                 check_reach(settings, (hi - lo).length())?;
             }
         }
-        Ok(Integrator { scene, settings: settings.clone(), lighting: Vec::new(), progress: &crate::progress::Silent })
+        Ok(Integrator { scene, settings: settings.clone(), lighting: Vec::new(), progress: &crate::progress::Silent, fast_fog: true })
     }
 
     /// Check that rays starting at `ws_origin` can reach every medium in at most
@@ -718,9 +841,33 @@ impl<'s> Integrator<'s> {
     pub fn settings(&self) -> &RenderSettings {
         &self.settings
     }
+    /// Let tracers handed out afterwards take the fog fast path where it applies (the default; its
+    /// samples equal the general path's bit for bit), or force the general path (`false`), for
+    /// comparisons.
+    pub fn set_fast_fog(&mut self, on: bool) {
+        self.fast_fog = on;
+    }
+
+    /// The fog fast path's state for a tracer, when the scene is one static affine fog volume it
+    /// reads (see `render::fog_fast`), with skipping on, brute-force lights only and no surfaces
+    /// or holdouts.
+    fn fog_fast(&self) -> Option<super::fog_fast::FogFast<'_>> {
+        let sc = self.scene;
+        let brute = (0..sc.lights.len()).all(|i| self.lighting.get(i).is_none_or(Option::is_none));
+        if !(self.fast_fog && self.settings.empty_space_skipping && brute && sc.media.len() == 1) {
+            return None;
+        }
+        if !(sc.surfaces.is_empty() && sc.holdout.is_none() && sc.shadow_holdouts.is_empty()) {
+            return None;
+        }
+        let vox = sc.media[0].voxel_volume()?.fog_voxels()?;
+        Some(super::fog_fast::FogFast::new(vox, &sc.lights, &self.settings))
+    }
+
     /// A tracer (owns per-thread samplers and scratch buffers).
     pub fn tracer(&self) -> Tracer<'_> {
         Tracer {
+            fast: self.fog_fast(),
             scene: self.scene,
             settings: &self.settings,
             samplers: self.scene.media.iter().map(|m| m.sampler()).collect(),
@@ -744,6 +891,8 @@ impl<'s> Integrator<'s> {
 
 /// Per-thread ray integrator.
 pub struct Tracer<'a> {
+    /// The fog fast path, when it applies to the scene.
+    fast: Option<super::fog_fast::FogFast<'a>>,
     scene: &'a Scene,
     settings: &'a RenderSettings,
     samplers: Vec<Box<dyn MediumSampler + 'a>>,
@@ -792,6 +941,12 @@ fn prepare(
 }
 
 impl Tracer<'_> {
+    /// True when this tracer takes the fog fast path for rays that ask for nothing else
+    /// (`render::fog_fast`).
+    pub fn uses_fast_fog(&self) -> bool {
+        self.fast.is_some()
+    }
+
     /// Integrate `ray` with lattice jitter `jitter` ∈ [0,1) and `seed` for the shadow jitter and
     /// roulette decisions.
     pub fn trace(&mut self, ray: &Ray, jitter: f64, seed: u64) -> RaySample {
@@ -803,6 +958,15 @@ impl Tracer<'_> {
     pub fn trace_into(&mut self, ray: &Ray, jitter: f64, seed: u64, rec: &mut RayRecord) -> RaySample {
         let st = self.settings;
         rec.reset();
+        // Nothing asked besides the sample: the fog fast path, where it applies (the same bits).
+        if let Some(ff) = &mut self.fast
+            && rec.depth_threshold.is_none()
+            && rec.per_light.is_empty()
+            && rec.segments.is_none()
+            && rec.holdout.is_none()
+        {
+            return ff.trace(ray, jitter, seed);
+        }
         let want_lights = rec.per_light.len() == self.scene.lights.len() && !rec.per_light.is_empty();
         // Opaque surfaces end the ray at the nearest hit; the volumes in front are integrated.
         let hit = self.nearest_surface(ray);
@@ -834,49 +998,8 @@ impl Tracer<'_> {
         let mut acc = Acc { t: DVec3::ONE, l: DVec3::ZERO, a: DVec3::ZERO, pieces: 0, shadow_pieces: 0 };
         self.end_shadow.iter_mut().for_each(|e| e.0 = f64::NAN);
         let ctx = PieceCtx { ray, clips: &clips, seed, want_lights };
-        let mut visit = |pc: &Piece| {
-            acc.pieces += 1;
-            let med = self.sample_media(&ctx, pc.mid, &mut scat);
-            let tau = (med.sig_vis + med.sig_hold).max_element() * (pc.t1 - pc.t0);
-            if !(tau > TAU_SUB && tau.is_finite()) {
-                return self.piece(&ctx, &mut acc, rec, &scat, &mut light_src, pc.t0, pc.t1, med, (pc.cell, pc.sub));
-            }
-            // An optically thick piece: cut into sub-pieces of optical depth ≤ TAU_SUB, each sampled
-            // at its own midpoint, until the camera ray is spent.
-            // At most 2²⁰ sub-pieces (a sub-piece stays longer than the rounding of t), and a
-            // sub-piece that rounds to nothing takes the rest of the piece.
-            let n = (tau / TAU_SUB).ceil().min(MAX_SUB_PIECES);
-            let len = (pc.t1 - pc.t0) / n;
-            let mut j = 0.0;
-            let mut med = Some(med);
-            while j < n {
-                let u = pc.t0 + j * len;
-                let v = if j + 1.0 >= n { pc.t1 } else { pc.t0 + (j + 1.0) * len };
-                let (v, last) = if v > u { (v, j + 1.0 >= n) } else { (pc.t1, true) };
-                let m = match med.take() {
-                    Some(m) => m,
-                    None => self.sample_media(&ctx, 0.5 * (u + v), &mut scat),
-                };
-                let sub = if j == 0.0 { pc.sub } else { rng::hash(&[pc.sub, j as u64]) };
-                if !self.piece(&ctx, &mut acc, rec, &scat, &mut light_src, u, v, m, (pc.cell, sub)) {
-                    // Stopped at the cutoff (not killed by roulette): the rest of the piece is
-                    // integrated in one go, so a piece that absorbs everything still does.
-                    if acc.t != DVec3::ZERO && v < pc.t1 {
-                        let rest = rng::hash(&[pc.sub, n as u64]);
-                        self.piece(&ctx, &mut acc, rec, &scat, &mut light_src, v, pc.t1, m, (pc.cell, rest));
-                    }
-                    return false;
-                }
-                if acc.t == DVec3::ZERO {
-                    return false;
-                }
-                if last {
-                    break;
-                }
-                j += 1.0;
-            }
-            true
-        };
+        let mut march = GeneralPieces { tracer: &mut *self, ctx: &ctx, acc: &mut acc, rec: &mut *rec, scat: &mut scat, light_src: &mut light_src };
+        let mut visit = |pc: &Piece| visit_piece(&mut march, pc);
         march_live(scene, ray, lazy, &clips, &mut live, &ends, st.step, jitter, &mut visit);
         let Acc { t, mut l, mut a, pieces, mut shadow_pieces } = acc;
 

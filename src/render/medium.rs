@@ -172,6 +172,10 @@ pub trait Medium: Send + Sync {
         let _ = (ray, t0, t1, f);
         None
     }
+    /// This medium as a [`VoxelVolume`], if it is one (the fog fast path looks for them).
+    fn voxel_volume(&self) -> Option<&VoxelVolume> {
+        None
+    }
     /// A reader for one thread.
     fn sampler(&self) -> Box<dyn MediumSampler + '_>;
     /// Density ρ at world-space point `ws_p`, time 0 (convenience; use a sampler in loops).
@@ -1056,6 +1060,77 @@ pub(crate) fn slab(o: DVec3, d: DVec3, lo: DVec3, hi: DVec3) -> Option<(f64, f64
     slab_inv(o, d, d.recip(), lo, hi)
 }
 
+/// Parameter interval of the voxel-space ray `o + t·d` (`inv` = `1/d` per axis) inside the box
+/// `[lo, hi]`, clipped to `[t_min, t_max]`; `None` when empty. What [`Medium::clip`] gives on an
+/// affine volume, bit for bit.
+#[inline]
+pub(crate) fn clip_voxel_box(o: DVec3, d: DVec3, inv: DVec3, lo: DVec3, hi: DVec3, t_min: f64, t_max: f64) -> Option<(f64, f64)> {
+    if lo.cmpgt(hi).any() {
+        return None;
+    }
+    let (t0, t1) = slab_inv(o, d, inv, lo, hi)?;
+    let (t0, t1) = (t0.max(t_min), t1.min(t_max));
+    if t0 < t1 { Some((t0, t1)) } else { None }
+}
+
+/// What the fog fast path (`render::fog_fast`) reads of a static affine volume with one trilinear
+/// density grid through its padded copy, a grey material and an occupancy grid: the same reads,
+/// bit for bit, as the volume's [`MediumSampler`].
+pub(crate) struct FogVoxels<'a> {
+    /// World → continuous voxel space.
+    pub(crate) world_to_voxel: DMat4,
+    /// Continuous voxel-space bounds (what [`Medium::clip`] clips to).
+    pub(crate) lo: DVec3,
+    pub(crate) hi: DVec3,
+    /// The empty-space cells.
+    pub(crate) occupancy: &'a Occupancy,
+    /// The material (grey extinction and scattering).
+    pub(crate) material: &'a Material,
+    camera: GridRead<'a, f32>,
+    shadow: GridRead<'a, f32>,
+}
+
+impl FogVoxels<'_> {
+    /// Density ρ (× multiplier, ≥ 0) at voxel-space `vs_p` for a camera ray, as the sampler reads it.
+    #[inline(always)]
+    pub(crate) fn camera_density(&mut self, vs_p: DVec3) -> f64 {
+        self.camera.get(vs_p) * self.material.density_multiplier
+    }
+    /// [`FogVoxels::camera_density`] through the shadow rays' own reader.
+    #[inline(always)]
+    pub(crate) fn shadow_density(&mut self, vs_p: DVec3) -> f64 {
+        self.shadow.get(vs_p) * self.material.density_multiplier
+    }
+}
+
+impl VoxelVolume {
+    /// The fog fast path's reader of this volume, or `None` when the volume needs the general
+    /// path (a frustum, motion, deformation, emission or colour grid, other than trilinear
+    /// reads, no padded copy or occupancy, a holdout, a non-grey extinction or scattering).
+    pub(crate) fn fog_voxels(&self) -> Option<FogVoxels<'_>> {
+        let Space::Affine { world_to_voxel, .. } = &self.space else { return None };
+        let m = &self.material;
+        let grey = |v: DVec3| v.x.to_bits() == v.y.to_bits() && v.y.to_bits() == v.z.to_bits();
+        if self.motion.is_some() || self.deform.is_some() || self.color.is_some() || self.emission.is_some() || m.holdout {
+            return None;
+        }
+        if !(grey(m.extinction()) && grey(m.scattering)) {
+            return None;
+        }
+        let occupancy = self.occupancy.as_ref()?;
+        let padded = Some(self.padded_density()?);
+        Some(FogVoxels {
+            world_to_voxel: *world_to_voxel,
+            lo: self.lo,
+            hi: self.hi,
+            occupancy,
+            material: m,
+            camera: GridRead::new(&self.density, self.interpolation).with_padded(padded),
+            shadow: GridRead::new(&self.density, self.interpolation).with_padded(padded),
+        })
+    }
+}
+
 impl Medium for VoxelVolume {
     fn material(&self) -> &Material {
         &self.material
@@ -1070,12 +1145,16 @@ impl Medium for VoxelVolume {
         let (t0, t1) = match &self.space {
             Space::Affine { world_to_voxel, .. } => {
                 let (o, d) = Self::to_voxel(world_to_voxel, ray);
-                slab(o, d, self.lo, self.hi)?
+                return clip_voxel_box(o, d, d.recip(), self.lo, self.hi, ray.t_min, ray.t_max);
             }
             Space::Frustum(f) => clip_planes(ray, &f.planes)?,
         };
         let (t0, t1) = (t0.max(ray.t_min), t1.min(ray.t_max));
         if t0 < t1 { Some((t0, t1)) } else { None }
+    }
+
+    fn voxel_volume(&self) -> Option<&VoxelVolume> {
+        Some(self)
     }
 
     fn occupied_intervals(&self, ray: &Ray, t0: f64, t1: f64, out: &mut Vec<(f64, f64)>) {

@@ -28,6 +28,7 @@ pub mod deep;
 mod column;
 mod error;
 pub mod film;
+mod fog_fast;
 pub mod holdout;
 mod image;
 pub mod integrate;

@@ -19,6 +19,7 @@ use super::integrate::{CameraPieces, LazyPieces, RaySample, RenderSettings, TAU_
 use super::integrate::{TAG_END_SHADOW, TAG_ROULETTE, TAG_SHADOW_JITTER, TAG_SHADOW_ROULETTE};
 use super::light::Light;
 use super::medium::{FogVoxels, clip_voxel_box};
+use super::occupancy::WalkDir;
 use super::phase::PhaseFunction;
 use super::rays::Ray;
 use super::rng;
@@ -34,9 +35,9 @@ pub(crate) struct FogFast<'a> {
     scat: f64,
     emission: DVec3,
     phase: PhaseFunction,
-    /// Per light: the voxel-space direction of its shadow rays and its inverse, when constant
-    /// (distant lights).
-    shadow_dir: Vec<Option<(DVec3, DVec3)>>,
+    /// Per light: the occupancy walk's direction of its shadow rays, when constant (distant
+    /// lights).
+    shadow_dir: Vec<Option<WalkDir>>,
     /// Per light: the last thick-piece end (ray parameter) and its shadow transmittance.
     end_shadow: Vec<(f64, f64)>,
 }
@@ -58,10 +59,7 @@ impl<'a> FogFast<'a> {
         let shadow_dir = lights
             .iter()
             .map(|l| match *l {
-                Light::Distant { direction, .. } => {
-                    let d = vox.world_to_voxel.transform_vector3(direction);
-                    Some((d, d.recip()))
-                }
+                Light::Distant { direction, .. } => Some(vox.occupancy.direction(vox.world_to_voxel.transform_vector3(direction))),
                 _ => None,
             })
             .collect();
@@ -113,13 +111,12 @@ impl<'a> FogFast<'a> {
         let st = self.settings;
         let w2v = self.vox.world_to_voxel;
         let o = w2v.transform_point3(ws_p);
-        let (d, inv) = match self.shadow_dir[li] {
-            Some(di) => di,
-            None => {
-                let d = w2v.transform_vector3(dir);
-                (d, d.recip())
-            }
+        let occ = self.vox.occupancy;
+        let wd = match self.shadow_dir[li] {
+            Some(wd) => wd,
+            None => occ.direction(w2v.transform_vector3(dir)),
         };
+        let (d, inv) = wd.dir_inv();
         let Some((ta, tb)) = clip_voxel_box(o, d, inv, self.vox.lo, self.vox.hi, 0.0, dist) else {
             return (1.0, 0);
         };
@@ -127,7 +124,6 @@ impl<'a> FogFast<'a> {
         let jitter = rng::unit(rng::hash(&[key[0], key[1], key[2], key[3], TAG_SHADOW_JITTER]));
         let (ext, min_t) = (self.ext, st.min_transmittance);
         let vox = &mut self.vox;
-        let occ = vox.occupancy;
         let mut t = 1.0f64;
         let mut n = 0u64;
         let mut piece = |pc: &super::integrate::Piece| -> bool {
@@ -161,7 +157,7 @@ impl<'a> FogFast<'a> {
             true
         };
         let mut lp = LazyPieces::new(&ends, st.shadow_step, jitter);
-        for (x, y) in occ.walk(o, d, ta, tb) {
+        for (x, y) in occ.walk_along(o, &wd, ta, tb) {
             if !lp.feed(x, y, &mut piece) {
                 break;
             }

@@ -191,7 +191,31 @@ impl Occupancy {
     /// Pieces are non-empty and may touch (at most two per cell, not merged); their union is the
     /// union of [`Occupancy::live_intervals`].
     pub(crate) fn walk(&self, o: DVec3, d: DVec3, t0: f64, t1: f64) -> Walk<'_> {
+        self.walk_along(o, &self.direction(d), t0, t1)
+    }
+
+    /// What a walk along voxel-space direction `d` forms from the direction alone (its inverse,
+    /// steps and cell crossing lengths), for rays that share it (a distant light's shadow rays).
+    pub(crate) fn direction(&self, d: DVec3) -> WalkDir {
         let edge = (1i64 << self.shift) as f64;
+        let mut w = WalkDir { d, inv: DVec3::ONE / d, step: IVec3::ZERO, t_delta: DVec3::splat(f64::INFINITY) };
+        for a in 0..3 {
+            if d[a] > 0.0 {
+                w.step[a] = 1;
+                w.t_delta[a] = edge / d[a];
+            } else if d[a] < 0.0 {
+                w.step[a] = -1;
+                w.t_delta[a] = -edge / d[a];
+            }
+        }
+        w
+    }
+
+    /// [`Occupancy::walk`] along the direction `dir` made by [`Occupancy::direction`]: the same
+    /// pieces bit for bit.
+    pub(crate) fn walk_along(&self, o: DVec3, dir: &WalkDir, t0: f64, t1: f64) -> Walk<'_> {
+        let edge = (1i64 << self.shift) as f64;
+        let d = dir.d;
         let mut w = Walk {
             occ: self,
             o,
@@ -199,13 +223,13 @@ impl Occupancy {
             t1,
             edge,
             c: IVec3::ZERO,
-            step: IVec3::ZERO,
+            step: dir.step,
             t_next: DVec3::splat(f64::INFINITY),
-            t_delta: DVec3::splat(f64::INFINITY),
+            t_delta: dir.t_delta,
             t: t0,
             done: !(t0 < t1),
             queue: Pieces::default(),
-            inv: DVec3::ONE / d,
+            inv: dir.inv,
             idx: 0,
             stride: [1, self.dims.x as isize, self.dims.x as isize * self.dims.y as isize],
         };
@@ -221,13 +245,9 @@ impl Occupancy {
         w.idx = self.index(w.c).expect("clamped into the grid");
         for a in 0..3 {
             if d[a] > 0.0 {
-                w.step[a] = 1;
                 w.t_next[a] = ((w.c[a] as f64 + 1.0) * edge - o[a]) / d[a];
-                w.t_delta[a] = edge / d[a];
             } else if d[a] < 0.0 {
-                w.step[a] = -1;
                 w.t_next[a] = (w.c[a] as f64 * edge - o[a]) / d[a];
-                w.t_delta[a] = -edge / d[a];
             }
         }
         w
@@ -312,6 +332,23 @@ pub(crate) enum BlockValues<'a> {
     Uniform(f32),
     /// Per-voxel values (read by the fog predicate, "holds a positive value").
     Voxels(&'a [f32]),
+}
+
+/// The per-direction part of a [`Walk`] (see [`Occupancy::direction`]).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct WalkDir {
+    d: DVec3,
+    inv: DVec3,
+    step: IVec3,
+    t_delta: DVec3,
+}
+
+impl WalkDir {
+    /// The voxel-space direction and its inverse `1/d` per axis.
+    #[inline]
+    pub(crate) fn dir_inv(&self) -> (DVec3, DVec3) {
+        (self.d, self.inv)
+    }
 }
 
 /// Lazy DDA over the cells of an [`Occupancy`] along a ray: yields its live pieces in order

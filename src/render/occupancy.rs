@@ -397,6 +397,7 @@ impl Iterator for Walk<'_> {
 
 impl Walk<'_> {
     /// Visit the current cell (queueing its live pieces) and step to the next one.
+    #[inline]
     fn advance(&mut self) {
         let occ = self.occ;
         let t_exit = self.t_next.min_element().min(self.t1);

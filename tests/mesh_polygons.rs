@@ -493,3 +493,28 @@ fn keyhole_prism_converts_to_the_analytic_prism_with_a_hole() {
     assert!((m.mesh.signed_volume() - vol).abs() < 1e-9 * vol, "volume {} != {vol}", m.mesh.signed_volume());
     assert_level_set_of_prism("keyhole prism", &m, |p| polygon_sdf(&outer, p).max(-polygon_sdf(&hole, p)));
 }
+
+/// FNV-1a over the triangles' corner indices: a fingerprint of one exact triangulation.
+fn fingerprint(tris: &[[u32; 3]]) -> u64 {
+    tris.iter().flatten().flat_map(|i| i.to_le_bytes()).fold(0xcbf2_9ce4_8422_2325, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+}
+
+#[test]
+fn triangulations_are_those_of_the_edge_map_flips() {
+    // Fingerprints of every test shape's triangulation at 10^3 to 10^5 corners as the sweep of
+    // b6fe885 made them (Lawson flips on an edge hash map): the flips on triangle adjacency
+    // arrays must give the same triangles, corner order included.
+    let want: [[u64; 6]; 3] = [
+        [0x5b58f2861ea1b5c2, 0x75d879b47016ea5f, 0xa0371b7ef081d6cf, 0x929b06fb3f0526d9, 0xa2ac6112aa389d51, 0x657a46127cf12b7a],
+        [0x9c818e23bee401e6, 0xad76ab5cc00de8cd, 0x1d165541c07ec4e1, 0x7c77afb4835f1c3f, 0x71bbfd35ef6766f3, 0xe86f5096a6d95c12],
+        [0xd531d09ddb5be827, 0x151f45705b5f9229, 0xbf00e2f4a6d93127, 0xc18bedd7f985673a, 0x770c63d44bd0885f, 0xb332ce8864566ae8],
+    ];
+    let mut got = [[0u64; 6]; 3];
+    for (row, n) in [1_000usize, 10_000, 100_000].into_iter().enumerate() {
+        for (col, (_, pts)) in shapes(n).into_iter().enumerate() {
+            let (pos, corners) = tilted(&pts);
+            got[row][col] = fingerprint(&triangulate(&pos, &corners).unwrap());
+        }
+    }
+    assert_eq!(got, want, "fingerprints {got:#x?}");
+}

@@ -165,17 +165,12 @@ fn verify(qa: &[DVec2], qr: &[DVec2], area2: f64, tris: &[[u32; 3]]) -> Result<(
     }
     let c = |i: u32| Coord { x: qa[i as usize].x, y: qa[i as usize].y };
     let mut sum = 0.0;
-    let mut edges = rustc_hash::FxHashMap::<(u32, u32), u32>::default();
-    edges.reserve(3 * tris.len());
     for t in tris {
         if orient2d(c(t[0]), c(t[1]), c(t[2])) < 0.0 {
             return Err(t[0] as usize);
         }
         let [a, b, cc] = t.map(|i| qr[i as usize]);
         sum += (b - a).perp_dot(cc - a);
-        for k in 0..3 {
-            *edges.entry((t[k], t[(k + 1) % 3])).or_default() += 1;
-        }
     }
     // Negated on purpose: a NaN area fails the check too.
     #[allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -183,17 +178,22 @@ fn verify(qa: &[DVec2], qr: &[DVec2], area2: f64, tris: &[[u32; 3]]) -> Result<(
     if area_off {
         return Err(0);
     }
+    // No half-edge twice; the unpaired ones are outline edges forwards, all m of them, and no
+    // outline edge has a twin (none is used backwards).
+    let (nbr, _) = sweep::adjacency(m, tris)?;
     let forward = |a: u32, b: u32| b as usize == (a as usize + 1) % m;
-    for i in 0..m as u32 {
-        let j = (i + 1) % m as u32;
-        if edges.get(&(i, j)) != Some(&1) || edges.contains_key(&(j, i)) {
-            return Err(i as usize);
+    let mut outline = 0;
+    for (t, nb) in tris.iter().zip(&nbr) {
+        for e in 0..3 {
+            let (a, b) = (t[e], t[(e + 1) % 3]);
+            if forward(a, b) != (nb[e] == sweep::NONE) {
+                return Err(a as usize);
+            }
+            outline += forward(a, b) as usize;
         }
     }
-    for (&(a, b), &k) in &edges {
-        if k != 1 || (!forward(a, b) && edges.get(&(b, a)) != Some(&1)) {
-            return Err(a as usize);
-        }
+    if outline != m {
+        return Err(0);
     }
     Ok(())
 }

@@ -498,6 +498,62 @@ fn pieces(g: &mut Geometry, diagonals: &[[u32; 2]]) -> Result<(Vec<[u32; 3]>, Ve
 /// Most edge flips [`improve`] makes, per corner: a linear budget keeps the whole O(n log n).
 const FLIPS_PER_CORNER: usize = 32;
 
+/// No neighbour: the edge is on the outline.
+pub(crate) const NONE: u32 = u32::MAX;
+
+/// Each triangle's neighbours, `nbr[t][e]` across the edge from corner `e` to corner `e + 1` of
+/// triangle `t` ([`NONE`] where no triangle has the edge the other way), and the inner edges
+/// `(a, b, t)` with `a < b`, `t` the triangle holding `a → b`, in ascending `(a, b)`. Half-edges
+/// are bucketed by their smaller corner (counting sort over the `n` corners), then sorted by the
+/// larger within a bucket. Err: a corner of a half-edge that occurs twice (not a tiling).
+pub(crate) fn adjacency(n: usize, tris: &[[u32; 3]]) -> Result<(Vec<[u32; 3]>, Vec<(u32, u32, u32)>), usize> {
+    let mut start = vec![0u32; n + 1];
+    for t in tris {
+        for e in 0..3 {
+            start[t[e].min(t[(e + 1) % 3]) as usize + 1] += 1;
+        }
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    // (larger corner, half-edge id 3·t + e) per bucket.
+    let mut fill = start.clone();
+    let mut half = vec![(0u32, 0u32); start[n] as usize];
+    for (k, t) in tris.iter().enumerate() {
+        for e in 0..3 {
+            let (a, b) = (t[e], t[(e + 1) % 3]);
+            let slot = &mut fill[a.min(b) as usize];
+            half[*slot as usize] = (a.max(b), 3 * k as u32 + e as u32);
+            *slot += 1;
+        }
+    }
+    let mut nbr = vec![[NONE; 3]; tris.len()];
+    let mut inner = Vec::with_capacity(tris.len() * 3 / 2);
+    let corner = |h: u32| tris[h as usize / 3][h as usize % 3];
+    for a in 0..n {
+        let bucket = &mut half[start[a] as usize..start[a + 1] as usize];
+        bucket.sort_unstable();
+        let mut i = 0;
+        while i < bucket.len() {
+            let (b, h) = bucket[i];
+            if i + 1 < bucket.len() && bucket[i + 1].0 == b {
+                let g = bucket[i + 1].1;
+                if (i + 2 < bucket.len() && bucket[i + 2].0 == b) || corner(h) == corner(g) {
+                    return Err(a);
+                }
+                nbr[h as usize / 3][h as usize % 3] = g / 3;
+                nbr[g as usize / 3][g as usize % 3] = h / 3;
+                let forward = if corner(h) as usize == a { h } else { g };
+                inner.push((a as u32, b, forward / 3));
+                i += 2;
+            } else {
+                i += 1;
+            }
+        }
+    }
+    Ok((nbr, inner))
+}
+
 /// Improves triangle shapes by Lawson's flips towards the Delaunay triangulation (an inner edge
 /// whose opposite corner lies strictly inside the other triangle's circumcircle, exact
 /// `robust::incircle`, is swapped for the other diagonal of its quad when both new triangles
@@ -505,30 +561,53 @@ const FLIPS_PER_CORNER: usize = 32;
 /// algorithm fans a corner to a whole collinear run of the other chain; flips spread such fans.
 /// Outline edges never flip; edges between two triangles of convex pieces cut ring by ring
 /// (`halved`) are kept (their corners are often nearly cocircular, where flips only shuffle).
+///
+/// The edges to test wait on a stack (last in, first out), first every inner edge in ascending
+/// corner order, then the four outer edges of every flipped quad; each entry names a triangle
+/// that held the edge when it was pushed, and the triangles know their neighbours (`adjacency`),
+/// so a flip costs O(1). An entry whose triangle no longer holds its edge is skipped: the edge is
+/// gone, or it moved to another triangle in a flip that pushed it again (that later entry was
+/// tested first, and nothing around the edge changed since, or it would have been pushed once
+/// more), or it is a flip's new diagonal (locally Delaunay: the incircle sign is antisymmetric).
+/// Testing such an edge again could only keep it, so the flips and the triangles are those of a
+/// search by corner pair (the edge hash map of b6fe885; `tests/mesh_polygons.rs` checks).
 fn improve(g: &mut Geometry, tris: &mut [[u32; 3]], halved: &[bool]) {
     let q = g.q;
     let c = |i: u32| Coord { x: q[i as usize].x, y: q[i as usize].y };
-    let mut owner = rustc_hash::FxHashMap::<(u32, u32), u32>::default();
-    owner.reserve(3 * tris.len());
-    for (k, t) in tris.iter().enumerate() {
-        for e in 0..3 {
-            owner.insert((t[e], t[(e + 1) % 3]), k as u32);
-        }
-    }
+    let Ok((mut nbr, mut queue)) = adjacency(q.len(), tris) else {
+        // Not a tiling: left to the caller's verification.
+        return;
+    };
     let mut keep: Vec<bool> = halved.to_vec();
-    let mut queue: Vec<(u32, u32)> = owner.keys().copied().filter(|&(a, b)| a < b && owner.contains_key(&(b, a))).collect();
-    queue.sort_unstable();
     let mut budget = FLIPS_PER_CORNER * q.len();
-    while let Some((a, b)) = queue.pop() {
+    // The slot of the edge from corner x to corner y in triangle t.
+    let slot = |t: &[u32; 3], x: u32, y: u32| (0..3).find(|&e| t[e] == x && t[(e + 1) % 3] == y);
+    while let Some((a, b, tag)) = queue.pop() {
         if budget == 0 {
             break;
         }
-        let (Some(&t1), Some(&t2)) = (owner.get(&(a, b)), owner.get(&(b, a))) else { continue };
+        let t = tris[tag as usize];
+        let (t1, e1, t2) = if let Some(e) = slot(&t, a, b) {
+            (tag, e, nbr[tag as usize][e])
+        } else if let Some(e) = slot(&t, b, a) {
+            let o = nbr[tag as usize][e];
+            if o == NONE {
+                continue;
+            }
+            let Some(e1) = slot(&tris[o as usize], a, b) else { continue };
+            (o, e1, tag)
+        } else {
+            continue;
+        };
+        if t2 == NONE {
+            continue;
+        }
         if keep[t1 as usize] && keep[t2 as usize] {
             continue;
         }
-        let third = |t: [u32; 3], x: u32, y: u32| t.into_iter().find(|&v| v != x && v != y);
-        let (Some(cc), Some(d)) = (third(tris[t1 as usize], a, b), third(tris[t2 as usize], a, b)) else { continue };
+        let Some(e2) = slot(&tris[t2 as usize], b, a) else { continue };
+        let cc = tris[t1 as usize][(e1 + 2) % 3];
+        let d = tris[t2 as usize][(e2 + 2) % 3];
         g.work += 1;
         // (a, b, cc) and (b, a, d) are counter-clockwise; flip when d is inside abc's circle.
         if orient2d(c(a), c(b), c(cc)) <= 0.0 || robust::incircle(c(a), c(b), c(cc), c(d)) <= 0.0 {
@@ -538,19 +617,26 @@ fn improve(g: &mut Geometry, tris: &mut [[u32; 3]], halved: &[bool]) {
             continue;
         }
         budget -= 1;
-        owner.remove(&(a, b));
-        owner.remove(&(b, a));
+        let (n1, n2) = (nbr[t1 as usize], nbr[t2 as usize]);
+        let (n_bc, n_ca) = (n1[(e1 + 1) % 3], n1[(e1 + 2) % 3]);
+        let (n_ad, n_db) = (n2[(e2 + 1) % 3], n2[(e2 + 2) % 3]);
         tris[t1 as usize] = [a, d, cc];
         tris[t2 as usize] = [d, b, cc];
-        keep[t1 as usize] = false;
-        keep[t2 as usize] = false;
-        for (t, k) in [(tris[t1 as usize], t1), (tris[t2 as usize], t2)] {
-            for e in 0..3 {
-                owner.insert((t[e], t[(e + 1) % 3]), k);
+        nbr[t1 as usize] = [n_ad, t2, n_ca];
+        nbr[t2 as usize] = [n_db, n_bc, t1];
+        // The two outer edges that changed triangles: their other side points at the new one.
+        for (o, x, y, was, now) in [(n_ad, d, a, t2, t1), (n_bc, cc, b, t1, t2)] {
+            if o != NONE
+                && let Some(e) = slot(&tris[o as usize], x, y)
+                && nbr[o as usize][e] == was
+            {
+                nbr[o as usize][e] = now;
             }
         }
-        for (x, y) in [(a, d), (d, b), (b, cc), (cc, a)] {
-            queue.push((x.min(y), x.max(y)));
+        keep[t1 as usize] = false;
+        keep[t2 as usize] = false;
+        for (x, y, t) in [(a, d, t1), (d, b, t2), (b, cc, t2), (cc, a, t1)] {
+            queue.push((x.min(y), x.max(y), t));
         }
     }
 }

@@ -85,6 +85,20 @@ impl Geometry<'_> {
             .then(da.x.total_cmp(&db.x))
             .then(a.cmp(&b))
     }
+
+    /// Corner `a`'s sweep key: (y, dy, x, dx) as [`total_order`] keys, and `a`; ordered as
+    /// [`Self::key_cmp`] orders corners.
+    fn key(&self, a: usize) -> ([u64; 4], u32) {
+        let (qa, da) = (self.q[a], self.d[a]);
+        ([qa.y, da.y, qa.x, da.x].map(total_order), a as u32)
+    }
+}
+
+/// A key whose unsigned order is `f64::total_cmp`'s (negative values flipped, the sign bit set
+/// on the others), so sorts compare integers in place instead of looking corners up.
+fn total_order(x: f64) -> u64 {
+    let b = x.to_bits();
+    if b >> 63 == 1 { !b } else { b | 1 << 63 }
 }
 
 /// Direction into the interior angle at each corner of the counter-clockwise outline `q`
@@ -122,11 +136,10 @@ fn inward_directions(q: &[DVec2]) -> Vec<DVec2> {
 fn separate_visits(g: &mut Geometry) {
     let q = g.q;
     let n = q.len();
-    let mut by_place: Vec<u32> = (0..n as u32).collect();
-    by_place.sort_unstable_by(|&a, &b| {
-        let (pa, pb) = (q[a as usize], q[b as usize]);
-        pa.x.total_cmp(&pb.x).then(pa.y.total_cmp(&pb.y)).then(a.cmp(&b))
-    });
+    // By (x, y, index) in `total_cmp` order, keys sorted in place.
+    let mut keyed: Vec<(u64, u64, u32)> = q.iter().enumerate().map(|(i, p)| (total_order(p.x), total_order(p.y), i as u32)).collect();
+    keyed.sort_unstable();
+    let by_place: Vec<u32> = keyed.into_iter().map(|k| k.2).collect();
     g.work += (n as f64 * (n as f64).log2().max(1.0)) as u64;
     let mut i = 0;
     while i < n {
@@ -218,11 +231,15 @@ pub(crate) fn triangulate(q: &[DVec2]) -> (Result<Vec<[u32; 3]>, SweepError>, u6
 /// The monotone decomposition's diagonals (pairs of ring positions).
 fn decompose(g: &mut Geometry) -> Result<Vec<[u32; 2]>, SweepError> {
     let n = g.q.len();
-    let mut order: Vec<u32> = (0..n as u32).collect();
-    order.sort_unstable_by(|&a, &b| {
-        g.work += 1;
-        g.key_cmp(b as usize, a as usize)
+    // Sweep order, top first: keys sorted in place (each comparison counted as work).
+    let mut keyed: Vec<([u64; 4], u32)> = (0..n).map(|i| g.key(i)).collect();
+    let mut compared = 0u64;
+    keyed.sort_unstable_by(|a, b| {
+        compared += 1;
+        b.cmp(a)
     });
+    g.work += compared;
+    let order: Vec<u32> = keyed.into_iter().map(|k| k.1).collect();
     // Edge e runs from corner e to corner e + 1; its top and bottom in sweep order.
     let next = |i: usize| (i + 1) % n;
     let prev = |i: usize| (i + n - 1) % n;
@@ -573,12 +590,18 @@ pub(crate) fn adjacency(n: usize, tris: &[[u32; 3]]) -> Result<(Vec<[u32; 3]>, V
 /// search by corner pair (the edge hash map of b6fe885; `tests/mesh_polygons.rs` checks).
 fn improve(g: &mut Geometry, tris: &mut [[u32; 3]], halved: &[bool]) {
     let q = g.q;
+    if halved.iter().all(|&h| h) {
+        // Every edge is kept (all pieces convex, cut ring by ring).
+        return;
+    }
     let c = |i: u32| Coord { x: q[i as usize].x, y: q[i as usize].y };
-    let Ok((mut nbr, mut queue)) = adjacency(q.len(), tris) else {
+    let Ok((nbr, mut queue)) = adjacency(q.len(), tris) else {
         // Not a tiling: left to the caller's verification.
         return;
     };
-    let mut keep: Vec<bool> = halved.to_vec();
+    // Corners, neighbours and the kept flag of a triangle side by side (one cache line mostly).
+    let mut tr: Vec<Flip> = tris.iter().zip(&nbr).zip(halved).map(|((&v, &nb), &keep)| Flip { v, nb, keep }).collect();
+    drop(nbr);
     let mut budget = FLIPS_PER_CORNER * q.len();
     // The slot of the edge from corner x to corner y in triangle t.
     let slot = |t: &[u32; 3], x: u32, y: u32| (0..3).find(|&e| t[e] == x && t[(e + 1) % 3] == y);
@@ -586,15 +609,15 @@ fn improve(g: &mut Geometry, tris: &mut [[u32; 3]], halved: &[bool]) {
         if budget == 0 {
             break;
         }
-        let t = tris[tag as usize];
-        let (t1, e1, t2) = if let Some(e) = slot(&t, a, b) {
-            (tag, e, nbr[tag as usize][e])
-        } else if let Some(e) = slot(&t, b, a) {
-            let o = nbr[tag as usize][e];
+        let t = &tr[tag as usize];
+        let (t1, e1, t2) = if let Some(e) = slot(&t.v, a, b) {
+            (tag, e, t.nb[e])
+        } else if let Some(e) = slot(&t.v, b, a) {
+            let o = t.nb[e];
             if o == NONE {
                 continue;
             }
-            let Some(e1) = slot(&tris[o as usize], a, b) else { continue };
+            let Some(e1) = slot(&tr[o as usize].v, a, b) else { continue };
             (o, e1, tag)
         } else {
             continue;
@@ -602,12 +625,12 @@ fn improve(g: &mut Geometry, tris: &mut [[u32; 3]], halved: &[bool]) {
         if t2 == NONE {
             continue;
         }
-        if keep[t1 as usize] && keep[t2 as usize] {
+        let (f1, f2) = (tr[t1 as usize], tr[t2 as usize]);
+        if f1.keep && f2.keep {
             continue;
         }
-        let Some(e2) = slot(&tris[t2 as usize], b, a) else { continue };
-        let cc = tris[t1 as usize][(e1 + 2) % 3];
-        let d = tris[t2 as usize][(e2 + 2) % 3];
+        let Some(e2) = slot(&f2.v, b, a) else { continue };
+        let (cc, d) = (f1.v[(e1 + 2) % 3], f2.v[(e2 + 2) % 3]);
         g.work += 1;
         // (a, b, cc) and (b, a, d) are counter-clockwise; flip when d is inside abc's circle.
         if orient2d(c(a), c(b), c(cc)) <= 0.0 || robust::incircle(c(a), c(b), c(cc), c(d)) <= 0.0 {
@@ -617,28 +640,35 @@ fn improve(g: &mut Geometry, tris: &mut [[u32; 3]], halved: &[bool]) {
             continue;
         }
         budget -= 1;
-        let (n1, n2) = (nbr[t1 as usize], nbr[t2 as usize]);
-        let (n_bc, n_ca) = (n1[(e1 + 1) % 3], n1[(e1 + 2) % 3]);
-        let (n_ad, n_db) = (n2[(e2 + 1) % 3], n2[(e2 + 2) % 3]);
-        tris[t1 as usize] = [a, d, cc];
-        tris[t2 as usize] = [d, b, cc];
-        nbr[t1 as usize] = [n_ad, t2, n_ca];
-        nbr[t2 as usize] = [n_db, n_bc, t1];
+        let (n_bc, n_ca) = (f1.nb[(e1 + 1) % 3], f1.nb[(e1 + 2) % 3]);
+        let (n_ad, n_db) = (f2.nb[(e2 + 1) % 3], f2.nb[(e2 + 2) % 3]);
+        tr[t1 as usize] = Flip { v: [a, d, cc], nb: [n_ad, t2, n_ca], keep: false };
+        tr[t2 as usize] = Flip { v: [d, b, cc], nb: [n_db, n_bc, t1], keep: false };
         // The two outer edges that changed triangles: their other side points at the new one.
         for (o, x, y, was, now) in [(n_ad, d, a, t2, t1), (n_bc, cc, b, t1, t2)] {
             if o != NONE
-                && let Some(e) = slot(&tris[o as usize], x, y)
-                && nbr[o as usize][e] == was
+                && let Some(e) = slot(&tr[o as usize].v, x, y)
+                && tr[o as usize].nb[e] == was
             {
-                nbr[o as usize][e] = now;
+                tr[o as usize].nb[e] = now;
             }
         }
-        keep[t1 as usize] = false;
-        keep[t2 as usize] = false;
         for (x, y, t) in [(a, d, t1), (d, b, t2), (b, cc, t2), (cc, a, t1)] {
             queue.push((x.min(y), x.max(y), t));
         }
     }
+    for (t, f) in tris.iter_mut().zip(&tr) {
+        *t = f.v;
+    }
+}
+
+/// One triangle of [`improve`]: its corners, its neighbours (as in [`adjacency`]) and whether
+/// its edges to other kept triangles stay.
+#[derive(Clone, Copy)]
+struct Flip {
+    v: [u32; 3],
+    nb: [u32; 3],
+    keep: bool,
 }
 
 /// Triangulates the strictly convex piece `c` (counter-clockwise) by cutting off every other

@@ -518,12 +518,15 @@ const FLIPS_PER_CORNER: usize = 32;
 /// No neighbour: the edge is on the outline.
 pub(crate) const NONE: u32 = u32::MAX;
 
+/// An inner edge `(a, b, t)`: corners `a < b`, `t` a triangle holding `a → b`.
+pub(crate) type InnerEdge = (u32, u32, u32);
+
 /// Each triangle's neighbours, `nbr[t][e]` across the edge from corner `e` to corner `e + 1` of
 /// triangle `t` ([`NONE`] where no triangle has the edge the other way), and the inner edges
 /// `(a, b, t)` with `a < b`, `t` the triangle holding `a → b`, in ascending `(a, b)`. Half-edges
 /// are bucketed by their smaller corner (counting sort over the `n` corners), then sorted by the
 /// larger within a bucket. Err: a corner of a half-edge that occurs twice (not a tiling).
-pub(crate) fn adjacency(n: usize, tris: &[[u32; 3]]) -> Result<(Vec<[u32; 3]>, Vec<(u32, u32, u32)>), usize> {
+pub(crate) fn adjacency(n: usize, tris: &[[u32; 3]]) -> Result<(Vec<[u32; 3]>, Vec<InnerEdge>), usize> {
     let mut start = vec![0u32; n + 1];
     for t in tris {
         for e in 0..3 {

@@ -85,6 +85,20 @@ impl Geometry<'_> {
             .then(da.x.total_cmp(&db.x))
             .then(a.cmp(&b))
     }
+
+    /// Corner `a`'s sweep key: (y, dy, x, dx) as [`total_order`] keys, and `a`; ordered as
+    /// [`Self::key_cmp`] orders corners.
+    fn key(&self, a: usize) -> ([u64; 4], u32) {
+        let (qa, da) = (self.q[a], self.d[a]);
+        ([qa.y, da.y, qa.x, da.x].map(total_order), a as u32)
+    }
+}
+
+/// A key whose unsigned order is `f64::total_cmp`'s (negative values flipped, the sign bit set
+/// on the others), so sorts compare integers in place instead of looking corners up.
+fn total_order(x: f64) -> u64 {
+    let b = x.to_bits();
+    if b >> 63 == 1 { !b } else { b | 1 << 63 }
 }
 
 /// Direction into the interior angle at each corner of the counter-clockwise outline `q`
@@ -122,11 +136,10 @@ fn inward_directions(q: &[DVec2]) -> Vec<DVec2> {
 fn separate_visits(g: &mut Geometry) {
     let q = g.q;
     let n = q.len();
-    let mut by_place: Vec<u32> = (0..n as u32).collect();
-    by_place.sort_unstable_by(|&a, &b| {
-        let (pa, pb) = (q[a as usize], q[b as usize]);
-        pa.x.total_cmp(&pb.x).then(pa.y.total_cmp(&pb.y)).then(a.cmp(&b))
-    });
+    // By (x, y, index) in `total_cmp` order, keys sorted in place.
+    let mut keyed: Vec<(u64, u64, u32)> = q.iter().enumerate().map(|(i, p)| (total_order(p.x), total_order(p.y), i as u32)).collect();
+    keyed.sort_unstable();
+    let by_place: Vec<u32> = keyed.into_iter().map(|k| k.2).collect();
     g.work += (n as f64 * (n as f64).log2().max(1.0)) as u64;
     let mut i = 0;
     while i < n {
@@ -218,11 +231,15 @@ pub(crate) fn triangulate(q: &[DVec2]) -> (Result<Vec<[u32; 3]>, SweepError>, u6
 /// The monotone decomposition's diagonals (pairs of ring positions).
 fn decompose(g: &mut Geometry) -> Result<Vec<[u32; 2]>, SweepError> {
     let n = g.q.len();
-    let mut order: Vec<u32> = (0..n as u32).collect();
-    order.sort_unstable_by(|&a, &b| {
-        g.work += 1;
-        g.key_cmp(b as usize, a as usize)
+    // Sweep order, top first: keys sorted in place (each comparison counted as work).
+    let mut keyed: Vec<([u64; 4], u32)> = (0..n).map(|i| g.key(i)).collect();
+    let mut compared = 0u64;
+    keyed.sort_unstable_by(|a, b| {
+        compared += 1;
+        b.cmp(a)
     });
+    g.work += compared;
+    let order: Vec<u32> = keyed.into_iter().map(|k| k.1).collect();
     // Edge e runs from corner e to corner e + 1; its top and bottom in sweep order.
     let next = |i: usize| (i + 1) % n;
     let prev = |i: usize| (i + n - 1) % n;
@@ -498,6 +515,65 @@ fn pieces(g: &mut Geometry, diagonals: &[[u32; 2]]) -> Result<(Vec<[u32; 3]>, Ve
 /// Most edge flips [`improve`] makes, per corner: a linear budget keeps the whole O(n log n).
 const FLIPS_PER_CORNER: usize = 32;
 
+/// No neighbour: the edge is on the outline.
+pub(crate) const NONE: u32 = u32::MAX;
+
+/// An inner edge `(a, b, t)`: corners `a < b`, `t` a triangle holding `a → b`.
+pub(crate) type InnerEdge = (u32, u32, u32);
+
+/// Each triangle's neighbours, `nbr[t][e]` across the edge from corner `e` to corner `e + 1` of
+/// triangle `t` ([`NONE`] where no triangle has the edge the other way), and the inner edges
+/// `(a, b, t)` with `a < b`, `t` the triangle holding `a → b`, in ascending `(a, b)`. Half-edges
+/// are bucketed by their smaller corner (counting sort over the `n` corners), then sorted by the
+/// larger within a bucket. Err: a corner of a half-edge that occurs twice (not a tiling).
+pub(crate) fn adjacency(n: usize, tris: &[[u32; 3]]) -> Result<(Vec<[u32; 3]>, Vec<InnerEdge>), usize> {
+    let mut start = vec![0u32; n + 1];
+    for t in tris {
+        for e in 0..3 {
+            start[t[e].min(t[(e + 1) % 3]) as usize + 1] += 1;
+        }
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    // (larger corner, half-edge id 3·t + e) per bucket.
+    let mut fill = start.clone();
+    let mut half = vec![(0u32, 0u32); start[n] as usize];
+    for (k, t) in tris.iter().enumerate() {
+        for e in 0..3 {
+            let (a, b) = (t[e], t[(e + 1) % 3]);
+            let slot = &mut fill[a.min(b) as usize];
+            half[*slot as usize] = (a.max(b), 3 * k as u32 + e as u32);
+            *slot += 1;
+        }
+    }
+    let mut nbr = vec![[NONE; 3]; tris.len()];
+    let mut inner = Vec::with_capacity(tris.len() * 3 / 2);
+    let corner = |h: u32| tris[h as usize / 3][h as usize % 3];
+    for a in 0..n {
+        let bucket = &mut half[start[a] as usize..start[a + 1] as usize];
+        bucket.sort_unstable();
+        let mut i = 0;
+        while i < bucket.len() {
+            let (b, h) = bucket[i];
+            if i + 1 < bucket.len() && bucket[i + 1].0 == b {
+                let g = bucket[i + 1].1;
+                if (i + 2 < bucket.len() && bucket[i + 2].0 == b) || corner(h) == corner(g) {
+                    return Err(a);
+                }
+                nbr[h as usize / 3][h as usize % 3] = g / 3;
+                nbr[g as usize / 3][g as usize % 3] = h / 3;
+                let forward = if corner(h) as usize == a { h } else { g };
+                inner.push((a as u32, b, forward / 3));
+                i += 2;
+            } else {
+                i += 1;
+            }
+        }
+    }
+    Ok((nbr, inner))
+}
+
 /// Improves triangle shapes by Lawson's flips towards the Delaunay triangulation (an inner edge
 /// whose opposite corner lies strictly inside the other triangle's circumcircle, exact
 /// `robust::incircle`, is swapped for the other diagonal of its quad when both new triangles
@@ -505,30 +581,59 @@ const FLIPS_PER_CORNER: usize = 32;
 /// algorithm fans a corner to a whole collinear run of the other chain; flips spread such fans.
 /// Outline edges never flip; edges between two triangles of convex pieces cut ring by ring
 /// (`halved`) are kept (their corners are often nearly cocircular, where flips only shuffle).
+///
+/// The edges to test wait on a stack (last in, first out), first every inner edge in ascending
+/// corner order, then the four outer edges of every flipped quad; each entry names a triangle
+/// that held the edge when it was pushed, and the triangles know their neighbours (`adjacency`),
+/// so a flip costs O(1). An entry whose triangle no longer holds its edge is skipped: the edge is
+/// gone, or it moved to another triangle in a flip that pushed it again (that later entry was
+/// tested first, and nothing around the edge changed since, or it would have been pushed once
+/// more), or it is a flip's new diagonal (locally Delaunay: the incircle sign is antisymmetric).
+/// Testing such an edge again could only keep it, so the flips and the triangles are those of a
+/// search by corner pair (the edge hash map of b6fe885; `tests/mesh_polygons.rs` checks).
 fn improve(g: &mut Geometry, tris: &mut [[u32; 3]], halved: &[bool]) {
     let q = g.q;
-    let c = |i: u32| Coord { x: q[i as usize].x, y: q[i as usize].y };
-    let mut owner = rustc_hash::FxHashMap::<(u32, u32), u32>::default();
-    owner.reserve(3 * tris.len());
-    for (k, t) in tris.iter().enumerate() {
-        for e in 0..3 {
-            owner.insert((t[e], t[(e + 1) % 3]), k as u32);
-        }
+    if halved.iter().all(|&h| h) {
+        // Every edge is kept (all pieces convex, cut ring by ring).
+        return;
     }
-    let mut keep: Vec<bool> = halved.to_vec();
-    let mut queue: Vec<(u32, u32)> = owner.keys().copied().filter(|&(a, b)| a < b && owner.contains_key(&(b, a))).collect();
-    queue.sort_unstable();
+    let c = |i: u32| Coord { x: q[i as usize].x, y: q[i as usize].y };
+    let Ok((nbr, mut queue)) = adjacency(q.len(), tris) else {
+        // Not a tiling: left to the caller's verification.
+        return;
+    };
+    // Corners, neighbours and the kept flag of a triangle side by side (one cache line mostly).
+    let mut tr: Vec<Flip> = tris.iter().zip(&nbr).zip(halved).map(|((&v, &nb), &keep)| Flip { v, nb, keep }).collect();
+    drop(nbr);
     let mut budget = FLIPS_PER_CORNER * q.len();
-    while let Some((a, b)) = queue.pop() {
+    // The slot of the edge from corner x to corner y in triangle t.
+    let slot = |t: &[u32; 3], x: u32, y: u32| (0..3).find(|&e| t[e] == x && t[(e + 1) % 3] == y);
+    while let Some((a, b, tag)) = queue.pop() {
         if budget == 0 {
             break;
         }
-        let (Some(&t1), Some(&t2)) = (owner.get(&(a, b)), owner.get(&(b, a))) else { continue };
-        if keep[t1 as usize] && keep[t2 as usize] {
+        let t = &tr[tag as usize];
+        let (t1, e1, t2) = if let Some(e) = slot(&t.v, a, b) {
+            (tag, e, t.nb[e])
+        } else if let Some(e) = slot(&t.v, b, a) {
+            let o = t.nb[e];
+            if o == NONE {
+                continue;
+            }
+            let Some(e1) = slot(&tr[o as usize].v, a, b) else { continue };
+            (o, e1, tag)
+        } else {
+            continue;
+        };
+        if t2 == NONE {
             continue;
         }
-        let third = |t: [u32; 3], x: u32, y: u32| t.into_iter().find(|&v| v != x && v != y);
-        let (Some(cc), Some(d)) = (third(tris[t1 as usize], a, b), third(tris[t2 as usize], a, b)) else { continue };
+        let (f1, f2) = (tr[t1 as usize], tr[t2 as usize]);
+        if f1.keep && f2.keep {
+            continue;
+        }
+        let Some(e2) = slot(&f2.v, b, a) else { continue };
+        let (cc, d) = (f1.v[(e1 + 2) % 3], f2.v[(e2 + 2) % 3]);
         g.work += 1;
         // (a, b, cc) and (b, a, d) are counter-clockwise; flip when d is inside abc's circle.
         if orient2d(c(a), c(b), c(cc)) <= 0.0 || robust::incircle(c(a), c(b), c(cc), c(d)) <= 0.0 {
@@ -538,21 +643,35 @@ fn improve(g: &mut Geometry, tris: &mut [[u32; 3]], halved: &[bool]) {
             continue;
         }
         budget -= 1;
-        owner.remove(&(a, b));
-        owner.remove(&(b, a));
-        tris[t1 as usize] = [a, d, cc];
-        tris[t2 as usize] = [d, b, cc];
-        keep[t1 as usize] = false;
-        keep[t2 as usize] = false;
-        for (t, k) in [(tris[t1 as usize], t1), (tris[t2 as usize], t2)] {
-            for e in 0..3 {
-                owner.insert((t[e], t[(e + 1) % 3]), k);
+        let (n_bc, n_ca) = (f1.nb[(e1 + 1) % 3], f1.nb[(e1 + 2) % 3]);
+        let (n_ad, n_db) = (f2.nb[(e2 + 1) % 3], f2.nb[(e2 + 2) % 3]);
+        tr[t1 as usize] = Flip { v: [a, d, cc], nb: [n_ad, t2, n_ca], keep: false };
+        tr[t2 as usize] = Flip { v: [d, b, cc], nb: [n_db, n_bc, t1], keep: false };
+        // The two outer edges that changed triangles: their other side points at the new one.
+        for (o, x, y, was, now) in [(n_ad, d, a, t2, t1), (n_bc, cc, b, t1, t2)] {
+            if o != NONE
+                && let Some(e) = slot(&tr[o as usize].v, x, y)
+                && tr[o as usize].nb[e] == was
+            {
+                tr[o as usize].nb[e] = now;
             }
         }
-        for (x, y) in [(a, d), (d, b), (b, cc), (cc, a)] {
-            queue.push((x.min(y), x.max(y)));
+        for (x, y, t) in [(a, d, t1), (d, b, t2), (b, cc, t2), (cc, a, t1)] {
+            queue.push((x.min(y), x.max(y), t));
         }
     }
+    for (t, f) in tris.iter_mut().zip(&tr) {
+        *t = f.v;
+    }
+}
+
+/// One triangle of [`improve`]: its corners, its neighbours (as in [`adjacency`]) and whether
+/// its edges to other kept triangles stay.
+#[derive(Clone, Copy)]
+struct Flip {
+    v: [u32; 3],
+    nb: [u32; 3],
+    keep: bool,
 }
 
 /// Triangulates the strictly convex piece `c` (counter-clockwise) by cutting off every other

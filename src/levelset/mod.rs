@@ -471,7 +471,7 @@ pub(crate) fn finish_field(
     window: Box3i,
     mut results: Vec<(IVec3, Block<f32>)>,
 ) -> LevelSet {
-    results.sort_by_key(|(bc, _)| (bc.z, bc.y, bc.x));
+    results.par_sort_unstable_by_key(|(bc, _)| (bc.z, bc.y, bc.x));
     let mut field = SparseField::new(window, window, background);
     field.set_mapping(grid.mapping(window));
     // Chunks (16³ blocks) that are wholly interior become one chunk tile.
@@ -633,11 +633,12 @@ pub fn mesh_to_level_set(
     check_block_count(&all_blocks)?;
 
     let tris: Vec<[DVec3; 3]> = (0..mesh.face_count())
+        .into_par_iter()
         .map(|t| mesh.triangle(t).map(|p| grid.world_to_voxel(p)))
         .collect();
     // Triangles binned into the blocks their band-dilated bounding boxes touch (candidates).
-    let bins = scatter::Bins::new(&tris, band, all_blocks);
-    let bvh = Bvh::new(tris.clone());
+    // (The BVH for the winding numbers is built on the other core meanwhile.)
+    let (bins, bvh) = rayon::join(|| scatter::Bins::new(&tris, band, all_blocks), || Bvh::new(tris.clone()));
     let coords: Vec<IVec3> = all_blocks.iter().collect();
     let window = Box3i::new(
         all_blocks.min << BLOG2 as i32,

@@ -28,6 +28,11 @@ struct Tri {
     acac: f64,
     /// Unit normal (zero for degenerate triangles, which then get no plane culling).
     n: DVec3,
+    /// Unit in-plane outward normals of the edges `ab`, `bc`, `ca` and their offsets `m·a`,
+    /// `m·b`, `m·c`: `m·p − off` is the signed distance of `p`'s projection past the edge line.
+    /// All zero when the bound is not used (degenerate or inexact plane, see `edge_frame`).
+    m: [DVec3; 3],
+    moff: [f64; 3],
     /// Voxels whose centres lie in the band-dilated bounding box (inclusive).
     vox: Box3i,
     /// Bounding box corners.
@@ -89,6 +94,63 @@ impl Tri {
     }
 }
 
+/// Largest error (voxel units) of a triangle's plane and edge lines at its own corners for which
+/// the distance bound of `scatter` is used; beyond it the triangle is never culled by the bound.
+const FRAME_SLACK: f64 = 1e-8;
+
+/// The in-plane outward edge normals of triangle `abc` with unit normal `n` and their offsets
+/// (see `Tri::m`), or zeros when `n` is zero or the plane and edge lines miss the corners by more
+/// than `FRAME_SLACK` (a sliver whose normal is inexact).
+fn edge_frame(a: DVec3, b: DVec3, c: DVec3, n: DVec3) -> ([DVec3; 3], [f64; 3]) {
+    const NONE: ([DVec3; 3], [f64; 3]) = ([DVec3::ZERO; 3], [0.0; 3]);
+    if n == DVec3::ZERO {
+        return NONE;
+    }
+    let corners = [a, b, c];
+    let mut m = [DVec3::ZERO; 3];
+    let mut moff = [0.0; 3];
+    for i in 0..3 {
+        let (p, q) = (corners[i], corners[(i + 1) % 3]);
+        let e = (q - p).cross(n);
+        let l = e.length();
+        if !(l > 0.0 && (e / l).is_finite()) {
+            return NONE;
+        }
+        m[i] = e / l;
+        moff[i] = m[i].dot(p);
+    }
+    // Every corner on the plane and on the inner side of (or on) every edge line, within the slack.
+    let na = n.dot(a);
+    for &p in &corners {
+        let off_plane = (n.dot(p) - na).abs();
+        let past_edge = (0..3).map(|i| m[i].dot(p) - moff[i]).fold(f64::NEG_INFINITY, f64::max);
+        if !(off_plane <= FRAME_SLACK && past_edge <= FRAME_SLACK) {
+            return NONE;
+        }
+    }
+    (m, moff)
+}
+
+/// Range of `ceil_i32` and `floor_i32`: voxel coordinates stay within 2^24 (`check_mesh_extent`).
+const LIMIT: f64 = (1u32 << 30) as f64;
+
+/// Smallest integer `>= x`, clamped to `±2^30` (so that subtracting a voxel coordinate cannot
+/// overflow); `f64::ceil` is a library call on the baseline x86-64.
+#[inline]
+fn ceil_i32(x: f64) -> i32 {
+    let x = x.clamp(-LIMIT, LIMIT);
+    let i = x as i32;
+    if (i as f64) < x { i + 1 } else { i }
+}
+
+/// Largest integer `<= x`, clamped to `±2^30`.
+#[inline]
+fn floor_i32(x: f64) -> i32 {
+    let x = x.clamp(-LIMIT, LIMIT);
+    let i = x as i32;
+    if (i as f64) > x { i - 1 } else { i }
+}
+
 /// Separating-axis test (Akenine-Möller 2001): does triangle `t` meet the box `centre ± half`?
 /// Conservative on ties (touching counts as meeting).
 fn tri_box_overlap(t: &Tri, centre: DVec3, half: DVec3) -> bool {
@@ -133,6 +195,9 @@ pub(crate) struct Bins {
     starts: Vec<u32>,
     ids: Vec<u32>,
     band: f64,
+    /// Distance past an edge line (voxels) from which the scatter's bound exceeds `band²`
+    /// with its margin.
+    ecut: f64,
 }
 
 impl Bins {
@@ -152,6 +217,7 @@ impl Bins {
                 };
                 let (lo, hi) = (a.min(b).min(c), a.max(b).max(c));
                 let (ab, ac) = (b - a, c - a);
+                let (m, moff) = edge_frame(a, b, c, n);
                 Tri {
                     a,
                     b,
@@ -162,6 +228,8 @@ impl Bins {
                     abac: ab.dot(ac),
                     acac: ac.dot(ac),
                     n,
+                    m,
+                    moff,
                     vox: centre_box(lo - DVec3::splat(band), hi + DVec3::splat(band)),
                     lo,
                     hi,
@@ -216,6 +284,7 @@ impl Bins {
             starts,
             ids,
             band,
+            ecut: (band * band * (1.0 + 1e-6) + 1e-6).sqrt(),
         }
     }
 
@@ -390,19 +459,41 @@ impl Bins {
         let nw = n[w];
         // Slab |n·p − n·a| < band, with a small margin (the exact test comes after).
         let slab = self.band + 1e-6;
+        let inv_nw = 1.0 / nw;
+        let (m, moff) = (&t.m, &t.moff);
+        // Past an edge line by `ecut` or more, the bound below exceeds every squared distance
+        // still in the band: those voxels are not visited (with a margin, as the slab).
+        let ecut = self.ecut + 1e-6;
+        let inv_mw = [0, 1, 2].map(|i| if m[i][w].abs() > 1e-3 { 1.0 / m[i][w] } else { 0.0 });
         let (rmin, rmax) = (r.min - o, r.max - o);
         for iv in rmin[v]..=rmax[v] {
             let pv = (o[v] + iv) as f64 + 0.5;
             for iu in rmin[u]..=rmax[u] {
                 let pu = (o[u] + iu) as f64 + 0.5;
                 let rest = n[u] * pu + n[v] * pv - na;
+                // The edge lines' parts of the bound, as `rest` for the plane.
+                let erest = [0, 1, 2].map(|i| m[i][u] * pu + m[i][v] * pv - moff[i]);
                 let (mut lo, mut hi) = (rmin[w], rmax[w]);
                 if nw.abs() > 1e-3 {
                     // Voxel centres i + 0.5 with |rest + nw·(i + 0.5)| < slab.
-                    let a = (-slab - rest) / nw - 0.5;
-                    let b = (slab - rest) / nw - 0.5;
-                    lo = lo.max(a.min(b).ceil() as i32 - o[w]);
-                    hi = hi.min(a.max(b).floor() as i32 - o[w]);
+                    let a = (-slab - rest) * inv_nw - 0.5;
+                    let b = (slab - rest) * inv_nw - 0.5;
+                    lo = lo.max(ceil_i32(a.min(b)) - o[w]);
+                    hi = hi.min(floor_i32(a.max(b)) - o[w]);
+                }
+                for i in 0..3 {
+                    // Voxel centres i + 0.5 with erest + m_w·(i + 0.5) < ecut.
+                    if inv_mw[i] > 0.0 {
+                        hi = hi.min(floor_i32((ecut - erest[i]) * inv_mw[i] - 0.5) - o[w]);
+                    } else if inv_mw[i] < 0.0 {
+                        lo = lo.max(ceil_i32((ecut - erest[i]) * inv_mw[i] - 0.5) - o[w]);
+                    } else if lo <= hi {
+                        // Nearly parallel to the column: skip it when both ends are past.
+                        let at = |iw: i32| erest[i] + m[i][w] * ((o[w] + iw) as f64 + 0.5);
+                        if at(lo) >= ecut && at(hi) >= ecut {
+                            hi = lo - 1;
+                        }
+                    }
                 }
                 let base = iu as usize * su + iv as usize * sv;
                 for iw in lo..=hi {
@@ -410,6 +501,15 @@ impl Bins {
                     let pw = (o[w] + iw) as f64 + 0.5;
                     let sd = rest + nw * pw;
                     if sd * sd >= best[k] {
+                        continue;
+                    }
+                    // Lower bound of the squared distance: the plane's part plus the farthest
+                    // edge line's (exact in the face and edge regions). It holds within the
+                    // rounding of `dist2` and the frame's slack many times over, so a voxel it
+                    // skips is one `dist2` would not have lowered: the values are unchanged.
+                    let e = (erest[0] + m[0][w] * pw).max(erest[1] + m[1][w] * pw).max(erest[2] + m[2][w] * pw);
+                    let lb = sd * sd + if e > 0.0 { e * e } else { 0.0 };
+                    if lb > best[k] * (1.0 + 1e-6) + 1e-6 {
                         continue;
                     }
                     let mut p = DVec3::ZERO;

@@ -335,19 +335,27 @@ pub fn load_obj_str(text: &str, path: &Path, opts: &ObjOptions) -> Result<ObjMes
     let face_lines = scan_obj(text, path)?;
     let mut warnings = Vec::new();
     // Blank material statements (keeping the line count), so no material can break the geometry.
-    let cleaned: String = text
-        .lines()
-        .enumerate()
-        .map(|(ln, l)| {
-            let kw = l.split_whitespace().next().unwrap_or("");
-            if kw == "usemtl" && l.split('#').next().unwrap_or("").split_whitespace().nth(1).is_none() {
-                warnings.push(format!("{}:{}: `usemtl` without a material name: ignored", path.display(), ln + 1));
-            }
-            // Point and line elements are not surfaces (the parser would make a triangle of `l a b c`).
-            if matches!(kw, "usemtl" | "mtllib" | "l" | "p") { "#\n".to_string() } else { format!("{l}\n") }
-        })
-        .collect();
-    let text = cleaned.as_str();
+    // Point and line elements are not surfaces (the parser would make a triangle of `l a b c`).
+    let blanked = |l: &str| matches!(l.split_whitespace().next().unwrap_or(""), "usemtl" | "mtllib" | "l" | "p");
+    let mut blank_any = false;
+    for (ln, l) in text.lines().enumerate() {
+        if !blanked(l) {
+            continue;
+        }
+        blank_any = true;
+        if l.split_whitespace().next() == Some("usemtl")
+            && l.split('#').next().unwrap_or("").split_whitespace().nth(1).is_none()
+        {
+            warnings.push(format!("{}:{}: `usemtl` without a material name: ignored", path.display(), ln + 1));
+        }
+    }
+    // A copy only when some line is blanked (most files have none).
+    let cleaned: String = if blank_any {
+        text.lines().map(|l| if blanked(l) { "#\n".to_string() } else { format!("{l}\n") }).collect()
+    } else {
+        String::new()
+    };
+    let text = if blank_any { cleaned.as_str() } else { text };
     let load = tobj::LoadOptions {
         // Polygons are triangulated here (`polygon::triangulate`), not by tobj's fan.
         triangulate: false,

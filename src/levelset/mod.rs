@@ -729,38 +729,46 @@ fn far_groups(bins: &scatter::Bins, blocks: Box3i) -> (Vec<u32>, Vec<IVec3>) {
     let d = blocks.dims();
     let (nx, ny) = (d.x as usize, d.y as usize);
     let total = blocks.volume() as usize;
+    // Candidate flags by dense index, found in parallel (the walk below is serial).
+    let mut cand = vec![false; total];
+    cand.par_chunks_mut(nx).enumerate().for_each(|(row, c)| {
+        let (y, z) = ((row % ny) as i32, (row / ny) as i32);
+        for (x, f) in c.iter_mut().enumerate() {
+            *f = bins.is_candidate(blocks.min + IVec3::new(x as i32, y, z));
+        }
+    });
     let mut label = vec![u32::MAX; total];
     let mut seeds: Vec<IVec3> = Vec::new();
-    let mut queue: Vec<usize> = Vec::new();
+    // Queue entries carry their block's offset in the box (no division per visit).
+    let mut queue: Vec<(usize, [u32; 3])> = Vec::new();
     for (start, bc) in blocks.iter().enumerate() {
-        if label[start] != u32::MAX || bins.is_candidate(bc) {
+        if label[start] != u32::MAX || cand[start] {
             continue;
         }
         let g = seeds.len() as u32;
         seeds.push(bc);
         label[start] = g;
-        queue.push(start);
-        while let Some(k) = queue.pop() {
-            let (x, y, z) = (k % nx, (k / nx) % ny, k / (nx * ny));
-            let r = IVec3::new(x as i32, y as i32, z as i32);
+        let r0 = bc - blocks.min;
+        queue.push((start, [r0.x as u32, r0.y as u32, r0.z as u32]));
+        while let Some((k, r)) = queue.pop() {
             for (axis, step) in [(0usize, 1usize), (1, nx), (2, nx * ny)] {
                 let c = r[axis];
                 if c > 0 {
                     let q = k - step;
-                    if label[q] == u32::MAX
-                        && !bins.is_candidate(blocks.min + r - IVec3::AXES[axis])
-                    {
+                    if label[q] == u32::MAX && !cand[q] {
                         label[q] = g;
-                        queue.push(q);
+                        let mut rq = r;
+                        rq[axis] -= 1;
+                        queue.push((q, rq));
                     }
                 }
-                if c + 1 < d[axis] {
+                if (c as i32) + 1 < d[axis] {
                     let q = k + step;
-                    if label[q] == u32::MAX
-                        && !bins.is_candidate(blocks.min + r + IVec3::AXES[axis])
-                    {
+                    if label[q] == u32::MAX && !cand[q] {
                         label[q] = g;
-                        queue.push(q);
+                        let mut rq = r;
+                        rq[axis] += 1;
+                        queue.push((q, rq));
                     }
                 }
             }

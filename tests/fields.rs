@@ -284,3 +284,26 @@ fn accessor_reads_match_field_reads_while_hopping_between_chunks() {
         assert!((got - want).abs() <= 1e-6 * want.abs().max(1.0), "{got} vs {want} at {vs}");
     }
 }
+
+#[test]
+fn active_bbox_is_the_box_of_the_active_voxels() {
+    // Few active voxels scattered over partial blocks (each block's box from its mask bits), for
+    // every block size, against the box grown voxel by voxel.
+    for bsize in [BlockSize::B8, BlockSize::B16] {
+        let dw = cube(-100, 100);
+        let mut rng = Lcg(11);
+        for round in 0..20 {
+            let mut f = SparseField::with_block_size(dw, dw, 0.0f32, bsize);
+            let mut want = Box3i::EMPTY;
+            for _ in 0..(1 + round % 7) {
+                let p = IVec3::new(rng.range(-100, 100), rng.range(-100, 100), rng.range(-100, 100));
+                f.set(p, 1.0);
+                want.expand_to(p);
+            }
+            // Inactive values beside them do not count.
+            f.set(IVec3::new(99, 99, 99), 2.0);
+            f.set_active(IVec3::new(99, 99, 99), false);
+            assert_eq!(f.active_bbox(), want, "{bsize:?} round {round}");
+        }
+    }
+}

@@ -727,16 +727,30 @@ impl<T: Value> SparseField<T> {
                 Block::Uniform { active: true, .. } => self.block_box(bc),
                 Block::Uniform { .. } => Box3i::EMPTY,
                 Block::Dense(d) => {
-                    let mut bx = Box3i::EMPTY;
+                    // The x, y and z present, as bit masks: an x-row of the block is `edge` bits
+                    // of one mask word (edge ≤ 64), its index giving y and z.
+                    let l = self.bsize.log2() as usize;
+                    let (e, rows_per_word) = (1usize << l, (64usize >> l).max(1));
+                    let row_mask = if e >= 64 { u64::MAX } else { (1u64 << e) - 1 };
+                    let (mut xm, mut ym, mut zm) = (0u64, 0u64, 0u64);
                     for (w, &word) in d.active.iter().enumerate() {
-                        let mut bits = word;
-                        while bits != 0 {
-                            let n = w * 64 + bits.trailing_zeros() as usize;
-                            bits &= bits - 1;
-                            bx.expand_to(self.block_voxel(bc, n));
+                        for r in 0..rows_per_word {
+                            let bits = (word >> (r * e)) & row_mask;
+                            if bits != 0 {
+                                let row = w * rows_per_word + r;
+                                xm |= bits;
+                                ym |= 1 << (row & (e - 1));
+                                zm |= 1 << (row >> l);
+                            }
                         }
                     }
-                    bx
+                    if xm == 0 {
+                        return Box3i::EMPTY;
+                    }
+                    let lo = IVec3::new(xm.trailing_zeros() as i32, ym.trailing_zeros() as i32, zm.trailing_zeros() as i32);
+                    let hi = IVec3::new(63 - xm.leading_zeros() as i32, 63 - ym.leading_zeros() as i32, 63 - zm.leading_zeros() as i32);
+                    let o = bc << l as i32;
+                    Box3i::new(o + lo, o + hi)
                 }
             })
             .reduce(|| Box3i::EMPTY, |a, b| a.union(&b));

@@ -126,7 +126,8 @@ pub struct SurfaceHit {
 /// A level set rendered as an opaque surface (world space; see the module docs).
 #[derive(Clone, Debug)]
 pub struct LevelSetSurface {
-    field: SparseField<f32>,
+    /// Shared with the scene's loader: no copy of the grid is made for the surface.
+    field: Arc<SparseField<f32>>,
     voxel_to_world: DMat4,
     world_to_voxel: DMat4,
     /// Inverse transpose of the linear part: voxel-space gradients → world-space normals.
@@ -146,8 +147,9 @@ pub struct LevelSetSurface {
     /// Cells where φ may be unsaturated (the band); off their margins φ is saturated and the ray
     /// skips (empty-space skipping, see the module docs).
     live: Occupancy,
-    /// The blocks rays read, padded for one-array trilinear reads (see `render/surface_band.rs`);
-    /// `None` when it would be too large (reads then go through the field's accessor, same values).
+    /// The blocks rays read, padded for one-array trilinear reads (see `render/surface_band.rs`),
+    /// each copied on the first read that reaches it; `None` when it would be too large (reads then
+    /// go through the field's accessor, same values).
     band: Option<Arc<PaddedBand>>,
 }
 
@@ -216,19 +218,20 @@ const NORMAL_HALF_WIDTH: f64 = 0.5;
 
 impl LevelSetSurface {
     /// Surface of the narrow-band level set `field` (signed distances in world units, negative
-    /// inside) placed by `voxel_to_world` (continuous voxel space → world), at `isovalue` (same
-    /// units as the field), coloured by `shader`. φ counts the smallest column length of the linear
+    /// inside; an `Arc` is shared, not copied) placed by `voxel_to_world` (continuous voxel space →
+    /// world), at `isovalue` (same units as the field), coloured by `shader`. φ counts the smallest column length of the linear
     /// part as one voxel; see [`LevelSetSurface::with_value_voxel`] for placements that rescale.
     ///
     /// Errors: a non-invertible or non-affine matrix, an isovalue outside the narrow band
     /// `(−background, background)` (as OpenVDB), a field without active voxels, a negative or
     /// non-finite colour.
     pub fn new(
-        field: SparseField<f32>,
+        field: impl Into<Arc<SparseField<f32>>>,
         voxel_to_world: DMat4,
         isovalue: f64,
         shader: SurfaceShader,
     ) -> Result<Self, RenderError> {
+        let field: Arc<SparseField<f32>> = field.into();
         let det = voxel_to_world.determinant();
         if !voxel_to_world.is_finite()
             || voxel_to_world.row(3) != DVec4::new(0.0, 0.0, 0.0, 1.0)
@@ -283,7 +286,9 @@ impl LevelSetSurface {
         let live = band_occupancy(&field, bbox);
         // Reads stay within the active box (ray clip) plus the normals' half-voxel reach and the
         // trilinear corner: 2 voxels of margin. At most twice the field's memory and 64 MiB more.
-        let band = PaddedBand::new(&field, bbox.dilate(2), isovalue as f32, 2 * field.memory_bytes() + (64 << 20)).map(Arc::new);
+        // Blocks are copied as rays first reach them: a frame that sees little of the band copies
+        // little of it.
+        let band = PaddedBand::new_lazy(&field, bbox.dilate(2), isovalue as f32, 2 * field.memory_bytes() + (64 << 20)).map(Arc::new);
         Ok(LevelSetSurface {
             field,
             voxel_to_world,
@@ -366,7 +371,8 @@ impl SurfaceSampler<'_> {
     /// covers the point, else through the accessor (the same value, bit for bit).
     #[inline]
     fn phi(&mut self, vs_p: DVec3) -> f32 {
-        if let Some(v) = self.surface.band.as_ref().and_then(|b| b.trilinear(vs_p)) {
+        let s = self.surface;
+        if let Some(v) = s.band.as_ref().and_then(|b| b.trilinear_or_copy(&s.field, vs_p)) {
             return v;
         }
         self.acc.trilinear(vs_p)

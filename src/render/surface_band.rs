@@ -32,6 +32,19 @@ use crate::field::interp::{blend8, fast_floor, trilinear_corner};
 use crate::geom::Box3i;
 use glam::{DVec3, IVec3};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU32, AtomicU8, Ordering};
+
+/// `n` zeroed atomics from one zeroed allocation (the kernel's zero pages until written).
+fn zeroed_atomics(n: usize) -> Box<[AtomicU32]> {
+    const _: () = assert!(std::mem::align_of::<u32>() == std::mem::align_of::<AtomicU32>());
+    let zeros = vec![0u32; n].into_boxed_slice();
+    let len = zeros.len();
+    let ptr = Box::into_raw(zeros) as *mut AtomicU32;
+    // SAFETY: `AtomicU32` has the size and bit validity of `u32` (std docs) and, checked above, its
+    // alignment here, so the allocation of `len` `u32`s is a valid allocation of `len` `AtomicU32`s
+    // with the same layout; ownership passes from the leaked box to the new one.
+    unsafe { Box::from_raw(std::ptr::slice_from_raw_parts_mut(ptr, len)) }
+}
 
 /// Slot marker of a block that reads one value everywhere.
 const CONST: u32 = u32::MAX;
@@ -58,7 +71,7 @@ fn class_of(lo: f32, hi: f32, mag: f32, iso: f32) -> u8 {
 const MAX_BLOCKS: u64 = 1 << 25;
 
 /// Padded copy of a level set's blocks around a voxel box (see the module docs).
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub(crate) struct PaddedBand {
     log2: i32,
     mask: i32,
@@ -73,18 +86,135 @@ pub(crate) struct PaddedBand {
     value: Vec<f32>,
     /// Per block: [`MAY_BE_BELOW`] and [`MAY_BE_ABOVE`] at the isovalue.
     class: Vec<u8>,
-    /// Padded blocks, `pe³` values each, x fastest.
-    data: Vec<f32>,
+    /// Per slot: the index of its block (x fastest over `dims`).
+    block_of: Vec<u32>,
+    /// Per slot: [`EMPTY`], [`BUSY`] (one thread is copying it) or [`READY`].
+    state: Vec<AtomicU8>,
+    /// Padded blocks, `pe³` values each (f32 bits), x fastest; a slot's values are read only once
+    /// its state is [`READY`]. Zeroed by the allocator, so pages no ray reaches are never touched.
+    data: Box<[AtomicU32]>,
 }
+
+/// Slot state: not copied yet.
+const EMPTY: u8 = 0;
+/// Slot state: one thread is copying it (others read through the field meanwhile).
+const BUSY: u8 = 1;
+/// Slot state: its padded values are in place.
+const READY: u8 = 2;
 
 /// What block `bc` reads: its dense values (x fastest) or one value everywhere.
 type BlockRead<'a> = Result<&'a [f32], f32>;
 
+/// Hand each of the `pe²` rows of a padded block (`pe = edge + 1`) to `row(z, y, main, last)`: its
+/// first `edge` values (`main`: a slice of the block or of its +y/+z neighbour, or one value) and
+/// the first value of the same row of the +x neighbour. `nb[d]` is the block at offset `d` (bits
+/// +x, +y, +z).
+#[inline]
+fn for_each_row(nb: &[BlockRead; 8], log2: i32, mut row: impl FnMut(usize, usize, BlockRead, f32)) {
+    let edge = 1usize << log2;
+    for z in 0..=edge {
+        for y in 0..=edge {
+            let (hi, lo) = ((y >> log2) << 1 | (z >> log2) << 2, (y & (edge - 1)) << log2 | (z & (edge - 1)) << (2 * log2));
+            let main = match nb[hi] {
+                Ok(vals) => Ok(&vals[lo..lo + edge]),
+                Err(v) => Err(v),
+            };
+            let last = match nb[hi | 1] {
+                Ok(vals) => vals[lo],
+                Err(v) => v,
+            };
+            row(z, y, main, last);
+        }
+    }
+}
+
+/// Running range of values: smallest, largest, and whether a NaN was seen.
+struct Range {
+    lo: f32,
+    hi: f32,
+    nan: bool,
+}
+
+impl Range {
+    #[inline]
+    fn take(&mut self, vals: &[f32]) {
+        // Eight independent lanes so that it vectorizes; NaNs are caught apart, the comparisons
+        // only order numbers.
+        let (mut lo, mut hi, mut nan) = ([self.lo; 8], [self.hi; 8], [false; 8]);
+        let mut chunks = vals.chunks_exact(8);
+        for c in &mut chunks {
+            for j in 0..8 {
+                lo[j] = if c[j] < lo[j] { c[j] } else { lo[j] };
+                hi[j] = if c[j] > hi[j] { c[j] } else { hi[j] };
+                nan[j] |= c[j] != c[j];
+            }
+        }
+        for &v in chunks.remainder() {
+            lo[0] = if v < lo[0] { v } else { lo[0] };
+            hi[0] = if v > hi[0] { v } else { hi[0] };
+            nan[0] |= v != v;
+        }
+        for j in 0..8 {
+            self.lo = if lo[j] < self.lo { lo[j] } else { self.lo };
+            self.hi = if hi[j] > self.hi { hi[j] } else { self.hi };
+            self.nan |= nan[j];
+        }
+    }
+}
+
+/// Class bits at `iso` of the padded block whose neighbourhood is `nb` (offset bits +x, +y, +z;
+/// blocks of edge `2^log2`), from the range of exactly the values its copy holds: the block, the
+/// first layer of its +x, +y, +z neighbours, the first row of the edge neighbours and the first
+/// value of the corner one. A NaN anywhere traces the block (surfaces refuse non-finite values).
+fn class_of_padded(nb: &[BlockRead; 8], log2: i32, iso: f32) -> u8 {
+    let e = 1usize << log2;
+    let mut r = Range { lo: f32::INFINITY, hi: f32::NEG_INFINITY, nan: false };
+    // Voxel (x, y, z) of a block is at x + e·y + e²·z.
+    let mut part = |d: usize, xs: usize, ys: usize, zs: usize| match nb[d] {
+        Err(v) => r.take(&[v]),
+        Ok(vals) if xs == e && ys == e => r.take(&vals[..e * e * zs]),
+        Ok(vals) => {
+            for z in 0..zs {
+                for y in 0..ys {
+                    let row = (y << log2) | (z << (2 * log2));
+                    if xs == 1 {
+                        r.take(&vals[row..row + 1]);
+                    } else {
+                        r.take(&vals[row..row + xs]);
+                    }
+                }
+            }
+        }
+    };
+    part(0, e, e, e);
+    part(1, 1, e, e);
+    part(2, e, 1, e);
+    part(3, 1, 1, e);
+    part(4, e, e, 1);
+    part(5, 1, e, 1);
+    part(6, e, 1, 1);
+    part(7, 1, 1, 1);
+    if r.nan {
+        return MAY_BE_BELOW | MAY_BE_ABOVE;
+    }
+    // The largest magnitude of numbers in [lo, hi] is that of an end.
+    class_of(r.lo, r.hi, r.lo.abs().max(r.hi.abs()), iso)
+}
+
 impl PaddedBand {
     /// The padded band of `field` for reads whose lower corner lies in `cover` (voxels), classed at
-    /// `iso` (units of the field), or `None` when the block index would exceed [`MAX_BLOCKS`] or
-    /// the padded values `max_bytes`.
+    /// `iso` (units of the field), every block copied now, or `None` when the block index would
+    /// exceed [`MAX_BLOCKS`] or the padded values `max_bytes`.
     pub(crate) fn new(field: &SparseField<f32>, cover: Box3i, iso: f32, max_bytes: usize) -> Option<Self> {
+        let band = Self::new_lazy(field, cover, iso, max_bytes)?;
+        (0..band.block_of.len()).into_par_iter().for_each(|s| band.copy_slot(field, s));
+        Some(band)
+    }
+
+    /// [`PaddedBand::new`] without the copy: each block is copied from `field` on the first read
+    /// that needs it ([`PaddedBand::trilinear_or_copy`]), so blocks no ray reaches cost nothing.
+    /// The index, the uniform values and the sign classes are complete.
+    pub(crate) fn new_lazy(field: &SparseField<f32>, cover: Box3i, iso: f32, max_bytes: usize) -> Option<Self> {
         if cover.is_empty() {
             return None;
         }
@@ -137,7 +267,7 @@ impl PaddedBand {
         let mut slot = vec![CONST; n as usize];
         let mut value = vec![0.0f32; n as usize];
         let mut class = vec![0u8; n as usize];
-        let mut dense = Vec::with_capacity(padded);
+        let mut block_of = Vec::with_capacity(padded);
         for (k, u) in uniform.iter().enumerate() {
             match u {
                 Some(v) => {
@@ -145,55 +275,68 @@ impl PaddedBand {
                     class[k] = class_of(*v, *v, v.abs(), iso);
                 }
                 None => {
-                    slot[k] = dense.len() as u32;
-                    dense.push(k);
+                    slot[k] = block_of.len() as u32;
+                    block_of.push(k as u32);
                 }
             }
         }
-        let mut data = vec![0.0f32; padded * per];
-        let classes: Vec<u8> = data.par_chunks_mut(per).zip(dense.par_iter()).map(|(out, &k)| {
-            let nb: [BlockRead; 8] = std::array::from_fn(|d| reads[read_of(k, d)]);
-            // Row by row: `edge` values of the block (or its +y/+z neighbour), then the first
-            // value of the same row of the +x neighbour.
-            for z in 0..pe {
-                for y in 0..pe {
-                    let (hi, lo) = ((y >> log2) << 1 | (z >> log2) << 2, (y & (edge - 1)) << log2 | (z & (edge - 1)) << (2 * log2));
-                    let row = &mut out[(z * pe + y) * pe..(z * pe + y + 1) * pe];
-                    match nb[hi] {
-                        Ok(vals) => row[..edge].copy_from_slice(&vals[lo..lo + edge]),
-                        Err(v) => row[..edge].fill(v),
-                    }
-                    row[edge] = match nb[hi | 1] {
-                        Ok(vals) => vals[lo],
-                        Err(v) => v,
-                    };
-                }
-            }
-            let (mut lo, mut hi, mut mag, mut nan) = (f32::INFINITY, f32::NEG_INFINITY, 0.0f32, false);
-            for &v in out.iter() {
-                lo = if v < lo { v } else { lo };
-                hi = if v > hi { v } else { hi };
-                mag = if v.abs() > mag { v.abs() } else { mag };
-                nan |= v.is_nan();
-            }
-            // A NaN anywhere: trace the block (surfaces refuse non-finite values anyway).
-            if nan { MAY_BE_BELOW | MAY_BE_ABOVE } else { class_of(lo, hi, mag, iso) }
-        }).collect();
-        for (&k, c) in dense.iter().zip(classes) {
-            class[k] = c;
+        let classes: Vec<u8> = block_of
+            .par_iter()
+            .map(|&k| class_of_padded(&std::array::from_fn(|d| reads[read_of(k as usize, d)]), log2, iso))
+            .collect();
+        for (&k, c) in block_of.iter().zip(classes) {
+            class[k as usize] = c;
         }
-        Some(PaddedBand { log2, mask: edge as i32 - 1, pe, origin, dims, slot, value, class, data })
+        let state = (0..padded).map(|_| AtomicU8::new(EMPTY)).collect();
+        Some(PaddedBand { log2, mask: edge as i32 - 1, pe, origin, dims, slot, value, class, block_of, state, data: zeroed_atomics(padded * per) })
+    }
+
+    /// Copy slot `s`'s padded values from `field` unless another thread has (or is): the thread
+    /// that moves its state from [`EMPTY`] to [`BUSY`] writes them, then publishes [`READY`].
+    fn copy_slot(&self, field: &SparseField<f32>, s: usize) {
+        if self.state[s].compare_exchange(EMPTY, BUSY, Ordering::Relaxed, Ordering::Relaxed).is_err() {
+            return;
+        }
+        let k = self.block_of[s] as usize;
+        let (nx, ny) = (self.dims.x as usize, self.dims.y as usize);
+        let b = self.origin + IVec3::new((k % nx) as i32, ((k / nx) % ny) as i32, (k / (nx * ny)) as i32);
+        let nb: [BlockRead; 8] = std::array::from_fn(|d| field.block_values(b + IVec3::new((d & 1) as i32, ((d >> 1) & 1) as i32, (d >> 2) as i32)));
+        let pe = self.pe;
+        let out = &self.data[s * pe * pe * pe..(s + 1) * pe * pe * pe];
+        for_each_row(&nb, self.log2, |z, y, main, last| {
+            let row = &out[(z * pe + y) * pe..(z * pe + y + 1) * pe];
+            match main {
+                Ok(vals) => row.iter().zip(vals).for_each(|(o, v)| o.store(v.to_bits(), Ordering::Relaxed)),
+                Err(v) => row[..pe - 1].iter().for_each(|o| o.store(v.to_bits(), Ordering::Relaxed)),
+            }
+            row[pe - 1].store(last.to_bits(), Ordering::Relaxed);
+        });
+        self.state[s].store(READY, Ordering::Release);
     }
 
     /// Bytes held (index and padded values).
     pub(crate) fn memory_bytes(&self) -> usize {
-        self.slot.len() * 9 + self.data.len() * 4
+        self.slot.len() * 9 + self.block_of.len() * 5 + self.data.len() * 4
     }
 
     /// Trilinear φ at continuous voxel-space point `vs_p`, equal bit for bit to the field
-    /// accessor's; `None` when the read's lower corner lies outside the covered blocks.
+    /// accessor's; `None` when the read's lower corner lies outside the covered blocks or its block
+    /// is not copied yet (only in a lazy band).
     #[inline]
     pub(crate) fn trilinear(&self, vs_p: DVec3) -> Option<f32> {
+        self.read(vs_p, None)
+    }
+
+    /// [`PaddedBand::trilinear`] that copies the read's block from `field` (the field the band was
+    /// built from) on its first read; `None` only outside the covered blocks, or while another
+    /// thread copies the block.
+    #[inline]
+    pub(crate) fn trilinear_or_copy(&self, field: &SparseField<f32>, vs_p: DVec3) -> Option<f32> {
+        self.read(vs_p, Some(field))
+    }
+
+    #[inline]
+    fn read(&self, vs_p: DVec3, copy_from: Option<&SparseField<f32>>) -> Option<f32> {
         let (i, t) = trilinear_corner(vs_p);
         let b = (i >> self.log2) - self.origin;
         if !(b.cmpge(IVec3::ZERO).all() && b.cmplt(self.dims).all()) {
@@ -204,11 +347,18 @@ impl PaddedBand {
         if s == CONST {
             return Some(self.value[k]);
         }
+        if self.state[s as usize].load(Ordering::Acquire) != READY {
+            self.copy_slot(copy_from?, s as usize);
+            if self.state[s as usize].load(Ordering::Acquire) != READY {
+                return None;
+            }
+        }
         let o = i & IVec3::splat(self.mask);
         let (sy, sz) = (self.pe, self.pe * self.pe);
         let n = s as usize * sz * self.pe + o.x as usize + o.y as usize * sy + o.z as usize * sz;
         let d = &self.data[n..n + sz + sy + 2];
-        let c = [d[0], d[1], d[sy], d[sy + 1], d[sz], d[sz + 1], d[sz + sy], d[sz + sy + 1]];
+        let v = |j: usize| f32::from_bits(d[j].load(Ordering::Relaxed));
+        let c = [v(0), v(1), v(sy), v(sy + 1), v(sz), v(sz + 1), v(sz + sy), v(sz + sy + 1)];
         Some(blend8(&c, t))
     }
 
@@ -394,6 +544,36 @@ mod tests {
             }
         }
         assert!(inside > 150_000 && outside > 0, "{inside} {outside}");
+        // A lazy band copies blocks on first read: the same values, and before any read the same
+        // index and classes; afterwards only the blocks read are copied, equal to the eager copy.
+        let lazy = PaddedBand::new_lazy(&field, cover, 0.0, usize::MAX).unwrap();
+        assert_eq!((&lazy.slot, &lazy.class), (&band.slot, &band.class));
+        assert!(lazy.state.iter().all(|s| s.load(Ordering::Relaxed) == EMPTY));
+        let mut copied_reads = 0;
+        for _ in 0..20_000 {
+            let u = DVec3::new(next(&mut seed), next(&mut seed), next(&mut seed));
+            let p = lo + u * (hi - lo) * 0.5;
+            let want = acc.trilinear(p);
+            if let Some(v) = lazy.trilinear_or_copy(&field, p) {
+                copied_reads += 1;
+                assert_eq!(v.to_bits(), want.to_bits(), "lazy at {p}: {v} vs {want}");
+                assert_eq!(lazy.trilinear(p).map(f32::to_bits), Some(want.to_bits()));
+            }
+        }
+        let ready: Vec<usize> = (0..lazy.state.len()).filter(|&s| lazy.state[s].load(Ordering::Relaxed) == READY).collect();
+        assert!(copied_reads > 15_000 && !ready.is_empty() && ready.len() < lazy.state.len(), "{copied_reads} {}", ready.len());
+        let per = band.pe.pow(3);
+        for &s in &ready {
+            let (a, b) = (&lazy.data[s * per..(s + 1) * per], &band.data[s * per..(s + 1) * per]);
+            assert!(a.iter().zip(b).all(|(x, y)| x.load(Ordering::Relaxed) == y.load(Ordering::Relaxed)), "slot {s}");
+        }
+        // The classes (taken from the field without the copy) are those of the copied values.
+        for (s, &k) in band.block_of.iter().enumerate() {
+            let vals: Vec<f32> = band.data[s * per..(s + 1) * per].iter().map(|v| f32::from_bits(v.load(Ordering::Relaxed))).collect();
+            let (lo, hi) = vals.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+            let mag = vals.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            assert_eq!(band.class[k as usize], class_of(lo, hi, mag, 0.0), "block {k}");
+        }
         // Off the walk's pieces φ is strictly on the ray's side of the isovalue (sign classes).
         for iso in [0.0f32, 0.1, -0.12] {
             let band = PaddedBand::new(&field, cover, iso, usize::MAX).unwrap();

@@ -803,8 +803,8 @@ fn load_volume(
         let name = format!("{src} grid '{}'", grid.name);
         let color = v.color.unwrap_or(DVec3::ONE);
         let shader = SurfaceShader::from_name(shader_name, color).map_err(|e| invalid(format!("volume {name}: shader {e}")))?;
-        // Surfaces keep their own copy of the band (the render core's surface owns its field).
-        let surface = LevelSetSurface::new(SparseField::clone(&field), m, v.isovalue.unwrap_or(0.0), shader)
+        // The surface shares the loader's field (no copy).
+        let surface = LevelSetSurface::new(Arc::clone(&field), m, v.isovalue.unwrap_or(0.0), shader)
             .and_then(|s| s.with_value_voxel(native_voxel))
             .map_err(|e| invalid(format!("volume {name}: {e}")))?;
         return Ok(Loaded { volume: None, surface: Some(surface), ws_lo, ws_hi, voxel_size, apex: None });

@@ -239,24 +239,29 @@ impl Film {
         let bpp: usize = srcs.iter().map(|s| if s.1 { 4 } else { 2 }).sum();
         // Scratch buffers and the zlib state are reused by each worker (fresh ones per block
         // would be mapped and faulted in anew: they are above malloc's mmap threshold).
-        let scratch = || (Vec::new(), Vec::new(), flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::new(ZIP_LEVEL)));
+        let scratch = || (Vec::new(), Vec::new(), Vec::new(), flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::new(ZIP_LEVEL)));
         let blocks: Vec<Vec<u8>> = (0..h.div_ceil(lines))
             .into_par_iter()
-            .map_init(scratch, |(raw, t, z), b| {
+            .map_init(scratch, |(raw, t, p, z), b| {
                 let (y0, y1) = (b * lines, (b * lines + lines).min(h));
-                raw.clear();
-                raw.reserve((y1 - y0) * w * bpp);
+                // Every byte is written below: sized once, no per-value pushes.
+                raw.resize((y1 - y0) * w * bpp, 0);
+                let mut at = 0;
                 for y in y0..y1 {
                     for &(_, full, data, stride, offset) in &srcs {
-                        let row = data[y * w * stride..(y + 1) * w * stride].iter().skip(offset).step_by(stride);
+                        let px = data[y * w * stride..(y + 1) * w * stride].chunks_exact(stride).map(|c| c[offset]);
                         if full {
-                            row.for_each(|v| raw.extend_from_slice(&v.to_le_bytes()));
+                            let dst = &mut raw[at..at + 4 * w];
+                            dst.chunks_exact_mut(4).zip(px).for_each(|(d, v)| d.copy_from_slice(&v.to_le_bytes()));
+                            at += 4 * w;
                         } else {
-                            row.for_each(|v| raw.extend_from_slice(&f16::from_f32(*v).to_bits().to_le_bytes()));
+                            let dst = &mut raw[at..at + 2 * w];
+                            dst.chunks_exact_mut(2).zip(px).for_each(|(d, v)| d.copy_from_slice(&f16::from_f32(v).to_bits().to_le_bytes()));
+                            at += 2 * w;
                         }
                     }
                 }
-                zip_block(raw, t, z)
+                zip_block(raw, t, p, z)
             })
             .collect();
         let y_first = self.window.y0 as i32;
@@ -279,29 +284,31 @@ impl Film {
 const ZIP_LEVEL: u32 = 2;
 
 /// One ZIP block of an EXR from its little-endian scan-line bytes `raw`: OpenEXR's predictor (even
-/// bytes, then odd bytes; each byte replaced by its difference to the previous one + 128) into the
-/// scratch `t`, then zlib through `z` (left reset for the next block); a copy of the raw bytes when
-/// that does not shrink them.
-fn zip_block(raw: &[u8], t: &mut Vec<u8>, z: &mut flate2::write::ZlibEncoder<Vec<u8>>) -> Vec<u8> {
+/// bytes, then odd bytes, into the scratch `t`; each byte replaced by its difference to the
+/// previous one + 128, into the scratch `p`), then zlib through `z` (left reset for the next
+/// block); a copy of the raw bytes when that does not shrink them.
+fn zip_block(raw: &[u8], t: &mut Vec<u8>, p: &mut Vec<u8>, z: &mut flate2::write::ZlibEncoder<Vec<u8>>) -> Vec<u8> {
     use std::io::Write;
     let n = raw.len();
     let half = n.div_ceil(2);
-    t.clear();
     t.resize(n, 0);
-    for (i, pair) in raw.chunks(2).enumerate() {
-        t[i] = pair[0];
-        if let Some(&b) = pair.get(1) {
-            t[half + i] = b;
+    let (even, odd) = t.split_at_mut(half);
+    for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(raw.chunks_exact(2)) {
+        (*e, *o) = (pair[0], pair[1]);
+    }
+    if n % 2 == 1 {
+        even[half - 1] = raw[n - 1];
+    }
+    p.resize(n, 0);
+    if let Some(&first) = t.first() {
+        p[0] = first;
+        // From the split bytes (not in place), so that the differences vectorize.
+        for (d, w) in p[1..].iter_mut().zip(t.windows(2)) {
+            *d = w[1].wrapping_sub(w[0]).wrapping_add(128);
         }
     }
-    let mut prev = t.first().copied().unwrap_or(0);
-    for v in t.iter_mut().skip(1) {
-        let cur = *v;
-        *v = cur.wrapping_sub(prev).wrapping_add(128);
-        prev = cur;
-    }
     // Writing into a Vec cannot fail; `reset` finishes the stream and hands back its bytes.
-    let packed = z.write_all(t).and_then(|_| z.reset(Vec::new())).unwrap_or_default();
+    let packed = z.write_all(p).and_then(|_| z.reset(Vec::new())).unwrap_or_default();
     if !packed.is_empty() && packed.len() < n { packed } else { raw.to_vec() }
 }
 

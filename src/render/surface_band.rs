@@ -80,8 +80,9 @@ pub(crate) struct PaddedBand {
     /// Block coordinates of the first block of the index and the index's size in blocks.
     origin: IVec3,
     dims: IVec3,
-    /// Per block (x fastest): its slot in `data` (units of `pe³` values) or [`CONST`].
-    slot: Vec<u32>,
+    /// Per block (x fastest): its slot in `data` (units of `pe³` values), with [`COPIED`] set once
+    /// the slot's values are in place, or [`CONST`]; one load tells a read all it needs.
+    slot: Vec<AtomicU32>,
     /// Per block: the value every read gives when the slot is [`CONST`].
     value: Vec<f32>,
     /// Per block: [`MAY_BE_BELOW`] and [`MAY_BE_ABOVE`] at the isovalue.
@@ -94,6 +95,9 @@ pub(crate) struct PaddedBand {
     /// its state is [`READY`]. Zeroed by the allocator, so pages no ray reaches are never touched.
     data: Box<[AtomicU32]>,
 }
+
+/// Bit of a `slot` entry: the slot's padded values are in place (published with `Release`).
+const COPIED: u32 = 1 << 31;
 
 /// Slot state: not copied yet.
 const EMPTY: u8 = 0;
@@ -261,7 +265,7 @@ impl PaddedBand {
             .collect();
         let padded = uniform.iter().filter(|u| u.is_none()).count();
         let per = pe * pe * pe;
-        if padded.saturating_mul(per).saturating_mul(4) > max_bytes || padded >= CONST as usize {
+        if padded.saturating_mul(per).saturating_mul(4) > max_bytes || padded >= COPIED as usize {
             return None;
         }
         let mut slot = vec![CONST; n as usize];
@@ -288,6 +292,7 @@ impl PaddedBand {
             class[k as usize] = c;
         }
         let state = (0..padded).map(|_| AtomicU8::new(EMPTY)).collect();
+        let slot = slot.into_iter().map(AtomicU32::new).collect();
         Some(PaddedBand { log2, mask: edge as i32 - 1, pe, origin, dims, slot, value, class, block_of, state, data: zeroed_atomics(padded * per) })
     }
 
@@ -312,6 +317,7 @@ impl PaddedBand {
             row[pe - 1].store(last.to_bits(), Ordering::Relaxed);
         });
         self.state[s].store(READY, Ordering::Release);
+        self.slot[k].store(s as u32 | COPIED, Ordering::Release);
     }
 
     /// Bytes held (index and padded values).
@@ -343,16 +349,18 @@ impl PaddedBand {
             return None;
         }
         let k = b.x as usize + self.dims.x as usize * (b.y as usize + self.dims.y as usize * b.z as usize);
-        let s = self.slot[k];
+        let mut s = self.slot[k].load(Ordering::Acquire);
         if s == CONST {
             return Some(self.value[k]);
         }
-        if self.state[s as usize].load(Ordering::Acquire) != READY {
+        if s & COPIED == 0 {
             self.copy_slot(copy_from?, s as usize);
-            if self.state[s as usize].load(Ordering::Acquire) != READY {
+            s = self.slot[k].load(Ordering::Acquire);
+            if s & COPIED == 0 {
                 return None;
             }
         }
+        let s = s & !COPIED;
         let o = i & IVec3::splat(self.mask);
         let (sy, sz) = (self.pe, self.pe * self.pe);
         let n = s as usize * sz * self.pe + o.x as usize + o.y as usize * sy + o.z as usize * sz;
@@ -522,7 +530,9 @@ mod tests {
         let active = field.active_bbox();
         let cover = active.dilate(2);
         let band = PaddedBand::new(&field, cover, 0.0, usize::MAX).expect("small grid");
-        assert!(band.slot.contains(&CONST) && band.slot.iter().any(|&s| s != CONST));
+        let slots = |b: &PaddedBand| -> Vec<u32> { b.slot.iter().map(|s| s.load(Ordering::Relaxed)).map(|s| if s == CONST { s } else { s & !COPIED }).collect() };
+        assert!(slots(&band).contains(&CONST) && slots(&band).iter().any(|&s| s != CONST));
+        assert!(band.slot.iter().all(|s| { let s = s.load(Ordering::Relaxed); s == CONST || s & COPIED != 0 }));
         let mut acc = field.accessor();
         let (lo, hi) = active.cont_bounds();
         let mut seed = 3u64;
@@ -547,7 +557,8 @@ mod tests {
         // A lazy band copies blocks on first read: the same values, and before any read the same
         // index and classes; afterwards only the blocks read are copied, equal to the eager copy.
         let lazy = PaddedBand::new_lazy(&field, cover, 0.0, usize::MAX).unwrap();
-        assert_eq!((&lazy.slot, &lazy.class), (&band.slot, &band.class));
+        assert_eq!((slots(&lazy), &lazy.class), (slots(&band), &band.class));
+        assert!(lazy.slot.iter().all(|s| { let s = s.load(Ordering::Relaxed); s == CONST || s & COPIED == 0 }));
         assert!(lazy.state.iter().all(|s| s.load(Ordering::Relaxed) == EMPTY));
         let mut copied_reads = 0;
         for _ in 0..20_000 {

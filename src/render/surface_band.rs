@@ -150,13 +150,13 @@ impl Range {
             for j in 0..8 {
                 lo[j] = if c[j] < lo[j] { c[j] } else { lo[j] };
                 hi[j] = if c[j] > hi[j] { c[j] } else { hi[j] };
-                nan[j] |= c[j] != c[j];
+                nan[j] |= c[j].is_nan();
             }
         }
         for &v in chunks.remainder() {
             lo[0] = if v < lo[0] { v } else { lo[0] };
             hi[0] = if v > hi[0] { v } else { hi[0] };
-            nan[0] |= v != v;
+            nan[0] |= v.is_nan();
         }
         for j in 0..8 {
             self.lo = if lo[j] < self.lo { lo[j] } else { self.lo };

@@ -481,7 +481,8 @@ pub fn csg_in_place(a: SparseField<f32>, b: SparseField<f32>, grid: LevelSetGrid
             let out = match (p.a, p.b, xa, xb) {
                 (Some(Block::Dense(d)), Some(Block::Dense(o)), _, _) => {
                     // The second operand's block is freed once consumed.
-                    combine_block(op, d, |n| o.values[n], true, bg, interior)
+                    let o: &[f32; BVOX] = (&o.values[..BVOX]).try_into().expect("a dense 8³ block");
+                    combine_block(op, d, |n| o[n], true, bg, interior)
                 }
                 (Some(Block::Dense(d)), _, _, Some(c)) => combine_block(op, d, |_| c, true, bg, interior),
                 (_, Some(Block::Dense(d)), Some(c), _) => combine_block(op, d, |_| c, false, bg, interior),
@@ -507,17 +508,15 @@ fn combine_block(
     bg: f32,
     interior: f32,
 ) -> Option<Block<f32>> {
-    let (bgd, intd) = (bg as f64, interior as f64);
-    let (mut all_out, mut all_in) = (true, true);
-    let vals = &mut d.values[..BVOX];
-    for (n, x) in vals.iter_mut().enumerate() {
-        let (p, q) = if d_is_a { (*x, other(n)) } else { (other(n), *x) };
-        // Exactly `csg`'s arithmetic; min / max / negation of f32 values are exact in f32.
-        let v = op.apply(p as f64, q as f64);
-        all_out &= v >= bgd;
-        all_in &= v <= intd;
-        *x = v as f32;
-    }
+    let vals: &mut [f32; BVOX] = (&mut d.values[..BVOX]).try_into().expect("a dense 8³ block");
+    // Exactly `csg`'s arithmetic: it combines in f64, but min / max / negation of f32 values are
+    // exact, so the f32 result and its comparisons with `bg` / `interior` are the same. One
+    // loop per operation and argument order, so that each compiles to straight-line vector code.
+    let (all_out, all_in) = match op {
+        CsgOp::Union => combine_values(vals, other, |p, q| p.min(q), d_is_a, bg, interior),
+        CsgOp::Intersection => combine_values(vals, other, |p, q| p.max(q), d_is_a, bg, interior),
+        CsgOp::Difference => combine_values(vals, other, |p, q| p.max(-q), d_is_a, bg, interior),
+    };
     if all_out {
         return None;
     }
@@ -528,11 +527,10 @@ fn combine_block(
         let mut bits = 0u64;
         for (k, x) in vals[w * 64..(w + 1) * 64].iter_mut().enumerate() {
             let v = *x;
-            if v < bg && v > interior {
-                bits |= 1 << k;
-            } else {
-                *x = if v < 0.0 { interior } else { bg };
-            }
+            let inside = v < bg && v > interior;
+            bits |= u64::from(inside) << k;
+            let clamped = if v < 0.0 { interior } else { bg };
+            *x = if inside { v } else { clamped };
         }
         *word = bits;
     }
@@ -541,6 +539,37 @@ fn combine_block(
         Some((value, active)) => Some(Block::Uniform { value, active }),
         None => Some(Block::Dense(d)),
     }
+}
+
+/// `vals[n] = f(a, b)` over one block, where `vals` holds `a` (`vals_is_a`) or `b` and
+/// `other(n)` the other operand; returns whether every result is at or beyond `bg` and whether
+/// every result is at or below `interior`.
+#[inline(always)]
+fn combine_values(
+    vals: &mut [f32; BVOX],
+    other: impl Fn(usize) -> f32,
+    f: impl Fn(f32, f32) -> f32,
+    vals_is_a: bool,
+    bg: f32,
+    interior: f32,
+) -> (bool, bool) {
+    let (mut all_out, mut all_in) = (true, true);
+    if vals_is_a {
+        for (n, x) in vals.iter_mut().enumerate() {
+            let v = f(*x, other(n));
+            all_out &= v >= bg;
+            all_in &= v <= interior;
+            *x = v;
+        }
+    } else {
+        for (n, x) in vals.iter_mut().enumerate() {
+            let v = f(other(n), *x);
+            all_out &= v >= bg;
+            all_in &= v <= interior;
+            *x = v;
+        }
+    }
+    (all_out, all_in)
 }
 
 /// [`combine_block`] where both operands are one value over the block.

@@ -67,8 +67,14 @@ struct MetaEntry {
 };
 } // namespace
 
+/// Where the leaves of a grid read with deferred decoding are in its file (defined below).
+struct DeferredLeaves;
+
 struct nvdb_grid {
     openvdb::GridBase::Ptr grid;
+    // Set by nvdb_file_read_deferred: the tree's leaves are still in the file (checked against
+    // the damaged-file walk) and nvdb_grid_move_leaves decodes them straight into its buffers.
+    std::shared_ptr<const DeferredLeaves> deferred;
     std::string name;
     std::string value_type;
     std::string vector_type;
@@ -143,13 +149,29 @@ struct WalkedLeaves {
     /// The walked grids, keyed by their data offset.
     std::map<int64_t, Grid> grids;
 };
+} // namespace
+
+/// A grid whose leaves load_delayed checked but left in the file: the path, the walk's record
+/// of the grid (codec, version, leaf offsets) and its half-float flag.
+struct DeferredLeaves {
+    std::string path;
+    WalkedLeaves::Grid walk;
+    bool half = false;
+};
+
+namespace {
 void check_structure(const char* path, bool trees, const char* const* names = nullptr,
                      size_t name_count = 0, WalkedLeaves* walked = nullptr);
 template<typename GridT> void load_delayed(GridT& grid, const WalkedLeaves& walked,
-                                           const char* path);
+                                           const char* path,
+                                           std::shared_ptr<const DeferredLeaves>* defer);
+template<typename GridT>
+size_t move_deferred_leaves(GridT& grid, const DeferredLeaves& d, size_t count, int32_t* origins,
+                            float* const* values, uint64_t* const* masks);
 openvdb::GridPtrVecPtr read_all_grids(const char* path);
-std::vector<openvdb::GridBase::Ptr> read_named_grids(const char* path, const char* const* names,
-                                                     size_t name_count);
+std::vector<openvdb::GridBase::Ptr> read_named_grids(
+    const char* path, const char* const* names, size_t name_count,
+    std::vector<std::shared_ptr<const DeferredLeaves>>* deferred = nullptr);
 nvdb_grid* make_handle(const openvdb::GridBase::Ptr& grid);
 void push_handle(nvdb_grid_set& set, const openvdb::GridBase::Ptr& grid);
 const char* safe(const char* s);
@@ -316,8 +338,10 @@ int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) n
     });
 }
 
-int nvdb_file_read(const char* path, const char* const* names, size_t name_count,
-                   nvdb_grid_set** out, nvdb_status* status) noexcept
+namespace {
+/// nvdb_file_read and nvdb_file_read_deferred (`defer`: leave checked leaves in the file).
+int file_read(const char* path, const char* const* names, size_t name_count, bool defer,
+              nvdb_grid_set** out, nvdb_status* status) noexcept
 {
     return guard(status, NVDB_ERR_CORRUPT, NVDB_ERR_CORRUPT, "cannot read VDB file", path, [&] {
         require(path && out, "path and out must not be NULL");
@@ -330,12 +354,29 @@ int nvdb_file_read(const char* path, const char* const* names, size_t name_count
             openvdb::GridPtrVecPtr grids = read_all_grids(path);
             for (const auto& g : *grids) push_handle(*set, g);
         } else {
-            for (const openvdb::GridBase::Ptr& g : read_named_grids(path, names, name_count)) {
-                push_handle(*set, g);
+            std::vector<std::shared_ptr<const DeferredLeaves>> deferred;
+            const std::vector<openvdb::GridBase::Ptr> grids =
+                read_named_grids(path, names, name_count, defer ? &deferred : nullptr);
+            for (size_t i = 0; i < grids.size(); ++i) {
+                push_handle(*set, grids[i]);
+                if (i < deferred.size()) set->grids.back()->deferred = deferred[i];
             }
         }
         *out = set.release();
     });
+}
+} // namespace
+
+int nvdb_file_read(const char* path, const char* const* names, size_t name_count,
+                   nvdb_grid_set** out, nvdb_status* status) noexcept
+{
+    return file_read(path, names, name_count, /*defer=*/false, out, status);
+}
+
+int nvdb_file_read_deferred(const char* path, const char* const* names, size_t name_count,
+                            nvdb_grid_set** out, nvdb_status* status) noexcept
+{
+    return file_read(path, names, name_count, /*defer=*/true, out, status);
 }
 
 int nvdb_file_write(const char* path, const nvdb_grid* const* grids, size_t count,
@@ -595,7 +636,7 @@ int nvdb_grid_scan_values(const nvdb_grid* grid, nvdb_grid_scan* out,
 int nvdb_grid_move_leaves(nvdb_grid* grid, size_t count, int32_t* origins, float* const* values,
                           uint64_t* const* masks, size_t* moved, nvdb_status* status) noexcept
 {
-    return guard(status, NVDB_ERR_OPENVDB, "move leaves", "", [&] {
+    auto body = [&] {
         require(grid && grid->grid && moved, "grid and moved must not be NULL");
         *moved = 0;
         require(count == 0 || (origins && values && masks), "leaf buffers must not be NULL");
@@ -605,9 +646,17 @@ int nvdb_grid_move_leaves(nvdb_grid* grid, size_t count, int32_t* origins, float
         }
         with_typed_grid_mut(*grid, [&](auto& g) {
             grid->info_valid = false;
-            *moved = move_leaves(g, count, origins, values, masks);
+            *moved = grid->deferred
+                         ? move_deferred_leaves(g, *grid->deferred, count, origins, values, masks)
+                         : move_leaves(g, count, origins, values, masks);
         });
-    });
+    };
+    // Decoding deferred leaves is still reading the file: its errors are the read's.
+    if (grid && grid->deferred) {
+        return guard(status, NVDB_ERR_CORRUPT, NVDB_ERR_CORRUPT, "cannot read VDB file",
+                     grid->deferred->path.c_str(), body);
+    }
+    return guard(status, NVDB_ERR_OPENVDB, "move leaves", "", body);
 }
 
 int nvdb_grid_add_leaves(nvdb_grid* grid, size_t count, const int32_t* origins,
@@ -1478,8 +1527,9 @@ openvdb::GridPtrVecPtr read_all_grids(const char* path)
 /// grids' data is never parsed). Truncation is caught first by check_structure (every grid must
 /// end inside the file); an unknown name is NVDB_ERR_NO_SUCH_GRID with `detail` its index,
 /// reported before any voxel data is read.
-std::vector<openvdb::GridBase::Ptr> read_named_grids(const char* path, const char* const* names,
-                                                     size_t name_count)
+std::vector<openvdb::GridBase::Ptr> read_named_grids(
+    const char* path, const char* const* names, size_t name_count,
+    std::vector<std::shared_ptr<const DeferredLeaves>>* deferred)
 {
     WalkedLeaves walked;
     check_structure(path, /*trees=*/true, names, name_count, &walked);
@@ -1507,11 +1557,14 @@ std::vector<openvdb::GridBase::Ptr> read_named_grids(const char* path, const cha
     }
     file.close();
     if (walked.delayable) {
-        for (const openvdb::GridBase::Ptr& g : grids) {
+        if (deferred) deferred->assign(grids.size(), nullptr);
+        for (size_t i = 0; i < grids.size(); ++i) {
+            const openvdb::GridBase::Ptr& g = grids[i];
+            std::shared_ptr<const DeferredLeaves>* defer = deferred ? &(*deferred)[i] : nullptr;
             if (auto f = GridBase::grid<openvdb::FloatGrid>(g)) {
-                load_delayed(*f, walked, path);
+                load_delayed(*f, walked, path, defer);
             } else if (auto v = GridBase::grid<openvdb::Vec3SGrid>(g)) {
-                load_delayed(*v, walked, path);
+                load_delayed(*v, walked, path, defer);
             } else {
                 raise(NVDB_ERR_CORRUPT, -1, "grid '%s' of '%s' is not of its listed type",
                       g->getName().c_str(), path);
@@ -1789,6 +1842,13 @@ void fill_info(const nvdb_grid& h, nvdb_grid_info* info)
         });
         info->tile_count = n;
         info->inactive_tiles = inactive;
+        // Deferred leaves are still in the file: report the memory of the loaded grid, which
+        // is what the handle holds once read (and what nvdb_file_read's handle reports).
+        if (h.deferred) {
+            for (auto it = tg.tree().cbeginLeaf(); it; ++it) {
+                info->mem_bytes += it->memUsageIfLoaded() - it->memUsage();
+            }
+        }
     });
 }
 
@@ -2095,12 +2155,57 @@ bool aligned(const int32_t* o, int32_t dim)
     return true;
 }
 
+/// Transpose an 8x8 bit matrix held in 8 bytes (bit 8r + c = row r, column c): bit 8c + r of
+/// the result is bit 8r + c of `x` (Hacker's Delight's transpose8, three block swaps).
+inline uint64_t transpose_bits8(uint64_t x)
+{
+    uint64_t t = (x ^ (x >> 7)) & 0x00AA00AA00AA00AAull;
+    x ^= t ^ (t << 7);
+    t = (x ^ (x >> 14)) & 0x0000CCCC0000CCCCull;
+    x ^= t ^ (t << 14);
+    t = (x ^ (x >> 28)) & 0x00000000F0F0F0F0ull;
+    x ^= t ^ (t << 28);
+    return x;
+}
+
+/// One 8^3 leaf's mask words with the x and z axes swapped: OpenVDB's word x bit 8y + z <->
+/// nimbus's word z bit x + 8y (the same map both ways). Per y, byte y of the eight words is an
+/// 8x8 bit matrix, transposed whole.
+inline void swap_xz_mask(const uint64_t* in, uint64_t* out)
+{
+    uint64_t res[kLeafDim] = {0, 0, 0, 0, 0, 0, 0, 0};
+    for (int y = 0; y < kLeafDim; ++y) {
+        uint64_t m = 0;
+        for (int a = 0; a < kLeafDim; ++a) m |= ((in[a] >> (kLeafDim * y)) & 0xFFu) << (kLeafDim * a);
+        const uint64_t t = transpose_bits8(m);
+        for (int b = 0; b < kLeafDim; ++b) res[b] |= ((t >> (kLeafDim * b)) & 0xFFu) << (kLeafDim * y);
+    }
+    for (int b = 0; b < kLeafDim; ++b) out[b] = res[b];
+}
+
+/// One 8^3 leaf's values (C floats each) with the x and z axes swapped: OpenVDB's offset
+/// 64x + 8y + z <-> nimbus's x + 8y + 64z (the same map both ways); stores are contiguous.
+template<int C>
+inline void swap_xz_values(const float* in, float* out)
+{
+    for (int b = 0; b < kLeafDim; ++b) {
+        for (int y = 0; y < kLeafDim; ++y) {
+            for (int a = 0; a < kLeafDim; ++a) {
+                const float* s = in + C * (kLeafDim * kLeafDim * a + kLeafDim * y + b);
+                float* d = out + C * (a + kLeafDim * y + kLeafDim * kLeafDim * b);
+                for (int c = 0; c < C; ++c) d[c] = s[c];
+            }
+        }
+    }
+}
+
 /// Copy one leaf into nimbus's layout (x fastest values, one mask word per z slab).
 template<typename LeafT>
 void leaf_out(const LeafT& leaf, float* dst, uint64_t* mask)
 {
     using ValueT = typename LeafT::ValueType;
     constexpr int C = Comp<ValueT>::N;
+    static_assert(sizeof(ValueT) == C * sizeof(float), "values are C packed floats");
     // OpenVDB's offset is 64x + 8y + z (z fastest) and its mask word x holds bit 8y + z;
     // nimbus's offset is x + 8y + 64z and its mask word z holds bit x + 8y.
     const ValueT* data = leaf.buffer().data(); // loaded and allocated
@@ -2108,18 +2213,8 @@ void leaf_out(const LeafT& leaf, float* dst, uint64_t* mask)
     for (int x = 0; x < kLeafDim; ++x) {
         words[x] = leaf.getValueMask().template getWord<uint64_t>(openvdb::Index(x));
     }
-    for (int z = 0; z < kLeafDim; ++z) {
-        uint64_t word = 0;
-        for (int y = 0; y < kLeafDim; ++y) {
-            for (int x = 0; x < kLeafDim; ++x) {
-                const int src = kLeafDim * kLeafDim * x + kLeafDim * y + z;
-                const int bit = x + kLeafDim * y;
-                put_value(data[src], dst + C * (bit + kLeafDim * kLeafDim * z));
-                word |= ((words[x] >> (kLeafDim * y + z)) & 1u) << bit;
-            }
-        }
-        mask[z] = word;
-    }
+    swap_xz_values<C>(reinterpret_cast<const float*>(data), dst);
+    swap_xz_mask(words, mask);
 }
 
 template<typename GridT>
@@ -2193,23 +2288,16 @@ void add_leaves(GridT& grid, size_t count, const int32_t* origins, const float* 
             const uint64_t* mask = masks[i];
             auto leaf = std::make_unique<LeafT>(Coord(o[0], o[1], o[2]), bg, false);
             // Straight into the leaf's buffer and mask words (no per-voxel setValueOnly /
-            // setOn): OpenVDB's offset is 64x + 8y + z and its mask word x holds bit 8y + z;
-            // nimbus's offset is x + 8y + 64z and its mask word z holds bit x + 8y.
+            // setOn), the axes swapped as leaf_out swaps them.
+            static_assert(sizeof(ValueT) == C * sizeof(float), "values are C packed floats");
             ValueT* data = leaf->buffer().data(); // allocated by the constructor
-            uint64_t words[kLeafDim] = {0, 0, 0, 0, 0, 0, 0, 0};
-            bool all_background = true;
-            for (int z = 0; z < kLeafDim; ++z) {
-                const uint64_t m = mask[z];
-                all_background &= m == 0;
-                for (int y = 0; y < kLeafDim; ++y) {
-                    for (int x = 0; x < kLeafDim; ++x) {
-                        const int bit = x + kLeafDim * y;
-                        const ValueT v = get_value<ValueT>(src + C * (bit + kLeafDim * kLeafDim * z));
-                        all_background &= same_bits(v, bg);
-                        data[kLeafDim * kLeafDim * x + kLeafDim * y + z] = v;
-                        words[x] |= ((m >> bit) & 1u) << (kLeafDim * y + z);
-                    }
-                }
+            uint64_t words[kLeafDim];
+            swap_xz_mask(mask, words);
+            swap_xz_values<C>(src, reinterpret_cast<float*>(data));
+            bool all_background = skip_background;
+            for (int w = 0; w < kLeafDim && all_background; ++w) all_background = words[w] == 0;
+            for (openvdb::Index n = 0; n < LeafT::SIZE && all_background; ++n) {
+                all_background = same_bits(data[n], bg);
             }
             typename LeafT::NodeMaskType on;
             for (int x = 0; x < kLeafDim; ++x) {
@@ -2511,6 +2599,16 @@ public:
     }
 };
 
+/// Open `path` for pread (an error naming it if it cannot be opened).
+int open_for_pread(const char* path)
+{
+    const int fd = ::open(path, O_RDONLY | O_CLOEXEC);
+    if (fd < 0) {
+        raise(NVDB_ERR_CANNOT_OPEN, errno, "cannot open '%s': %s", path, std::strerror(errno));
+    }
+    return fd;
+}
+
 /// Read `size` bytes at `offset` of `fd` into `out` (whole, or an error naming `path`).
 void pread_all(int fd, int64_t offset, size_t size, char* out, const char* path)
 {
@@ -2537,8 +2635,30 @@ void pread_all(int fd, int64_t offset, size_t size, char* out, const char* path)
 /// the walk's codec and format version, the tree's background and the grid's half-float flag.
 /// The values go into a buffer allocated on this thread, swapped into the leaf (its file
 /// reference is dropped with the swapped-out buffer). Exceptions reach the caller through tbb.
+/// Decode one leaf record (value mask, then compressed values; `size` bytes at `data`) as
+/// LeafBuffer::doLoad decodes it, with the walk's codec and format version `w`, the tree's
+/// `background` and the grid's half-float flag, into `out` (LeafT::SIZE values).
+template<typename LeafT>
+void decode_record(const char* data, size_t size, const WalkedLeaves::Grid& w,
+                   const void* background, bool half, typename LeafT::ValueType* out)
+{
+    static const openvdb::VersionId library(openvdb::OPENVDB_LIBRARY_MAJOR_VERSION,
+                                            openvdb::OPENVDB_LIBRARY_MINOR_VERSION);
+    MemoryBuf record(data, size);
+    std::istream is(&record);
+    is.exceptions(std::ios::failbit | std::ios::badbit);
+    openvdb::io::setVersion(is, library, w.version);
+    openvdb::io::setDataCompression(is, w.compression);
+    openvdb::io::setGridBackgroundValuePtr(is, background);
+    openvdb::io::setHalfFloat(is, half);
+    typename LeafT::NodeMaskType mask;
+    mask.load(is);
+    openvdb::io::readCompressedValues(is, out, LeafT::SIZE, mask, half);
+}
+
 template<typename GridT>
-void load_delayed(GridT& grid, const WalkedLeaves& walked, const char* path)
+void load_delayed(GridT& grid, const WalkedLeaves& walked, const char* path,
+                  std::shared_ptr<const DeferredLeaves>* defer)
 {
     using LeafT = typename GridT::TreeType::LeafNodeType;
     using BufT = typename LeafT::Buffer;
@@ -2569,18 +2689,21 @@ void load_delayed(GridT& grid, const WalkedLeaves& walked, const char* path)
             bad("a leaf's data is not where the file's leaves are");
         }
     }
-    const int fd = ::open(path, O_RDONLY | O_CLOEXEC);
-    if (fd < 0) {
-        raise(NVDB_ERR_CANNOT_OPEN, errno, "cannot open '%s': %s", path, std::strerror(errno));
+    const bool half = grid.saveFloatAsHalf();
+    if (defer) { // checked: move_deferred_leaves decodes them
+        auto d = std::make_shared<DeferredLeaves>();
+        d->path = path;
+        d->walk = w;
+        d->half = half;
+        *defer = std::move(d);
+        return;
     }
+    const int fd = open_for_pread(path);
     struct Closer {
         int fd;
         ~Closer() { ::close(fd); }
     } closer{fd};
-    const bool half = grid.saveFloatAsHalf();
     const void* background = &grid.tree().background();
-    const openvdb::VersionId library(openvdb::OPENVDB_LIBRARY_MAJOR_VERSION,
-                                     openvdb::OPENVDB_LIBRARY_MINOR_VERSION);
     std::vector<char> bytes;
     std::vector<BufT> fresh;
     for (size_t start = 0; start < leaves.size(); start += kLoadBatchLeaves) {
@@ -2590,22 +2713,98 @@ void load_delayed(GridT& grid, const WalkedLeaves& walked, const char* path)
         fresh = std::vector<BufT>(end - start); // allocated here, not in the workers' arenas
         tbb::parallel_for(tbb::blocked_range<size_t>(start, end, 64), [&](const auto& r) {
             for (size_t i = r.begin(); i != r.end(); ++i) {
-                MemoryBuf record(bytes.data() + (pos[i] - pos[start]),
-                                 size_t(pos[i + 1] - pos[i]));
-                std::istream is(&record);
-                is.exceptions(std::ios::failbit | std::ios::badbit);
-                openvdb::io::setVersion(is, library, w.version);
-                openvdb::io::setDataCompression(is, w.compression);
-                openvdb::io::setGridBackgroundValuePtr(is, background);
-                openvdb::io::setHalfFloat(is, half);
-                typename LeafT::NodeMaskType mask;
-                mask.load(is);
                 BufT& buf = fresh[i - start];
-                openvdb::io::readCompressedValues(is, buf.data(), LeafT::SIZE, mask, half);
+                decode_record<LeafT>(bytes.data() + (pos[i] - pos[start]),
+                                     size_t(pos[i + 1] - pos[i]), w, background, half,
+                                     buf.data());
                 leaves[i]->swap(buf); // `buf` now holds the file reference, freed with `fresh`
             }
         });
     }
+}
+
+/// move_leaves for a grid read with deferred decoding: the next `count` leaves (tree order,
+/// all still in the file) are decoded straight from their records into the caller's buffers
+/// (one pread per batch of kLoadBatchLeaves, leaves in parallel, each through a buffer on the
+/// worker's stack): no OpenVDB leaf buffer is ever allocated. Each leaf's record must be the
+/// walk's next one (load_delayed checked them in this order at the read). The moved leaves
+/// are freed as in move_leaves.
+template<typename GridT>
+size_t move_deferred_leaves(GridT& grid, const DeferredLeaves& d, size_t count, int32_t* origins,
+                            float* const* values, uint64_t* const* masks)
+{
+    using LeafT = typename GridT::TreeType::LeafNodeType;
+    using BufT = typename LeafT::Buffer;
+    using ValueT = typename GridT::ValueType;
+    constexpr int C = Comp<ValueT>::N;
+    static_assert(sizeof(ValueT) == C * sizeof(float), "values are C packed floats");
+    std::vector<const LeafT*> leaves;
+    leaves.reserve(count);
+    for (auto it = grid.tree().cbeginLeaf(); it && leaves.size() < count; ++it) {
+        leaves.push_back(it.getLeaf());
+    }
+    for (size_t i = 0; i < leaves.size(); ++i) {
+        require(values[i] && masks[i], "leaf buffer pointers must not be NULL");
+    }
+    if (leaves.empty()) return 0;
+    const auto member = file_info_member(FileInfoTag<BufT>{});
+    const std::vector<int64_t>& pos = d.walk.pos;
+    auto record_of = [&](const LeafT* leaf) -> size_t {
+        const typename BufT::FileInfo* info = leaf->buffer().*member;
+        const int64_t at = info && leaf->buffer().isOutOfCore() ? int64_t(info->maskpos) : -1;
+        auto it = std::lower_bound(pos.begin(), pos.end(), at);
+        if (it == pos.end() || *it != at || it + 1 == pos.end()) {
+            raise(NVDB_ERR_CORRUPT, -1, "VDB file '%s': grid '%s': a leaf is not where the "
+                  "damaged-file walk found the file's leaves", d.path.c_str(),
+                  grid.getName().c_str());
+        }
+        return size_t(it - pos.begin());
+    };
+    const size_t first = record_of(leaves.front());
+    if (record_of(leaves.back()) != first + leaves.size() - 1) {
+        raise(NVDB_ERR_CORRUPT, -1, "VDB file '%s': grid '%s': its leaves are not in the file's "
+              "order", d.path.c_str(), grid.getName().c_str());
+    }
+    const int fd = open_for_pread(d.path.c_str());
+    struct Closer {
+        int fd;
+        ~Closer() { ::close(fd); }
+    } closer{fd};
+    const void* background = &grid.tree().background();
+    std::vector<char> bytes;
+    for (size_t start = 0; start < leaves.size(); start += kLoadBatchLeaves) {
+        const size_t end = std::min(leaves.size(), start + kLoadBatchLeaves);
+        const int64_t lo = pos[first + start], hi = pos[first + end];
+        bytes.resize(size_t(hi - lo));
+        pread_all(fd, lo, bytes.size(), bytes.data(), d.path.c_str());
+        tbb::parallel_for(tbb::blocked_range<size_t>(start, end, 64), [&](const auto& r) {
+            ValueT tmp[LeafT::SIZE];
+            for (size_t i = r.begin(); i != r.end(); ++i) {
+                const size_t n = first + i;
+                if ((leaves[i]->buffer().*member)->maskpos != pos[n]) {
+                    raise(NVDB_ERR_CORRUPT, -1, "VDB file '%s': grid '%s': its leaves are not "
+                          "in the file's order", d.path.c_str(), grid.getName().c_str());
+                }
+                decode_record<LeafT>(bytes.data() + (pos[n] - lo), size_t(pos[n + 1] - pos[n]),
+                                     d.walk, background, d.half, tmp);
+                const Coord o = leaves[i]->origin();
+                for (int c = 0; c < 3; ++c) origins[3 * i + c] = o[c];
+                uint64_t words[kLeafDim];
+                for (int x = 0; x < kLeafDim; ++x) {
+                    words[x] = leaves[i]->getValueMask().template getWord<uint64_t>(openvdb::Index(x));
+                }
+                swap_xz_values<C>(reinterpret_cast<const float*>(tmp), values[i]);
+                swap_xz_mask(words, masks[i]);
+            }
+        });
+    }
+    // Free the moved leaves (and their file references): a level-1 tile replaces each.
+    const ValueT bg = grid.background();
+    for (size_t i = 0; i < leaves.size(); ++i) {
+        const Coord o(origins[3 * i], origins[3 * i + 1], origins[3 * i + 2]);
+        grid.tree().addTile(1, o, bg, false);
+    }
+    return leaves.size();
 }
 
 // --- parallel buffer writer ------------------------------------------------------------------

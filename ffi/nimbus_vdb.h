@@ -248,6 +248,15 @@ int nvdb_file_list(const char* path, nvdb_grid_set** out, nvdb_status* status) N
 int nvdb_file_read(const char* path, const char* const* names, size_t name_count,
                    nvdb_grid_set** out, nvdb_status* status) NVDB_NOEXCEPT;
 
+/** nvdb_file_read, except that the leaves of float and vec3s grids read with delayed loading
+ *  are only checked (each leaf's file position against the damaged-file walk's), not decoded:
+ *  nvdb_grid_move_leaves decodes them from the file straight into its buffers, in tree order
+ *  (its errors on damaged data are then NVDB_ERR_CORRUPT naming the file). Meant for handles
+ *  that are moved whole into native blocks at once; anything else that reads their values
+ *  makes OpenVDB load the leaf from its mapping of the file. */
+int nvdb_file_read_deferred(const char* path, const char* const* names, size_t name_count,
+                            nvdb_grid_set** out, nvdb_status* status) NVDB_NOEXCEPT;
+
 /** Write `count` grids (of any value type) to `path` (overwriting it). Plain-valued grids
  *  (float, double, int32, int64, vec3s/d/i) have their leaves compressed in parallel, writing
  *  the bytes OpenVDB's serial writer writes. `half` stores float

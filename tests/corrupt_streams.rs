@@ -120,16 +120,21 @@ fn corrupted_blosc_and_zip_chunks_are_errors_not_crashes() {
                 vdb_print_crashes += 1;
                 *crashes_by.entry(format!("{codec} {damage:?}")).or_insert(0) += 1;
             }
-            let (code, err) = run(env!("CARGO_BIN_EXE_nimbus"), &["info", s(&p)]);
-            let refused = code == Some(2) && err.contains("corrupt");
-            let ok = match damage {
-                // Every damaged size or blosc header is refused, whatever OpenVDB would do.
-                Damage::Size | Damage::Header => refused,
-                // Damaged data may still decompress (blosc has no checksum): 0 or a clean 2.
-                Damage::Data => code == Some(0) || code == Some(2),
-            };
-            if !ok {
-                failures.push(format!("{} ({damage:?}; vdb_print {vp:?}): exit {code:?}: {err}", p.display()));
+            // `info` reads through OpenVDB's leaves, `convert` decodes them straight into
+            // native blocks (deferred decoding): both must refuse the same way.
+            let out = dir.path().join("converted.vdb");
+            for args in [vec!["info", s(&p)], vec!["convert", s(&p), s(&out)]] {
+                let (code, err) = run(env!("CARGO_BIN_EXE_nimbus"), &args);
+                let refused = code == Some(2) && err.contains("corrupt");
+                let ok = match damage {
+                    // Every damaged size or blosc header is refused, whatever OpenVDB would do.
+                    Damage::Size | Damage::Header => refused,
+                    // Damaged data may still decompress (blosc has no checksum): 0 or a clean 2.
+                    Damage::Data => code == Some(0) || code == Some(2),
+                };
+                if !ok {
+                    failures.push(format!("{} ({damage:?}; vdb_print {vp:?}): nimbus {}: exit {code:?}: {err}", p.display(), args[0]));
+                }
             }
         }
     }

@@ -413,6 +413,10 @@ fn leaves_move_in_batches_exactly() {
     let flat = vdb::grid_from_raw(&raw, BlockSize::B8).unwrap();
     let moved = vdb::read_file(&path, None).unwrap().grids.remove(0).0;
     common::assert_raw_identical(&vdb::grid_to_raw(&moved).unwrap(), &vdb::grid_to_raw(&flat).unwrap());
+    // read_file decodes the leaves from the file straight into native blocks; moving the
+    // leaves of a handle that OpenVDB's read decoded gives the same grid.
+    let loaded = vdb::grid_from_handle(vdb::read_grids(&path, None).unwrap().remove(0)).unwrap();
+    common::assert_raw_identical(&vdb::grid_to_raw(&moved).unwrap(), &vdb::grid_to_raw(&loaded).unwrap());
     assert_same_grid(&raw, &vdb::grid_to_handle(&moved).unwrap().to_raw().unwrap());
     let out = d.join("out.vdb");
     vdb::write_file_owned(&out, vec![moved], &[], None, WriteOptions::default()).unwrap();

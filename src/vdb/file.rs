@@ -78,8 +78,19 @@ pub fn list_grids(path: impl AsRef<Path>) -> Result<Vec<GridDesc>> {
 /// Grids whose value type is not `float` or `vec3s` are an `UnsupportedType` error naming the
 /// file and grid; ask for the supported grids by name to skip them.
 pub fn read_grids(path: impl AsRef<Path>, names: Option<&[String]>) -> Result<Vec<VdbGrid>> {
+    read_grids_impl(path.as_ref(), names, false)
+}
+
+/// [`read_grids`] of named grids whose leaves are checked but left in the file until
+/// `VdbGrid::move_leaves` decodes them straight into native blocks (`nvdb_file_read_deferred`):
+/// for handles that are moved whole at once (`grid_from_handle`).
+pub(crate) fn read_grids_deferred(path: &Path, names: &[String]) -> Result<Vec<VdbGrid>> {
+    read_grids_impl(path, Some(names), true)
+}
+
+/// [`read_grids`], the leaves left in the file with `defer` (named grids only).
+fn read_grids_impl(path: &Path, names: Option<&[String]>, defer: bool) -> Result<Vec<VdbGrid>> {
     init()?;
-    let path = path.as_ref();
     let cpath = path_cstring(path)?;
     let cnames = names
         .unwrap_or_default()
@@ -89,9 +100,11 @@ pub fn read_grids(path: impl AsRef<Path>, names: Option<&[String]>) -> Result<Ve
     let name_ptrs: Vec<*const c_char> = cnames.iter().map(|c| c.as_ptr()).collect();
     let mut set: *mut sys::nvdb_grid_set = std::ptr::null_mut();
     let mut st = new_status();
-    // SAFETY: the name array holds `len` valid C strings (or is NULL for "all grids").
+    let read = if defer { sys::nvdb_file_read_deferred } else { sys::nvdb_file_read };
+    // SAFETY: the name array holds `len` valid C strings (or is NULL for "all grids"); both
+    // entry points take the same arguments.
     let code = unsafe {
-        sys::nvdb_file_read(
+        read(
             cpath.as_ptr(),
             if names.is_some() {
                 name_ptrs.as_ptr()

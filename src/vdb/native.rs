@@ -503,6 +503,16 @@ fn unique_names(listed: Vec<GridDesc>) -> Vec<(String, GridDesc)> {
 /// OpenVDB handles of a `.vdb`'s float and vec3s grids (validated open, not converted) and the
 /// other grids listed; `names` as in [`read_file`].
 pub fn read_handles(path: &Path, names: Option<&[String]>) -> Result<(Vec<VdbGrid>, Vec<GridDesc>), VdbError> {
+    read_handles_impl(path, names, false)
+}
+
+/// [`read_handles`]; with `defer` the leaves stay in the file until [`grid_from_handle`] moves
+/// them (decoded straight into native blocks).
+fn read_handles_impl(
+    path: &Path,
+    names: Option<&[String]>,
+    defer: bool,
+) -> Result<(Vec<VdbGrid>, Vec<GridDesc>), VdbError> {
     let listed = unique_names(super::list_grids(path)?);
     let (wanted, skipped): (Vec<String>, Vec<GridDesc>) = match names {
         Some(names) => {
@@ -540,6 +550,8 @@ pub fn read_handles(path: &Path, names: Option<&[String]>) -> Result<(Vec<VdbGri
     };
     let handles = if wanted.is_empty() {
         Vec::new()
+    } else if defer {
+        super::file::read_grids_deferred(path, &wanted)?
     } else {
         super::read_grids(path, Some(&wanted))?
     };
@@ -552,7 +564,8 @@ pub fn read_handles(path: &Path, names: Option<&[String]>) -> Result<(Vec<VdbGri
 /// `UnsupportedType`, both naming the file. Without, every float and vec3s grid is read and the
 /// others are listed in `skipped`.
 pub fn read_file(path: &Path, names: Option<&[String]>) -> Result<VdbFile, VdbError> {
-    let (handles, skipped) = read_handles(path, names)?;
+    // The leaves are decoded from the file straight into native blocks (no OpenVDB buffers).
+    let (handles, skipped) = read_handles_impl(path, names, true)?;
     let mut grids = Vec::with_capacity(handles.len());
     for h in handles {
         let stats = h.stats()?;

@@ -2280,17 +2280,25 @@ void add_leaves(GridT& grid, size_t count, const int32_t* origins, const float* 
         require(values[i] && masks[i], "leaf buffer pointers must not be NULL");
     }
     const ValueT bg = grid.background();
+    // The leaves are allocated here, on the calling thread, whose heap the caller's freed
+    // blocks went back to (so a conversion reuses that memory instead of growing the workers'
+    // heaps), and not filled: every value is written below.
     std::vector<std::unique_ptr<LeafT>> built(count);
+    for (size_t i = 0; i < count; ++i) {
+        const int32_t* o = origins + 3 * i;
+        built[i] = std::make_unique<LeafT>(openvdb::PartialCreate(), Coord(o[0], o[1], o[2]), bg,
+                                           false);
+        built[i]->buffer().allocate();
+    }
     tbb::parallel_for(tbb::blocked_range<size_t>(0, count), [&](const auto& r) {
         for (size_t i = r.begin(); i != r.end(); ++i) {
-            const int32_t* o = origins + 3 * i;
             const float* src = values[i];
             const uint64_t* mask = masks[i];
-            auto leaf = std::make_unique<LeafT>(Coord(o[0], o[1], o[2]), bg, false);
+            std::unique_ptr<LeafT>& leaf = built[i];
             // Straight into the leaf's buffer and mask words (no per-voxel setValueOnly /
             // setOn), the axes swapped as leaf_out swaps them.
             static_assert(sizeof(ValueT) == C * sizeof(float), "values are C packed floats");
-            ValueT* data = leaf->buffer().data(); // allocated by the constructor
+            ValueT* data = leaf->buffer().data(); // allocated above
             uint64_t words[kLeafDim];
             swap_xz_mask(mask, words);
             swap_xz_values<C>(src, reinterpret_cast<float*>(data));
@@ -2304,7 +2312,7 @@ void add_leaves(GridT& grid, size_t count, const int32_t* origins, const float* 
                 on.template getWord<uint64_t>(openvdb::Index(x)) = words[x];
             }
             leaf->setValueMask(on);
-            if (!(skip_background && all_background)) built[i] = std::move(leaf);
+            if (all_background) leaf.reset(); // only with skip_background
         }
     });
     for (auto& leaf : built) {

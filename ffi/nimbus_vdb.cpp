@@ -2199,16 +2199,57 @@ inline void swap_xz_values(const float* in, float* out)
     }
 }
 
+template<typename LeafT>
+void leaf_out_values(const LeafT& leaf, const typename LeafT::ValueType* data, float* dst,
+                     uint64_t* mask);
+
+/// The first `count` leaves of `grid` in tree order (the next ones to move), each of which must
+/// have non-NULL caller buffers.
+template<typename GridT>
+std::vector<const typename GridT::TreeType::LeafNodeType*>
+leaves_to_move(const GridT& grid, size_t count, float* const* values, uint64_t* const* masks)
+{
+    std::vector<const typename GridT::TreeType::LeafNodeType*> leaves;
+    leaves.reserve(count);
+    for (auto it = grid.tree().cbeginLeaf(); it && leaves.size() < count; ++it) {
+        leaves.push_back(it.getLeaf());
+    }
+    for (size_t i = 0; i < leaves.size(); ++i) {
+        require(values[i] && masks[i], "leaf buffer pointers must not be NULL");
+    }
+    return leaves;
+}
+
+/// Free `n` moved leaves (their origins in `origins`): a level-1 tile of the background (one
+/// leaf's extent) replaces each.
+template<typename GridT>
+void free_moved_leaves(GridT& grid, size_t n, const int32_t* origins)
+{
+    const typename GridT::ValueType bg = grid.background();
+    for (size_t i = 0; i < n; ++i) {
+        const Coord o(origins[3 * i], origins[3 * i + 1], origins[3 * i + 2]);
+        grid.tree().addTile(1, o, bg, false);
+    }
+}
+
 /// Copy one leaf into nimbus's layout (x fastest values, one mask word per z slab).
 template<typename LeafT>
 void leaf_out(const LeafT& leaf, float* dst, uint64_t* mask)
+{
+    leaf_out_values(leaf, leaf.buffer().data(), dst, mask); // loaded and allocated
+}
+
+/// leaf_out with the leaf's values taken from `data` (OpenVDB's order; the leaf gives its
+/// active mask).
+template<typename LeafT>
+void leaf_out_values(const LeafT& leaf, const typename LeafT::ValueType* data, float* dst,
+                     uint64_t* mask)
 {
     using ValueT = typename LeafT::ValueType;
     constexpr int C = Comp<ValueT>::N;
     static_assert(sizeof(ValueT) == C * sizeof(float), "values are C packed floats");
     // OpenVDB's offset is 64x + 8y + z (z fastest) and its mask word x holds bit 8y + z;
     // nimbus's offset is x + 8y + 64z and its mask word z holds bit x + 8y.
-    const ValueT* data = leaf.buffer().data(); // loaded and allocated
     uint64_t words[kLeafDim];
     for (int x = 0; x < kLeafDim; ++x) {
         words[x] = leaf.getValueMask().template getWord<uint64_t>(openvdb::Index(x));
@@ -2238,14 +2279,7 @@ size_t move_leaves(GridT& grid, size_t count, int32_t* origins, float* const* va
     using ValueT = typename GridT::ValueType;
     constexpr int C = Comp<ValueT>::N;
     static_assert(LeafT::DIM == kLeafDim, "nimbus expects 8^3 leaves");
-    std::vector<const LeafT*> leaves;
-    leaves.reserve(count);
-    for (auto it = grid.tree().cbeginLeaf(); it && leaves.size() < count; ++it) {
-        leaves.push_back(it.getLeaf());
-    }
-    for (size_t i = 0; i < leaves.size(); ++i) {
-        require(values[i] && masks[i], "leaf buffer pointers must not be NULL");
-    }
+    const std::vector<const LeafT*> leaves = leaves_to_move(grid, count, values, masks);
     tbb::parallel_for(tbb::blocked_range<size_t>(0, leaves.size()), [&](const auto& r) {
         for (size_t i = r.begin(); i != r.end(); ++i) {
             const Coord o = leaves[i]->origin();
@@ -2254,12 +2288,7 @@ size_t move_leaves(GridT& grid, size_t count, int32_t* origins, float* const* va
         }
     });
     (void)C;
-    // Free the moved leaves: a level-1 tile (one leaf's extent) replaces each.
-    const ValueT bg = grid.background();
-    for (size_t i = 0; i < leaves.size(); ++i) {
-        const Coord o(origins[3 * i], origins[3 * i + 1], origins[3 * i + 2]);
-        grid.tree().addTile(1, o, bg, false);
-    }
+    free_moved_leaves(grid, leaves.size(), origins);
     return leaves.size();
 }
 
@@ -2744,16 +2773,7 @@ size_t move_deferred_leaves(GridT& grid, const DeferredLeaves& d, size_t count, 
     using LeafT = typename GridT::TreeType::LeafNodeType;
     using BufT = typename LeafT::Buffer;
     using ValueT = typename GridT::ValueType;
-    constexpr int C = Comp<ValueT>::N;
-    static_assert(sizeof(ValueT) == C * sizeof(float), "values are C packed floats");
-    std::vector<const LeafT*> leaves;
-    leaves.reserve(count);
-    for (auto it = grid.tree().cbeginLeaf(); it && leaves.size() < count; ++it) {
-        leaves.push_back(it.getLeaf());
-    }
-    for (size_t i = 0; i < leaves.size(); ++i) {
-        require(values[i] && masks[i], "leaf buffer pointers must not be NULL");
-    }
+    const std::vector<const LeafT*> leaves = leaves_to_move(grid, count, values, masks);
     if (leaves.empty()) return 0;
     const auto member = file_info_member(FileInfoTag<BufT>{});
     const std::vector<int64_t>& pos = d.walk.pos;
@@ -2797,21 +2817,11 @@ size_t move_deferred_leaves(GridT& grid, const DeferredLeaves& d, size_t count, 
                                      d.walk, background, d.half, tmp);
                 const Coord o = leaves[i]->origin();
                 for (int c = 0; c < 3; ++c) origins[3 * i + c] = o[c];
-                uint64_t words[kLeafDim];
-                for (int x = 0; x < kLeafDim; ++x) {
-                    words[x] = leaves[i]->getValueMask().template getWord<uint64_t>(openvdb::Index(x));
-                }
-                swap_xz_values<C>(reinterpret_cast<const float*>(tmp), values[i]);
-                swap_xz_mask(words, masks[i]);
+                leaf_out_values(*leaves[i], tmp, values[i], masks[i]);
             }
         });
     }
-    // Free the moved leaves (and their file references): a level-1 tile replaces each.
-    const ValueT bg = grid.background();
-    for (size_t i = 0; i < leaves.size(); ++i) {
-        const Coord o(origins[3 * i], origins[3 * i + 1], origins[3 * i + 2]);
-        grid.tree().addTile(1, o, bg, false);
-    }
+    free_moved_leaves(grid, leaves.size(), origins); // and their file references
     return leaves.size();
 }
 

@@ -2636,15 +2636,20 @@ public:
     }
 };
 
-/// Open `path` for pread (an error naming it if it cannot be opened).
-int open_for_pread(const char* path)
-{
-    const int fd = ::open(path, O_RDONLY | O_CLOEXEC);
-    if (fd < 0) {
-        raise(NVDB_ERR_CANNOT_OPEN, errno, "cannot open '%s': %s", path, std::strerror(errno));
+/// A file opened read-only for pread, closed on scope exit (an error naming it if it cannot be
+/// opened).
+struct PreadFile {
+    int fd;
+    explicit PreadFile(const char* path) : fd(::open(path, O_RDONLY | O_CLOEXEC))
+    {
+        if (fd < 0) {
+            raise(NVDB_ERR_CANNOT_OPEN, errno, "cannot open '%s': %s", path, std::strerror(errno));
+        }
     }
-    return fd;
-}
+    PreadFile(const PreadFile&) = delete;
+    PreadFile& operator=(const PreadFile&) = delete;
+    ~PreadFile() { ::close(fd); }
+};
 
 /// Read `size` bytes at `offset` of `fd` into `out` (whole, or an error naming `path`).
 void pread_all(int fd, int64_t offset, size_t size, char* out, const char* path)
@@ -2735,11 +2740,8 @@ void load_delayed(GridT& grid, const WalkedLeaves& walked, const char* path,
         *defer = std::move(d);
         return;
     }
-    const int fd = open_for_pread(path);
-    struct Closer {
-        int fd;
-        ~Closer() { ::close(fd); }
-    } closer{fd};
+    const PreadFile file(path);
+    const int fd = file.fd;
     const void* background = &grid.tree().background();
     std::vector<char> bytes;
     std::vector<BufT> fresh;
@@ -2793,11 +2795,8 @@ size_t move_deferred_leaves(GridT& grid, const DeferredLeaves& d, size_t count, 
         raise(NVDB_ERR_CORRUPT, -1, "VDB file '%s': grid '%s': its leaves are not in the file's "
               "order", d.path.c_str(), grid.getName().c_str());
     }
-    const int fd = open_for_pread(d.path.c_str());
-    struct Closer {
-        int fd;
-        ~Closer() { ::close(fd); }
-    } closer{fd};
+    const PreadFile file(d.path.c_str());
+    const int fd = file.fd;
     const void* background = &grid.tree().background();
     std::vector<char> bytes;
     for (size_t start = 0; start < leaves.size(); start += kLoadBatchLeaves) {

@@ -2667,16 +2667,6 @@ void pread_all(int fd, int64_t offset, size_t size, char* out, const char* path)
     }
 }
 
-/// Decompress every out-of-core leaf of a grid read with delayed loading, in parallel batches.
-/// Each leaf's file position (which io::File found by seeking with the file's own per-leaf
-/// sizes, the "file_delayed_load" metadata, which the walk does not check) must first be the
-/// one the damaged-file walk found for that leaf of that grid. The records are then read with
-/// pread (io::File's mapping is never touched: no mapped pages in the resident set, and none
-/// of the per-leaf stat calls LeafBuffer::doLoad makes through MappedFile::createBuffer) and
-/// decoded as doLoad decodes them: the record's value mask, then io::readCompressedValues with
-/// the walk's codec and format version, the tree's background and the grid's half-float flag.
-/// The values go into a buffer allocated on this thread, swapped into the leaf (its file
-/// reference is dropped with the swapped-out buffer). Exceptions reach the caller through tbb.
 /// Decode one leaf record (value mask, then compressed values; `size` bytes at `data`) as
 /// LeafBuffer::doLoad decodes it, with the walk's codec and format version `w`, the tree's
 /// `background` and the grid's half-float flag, into `out` (LeafT::SIZE values).
@@ -2698,6 +2688,18 @@ void decode_record(const char* data, size_t size, const WalkedLeaves::Grid& w,
     openvdb::io::readCompressedValues(is, out, LeafT::SIZE, mask, half);
 }
 
+/// Decompress every out-of-core leaf of a grid read with delayed loading, in parallel batches.
+/// Each leaf's file position (which io::File found by seeking with the file's own per-leaf
+/// sizes, the "file_delayed_load" metadata, which the walk does not check) must first be the
+/// one the damaged-file walk found for that leaf of that grid. The records are then read with
+/// pread (io::File's mapping is never touched: no mapped pages in the resident set, and none
+/// of the per-leaf stat calls LeafBuffer::doLoad makes through MappedFile::createBuffer) and
+/// decoded as doLoad decodes them: the record's value mask, then io::readCompressedValues with
+/// the walk's codec and format version, the tree's background and the grid's half-float flag.
+/// The values go into a buffer allocated on this thread, swapped into the leaf (its file
+/// reference is dropped with the swapped-out buffer). Exceptions reach the caller through tbb.
+/// With `defer`, the leaves are only checked: `*defer` records where they are, and
+/// move_deferred_leaves decodes them later, straight into native blocks.
 template<typename GridT>
 void load_delayed(GridT& grid, const WalkedLeaves& walked, const char* path,
                   std::shared_ptr<const DeferredLeaves>* defer)

@@ -115,6 +115,21 @@ pub fn fast_floor(x: f64) -> f64 {
     }
 }
 
+/// `floor(x)` as an integer without the library call `floor` is on the baseline x86-64 target;
+/// exact for `|x| < 2³¹` (callers keep their coordinates within it; NaN gives 0).
+#[inline(always)]
+pub fn ifloor(x: f64) -> i32 {
+    let i = x as i32;
+    i - ((i as f64) > x) as i32
+}
+
+/// `ceil(x)` as an integer, like [`ifloor`].
+#[inline(always)]
+pub fn iceil(x: f64) -> i32 {
+    let i = x as i32;
+    i + ((i as f64) < x) as i32
+}
+
 /// Split a continuous voxel-space point into the lower corner voxel and the blend weights.
 #[inline]
 pub fn trilinear_corner(vs_p: DVec3) -> (IVec3, glam::Vec3) {

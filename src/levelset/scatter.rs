@@ -11,6 +11,7 @@
 
 use super::bvh::closest_point_on_triangle;
 use super::{BLOG2, BVOX, centre_box};
+use crate::field::interp::{iceil, ifloor};
 use crate::geom::Box3i;
 use glam::{DVec3, IVec3};
 use rayon::prelude::*;
@@ -135,20 +136,16 @@ fn edge_frame(a: DVec3, b: DVec3, c: DVec3, n: DVec3) -> ([DVec3; 3], [f64; 3]) 
 const LIMIT: f64 = (1u32 << 30) as f64;
 
 /// Smallest integer `>= x`, clamped to `±2^30` (so that subtracting a voxel coordinate cannot
-/// overflow); `f64::ceil` is a library call on the baseline x86-64.
+/// overflow), without the library call `f64::ceil` is on the baseline x86-64.
 #[inline]
 fn ceil_i32(x: f64) -> i32 {
-    let x = x.clamp(-LIMIT, LIMIT);
-    let i = x as i32;
-    if (i as f64) < x { i + 1 } else { i }
+    iceil(x.clamp(-LIMIT, LIMIT))
 }
 
 /// Largest integer `<= x`, clamped to `±2^30`.
 #[inline]
 fn floor_i32(x: f64) -> i32 {
-    let x = x.clamp(-LIMIT, LIMIT);
-    let i = x as i32;
-    if (i as f64) > x { i - 1 } else { i }
+    ifloor(x.clamp(-LIMIT, LIMIT))
 }
 
 /// Separating-axis test (Akenine-Möller 2001): does triangle `t` meet the box `centre ± half`?

@@ -43,6 +43,8 @@
 
 use super::ModelError;
 use super::points::PointCloud;
+// `ifloor` / `iceil` are exact here: the splat's reach check keeps voxel coordinates below 2²⁹.
+use crate::field::interp::{iceil, ifloor};
 use crate::field::{Block, DenseBlock, SparseField};
 use crate::geom::Box3i;
 use crate::mapping::{Mapping, MatrixMapping};
@@ -132,21 +134,6 @@ pub struct LeafRuns {
 /// Smallest radius, in voxels, splatted as a sphere: from one voxel on the voxel centre nearest to
 /// the point lies inside, so the normalising sum is positive. Smaller points use the filter.
 pub const MIN_SPHERE_VOXELS: f64 = 1.0;
-
-/// `floor(x)` as an integer without libm (baseline x86-64 has no rounding instruction); exact for
-/// `|x| < 2³¹` (the splat's reach check keeps voxel coordinates below 2²⁹).
-#[inline(always)]
-pub(crate) fn ifloor(x: f64) -> i32 {
-    let i = x as i32;
-    i - ((i as f64) > x) as i32
-}
-
-/// `ceil(x)` as an integer, like [`ifloor`].
-#[inline(always)]
-fn iceil(x: f64) -> i32 {
-    let i = x as i32;
-    i + ((i as f64) < x) as i32
-}
 
 #[inline(always)]
 pub(crate) fn floor3(v: DVec3) -> IVec3 {

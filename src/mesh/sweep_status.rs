@@ -92,13 +92,7 @@ impl Status {
             self.rotate_up(child);
         }
         let p = self.nodes[x as usize].parent;
-        if p == NIL {
-            self.root = NIL;
-        } else if self.nodes[p as usize].left == x {
-            self.nodes[p as usize].left = NIL;
-        } else {
-            self.nodes[p as usize].right = NIL;
-        }
+        self.replace_child(p, x, NIL);
         self.nodes[x as usize].parent = NIL;
     }
 
@@ -173,12 +167,18 @@ impl Status {
         }
         self.nodes[p as usize].parent = x;
         self.nodes[x as usize].parent = g;
-        if g == NIL {
-            self.root = x;
-        } else if self.nodes[g as usize].left == p {
-            self.nodes[g as usize].left = x;
+        self.replace_child(g, p, x);
+    }
+
+    /// Makes `new` the child of `parent` that `old` was (the root when `parent` is [`NIL`]);
+    /// `new`'s own parent link is the caller's.
+    fn replace_child(&mut self, parent: u32, old: u32, new: u32) {
+        if parent == NIL {
+            self.root = new;
+        } else if self.nodes[parent as usize].left == old {
+            self.nodes[parent as usize].left = new;
         } else {
-            self.nodes[g as usize].right = x;
+            self.nodes[parent as usize].right = new;
         }
     }
 }

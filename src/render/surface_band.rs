@@ -32,7 +32,7 @@ use crate::field::interp::{blend8, fast_floor, trilinear_corner};
 use crate::geom::Box3i;
 use glam::{DVec3, IVec3};
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicU32, AtomicU8, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 
 /// `n` zeroed atomics from one zeroed allocation (the kernel's zero pages until written).
 fn zeroed_atomics(n: usize) -> Box<[AtomicU32]> {
@@ -89,22 +89,18 @@ pub(crate) struct PaddedBand {
     class: Vec<u8>,
     /// Per slot: the index of its block (x fastest over `dims`).
     block_of: Vec<u32>,
-    /// Per slot: [`EMPTY`], [`BUSY`] (one thread is copying it) or [`READY`].
-    state: Vec<AtomicU8>,
+    /// Per slot: a thread has taken the copy (its values are in place once the slot's entry
+    /// carries [`COPIED`]; until then other threads read through the field).
+    claimed: Vec<AtomicBool>,
     /// Padded blocks, `pe³` values each (f32 bits), x fastest; a slot's values are read only once
-    /// its state is [`READY`]. Zeroed by the allocator, so pages no ray reaches are never touched.
+    /// its block's `slot` entry carries [`COPIED`]. Zeroed by the allocator, so pages no ray
+    /// reaches are never touched.
     data: Box<[AtomicU32]>,
 }
 
 /// Bit of a `slot` entry: the slot's padded values are in place (published with `Release`).
 const COPIED: u32 = 1 << 31;
 
-/// Slot state: not copied yet.
-const EMPTY: u8 = 0;
-/// Slot state: one thread is copying it (others read through the field meanwhile).
-const BUSY: u8 = 1;
-/// Slot state: its padded values are in place.
-const READY: u8 = 2;
 
 /// What block `bc` reads: its dense values (x fastest) or one value everywhere.
 type BlockRead<'a> = Result<&'a [f32], f32>;
@@ -291,15 +287,15 @@ impl PaddedBand {
         for (&k, c) in block_of.iter().zip(classes) {
             class[k as usize] = c;
         }
-        let state = (0..padded).map(|_| AtomicU8::new(EMPTY)).collect();
+        let claimed = (0..padded).map(|_| AtomicBool::new(false)).collect();
         let slot = slot.into_iter().map(AtomicU32::new).collect();
-        Some(PaddedBand { log2, mask: edge as i32 - 1, pe, origin, dims, slot, value, class, block_of, state, data: zeroed_atomics(padded * per) })
+        Some(PaddedBand { log2, mask: edge as i32 - 1, pe, origin, dims, slot, value, class, block_of, claimed, data: zeroed_atomics(padded * per) })
     }
 
     /// Copy slot `s`'s padded values from `field` unless another thread has (or is): the thread
-    /// that moves its state from [`EMPTY`] to [`BUSY`] writes them, then publishes [`READY`].
+    /// that claims the slot writes them, then publishes them by setting [`COPIED`] in its entry.
     fn copy_slot(&self, field: &SparseField<f32>, s: usize) {
-        if self.state[s].compare_exchange(EMPTY, BUSY, Ordering::Relaxed, Ordering::Relaxed).is_err() {
+        if self.claimed[s].swap(true, Ordering::Relaxed) {
             return;
         }
         let k = self.block_of[s] as usize;
@@ -316,7 +312,6 @@ impl PaddedBand {
             }
             row[pe - 1].store(last.to_bits(), Ordering::Relaxed);
         });
-        self.state[s].store(READY, Ordering::Release);
         self.slot[k].store(s as u32 | COPIED, Ordering::Release);
     }
 
@@ -559,7 +554,7 @@ mod tests {
         let lazy = PaddedBand::new_lazy(&field, cover, 0.0, usize::MAX).unwrap();
         assert_eq!((slots(&lazy), &lazy.class), (slots(&band), &band.class));
         assert!(lazy.slot.iter().all(|s| { let s = s.load(Ordering::Relaxed); s == CONST || s & COPIED == 0 }));
-        assert!(lazy.state.iter().all(|s| s.load(Ordering::Relaxed) == EMPTY));
+        assert!(lazy.claimed.iter().all(|c| !c.load(Ordering::Relaxed)));
         let mut copied_reads = 0;
         for _ in 0..20_000 {
             let u = DVec3::new(next(&mut seed), next(&mut seed), next(&mut seed));
@@ -571,8 +566,8 @@ mod tests {
                 assert_eq!(lazy.trilinear(p).map(f32::to_bits), Some(want.to_bits()));
             }
         }
-        let ready: Vec<usize> = (0..lazy.state.len()).filter(|&s| lazy.state[s].load(Ordering::Relaxed) == READY).collect();
-        assert!(copied_reads > 15_000 && !ready.is_empty() && ready.len() < lazy.state.len(), "{copied_reads} {}", ready.len());
+        let ready: Vec<usize> = (0..lazy.block_of.len()).filter(|&s| lazy.slot[lazy.block_of[s] as usize].load(Ordering::Relaxed) & COPIED != 0).collect();
+        assert!(copied_reads > 15_000 && !ready.is_empty() && ready.len() < lazy.block_of.len(), "{copied_reads} {}", ready.len());
         let per = band.pe.pow(3);
         for &s in &ready {
             let (a, b) = (&lazy.data[s * per..(s + 1) * per], &band.data[s * per..(s + 1) * per]);
